@@ -1,0 +1,48 @@
+# drinsgen: the default run is a small, complete dataset (about a minute on 2 cores).
+# Every key can be overridden on the command line; see README.md.
+defaults:
+  - imu: paper
+  - rotation: sixteen
+  - trajectory: moored
+  - faults: demo
+  - filter: rnstf
+  - diagnosis: paper
+  - observation: default
+  - store: default
+  - _self_
+  - experiment: null
+
+dataset_name: default
+n_trajectories: 96        # trajectories in this shard
+duration_h: 3.0           # navigation time after the 6 h fine alignment
+seed: 0                   # with the config, fixes every trajectory bit for bit
+shard: 0                  # shard s holds trajectories [s*n_trajectories, (s+1)*n_trajectories)
+batch_size: 512           # trajectories simulated at once (speed only, never the data)
+device: cpu               # cpu | cuda | cuda:N
+dtype: float64            # filter arithmetic: float64 | float32
+fidelity: error_state     # error_state (strapdown is planned)
+threads: 0                # torch threads; 0 = all cores, divided among parallel jobs
+progress: auto            # auto (only on a terminal) | on | off
+output_dir: ${hydra:runtime.cwd}/datasets/${dataset_name}
+
+sim:
+  dt_s: 1.0                       # filter and observation step
+  substeps: 4                     # midpoint-rule points for the step mean of C_s^n
+  chunk_s: 300.0                  # time simulated per chunk (memory ∝ batch × chunk)
+  vertical_damping_period_s: 100.0  # depth-gauge damping loop of the vertical channel
+
+initial:                  # 1-σ navigation errors at the start of navigation
+  level_arcsec: 5.0
+  heading_arcsec: 60.0
+  velocity_mps: 0.001
+  position_m: 1.0
+  height_m: 0.1
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}

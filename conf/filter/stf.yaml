@@ -1,0 +1,4 @@
+defaults:
+  - rnstf
+  - _self_
+variant: stf

@@ -1,0 +1,61 @@
+"""The ``drinsgen`` Hydra application: one job generates one shard.
+
+    drinsgen                                   # the default dataset, about a minute
+    drinsgen experiment=paper_table2           # the paper's Monte Carlo
+    drinsgen -m shard='range(0,8)' hydra/launcher=joblib   # 8 shards in parallel
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import hydra
+import torch
+from omegaconf import DictConfig
+
+from .config import build_run_config
+from .pipeline import run_shard
+
+log = logging.getLogger("drinsgen")
+
+#: the project's Hydra configuration tree (``conf/`` next to the package)
+CONFIG_DIR = str(Path(__file__).resolve().parent.parent / "conf")
+
+
+def _threads(requested: int) -> int:
+    """Torch threads for this job: all cores, divided among the jobs a launcher runs at once."""
+    if requested > 0:
+        return requested
+    cores = os.cpu_count() or 1
+    parallel = 1
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        hc = HydraConfig.get()
+        if hc.mode.name == "MULTIRUN":
+            n_jobs = hc.launcher.get("n_jobs", None)
+            if n_jobs is not None:
+                parallel = cores if n_jobs < 0 else int(n_jobs)
+    except Exception:  # not under Hydra, or a launcher without n_jobs
+        pass
+    return max(1, cores // max(1, parallel))
+
+
+def generate(cfg: DictConfig):
+    rc = build_run_config(cfg)
+    torch.set_num_threads(_threads(rc.threads))
+    result = run_shard(rc)
+    log.info(result.summary())
+    print(f"dataset: {result.path}")
+    print(result.summary())
+    return result
+
+
+@hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")
+def main(cfg: DictConfig):
+    generate(cfg)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,51 @@
+"""WGS-84 Earth model: radii of curvature, normal gravity, Earth and transport rates.
+
+All functions are batched: latitude ``lat`` (rad), height ``h`` (m) and velocity
+``v_enu`` (m/s, last dimension E, N, U) may carry any leading shape.
+References: Titterton & Weston, *Strapdown Inertial Navigation Technology*, 2nd ed.,
+§3.7 (radii, rates) and eq. 3.89-3.91 (Somigliana gravity); NIMA TR8350.2 (WGS-84).
+"""
+
+import math
+
+import torch
+
+A = 6378137.0  # m, semi-major axis
+FLATTENING = 1.0 / 298.257223563
+E2 = FLATTENING * (2.0 - FLATTENING)  # first eccentricity squared
+OMEGA_IE = 7.2921151467e-5  # rad/s, Earth rotation rate
+# Somigliana normal gravity on the ellipsoid: g = GE (1 + K sin²L) / sqrt(1 - e² sin²L)
+GRAVITY_EQUATOR = 9.7803253359
+SOMIGLIANA_K = 0.00193185265241
+FREE_AIR_GRADIENT = 3.086e-6  # 1/s², dg/dh (positive number; gravity falls with height)
+
+SCHULER_PERIOD_S = 2.0 * math.pi * math.sqrt(A / GRAVITY_EQUATOR)  # ≈ 84.4 min
+
+
+def radii(lat: torch.Tensor, h: torch.Tensor | float = 0.0):
+    """Meridian and transverse radii of curvature plus height, ``(R_M + h, R_N + h)`` in m."""
+    s2 = torch.sin(lat) ** 2
+    w = 1.0 - E2 * s2
+    r_n = A / torch.sqrt(w)
+    r_m = r_n * (1.0 - E2) / w
+    return r_m + h, r_n + h
+
+
+def gravity(lat: torch.Tensor, h: torch.Tensor | float = 0.0) -> torch.Tensor:
+    """Magnitude of normal gravity (m/s²) at latitude ``lat`` and height ``h``."""
+    s2 = torch.sin(lat) ** 2
+    g0 = GRAVITY_EQUATOR * (1.0 + SOMIGLIANA_K * s2) / torch.sqrt(1.0 - E2 * s2)
+    return g0 - FREE_AIR_GRADIENT * h
+
+
+def earth_rate_enu(lat: torch.Tensor) -> torch.Tensor:
+    """ω_ie^n = [0, Ω cos L, Ω sin L] (rad/s), shape ``lat.shape + (3,)``."""
+    z = torch.zeros_like(lat)
+    return torch.stack([z, OMEGA_IE * torch.cos(lat), OMEGA_IE * torch.sin(lat)], dim=-1)
+
+
+def transport_rate_enu(lat: torch.Tensor, h, v_enu: torch.Tensor) -> torch.Tensor:
+    """ω_en^n = [-v_N/(R_M+h), v_E/(R_N+h), v_E tan L/(R_N+h)] (rad/s)."""
+    r_mh, r_nh = radii(lat, h)
+    ve, vn = v_enu[..., 0], v_enu[..., 1]
+    return torch.stack([-vn / r_mh, ve / r_nh, ve * torch.tan(lat) / r_nh], dim=-1)

@@ -1,0 +1,258 @@
+"""Batched Kalman / strong tracking filters on the joint 30-state model.
+
+Three variants (``filter.variant``):
+
+* ``kf``: the plain Kalman filter;
+* ``stf``: the strong tracking filter with the suboptimal fading factor (Zhou & Frank);
+* ``rnstf`` (default): the paper's residual-normalised STF (eqs. 13-18).
+
+One step, for every trajectory of the batch at once (shapes: x (B, 30), P (B, 30, 30))::
+
+    x⁻ = Φ x;   γ = z − H x⁻                                   (innovation)
+    V_1 = γγᵀ;  V_k = (ρ V_{k-1} + γγᵀ) / (1 + ρ)             (eq. 14 auxiliaries)
+    N = Λ (V − H Q Hᵀ − β R) Λ;   M = Λ H Φ P Φᵀ Hᵀ Λ
+    λ = max(1, tr N / tr M)                                    (fading factor, eq. 14)
+    P⁻ = λ Φ P Φᵀ + Q                                          (eq. 13)
+    S = H P⁻ Hᵀ + R;  K = P⁻ Hᵀ S⁻¹ (Cholesky solve);  x = x⁻ + K γ;  P = P⁻ − K S Kᵀ
+
+Only traces enter λ, so only the diagonals of V, N and M are kept.  Λ is diagonal:
+``rnstf`` uses Λ_i² = 1 / E[γ_i²] learnt from a fault-free calibration run (the paper's
+eq. 18: each normalised residual component then has unit mean square); ``stf`` uses the
+SI units as they are (Λ = I in SI), so the largest-valued components dominate the trace,
+which is what the normalisation fixes.
+
+Numerics.  The observation sees only *differences* of the two systems' navigation errors,
+so the common mode (φ_1 + φ_2, δv_1 + δv_2, …) is unobservable.  In the x_1, x_2
+coordinates the small observed differences are then differences of large, strongly
+correlated numbers, and every fading step λ > 1 multiplies the unobservable covariance
+again.  The filter therefore runs in an exactly equivalent, orthonormal basis
+``y = T x = [(x1_nav - x2_nav)/√2, (x1_nav + x2_nav)/√2, ε1, ∇1, ε2, ∇2]``, scaled by
+D (arcsec, mm/s, 1e-7 rad, 0.1 m, 0.001 °/h, µg) so that every state is O(1).  A ceiling
+(:data:`COMMON_MODE_CEILING`, far above any real free-inertial error) bounds the
+common-mode variances by a congruence scaling that keeps P symmetric positive definite;
+it never touches the observable states.  P is symmetrised after each update; S is
+factored with a Cholesky decomposition and no matrix is ever inverted explicitly.  The
+filter is open loop: it estimates, and feeds nothing back into the two systems.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+import torch
+
+from .imu import ImuGrade
+from .observation import MINUS, N_OBS, PLUS, selection_matrix
+from .sensors import STATE_INDEX
+from .units import ARCSEC, DPH, UG
+
+VARIANTS = ("kf", "stf", "rnstf")
+
+_SYSTEM_SCALE = [ARCSEC] * 3 + [1e-3] * 3 + [1e-7, 1e-7, 0.1] + [1e-3 * DPH] * 3 + [UG] * 3
+#: (30,) scale of each joint state in SI: x_SI = D x_scaled
+STATE_SCALE = np.array(_SYSTEM_SCALE * 2)
+#: (9,) scale of each observation component (the scale of the states it selects)
+OBS_SCALE = STATE_SCALE[list(PLUS)]
+assert np.allclose(STATE_SCALE[[m for m in MINUS if m >= 0]], OBS_SCALE[:7])
+
+#: 1-σ ceiling of the common-mode navigation states (scaled units: arcsec, mm/s, 1e-7 rad,
+#: 0.1 m): 1 deg, 10 m/s, ~64 km, 1 km.  Free-inertial errors of any grade we model stay
+#: far below these over 72 h; the ceiling only stops fading steps inflating them forever.
+COMMON_MODE_CEILING = np.array([3600.0] * 3 + [1e4] * 3 + [1e5, 1e5, 1e4])
+
+
+def sum_difference_basis() -> torch.Tensor:
+    """Orthonormal T (30, 30): y = T x, y = [d_nav (9), s_nav (9), biases1 (6), biases2 (6)]."""
+    t = torch.zeros(30, 30, dtype=torch.float64)
+    r = 1.0 / math.sqrt(2.0)
+    for i in range(9):
+        t[i, i], t[i, 15 + i] = r, -r
+        t[9 + i, i], t[9 + i, 15 + i] = r, r
+    for i in range(6):
+        t[18 + i, 9 + i] = 1.0
+        t[24 + i, 24 + i] = 1.0
+    return t
+
+
+@dataclass(frozen=True)
+class FilterSettings:
+    variant: str = "rnstf"
+    forgetting: float = 0.95  # ρ
+    weakening: float = 3.0  # β
+    bias_walk_scale: float = 1.0  # multiplies the bias random-walk density of the IMU grade
+    # initial 1-σ of the filter (P0)
+    level_arcsec: float = 5.0
+    heading_arcsec: float = 60.0
+    velocity_mps: float = 0.001
+    position_m: float = 1.0
+    height_m: float = 0.1
+    gyro_dph: float = 0.005
+    acc_ug: float = 20.0
+    # residual normalisation: "auto" (calibration run) or 9 explicit weights Λ_i²
+    normalisation: object = "auto"
+    calibration_trajectories: int = 8
+    calibration_h: float = 3.0
+    calibration_skip_h: float = 1.0
+
+    def validate(self):
+        if self.variant not in VARIANTS:
+            raise ValueError(f"filter.variant: {self.variant!r}; allowed: {', '.join(VARIANTS)}")
+        if not 0.0 < self.forgetting < 1.0:
+            raise ValueError(f"filter.forgetting: {self.forgetting}; allowed: 0 < ρ < 1 "
+                             "(the paper: 0.95-0.995)")
+        if self.weakening < 1.0:
+            raise ValueError(f"filter.weakening: {self.weakening}; allowed: β >= 1")
+        for f in ("level_arcsec", "heading_arcsec", "velocity_mps", "position_m", "height_m",
+                  "gyro_dph", "acc_ug", "bias_walk_scale"):
+            if getattr(self, f) <= 0:
+                raise ValueError(f"filter.{f}: must be > 0, got {getattr(self, f)}")
+        if self.normalisation != "auto":
+            w = list(self.normalisation)
+            if len(w) != N_OBS or min(w) <= 0:
+                raise ValueError("filter.normalisation: 'auto' or 9 positive weights, "
+                                 f"got {self.normalisation!r}")
+        if self.calibration_skip_h >= self.calibration_h:
+            raise ValueError("filter.calibration_skip_h must be < filter.calibration_h")
+
+
+def initial_covariance_diag(settings: FilterSettings, latitude_rad: float) -> np.ndarray:
+    """(30,) P0 diagonal in SI."""
+    from . import earth
+    r_m, r_n = earth.radii(torch.tensor(latitude_rad, dtype=torch.float64))
+    lev, hdg = settings.level_arcsec * ARCSEC, settings.heading_arcsec * ARCSEC
+    v, p = settings.velocity_mps, settings.position_m
+    one = [lev, lev, hdg, v, v, v, p / float(r_m), p / (float(r_n) * math.cos(latitude_rad)),
+           settings.height_m] + [settings.gyro_dph * DPH] * 3 + [settings.acc_ug * UG] * 3
+    return np.array(one * 2) ** 2
+
+
+def process_noise_diag(settings: FilterSettings, grade: ImuGrade, dt_s: float) -> np.ndarray:
+    """(30,) per-step Q diagonal in SI: ARW/VRW on φ/δv, random walk on the biases.
+
+    The filter's model comes from the IMU specification, not from the truth switch
+    ``imu.noise``, so a noise-free truth is still filtered with a realistic Q.
+    """
+    spec = replace(grade, noise=True)
+    white = spec.white_density_si  # gyro1, gyro2, acc1, acc2
+    walk = 2.0 * spec.instability_si ** 2 / spec.correlation_s * settings.bias_walk_scale
+    q = []
+    for k in (0, 1):
+        g, a = slice(3 * k, 3 * k + 3), slice(6 + 3 * k, 9 + 3 * k)
+        q += list(white[g] ** 2 * dt_s) + list(white[a] ** 2 * dt_s) + [0.0, 0.0, 0.0]
+        q += list(walk[g] * dt_s) + list(walk[a] * dt_s)
+    return np.array(q)
+
+
+@dataclass
+class FilterOutput:
+    """Per-step outputs of one chunk (SI)."""
+
+    theta: torch.Tensor  # (B, n, 12) estimated biases in the sensor order, SI
+    residual: torch.Tensor  # (B, n, 9) innovation γ_k, SI
+    fading: torch.Tensor  # (B, n) λ_k
+    theta_var: torch.Tensor | None = None  # (B, n, 12) variance of θ̂ in SI, if asked
+
+
+class StrongTrackingFilter:
+    """Batched KF/STF/RN-STF.  State lives in scaled coordinates in ``dtype``."""
+
+    def __init__(self, settings: FilterSettings, grade: ImuGrade, obs_sigma_si: torch.Tensor,
+                 dt_s: float, latitude_rad: float, batch: int, dtype=torch.float64,
+                 device="cpu", weights=None):
+        self.settings = settings
+        self.dtype, self.device = dtype, torch.device(device)
+        opts = dict(dtype=dtype, device=self.device)
+        self.d = torch.as_tensor(STATE_SCALE, dtype=torch.float64, device=self.device)
+        self.dz = torch.as_tensor(OBS_SCALE, dtype=torch.float64, device=self.device)
+        self.t = sum_difference_basis().to(self.device)
+        self.h = (selection_matrix(dtype=torch.float64, device=self.device) @ self.t.T).to(dtype)
+        self.ht = self.h.T.contiguous()
+        self.r = ((obs_sigma_si.to(self.device) / self.dz) ** 2).to(dtype)
+        q = torch.as_tensor(process_noise_diag(settings, grade, dt_s), dtype=torch.float64,
+                            device=self.device) / self.d ** 2
+        # both systems share the same Q and P0, so T keeps them diagonal
+        self.q_mat = (self.t @ torch.diag(q) @ self.t.T).to(dtype)
+        self.hqh = torch.diagonal(self.h @ self.q_mat @ self.ht)
+        p0 = torch.as_tensor(initial_covariance_diag(settings, latitude_rad),
+                             dtype=torch.float64, device=self.device) / self.d ** 2
+        self.x = torch.zeros(batch, 30, **opts)
+        self.P = (self.t @ torch.diag(p0) @ self.t.T).to(dtype).expand(batch, 30, 30).clone()
+        ceiling = torch.full((30,), float("inf"), dtype=torch.float64)
+        ceiling[9:18] = torch.as_tensor(COMMON_MODE_CEILING) ** 2
+        self.ceiling = ceiling.to(**opts)
+        self.V = None
+        if settings.variant == "stf":
+            weights = (self.dz ** 2).to(dtype)  # trace in SI units
+        elif settings.variant == "rnstf":
+            if weights is None:
+                raise ValueError("filter.normalisation: the rnstf variant needs Λ "
+                                 "(run the calibration or give 9 weights)")
+            weights = torch.as_tensor(weights, **opts)
+        self.w = weights
+        # θ in the y basis: ε1, ε2, ∇1, ∇2 in the paper's sensor order
+        self.theta_index = torch.tensor([18, 19, 20, 24, 25, 26, 21, 22, 23, 27, 28, 29],
+                                        device=self.device)
+        self.theta_scale = self.d[torch.tensor(STATE_INDEX, device=self.device)]
+
+    def scaled_transition(self, phi_si: torch.Tensor) -> torch.Tensor:
+        """Φ_y = T D⁻¹ Φ D Tᵀ, (n, 30, 30) in the filter dtype."""
+        phi_s = phi_si * self.d.unsqueeze(0) / self.d.unsqueeze(1)
+        return (self.t @ phi_s @ self.t.T).to(self.dtype)
+
+    def covariance_si(self) -> torch.Tensor:
+        """(B, 30, 30) float64 P in SI, in the original joint-state order."""
+        p = self.t.T @ self.P.double() @ self.t
+        return p * self.d.unsqueeze(-1) * self.d.unsqueeze(-2)
+
+    def run(self, phi_si: torch.Tensor, z_si: torch.Tensor, keep_theta_var: bool = False) -> FilterOutput:
+        """Filter one chunk: Φ (n, 30, 30) shared by the batch, z (B, n, 9), both SI."""
+        phi = self.scaled_transition(phi_si)
+        z = (z_si / self.dz).to(self.dtype)
+        B, n = z.shape[0], z.shape[1]
+        opts = dict(dtype=self.dtype, device=self.device)
+        xs = torch.empty(B, n, 30, **opts)
+        gammas = torch.empty(B, n, N_OBS, **opts)
+        fading = torch.ones(B, n, **opts)
+        pd = torch.empty(B, n, 12, **opts) if keep_theta_var else None
+        x, P, V = self.x, self.P, self.V
+        s = self.settings
+        rho, beta = s.forgetting, s.weakening
+        for j in range(n):
+            f = phi[j]
+            x = x @ f.T
+            P0 = f @ P @ f.T
+            gamma = z[:, j] - x @ self.ht
+            if s.variant != "kf":
+                g2 = gamma * gamma
+                V = g2 if V is None else (rho * V + g2) / (1.0 + rho)
+                m_diag = torch.diagonal(self.h @ P0 @ self.ht, dim1=-2, dim2=-1)
+                tr_n = ((V - self.hqh - beta * self.r) * self.w).sum(-1)
+                tr_m = (m_diag * self.w).sum(-1)
+                lam = torch.clamp(tr_n / tr_m, min=1.0)
+                P0 = lam.view(B, 1, 1) * P0
+                fading[:, j] = lam
+            P_pred = P0 + self.q_mat
+            pht = P_pred @ self.ht  # (B, 30, 9)
+            S = self.h @ pht + torch.diag(self.r)
+            L, info = torch.linalg.cholesky_ex(S)
+            if bool(info.any()):
+                raise FloatingPointError("innovation covariance S lost positive definiteness")
+            K = torch.cholesky_solve(pht.transpose(-1, -2), L).transpose(-1, -2)
+            x = x + (K @ gamma.unsqueeze(-1)).squeeze(-1)
+            P = P_pred - K @ pht.transpose(-1, -2)
+            P = 0.5 * (P + P.transpose(-1, -2))
+            excess = torch.diagonal(P, dim1=-2, dim2=-1) > self.ceiling
+            if bool(excess.any()):
+                c = torch.sqrt(torch.clamp(self.ceiling / torch.diagonal(P, dim1=-2, dim2=-1), max=1.0))
+                P = P * c.unsqueeze(-1) * c.unsqueeze(-2)
+            xs[:, j] = x
+            gammas[:, j] = gamma
+            if keep_theta_var:
+                pd[:, j] = torch.diagonal(P, dim1=-2, dim2=-1)[:, self.theta_index]
+        self.x, self.P, self.V = x, P, V
+        theta = xs[..., self.theta_index].double() * self.theta_scale
+        residual = gammas.double() * self.dz
+        theta_var = pd.double() * self.theta_scale ** 2 if keep_theta_var else None
+        return FilterOutput(theta, residual, fading.double(), theta_var)

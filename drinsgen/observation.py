@@ -1,0 +1,65 @@
+"""The geometric-constraint observation between the two systems (paper eq. 9).
+
+With the encoder angles and the calibrated mounting matrix removed, the difference of the
+two attitude outputs is φ_1 - φ_2; the lever-arm-compensated horizontal velocity and
+position differences give δv_E1 - δv_E2, δv_N1 - δv_N2, δL_1 - δL_2, δλ_1 - δλ_2; a depth
+gauge observes each height error.  Our 9 rows (the vertical velocity difference is left
+out: with the depth-gauge damping both vertical channels are bounded and δv_U carries no
+information on the biases that δh does not)::
+
+    z = [φ_E1-φ_E2, φ_N1-φ_N2, φ_U1-φ_U2, δv_E1-δv_E2, δv_N1-δv_N2,
+         δL_1-δL_2, δλ_1-δλ_2, δh_1, δh_2]
+
+``H`` is therefore a ±1 selection: :data:`PLUS` and :data:`MINUS` give the joint-state
+index entering each row with + and - (``-1``: none).  The measurement noise R is diagonal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from . import earth
+from .units import ARCSEC
+
+COMPONENTS = ("dphi_E", "dphi_N", "dphi_U", "ddv_E", "ddv_N", "ddL", "ddlon", "dh1", "dh2")
+UNITS = ("rad", "rad", "rad", "m/s", "m/s", "rad", "rad", "m", "m")
+PLUS = (0, 1, 2, 3, 4, 6, 7, 8, 23)
+MINUS = (15, 16, 17, 18, 19, 21, 22, -1, -1)
+N_OBS = 9
+
+
+def selection_matrix(dtype=torch.float64, device=None) -> torch.Tensor:
+    """H (9, 30) as a dense ±1 matrix (the reference implementation uses it as is)."""
+    h = torch.zeros(N_OBS, 30, dtype=dtype, device=device)
+    for row, (p, m) in enumerate(zip(PLUS, MINUS)):
+        h[row, p] = 1.0
+        if m >= 0:
+            h[row, m] = -1.0
+    return h
+
+
+@dataclass(frozen=True)
+class ObservationNoise:
+    """1-σ noise of each observation component, user units."""
+
+    attitude_arcsec: float = 2.0
+    velocity_mps: float = 0.005
+    position_m: float = 0.5
+    height_m: float = 0.1
+
+    def validate(self):
+        for f in ("attitude_arcsec", "velocity_mps", "position_m", "height_m"):
+            if getattr(self, f) <= 0:
+                raise ValueError(f"observation.{f}: must be > 0, got {getattr(self, f)}")
+
+    def sigma_si(self, latitude_rad: float) -> torch.Tensor:
+        """(9,) float64: σ of each component in SI (rad, m/s, rad, m)."""
+        lat = torch.tensor(latitude_rad, dtype=torch.float64)
+        r_m, r_n = earth.radii(lat)
+        a = self.attitude_arcsec * ARCSEC
+        return torch.tensor([a, a, a, self.velocity_mps, self.velocity_mps,
+                             self.position_m / float(r_m),
+                             self.position_m / (float(r_n) * float(torch.cos(lat))),
+                             self.height_m, self.height_m], dtype=torch.float64)

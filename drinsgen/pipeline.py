@@ -1,0 +1,176 @@
+"""One shard, end to end: simulate → filter → diagnose → write.
+
+The shard's trajectories are processed in batches of ``batch_size`` (all tensors carry the
+batch as their leading dimension) and each batch in time chunks of ``sim.chunk_s``, so
+memory depends on the batch and chunk sizes, not on the duration or the shard size.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .calibration import calibrate_normalisation
+from .config import RunConfig
+from .diagnosis import Diagnoser, Verdicts
+from .random import trajectory_seed
+from .simulator import NominalModel, TruthSimulator
+from .filter import StrongTrackingFilter
+from .faults import FaultLabels, draw_labels
+from .storage import ShardWriter, shard_filename, shard_status
+from .units import DPH, UG
+
+log = logging.getLogger("drinsgen")
+
+USER_SCALE = torch.tensor([DPH] * 6 + [UG] * 6, dtype=torch.float64)
+
+
+@dataclass
+class ShardResult:
+    path: str
+    skipped: bool
+    n_runs: int
+    n_faults: int
+    n_alarms: int
+    n_correct: int
+    seconds: float
+
+    def summary(self) -> str:
+        what = "already complete, skipped" if self.skipped else f"{self.seconds:.1f} s"
+        return (f"{self.path}: {self.n_runs} runs, {self.n_faults} with a fault, "
+                f"{self.n_alarms} confirmed alarms, {self.n_correct} correct diagnoses ({what})")
+
+
+def normalisation_for(rc: RunConfig) -> np.ndarray:
+    """Λ² for the rnstf variant: given in config, cached in the output folder, or learnt."""
+    if rc.filter.normalisation != "auto":
+        return np.asarray(rc.filter.normalisation, dtype=np.float64)
+    if rc.filter.variant != "rnstf":
+        return np.ones(9)
+    cache = os.path.join(rc.output_dir, f".normalisation-{rc.data_hash()}.json")
+    if os.path.exists(cache):
+        with open(cache) as f:
+            return np.asarray(json.load(f)["weights"], dtype=np.float64)
+    t0 = time.perf_counter()
+    w = calibrate_normalisation(rc.scenario, rc.filter, rc.torch_dtype, rc.device)
+    log.info("residual normalisation learnt from a %d-trajectory, %.1f h fault-free run in %.1f s",
+             rc.filter.calibration_trajectories, rc.filter.calibration_h, time.perf_counter() - t0)
+    os.makedirs(rc.output_dir, exist_ok=True)
+    tmp = cache + f".{os.getpid()}.tmp"
+    with open(tmp, "w") as f:
+        json.dump({"weights": w.tolist()}, f)
+    os.replace(tmp, cache)
+    return w
+
+
+def _progress(rc: RunConfig, total_h: float):
+    enabled = rc.progress in ("on", True) or (rc.progress == "auto" and sys.stderr.isatty())
+    from tqdm.auto import tqdm
+    return tqdm(total=total_h, unit="traj·h", desc=f"shard {rc.shard}", disable=not enabled,
+                dynamic_ncols=True, bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} traj·h "
+                "[{elapsed}<{remaining}, {rate_fmt}]")
+
+
+def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights, on_chunk=None) -> Verdicts:
+    """Simulate, filter and diagnose trajectories ``indices``; ``on_chunk(chunk, x, z, out, d)``
+    sees every chunk (the writer uses it)."""
+    sc = rc.scenario
+    nominal = NominalModel(sc, rc.device)
+    truth = TruthSimulator(sc, indices, device=rc.device, labels=labels)
+    filt = StrongTrackingFilter(rc.filter, sc.imu, truth.obs_sigma, sc.dt_s,
+                                math.radians(sc.motion.latitude_deg), len(indices),
+                                rc.torch_dtype, rc.device, weights=weights)
+    diag = Diagnoser(rc.diagnosis, sc.dt_s, labels.onset_s, rc.device)
+    scale = USER_SCALE.to(rc.device)
+    for chunk in nominal.chunks():
+        x, z = truth.step_chunk(chunk)
+        out = filt.run(chunk.phi, z)
+        if not bool(torch.isfinite(out.theta).all()):
+            raise FloatingPointError(f"non-finite filter estimate near t = {float(chunk.t_s[-1]):.0f} s")
+        d = diag.update(out.theta / scale, chunk.t_s)
+        if on_chunk is not None:
+            on_chunk(chunk, x, z, out, d)
+    return diag.verdicts()
+
+
+def _subset(labels: FaultLabels, sl: slice) -> FaultLabels:
+    return FaultLabels(labels.sensor[sl], labels.onset_s[sl], labels.magnitude[sl],
+                       labels.magnitude_class[sl], labels.kind, labels.ramp_s,
+                       labels.magnitude_si[sl])
+
+
+def run_shard(rc: RunConfig) -> ShardResult:
+    """Generate (or skip, if complete for the same config) one shard file."""
+    os.makedirs(rc.output_dir, exist_ok=True)
+    path = os.path.join(rc.output_dir, shard_filename(rc.shard))
+    status = shard_status(path, rc.data_hash())
+    if status == "complete":
+        import h5py
+        with h5py.File(path, "r") as f:
+            s = f["labels/fault_sensor"][:]
+            v = f["verdicts"]
+            n_correct = int(np.sum(v["alarm"][:] & (v["n_alarms_pre_onset"][:] == 0)
+                                   & (v["sensor"][:] == s) & (s >= 0)))
+            return ShardResult(path, True, len(s), int((s >= 0).sum()), int(v["alarm"][:].sum()),
+                               n_correct, 0.0)
+    if status == "foreign":
+        raise FileExistsError(
+            f"{path}: a shard of another configuration (or an unreadable file) is in the way; "
+            "choose another output_dir or remove it")
+    t0 = time.perf_counter()
+    sc = rc.scenario
+    indices = list(rc.indices)
+    labels = draw_labels(sc.faults, sc.seed, indices, sc.dt_s)
+    weights = normalisation_for(rc)
+    stride = int(round(rc.store.every_s / sc.dt_s))
+    n_store = sc.n_steps // stride
+    time_s = (np.arange(1, n_store + 1) * stride) * sc.dt_s
+    seeds = [trajectory_seed(sc.seed, i) for i in indices]
+    writer = ShardWriter(path, rc, labels, seeds, time_s, weights)
+    parts = []
+    bar = _progress(rc, len(indices) * sc.duration_s / 3600.0)
+    try:
+        for b0 in range(0, len(indices), rc.batch_size):
+            sl = slice(b0, min(b0 + rc.batch_size, len(indices)))
+            nb = sl.stop - sl.start
+
+            def on_chunk(chunk, x, z, out, d, b0=b0, nb=nb):
+                k = chunk.k0 + 1 + np.arange(chunk.t_s.shape[0])  # global sample numbers
+                keep = np.nonzero(k % stride == 0)[0]
+                if len(keep):
+                    s0 = int(k[keep[0]] // stride) - 1
+                    sel = torch.as_tensor(keep, device=out.theta.device)
+                    arrays = dict(residuals=out.residual[:, sel].cpu(),
+                                  **{"estimates/theta": (out.theta[:, sel] / USER_SCALE.to(sel.device)).cpu(),
+                                     "diagnosis/d": d[:, sel].cpu(),
+                                     "diagnosis/fading": out.fading[:, sel].cpu()})
+                    if rc.store.truth:
+                        arrays["truth/x"] = x[:, sel.to(x.device)].cpu()
+                    writer.write(b0, s0, **arrays)
+                bar.update(nb * chunk.t_s.shape[0] * sc.dt_s / 3600.0)
+
+            parts.append(run_batch(rc, indices[sl], _subset(labels, sl), weights, on_chunk))
+        verdicts = Verdicts(*[np.concatenate([getattr(p, f) for p in parts])
+                              for f in Verdicts.__dataclass_fields__])
+        seconds = time.perf_counter() - t0
+        writer.finish(verdicts, rc.diagnosis.thresholds, {"generation_seconds": seconds})
+    except BaseException:
+        writer.abort()
+        raise
+    finally:
+        bar.close()
+    s = labels.sensor
+    correct = verdicts.alarm & (verdicts.n_alarms_pre_onset == 0) & (verdicts.sensor == s) & (s >= 0)
+    return ShardResult(path, False, len(s), int((s >= 0).sum()), int(verdicts.alarm.sum()),
+                       int(correct.sum()), seconds)
+
+
+__all__ = ["run_shard", "run_batch", "normalisation_for", "ShardResult"]

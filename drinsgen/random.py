@@ -1,0 +1,43 @@
+"""Per-trajectory random streams.
+
+Every random number of trajectory ``i`` comes from generators seeded by
+``SeedSequence(seed, spawn_key=(namespace, i, stream))``, so trajectory ``i`` is
+bit-identical whether it is simulated alone, in a batch of thousands or in another shard.
+Streams are independent of each other: drawing more scenario numbers never shifts the
+noise.  The per-step noise stream is consumed in (step, channel) order, chunk after chunk,
+so the chunk length does not change the numbers either.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+STREAMS = {"scenario": 0, "imu": 1, "initial": 2, "noise": 3}
+DATASET, CALIBRATION = 0, 1  # namespaces: the dataset's trajectories, the Λ calibration run
+
+
+def trajectory_seed(seed: int, index: int, namespace: int = DATASET) -> int:
+    """A 63-bit integer that identifies trajectory ``index`` (stored as a label)."""
+    ss = np.random.SeedSequence(seed, spawn_key=(namespace, int(index)))
+    return int(ss.generate_state(2, np.uint32).view(np.uint64)[0] >> np.uint64(1))
+
+
+def generator(seed: int, index: int, stream: str, namespace: int = DATASET) -> np.random.Generator:
+    ss = np.random.SeedSequence(seed, spawn_key=(namespace, int(index), STREAMS[stream]))
+    return np.random.Generator(np.random.Philox(ss))
+
+
+class NoiseStreams:
+    """Standard-normal white noise for a batch of trajectories, chunk by chunk.
+
+    ``next(n_steps, n_channels)`` returns a float64 array ``(B, n_steps, n_channels)``.
+    """
+
+    def __init__(self, seed: int, indices, namespace: int = DATASET):
+        self._gens = [generator(seed, i, "noise", namespace) for i in indices]
+
+    def next(self, n_steps: int, n_channels: int) -> np.ndarray:
+        out = np.empty((len(self._gens), n_steps, n_channels))
+        for b, g in enumerate(self._gens):
+            g.standard_normal(out=out[b])
+        return out

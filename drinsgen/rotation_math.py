@@ -1,0 +1,42 @@
+"""Small batched rotation helpers: skew matrices, elementary rotations, Euler angles."""
+
+import torch
+
+
+def skew(v: torch.Tensor) -> torch.Tensor:
+    """(…, 3) → (…, 3, 3) with ``skew(a) @ b == a × b``."""
+    z = torch.zeros_like(v[..., 0])
+    x, y, w = v[..., 0], v[..., 1], v[..., 2]
+    return torch.stack(
+        [torch.stack([z, -w, y], -1), torch.stack([w, z, -x], -1), torch.stack([-y, x, z], -1)],
+        dim=-2,
+    )
+
+
+def axis_rotation(axis: int, angle: torch.Tensor) -> torch.Tensor:
+    """Rotation matrix for a right-handed rotation by ``angle`` (rad) about a frame axis.
+
+    Returns ``C`` of shape ``angle.shape + (3, 3)`` such that ``C @ v_rotated = v_fixed``,
+    i.e. the direction-cosine matrix from the rotated frame to the fixed one.
+    """
+    c, s = torch.cos(angle), torch.sin(angle)
+    o, z = torch.ones_like(angle), torch.zeros_like(angle)
+    if axis == 0:
+        rows = [[o, z, z], [z, c, -s], [z, s, c]]
+    elif axis == 1:
+        rows = [[c, z, s], [z, o, z], [-s, z, c]]
+    elif axis == 2:
+        rows = [[c, -s, z], [s, c, z], [z, z, o]]
+    else:
+        raise ValueError(f"axis must be 0, 1 or 2, got {axis}")
+    return torch.stack([torch.stack(r, -1) for r in rows], dim=-2)
+
+
+def body_to_nav(roll: torch.Tensor, pitch: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+    """C_b^n for an ENU navigation frame and a right-forward-up body frame (rad).
+
+    ``heading`` is clockwise from north (the mariner's convention); the matrix is
+    ``Rz(-heading) Rx(pitch) Ry(roll)``, so at zero roll and pitch the forward axis
+    (body y) points to ``[sin ψ, cos ψ, 0]`` in ENU.
+    """
+    return axis_rotation(2, -heading) @ axis_rotation(0, pitch) @ axis_rotation(1, roll)

@@ -1,0 +1,230 @@
+"""Error-state simulation of two DRINS on one ship, chunk by chunk.
+
+Two parts, kept apart on purpose:
+
+* :class:`NominalModel` is what the integrated navigation computer knows: the navigation
+  output (here the nominal trajectory), the encoder angles and the calibrated mounting.
+  From it come, per step, the transition matrices Φ_k (shared by every trajectory of the
+  batch) that both the truth propagation and the filter use.
+* :class:`TruthSimulator` owns everything the filter must never see: the per-trajectory
+  IMU errors and faults, the true error states and the noise.  It returns the true states
+  and the observations z_k = H x_k + v_k.
+
+Time grid: step k spans [t_k, t_k+1) with t_k = k·dt.  A chunk of n steps starting at k0
+yields samples at t_{k0+1} … t_{k0+n}: Φ_k maps the state at t_k to t_{k+1}, and z is
+observed at t_{k+1}.  Memory is O(B·n) whatever the duration.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from . import error_model
+from .faults import FaultLabels, FaultScenario, draw_labels, fault_bias
+from .imu import ImuGrade
+from .observation import MINUS, N_OBS, PLUS, ObservationNoise
+from .random import DATASET, NoiseStreams, generator
+from .rotation import RotationScheme
+from .rotation_math import axis_rotation
+from .trajectory import ShipMotion
+from .units import ARCSEC
+
+
+@dataclass(frozen=True)
+class InitialErrors:
+    """1-σ navigation errors at the start of navigation (after the fine alignment)."""
+
+    level_arcsec: float = 5.0
+    heading_arcsec: float = 60.0
+    velocity_mps: float = 0.001
+    position_m: float = 1.0
+    height_m: float = 0.1
+
+    def sigma_si(self, latitude_rad: float) -> np.ndarray:
+        """(9,) σ of [φ_E, φ_N, φ_U, δv_E, δv_N, δv_U, δL, δλ, δh] in SI."""
+        from . import earth
+        r_m, r_n = earth.radii(torch.tensor(latitude_rad, dtype=torch.float64))
+        lev, hdg = self.level_arcsec * ARCSEC, self.heading_arcsec * ARCSEC
+        v = self.velocity_mps
+        return np.array([lev, lev, hdg, v, v, v, self.position_m / float(r_m),
+                         self.position_m / (float(r_n) * math.cos(latitude_rad)), self.height_m])
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything that defines the simulated data (not how fast it is computed)."""
+
+    duration_s: float = 72 * 3600.0
+    dt_s: float = 1.0
+    substeps: int = 4
+    chunk_s: float = 300.0
+    vertical_damping_period_s: float = 100.0
+    motion: ShipMotion = field(default_factory=ShipMotion)
+    rotation: RotationScheme = None
+    offsets_s: tuple[float, float] = (0.0, 120.0)
+    mounting_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    imu: ImuGrade = field(default_factory=ImuGrade)
+    faults: FaultScenario = field(default_factory=FaultScenario)
+    observation: ObservationNoise = field(default_factory=ObservationNoise)
+    initial: InitialErrors = field(default_factory=InitialErrors)
+    seed: int = 0
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration_s / self.dt_s))
+
+    @property
+    def chunk_steps(self) -> int:
+        return max(1, int(round(self.chunk_s / self.dt_s)))
+
+
+def mounting_matrix(angles_deg) -> torch.Tensor:
+    """C_{s20}^b: system 2's base frame relative to system 1's (roll, pitch, yaw about x, y, z)."""
+    r = [math.radians(a) for a in angles_deg]
+    t = lambda a: torch.tensor(a, dtype=torch.float64)  # noqa: E731
+    return axis_rotation(2, t(r[2])) @ axis_rotation(1, t(r[1])) @ axis_rotation(0, t(r[0]))
+
+
+@dataclass
+class NominalChunk:
+    """Shared, truth-free quantities for one chunk of n steps."""
+
+    k0: int
+    t_s: torch.Tensor  # (n,) sample times t_{k0+1} … t_{k0+n}
+    phi: torch.Tensor  # (n, 30, 30) float64, Φ_k from t_k to t_{k+1}
+    encoder_angles: torch.Tensor  # (n, 2, 2) [system, (outer, inner)] at the sample times
+
+
+class NominalModel:
+    def __init__(self, scenario: Scenario, device="cpu"):
+        self.s = scenario
+        self.device = torch.device(device)
+        self.mount = [torch.eye(3, dtype=torch.float64), mounting_matrix(scenario.mounting_deg)]
+
+    def imu_to_nav(self, t_s: torch.Tensor, system: int, nav=None) -> torch.Tensor:
+        """C_s^n(t) = C_b^n(t) C_{s0}^b C_s^{s0}(t - offset) for system 0 or 1, (…, 3, 3)."""
+        if nav is None:
+            nav = self.s.motion.sample(t_s)
+        c_sb = self.s.rotation.imu_to_body(t_s - self.s.offsets_s[system])
+        return nav["C_bn"] @ self.mount[system].to(t_s.device) @ c_sb
+
+    def chunk(self, k0: int, n: int) -> NominalChunk:
+        s, dev = self.s, self.device
+        dt = s.dt_s
+        k = torch.arange(k0, k0 + n, dtype=torch.float64, device=dev)
+        t_start = k * dt
+        # midpoint-rule sub-samples for the step mean of C_s^n
+        frac = (torch.arange(s.substeps, dtype=torch.float64, device=dev) + 0.5) / s.substeps
+        t_sub = (t_start.unsqueeze(1) + frac.unsqueeze(0) * dt).reshape(-1)
+        nav_sub = s.motion.sample(t_sub)
+        c_mean = [self.imu_to_nav(t_sub, a, nav_sub).reshape(n, s.substeps, 3, 3).mean(1)
+                  for a in (0, 1)]
+        nav_mid = s.motion.sample(t_start + 0.5 * dt)
+        a = error_model.navigation_matrix(nav_mid, s.vertical_damping_period_s)
+        phi = error_model.joint_transition(error_model.system_transition(a, c_mean[0], dt),
+                                           error_model.system_transition(a, c_mean[1], dt))
+        t_end = t_start + dt
+        enc = torch.stack([torch.stack(s.rotation.encoder_angles(t_end - s.offsets_s[i]), -1)
+                           for i in (0, 1)], 1)
+        return NominalChunk(k0, t_end, phi, enc)
+
+    def chunks(self):
+        k0 = 0
+        while k0 < self.s.n_steps:
+            n = min(self.s.chunk_steps, self.s.n_steps - k0)
+            yield self.chunk(k0, n)
+            k0 += n
+
+
+# noise channels drawn per step, in this order
+_N_GM, _N_WHITE = 12, 12
+N_NOISE_CHANNELS = _N_GM + _N_WHITE + N_OBS
+
+
+def _to_systems(per_sensor: torch.Tensor) -> torch.Tensor:
+    """(…, 12) in sensor order [g1, g2, a1, a2] → (…, 2, 6) [system, (ε, ∇)]."""
+    g1, g2, a1, a2 = per_sensor.split(3, -1)
+    return torch.stack([torch.cat([g1, a1], -1), torch.cat([g2, a2], -1)], -2)
+
+
+def _joint(nav: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """nav (…, 2, 9), bias (…, 2, 6) → joint 30-state (…, 30)."""
+    return torch.cat([nav, bias], -1).flatten(-2)
+
+
+class TruthSimulator:
+    """True error states and observations for trajectories ``indices`` (global indices).
+
+    The truth is always propagated in float64 (it is cheap); the filter may run in float32.
+    """
+
+    def __init__(self, scenario: Scenario, indices, namespace: int = DATASET, device="cpu",
+                 labels: FaultLabels | None = None):
+        self.s = scenario
+        self.indices = list(indices)
+        self.device = torch.device(device)
+        B = len(self.indices)
+        f64 = dict(dtype=torch.float64, device=self.device)
+        faults = scenario.faults if namespace == DATASET else FaultScenario()
+        self.labels = labels if labels is not None else draw_labels(
+            faults, scenario.seed, self.indices, scenario.dt_s)
+        residual, gm0, nav0 = np.empty((B, 12)), np.empty((B, 12)), np.empty((B, 2, 9))
+        sig0 = scenario.initial.sigma_si(math.radians(scenario.motion.latitude_deg))
+        for b, i in enumerate(self.indices):
+            residual[b], gm0[b] = scenario.imu.draw_initial(generator(scenario.seed, i, "imu", namespace))
+            nav0[b] = sig0 * generator(scenario.seed, i, "initial", namespace).standard_normal((2, 9))
+        self.residual = torch.from_numpy(residual).to(**f64)
+        self.gm = torch.from_numpy(gm0).to(**f64)
+        self.nav = torch.from_numpy(nav0).to(**f64)
+        self.bias = self.residual + self.gm + fault_bias(self.labels, torch.zeros(1, **f64))[:, 0]
+        self.gm_a, self.gm_q = (torch.from_numpy(v).to(**f64)
+                                for v in scenario.imu.gauss_markov_coefficients(scenario.dt_s))
+        self.white = torch.from_numpy(scenario.imu.white_density_si * math.sqrt(scenario.dt_s)).to(**f64)
+        self.obs_sigma = scenario.observation.sigma_si(math.radians(scenario.motion.latitude_deg)).to(**f64)
+        self.noise = NoiseStreams(scenario.seed, self.indices, namespace)
+        self.plus = torch.tensor(PLUS, device=self.device)
+        self.minus = torch.tensor([m if m >= 0 else 30 for m in MINUS], device=self.device)
+
+    def initial_state(self) -> torch.Tensor:
+        """(B, 30) true joint error state at t_0 (for tests and the stored truth)."""
+        return _joint(self.nav, _to_systems(self.bias))
+
+    def step_chunk(self, nominal: NominalChunk):
+        """Propagate over one chunk: returns ``(x_true (B, n, 30), z (B, n, 9))`` in SI."""
+        B, n = len(self.indices), nominal.t_s.shape[0]
+        noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS)).to(self.device)
+        gm_noise = noise[..., :_N_GM] * self.gm_q
+        white = noise[..., _N_GM:_N_GM + _N_WHITE] * self.white
+        obs_noise = noise[..., _N_GM + _N_WHITE:] * self.obs_sigma
+
+        gm_seq = torch.empty(B, n, 12, dtype=torch.float64, device=self.device)
+        g = self.gm
+        for j in range(n):
+            g = self.gm_a * g + gm_noise[:, j]
+            gm_seq[:, j] = g
+        self.gm = g
+        bias_seq = self.residual.unsqueeze(1) + gm_seq + fault_bias(self.labels, nominal.t_s)
+        bias_prev = torch.cat([self.bias.unsqueeze(1), bias_seq[:, :-1]], 1)  # bias over step k
+
+        phi = nominal.phi
+        phi_s = torch.stack([phi[:, :15, :15], phi[:, 15:, 15:]], 1)  # (n, 2, 15, 15)
+        phi_aa = phi_s[:, 0, :9, :9]  # A is common to both systems
+        phi_ab = phi_s[:, :, :9, 9:]  # (n, 2, 9, 6)
+        u = torch.einsum("nsij,bnsj->bnsi", phi_ab, _to_systems(bias_prev))
+        w = _to_systems(white)  # (B, n, 2, 6): gyro white → φ, accel white → δv
+        u[..., 0:6] += w
+        nav_seq = torch.empty(B, n, 2, 9, dtype=torch.float64, device=self.device)
+        x = self.nav
+        phi_aa_t = phi_aa.transpose(-1, -2)
+        for j in range(n):
+            x = x @ phi_aa_t[j] + u[:, j]
+            nav_seq[:, j] = x
+        self.nav, self.bias = x, bias_seq[:, -1]
+        x_true = _joint(nav_seq, _to_systems(bias_seq))
+        padded = torch.nn.functional.pad(x_true, (0, 1))
+        z = padded[..., self.plus] - padded[..., self.minus] + obs_noise
+        return x_true, z
