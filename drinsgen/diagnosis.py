@@ -81,19 +81,21 @@ def diagnosis_function(var_i: torch.Tensor, var_ii: torch.Tensor, sigma0: torch.
 
 
 def sliding_min(x: torch.Tensor, length: int) -> torch.Tensor:
-    """min over the last ``length`` samples along dim 1 (positions < length-1 see a shorter
-    window); O(T log length) by doubling."""
+    """Minimum over the last ``length`` samples along the last dimension.
+
+    Doubling: after step j, ``out[k]`` is the minimum of the 2^j samples ending at k; a
+    last shifted minimum covers the remainder.  O(T log length) with contiguous slices.
+    Positions before ``length - 1`` see only the samples that exist.
+    """
     if length <= 1:
         return x
-    out, span = x, 1
+    out, span = x.clone(), 1
     while 2 * span <= length:
-        shifted = torch.cat([out[:, :span], out[:, :-span]], 1)
-        out = torch.minimum(out, shifted)
+        out[..., span:] = torch.minimum(out[..., span:], out[..., :-span])
         span *= 2
     rest = length - span
     if rest:
-        shifted = torch.cat([out[:, :rest], out[:, :-rest]], 1)
-        out = torch.minimum(out, shifted)
+        out[..., rest:] = torch.minimum(out[..., rest:], out[..., :-rest])
     return out
 
 
@@ -129,8 +131,8 @@ class Diagnoser:
         self.h = torch.as_tensor(settings.thresholds, **f64)
         self.sigma0 = torch.as_tensor(settings.sigma0, **f64)
         self.onset = torch.as_tensor(np.nan_to_num(onset_s, nan=np.inf), **f64)
-        self.hist_u = torch.zeros(B, 0, N_SENSORS, **f64)
-        self.hist_d = torch.zeros(B, 0, N_SENSORS, **f64)
+        self.hist_u = torch.zeros(B, N_SENSORS, 0, **f64)  # (B, 12, ≤ N-1) last estimates
+        self.hist_d = torch.zeros(B, N_SENSORS, 0, **f64)  # (B, 12, ≤ M) last d
         self.run = torch.zeros(B, N_SENSORS, dtype=torch.long, device=self.dev)
         self.alarm_state = torch.zeros(B, dtype=torch.bool, device=self.dev)
         self.n_seen = 0
@@ -147,50 +149,49 @@ class Diagnoser:
 
     def update(self, theta: torch.Tensor, t_s: torch.Tensor) -> torch.Tensor:
         """Consume one chunk θ̂ (B, n, 12) at times t_s (n,); returns d (B, n, 12)."""
-        theta = theta.to(self.dev, torch.float64)
-        B, n, _ = theta.shape
+        # time last: every sliding operation then runs over contiguous memory
+        u = theta.to(self.dev, torch.float64).transpose(1, 2).contiguous()  # (B, 12, n); θ_0 = 0
+        B, _, n = u.shape
         N, M = self.N, self.M
-        u = theta  # θ_0 = 0
-        cat = torch.cat([self.hist_u, u], 1)
-        h = self.hist_u.shape[1]
-        zero = torch.zeros(B, 1, N_SENSORS, dtype=torch.float64, device=self.dev)
-        c1 = torch.cat([zero, torch.cumsum(cat, 1)], 1)
-        c2 = torch.cat([zero, torch.cumsum(cat * cat, 1)], 1)
-        end = torch.arange(h + 1, h + n + 1, device=self.dev)  # exclusive end in c
+        cat = torch.cat([self.hist_u, u], -1)
+        h = self.hist_u.shape[-1]
+        zero = torch.zeros(B, N_SENSORS, 1, dtype=torch.float64, device=self.dev)
+        c1 = torch.cat([zero, torch.cumsum(cat, -1)], -1)
+        c2 = torch.cat([zero, torch.cumsum(cat * cat, -1)], -1)
+        end = torch.arange(h + 1, h + n + 1, device=self.dev)  # exclusive window ends in c
         start = (end - N).clamp(min=0)
-        s1 = c1[:, end] - c1[:, start]
-        s2 = c2[:, end] - c2[:, start]
+        s1 = c1[..., end] - c1[..., start]
+        s2 = c2[..., end] - c2[..., start]
         var_i = s2 / (N - 1)
         var_ii = ((s2 - s1 * s1 / N) / (N - 1)).clamp(min=0.0)
-        d = diagnosis_function(var_i, var_ii, self.sigma0)
+        d = diagnosis_function(var_i, var_ii, self.sigma0.view(1, -1, 1))
         full = (self.n_seen + torch.arange(1, n + 1, device=self.dev)) >= N
-        d = d * full.view(1, n, 1)
-        self.hist_u = cat[:, -(N - 1):]
+        d = d * full
+        self.hist_u = cat[..., -(N - 1):]
 
         # run lengths of d > threshold, per sensor, carried across chunks
-        above = d > self.h
-        idx = torch.arange(n, device=self.dev).view(1, n, 1)
-        last_false = torch.cummax(torch.where(~above, idx, torch.full_like(idx, -1)), 1).values
-        run = torch.where(last_false >= 0, idx - last_false, self.run.unsqueeze(1) + idx + 1)
-        self.run = run[:, -1]
-        confirmed = (run >= M + 1).any(-1)  # (B, n) alarm state
+        above = d > self.h.view(1, -1, 1)
+        idx = torch.arange(n, device=self.dev)
+        last_false = torch.cummax(torch.where(~above, idx, torch.full_like(idx, -1)), -1).values
+        run = torch.where(last_false >= 0, idx - last_false, self.run.unsqueeze(-1) + idx + 1)
+        self.run = run[..., -1]
+        confirmed = (run >= M + 1).any(1)  # (B, n) alarm state
 
         # sums of d over the confirmation window, and its minimum, with history
-        dcat = torch.cat([self.hist_d, d], 1)
-        hd = self.hist_d.shape[1]
-        dc = torch.cat([zero, torch.cumsum(dcat, 1)], 1)
+        dcat = torch.cat([self.hist_d, d], -1)
+        hd = self.hist_d.shape[-1]
+        dc = torch.cat([zero, torch.cumsum(dcat, -1)], -1)
         e = torch.arange(hd + 1, hd + n + 1, device=self.dev)
-        window_sum = dc[:, e] - dc[:, (e - (M + 1)).clamp(min=0)]
-        wmin = sliding_min(dcat, M + 1)[:, hd:]
+        window_sum = dc[..., e] - dc[..., (e - (M + 1)).clamp(min=0)]  # (B, 12, n)
+        wmin = sliding_min(dcat, M + 1)[..., hd:]
         if self.n_seen + hd < M:  # windows reaching before the first sample see only zeros
             early = (self.n_seen + torch.arange(n, device=self.dev)) < M
-            wmin = wmin.masked_fill(early.view(1, n, 1), 0.0)
-        self.hist_d = dcat[:, -M:] if M > 0 else dcat[:, :0]
+            wmin = wmin.masked_fill(early, 0.0)
+        self.hist_d = dcat[..., -M:] if M > 0 else dcat[..., :0]
 
-        pre = (t_s.to(self.dev).view(1, n) < self.onset.view(B, 1))
-        neg = torch.zeros_like(wmin)
-        self.score_pre = torch.maximum(self.score_pre, torch.where(pre.unsqueeze(-1), wmin, neg).amax(1))
-        self.score_post = torch.maximum(self.score_post, torch.where(~pre.unsqueeze(-1), wmin, neg).amax(1))
+        pre = t_s.to(self.dev).view(1, n) < self.onset.view(B, 1)  # (B, n)
+        self.score_pre = torch.maximum(self.score_pre, wmin.masked_fill(~pre.unsqueeze(1), 0.0).amax(-1))
+        self.score_post = torch.maximum(self.score_post, wmin.masked_fill(pre.unsqueeze(1), 0.0).amax(-1))
 
         prev = torch.cat([self.alarm_state.view(B, 1), confirmed[:, :-1]], 1)
         rising = confirmed & ~prev
@@ -202,7 +203,7 @@ class Diagnoser:
         self._latch(confirmed, window_sum, t, self.v_alarm, self.v_sensor, self.v_time)
         self._latch(confirmed & ~pre, window_sum, t, self.p_alarm, self.p_sensor, self.p_time)
         self.n_seen += n
-        return d
+        return d.transpose(1, 2)
 
     @staticmethod
     def _latch(events, window_sum, t, flag, sensor, time):
@@ -213,7 +214,7 @@ class Diagnoser:
         first = torch.argmax(events.to(torch.int8), 1)  # first True per row
         rows = torch.nonzero(new).squeeze(1)
         k = first[rows]
-        sensor[rows] = torch.argmax(window_sum[rows, k], -1)
+        sensor[rows] = torch.argmax(window_sum[rows, :, k], -1)
         time[rows] = t[k]
         flag[rows] = True
 

@@ -26,7 +26,7 @@ from .sensors import N_SENSORS, NO_FAULT, SENSOR_NAMES, is_gyro, sensor_index
 from .units import DPH, UG
 
 KINDS = ("step", "ramp")
-MODES = ("none", "single", "paper_mc")
+MODES = ("none", "single", "cases", "paper_mc")
 
 
 @dataclass(frozen=True)
@@ -38,6 +38,8 @@ class FaultScenario:
     sensor: str = "gyro1_x"
     onset_s: float = 86400.0
     magnitude: float = 0.2  # deg/h for a gyro, µg for an accelerometer
+    # cases: trajectory i gets cases[i mod len(cases)], each {sensor, magnitude, onset_s}
+    cases: tuple = ()
     # paper_mc
     sensors: tuple[str, ...] = SENSOR_NAMES
     gyro_classes_dph: tuple[float, ...] = (0.1, 0.2, 0.3)
@@ -62,6 +64,18 @@ class FaultScenario:
                 raise ValueError(
                     f"faults.onset_s: {self.onset_s} s is outside the run; allowed: "
                     f"0 <= onset_s < duration ({duration_s:g} s)")
+        if self.mode == "cases":
+            if not self.cases:
+                raise ValueError("faults.cases: empty; allowed: a list of {sensor, magnitude, onset_s}")
+            for k, case in enumerate(self.cases):
+                extra = set(case) - {"sensor", "magnitude", "onset_s"}
+                if extra or not {"sensor", "magnitude", "onset_s"} <= set(case):
+                    raise ValueError(f"faults.cases[{k}]: needs exactly the keys sensor, magnitude, "
+                                     f"onset_s; got {sorted(case)}")
+                sensor_index(case["sensor"], f"faults.cases[{k}].sensor")
+                if not 0.0 <= float(case["onset_s"]) < duration_s:
+                    raise ValueError(f"faults.cases[{k}].onset_s: {case['onset_s']} s is outside "
+                                     f"the run; allowed: 0 <= onset_s < duration ({duration_s:g} s)")
         if self.mode == "paper_mc":
             if not self.sensors:
                 raise ValueError("faults.sensors: empty; allowed: a list of sensor names "
@@ -115,6 +129,12 @@ def draw_labels(scenario: FaultScenario, seed: int, indices, dt_s: float) -> Fau
         sensor[:] = sensor_index(scenario.sensor)
         onset[:] = np.ceil(scenario.onset_s / dt_s - 1e-9) * dt_s
         magnitude[:] = scenario.magnitude
+    elif scenario.mode == "cases":
+        for b, i in enumerate(indices):
+            case = scenario.cases[i % len(scenario.cases)]
+            sensor[b] = sensor_index(case["sensor"])
+            onset[b] = np.ceil(float(case["onset_s"]) / dt_s - 1e-9) * dt_s
+            magnitude[b] = float(case["magnitude"])
     elif scenario.mode == "paper_mc":
         chosen = [sensor_index(s) for s in scenario.sensors]
         lo, hi = (x * 3600.0 for x in scenario.onset_window_h)

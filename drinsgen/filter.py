@@ -160,7 +160,7 @@ class StrongTrackingFilter:
 
     def __init__(self, settings: FilterSettings, grade: ImuGrade, obs_sigma_si: torch.Tensor,
                  dt_s: float, latitude_rad: float, batch: int, dtype=torch.float64,
-                 device="cpu", weights=None):
+                 device="cpu", weights=None, implementation: str = "structured"):
         self.settings = settings
         self.dtype, self.device = dtype, torch.device(device)
         opts = dict(dtype=dtype, device=self.device)
@@ -182,6 +182,31 @@ class StrongTrackingFilter:
         ceiling = torch.full((30,), float("inf"), dtype=torch.float64)
         ceiling[9:18] = torch.as_tensor(COMMON_MODE_CEILING) ** 2
         self.ceiling = ceiling.to(**opts)
+        self.q_diag = torch.diagonal(self.q_mat).contiguous()
+        off = self.q_mat - torch.diag(self.q_diag)
+        assert float(off.abs().max()) <= 1e-12 * float(self.q_diag.abs().max()), \
+            "Q must stay diagonal in the y basis"
+        self.q_mat = torch.diag(self.q_diag)
+        # sparse form of H: row r = va[r]·y[ia[r]] + vb[r]·y[ib[r]]
+        ia, ib, va, vb = [], [], [], []
+        for row in self.h.double().cpu():
+            nz = torch.nonzero(row).flatten().tolist()
+            if not 1 <= len(nz) <= 2:
+                raise AssertionError("each observation row must select one or two states")
+            ia.append(nz[0])
+            va.append(float(row[nz[0]]))
+            ib.append(nz[-1])
+            vb.append(float(row[nz[1]]) if len(nz) == 2 else 0.0)
+        self.h_ia = torch.tensor(ia, device=self.device)
+        self.h_ib = torch.tensor(ib, device=self.device)
+        self.h_va = torch.tensor(va, **opts)
+        self.h_vb = torch.tensor(vb, **opts)
+        self.h_aa, self.h_ab, self.h_bb = (self.h_ia * 30 + self.h_ia, self.h_ia * 30 + self.h_ib,
+                                           self.h_ib * 30 + self.h_ib)
+        self.rows = torch.arange(N_OBS, device=self.device)
+        self.qht = (self.q_mat @ self.ht).contiguous()  # Q Hᵀ (30, 9)
+        self.implementation = implementation
+        self.n_steps = 0
         self.V = None
         if settings.variant == "stf":
             weights = (self.dz ** 2).to(dtype)  # trace in SI units
@@ -206,6 +231,73 @@ class StrongTrackingFilter:
         p = self.t.T @ self.P.double() @ self.t
         return p * self.d.unsqueeze(-1) * self.d.unsqueeze(-2)
 
+    # ------------------------------------------------------------------ steps
+    def _fading(self, V, gamma, m_diag):
+        """Suboptimal fading factor λ (B,) and the updated V diagonal (eq. 14)."""
+        s = self.settings
+        g2 = gamma * gamma
+        V = g2 if V is None else (s.forgetting * V + g2) / (1.0 + s.forgetting)
+        tr_n = ((V - self.hqh - s.weakening * self.r) * self.w).sum(-1)
+        tr_m = (m_diag * self.w).sum(-1)
+        return torch.clamp(tr_n / tr_m, min=1.0), V
+
+    def _step_dense(self, f, x, P, V, z):
+        """Reference step: dense H, Cholesky solve for the gain.  Kept as the oracle that the
+        structured step is tested against."""
+        x = x @ f.T
+        P0 = f @ P @ f.T
+        gamma = z - x @ self.ht
+        lam = None
+        if self.settings.variant != "kf":
+            m_diag = torch.diagonal(self.h @ P0 @ self.ht, dim1=-2, dim2=-1)
+            lam, V = self._fading(V, gamma, m_diag)
+            P0 = lam.view(-1, 1, 1) * P0
+        P_pred = P0 + self.q_mat
+        pht = P_pred @ self.ht  # (B, 30, 9)
+        S = self.h @ pht + torch.diag(self.r)
+        L, info = torch.linalg.cholesky_ex(S)
+        if bool(info.any()):
+            raise FloatingPointError("innovation covariance S lost positive definiteness")
+        K = torch.cholesky_solve(pht.transpose(-1, -2), L).transpose(-1, -2)
+        x = x + (K @ gamma.unsqueeze(-1)).squeeze(-1)
+        P = P_pred - K @ pht.transpose(-1, -2)
+        return x, P, V, gamma, lam
+
+    def _step_structured(self, f, x, P, V, z):
+        """The same step arranged for speed (the dense step is its oracle in the tests).
+
+        Every pass over the (B, 30, 30) covariance costs memory bandwidth, so there are
+        three: Φ P Φᵀ (one GEMM), λ·(…) in place, and P⁻ − Wᵀ W fused into one baddbmm.
+        λ is applied to the small P Hᵀ instead of forming λ Φ P Φᵀ Hᵀ again; Q is diagonal
+        and enters through the diagonal only.  The gain never forms S⁻¹: with S = L Lᵀ,
+        W = L⁻¹ H P⁻ and ν = L⁻¹ γ, x = x⁻ + Wᵀ ν and P = P⁻ − Wᵀ W.
+        """
+        B = x.shape[0]
+        x = x @ f.T
+        P0 = f @ P @ f.T
+        pht = (P0.reshape(B * 30, 30) @ self.ht).view(B, 30, N_OBS)
+        gamma = z - x @ self.ht
+        lam = None
+        if self.settings.variant != "kf":
+            m_diag = (pht[:, self.h_ia, self.rows] * self.h_va + pht[:, self.h_ib, self.rows] * self.h_vb)
+            lam, V = self._fading(V, gamma, m_diag)
+            pht = torch.addcmul(self.qht, pht, lam.view(B, 1, 1))
+            P0.mul_(lam.view(B, 1, 1))
+        else:
+            pht = pht + self.qht
+        torch.diagonal(P0, dim1=-2, dim2=-1).add_(self.q_diag)
+        S = self.h @ pht
+        torch.diagonal(S, dim1=-2, dim2=-1).add_(self.r)
+        L, info = torch.linalg.cholesky_ex(S)
+        if bool(info.any()):
+            raise FloatingPointError("innovation covariance S lost positive definiteness")
+        W = torch.linalg.solve_triangular(L, pht.transpose(-1, -2), upper=False)  # (B, 9, 30)
+        nu = torch.linalg.solve_triangular(L, gamma.unsqueeze(-1), upper=False)  # (B, 9, 1)
+        Wt = W.transpose(-1, -2)
+        x = torch.baddbmm(x.unsqueeze(-1), Wt, nu).squeeze(-1)
+        P = torch.baddbmm(P0, Wt, W, alpha=-1.0)
+        return x, P, V, gamma, lam
+
     def run(self, phi_si: torch.Tensor, z_si: torch.Tensor, keep_theta_var: bool = False) -> FilterOutput:
         """Filter one chunk: Φ (n, 30, 30) shared by the batch, z (B, n, 9), both SI."""
         phi = self.scaled_transition(phi_si)
@@ -217,38 +309,20 @@ class StrongTrackingFilter:
         fading = torch.ones(B, n, **opts)
         pd = torch.empty(B, n, 12, **opts) if keep_theta_var else None
         x, P, V = self.x, self.P, self.V
-        s = self.settings
-        rho, beta = s.forgetting, s.weakening
+        step = self._step_dense if self.implementation == "dense" else self._step_structured
         for j in range(n):
-            f = phi[j]
-            x = x @ f.T
-            P0 = f @ P @ f.T
-            gamma = z[:, j] - x @ self.ht
-            if s.variant != "kf":
-                g2 = gamma * gamma
-                V = g2 if V is None else (rho * V + g2) / (1.0 + rho)
-                m_diag = torch.diagonal(self.h @ P0 @ self.ht, dim1=-2, dim2=-1)
-                tr_n = ((V - self.hqh - beta * self.r) * self.w).sum(-1)
-                tr_m = (m_diag * self.w).sum(-1)
-                lam = torch.clamp(tr_n / tr_m, min=1.0)
-                P0 = lam.view(B, 1, 1) * P0
-                fading[:, j] = lam
-            P_pred = P0 + self.q_mat
-            pht = P_pred @ self.ht  # (B, 30, 9)
-            S = self.h @ pht + torch.diag(self.r)
-            L, info = torch.linalg.cholesky_ex(S)
-            if bool(info.any()):
-                raise FloatingPointError("innovation covariance S lost positive definiteness")
-            K = torch.cholesky_solve(pht.transpose(-1, -2), L).transpose(-1, -2)
-            x = x + (K @ gamma.unsqueeze(-1)).squeeze(-1)
-            P = P_pred - K @ pht.transpose(-1, -2)
+            x, P, V, gamma, lam = step(phi[j], x, P, V, z[:, j])
+            self.n_steps += 1
+            # without this, float32 loses positive definiteness within seconds of the start
             P = 0.5 * (P + P.transpose(-1, -2))
-            excess = torch.diagonal(P, dim1=-2, dim2=-1) > self.ceiling
-            if bool(excess.any()):
-                c = torch.sqrt(torch.clamp(self.ceiling / torch.diagonal(P, dim1=-2, dim2=-1), max=1.0))
+            diag = torch.diagonal(P, dim1=-2, dim2=-1)
+            if bool((diag > self.ceiling).any()):
+                c = torch.sqrt(torch.clamp(self.ceiling / diag, max=1.0))
                 P = P * c.unsqueeze(-1) * c.unsqueeze(-2)
             xs[:, j] = x
             gammas[:, j] = gamma
+            if lam is not None:
+                fading[:, j] = lam
             if keep_theta_var:
                 pd[:, j] = torch.diagonal(P, dim1=-2, dim2=-1)[:, self.theta_index]
         self.x, self.P, self.V = x, P, V
