@@ -19,7 +19,6 @@ GRAVITY_EQUATOR = 9.7803253359
 SOMIGLIANA_K = 0.00193185265241
 FREE_AIR_GRADIENT = 3.086e-6  # 1/s², dg/dh (positive number; gravity falls with height)
 
-SCHULER_PERIOD_S = 2.0 * math.pi * math.sqrt(A / GRAVITY_EQUATOR)  # ≈ 84.4 min
 
 
 def radii(lat: torch.Tensor, h: torch.Tensor | float = 0.0):
@@ -49,3 +48,10 @@ def transport_rate_enu(lat: torch.Tensor, h, v_enu: torch.Tensor) -> torch.Tenso
     r_mh, r_nh = radii(lat, h)
     ve, vn = v_enu[..., 0], v_enu[..., 1]
     return torch.stack([-vn / r_mh, ve / r_nh, ve * torch.tan(lat) / r_nh], dim=-1)
+
+
+def schuler_period_s(lat: float, h: float = 0.0) -> float:
+    """Schuler period 2π √(R/g) with R = √(R_M R_N) (Titterton & Weston §12.3): ≈ 84.4 min."""
+    lat_t = torch.tensor(lat, dtype=torch.float64)
+    r_m, r_n = radii(lat_t, h)
+    return float(2.0 * math.pi * torch.sqrt(torch.sqrt(r_m * r_n) / gravity(lat_t, h)))

@@ -313,12 +313,12 @@ class StrongTrackingFilter:
         for j in range(n):
             x, P, V, gamma, lam = step(phi[j], x, P, V, z[:, j])
             self.n_steps += 1
-            # without this, float32 loses positive definiteness within seconds of the start
-            P = 0.5 * (P + P.transpose(-1, -2))
             diag = torch.diagonal(P, dim1=-2, dim2=-1)
             if bool((diag > self.ceiling).any()):
                 c = torch.sqrt(torch.clamp(self.ceiling / diag, max=1.0))
                 P = P * c.unsqueeze(-1) * c.unsqueeze(-2)
+            # without this, float32 loses positive definiteness within seconds of the start
+            P = 0.5 * (P + P.transpose(-1, -2))
             xs[:, j] = x
             gammas[:, j] = gamma
             if lam is not None:

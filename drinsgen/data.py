@@ -1,0 +1,253 @@
+"""Reading drinsgen datasets: one shard file, a folder of shards, or a multirun folder.
+
+    >>> ds = open_dataset("datasets/paper_table2")       # doctest: +SKIP
+    >>> ds.n_runs, ds.labels["fault_sensor"][:5]
+    >>> for run in ds.trajectories(): ...                 # one dict per trajectory
+    >>> torch_ds = TrajectoryDataset(ds)                  # for learning detectors
+
+A folder may hold shards of several configurations (the jobs of a sweep);
+:func:`open_datasets` returns one :class:`Dataset` per configuration, and
+:func:`open_dataset` insists there is exactly one.  :func:`write_virtual_index` joins the
+shards of a dataset into a single HDF5 file of virtual datasets (no data copied).
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+from dataclasses import dataclass, field
+
+import h5py
+import numpy as np
+import torch
+import yaml
+
+from .storage import SCHEMA
+
+SERIES = ("residuals", "estimates/theta", "diagnosis/d", "diagnosis/fading", "truth/x")
+PER_RUN = ("labels", "verdicts", "scores")
+
+
+class DatasetError(ValueError):
+    """A file that is not a complete drinsgen shard of a supported schema."""
+
+
+def _check_shard(path: str) -> dict:
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        raise DatasetError(f"{path}: not a readable HDF5 file (truncated or foreign): {e}") from None
+    with f:
+        schema = f.attrs.get("schema")
+        if schema is None:
+            raise DatasetError(f"{path}: not a drinsgen shard (no 'schema' attribute)")
+        if schema != SCHEMA:
+            raise DatasetError(f"{path}: schema {schema!r} is not supported; this drinsgen reads {SCHEMA!r}")
+        if not f.attrs.get("complete", False):
+            raise DatasetError(f"{path}: shard is incomplete (its writer did not finish)")
+        for name in ("time_s", "labels/fault_sensor", "verdicts/alarm", "scores/pre"):
+            if name not in f:
+                raise DatasetError(f"{path}: shard is missing {name!r}")
+        return {"path": path, "config_hash": f.attrs["config_hash"], "shard": int(f.attrs["shard"]),
+                "first": int(f.attrs["first_trajectory"]), "n": int(f.attrs["n_trajectories"]),
+                "T": int(f["time_s"].shape[0])}
+
+
+def shard_paths(path: str) -> list[str]:
+    """The shard files under ``path`` (a file, or a folder searched recursively)."""
+    if os.path.isfile(path):
+        return [path]
+    if not os.path.isdir(path):
+        raise FileNotFoundError(f"{path}: no such file or folder")
+    found = sorted(glob.glob(os.path.join(path, "**", "shard-*.h5"), recursive=True))
+    if not found:
+        raise FileNotFoundError(f"{path}: no drinsgen shard files (shard-*.h5) in this folder")
+    return found
+
+
+@dataclass
+class Dataset:
+    """The shards of one configuration, ordered by trajectory index."""
+
+    shards: list[dict]
+    attrs: dict = field(default_factory=dict)
+
+    @property
+    def paths(self) -> list[str]:
+        return [s["path"] for s in self.shards]
+
+    @property
+    def n_runs(self) -> int:
+        return sum(s["n"] for s in self.shards)
+
+    @property
+    def config(self) -> dict:
+        return yaml.safe_load(self.attrs["config"])
+
+    @property
+    def name(self) -> str:
+        return str(self.config.get("dataset_name", os.path.basename(os.path.dirname(self.paths[0]))))
+
+    def _concat(self, group: str) -> dict[str, np.ndarray]:
+        out: dict[str, list] = {}
+        for p in self.paths:
+            with h5py.File(p, "r") as f:
+                for k, v in f[group].items():
+                    out.setdefault(k, []).append(v[...])
+        return {k: np.concatenate(v) for k, v in out.items()}
+
+    @property
+    def labels(self) -> dict[str, np.ndarray]:
+        return self._concat("labels")
+
+    @property
+    def verdicts(self) -> dict[str, np.ndarray]:
+        return self._concat("verdicts")
+
+    @property
+    def scores(self) -> dict[str, np.ndarray]:
+        return self._concat("scores")
+
+    @property
+    def thresholds(self) -> np.ndarray:
+        with h5py.File(self.paths[0], "r") as f:
+            return np.asarray(f["scores"].attrs["thresholds"])
+
+    @property
+    def time_s(self) -> np.ndarray:
+        with h5py.File(self.paths[0], "r") as f:
+            return f["time_s"][...]
+
+    def series(self, name: str, runs=None) -> np.ndarray:
+        """A (B, T, …) array (``residuals``, ``estimates/theta``, ``diagnosis/d``, …) for the
+        global run positions ``runs`` (all if None)."""
+        if name not in SERIES:
+            raise KeyError(f"{name!r}: allowed: {', '.join(SERIES)}")
+        runs = np.arange(self.n_runs) if runs is None else np.asarray(runs, dtype=np.int64)
+        if runs.size and (runs.min() < 0 or runs.max() >= self.n_runs):
+            raise IndexError(f"runs must lie in [0, {self.n_runs})")
+        order = np.argsort(runs, kind="stable")
+        wanted = runs[order]
+        parts, offset = [], 0
+        for s in self.shards:
+            local = wanted[(wanted >= offset) & (wanted < offset + s["n"])] - offset
+            if len(local):
+                with h5py.File(s["path"], "r") as f:
+                    if name not in f:
+                        raise KeyError(f"{s['path']}: no {name!r} (store.truth=false?)")
+                    uniq, inverse = np.unique(local, return_inverse=True)
+                    parts.append(f[name][uniq][inverse])
+            offset += s["n"]
+        out = np.concatenate(parts)
+        result = np.empty_like(out)
+        result[order] = out
+        return result
+
+    def trajectories(self):
+        """Iterate over runs: dicts of the run's labels, verdict and series (numpy)."""
+        offset = 0
+        for s in self.shards:
+            with h5py.File(s["path"], "r") as f:
+                names = [n for n in SERIES if n in f]
+                for b in range(s["n"]):
+                    run = {f"labels/{k}": v[b] for k, v in f["labels"].items()}
+                    run.update({f"verdicts/{k}": v[b] for k, v in f["verdicts"].items()})
+                    run.update({n: f[n][b] for n in names})
+                    run["run"] = offset + b
+                    yield run
+            offset += s["n"]
+
+
+def open_datasets(path: str) -> list[Dataset]:
+    """One :class:`Dataset` per configuration found under ``path``."""
+    groups: dict[str, list[dict]] = {}
+    for p in shard_paths(path):
+        info = _check_shard(p)
+        groups.setdefault(info["config_hash"], []).append(info)
+    out = []
+    for shards in groups.values():
+        shards.sort(key=lambda s: s["first"])
+        seen = set()
+        for s in shards:
+            if s["shard"] in seen:
+                raise DatasetError(f"{s['path']}: shard {s['shard']} appears twice for the same configuration")
+            seen.add(s["shard"])
+        with h5py.File(shards[0]["path"], "r") as f:
+            attrs = dict(f.attrs)
+        out.append(Dataset(shards, attrs))
+    return out
+
+
+def open_dataset(path: str) -> Dataset:
+    found = open_datasets(path)
+    if len(found) != 1:
+        raise DatasetError(f"{path}: holds {len(found)} configurations; use open_datasets() "
+                           "or point at one of their folders")
+    return found[0]
+
+
+def write_virtual_index(ds: Dataset, out_path: str) -> str:
+    """One HDF5 file whose (B, T, …) arrays are virtual datasets over the shards, plus the
+    concatenated per-run groups; the shards stay where they are (relative paths)."""
+    base = os.path.dirname(os.path.abspath(out_path))
+    with h5py.File(out_path, "w") as out:
+        out.attrs.update({k: v for k, v in ds.attrs.items() if k not in ("shard", "first_trajectory")})
+        out.attrs["n_trajectories"] = ds.n_runs
+        out.attrs["shards"] = [os.path.relpath(p, base) for p in ds.paths]
+        out.create_dataset("time_s", data=ds.time_s)
+        for group in PER_RUN:
+            g = out.create_group(group)
+            for k, v in ds._concat(group).items():
+                g.create_dataset(k, data=v)
+        with h5py.File(ds.paths[0], "r") as f0:
+            names = [(n, f0[n].shape[1:], f0[n].dtype, dict(f0[n].attrs)) for n in SERIES if n in f0]
+        for name, tail, dtype, attrs in names:
+            layout = h5py.VirtualLayout(shape=(ds.n_runs,) + tail, dtype=dtype)
+            offset = 0
+            for s in ds.shards:
+                layout[offset:offset + s["n"]] = h5py.VirtualSource(
+                    os.path.relpath(s["path"], base), name, shape=(s["n"],) + tail)
+                offset += s["n"]
+            out.create_virtual_dataset(name, layout, fillvalue=np.nan)
+            out[name].attrs.update(attrs)
+    return out_path
+
+
+class TrajectoryDataset(torch.utils.data.Dataset):
+    """A ``torch.utils.data.Dataset`` of runs for learning detectors.
+
+    Item ``i``: ``{"residuals": (T, 9), "theta": (T, 12), "d": (T, 12), "fading": (T,),
+    "fault_sensor": int (-1 none), "fault_time_s": float (NaN none), "fault_magnitude": float,
+    "time_s": (T,)}`` as float32 tensors.  Files are opened lazily in each worker.
+    """
+
+    def __init__(self, dataset: Dataset | str):
+        self.ds = open_dataset(dataset) if isinstance(dataset, str) else dataset
+        self._index = [(s["path"], b) for s in self.ds.shards for b in range(s["n"])]
+        self._files: dict[str, h5py.File] = {}
+        self._time = torch.as_tensor(self.ds.time_s, dtype=torch.float32)
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def _file(self, path):
+        if path not in self._files:
+            self._files[path] = h5py.File(path, "r")
+        return self._files[path]
+
+    def __getitem__(self, i):
+        path, b = self._index[i]
+        f = self._file(path)
+        t = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32))  # noqa: E731
+        return {"residuals": t(f["residuals"][b]), "theta": t(f["estimates/theta"][b]),
+                "d": t(f["diagnosis/d"][b]), "fading": t(f["diagnosis/fading"][b]),
+                "fault_sensor": int(f["labels/fault_sensor"][b]),
+                "fault_time_s": float(f["labels/fault_time_s"][b]),
+                "fault_magnitude": float(f["labels/fault_magnitude"][b]), "time_s": self._time}
+
+    def __getstate__(self):  # h5py handles do not pickle: reopen in the worker
+        state = self.__dict__.copy()
+        state["_files"] = {}
+        return state

@@ -1,0 +1,110 @@
+"""The Markdown report of an evaluation."""
+
+from __future__ import annotations
+
+import os
+
+from drinsgen.sensors import SENSOR_NAMES
+
+from . import paper
+from .metrics import class_means
+
+
+def _pct(x):
+    return "n/a" if x is None else f"{100 * x:.2f} %"
+
+
+def _ci(ci):
+    return "" if not ci else f" [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]"
+
+
+def _num(x, fmt="{:.1f}"):
+    return "–" if x is None else fmt.format(x)
+
+
+def headline(m: dict) -> list[str]:
+    return [
+        f"{m['dataset']}: {m['n_runs']} runs ({m['n_fault_runs']} with a fault, "
+        f"{m['n_fault_free_runs']} fault-free), {m['hours_fault_free']:.0f} fault-free hours",
+        f"correct diagnosis {m['n_correct']}/{m['n_fault_runs']} = {_pct(m['correct_diagnosis_rate'])}"
+        f"{_ci(m['ci95']['correct_diagnosis_rate'])} (paper: 357/360 = 99.17 %)",
+        f"detection rate {_pct(m['detection_rate'])}{_ci(m['ci95']['detection_rate'])}, "
+        f"isolation accuracy {_pct(m['isolation_accuracy'])}, "
+        f"false alarms {m['n_false_alarms']} ({_num(m['false_alarms_per_hour'], '{:.2e}')} per hour), "
+        f"AUC {_num(m['auc'], '{:.4f}')}",
+        f"delay: mean {_num(m['delay_s']['mean'])} s, median {_num(m['delay_s']['median'])} s, "
+        f"p90 {_num(m['delay_s']['p90'])} s; {m['n_undetected']} fault runs never detected",
+    ]
+
+
+def table2_markdown(m: dict) -> list[str]:
+    rows = ["| sensor | class 1 (s) | class 2 (s) | class 3 (s) | correct/runs | paper (s) | paper correct |",
+            "|---|---|---|---|---|---|---|"]
+    for name in SENSOR_NAMES:
+        if name not in m["table2"]:
+            continue
+        cells = sorted(m["table2"][name].values(), key=lambda r: r["class"])
+        by_class = {r["class"]: r for r in cells}
+        times = [_num(by_class[c]["delay_s_mean"]) if c in by_class else "–" for c in (1, 2, 3)]
+        corr = sum(r["correct"] for r in cells)
+        runs = sum(r["runs"] for r in cells)
+        p_t, (p_c, p_n) = paper.TABLE2[name]
+        rows.append(f"| {name} | {' | '.join(times)} | {corr}/{runs} | "
+                    f"{' / '.join(f'{x:.0f}' for x in p_t)} | {p_c}/{p_n} |")
+    cm = class_means(m)
+    for kind, label in (("gyro", "gyros"), ("acc", "accelerometers")):
+        ours = [_num(cm[kind].get(c)) for c in (1, 2, 3)]
+        ref = paper.CLASS_MEANS[kind]
+        rows.append(f"| **mean, {label}** | {' | '.join(ours)} | | "
+                    f"{' / '.join(f'{x:.0f}' for x in ref)} | |")
+    return rows
+
+
+def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict] | None = None) -> str:
+    lines = [f"# Evaluation of `{m['dataset']}`", ""]
+    lines += [f"- {h}" for h in headline(m)]
+    lines += ["", f"Shards: {len(m['paths'])}; config hash `{m['config_hash']}`.", "",
+              "## Detection", "",
+              "| metric | value | 95 % CI (Wilson) |", "|---|---|---|",
+              f"| detection rate | {_pct(m['detection_rate'])} | {_ci(m['ci95']['detection_rate'])} |",
+              f"| missed detection rate | {_pct(m['missed_detection_rate'])} | |",
+              f"| correct diagnosis rate | {_pct(m['correct_diagnosis_rate'])} | {_ci(m['ci95']['correct_diagnosis_rate'])} |",
+              f"| isolation accuracy (detected runs) | {_pct(m['isolation_accuracy'])} | {_ci(m['ci95']['isolation_accuracy'])} |",
+              f"| runs with a false alarm | {m['runs_with_false_alarm']} / {m['n_runs']} | {_ci(m['ci95']['false_alarm_run_rate'])} |",
+              f"| false alarms per hour | {_num(m['false_alarms_per_hour'], '{:.2e}')} | |",
+              f"| ROC AUC (all / gyro / accelerometer) | {_num(m['roc']['overall']['auc'], '{:.4f}')} / "
+              f"{_num(m['roc']['gyro']['auc'], '{:.4f}')} / {_num(m['roc']['acc']['auc'], '{:.4f}')} | |",
+              f"| partial AUC, FPR ≤ 0.1 (McClish) | {_num(m['roc']['overall'].get('partial_auc_fpr_0_1'), '{:.4f}')} | |",
+              "", "## Detection delay", "",
+              f"Mean {_num(m['delay_s']['mean'])} s, median {_num(m['delay_s']['median'])} s, "
+              f"90th percentile {_num(m['delay_s']['p90'])} s over {m['delay_s']['n']} detected runs; "
+              f"{m['n_undetected']} fault runs were never detected and are not in these figures.", "",
+              "| sensor | runs | detected | correct | mean delay (s) |", "|---|---|---|---|---|"]
+    for name, row in m["per_sensor"].items():
+        lines.append(f"| {name} | {row['runs']} | {row['detected']} | {row['correct']} | {_num(row['delay_s_mean'])} |")
+    if m["table2"]:
+        lines += ["", "## The paper's Table 2", "",
+                  "Mean diagnosis time of the correct diagnoses per magnitude class, ours beside the "
+                  "paper's (gyro 0.1/0.2/0.3 °/h, accelerometer 1000/2000/3000 µg).", ""]
+        lines += table2_markdown(m)
+    lines += ["", "## Isolation", "", "Which system was blamed (rows: truth, columns: first alarm):", "",
+              "| | " + " | ".join(m["system_confusion"]["labels"]) + " |",
+              "|---" * (len(m["system_confusion"]["labels"]) + 1) + "|"]
+    for lab, row in zip(m["system_confusion"]["labels"], m["system_confusion"]["matrix"]):
+        lines.append(f"| {lab} | " + " | ".join(str(v) for v in row) + " |")
+    if comparison:
+        lines += ["", "## Comparison across datasets", "",
+                  "| dataset | runs | correct | detection | false alarms/h | AUC | mean delay (s) |",
+                  "|---|---|---|---|---|---|---|"]
+        for c in comparison:
+            lines.append(f"| {c['label']} | {c['n_runs']} | {_pct(c['correct_diagnosis_rate'])} | "
+                         f"{_pct(c['detection_rate'])} | {_num(c['false_alarms_per_hour'], '{:.2e}')} | "
+                         f"{_num(c['auc'], '{:.4f}')} | {_num(c['delay_s']['mean'])} |")
+    lines += ["", "## Figures", ""]
+    for p in figures:
+        rel = os.path.relpath(p, folder)
+        lines.append(f"![{os.path.basename(p)}]({rel})")
+    path = os.path.join(folder, "report.md")
+    with open(path, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    return path

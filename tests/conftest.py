@@ -1,0 +1,28 @@
+import os
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from drinsgen.app import CONFIG_DIR
+from drinsgen.config import build_run_config
+
+torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+
+
+def compose_config(*overrides):
+    """The app's configuration with command-line style overrides (Hydra compose API)."""
+    with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
+        return compose("config", overrides=list(overrides))
+
+
+def run_config(*overrides, output_dir="/tmp/unused"):
+    cfg = compose_config(f"output_dir={output_dir}", "progress=off", *overrides)
+    return build_run_config(cfg)
+
+
+@pytest.fixture
+def make_run_config(tmp_path):
+    def make(*overrides):
+        return run_config(*overrides, output_dir=str(tmp_path / "ds"))
+    return make

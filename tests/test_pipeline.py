@@ -1,0 +1,29 @@
+"""End to end: a short fault scenario is detected, isolated and declared on time."""
+
+import h5py
+import numpy as np
+
+from drinsgen.pipeline import run_shard
+from drinsgen.sensors import SENSOR_NAMES
+
+
+def test_short_fault_scenario_end_to_end(make_run_config):
+    rc = make_run_config("faults=cases", "duration_h=1.2",
+                         "faults.cases=[{sensor:acc1_y,magnitude:2000,onset_s:2400},"
+                         "{sensor:gyro2_z,magnitude:0.3,onset_s:2400}]",
+                         "n_trajectories=2", "store.every_s=1")
+    result = run_shard(rc)
+    assert result.n_faults == 2 and result.n_correct == 2
+    with h5py.File(result.path, "r") as f:
+        d = f["diagnosis/d"][...]
+        t = f["time_s"][...]
+        v_time = f["verdicts/time_s"][...]
+        v_sensor = f["verdicts/sensor"][...]
+        assert list(v_sensor) == [SENSOR_NAMES.index("acc1_y"), SENSOR_NAMES.index("gyro2_z")]
+        for b, sensor in enumerate(v_sensor):
+            above = d[b, :, sensor] > 100.0
+            first = int(np.argmax(above & (t >= 2400)))
+            assert above[first:first + 161].all()
+            assert v_time[b] == t[first] + 160.0  # declared = first crossing + M
+        delay = v_time - 2400.0
+        assert 160 < delay[0] < 600 and 160 < delay[1] < 1200

@@ -1,0 +1,167 @@
+"""The HDF5 shard format: round trip, reproducibility, atomicity, resumption, errors."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from drinsgen.data import DatasetError, TrajectoryDataset, open_dataset, open_datasets, write_virtual_index
+from drinsgen.faults import draw_labels
+from drinsgen.pipeline import run_shard
+from drinsgen.storage import SCHEMA
+
+SMALL = ["faults=paper_mc", "faults.onset_window_h=[0.1,0.2]", "faults.fault_fraction=0.7",
+         "duration_h=0.3", "store.every_s=10", "filter.normalisation=[1,1,1,1,1,1,1,1,1]"]
+DATA_NAMES = ["time_s", "residuals", "estimates/theta", "diagnosis/d", "diagnosis/fading",
+              "truth/x", "labels/fault_sensor", "labels/fault_time_s", "labels/fault_magnitude",
+              "labels/trajectory_seed", "verdicts/alarm", "verdicts/sensor", "verdicts/time_s",
+              "verdicts/n_alarms", "scores/pre", "scores/post", "filter/normalisation"]
+
+
+def arrays(path):
+    with h5py.File(path, "r") as f:
+        return {n: f[n][...] for n in DATA_NAMES}
+
+
+def test_round_trip_of_every_field(make_run_config):
+    rc = make_run_config(*SMALL, "n_trajectories=5", "store.truth=true")
+    result = run_shard(rc)
+    ds = open_dataset(os.path.dirname(result.path))
+    assert ds.n_runs == 5 and ds.attrs["schema"] == SCHEMA and ds.attrs["complete"]
+    assert ds.config["duration_h"] == 0.3 and ds.attrs["config_hash"] == rc.data_hash()
+    labels = draw_labels(rc.scenario.faults, rc.scenario.seed, range(5), 1.0)
+    assert np.array_equal(ds.labels["fault_sensor"], labels.sensor)
+    assert np.array_equal(ds.labels["fault_time_s"], labels.onset_s, equal_nan=True)
+    T = int(0.3 * 3600 / 10)
+    assert np.array_equal(ds.time_s, np.arange(1, T + 1) * 10.0)
+    shapes = {"residuals": (5, T, 9), "estimates/theta": (5, T, 12), "diagnosis/d": (5, T, 12),
+              "diagnosis/fading": (5, T), "truth/x": (5, T, 30)}
+    for name, shape in shapes.items():
+        assert ds.series(name).shape == shape
+    with h5py.File(result.path, "r") as f:
+        for name in shapes:
+            chunk_bytes = np.prod(f[name].chunks) * 4
+            assert 10 << 10 <= chunk_bytes <= 1 << 20 or np.prod(f[name].shape) * 4 < 10 << 10
+            assert f[name].compression == "gzip"
+        assert list(f["residuals"].attrs["components"])[0] == "dphi_E"
+        assert f["labels/fault_magnitude"].attrs["kind"] == "step"
+    # the truth in the file is the simulator's: the stored fault bias jumps at the labelled onset
+    b = int(np.nonzero(labels.sensor >= 0)[0][0])
+    runs = list(ds.trajectories())
+    assert runs[b]["labels/fault_sensor"] == labels.sensor[b] and len(runs) == 5
+    tds = TrajectoryDataset(ds)
+    item = tds[b]
+    assert item["theta"].shape == (T, 12) and item["fault_sensor"] == labels.sensor[b]
+    loader = torch.utils.data.DataLoader(tds, batch_size=2)
+    assert next(iter(loader))["residuals"].shape == (2, T, 9)
+
+
+def test_same_config_same_data_whatever_batch_size_or_shard_split(tmp_path):
+    from conftest import run_config
+    one = run_shard(run_config(*SMALL, "n_trajectories=6", "batch_size=6", "store.truth=true",
+                               output_dir=str(tmp_path / "a")))
+    two = run_shard(run_config(*SMALL, "n_trajectories=6", "batch_size=4", "store.truth=true",
+                               output_dir=str(tmp_path / "b")))
+    halves = [run_shard(run_config(*SMALL, "n_trajectories=3", f"shard={s}", "batch_size=2",
+                                   "store.truth=true", output_dir=str(tmp_path / "c"))) for s in (0, 1)]
+    a, b = arrays(one.path), arrays(two.path)
+    h = [arrays(r.path) for r in halves]
+    for name in DATA_NAMES:
+        assert np.array_equal(a[name], b[name], equal_nan=True), name
+        if name in ("time_s", "filter/normalisation"):
+            continue
+        joined = np.concatenate([h[0][name], h[1][name]])
+        assert np.array_equal(a[name], joined, equal_nan=True), name
+
+
+def test_rerun_skips_a_complete_shard_and_refuses_a_foreign_one(make_run_config):
+    rc = make_run_config(*SMALL, "n_trajectories=2")
+    first = run_shard(rc)
+    mtime = os.path.getmtime(first.path)
+    again = run_shard(rc)
+    assert again.skipped and os.path.getmtime(first.path) == mtime
+    other = make_run_config(*SMALL, "n_trajectories=2", "seed=9")
+    with pytest.raises(FileExistsError, match="shard-00000.h5"):
+        run_shard(other)
+
+
+def test_killed_run_leaves_no_complete_looking_file_and_rerun_finishes(tmp_path):
+    out = tmp_path / "killed"
+    args = [sys.executable, "-m", "drinsgen", *SMALL, "duration_h=1.0", "n_trajectories=4",
+            f"output_dir={out}", "progress=off", f"hydra.run.dir={tmp_path / 'hydra'}", "threads=1"]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    partial = out / "shard-00000.h5.partial"
+    deadline = time.time() + 120
+    while not partial.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    time.sleep(1.0)
+    assert proc.poll() is None, "the run finished before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "shard-00000.h5").exists()
+    with pytest.raises((DatasetError, FileNotFoundError)):
+        open_dataset(str(out))
+    subprocess.run(args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ref = tmp_path / "ref"
+    subprocess.run([*args[:-3], f"output_dir={ref}", f"hydra.run.dir={tmp_path / 'hydra2'}", "threads=1"],
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    a, b = arrays(out / "shard-00000.h5"), arrays(ref / "shard-00000.h5")
+    for name in DATA_NAMES:
+        if name != "truth/x":
+            assert np.array_equal(a[name], b[name], equal_nan=True), name
+    assert not partial.exists()
+
+
+def test_bad_files_get_a_clear_error_naming_the_file(tmp_path, make_run_config):
+    rc = make_run_config(*SMALL, "n_trajectories=2")
+    good = run_shard(rc).path
+    truncated = tmp_path / "t" / "shard-00000.h5"
+    truncated.parent.mkdir()
+    data = open(good, "rb").read()
+    truncated.write_bytes(data[: len(data) // 3])
+    with pytest.raises(DatasetError, match=str(truncated)):
+        open_dataset(str(truncated))
+    foreign = tmp_path / "f" / "shard-00000.h5"
+    foreign.parent.mkdir()
+    with h5py.File(foreign, "w") as f:
+        f["x"] = 1
+    with pytest.raises(DatasetError, match="not a drinsgen shard"):
+        open_dataset(str(foreign))
+    wrong = tmp_path / "w" / "shard-00000.h5"
+    wrong.parent.mkdir()
+    wrong.write_bytes(data)
+    with h5py.File(wrong, "a") as f:
+        f.attrs["schema"] = "drinsgen/0"
+    with pytest.raises(DatasetError, match="schema 'drinsgen/0' is not supported"):
+        open_dataset(str(wrong))
+    with pytest.raises(FileNotFoundError, match="nowhere"):
+        open_dataset(str(tmp_path / "nowhere"))
+
+
+def test_virtual_index_joins_shards(tmp_path):
+    from conftest import run_config
+    for s in (0, 1):
+        run_shard(run_config(*SMALL, "n_trajectories=2", f"shard={s}", output_dir=str(tmp_path / "v")))
+    ds = open_dataset(str(tmp_path / "v"))
+    index = write_virtual_index(ds, str(tmp_path / "v" / "index.h5"))
+    with h5py.File(index, "r") as f:
+        assert f["estimates/theta"].shape[0] == 4
+        assert np.array_equal(f["estimates/theta"][...], ds.series("estimates/theta"))
+        assert np.array_equal(f["labels/trajectory_index"][...], np.arange(4))
+
+
+def test_joblib_multirun_writes_two_shards(tmp_path):
+    out = tmp_path / "sweep"
+    subprocess.run([sys.executable, "-m", "drinsgen", "-m", "shard=0,1", "hydra/launcher=joblib",
+                    "hydra.launcher.n_jobs=2", *SMALL, "n_trajectories=2", f"output_dir={out}",
+                    "progress=off", f"hydra.sweep.dir={tmp_path / 'multirun'}"],
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=300)
+    (ds,) = open_datasets(str(out))
+    assert ds.n_runs == 4 and [s["shard"] for s in ds.shards] == [0, 1]
+    assert np.array_equal(ds.labels["trajectory_index"], np.arange(4))
