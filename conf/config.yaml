@@ -12,6 +12,7 @@ defaults:
   - _self_
   - experiment: null
 
+task: generate           # generate (a dataset shard) | observability (paper Fig. 1)
 dataset_name: default
 n_trajectories: 96        # trajectories in this shard
 duration_h: 3.0           # navigation time after the 6 h fine alignment

@@ -2,6 +2,7 @@
 dataset: ???                # a shard file, a dataset folder or a multirun folder
 output_dir: ${hydra:runtime.cwd}/evaluation/${now:%Y-%m-%d_%H-%M-%S}
 figures: true
+traces: summary           # summary (a few runs in one figure) | per_run (one PNG per fault run)
 
 hydra:
   job:

@@ -45,6 +45,14 @@ def _threads(requested: int) -> int:
 def generate(cfg: DictConfig):
     rc = build_run_config(cfg)
     torch.set_num_threads(_threads(rc.threads))
+    if rc.task == "observability":
+        from .observability import run_observability
+        out = run_observability(rc)
+        for s, row in out["final"].items():
+            print(f"{s}: observability degree at the end: "
+                  + ", ".join(f"{b} {v:.3g}" for b, v in row.items()))
+        print(f"observability: {out['csv']}, {out['png']}")
+        return out
     result = run_shard(rc)
     log.info(result.summary())
     print(f"dataset: {result.path}")

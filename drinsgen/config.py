@@ -23,10 +23,11 @@ from .simulator import InitialErrors, Scenario
 from .trajectory import ShipMotion
 
 FIDELITIES = ("error_state",)
+TASKS = ("generate", "observability")
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
 #: keys that change how fast a dataset is made, not what it contains
-PERFORMANCE_KEYS = ("batch_size", "threads", "output_dir", "progress", "dataset_name")
+PERFORMANCE_KEYS = ("batch_size", "threads", "output_dir", "progress", "dataset_name", "task")
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,7 @@ class RunConfig:
     output_dir: str = "datasets/default"
     threads: int = 0
     progress: str = "auto"
+    task: str = "generate"
     resolved: dict = field(default_factory=dict, compare=False)
 
     @property
@@ -114,11 +116,14 @@ def build_run_config(cfg) -> RunConfig:
     known = {"imu", "rotation", "trajectory", "faults", "filter", "diagnosis", "store",
              "observation", "initial", "sim", "n_trajectories", "duration_h", "seed", "shard",
              "batch_size", "device", "dtype", "fidelity", "output_dir", "threads", "progress",
-             "dataset_name", "name"}
+             "dataset_name", "name", "task"}
     for key in cfg:
         if key not in known:
             raise ValueError(f"{key}: unknown top-level key; allowed: {', '.join(sorted(known))}")
 
+    task = cfg.get("task", "generate")
+    if task not in TASKS:
+        raise ValueError(f"task: {task!r}; allowed: {', '.join(TASKS)}")
     fidelity = cfg.get("fidelity", "error_state")
     if fidelity not in FIDELITIES:
         raise ValueError(f"fidelity: {fidelity!r}; allowed: {', '.join(FIDELITIES)} "
@@ -208,4 +213,5 @@ def build_run_config(cfg) -> RunConfig:
                      n_trajectories=int(cfg.get("n_trajectories", 24)), shard=int(shard),
                      batch_size=int(cfg.get("batch_size", 512)), device=device, dtype=dtype,
                      fidelity=fidelity, output_dir=str(cfg.get("output_dir", "datasets/default")),
-                     threads=int(cfg.get("threads", 0)), progress=str(progress), resolved=cfg)
+                     threads=int(cfg.get("threads", 0)), progress=str(progress), task=task,
+                     resolved=cfg)

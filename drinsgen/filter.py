@@ -160,16 +160,21 @@ class StrongTrackingFilter:
 
     def __init__(self, settings: FilterSettings, grade: ImuGrade, obs_sigma_si: torch.Tensor,
                  dt_s: float, latitude_rad: float, batch: int, dtype=torch.float64,
-                 device="cpu", weights=None, implementation: str = "structured"):
+                 device="cpu", weights=None, implementation: str = "structured", rows=None):
         self.settings = settings
         self.dtype, self.device = dtype, torch.device(device)
         opts = dict(dtype=dtype, device=self.device)
         self.d = torch.as_tensor(STATE_SCALE, dtype=torch.float64, device=self.device)
-        self.dz = torch.as_tensor(OBS_SCALE, dtype=torch.float64, device=self.device)
+        # rows: which of the 9 observation components the filter uses (default all; the
+        # observability analysis uses the velocity-position subset "VP")
+        self.obs_rows = torch.arange(N_OBS, device=self.device) if rows is None else \
+            torch.as_tensor(list(rows), device=self.device)
+        self.dz = torch.as_tensor(OBS_SCALE, dtype=torch.float64, device=self.device)[self.obs_rows]
         self.t = sum_difference_basis().to(self.device)
-        self.h = (selection_matrix(dtype=torch.float64, device=self.device) @ self.t.T).to(dtype)
+        self.h = (selection_matrix(dtype=torch.float64, device=self.device)[self.obs_rows]
+                  @ self.t.T).to(dtype)
         self.ht = self.h.T.contiguous()
-        self.r = ((obs_sigma_si.to(self.device) / self.dz) ** 2).to(dtype)
+        self.r = ((obs_sigma_si.to(self.device)[self.obs_rows] / self.dz) ** 2).to(dtype)
         q = torch.as_tensor(process_noise_diag(settings, grade, dt_s), dtype=torch.float64,
                             device=self.device) / self.d ** 2
         # both systems share the same Q and P0, so T keeps them diagonal
@@ -203,7 +208,7 @@ class StrongTrackingFilter:
         self.h_vb = torch.tensor(vb, **opts)
         self.h_aa, self.h_ab, self.h_bb = (self.h_ia * 30 + self.h_ia, self.h_ia * 30 + self.h_ib,
                                            self.h_ib * 30 + self.h_ib)
-        self.rows = torch.arange(N_OBS, device=self.device)
+        self.rows = torch.arange(len(self.obs_rows), device=self.device)
         self.qht = (self.q_mat @ self.ht).contiguous()  # Q Hᵀ (30, 9)
         self.implementation = implementation
         self.n_steps = 0
@@ -215,7 +220,7 @@ class StrongTrackingFilter:
                 raise ValueError("filter.normalisation: the rnstf variant needs Λ "
                                  "(run the calibration or give 9 weights)")
             weights = torch.as_tensor(weights, **opts)
-        self.w = weights
+        self.w = None if weights is None else weights[self.obs_rows]
         # θ in the y basis: ε1, ε2, ∇1, ∇2 in the paper's sensor order
         self.theta_index = torch.tensor([18, 19, 20, 24, 25, 26, 21, 22, 23, 27, 28, 29],
                                         device=self.device)
@@ -275,7 +280,7 @@ class StrongTrackingFilter:
         B = x.shape[0]
         x = x @ f.T
         P0 = f @ P @ f.T
-        pht = (P0.reshape(B * 30, 30) @ self.ht).view(B, 30, N_OBS)
+        pht = (P0.reshape(B * 30, 30) @ self.ht).view(B, 30, -1)
         gamma = z - x @ self.ht
         lam = None
         if self.settings.variant != "kf":
@@ -301,11 +306,11 @@ class StrongTrackingFilter:
     def run(self, phi_si: torch.Tensor, z_si: torch.Tensor, keep_theta_var: bool = False) -> FilterOutput:
         """Filter one chunk: Φ (n, 30, 30) shared by the batch, z (B, n, 9), both SI."""
         phi = self.scaled_transition(phi_si)
-        z = (z_si / self.dz).to(self.dtype)
+        z = (z_si[..., self.obs_rows.to(z_si.device)] / self.dz).to(self.dtype)
         B, n = z.shape[0], z.shape[1]
         opts = dict(dtype=self.dtype, device=self.device)
         xs = torch.empty(B, n, 30, **opts)
-        gammas = torch.empty(B, n, N_OBS, **opts)
+        gammas = torch.empty(B, n, len(self.obs_rows), **opts)
         fading = torch.ones(B, n, **opts)
         pd = torch.empty(B, n, 12, **opts) if keep_theta_var else None
         x, P, V = self.x, self.P, self.V

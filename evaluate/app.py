@@ -37,7 +37,9 @@ def _labels(datasets) -> list[str]:
     return [", ".join(f"{k}={f.get(k)}" for k in differ) or ds.name for f, ds in zip(flat, datasets)]
 
 
-def evaluate(dataset: str, output_dir: str, figures: bool = True) -> dict:
+def evaluate(dataset: str, output_dir: str, figures: bool = True, traces: str = "summary") -> dict:
+    if traces not in ("summary", "per_run"):
+        raise ValueError(f"traces: {traces!r}; allowed: summary, per_run")
     datasets = open_datasets(dataset)
     os.makedirs(output_dir, exist_ok=True)
     labels = _labels(datasets) if len(datasets) > 1 else [datasets[0].name]
@@ -50,7 +52,7 @@ def evaluate(dataset: str, output_dir: str, figures: bool = True) -> dict:
         figs = []
         if figures:
             from .plots import all_figures
-            figs = all_figures(ds, run_table(ds), m, os.path.join(folder, "figures"))
+            figs = all_figures(ds, run_table(ds), m, os.path.join(folder, "figures"), traces)
         with open(os.path.join(folder, "metrics.json"), "w") as f:
             json.dump(m, f, indent=1)
         write_report(m, figs, folder)
@@ -73,7 +75,7 @@ def evaluate(dataset: str, output_dir: str, figures: bool = True) -> dict:
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="evaluate")
 def main(cfg: DictConfig):
-    evaluate(str(cfg.dataset), str(cfg.output_dir), bool(cfg.figures))
+    evaluate(str(cfg.dataset), str(cfg.output_dir), bool(cfg.figures), str(cfg.traces))
 
 
 if __name__ == "__main__":  # pragma: no cover

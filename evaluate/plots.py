@@ -94,12 +94,11 @@ def budget_figure(b: dict, path: str, threshold: float):
     return _save(fig, path)
 
 
-def traces_figure(ds, r: dict, path: str, n_fault=3, n_free=2, threshold=100.0):
+def traces_figure(ds, r: dict, path: str, n_fault=3, n_free=2, threshold=100.0, runs=None):
     """Diagnosis functions of a few runs: the true sensor's d, the largest other one, the
     threshold and the onset."""
-    fault_runs = np.nonzero(r["fault"])[0][:n_fault]
-    free_runs = np.nonzero(~r["fault"])[0][:n_free]
-    runs = list(fault_runs) + list(free_runs)
+    if runs is None:
+        runs = list(np.nonzero(r["fault"])[0][:n_fault]) + list(np.nonzero(~r["fault"])[0][:n_free])
     if not runs:
         return None
     d = ds.series("diagnosis/d", runs)
@@ -127,7 +126,7 @@ def traces_figure(ds, r: dict, path: str, n_fault=3, n_free=2, threshold=100.0):
     return _save(fig, path)
 
 
-def all_figures(ds, r, m, folder) -> list[str]:
+def all_figures(ds, r, m, folder, traces="summary") -> list[str]:
     os.makedirs(folder, exist_ok=True)
     h = float(r["h_ref"])
     out = [roc_figure({"all faults": m["roc"]["overall"], "gyro": m["roc"]["gyro"],
@@ -136,4 +135,9 @@ def all_figures(ds, r, m, folder) -> list[str]:
            confusion_figure(m["confusion"], os.path.join(folder, "confusion.png")),
            budget_figure(m["false_alarm_budget"], os.path.join(folder, "false_alarm_budget.png"), h),
            traces_figure(ds, r, os.path.join(folder, "traces.png"), threshold=h)]
+    if traces == "per_run":
+        for run in np.nonzero(r["fault"])[0]:
+            name = SENSOR_NAMES[r["sensor"][run]]
+            out.append(traces_figure(ds, r, os.path.join(folder, f"trace_run{run:04d}_{name}.png"),
+                                     threshold=h, runs=[run]))
     return [p for p in out if p]

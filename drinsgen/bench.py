@@ -1,0 +1,193 @@
+"""Benchmark: trajectory-steps per second of the generator, against the baselines a user
+would otherwise pick, and against the machine's own GEMM roofline.
+
+    python -m drinsgen.bench            # quick: B = 1, 100, 1000; about two minutes
+    python -m drinsgen.bench --full     # adds B = 4000, longer runs and the memory check
+    python -m drinsgen.bench --json results.json
+
+One trajectory-step = one filter step of one trajectory.  Every measurement runs in a fresh
+subprocess, so the peak resident memory it reports is its own.  Measured in one run:
+
+* ``pipeline``: simulate + filter + diagnose + write HDF5 (``run_shard``);
+* ``filter``: the structured batched filter step alone;
+* ``dense``: the straightforward dense batched torch STF step (the reference implementation);
+* ``filterpy``: ``filterpy.kalman.KalmanFilter``, 30 states and the same 9 observations,
+  one trajectory at a time (``pip install -e .[bench]``);
+* ``gemm``: the machine's GEMM rate in the same dtype (a 1024² matrix product).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+#: floating-point operations of one structured filter step (per trajectory), counted by hand:
+#: Φ P Φᵀ 2·2·30³, P Hᵀ 2·30²·9, H P Hᵀ 2·9²·30, two triangular solves 9²·30 + 9², Wᵀ W 2·30²·9,
+#: the fading traces and vector work ~2·10³
+FLOPS_PER_STEP = 2 * 2 * 30 ** 3 + 2 * 30 ** 2 * 9 + 2 * 9 ** 2 * 30 + 9 ** 2 * 30 + 81 + 2 * 30 ** 2 * 9 + 2000
+
+
+def _overrides(B, dtype, duration_s, tmp):
+    return [f"n_trajectories={B}", f"batch_size={B}", f"dtype={dtype}",
+            f"duration_h={duration_s / 3600.0}", "faults=paper_mc",
+            f"faults.onset_window_h=[{0.3 * duration_s / 3600.0},{0.5 * duration_s / 3600.0}]",
+            "filter.normalisation=[1,1,1,1,1,1,1,1,1]", "progress=off", f"output_dir={tmp}",
+            "sim.chunk_s=300"]
+
+
+def _config(B, dtype, duration_s, tmp):
+    from hydra import compose, initialize_config_dir
+    from .app import CONFIG_DIR
+    from .config import build_run_config
+    with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
+        return build_run_config(compose("config", overrides=_overrides(B, dtype, duration_s, tmp)))
+
+
+def _peak_rss_mb() -> float:
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def worker(kind: str, B: int, dtype: str, duration_s: float) -> dict:
+    import math
+    import torch
+    with tempfile.TemporaryDirectory() as tmp:
+        rc = _config(B, dtype, duration_s, tmp)
+        sc = rc.scenario
+        steps = sc.n_steps
+        if kind == "pipeline":
+            from .pipeline import run_shard
+            t0 = time.perf_counter()
+            run_shard(rc)
+            el = time.perf_counter() - t0
+            return {"rate": B * steps / el, "seconds": el, "peak_rss_mb": _peak_rss_mb()}
+        from .simulator import NominalModel, TruthSimulator
+        nominal = NominalModel(sc)
+        truth = TruthSimulator(sc, range(B))
+        chunks = [(c.phi, truth.step_chunk(c)[1]) for c in nominal.chunks()]
+        if kind in ("filter", "dense"):
+            from .filter import StrongTrackingFilter
+            filt = StrongTrackingFilter(rc.filter, sc.imu, truth.obs_sigma, sc.dt_s,
+                                        math.radians(sc.motion.latitude_deg), B, rc.torch_dtype,
+                                        weights=[1.0] * 9,
+                                        implementation="structured" if kind == "filter" else "dense")
+            t0 = time.perf_counter()
+            for phi, z in chunks:
+                filt.run(phi, z)
+            el = time.perf_counter() - t0
+            return {"rate": B * steps / el, "seconds": el, "peak_rss_mb": _peak_rss_mb()}
+        if kind == "filterpy":
+            import numpy as np
+            from filterpy.kalman import KalmanFilter
+            from .filter import initial_covariance_diag, process_noise_diag
+            from .observation import selection_matrix
+            H = selection_matrix().numpy()
+            R = np.diag(truth.obs_sigma.numpy() ** 2)
+            Q = np.diag(process_noise_diag(rc.filter, sc.imu, sc.dt_s))
+            P0 = np.diag(initial_covariance_diag(rc.filter, math.radians(sc.motion.latitude_deg)))
+            phis = [p.numpy() for p, _ in chunks]
+            zs = [z[0].numpy() for _, z in chunks]
+            kf = KalmanFilter(dim_x=30, dim_z=9)
+            kf.P, kf.Q, kf.R, kf.H = P0.copy(), Q, R, H
+            t0 = time.perf_counter()
+            for phi, z in zip(phis, zs):
+                for k in range(phi.shape[0]):
+                    kf.predict(F=phi[k])
+                    kf.update(z[k])
+            el = time.perf_counter() - t0
+            return {"rate": steps / el, "seconds": el, "peak_rss_mb": _peak_rss_mb()}
+    raise ValueError(f"unknown benchmark kind {kind!r}")
+
+
+def gemm_gflops(dtype: str, n: int = 1024, repeats: int = 10) -> float:
+    import torch
+    dt = {"float64": torch.float64, "float32": torch.float32}[dtype]
+    a = torch.randn(n, n, dtype=dt)
+    a @ a
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        a @ a
+    return 2 * n ** 3 * repeats / (time.perf_counter() - t0) / 1e9
+
+
+def _spawn(kind, B, dtype, duration_s) -> dict:
+    out = subprocess.run([sys.executable, "-m", "drinsgen.bench", "--worker", kind, str(B), dtype,
+                          str(duration_s)], capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        return {"error": out.stderr.strip().splitlines()[-1] if out.stderr else "failed"}
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m drinsgen.bench", description=__doc__.split("\n")[0])
+    ap.add_argument("--full", action="store_true", help="add B = 4000, longer runs, the memory check")
+    ap.add_argument("--batches", default=None, help="comma-separated batch sizes")
+    ap.add_argument("--dtypes", default="float64,float32")
+    ap.add_argument("--json", default="bench-results.json", help="where to write the results")
+    ap.add_argument("--worker", nargs=4, metavar=("KIND", "B", "DTYPE", "DURATION_S"), help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.worker:
+        kind, B, dtype, dur = a.worker
+        print(json.dumps(worker(kind, int(B), dtype, float(dur))))
+        return 0
+    import torch
+    batches = [int(b) for b in a.batches.split(",")] if a.batches else ([1, 100, 1000, 4000] if a.full else [1, 100, 1000])
+    dtypes = a.dtypes.split(",")
+    pipe_s = 1800.0 if a.full else 600.0
+    filt_s = 900.0 if a.full else 300.0
+    results = {"machine": {"platform": platform.platform(), "processor": platform.processor(),
+                           "cpus": os.cpu_count(), "torch": torch.__version__,
+                           "torch_threads": torch.get_num_threads()},
+               "flops_per_step": FLOPS_PER_STEP, "runs": []}
+    rows = []
+    for dtype in dtypes:
+        peak = gemm_gflops(dtype)
+        results.setdefault("gemm_gflops", {})[dtype] = peak
+        fp = _spawn("filterpy", 1, dtype, filt_s) if dtype == "float64" else None
+        if fp:
+            results["runs"].append({"kind": "filterpy", "B": 1, "dtype": dtype, **fp})
+        for B in batches:
+            rec = {"B": B, "dtype": dtype}
+            for kind, dur in (("pipeline", pipe_s), ("filter", filt_s), ("dense", filt_s)):
+                r = _spawn(kind, B, dtype, dur)
+                results["runs"].append({"kind": kind, "B": B, "dtype": dtype, **r})
+                rec[kind] = r
+            rows.append(rec)
+        results.setdefault("filterpy_rate", {})[dtype] = fp.get("rate") if fp else None
+    if a.full:
+        mem = {}
+        for dur in (3600.0, 6 * 3600.0):
+            mem[dur] = _spawn("pipeline", 200, "float64", dur)
+        results["memory_vs_duration"] = {f"{int(k)}s": v for k, v in mem.items()}
+    fp_rate = results["filterpy_rate"].get("float64")
+    header = (f"{'dtype':8s} {'B':>5s} {'pipeline/s':>12s} {'filter/s':>12s} {'dense/s':>12s} "
+              f"{'pipe/filterpy':>13s} {'filter/dense':>12s} {'roofline':>9s} {'peak MB':>8s}")
+    print(f"machine: {results['machine']['cpus']} cores, torch {torch.__version__}; "
+          f"GEMM {', '.join(f'{k} {v:.0f} GFLOP/s' for k, v in results['gemm_gflops'].items())}; "
+          f"filterpy {fp_rate:.0f} traj-steps/s" if fp_rate else "")
+    print(header)
+    for rec in rows:
+        p, f, d = (rec[k].get("rate") for k in ("pipeline", "filter", "dense"))
+        peak = results["gemm_gflops"][rec["dtype"]]
+        frac = f * FLOPS_PER_STEP / (peak * 1e9) if f else None
+        ratio_fp = (p / fp_rate) if (p and fp_rate) else None
+        print(f"{rec['dtype']:8s} {rec['B']:5d} {p or 0:12.0f} {f or 0:12.0f} {d or 0:12.0f} "
+              f"{(ratio_fp or 0):13.2f} {(f / d if f and d else 0):12.2f} {(frac or 0):9.1%} "
+              f"{rec['pipeline'].get('peak_rss_mb', 0):8.0f}")
+    if "memory_vs_duration" in results:
+        m = results["memory_vs_duration"]
+        print("peak memory at B=200, 1 h vs 6 h: " + ", ".join(f"{k}: {v.get('peak_rss_mb', 0):.0f} MB" for k, v in m.items()))
+    with open(a.json, "w") as fh:
+        json.dump(results, fh, indent=1)
+    print(f"results: {a.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
