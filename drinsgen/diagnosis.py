@@ -29,8 +29,8 @@ ROC scores: with W_k(i) = min of d(i) over the M+1 samples ending at k, an alarm
 confirmed at time k for threshold h exactly when W_k(i) > h for some i.  So
 ``score_pre(i) = max_{t_k < onset} W_k(i)`` and ``score_post(i) = max_{t_k ≥ onset} W_k(i)``
 give, for every threshold h at once, "an alarm would have been confirmed before/after the
-onset" as ``score > h``.  Running sums (cumulative sums carried across chunks) give the
-window statistics; nothing is recomputed per step.
+onset" as ``score > h``.  Running sums over the windows (:func:`sliding_sum`, carried across chunks by a short
+history) give the window statistics; nothing is recomputed per step.
 """
 
 from __future__ import annotations
@@ -78,6 +78,31 @@ def diagnosis_function(var_i: torch.Tensor, var_ii: torch.Tensor, sigma0: torch.
     """d = x − ln x − 1 with x = (σ_I² + σ_0²)/(σ_II² + σ_0²) (eq. 24, regularised)."""
     x = (var_i + sigma0 ** 2) / (var_ii + sigma0 ** 2)
     return x - torch.log(x) - 1.0
+
+
+def sliding_sum(x: torch.Tensor, length: int) -> torch.Tensor:
+    """Sums of ``length`` consecutive samples along the last dimension, for every window
+    that fits: shape (…, T - length + 1), entry j = x[j] + … + x[j + length - 1].
+
+    Built from power-of-two partial sums (S_{b+1}[k] = S_b[k] + S_b[k - 2^b]) combined over
+    the set bits of ``length``: every window is summed in the same order whatever precedes
+    it, so the result does not depend on where the chunks of a run begin, unlike
+    differences of one long cumulative sum.  O(T log length).
+    """
+    T = x.shape[-1]
+    levels, cur, span = [x], x, 1
+    while 2 * span <= length:
+        nxt = cur.clone()
+        nxt[..., span:] = cur[..., span:] + cur[..., :-span]
+        levels.append(nxt)
+        cur, span = nxt, 2 * span
+    out, offset = None, 0
+    for b in range(len(levels) - 1, -1, -1):
+        if length >> b & 1:
+            part = levels[b][..., length - 1 - offset:T - offset]
+            out = part if out is None else out + part
+            offset += 1 << b
+    return out
 
 
 def sliding_min(x: torch.Tensor, length: int) -> torch.Tensor:
@@ -131,8 +156,10 @@ class Diagnoser:
         self.h = torch.as_tensor(settings.thresholds, **f64)
         self.sigma0 = torch.as_tensor(settings.sigma0, **f64)
         self.onset = torch.as_tensor(np.nan_to_num(onset_s, nan=np.inf), **f64)
-        self.hist_u = torch.zeros(B, N_SENSORS, 0, **f64)  # (B, 12, ≤ N-1) last estimates
-        self.hist_d = torch.zeros(B, N_SENSORS, 0, **f64)  # (B, 12, ≤ M) last d
+        # before the first sample the windows see zeros (and d is not evaluated until N
+        # estimates exist), so every chunk, the first included, has full histories
+        self.hist_u = torch.zeros(B, N_SENSORS, self.N - 1, **f64)  # last N-1 estimates
+        self.hist_d = torch.zeros(B, N_SENSORS, self.M, **f64)  # last M values of d
         self.run = torch.zeros(B, N_SENSORS, dtype=torch.long, device=self.dev)
         self.alarm_state = torch.zeros(B, dtype=torch.bool, device=self.dev)
         self.n_seen = 0
@@ -153,15 +180,9 @@ class Diagnoser:
         u = theta.to(self.dev, torch.float64).transpose(1, 2).contiguous()  # (B, 12, n); θ_0 = 0
         B, _, n = u.shape
         N, M = self.N, self.M
-        cat = torch.cat([self.hist_u, u], -1)
-        h = self.hist_u.shape[-1]
-        zero = torch.zeros(B, N_SENSORS, 1, dtype=torch.float64, device=self.dev)
-        c1 = torch.cat([zero, torch.cumsum(cat, -1)], -1)
-        c2 = torch.cat([zero, torch.cumsum(cat * cat, -1)], -1)
-        end = torch.arange(h + 1, h + n + 1, device=self.dev)  # exclusive window ends in c
-        start = (end - N).clamp(min=0)
-        s1 = c1[..., end] - c1[..., start]
-        s2 = c2[..., end] - c2[..., start]
+        cat = torch.cat([self.hist_u, u], -1)  # the N-1 previous estimates, then the chunk
+        s1 = sliding_sum(cat, N)
+        s2 = sliding_sum(cat * cat, N)
         var_i = s2 / (N - 1)
         var_ii = ((s2 - s1 * s1 / N) / (N - 1)).clamp(min=0.0)
         d = diagnosis_function(var_i, var_ii, self.sigma0.view(1, -1, 1))
@@ -178,13 +199,11 @@ class Diagnoser:
         confirmed = (run >= M + 1).any(1)  # (B, n) alarm state
 
         # sums of d over the confirmation window, and its minimum, with history
-        dcat = torch.cat([self.hist_d, d], -1)
+        dcat = torch.cat([self.hist_d, d], -1)  # the M previous values of d, then the chunk
         hd = self.hist_d.shape[-1]
-        dc = torch.cat([zero, torch.cumsum(dcat, -1)], -1)
-        e = torch.arange(hd + 1, hd + n + 1, device=self.dev)
-        window_sum = dc[..., e] - dc[..., (e - (M + 1)).clamp(min=0)]  # (B, 12, n)
+        window_sum = sliding_sum(dcat, M + 1)  # (B, 12, n)
         wmin = sliding_min(dcat, M + 1)[..., hd:]
-        if self.n_seen + hd < M:  # windows reaching before the first sample see only zeros
+        if self.n_seen < M:  # windows reaching before the first sample see only zeros
             early = (self.n_seen + torch.arange(n, device=self.dev)) < M
             wmin = wmin.masked_fill(early, 0.0)
         self.hist_d = dcat[..., -M:] if M > 0 else dcat[..., :0]

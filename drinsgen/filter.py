@@ -43,6 +43,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
+from .batched import matvec, rowdot
 from .imu import ImuGrade
 from .observation import MINUS, N_OBS, PLUS, selection_matrix
 from .sensors import STATE_INDEX
@@ -61,6 +62,12 @@ assert np.allclose(STATE_SCALE[[m for m in MINUS if m >= 0]], OBS_SCALE[:7])
 #: 0.1 m): 1 deg, 10 m/s, ~64 km, 1 km.  Free-inertial errors of any grade we model stay
 #: far below these over 72 h; the ceiling only stops fading steps inflating them forever.
 COMMON_MODE_CEILING = np.array([3600.0] * 3 + [1e4] * 3 + [1e5, 1e5, 1e4])
+
+
+#: y-basis states the observation reaches: the nine differences, the common vertical channel
+#: (δv_U, δh: the depth gauges observe each height) and the twelve biases.  The remaining
+#: common-mode states (attitude, horizontal velocity and position) are unobservable.
+OBSERVABLE_STATES = tuple(range(9)) + (14, 17) + tuple(range(18, 30))
 
 
 def sum_difference_basis() -> torch.Tensor:
@@ -214,13 +221,14 @@ class StrongTrackingFilter:
         self.n_steps = 0
         self.V = None
         if settings.variant == "stf":
-            weights = (self.dz ** 2).to(dtype)  # trace in SI units
+            self.w = (self.dz ** 2).to(dtype)  # the trace in SI units
         elif settings.variant == "rnstf":
             if weights is None:
                 raise ValueError("filter.normalisation: the rnstf variant needs Λ "
                                  "(run the calibration or give 9 weights)")
-            weights = torch.as_tensor(weights, **opts)
-        self.w = None if weights is None else weights[self.obs_rows]
+            self.w = torch.as_tensor(weights, **opts)[self.obs_rows]
+        else:
+            self.w = None
         # θ in the y basis: ε1, ε2, ∇1, ∇2 in the paper's sensor order
         self.theta_index = torch.tensor([18, 19, 20, 24, 25, 26, 21, 22, 23, 27, 28, 29],
                                         device=self.device)
@@ -242,16 +250,16 @@ class StrongTrackingFilter:
         s = self.settings
         g2 = gamma * gamma
         V = g2 if V is None else (s.forgetting * V + g2) / (1.0 + s.forgetting)
-        tr_n = ((V - self.hqh - s.weakening * self.r) * self.w).sum(-1)
-        tr_m = (m_diag * self.w).sum(-1)
+        tr_n = rowdot(V - self.hqh - s.weakening * self.r, self.w)
+        tr_m = rowdot(m_diag, self.w)
         return torch.clamp(tr_n / tr_m, min=1.0), V
 
     def _step_dense(self, f, x, P, V, z):
         """Reference step: dense H, Cholesky solve for the gain.  Kept as the oracle that the
         structured step is tested against."""
-        x = x @ f.T
+        x = matvec(f, x)
         P0 = f @ P @ f.T
-        gamma = z - x @ self.ht
+        gamma = z - matvec(self.h, x)
         lam = None
         if self.settings.variant != "kf":
             m_diag = torch.diagonal(self.h @ P0 @ self.ht, dim1=-2, dim2=-1)
@@ -278,10 +286,10 @@ class StrongTrackingFilter:
         W = L⁻¹ H P⁻ and ν = L⁻¹ γ, x = x⁻ + Wᵀ ν and P = P⁻ − Wᵀ W.
         """
         B = x.shape[0]
-        x = x @ f.T
+        x = matvec(f, x)
         P0 = f @ P @ f.T
         pht = (P0.reshape(B * 30, 30) @ self.ht).view(B, 30, -1)
-        gamma = z - x @ self.ht
+        gamma = z - matvec(self.h, x)
         lam = None
         if self.settings.variant != "kf":
             m_diag = (pht[:, self.h_ia, self.rows] * self.h_va + pht[:, self.h_ib, self.rows] * self.h_vb)

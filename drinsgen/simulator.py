@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from . import error_model
+from .batched import matvec
 from .faults import FaultLabels, FaultScenario, draw_labels, fault_bias
 from .imu import ImuGrade
 from .observation import MINUS, N_OBS, PLUS, ObservationNoise
@@ -214,14 +215,12 @@ class TruthSimulator:
         phi_s = torch.stack([phi[:, :15, :15], phi[:, 15:, 15:]], 1)  # (n, 2, 15, 15)
         phi_aa = phi_s[:, 0, :9, :9]  # A is common to both systems
         phi_ab = phi_s[:, :, :9, 9:]  # (n, 2, 9, 6)
-        u = torch.einsum("nsij,bnsj->bnsi", phi_ab, _to_systems(bias_prev))
-        w = _to_systems(white)  # (B, n, 2, 6): gyro white → φ, accel white → δv
-        u[..., 0:6] += w
+        bias_sys = _to_systems(bias_prev)  # (B, n, 2, 6)
+        w = torch.nn.functional.pad(_to_systems(white), (0, 3))  # gyro white → φ, accel → δv
         nav_seq = torch.empty(B, n, 2, 9, dtype=torch.float64, device=self.device)
         x = self.nav
-        phi_aa_t = phi_aa.transpose(-1, -2)
         for j in range(n):
-            x = x @ phi_aa_t[j] + u[:, j]
+            x = matvec(phi_aa[j], x) + matvec(phi_ab[j], bias_sys[:, j]) + w[:, j]
             nav_seq[:, j] = x
         self.nav, self.bias = x, bias_seq[:, -1]
         x_true = _joint(nav_seq, _to_systems(bias_seq))

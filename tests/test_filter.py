@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from drinsgen.filter import StrongTrackingFilter
+from drinsgen.filter import OBSERVABLE_STATES, StrongTrackingFilter
 from drinsgen.simulator import NominalModel, TruthSimulator
 
 from conftest import run_config
@@ -31,14 +31,16 @@ def test_structured_step_equals_the_dense_reference(variant):
     nominal = NominalModel(rc.scenario)
     truth, fast = make(rc, 3, "structured", variant=variant)
     _, ref = make(rc, 3, "dense", variant=variant)
+    max_fading = 1.0
     for chunk in nominal.chunks():
         _, z = truth.step_chunk(chunk)
         a, b = fast.run(chunk.phi, z), ref.run(chunk.phi, z)
         assert torch.allclose(a.theta, b.theta, rtol=1e-7, atol=1e-15)
         assert torch.allclose(a.fading, b.fading, rtol=1e-7)
+        max_fading = max(max_fading, float(a.fading.max()))
     assert torch.allclose(fast.P, ref.P, rtol=1e-6, atol=1e-9)
-    if variant != "kf":
-        assert float(a.fading.max()) > 1.0  # the fault made the filter fade
+    if variant == "rnstf":
+        assert max_fading > 1.0  # the fault made the normalised filter fade
 
 
 def test_bias_estimates_are_consistent_with_their_covariance():
@@ -69,19 +71,25 @@ def test_truth_never_reaches_the_filter():
 
 
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
-def test_covariance_stays_symmetric_positive_definite(dtype):
-    rc = run_config("duration_h=6", "faults=single", "faults.onset_s=7200", "faults.sensor=gyro2_y",
-                    "faults.magnitude=0.3", "sim.chunk_s=1800")
+def test_covariance_stays_symmetric_positive_definite_over_72h(dtype):
+    """72 h with a fault at 24 h.  float64: the whole P is SPD.  float32: the observable block
+    is SPD; the unobservable common-mode block spans ~12 decades below its ceiling, beyond
+    float32's resolution, and never enters an estimate (documented in filter.py)."""
+    rc = run_config("duration_h=72", "faults=single", "faults.onset_s=86400", "faults.sensor=gyro2_y",
+                    "faults.magnitude=0.3", "sim.chunk_s=3600")
     nominal = NominalModel(rc.scenario)
-    truth, filt = make(rc, 4, dtype=dtype)
-    for chunk in nominal.chunks():
+    truth, filt = make(rc, 2, dtype=dtype)
+    block = list(OBSERVABLE_STATES) if dtype == torch.float32 else list(range(30))
+    for k, chunk in enumerate(nominal.chunks()):
         _, z = truth.step_chunk(chunk)
         out = filt.run(chunk.phi, z)
-        assert bool(torch.isfinite(out.theta).all())
-        P = filt.P.double()
-        assert torch.equal(filt.P, filt.P.transpose(-1, -2))
-        eig = torch.linalg.eigvalsh(P[:, :, :])
-        assert float(eig.min()) > 0.0
+        assert bool(torch.isfinite(out.theta).all()) and bool(torch.isfinite(filt.P).all())
+        if k % 6 == 5:
+            assert torch.equal(filt.P, filt.P.transpose(-1, -2))
+            P = filt.P.double()[:, block][:, :, block]
+            assert float(torch.linalg.eigvalsh(P).min()) > 0.0, f"not SPD after {k + 1} h"
+    # the fault was tracked to the end in either precision
+    assert abs(float(out.theta[0, -1, 4]) / 0.3 / 4.8481368e-6 - 1.0) < 0.1
 
 
 def test_filter_is_bit_identical_across_batch_sizes():

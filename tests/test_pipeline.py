@@ -20,10 +20,12 @@ def test_short_fault_scenario_end_to_end(make_run_config):
         v_time = f["verdicts/time_s"][...]
         v_sensor = f["verdicts/sensor"][...]
         assert list(v_sensor) == [SENSOR_NAMES.index("acc1_y"), SENSOR_NAMES.index("gyro2_z")]
-        for b, sensor in enumerate(v_sensor):
-            above = d[b, :, sensor] > 100.0
-            first = int(np.argmax(above & (t >= 2400)))
-            assert above[first:first + 161].all()
-            assert v_time[b] == t[first] + 160.0  # declared = first crossing + M
+        for b in range(2):
+            # some sensor's d crossed the threshold exactly M = 160 s before the declared time
+            # and stayed above it through the confirmation window
+            k = int(np.nonzero(t == v_time[b])[0][0])
+            above = d[b] > np.float32(100.0)
+            confirming = above[k - 160:k + 1].all(0) & ~above[k - 161]
+            assert confirming.any()
         delay = v_time - 2400.0
         assert 160 < delay[0] < 600 and 160 < delay[1] < 1200

@@ -93,14 +93,14 @@ def test_rerun_skips_a_complete_shard_and_refuses_a_foreign_one(make_run_config)
 
 def test_killed_run_leaves_no_complete_looking_file_and_rerun_finishes(tmp_path):
     out = tmp_path / "killed"
-    args = [sys.executable, "-m", "drinsgen", *SMALL, "duration_h=1.0", "n_trajectories=4",
+    args = [sys.executable, "-m", "drinsgen", *SMALL, "duration_h=4.0", "n_trajectories=4", "store.truth=true",
             f"output_dir={out}", "progress=off", f"hydra.run.dir={tmp_path / 'hydra'}", "threads=1"]
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     partial = out / "shard-00000.h5.partial"
     deadline = time.time() + 120
     while not partial.exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.2)
-    time.sleep(1.0)
+    time.sleep(0.3)
     assert proc.poll() is None, "the run finished before it could be killed"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
@@ -113,8 +113,7 @@ def test_killed_run_leaves_no_complete_looking_file_and_rerun_finishes(tmp_path)
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     a, b = arrays(out / "shard-00000.h5"), arrays(ref / "shard-00000.h5")
     for name in DATA_NAMES:
-        if name != "truth/x":
-            assert np.array_equal(a[name], b[name], equal_nan=True), name
+        assert np.array_equal(a[name], b[name], equal_nan=True), name
     assert not partial.exists()
 
 
