@@ -103,7 +103,7 @@ def traces_figure(ds, r: dict, path: str, n_fault=3, n_free=2, threshold=100.0, 
         return None
     d = ds.series("diagnosis/d", runs)
     t_h = ds.time_s / 3600.0
-    fig, axes = plt.subplots(len(runs), 1, figsize=(8, 1.9 * len(runs)), sharex=False, squeeze=False)
+    fig, axes = plt.subplots(len(runs), 1, figsize=(8, 2.6 * len(runs) + 0.4), sharex=False, squeeze=False)
     for ax, run, dr in zip(axes[:, 0], runs, d):
         s = r["sensor"][run]
         if s >= 0:
@@ -121,7 +121,7 @@ def traces_figure(ds, r: dict, path: str, n_fault=3, n_free=2, threshold=100.0, 
             ax.set_title(f"run {run}: fault-free", fontsize=8)
         ax.axhline(threshold, color="k", ls=":", lw=0.8, label="threshold")
         ax.set_ylabel("d")
-        ax.legend(fontsize=6, loc="upper left", ncol=5)
+        ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     axes[-1, 0].set_xlabel("time (h)")
     return _save(fig, path)
 

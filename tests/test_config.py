@@ -41,3 +41,12 @@ def test_performance_knobs_do_not_change_the_data_hash():
     b = run_config("batch_size=512")
     c = run_config("seed=3")
     assert a.data_hash() == b.data_hash() != c.data_hash()
+
+
+@pytest.mark.parametrize("experiment", ["paper_table2", "paper_fig5", "fault_free", "observability", "quick"])
+def test_cfg_job_prints_the_resolved_config(experiment):
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-m", "drinsgen", f"experiment={experiment}", "--cfg", "job"],
+                         capture_output=True, text=True, check=True, timeout=120)
+    assert "n_trajectories:" in out.stdout and "faults:" in out.stdout

@@ -164,3 +164,15 @@ def test_joblib_multirun_writes_two_shards(tmp_path):
     (ds,) = open_datasets(str(out))
     assert ds.n_runs == 4 and [s["shard"] for s in ds.shards] == [0, 1]
     assert np.array_equal(ds.labels["trajectory_index"], np.arange(4))
+
+
+def test_submitit_local_launcher_runs_a_sweep(tmp_path):
+    """The SLURM launcher config, run as local processes (hydra/launcher=slurm_local)."""
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    out = tmp_path / "slurm"
+    subprocess.run([sys.executable, "-m", "drinsgen", "-m", "shard=0,1", "hydra/launcher=slurm_local",
+                    *SMALL, "n_trajectories=1", "duration_h=0.2", f"output_dir={out}", "progress=off",
+                    f"hydra.sweep.dir={tmp_path / 'multirun'}"],
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=300)
+    (ds,) = open_datasets(str(out))
+    assert ds.n_runs == 2
