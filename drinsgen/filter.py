@@ -28,9 +28,9 @@ correlated numbers, and every fading step λ > 1 multiplies the unobservable cov
 again.  The filter therefore runs in an exactly equivalent, orthonormal basis
 ``y = T x = [(x1_nav - x2_nav)/√2, (x1_nav + x2_nav)/√2, ε1, ∇1, ε2, ∇2]``, scaled by
 D (arcsec, mm/s, 1e-7 rad, 0.1 m, 0.001 °/h, µg) so that every state is O(1).  A ceiling
-(:data:`COMMON_MODE_CEILING`, far above any real free-inertial error) bounds the
-common-mode variances by a congruence scaling that keeps P symmetric positive definite;
-it never touches the observable states.  P is symmetrised after each update; S is
+(:data:`STATE_CEILING`, far above any real error or fault) bounds every variance by a
+congruence scaling that keeps P symmetric positive definite; without fading it never
+binds for the observable states.  P is symmetrised after each update; S is
 factored with a Cholesky decomposition and no matrix is ever inverted explicitly.  The
 filter is open loop: it estimates, and feeds nothing back into the two systems.
 """
@@ -58,10 +58,13 @@ STATE_SCALE = np.array(_SYSTEM_SCALE * 2)
 OBS_SCALE = STATE_SCALE[list(PLUS)]
 assert np.allclose(STATE_SCALE[[m for m in MINUS if m >= 0]], OBS_SCALE[:7])
 
-#: 1-σ ceiling of the common-mode navigation states (scaled units: arcsec, mm/s, 1e-7 rad,
-#: 0.1 m): 1 deg, 10 m/s, ~64 km, 1 km.  Free-inertial errors of any grade we model stay
-#: far below these over 72 h; the ceiling only stops fading steps inflating them forever.
-COMMON_MODE_CEILING = np.array([3600.0] * 3 + [1e4] * 3 + [1e5, 1e5, 1e4])
+#: 1-σ ceiling of every state in the y basis (scaled units): navigation differences and
+#: common modes 1 deg, 10 m/s, ~64 km, 1 km; biases 10 °/h and 10⁴ µg.  Free-inertial errors
+#: and faults of any grade we model stay far below these over 72 h; the ceiling only stops
+#: repeated fading factors λ > 1 from inflating the weakly observed and unobservable parts of
+#: P without bound (which overflows float32 within minutes when Λ is badly chosen).
+NAV_CEILING = [3600.0] * 3 + [1e4] * 3 + [1e5, 1e5, 1e4]
+STATE_CEILING = np.array(NAV_CEILING * 2 + [1e4] * 12)
 
 
 #: y-basis states the observation reaches: the nine differences, the common vertical channel
@@ -191,9 +194,7 @@ class StrongTrackingFilter:
                              dtype=torch.float64, device=self.device) / self.d ** 2
         self.x = torch.zeros(batch, 30, **opts)
         self.P = (self.t @ torch.diag(p0) @ self.t.T).to(dtype).expand(batch, 30, 30).clone()
-        ceiling = torch.full((30,), float("inf"), dtype=torch.float64)
-        ceiling[9:18] = torch.as_tensor(COMMON_MODE_CEILING) ** 2
-        self.ceiling = ceiling.to(**opts)
+        self.ceiling = (torch.as_tensor(STATE_CEILING, dtype=torch.float64) ** 2).to(**opts)
         self.q_diag = torch.diagonal(self.q_mat).contiguous()
         off = self.q_mat - torch.diag(self.q_diag)
         assert float(off.abs().max()) <= 1e-12 * float(self.q_diag.abs().max()), \
