@@ -16,7 +16,8 @@ from drinsgen.faults import draw_labels
 from drinsgen.pipeline import run_shard
 from drinsgen.storage import SCHEMA
 
-SMALL = ["faults=paper_mc", "faults.onset_window_h=[0.1,0.2]", "faults.fault_fraction=0.7",
+SMALL = ["faults=paper_mc",  # 0.3 h, onsets at 0.1-0.2 h, 30 % fault-free
+         "faults.onset_window_h=[0.1,0.2]", "faults.fault_fraction=0.7",
          "duration_h=0.3", "store.every_s=10", "filter.normalisation=[1,1,1,1,1,1,1,1,1]"]
 DATA_NAMES = ["time_s", "residuals", "estimates/theta", "diagnosis/d", "diagnosis/fading",
               "truth/x", "labels/fault_sensor", "labels/fault_time_s", "labels/fault_magnitude",
@@ -93,7 +94,8 @@ def test_rerun_skips_a_complete_shard_and_refuses_a_foreign_one(make_run_config)
 
 def test_killed_run_leaves_no_complete_looking_file_and_rerun_finishes(tmp_path):
     out = tmp_path / "killed"
-    args = [sys.executable, "-m", "drinsgen", *SMALL, "duration_h=4.0", "n_trajectories=4", "store.truth=true",
+    longer = [o if not o.startswith("duration_h=") else "duration_h=4.0" for o in SMALL]
+    args = [sys.executable, "-m", "drinsgen", *longer, "n_trajectories=4", "store.truth=true",
             f"output_dir={out}", "progress=off", f"hydra.run.dir={tmp_path / 'hydra'}", "threads=1"]
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     partial = out / "shard-00000.h5.partial"
@@ -171,7 +173,7 @@ def test_submitit_local_launcher_runs_a_sweep(tmp_path):
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
     out = tmp_path / "slurm"
     subprocess.run([sys.executable, "-m", "drinsgen", "-m", "shard=0,1", "hydra/launcher=slurm_local",
-                    *SMALL, "n_trajectories=1", "duration_h=0.2", f"output_dir={out}", "progress=off",
+                    *SMALL, "n_trajectories=1", f"output_dir={out}", "progress=off",
                     f"hydra.sweep.dir={tmp_path / 'multirun'}"],
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=300)
     (ds,) = open_datasets(str(out))
