@@ -56,7 +56,6 @@ def _peak_rss_mb() -> float:
 
 def worker(kind: str, B: int, dtype: str, duration_s: float) -> dict:
     import math
-    import torch
     with tempfile.TemporaryDirectory() as tmp:
         rc = _config(B, dtype, duration_s, tmp)
         sc = rc.scenario

@@ -73,26 +73,18 @@ class RunConfig:
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def _section(cfg: dict, name: str, cls, rename: dict | None = None, drop=()):
+def _section(cfg: dict, name: str, cls, drop=()):
     """Build dataclass ``cls`` from ``cfg[name]``, refusing unknown keys."""
     raw = dict(cfg.get(name) or {})
     for k in drop:
         raw.pop(k, None)
-    rename = rename or {}
     allowed = {f.name for f in dataclasses.fields(cls)}
     out = {}
     for key, value in raw.items():
-        target = rename.get(key, key)
-        if target not in allowed:
-            allowed_names = sorted((allowed - set(rename.values())) | set(rename))
-            raise ValueError(f"{name}.{key}: unknown key; allowed: {', '.join(allowed_names)}")
-        if isinstance(value, list):
-            value = tuple(value)
-        out[target] = value
-    try:
-        return cls(**out)
-    except TypeError as e:  # pragma: no cover - defensive
-        raise ValueError(f"{name}: {e}") from None
+        if key not in allowed:
+            raise ValueError(f"{name}.{key}: unknown key; allowed: {', '.join(sorted(allowed))}")
+        out[key] = tuple(value) if isinstance(value, list) else value
+    return cls(**out)
 
 
 def _positive(value, name, integer=False):

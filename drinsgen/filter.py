@@ -43,6 +43,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
+from . import earth
 from .batched import matvec, rowdot
 from .imu import ImuGrade
 from .observation import MINUS, N_OBS, PLUS, selection_matrix
@@ -129,7 +130,6 @@ class FilterSettings:
 
 def initial_covariance_diag(settings: FilterSettings, latitude_rad: float) -> np.ndarray:
     """(30,) P0 diagonal in SI."""
-    from . import earth
     r_m, r_n = earth.radii(torch.tensor(latitude_rad, dtype=torch.float64))
     lev, hdg = settings.level_arcsec * ARCSEC, settings.heading_arcsec * ARCSEC
     v, p = settings.velocity_mps, settings.position_m

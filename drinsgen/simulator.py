@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from . import error_model
+from . import earth, error_model
 from .batched import matvec
 from .faults import FaultLabels, FaultScenario, draw_labels, fault_bias
 from .imu import ImuGrade
@@ -47,7 +47,6 @@ class InitialErrors:
 
     def sigma_si(self, latitude_rad: float) -> np.ndarray:
         """(9,) σ of [φ_E, φ_N, φ_U, δv_E, δv_N, δv_U, δL, δλ, δh] in SI."""
-        from . import earth
         r_m, r_n = earth.radii(torch.tensor(latitude_rad, dtype=torch.float64))
         lev, hdg = self.level_arcsec * ARCSEC, self.heading_arcsec * ARCSEC
         v = self.velocity_mps
