@@ -51,6 +51,7 @@ from .sensors import STATE_INDEX
 from .units import ARCSEC, DPH, UG
 
 VARIANTS = ("kf", "stf", "rnstf")
+N_NAV2 = 18  # navigation states of both systems (the y basis puts them first)
 
 _SYSTEM_SCALE = [ARCSEC] * 3 + [1e-3] * 3 + [1e-7, 1e-7, 0.1] + [1e-3 * DPH] * 3 + [UG] * 3
 #: (30,) scale of each joint state in SI: x_SI = D x_scaled
@@ -277,18 +278,36 @@ class StrongTrackingFilter:
         P = P_pred - K @ pht.transpose(-1, -2)
         return x, P, V, gamma, lam
 
+    @staticmethod
+    def _propagate_covariance(f: torch.Tensor, P: torch.Tensor) -> torch.Tensor:
+        """Φ P Φᵀ using the structure of Φ in the y basis: the 12 bias rows are the identity,
+        so only the 18 navigation rows U = Φ[:18] act.  With Y = U P (B, 18, 30):
+        (Φ P Φᵀ)_nn = Y Uᵀ, (Φ P Φᵀ)_nb = Y[:, :, 18:], (Φ P Φᵀ)_bb = P_bb: half the flops of
+        the dense product."""
+        u = f[:N_NAV2]
+        y = u @ P  # (B, 18, 30)
+        out = torch.empty_like(P)
+        out[:, :N_NAV2, :N_NAV2] = y @ u.T
+        out[:, :N_NAV2, N_NAV2:] = y[:, :, N_NAV2:]
+        out[:, N_NAV2:, :N_NAV2] = y[:, :, N_NAV2:].transpose(-1, -2)
+        out[:, N_NAV2:, N_NAV2:] = P[:, N_NAV2:, N_NAV2:]
+        return out
+
     def _step_structured(self, f, x, P, V, z):
         """The same step arranged for speed (the dense step is its oracle in the tests).
 
         Every pass over the (B, 30, 30) covariance costs memory bandwidth, so there are
-        three: Φ P Φᵀ (one GEMM), λ·(…) in place, and P⁻ − Wᵀ W fused into one baddbmm.
+        three: Φ P Φᵀ (structured, :meth:`_propagate_covariance`), λ·(…) in place, and
+        P⁻ − Wᵀ W fused into one baddbmm.
         λ is applied to the small P Hᵀ instead of forming λ Φ P Φᵀ Hᵀ again; Q is diagonal
         and enters through the diagonal only.  The gain never forms S⁻¹: with S = L Lᵀ,
         W = L⁻¹ H P⁻ and ν = L⁻¹ γ, x = x⁻ + Wᵀ ν and P = P⁻ − Wᵀ W.
         """
         B = x.shape[0]
         x = matvec(f, x)
-        P0 = f @ P @ f.T
+        # float64: the structured product halves the work; float32: BLAS's dense SGEMM on
+        # the whole (30 × 30) is faster than the two smaller products here (benchmark)
+        P0 = self._propagate_covariance(f, P) if self.dtype == torch.float64 else f @ P @ f.T
         pht = (P0.reshape(B * 30, 30) @ self.ht).view(B, 30, -1)
         gamma = z - matvec(self.h, x)
         lam = None
