@@ -124,6 +124,12 @@ def sliding_min(x: torch.Tensor, length: int) -> torch.Tensor:
     return out
 
 
+def correct_diagnosis(alarm, n_alarms_pre_onset, isolated, fault_sensor):
+    """The paper's "correct diagnosis": a fault run whose first confirmed alarm came after
+    the onset (no earlier false alarm) and isolated the faulty sensor.  Arrays of shape (B,)."""
+    return (fault_sensor >= 0) & alarm & (n_alarms_pre_onset == 0) & (isolated == fault_sensor)
+
+
 @dataclass
 class Verdicts:
     """Per-trajectory outcome, numpy arrays of shape (B,) (scores (B, 12))."""

@@ -45,7 +45,7 @@ import torch
 
 from . import earth
 from .batched import matvec, rowdot
-from .imu import ImuGrade
+from .imu import ImuGrade, random_walk_variance_si
 from .observation import MINUS, N_OBS, PLUS, selection_matrix
 from .sensors import STATE_INDEX
 from .units import ARCSEC, DPH, UG
@@ -147,7 +147,7 @@ def process_noise_diag(settings: FilterSettings, grade: ImuGrade, dt_s: float) -
     """
     spec = replace(grade, noise=True)
     white = spec.white_density_si  # gyro1, gyro2, acc1, acc2
-    walk = 2.0 * spec.instability_si ** 2 / spec.correlation_s * settings.bias_walk_scale
+    walk = random_walk_variance_si(spec) * settings.bias_walk_scale
     q = []
     for k in (0, 1):
         g, a = slice(3 * k, 3 * k + 3), slice(6 + 3 * k, 9 + 3 * k)

@@ -20,7 +20,7 @@ import torch
 
 from .calibration import calibrate_normalisation
 from .config import RunConfig
-from .diagnosis import Diagnoser, Verdicts
+from .diagnosis import Diagnoser, Verdicts, correct_diagnosis
 from .random import trajectory_seed
 from .simulator import NominalModel, TruthSimulator
 from .filter import StrongTrackingFilter
@@ -115,11 +115,10 @@ def run_shard(rc: RunConfig) -> ShardResult:
     if status == "complete":
         import h5py
         with h5py.File(path, "r") as f:
-            s = f["labels/fault_sensor"][:]
-            v = f["verdicts"]
-            n_correct = int(np.sum(v["alarm"][:] & (v["n_alarms_pre_onset"][:] == 0)
-                                   & (v["sensor"][:] == s) & (s >= 0)))
-            return ShardResult(path, True, len(s), int((s >= 0).sum()), int(v["alarm"][:].sum()),
+            s = f["labels/fault_sensor"][:].astype(int)
+            v = {k: f["verdicts"][k][:] for k in ("alarm", "n_alarms_pre_onset", "sensor")}
+            n_correct = int(correct_diagnosis(v["alarm"], v["n_alarms_pre_onset"], v["sensor"], s).sum())
+            return ShardResult(path, True, len(s), int((s >= 0).sum()), int(v["alarm"].sum()),
                                n_correct, 0.0)
     if status == "foreign":
         raise FileExistsError(
@@ -168,7 +167,7 @@ def run_shard(rc: RunConfig) -> ShardResult:
     finally:
         bar.close()
     s = labels.sensor
-    correct = verdicts.alarm & (verdicts.n_alarms_pre_onset == 0) & (verdicts.sensor == s) & (s >= 0)
+    correct = correct_diagnosis(verdicts.alarm, verdicts.n_alarms_pre_onset, verdicts.sensor, s)
     return ShardResult(path, False, len(s), int((s >= 0).sum()), int(verdicts.alarm.sum()),
                        int(correct.sum()), seconds)
 

@@ -96,7 +96,6 @@ class NominalChunk:
     k0: int
     t_s: torch.Tensor  # (n,) sample times t_{k0+1} … t_{k0+n}
     phi: torch.Tensor  # (n, 30, 30) float64, Φ_k from t_k to t_{k+1}
-    encoder_angles: torch.Tensor  # (n, 2, 2) [system, (outer, inner)] at the sample times
 
 
 class NominalModel:
@@ -127,10 +126,7 @@ class NominalModel:
         a = error_model.navigation_matrix(nav_mid, s.vertical_damping_period_s)
         phi = error_model.joint_transition(error_model.system_transition(a, c_mean[0], dt),
                                            error_model.system_transition(a, c_mean[1], dt))
-        t_end = t_start + dt
-        enc = torch.stack([torch.stack(s.rotation.encoder_angles(t_end - s.offsets_s[i]), -1)
-                           for i in (0, 1)], 1)
-        return NominalChunk(k0, t_end, phi, enc)
+        return NominalChunk(k0, t_start + dt, phi)
 
     def chunks(self):
         k0 = 0
@@ -188,10 +184,6 @@ class TruthSimulator:
         self.noise = NoiseStreams(scenario.seed, self.indices, namespace)
         self.plus = torch.tensor(PLUS, device=self.device)
         self.minus = torch.tensor([m if m >= 0 else 30 for m in MINUS], device=self.device)
-
-    def initial_state(self) -> torch.Tensor:
-        """(B, 30) true joint error state at t_0 (for tests and the stored truth)."""
-        return _joint(self.nav, _to_systems(self.bias))
 
     def step_chunk(self, nominal: NominalChunk):
         """Propagate over one chunk: returns ``(x_true (B, n, 30), z (B, n, 9))`` in SI."""

@@ -20,6 +20,7 @@ import math
 import numpy as np
 from sklearn.metrics import auc, confusion_matrix, roc_auc_score, roc_curve
 
+from drinsgen.diagnosis import correct_diagnosis
 from drinsgen.sensors import SENSOR_NAMES
 
 LABELS = list(SENSOR_NAMES) + ["none"]
@@ -72,7 +73,7 @@ def run_table(ds) -> dict[str, np.ndarray]:
 
 
 def correct_mask(r) -> np.ndarray:
-    return r["fault"] & r["alarm"] & (r["n_false"] == 0) & (r["first_sensor"] == r["sensor"])
+    return correct_diagnosis(r["alarm"], r["n_false"], r["first_sensor"], r["sensor"])
 
 
 def roc(r, positives=None) -> dict:
