@@ -1,4 +1,4 @@
-# drinsgen: the default run is a small, complete dataset (about a minute on 2 cores).
+# drinsgen: the default run is a small, complete dataset (about 20 s on 2 cores).
 # Every key can be overridden on the command line; see README.md.
 defaults:
   - imu: paper
