@@ -215,8 +215,6 @@ class StrongTrackingFilter:
         self.h_ib = torch.tensor(ib, device=self.device)
         self.h_va = torch.tensor(va, **opts)
         self.h_vb = torch.tensor(vb, **opts)
-        self.h_aa, self.h_ab, self.h_bb = (self.h_ia * 30 + self.h_ia, self.h_ia * 30 + self.h_ib,
-                                           self.h_ib * 30 + self.h_ib)
         self.rows = torch.arange(len(self.obs_rows), device=self.device)
         self.qht = (self.q_mat @ self.ht).contiguous()  # Q Hᵀ (30, 9)
         self.implementation = implementation
