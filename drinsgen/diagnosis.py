@@ -150,9 +150,16 @@ class Diagnoser:
     """Streaming modified-Bayes FDD over chunks of estimates θ̂ (B, n, 12) in deg/h and µg."""
 
     def __init__(self, settings: DiagnosisSettings, dt_s: float, onset_s: np.ndarray,
-                 device="cpu"):
+                 device="cpu", implementation: str = "auto"):
         self.s = settings
         self.dev = torch.device(device)
+        if implementation == "auto":
+            implementation = "compiled" if self.dev.type == "cpu" else "torch"
+        if implementation not in ("compiled", "torch") or (
+                implementation == "compiled" and self.dev.type != "cpu"):
+            raise ValueError(f"diagnosis implementation: {implementation!r}; allowed: auto, "
+                             "torch, compiled (CPU only)")
+        self.implementation = implementation
         f64 = dict(dtype=torch.float64, device=self.dev)
         self.N = max(2, int(round(settings.window_s / dt_s)))
         self.M = int(round(settings.confirm_s / dt_s))
@@ -182,6 +189,8 @@ class Diagnoser:
 
     def update(self, theta: torch.Tensor, t_s: torch.Tensor) -> torch.Tensor:
         """Consume one chunk θ̂ (B, n, 12) at times t_s (n,); returns d (B, n, 12)."""
+        if self.implementation == "compiled":
+            return self._update_compiled(theta, t_s)
         # time last: every sliding operation then runs over contiguous memory
         u = theta.to(self.dev, torch.float64).transpose(1, 2).contiguous()  # (B, 12, n); θ_0 = 0
         B, _, n = u.shape
@@ -227,6 +236,28 @@ class Diagnoser:
         t = t_s.to(self.dev, torch.float64)
         self._latch(confirmed, window_sum, t, self.v_alarm, self.v_sensor, self.v_time)
         self._latch(confirmed & ~pre, window_sum, t, self.p_alarm, self.p_sensor, self.p_time)
+        self.n_seen += n
+        return d.transpose(1, 2)
+
+    def _update_compiled(self, theta: torch.Tensor, t_s: torch.Tensor) -> torch.Tensor:
+        """The same update in one call of :func:`drinsgen.diagnosis_kernel.diagnose_chunk`."""
+        from .diagnosis_kernel import diagnose_chunk
+        u = theta.to(torch.float64).transpose(1, 2)
+        B, _, n = u.shape
+        cat = torch.cat([self.hist_u, u], -1).contiguous()
+        d = torch.empty(B, N_SENSORS, n, dtype=torch.float64)
+        dcat = torch.empty(B, N_SENSORS, self.M + n, dtype=torch.float64)
+        t = t_s.to(torch.float64).contiguous()
+        pre = (t.view(1, n) < self.onset.view(B, 1)).contiguous()
+        diagnose_chunk(cat.numpy(), self.hist_d.contiguous().numpy(), self.N, self.M,
+                       self.h.numpy(), self.sigma0.numpy(), self.n_seen, pre.numpy(), t.numpy(),
+                       self.run.numpy(), self.alarm_state.numpy(), self.v_alarm.numpy(),
+                       self.v_sensor.numpy(), self.v_time.numpy(), self.p_alarm.numpy(),
+                       self.p_sensor.numpy(), self.p_time.numpy(), self.n_alarms.numpy(),
+                       self.n_alarms_pre.numpy(), self.score_pre.numpy(), self.score_post.numpy(),
+                       d.numpy(), dcat.numpy())
+        self.hist_u = cat[..., cat.shape[-1] - (self.N - 1):]
+        self.hist_d = dcat[..., dcat.shape[-1] - self.M:]
         self.n_seen += n
         return d.transpose(1, 2)
 

@@ -51,6 +51,10 @@ from .sensors import STATE_INDEX
 from .units import ARCSEC, DPH, UG
 
 VARIANTS = ("kf", "stf", "rnstf")
+#: ``compiled``: the Numba CPU kernel (:mod:`drinsgen.filter_kernel`, the CPU default);
+#: ``structured``: eager PyTorch arranged for speed (the CUDA default); ``dense``: the
+#: straightforward dense step, kept as the reference both are tested against
+IMPLEMENTATIONS = ("compiled", "structured", "dense")
 N_NAV2 = 18  # navigation states of both systems (the y basis puts them first)
 
 _SYSTEM_SCALE = [ARCSEC] * 3 + [1e-3] * 3 + [1e-7, 1e-7, 0.1] + [1e-3 * DPH] * 3 + [UG] * 3
@@ -171,8 +175,16 @@ class StrongTrackingFilter:
 
     def __init__(self, settings: FilterSettings, grade: ImuGrade, obs_sigma_si: torch.Tensor,
                  dt_s: float, latitude_rad: float, batch: int, dtype=torch.float64,
-                 device="cpu", weights=None, implementation: str = "structured", rows=None):
+                 device="cpu", weights=None, implementation: str = "auto", rows=None):
         self.settings = settings
+        if implementation == "auto":
+            implementation = "compiled" if torch.device(device).type == "cpu" else "structured"
+        if implementation not in IMPLEMENTATIONS:
+            raise ValueError(f"filter implementation: {implementation!r}; allowed: auto, "
+                             + ", ".join(IMPLEMENTATIONS))
+        if implementation == "compiled" and torch.device(device).type != "cpu":
+            raise ValueError("filter implementation 'compiled' runs on the CPU only; "
+                             "use 'structured' on CUDA")
         self.dtype, self.device = dtype, torch.device(device)
         opts = dict(dtype=dtype, device=self.device)
         self.d = torch.as_tensor(STATE_SCALE, dtype=torch.float64, device=self.device)
@@ -234,10 +246,10 @@ class StrongTrackingFilter:
                                         device=self.device)
         self.theta_scale = self.d[torch.tensor(STATE_INDEX, device=self.device)]
 
-    def scaled_transition(self, phi_si: torch.Tensor) -> torch.Tensor:
-        """Φ_y = T D⁻¹ Φ D Tᵀ, (n, 30, 30) in the filter dtype."""
-        phi_s = phi_si * self.d.unsqueeze(0) / self.d.unsqueeze(1)
-        return (self.t @ phi_s @ self.t.T).to(self.dtype)
+    def scaled_transition(self, phi_si: torch.Tensor, dtype=None) -> torch.Tensor:
+        """Φ_y = T D⁻¹ Φ D Tᵀ, (n, 30, 30) in ``dtype`` (default: the filter's)."""
+        phi_s = phi_si.to(self.device) * self.d.unsqueeze(0) / self.d.unsqueeze(1)
+        return (self.t @ phi_s @ self.t.T).to(dtype or self.dtype)
 
     def covariance_si(self) -> torch.Tensor:
         """(B, 30, 30) float64 P in SI, in the original joint-state order."""
@@ -331,8 +343,10 @@ class StrongTrackingFilter:
 
     def run(self, phi_si: torch.Tensor, z_si: torch.Tensor, keep_theta_var: bool = False) -> FilterOutput:
         """Filter one chunk: Φ (n, 30, 30) shared by the batch, z (B, n, 9), both SI."""
+        z = (z_si.to(self.device)[..., self.obs_rows] / self.dz).to(self.dtype)
+        if self.implementation == "compiled":
+            return self._run_compiled(phi_si, z, keep_theta_var)
         phi = self.scaled_transition(phi_si)
-        z = (z_si[..., self.obs_rows.to(z_si.device)] / self.dz).to(self.dtype)
         B, n = z.shape[0], z.shape[1]
         opts = dict(dtype=self.dtype, device=self.device)
         xs = torch.empty(B, n, 30, **opts)
@@ -357,7 +371,65 @@ class StrongTrackingFilter:
             if keep_theta_var:
                 pd[:, j] = torch.diagonal(P, dim1=-2, dim2=-1)[:, self.theta_index]
         self.x, self.P, self.V = x, P, V
-        theta = xs[..., self.theta_index].double() * self.theta_scale
+        return self._output(xs[..., self.theta_index], gammas, fading, pd)
+
+    def _output(self, theta, gammas, fading, pvar) -> FilterOutput:
+        theta = theta.double() * self.theta_scale
         residual = gammas.double() * self.dz
-        theta_var = pd.double() * self.theta_scale ** 2 if keep_theta_var else None
+        theta_var = pvar.double() * self.theta_scale ** 2 if pvar is not None else None
         return FilterOutput(theta, residual, fading.double(), theta_var)
+
+    def _blocks(self, phi_si: torch.Tensor):
+        """A, G_d, G_s of Φ_y (see :mod:`drinsgen.filter_kernel`), after checking that Φ_y has
+        that structure (both systems share the navigation block; biases are random walks)."""
+        phi = self.scaled_transition(phi_si, torch.float64)
+        a, gd, gs = phi[:, :9, :9], phi[:, :9, N_NAV2:], phi[:, 9:N_NAV2, N_NAV2:]
+        rest = phi.clone()
+        rest[:, :9, :9] -= a
+        rest[:, 9:N_NAV2, 9:N_NAV2] -= a
+        rest[:, :9, N_NAV2:] = 0.0
+        rest[:, 9:N_NAV2, N_NAV2:] = 0.0
+        rest[:, N_NAV2:, N_NAV2:] -= torch.eye(30 - N_NAV2, dtype=torch.float64, device=phi.device)
+        if float(rest.abs().max()) > 1e-12 * float(phi.abs().max()):
+            raise ValueError("the compiled filter needs Φ with a common navigation block and "
+                             "constant biases; use implementation='structured'")
+        np_ = lambda t: np.ascontiguousarray(t.to(self.dtype).cpu().numpy())  # noqa: E731
+        return np_(a), np_(gd), np_(gs)
+
+    def _run_compiled(self, phi_si, z, keep_theta_var) -> FilterOutput:
+        """The chunk in one call of the compiled kernel (state converted to lane tiles)."""
+        from . import filter_kernel as fk
+        import numba
+        a, gd, gs = self._blocks(phi_si)
+        B, n, m = z.shape
+        tiles = -(-B // fk.LANES)
+        np_dtype = a.dtype
+        vec = lambda t: np.ascontiguousarray(t.cpu().numpy().astype(np_dtype))  # noqa: E731
+        x = fk.to_tiles(self.x.numpy(), tiles)
+        P = fk.to_tiles(self.P.numpy(), tiles)
+        first = self.V is None
+        V = fk.to_tiles(np.zeros((B, m), np_dtype) if first else self.V.numpy(), tiles)
+        zt = fk.to_tiles(z.numpy(), tiles)
+        o_theta = np.empty((tiles, n, 12, fk.LANES), np_dtype)
+        o_gamma = np.empty((tiles, n, m, fk.LANES), np_dtype)
+        o_fading = np.empty((tiles, n, fk.LANES), np_dtype)
+        o_pvar = np.empty((tiles, n if keep_theta_var else 1, 12, fk.LANES), np_dtype)
+        failed = np.zeros((tiles, fk.LANES), np.int8)
+        s = self.settings
+        scalars = np.array([s.forgetting, s.weakening, 1.0, 0.0], np_dtype)
+        w = vec(self.w) if self.w is not None else np.ones(m, np_dtype)
+        numba.set_num_threads(max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
+        fk.run_tiles(a, gd, gs, zt, x, P, V, scalars, self.h_ia.numpy().astype(np.int64),
+                     self.h_ib.numpy().astype(np.int64), vec(self.h_va), vec(self.h_vb),
+                     vec(self.r), vec(self.q_diag), vec(self.hqh), w, vec(self.ceiling),
+                     self.theta_index.numpy().astype(np.int64), fk.VARIANT_CODES[s.variant],
+                     first, o_theta, o_gamma, o_fading, o_pvar, keep_theta_var, failed)
+        if bool(fk.from_tiles(failed, B).any()):
+            raise FloatingPointError("innovation covariance S lost positive definiteness")
+        self.n_steps += n
+        self.x = torch.from_numpy(fk.from_tiles(x, B).copy())
+        self.P = torch.from_numpy(fk.from_tiles(P, B).copy())
+        self.V = torch.from_numpy(fk.from_tiles(V, B).copy())  # unused by the kf variant
+        t = lambda arr: torch.from_numpy(fk.from_tiles(arr, B).copy())  # noqa: E731
+        return self._output(t(o_theta), t(o_gamma), t(o_fading),
+                            t(o_pvar) if keep_theta_var else None)

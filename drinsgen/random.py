@@ -10,7 +10,10 @@ so the chunk length does not change the numbers either.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
+import torch
 
 STREAMS = {"scenario": 0, "imu": 1, "initial": 2, "noise": 3}
 DATASET, CALIBRATION = 0, 1  # namespaces: the dataset's trajectories, the Λ calibration run
@@ -38,6 +41,18 @@ class NoiseStreams:
 
     def next(self, n_steps: int, n_channels: int) -> np.ndarray:
         out = np.empty((len(self._gens), n_steps, n_channels))
-        for b, g in enumerate(self._gens):
-            g.standard_normal(out=out[b])
+
+        def fill(lo, hi):
+            for b in range(lo, hi):
+                self._gens[b].standard_normal(out=out[b])
+
+        # numpy releases the GIL while it fills an array: split the batch over threads (each
+        # trajectory still draws from its own generator, so the numbers do not change)
+        workers = max(1, min(torch.get_num_threads(), len(self._gens) // 64))
+        if workers == 1:
+            fill(0, len(self._gens))
+        else:
+            edges = np.linspace(0, len(self._gens), workers + 1).astype(int)
+            with ThreadPoolExecutor(workers) as pool:
+                list(pool.map(fill, edges[:-1], edges[1:]))
         return out

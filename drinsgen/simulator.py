@@ -159,8 +159,15 @@ class TruthSimulator:
     """
 
     def __init__(self, scenario: Scenario, indices, namespace: int = DATASET, device="cpu",
-                 labels: FaultLabels | None = None):
+                 labels: FaultLabels | None = None, implementation: str = "auto"):
         self.s = scenario
+        if implementation == "auto":
+            implementation = "compiled" if torch.device(device).type == "cpu" else "torch"
+        if implementation not in ("compiled", "torch") or (
+                implementation == "compiled" and torch.device(device).type != "cpu"):
+            raise ValueError(f"truth implementation: {implementation!r}; allowed: auto, torch, "
+                             "compiled (CPU only)")
+        self.implementation = implementation
         self.indices = list(indices)
         self.device = torch.device(device)
         B = len(self.indices)
@@ -189,11 +196,13 @@ class TruthSimulator:
         """Propagate over one chunk: returns ``(x_true (B, n, 30), z (B, n, 9))`` in SI."""
         B, n = len(self.indices), nominal.t_s.shape[0]
         noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS)).to(self.device)
+        if self.implementation == "compiled":
+            return self._step_chunk_compiled(nominal, noise)
         gm_noise = noise[..., :_N_GM] * self.gm_q
         white = noise[..., _N_GM:_N_GM + _N_WHITE] * self.white
         obs_noise = noise[..., _N_GM + _N_WHITE:] * self.obs_sigma
-
         gm_seq = torch.empty(B, n, 12, dtype=torch.float64, device=self.device)
+
         g = self.gm
         for j in range(n):
             g = self.gm_a * g + gm_noise[:, j]
@@ -217,4 +226,20 @@ class TruthSimulator:
         x_true = _joint(nav_seq, _to_systems(bias_seq))
         padded = torch.nn.functional.pad(x_true, (0, 1))
         z = padded[..., self.plus] - padded[..., self.minus] + obs_noise
+        return x_true, z
+
+    def _step_chunk_compiled(self, nominal: NominalChunk, noise: torch.Tensor):
+        """:meth:`step_chunk` in one call of :func:`drinsgen.simulator_kernel.truth_chunk`."""
+        from .simulator_kernel import truth_chunk
+        B, n = noise.shape[0], noise.shape[1]
+        phi = nominal.phi
+        phi_aa = phi[:, :9, :9].contiguous()
+        phi_ab = torch.stack([phi[:, :9, 9:15], phi[:, 15:24, 24:30]], 1).contiguous()
+        fault = fault_bias(self.labels, nominal.t_s).contiguous()
+        x_true = torch.empty(B, n, 30, dtype=torch.float64)
+        z = torch.empty(B, n, N_OBS, dtype=torch.float64)
+        truth_chunk(noise.numpy(), self.gm_q.numpy(), self.white.numpy(), self.obs_sigma.numpy(),
+                    self.gm_a.numpy(), self.residual.numpy(), fault.numpy(), phi_aa.numpy(),
+                    phi_ab.numpy(), self.plus.numpy(), self.minus.numpy(), self.gm.numpy(),
+                    self.bias.numpy(), self.nav.numpy(), x_true.numpy(), z.numpy())
         return x_true, z

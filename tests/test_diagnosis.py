@@ -10,9 +10,9 @@ SETTINGS = DiagnosisSettings(window_s=20.0, confirm_s=30.0, threshold=100.0,
                              sigma0_gyro_dph=0.006, sigma0_acc_ug=80.0)
 
 
-def run(theta, onset=np.inf, settings=SETTINGS, chunk=None):
+def run(theta, onset=np.inf, settings=SETTINGS, chunk=None, implementation="auto"):
     B, T, _ = theta.shape
-    d = Diagnoser(settings, 1.0, np.full(B, onset))
+    d = Diagnoser(settings, 1.0, np.full(B, onset), implementation=implementation)
     t = torch.arange(1, T + 1, dtype=torch.float64)
     chunk = chunk or T
     ds = [d.update(theta[:, k:k + chunk], t[k:k + chunk]) for k in range(0, T, chunk)]
@@ -52,15 +52,37 @@ def test_isolation_picks_the_largest_summed_diagnosis_function():
     assert v.sensor[0] == 4
 
 
-def test_chunking_does_not_change_anything():
+@pytest.mark.parametrize("implementation", ["compiled", "torch"])
+def test_chunking_does_not_change_anything(implementation):
     g = torch.Generator().manual_seed(1)
     theta = torch.randn(3, 500, 12, generator=g, dtype=torch.float64) * 0.01
     theta[1, 250:, 9] += 1500.0
-    d1, v1 = run(theta, onset=250.0)
-    d2, v2 = run(theta, onset=250.0, chunk=37)
+    d1, v1 = run(theta, onset=250.0, implementation=implementation)
+    d2, v2 = run(theta, onset=250.0, chunk=37, implementation=implementation)
     assert torch.equal(d1, d2)
     for name in v1.__dataclass_fields__:
         assert np.array_equal(getattr(v1, name), getattr(v2, name), equal_nan=True)
+
+
+@pytest.mark.parametrize("confirm_s", [0.0, 1.0, 30.0])
+def test_compiled_kernel_reproduces_the_torch_update(confirm_s):
+    """The compiled CPU kernel against the eager PyTorch update: d equal to the last bits of
+    log, verdicts, counts and scores equal, on steps of every size, false alarms included."""
+    g = torch.Generator().manual_seed(3)
+    theta = torch.randn(24, 700, 12, generator=g, dtype=torch.float64) * 0.004
+    theta[:, 350:, 5] += torch.linspace(0.0, 0.08, 24, dtype=torch.float64).view(-1, 1)
+    theta[::5, 100:160, 8] += 900.0  # a pre-onset excursion: false alarms on some runs
+    settings = DiagnosisSettings(window_s=20.0, confirm_s=confirm_s, threshold=100.0)
+    d_ref, ref = run(theta, onset=351.0, settings=settings, chunk=100, implementation="torch")
+    d_new, new = run(theta, onset=351.0, settings=settings, chunk=100, implementation="compiled")
+    assert torch.allclose(d_new, d_ref, rtol=1e-12, atol=1e-12)
+    assert ref.n_alarms_pre_onset.sum() > 0 and ref.post_onset_alarm.sum() > 0
+    for name in ref.__dataclass_fields__:
+        a, b = getattr(ref, name), getattr(new, name)
+        if name.startswith("score"):
+            assert np.allclose(a, b, rtol=1e-12), name
+        else:
+            assert np.array_equal(a, b, equal_nan=True), name
 
 
 @pytest.mark.parametrize("h", [20.0, 80.0, 150.0, 400.0, 1000.0])

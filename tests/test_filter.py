@@ -14,31 +14,38 @@ from conftest import run_config
 WEIGHTS = [1.0] * 9
 
 
-def make(rc, B, implementation="structured", dtype=torch.float64, variant=None):
+def make(rc, B, implementation="auto", dtype=torch.float64, variant=None, indices=None):
     from dataclasses import replace
     settings = replace(rc.filter, variant=variant) if variant else rc.filter
-    truth = TruthSimulator(rc.scenario, range(B))
+    indices = list(range(B)) if indices is None else list(indices)
+    B = len(indices)
+    truth = TruthSimulator(rc.scenario, indices)
     filt = StrongTrackingFilter(settings, rc.scenario.imu, truth.obs_sigma, rc.scenario.dt_s,
                                 math.radians(28.222), B, dtype, weights=WEIGHTS,
                                 implementation=implementation)
     return truth, filt
 
 
+@pytest.mark.parametrize("implementation", ["compiled", "structured"])
 @pytest.mark.parametrize("variant", ["kf", "stf", "rnstf"])
-def test_structured_step_equals_the_dense_reference(variant):
+def test_fast_steps_equal_the_dense_reference(variant, implementation):
     rc = run_config("duration_h=0.3", "faults=single", "faults.onset_s=300", "faults.sensor=acc2_x",
                     "faults.magnitude=2000")
     nominal = NominalModel(rc.scenario)
-    truth, fast = make(rc, 3, "structured", variant=variant)
-    _, ref = make(rc, 3, "dense", variant=variant)
+    truth, fast = make(rc, 11, implementation, variant=variant)
+    _, ref = make(rc, 11, "dense", variant=variant)
     max_fading = 1.0
     for chunk in nominal.chunks():
         _, z = truth.step_chunk(chunk)
         a, b = fast.run(chunk.phi, z), ref.run(chunk.phi, z)
-        assert torch.allclose(a.theta, b.theta, rtol=1e-7, atol=1e-15)
+        # rounding differs (operation order, fused multiply-adds) and strong fading amplifies
+        # it: compare each sensor's estimates on that sensor's scale
+        column = b.theta.abs().amax((0, 1))
+        assert float(((a.theta - b.theta).abs() / column).max()) < 1e-8
         assert torch.allclose(a.fading, b.fading, rtol=1e-7)
         max_fading = max(max_fading, float(a.fading.max()))
-    assert torch.allclose(fast.P, ref.P, rtol=1e-6, atol=1e-9)
+    sd = torch.diagonal(ref.P, dim1=-2, dim2=-1).sqrt()
+    assert float(((fast.P - ref.P).abs() / (sd.unsqueeze(-1) * sd.unsqueeze(-2))).max()) < 1e-7
     if variant == "rnstf":
         assert max_fading > 1.0  # the fault made the normalised filter fade
 
@@ -92,13 +99,21 @@ def test_covariance_stays_symmetric_positive_definite_over_72h(dtype):
     assert abs(float(out.theta[0, -1, 4]) / 0.3 / 4.8481368e-6 - 1.0) < 0.1
 
 
-def test_filter_is_bit_identical_across_batch_sizes():
+@pytest.mark.parametrize("implementation", ["compiled", "structured"])
+def test_filter_is_bit_identical_across_batch_sizes(implementation):
+    """Trajectory 5 alone, in a batch of 7 and in a batch of 19 starting at 4: the compiled
+    kernel puts it in lane 0, 5 and 1 of a tile, in other trajectories' company, with the
+    tile padded or not."""
     rc = run_config("duration_h=0.2", "faults=paper_mc", "faults.onset_window_h=[0.05,0.1]")
     nominal = NominalModel(rc.scenario)
-    t1, f1 = make(rc, 1)
-    t7, f7 = make(rc, 7)
+    sets = ([5], range(7), range(4, 23))
+    runs = [make(rc, 0, implementation, indices=s) for s in sets]
     for chunk in nominal.chunks():
-        _, z1 = t1.step_chunk(chunk)
-        _, z7 = t7.step_chunk(chunk)
-        a, b = f1.run(chunk.phi, z1), f7.run(chunk.phi, z7)
-        assert torch.equal(a.theta[0], b.theta[0]) and torch.equal(a.fading[0], b.fading[0])
+        outs = []
+        for (truth, filt), s in zip(runs, sets):
+            _, z = truth.step_chunk(chunk)
+            o = filt.run(chunk.phi, z)
+            outs.append((o.theta[list(s).index(5)], o.fading[list(s).index(5)], o.fading))
+        for theta, fading, _ in outs[1:]:
+            assert torch.equal(outs[0][0], theta) and torch.equal(outs[0][1], fading)
+    assert bool((outs[2][2] > 1).any())  # the faults made some of them fade

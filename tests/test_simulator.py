@@ -147,3 +147,18 @@ def test_cruise_motion_moves_the_ship_and_sways_it():
     assert abs(float(nav["f"][0, 2]) - 9.79) < 0.01
     c = nav["C_bn"]
     assert torch.allclose(c @ c.transpose(-1, -2), torch.eye(3, dtype=torch.float64).expand(2, 3, 3), atol=1e-12)
+
+
+def test_compiled_truth_kernel_reproduces_the_torch_recursion():
+    """The CPU kernel against the eager PyTorch loop, with a fault, both systems, 3 chunks."""
+    rc = run_config("duration_h=0.25", "faults=single", "faults.onset_s=400",
+                    "faults.sensor=gyro2_z", "faults.magnitude=0.1", "sim.chunk_s=300")
+    nominal = NominalModel(rc.scenario)
+    fast = TruthSimulator(rc.scenario, range(5), implementation="compiled")
+    ref = TruthSimulator(rc.scenario, range(5), implementation="torch")
+    for chunk in nominal.chunks():
+        (xa, za), (xb, zb) = fast.step_chunk(chunk), ref.step_chunk(chunk)
+        scale = xb.abs().amax((0, 1)) + 1e-30
+        assert float(((xa - xb).abs() / scale).max()) < 1e-10
+        assert torch.allclose(za, zb, rtol=1e-9, atol=1e-9 * float(zb.abs().max()))
+    assert float(xa[:, -1, 15 + 9 + 2].max()) > 0.09 * DPH  # the fault reached the truth

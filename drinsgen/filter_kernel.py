@@ -1,0 +1,322 @@
+"""Compiled CPU kernel of the strong tracking filter: a whole chunk of steps per call.
+
+The eager PyTorch step (:meth:`StrongTrackingFilter._step_structured`) makes about twenty
+passes over the (B, 30, 30) covariances per step; at B = 1000 every pass moves megabytes,
+so the step is bound by memory traffic, not arithmetic.  This kernel turns the loops
+inside out: trajectories are grouped in tiles of :data:`LANES`, a tile's covariances
+(30 × 30 × LANES) stay in the core's cache for all n steps of a chunk, and every scalar
+operation of the textbook step runs on a whole tile at once (the innermost loop runs over
+the lanes, which the compiler maps onto SIMD registers).  Tiles run in parallel threads.
+
+It is the same filter as the reference step, term for term, in the y basis of
+:mod:`drinsgen.filter` (y = [d (9), s (9), b (12)]: navigation differences, common modes,
+the 12 biases) and uses the structure of the joint model there::
+
+    Φ_y = | A  0  G_d |      A (9, 9): the navigation block, common to both systems
+          | 0  A  G_s |      G_d, G_s (9, 12): how the biases drive d and s
+          | 0  0  I   |
+
+    Y = Φ_y[:18] P                        (18 × 30: 2·9·30·21 multiply-adds)
+    (Φ P Φᵀ)_nav,nav = Y Φ_y[:18]ᵀ        (upper triangle only, then mirrored)
+    (Φ P Φᵀ)_nav,b = Y[:, 18:],  (Φ P Φᵀ)_b,b = P_b,b
+
+H is a ±1/√2 selection of one or two states per row, so H P Hᵀ and H P are gathers.  The
+update uses the Cholesky factor of S (S = L Lᵀ, W = L⁻¹ H P⁻, ν = L⁻¹ γ, x = x⁻ + Wᵀν,
+P = P⁻ − Wᵀ W, only the upper triangle computed); no matrix is inverted, only the 9
+pivots of L are.  P stays exactly symmetric because each entry is computed once and
+mirrored.
+
+Reproducibility: lanes never mix and every operation is plain IEEE arithmetic in a fixed
+order, so a trajectory's bits do not depend on its tile, its lane or the batch size.
+Fused multiply-adds are not allowed: the compiler's vector and scalar versions of a loop
+(it picks one at run time, by the arrays' addresses) would then round differently.  The
+kernel is compiled by Numba on first use and cached on disk (``__pycache__``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+#: trajectories per tile (one AVX-512 register of float64, two AVX2 registers)
+LANES = 8
+N_NAV = 9
+N_BIAS = 12
+
+VARIANT_CODES = {"kf": 0, "stf": 1, "rnstf": 2}
+
+_FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
+
+
+@njit(**_FLAGS)
+def _run_tile(A, Gd, Gs, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w, ceiling,
+              theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar, failed):
+    """n steps for one tile.  z (n, m, L); x (30, L); P (30, 30, L); V (m, L), updated in
+    place; outputs o_theta (n, 12, L), o_gamma (n, m, L), o_fading (n, L), o_pvar (n, 12, L)."""
+    L = LANES
+    n, m = z.shape[0], z.shape[1]
+    dt = P.dtype
+    rho, beta, one, zero = scalars[0], scalars[1], scalars[2], scalars[3]
+    Y = np.empty((2 * N_NAV, 30, L), dt)
+    Yt = np.empty((30, 2 * N_NAV, L), dt)
+    Pm = np.empty((30, 30, L), dt)
+    xm = np.empty((30, L), dt)
+    HP = np.empty((m, 30, L), dt)
+    Lc = np.empty((m, m, L), dt)
+    inv_pivot = np.empty((m, L), dt)
+    W = np.empty((m, 30, L), dt)
+    gamma = np.empty((m, L), dt)
+    nu = np.empty((m, L), dt)
+    acc = np.empty(L, dt)
+    acc2 = np.empty(L, dt)
+    lam = np.empty(L, dt)
+    trn = np.empty(L, dt)
+    trm = np.empty(L, dt)
+    scale = np.empty((30, L), dt)
+    first_step = first
+    for s in range(n):
+        a, gd, gs = A[s], Gd[s], Gs[s]
+        # x⁻ = Φ x
+        for i in range(N_NAV):
+            for l in range(L):
+                acc[l] = zero
+                acc2[l] = zero
+            for k in range(N_NAV):
+                aik = a[i, k]
+                for l in range(L):
+                    acc[l] += aik * x[k, l]
+                    acc2[l] += aik * x[N_NAV + k, l]
+            for c in range(N_BIAS):
+                gdc, gsc = gd[i, c], gs[i, c]
+                for l in range(L):
+                    acc[l] += gdc * x[18 + c, l]
+                    acc2[l] += gsc * x[18 + c, l]
+            for l in range(L):
+                xm[i, l] = acc[l]
+                xm[N_NAV + i, l] = acc2[l]
+        for c in range(N_BIAS):
+            for l in range(L):
+                xm[18 + c, l] = x[18 + c, l]
+        # Y = Φ[:18] P, row by row: each term is one long contiguous multiply-add over the
+        # 30 × L row of P (vectorises; no dependency chain through memory)
+        P2 = P.reshape((30, 30 * L))
+        Y2 = Y.reshape((2 * N_NAV, 30 * L))
+        for i in range(2 * N_NAV):
+            ii = i % N_NAV
+            base = i - ii
+            g = gd if i < N_NAV else gs
+            for jl in range(30 * L):
+                Y2[i, jl] = zero
+            for k in range(N_NAV):
+                aik = a[ii, k]
+                for jl in range(30 * L):
+                    Y2[i, jl] += aik * P2[base + k, jl]
+            for c in range(N_BIAS):
+                gic = g[ii, c]
+                for jl in range(30 * L):
+                    Y2[i, jl] += gic * P2[18 + c, jl]
+        # Φ P Φᵀ, navigation block: (Φ P Φᵀ)_ij = Σ_k Φ_ik Y_jk, upper triangle, from the
+        # transpose Yt[k, j] = Y[j, k] so that the rows are contiguous again
+        for k in range(30):
+            for j in range(2 * N_NAV):
+                for l in range(L):
+                    Yt[k, j, l] = Y[j, k, l]
+        Pm2 = Pm.reshape((30, 30 * L))
+        Yt2 = Yt.reshape((30, 2 * N_NAV * L))
+        for i in range(2 * N_NAV):
+            ii = i % N_NAV
+            base = i - ii
+            g = gd if i < N_NAV else gs
+            lo, hi = i * L, 2 * N_NAV * L
+            for jl in range(lo, hi):
+                Pm2[i, jl] = zero
+            for k in range(N_NAV):
+                aik = a[ii, k]
+                for jl in range(lo, hi):
+                    Pm2[i, jl] += aik * Yt2[base + k, jl]
+            for c in range(N_BIAS):
+                gic = g[ii, c]
+                for jl in range(lo, hi):
+                    Pm2[i, jl] += gic * Yt2[18 + c, jl]
+        for i in range(2 * N_NAV):
+            for j in range(i + 1, 2 * N_NAV):
+                for l in range(L):
+                    Pm[j, i, l] = Pm[i, j, l]
+            # cross block (Φ P Φᵀ)_nav,b = Y[:, b]; bias block unchanged
+            for c in range(N_BIAS):
+                for l in range(L):
+                    Pm[i, 18 + c, l] = Y[i, 18 + c, l]
+                    Pm[18 + c, i, l] = Y[i, 18 + c, l]
+        for c in range(N_BIAS):
+            for e in range(N_BIAS):
+                for l in range(L):
+                    Pm[18 + c, 18 + e, l] = P[18 + c, 18 + e, l]
+        # innovation and fading factor (eq. 14); only the diagonals enter the traces
+        for rr in range(m):
+            ia, ib, va, vb = h_ia[rr], h_ib[rr], h_va[rr], h_vb[rr]
+            for l in range(L):
+                gamma[rr, l] = z[s, rr, l] - (va * xm[ia, l] + vb * xm[ib, l])
+        if variant == 0:
+            for l in range(L):
+                lam[l] = one
+        else:
+            for l in range(L):
+                trn[l] = zero
+                trm[l] = zero
+            for rr in range(m):
+                ia, ib, va, vb = h_ia[rr], h_ib[rr], h_va[rr], h_vb[rr]
+                wr, bias_r = w[rr], hqh[rr] + beta * r[rr]
+                for l in range(L):
+                    g2 = gamma[rr, l] * gamma[rr, l]
+                    if first_step:
+                        vr = g2
+                    else:
+                        vr = (rho * V[rr, l] + g2) / (one + rho)
+                    V[rr, l] = vr
+                    trn[l] += wr * (vr - bias_r)
+                    m_r = va * (va * Pm[ia, ia, l] + vb * Pm[ia, ib, l]) \
+                        + vb * (va * Pm[ib, ia, l] + vb * Pm[ib, ib, l])
+                    trm[l] += wr * m_r
+            for l in range(L):
+                ratio = trn[l] / trm[l]
+                lam[l] = ratio if ratio > one else one
+            # P⁻ = λ Φ P Φᵀ (Q is added below)
+            for i in range(30):
+                for j in range(30):
+                    for l in range(L):
+                        Pm[i, j, l] *= lam[l]
+        first_step = False
+        for i in range(30):
+            qi = q[i]
+            for l in range(L):
+                Pm[i, i, l] += qi
+        HP2 = HP.reshape((m, 30 * L))
+        # H P⁻ (gathers) and S = H P⁻ Hᵀ + R, lower triangle
+        for rr in range(m):
+            ia, ib, va, vb = h_ia[rr], h_ib[rr], h_va[rr], h_vb[rr]
+            for jl in range(30 * L):
+                HP2[rr, jl] = va * Pm2[ia, jl] + vb * Pm2[ib, jl]
+        for rr in range(m):
+            for cc in range(rr + 1):
+                ia, ib, va, vb = h_ia[cc], h_ib[cc], h_va[cc], h_vb[cc]
+                for l in range(L):
+                    Lc[rr, cc, l] = va * HP[rr, ia, l] + vb * HP[rr, ib, l]
+            for l in range(L):
+                Lc[rr, rr, l] += r[rr]
+        # Cholesky S = L Lᵀ in place (column by column)
+        for jc in range(m):
+            for l in range(L):
+                acc[l] = Lc[jc, jc, l]
+            for k in range(jc):
+                for l in range(L):
+                    acc[l] -= Lc[jc, k, l] * Lc[jc, k, l]
+            for l in range(L):
+                d = acc[l]
+                if not d > zero:  # also catches NaN
+                    failed[l] = 1
+                    d = one
+                piv = np.sqrt(d)
+                Lc[jc, jc, l] = piv
+                inv_pivot[jc, l] = one / piv
+            for i in range(jc + 1, m):
+                for l in range(L):
+                    acc[l] = Lc[i, jc, l]
+                for k in range(jc):
+                    for l in range(L):
+                        acc[l] -= Lc[i, k, l] * Lc[jc, k, l]
+                for l in range(L):
+                    Lc[i, jc, l] = acc[l] * inv_pivot[jc, l]
+        # W = L⁻¹ H P⁻ and ν = L⁻¹ γ (forward substitution)
+        for rr in range(m):
+            for j in range(30):
+                for l in range(L):
+                    W[rr, j, l] = HP[rr, j, l]
+            for k in range(rr):
+                for j in range(30):
+                    for l in range(L):
+                        W[rr, j, l] -= Lc[rr, k, l] * W[k, j, l]
+            for j in range(30):
+                for l in range(L):
+                    W[rr, j, l] *= inv_pivot[rr, l]
+            for l in range(L):
+                acc[l] = gamma[rr, l]
+            for k in range(rr):
+                for l in range(L):
+                    acc[l] -= Lc[rr, k, l] * nu[k, l]
+            for l in range(L):
+                nu[rr, l] = acc[l] * inv_pivot[rr, l]
+        # x = x⁻ + Wᵀ ν;  P = P⁻ − Wᵀ W (upper triangle, mirrored)
+        for i in range(30):
+            for l in range(L):
+                acc[l] = xm[i, l]
+            for rr in range(m):
+                for l in range(L):
+                    acc[l] += W[rr, i, l] * nu[rr, l]
+            for l in range(L):
+                x[i, l] = acc[l]
+        for i in range(30):
+            for j in range(i, 30):
+                for l in range(L):
+                    P[i, j, l] = Pm[i, j, l]
+            for rr in range(m):
+                for j in range(i, 30):
+                    for l in range(L):
+                        P[i, j, l] -= W[rr, i, l] * W[rr, j, l]
+            for j in range(i + 1, 30):
+                for l in range(L):
+                    P[j, i, l] = P[i, j, l]
+        # variance ceiling: congruence scaling P ← C P C, C = diag(c), c_i = min(1, √(ceil/P_ii))
+        over = False
+        for i in range(30):
+            for l in range(L):
+                if P[i, i, l] > ceiling[i]:
+                    over = True
+        if over:
+            for i in range(30):
+                for l in range(L):
+                    p = P[i, i, l]
+                    scale[i, l] = np.sqrt(ceiling[i] / p) if p > ceiling[i] else one
+            for i in range(30):
+                for j in range(30):
+                    for l in range(L):
+                        # (c_i c_j) first: the same product for (i, j) and (j, i)
+                        P[i, j, l] = P[i, j, l] * (scale[i, l] * scale[j, l])
+        for k in range(N_BIAS):
+            ti = theta_index[k]
+            for l in range(L):
+                o_theta[s, k, l] = x[ti, l]
+                if keep_pvar:
+                    o_pvar[s, k, l] = P[ti, ti, l]
+        for rr in range(m):
+            for l in range(L):
+                o_gamma[s, rr, l] = gamma[rr, l]
+        for l in range(L):
+            o_fading[s, l] = lam[l]
+
+
+@njit(parallel=True, **_FLAGS)
+def run_tiles(A, Gd, Gs, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w, ceiling,
+              theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar, failed):
+    """All tiles of the batch, in parallel.  Leading dimension of z, x, P, V, the outputs and
+    ``failed`` (tiles, L): the tile."""
+    for t in prange(x.shape[0]):
+        _run_tile(A, Gd, Gs, z[t], x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
+                  w, ceiling, theta_index, variant, first, o_theta[t], o_gamma[t], o_fading[t],
+                  o_pvar[t], keep_pvar, failed[t])
+
+
+def to_tiles(a: np.ndarray, n_tiles: int) -> np.ndarray:
+    """(B, …) → (tiles, …, L), padding the batch with copies of its last trajectory (so the
+    padding lanes compute a real trajectory's numbers and can never fail on their own)."""
+    B = a.shape[0]
+    pad = n_tiles * LANES - B
+    if pad:
+        a = np.concatenate([a, np.repeat(a[-1:], pad, axis=0)], 0)
+    a = a.reshape((n_tiles, LANES) + a.shape[1:])
+    return np.ascontiguousarray(np.moveaxis(a, 1, -1))
+
+
+def from_tiles(a: np.ndarray, B: int) -> np.ndarray:
+    """(tiles, …, L) → (B, …)."""
+    a = np.moveaxis(a, -1, 1)
+    return a.reshape((-1,) + a.shape[2:])[:B]
