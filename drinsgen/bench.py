@@ -1,15 +1,17 @@
 """Benchmark: trajectory-steps per second of the generator, against the baselines a user
 would otherwise pick, and against the machine's own GEMM roofline.
 
-    python -m drinsgen.bench            # quick: B = 1, 100, 1000; about two minutes
-    python -m drinsgen.bench --full     # adds B = 4000, longer runs and the memory check
+    python -m drinsgen.bench            # quick: B = 1, 100, 1000; a few minutes
+    python -m drinsgen.bench --full     # adds B = 4000, longer runs, memory at 6 h vs 72 h
     python -m drinsgen.bench --json results.json
 
 One trajectory-step = one filter step of one trajectory.  Every measurement runs in a fresh
 subprocess, so the peak resident memory it reports is its own.  Measured in one run:
 
 * ``pipeline``: simulate + filter + diagnose + write HDF5 (``run_shard``);
-* ``filter``: the structured batched filter step alone;
+* ``filter``: the filter alone, as the pipeline runs it (on the CPU: the compiled kernel of
+  :mod:`drinsgen.filter_kernel`);
+* ``structured``: the eager PyTorch step arranged for speed (the CUDA path);
 * ``dense``: the straightforward dense batched torch STF step (the reference implementation);
 * ``filterpy``: ``filterpy.kalman.KalmanFilter``, 30 states and the same 9 observations,
   one trajectory at a time (``pip install -e .[bench]``);
@@ -27,10 +29,19 @@ import sys
 import tempfile
 import time
 
-#: floating-point operations of one structured filter step (per trajectory), counted by hand:
-#: Φ P Φᵀ 2·2·30³, P Hᵀ 2·30²·9, H P Hᵀ 2·9²·30, two triangular solves 9²·30 + 9², Wᵀ W 2·30²·9,
-#: the fading traces and vector work ~2·10³
-FLOPS_PER_STEP = 2 * 2 * 30 ** 3 + 2 * 30 ** 2 * 9 + 2 * 9 ** 2 * 30 + 9 ** 2 * 30 + 81 + 2 * 30 ** 2 * 9 + 2000
+def step_flops(nonzero_per_row: int = 21) -> int:
+    """Floating-point operations of one filter step of one trajectory as the compiled kernel
+    does it, counted by hand (U = Φ[:18] has ``nonzero_per_row`` nonzeros per row: 9
+    navigation + 12 bias columns before the zeros of Φ itself are skipped):
+    Y = U P 2·18·nnz·30; (Φ P Φᵀ)_nav upper triangle 2·nnz·Σ(18−i); x⁻ 2·18·nnz;
+    λ·(…) 900; H P⁻ and S 3·9·30 + 3·45; Cholesky ≈ 9³/3; W = L⁻¹ H P⁻ 2·30·36; x update
+    2·30·9; P⁻ − Wᵀ W (upper triangle) 2·465·9; the fading traces ≈ 100."""
+    nnz = nonzero_per_row
+    return (2 * 18 * nnz * 30 + 2 * nnz * 171 + 2 * 18 * nnz + 900 + 3 * 9 * 30 + 3 * 45
+            + 243 + 2 * 30 * 36 + 2 * 30 * 9 + 2 * 465 * 9 + 100)
+
+
+FLOPS_PER_STEP = step_flops()
 
 
 def _overrides(B, dtype, duration_s, tmp):
@@ -70,12 +81,14 @@ def worker(kind: str, B: int, dtype: str, duration_s: float) -> dict:
         nominal = NominalModel(sc)
         truth = TruthSimulator(sc, range(B))
         chunks = [(c.phi, truth.step_chunk(c)[1]) for c in nominal.chunks()]
-        if kind in ("filter", "dense"):
+        if kind in ("filter", "structured", "dense"):
             from .filter import StrongTrackingFilter
             filt = StrongTrackingFilter(rc.filter, sc.imu, truth.obs_sigma, sc.dt_s,
                                         math.radians(sc.motion.latitude_deg), B, rc.torch_dtype,
                                         weights=[1.0] * 9,
-                                        implementation="structured" if kind == "filter" else "dense")
+                                        implementation="auto" if kind == "filter" else kind)
+            phi, z = chunks[0]
+            filt.run(phi[:2], z[:, :2])  # compile / load the kernel outside the timing
             t0 = time.perf_counter()
             for phi, z in chunks:
                 filt.run(phi, z)
@@ -138,12 +151,13 @@ def main(argv=None):
     import torch
     batches = [int(b) for b in a.batches.split(",")] if a.batches else ([1, 100, 1000, 4000] if a.full else [1, 100, 1000])
     dtypes = a.dtypes.split(",")
-    pipe_s = 1800.0 if a.full else 600.0
+    pipe_s = 3600.0 if a.full else 1800.0
     filt_s = 900.0 if a.full else 300.0
     results = {"machine": {"platform": platform.platform(), "processor": platform.processor(),
                            "cpus": os.cpu_count(), "torch": torch.__version__,
                            "torch_threads": torch.get_num_threads()},
                "flops_per_step": FLOPS_PER_STEP, "runs": []}
+    kinds = (("pipeline", pipe_s), ("filter", filt_s), ("structured", filt_s), ("dense", filt_s))
     rows = []
     for dtype in dtypes:
         peak = gemm_gflops(dtype)
@@ -153,35 +167,39 @@ def main(argv=None):
             results["runs"].append({"kind": "filterpy", "B": 1, "dtype": dtype, **fp})
         for B in batches:
             rec = {"B": B, "dtype": dtype}
-            for kind, dur in (("pipeline", pipe_s), ("filter", filt_s), ("dense", filt_s)):
+            for kind, dur in kinds:
                 r = _spawn(kind, B, dtype, dur)
                 results["runs"].append({"kind": kind, "B": B, "dtype": dtype, **r})
                 rec[kind] = r
             rows.append(rec)
         results.setdefault("filterpy_rate", {})[dtype] = fp.get("rate") if fp else None
     if a.full:
-        mem = {}
-        for dur in (3600.0, 6 * 3600.0):
-            mem[dur] = _spawn("pipeline", 200, "float64", dur)
-        results["memory_vs_duration"] = {f"{int(k)}s": v for k, v in mem.items()}
+        # peak memory against duration (same B): 6 h against 72 h
+        results["memory_vs_duration"] = {
+            f"{h}h": _spawn("pipeline", 100, "float64", h * 3600.0) for h in (6, 72)}
     fp_rate = results["filterpy_rate"].get("float64")
-    header = (f"{'dtype':8s} {'B':>5s} {'pipeline/s':>12s} {'filter/s':>12s} {'dense/s':>12s} "
-              f"{'pipe/filterpy':>13s} {'filter/dense':>12s} {'roofline':>9s} {'peak MB':>8s}")
-    print(f"machine: {results['machine']['cpus']} cores, torch {torch.__version__}; "
-          f"GEMM {', '.join(f'{k} {v:.0f} GFLOP/s' for k, v in results['gemm_gflops'].items())}; "
-          f"filterpy {fp_rate:.0f} traj-steps/s" if fp_rate else "")
-    print(header)
+    print(f"machine: {results['machine']['cpus']} cores, torch {torch.__version__}; GEMM "
+          + ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in results["gemm_gflops"].items())
+          + (f"; filterpy {fp_rate:.0f} traj-steps/s" if fp_rate else "")
+          + f"; {FLOPS_PER_STEP} flop per filter step")
+    print(f"{'dtype':8s} {'B':>5s} {'pipeline/s':>11s} {'filter/s':>11s} {'structured/s':>12s} "
+          f"{'dense/s':>10s} {'pipe/fpy':>8s} {'pipe/dense':>10s} {'filt/dense':>10s} "
+          f"{'roofline':>8s} {'peak MB':>8s}")
     for rec in rows:
-        p, f, d = (rec[k].get("rate") for k in ("pipeline", "filter", "dense"))
-        peak = results["gemm_gflops"][rec["dtype"]]
-        frac = f * FLOPS_PER_STEP / (peak * 1e9) if f else None
-        ratio_fp = (p / fp_rate) if (p and fp_rate) else None
-        print(f"{rec['dtype']:8s} {rec['B']:5d} {p or 0:12.0f} {f or 0:12.0f} {d or 0:12.0f} "
-              f"{(ratio_fp or 0):13.2f} {(f / d if f and d else 0):12.2f} {(frac or 0):9.1%} "
+        p, f, st, d = (rec[k].get("rate") for k in ("pipeline", "filter", "structured", "dense"))
+        gemm = results["gemm_gflops"][rec["dtype"]]
+        ratio = lambda x, y: x / y if (x and y) else 0.0  # noqa: E731
+        print(f"{rec['dtype']:8s} {rec['B']:5d} {p or 0:11.0f} {f or 0:11.0f} {st or 0:12.0f} "
+              f"{d or 0:10.0f} {ratio(p, fp_rate):8.1f} {ratio(p, d):10.2f} {ratio(f, d):10.2f} "
+              f"{ratio((f or 0) * FLOPS_PER_STEP, gemm * 1e9):8.1%} "
               f"{rec['pipeline'].get('peak_rss_mb', 0):8.0f}")
+        for kind, _ in kinds:
+            if "error" in rec[kind]:
+                print(f"  {kind} failed: {rec[kind]['error']}")
     if "memory_vs_duration" in results:
         m = results["memory_vs_duration"]
-        print("peak memory at B=200, 1 h vs 6 h: " + ", ".join(f"{k}: {v.get('peak_rss_mb', 0):.0f} MB" for k, v in m.items()))
+        print("pipeline peak memory at B=100: " + ", ".join(
+            f"{k}: {v.get('peak_rss_mb', 0):.0f} MB" for k, v in m.items()))
     with open(a.json, "w") as fh:
         json.dump(results, fh, indent=1)
     print(f"results: {a.json}")

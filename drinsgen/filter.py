@@ -379,31 +379,30 @@ class StrongTrackingFilter:
         theta_var = pvar.double() * self.theta_scale ** 2 if pvar is not None else None
         return FilterOutput(theta, residual, fading.double(), theta_var)
 
-    def _blocks(self, phi_si: torch.Tensor):
-        """A, G_d, G_s of Φ_y (see :mod:`drinsgen.filter_kernel`), after checking that Φ_y has
-        that structure (both systems share the navigation block; biases are random walks)."""
+    def _navigation_rows(self, phi_si: torch.Tensor):
+        """U = Φ_y[:18] (n, 18, 30) and its nonzero columns per row (CSR: pointers (19,),
+        columns), after checking the structure the compiled kernel relies on: the bias rows of
+        Φ_y are the identity (see :mod:`drinsgen.filter_kernel`)."""
         phi = self.scaled_transition(phi_si, torch.float64)
-        a, gd, gs = phi[:, :9, :9], phi[:, :9, N_NAV2:], phi[:, 9:N_NAV2, N_NAV2:]
-        rest = phi.clone()
-        rest[:, :9, :9] -= a
-        rest[:, 9:N_NAV2, 9:N_NAV2] -= a
-        rest[:, :9, N_NAV2:] = 0.0
-        rest[:, 9:N_NAV2, N_NAV2:] = 0.0
-        rest[:, N_NAV2:, N_NAV2:] -= torch.eye(30 - N_NAV2, dtype=torch.float64, device=phi.device)
-        if float(rest.abs().max()) > 1e-12 * float(phi.abs().max()):
-            raise ValueError("the compiled filter needs Φ with a common navigation block and "
-                             "constant biases; use implementation='structured'")
-        np_ = lambda t: np.ascontiguousarray(t.to(self.dtype).cpu().numpy())  # noqa: E731
-        return np_(a), np_(gd), np_(gs)
+        bias_rows = phi[:, N_NAV2:].clone()
+        bias_rows[:, :, N_NAV2:] -= torch.eye(30 - N_NAV2, dtype=torch.float64, device=phi.device)
+        if float(bias_rows.abs().max()) > 0.0:
+            raise ValueError("the compiled filter needs constant biases in Φ (identity bias "
+                             "rows); use implementation='structured'")
+        u = phi[:, :N_NAV2]
+        nonzero = (u != 0).any(0).cpu().numpy()  # (18, 30), union over the chunk
+        ptr = np.concatenate([[0], np.cumsum(nonzero.sum(1))]).astype(np.int64)
+        cols = np.nonzero(nonzero)[1].astype(np.int64)
+        return np.ascontiguousarray(u.to(self.dtype).cpu().numpy()), ptr, cols
 
     def _run_compiled(self, phi_si, z, keep_theta_var) -> FilterOutput:
         """The chunk in one call of the compiled kernel (state converted to lane tiles)."""
         from . import filter_kernel as fk
         import numba
-        a, gd, gs = self._blocks(phi_si)
+        u, nz_ptr, nz_col = self._navigation_rows(phi_si)
         B, n, m = z.shape
         tiles = -(-B // fk.LANES)
-        np_dtype = a.dtype
+        np_dtype = u.dtype
         vec = lambda t: np.ascontiguousarray(t.cpu().numpy().astype(np_dtype))  # noqa: E731
         x = fk.to_tiles(self.x.numpy(), tiles)
         P = fk.to_tiles(self.P.numpy(), tiles)
@@ -419,7 +418,7 @@ class StrongTrackingFilter:
         scalars = np.array([s.forgetting, s.weakening, 1.0, 0.0], np_dtype)
         w = vec(self.w) if self.w is not None else np.ones(m, np_dtype)
         numba.set_num_threads(max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
-        fk.run_tiles(a, gd, gs, zt, x, P, V, scalars, self.h_ia.numpy().astype(np.int64),
+        fk.run_tiles(u, nz_ptr, nz_col, zt, x, P, V, scalars, self.h_ia.numpy().astype(np.int64),
                      self.h_ib.numpy().astype(np.int64), vec(self.h_va), vec(self.h_vb),
                      vec(self.r), vec(self.q_diag), vec(self.hqh), w, vec(self.ceiling),
                      self.theta_index.numpy().astype(np.int64), fk.VARIANT_CODES[s.variant],

@@ -40,8 +40,7 @@ from numba import njit, prange
 
 #: trajectories per tile (one AVX-512 register of float64, two AVX2 registers)
 LANES = 8
-N_NAV = 9
-N_BIAS = 12
+N_NAV2 = 18  # navigation states of both systems (the y basis puts them first)
 
 VARIANT_CODES = {"kf": 0, "stf": 1, "rnstf": 2}
 
@@ -49,16 +48,19 @@ _FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
 
 
 @njit(**_FLAGS)
-def _run_tile(A, Gd, Gs, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w, ceiling,
-              theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar, failed):
-    """n steps for one tile.  z (n, m, L); x (30, L); P (30, 30, L); V (m, L), updated in
-    place; outputs o_theta (n, 12, L), o_gamma (n, m, L), o_fading (n, L), o_pvar (n, 12, L)."""
+def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
+              ceiling, theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
+              failed):
+    """n steps for one tile.  U (n, 18, 30): the navigation rows of Φ_y, whose nonzero columns
+    in row i are nz_col[nz_ptr[i]:nz_ptr[i+1]]; z (n, m, L); x (30, L); P (30, 30, L);
+    V (m, L), updated in place; outputs o_theta (n, 12, L), o_gamma (n, m, L),
+    o_fading (n, L), o_pvar (n, 12, L)."""
     L = LANES
     n, m = z.shape[0], z.shape[1]
     dt = P.dtype
     rho, beta, one, zero = scalars[0], scalars[1], scalars[2], scalars[3]
-    Y = np.empty((2 * N_NAV, 30, L), dt)
-    Yt = np.empty((30, 2 * N_NAV, L), dt)
+    Y = np.empty((N_NAV2, 30, L), dt)
+    Yt = np.empty((30, N_NAV2, L), dt)
     Pm = np.empty((30, 30, L), dt)
     xm = np.empty((30, L), dt)
     HP = np.empty((m, 30, L), dt)
@@ -68,89 +70,69 @@ def _run_tile(A, Gd, Gs, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
     gamma = np.empty((m, L), dt)
     nu = np.empty((m, L), dt)
     acc = np.empty(L, dt)
-    acc2 = np.empty(L, dt)
     lam = np.empty(L, dt)
     trn = np.empty(L, dt)
     trm = np.empty(L, dt)
     scale = np.empty((30, L), dt)
+    P2 = P.reshape((30, 30 * L))
+    Y2 = Y.reshape((N_NAV2, 30 * L))
+    Pm2 = Pm.reshape((30, 30 * L))
+    Yt2 = Yt.reshape((30, N_NAV2 * L))
     first_step = first
     for s in range(n):
-        a, gd, gs = A[s], Gd[s], Gs[s]
-        # x⁻ = Φ x
-        for i in range(N_NAV):
+        u = U[s]
+        # x⁻ = Φ x (the bias states are constant)
+        for i in range(N_NAV2):
             for l in range(L):
                 acc[l] = zero
-                acc2[l] = zero
-            for k in range(N_NAV):
-                aik = a[i, k]
+            for kk in range(nz_ptr[i], nz_ptr[i + 1]):
+                k = nz_col[kk]
+                uik = u[i, k]
                 for l in range(L):
-                    acc[l] += aik * x[k, l]
-                    acc2[l] += aik * x[N_NAV + k, l]
-            for c in range(N_BIAS):
-                gdc, gsc = gd[i, c], gs[i, c]
-                for l in range(L):
-                    acc[l] += gdc * x[18 + c, l]
-                    acc2[l] += gsc * x[18 + c, l]
+                    acc[l] += uik * x[k, l]
             for l in range(L):
                 xm[i, l] = acc[l]
-                xm[N_NAV + i, l] = acc2[l]
-        for c in range(N_BIAS):
+        for c in range(N_NAV2, 30):
             for l in range(L):
-                xm[18 + c, l] = x[18 + c, l]
-        # Y = Φ[:18] P, row by row: each term is one long contiguous multiply-add over the
-        # 30 × L row of P (vectorises; no dependency chain through memory)
-        P2 = P.reshape((30, 30 * L))
-        Y2 = Y.reshape((2 * N_NAV, 30 * L))
-        for i in range(2 * N_NAV):
-            ii = i % N_NAV
-            base = i - ii
-            g = gd if i < N_NAV else gs
+                xm[c, l] = x[c, l]
+        # Y = U P, row by row: each term is one long contiguous multiply-add over a 30 × L
+        # row of P (it vectorises, and no dependency chain runs through memory)
+        for i in range(N_NAV2):
             for jl in range(30 * L):
                 Y2[i, jl] = zero
-            for k in range(N_NAV):
-                aik = a[ii, k]
+            for kk in range(nz_ptr[i], nz_ptr[i + 1]):
+                k = nz_col[kk]
+                uik = u[i, k]
                 for jl in range(30 * L):
-                    Y2[i, jl] += aik * P2[base + k, jl]
-            for c in range(N_BIAS):
-                gic = g[ii, c]
-                for jl in range(30 * L):
-                    Y2[i, jl] += gic * P2[18 + c, jl]
-        # Φ P Φᵀ, navigation block: (Φ P Φᵀ)_ij = Σ_k Φ_ik Y_jk, upper triangle, from the
+                    Y2[i, jl] += uik * P2[k, jl]
+        # (Φ P Φᵀ)_ij = Σ_k U_ik Y_jk for the navigation block (upper triangle), from the
         # transpose Yt[k, j] = Y[j, k] so that the rows are contiguous again
         for k in range(30):
-            for j in range(2 * N_NAV):
+            for j in range(N_NAV2):
                 for l in range(L):
                     Yt[k, j, l] = Y[j, k, l]
-        Pm2 = Pm.reshape((30, 30 * L))
-        Yt2 = Yt.reshape((30, 2 * N_NAV * L))
-        for i in range(2 * N_NAV):
-            ii = i % N_NAV
-            base = i - ii
-            g = gd if i < N_NAV else gs
-            lo, hi = i * L, 2 * N_NAV * L
+        for i in range(N_NAV2):
+            lo, hi = i * L, N_NAV2 * L
             for jl in range(lo, hi):
                 Pm2[i, jl] = zero
-            for k in range(N_NAV):
-                aik = a[ii, k]
+            for kk in range(nz_ptr[i], nz_ptr[i + 1]):
+                k = nz_col[kk]
+                uik = u[i, k]
                 for jl in range(lo, hi):
-                    Pm2[i, jl] += aik * Yt2[base + k, jl]
-            for c in range(N_BIAS):
-                gic = g[ii, c]
-                for jl in range(lo, hi):
-                    Pm2[i, jl] += gic * Yt2[18 + c, jl]
-        for i in range(2 * N_NAV):
-            for j in range(i + 1, 2 * N_NAV):
+                    Pm2[i, jl] += uik * Yt2[k, jl]
+        for i in range(N_NAV2):
+            for j in range(i + 1, N_NAV2):
                 for l in range(L):
                     Pm[j, i, l] = Pm[i, j, l]
-            # cross block (Φ P Φᵀ)_nav,b = Y[:, b]; bias block unchanged
-            for c in range(N_BIAS):
+            # cross block (Φ P Φᵀ)_nav,b = Y[:, b]; the bias block is unchanged
+            for c in range(N_NAV2, 30):
                 for l in range(L):
-                    Pm[i, 18 + c, l] = Y[i, 18 + c, l]
-                    Pm[18 + c, i, l] = Y[i, 18 + c, l]
-        for c in range(N_BIAS):
-            for e in range(N_BIAS):
+                    Pm[i, c, l] = Y[i, c, l]
+                    Pm[c, i, l] = Y[i, c, l]
+        for c in range(N_NAV2, 30):
+            for e in range(N_NAV2, 30):
                 for l in range(L):
-                    Pm[18 + c, 18 + e, l] = P[18 + c, 18 + e, l]
+                    Pm[c, e, l] = P[c, e, l]
         # innovation and fading factor (eq. 14); only the diagonals enter the traces
         for rr in range(m):
             ia, ib, va, vb = h_ia[rr], h_ib[rr], h_va[rr], h_vb[rr]
@@ -281,7 +263,7 @@ def _run_tile(A, Gd, Gs, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
                     for l in range(L):
                         # (c_i c_j) first: the same product for (i, j) and (j, i)
                         P[i, j, l] = P[i, j, l] * (scale[i, l] * scale[j, l])
-        for k in range(N_BIAS):
+        for k in range(theta_index.shape[0]):
             ti = theta_index[k]
             for l in range(L):
                 o_theta[s, k, l] = x[ti, l]
@@ -295,12 +277,13 @@ def _run_tile(A, Gd, Gs, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
 
 
 @njit(parallel=True, **_FLAGS)
-def run_tiles(A, Gd, Gs, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w, ceiling,
-              theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar, failed):
+def run_tiles(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
+              ceiling, theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
+              failed):
     """All tiles of the batch, in parallel.  Leading dimension of z, x, P, V, the outputs and
     ``failed`` (tiles, L): the tile."""
     for t in prange(x.shape[0]):
-        _run_tile(A, Gd, Gs, z[t], x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
+        _run_tile(U, nz_ptr, nz_col, z[t], x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
                   w, ceiling, theta_index, variant, first, o_theta[t], o_gamma[t], o_fading[t],
                   o_pvar[t], keep_pvar, failed[t])
 
