@@ -69,7 +69,9 @@ class RunConfig:
 
     def data_hash(self) -> str:
         """Hash of everything that defines the data (not the performance knobs, not the shard)."""
+        from . import DATA_VERSION
         d = {k: v for k, v in self.resolved.items() if k not in PERFORMANCE_KEYS + ("shard",)}
+        d["_data_version"] = DATA_VERSION
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

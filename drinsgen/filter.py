@@ -30,7 +30,11 @@ again.  The filter therefore runs in an exactly equivalent, orthonormal basis
 D (arcsec, mm/s, 1e-7 rad, 0.1 m, 0.001 °/h, µg) so that every state is O(1).  A ceiling
 (:data:`STATE_CEILING`, far above any real error or fault) bounds every variance by a
 congruence scaling that keeps P symmetric positive definite; without fading it never
-binds for the observable states.  P is symmetrised after each update; S is
+binds for the observable states.  In float32 the unobservable common-mode block spans
+more decades than the format resolves, and after long fading its variances can round to
+≤ 0; such a state is restarted uncorrelated at its ceiling (a *variance reset*: P stays
+positive semi-definite, the estimates are untouched; counted in ``variance_resets`` and in
+every shard; it never happens in float64).  P is symmetrised after each update; S is
 factored with a Cholesky decomposition and no matrix is ever inverted explicitly.  The
 filter is open loop: it estimates, and feeds nothing back into the two systems.
 """
@@ -231,6 +235,8 @@ class StrongTrackingFilter:
         self.qht = (self.q_mat @ self.ht).contiguous()  # Q Hᵀ (30, 9)
         self.implementation = implementation
         self.n_steps = 0
+        #: (B,) steps at which a variance had to be reset (see :mod:`drinsgen.filter_kernel`)
+        self.variance_resets = torch.zeros(batch, dtype=torch.long)
         self.V = None
         if settings.variant == "stf":
             self.w = (self.dz ** 2).to(dtype)  # the trace in SI units
@@ -362,6 +368,11 @@ class StrongTrackingFilter:
             if bool((diag > self.ceiling).any()):
                 c = torch.sqrt(torch.clamp(self.ceiling / diag, max=1.0))
                 P = P * c.unsqueeze(-1) * c.unsqueeze(-2)
+            lost = ~(torch.diagonal(P, dim1=-2, dim2=-1) > 0)  # see filter_kernel: variance reset
+            if bool(lost.any()):
+                self.variance_resets += lost.any(-1).cpu().long()
+                P = torch.where(lost.unsqueeze(-1) | lost.unsqueeze(-2), torch.zeros_like(P), P)
+                P = P + torch.diag_embed(torch.where(lost, self.ceiling, torch.zeros_like(self.ceiling)))
             # without this, float32 loses positive definiteness within seconds of the start
             P = 0.5 * (P + P.transpose(-1, -2))
             xs[:, j] = x
@@ -414,6 +425,7 @@ class StrongTrackingFilter:
         o_fading = np.empty((tiles, n, fk.LANES), np_dtype)
         o_pvar = np.empty((tiles, n if keep_theta_var else 1, 12, fk.LANES), np_dtype)
         failed = np.zeros((tiles, fk.LANES), np.int8)
+        resets = np.zeros((tiles, fk.LANES), np.int64)
         s = self.settings
         scalars = np.array([s.forgetting, s.weakening, 1.0, 0.0], np_dtype)
         w = vec(self.w) if self.w is not None else np.ones(m, np_dtype)
@@ -422,7 +434,8 @@ class StrongTrackingFilter:
                      self.h_ib.numpy().astype(np.int64), vec(self.h_va), vec(self.h_vb),
                      vec(self.r), vec(self.q_diag), vec(self.hqh), w, vec(self.ceiling),
                      self.theta_index.numpy().astype(np.int64), fk.VARIANT_CODES[s.variant],
-                     first, o_theta, o_gamma, o_fading, o_pvar, keep_theta_var, failed)
+                     first, o_theta, o_gamma, o_fading, o_pvar, keep_theta_var, failed, resets)
+        self.variance_resets += torch.from_numpy(fk.from_tiles(resets, B).copy())
         if bool(fk.from_tiles(failed, B).any()):
             raise FloatingPointError("innovation covariance S lost positive definiteness")
         self.n_steps += n

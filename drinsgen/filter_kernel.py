@@ -50,11 +50,11 @@ _FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
 @njit(**_FLAGS)
 def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
               ceiling, theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
-              failed):
+              failed, resets):
     """n steps for one tile.  U (n, 18, 30): the navigation rows of Φ_y, whose nonzero columns
     in row i are nz_col[nz_ptr[i]:nz_ptr[i+1]]; z (n, m, L); x (30, L); P (30, 30, L);
     V (m, L), updated in place; outputs o_theta (n, 12, L), o_gamma (n, m, L),
-    o_fading (n, L), o_pvar (n, 12, L)."""
+    o_fading (n, L), o_pvar (n, 12, L); ``failed`` and ``resets`` (L,) count per lane."""
     L = LANES
     n, m = z.shape[0], z.shape[1]
     dt = P.dtype
@@ -263,6 +263,28 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
                     for l in range(L):
                         # (c_i c_j) first: the same product for (i, j) and (j, i)
                         P[i, j, l] = P[i, j, l] * (scale[i, l] * scale[j, l])
+        # variance reset: a state whose variance rounding has driven to ≤ 0 (in float32, the
+        # unobservable common modes after long fading) is restarted uncorrelated at its
+        # ceiling, which keeps P positive semi-definite; in float64 this never happens
+        lost = False
+        for i in range(30):
+            for l in range(L):
+                if not P[i, i, l] > zero:
+                    lost = True
+        if lost:
+            for i in range(30):
+                for l in range(L):
+                    scale[i, l] = one if P[i, i, l] > zero else zero
+            for i in range(30):
+                for j in range(30):
+                    for l in range(L):
+                        if scale[i, l] == zero or scale[j, l] == zero:
+                            P[i, j, l] = ceiling[i] if i == j else zero
+            for l in range(L):
+                for i in range(30):
+                    if scale[i, l] == zero:
+                        resets[l] += 1
+                        break
         for k in range(theta_index.shape[0]):
             ti = theta_index[k]
             for l in range(L):
@@ -279,13 +301,13 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
 @njit(parallel=True, **_FLAGS)
 def run_tiles(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
               ceiling, theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
-              failed):
+              failed, resets):
     """All tiles of the batch, in parallel.  Leading dimension of z, x, P, V, the outputs and
     ``failed`` (tiles, L): the tile."""
     for t in prange(x.shape[0]):
         _run_tile(U, nz_ptr, nz_col, z[t], x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
                   w, ceiling, theta_index, variant, first, o_theta[t], o_gamma[t], o_fading[t],
-                  o_pvar[t], keep_pvar, failed[t])
+                  o_pvar[t], keep_pvar, failed[t], resets[t])
 
 
 def to_tiles(a: np.ndarray, n_tiles: int) -> np.ndarray:

@@ -79,9 +79,10 @@ def _progress(rc: RunConfig, total_h: float):
                 "[{elapsed}<{remaining}, {rate_fmt}]")
 
 
-def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights, on_chunk=None) -> Verdicts:
+def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights, on_chunk=None):
     """Simulate, filter and diagnose trajectories ``indices``; ``on_chunk(chunk, x, z, out, d)``
-    sees every chunk (the writer uses it)."""
+    sees every chunk (the writer uses it).  Returns the verdicts and, per trajectory, the
+    number of filter steps that needed a variance reset (0 in float64)."""
     sc = rc.scenario
     nominal = NominalModel(sc, rc.device)
     truth = TruthSimulator(sc, indices, device=rc.device, labels=labels)
@@ -98,7 +99,7 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights, on_chunk=Non
         d = diag.update(out.theta / scale, chunk.t_s)
         if on_chunk is not None:
             on_chunk(chunk, x, z, out, d)
-    return diag.verdicts()
+    return diag.verdicts(), filt.variance_resets.numpy()
 
 
 def _subset(labels: FaultLabels, sl: slice) -> FaultLabels:
@@ -157,10 +158,15 @@ def run_shard(rc: RunConfig) -> ShardResult:
                 bar.update(nb * chunk.t_s.shape[0] * sc.dt_s / 3600.0)
 
             parts.append(run_batch(rc, indices[sl], _subset(labels, sl), weights, on_chunk))
-        verdicts = Verdicts(*[np.concatenate([getattr(p, f) for p in parts])
+        verdicts = Verdicts(*[np.concatenate([getattr(p, f) for p, _ in parts])
                               for f in Verdicts.__dataclass_fields__])
+        resets = int(sum(r.sum() for _, r in parts))
+        if resets:
+            log.warning("%s: the filter reset a lost variance at %d trajectory-steps (float32 "
+                        "rounding in the unobservable common modes)", path, resets)
         seconds = time.perf_counter() - t0
-        writer.finish(verdicts, rc.diagnosis.thresholds, {"generation_seconds": seconds})
+        writer.finish(verdicts, rc.diagnosis.thresholds,
+                      {"generation_seconds": seconds, "filter_variance_resets": resets})
     except BaseException:
         writer.abort()
         raise

@@ -119,6 +119,38 @@ class RotationScheme:
         started = (t_s >= 0).to(dt)
         return outer * started, inner * started
 
+    def encoder_rates(self, t_s: torch.Tensor):
+        """Outer and inner gimbal rates α̇, β̇ (rad/s) at times ``t_s``: ±rate during a flip,
+        0 during a stop and before the start (one-sided at a breakpoint: the rate of the
+        segment that starts there)."""
+        if not self.flips:
+            z = torch.zeros_like(t_s)
+            return z, z
+        dev, dt = t_s.device, t_s.dtype
+        dur = torch.tensor(self.position_durations_s, dtype=dt, device=dev)
+        starts = torch.cumsum(dur, 0) - dur
+        axis = torch.tensor([a for a, _ in self.flips], device=dev)
+        ang = torch.tensor([a for _, a in self.flips], dtype=dt, device=dev)
+        is_outer = (axis == self.outer_axis).to(dt)
+        tt = t_s.clamp(min=0.0)
+        tc = tt - torch.floor(tt / self.cycle_s) * self.cycle_s
+        idx = (torch.searchsorted(starts, tc.reshape(-1), right=True) - 1).clamp(0, len(dur) - 1)
+        idx = idx.reshape(tc.shape)
+        moving = ((tc - starts[idx]) * self.rate_radps < ang[idx].abs()).to(dt) * (t_s >= 0).to(dt)
+        rate = moving * torch.sign(ang[idx]) * self.rate_radps
+        return rate * is_outer[idx], rate * (1.0 - is_outer[idx])
+
+    def rate_in_imu(self, t_s: torch.Tensor) -> torch.Tensor:
+        """ω_bs^s (rad/s, ``t_s.shape + (3,)``): the IMU's angular rate relative to the base, in
+        IMU axes.  With C_s^b = R_o(α) R_i(β): ω_bs^s = α̇ R_i(β)ᵀ e_o + β̇ e_i."""
+        outer, inner = self.encoder_angles(t_s)
+        d_outer, d_inner = self.encoder_rates(t_s)
+        e_o = torch.zeros(t_s.shape + (3,), dtype=t_s.dtype, device=t_s.device)
+        e_o[..., self.outer_axis] = d_outer
+        w = (axis_rotation(self.inner_axis, inner).transpose(-1, -2) @ e_o.unsqueeze(-1)).squeeze(-1)
+        w[..., self.inner_axis] += d_inner
+        return w
+
     def imu_to_body(self, t_s: torch.Tensor) -> torch.Tensor:
         """C_s^b(t) = R_outer(α) R_inner(β), shape ``t_s.shape + (3, 3)``."""
         outer, inner = self.encoder_angles(t_s)

@@ -17,10 +17,49 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from . import earth
 from .rotation_math import axis_rotation, body_to_nav, skew
+
+
+_GL_NODES, _GL_WEIGHTS = (torch.from_numpy(a) for a in np.polynomial.legendre.leggauss(16))
+
+
+def _integral(fun, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """∫_a^b fun(x) dx elementwise by 16-point Gauss-Legendre (exact to rounding for the
+    smooth integrands here over spans of a few degrees)."""
+    nodes = _GL_NODES.to(a.dtype).to(a.device)
+    weights = _GL_WEIGHTS.to(a.dtype).to(a.device)
+    half, mid = 0.5 * (b - a), 0.5 * (b + a)
+    x = mid.unsqueeze(-1) + half.unsqueeze(-1) * nodes
+    return half * (fun(x) * weights).sum(-1)
+
+
+def rhumb_line(lat0: torch.Tensor, lon0: float, h: float, ve: float, vn: float,
+               t_s: torch.Tensor):
+    """Latitude and longitude (rad) at times ``t_s`` of a constant-velocity course v^n =
+    [ve, vn, 0] on the WGS-84 ellipsoid at height h, solving the navigation equations
+    L̇ = v_N/(R_M + h), λ̇ = v_E/((R_N + h) cos L) exactly: L from the meridian arc
+    ∫(R_M + h) dL = v_N t (Newton), λ from dλ/dL = (R_M + h)/((R_N + h) cos L)·v_E/v_N.
+    A truth that satisfies its own navigation equations is what lets a strapdown solution
+    reproduce it."""
+    t = t_s.to(torch.float64)
+    lat0 = torch.as_tensor(lat0, dtype=torch.float64, device=t.device)
+    r_m0, r_n0 = earth.radii(lat0, h)
+    if vn == 0.0:
+        lat = lat0 + torch.zeros_like(t)
+        lon = lon0 + ve * t / (r_n0 * torch.cos(lat0))
+        return lat.to(t_s.dtype), lon.to(t_s.dtype)
+    r_meridian = lambda x: earth.radii(x, h)[0]  # noqa: E731
+    lat = lat0 + vn * t / r_m0
+    for _ in range(4):  # Newton on ∫_{L0}^{L} (R_M + h) dL − v_N t = 0
+        arc = _integral(r_meridian, lat0.expand_as(lat), lat)
+        lat = lat - (arc - vn * t) / r_meridian(lat)
+    dlon_dlat = lambda x: earth.radii(x, h)[0] / (earth.radii(x, h)[1] * torch.cos(x))  # noqa: E731
+    lon = lon0 + (ve / vn) * _integral(dlon_dlat, lat0.expand_as(lat), lat)
+    return lat.to(t_s.dtype), lon.to(t_s.dtype)
 
 
 @dataclass(frozen=True)
@@ -75,10 +114,7 @@ class ShipMotion:
         moving = self.kind == "cruise"
         speed = self.speed_mps if moving else 0.0
         ve, vn = speed * math.sin(psi), speed * math.cos(psi)
-        r_m0, _ = earth.radii(lat0, self.height_m)
-        lat = lat0 + vn * t_s / r_m0
-        _, r_n_mid = earth.radii(0.5 * (lat0 + lat), self.height_m)
-        lon = lon0 + ve * t_s / (r_n_mid * torch.cos(0.5 * (lat0 + lat)))
+        lat, lon = rhumb_line(lat0, lon0, self.height_m, ve, vn, t_s)
         h = torch.full_like(t_s, self.height_m)
         v = torch.stack([torch.full_like(t_s, ve), torch.full_like(t_s, vn), torch.zeros_like(t_s)], -1)
         g = earth.gravity(lat, h)

@@ -1,0 +1,89 @@
+"""The strapdown mechanisation against analytic truths and against the error-state model."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from drinsgen import earth
+from drinsgen.strapdown import attitude_error, dcm_to_quaternion, quaternion_to_dcm
+from drinsgen.strapdown_sim import (error_state_navigation_errors, horizontal_position_m,
+                                    strapdown_navigation_errors)
+from drinsgen.units import ARCSEC, DPH, UG
+
+from conftest import run_config
+
+
+def test_quaternion_round_trip():
+    g = torch.Generator().manual_seed(0)
+    a = torch.linalg.qr(torch.randn(64, 3, 3, generator=g, dtype=torch.float64))[0]
+    a = a * torch.det(a).sign().view(-1, 1, 1)  # proper rotations
+    assert torch.allclose(quaternion_to_dcm(dcm_to_quaternion(a)), a, atol=1e-14)
+
+
+def test_attitude_error_reads_a_known_small_rotation():
+    phi = torch.tensor([2e-5, -3e-5, 5e-5], dtype=torch.float64)
+    from drinsgen.rotation_math import skew
+    c = torch.linalg.matrix_exp(skew(torch.tensor([0.3, -1.0, 2.0], dtype=torch.float64)))
+    assert torch.allclose(attitude_error(torch.linalg.matrix_exp(skew(-phi)) @ c, c), phi,
+                          rtol=1e-8, atol=1e-15)
+
+
+@pytest.mark.parametrize("trajectory", ["moored", "cruise"])
+def test_error_free_sensors_navigate_the_true_motion(trajectory):
+    """Ideal increments through the mechanisation reproduce the truth (16-position rotation
+    at 10 °/s, and for the cruise 10 m/s with roll/pitch/yaw sway): over 2 h the solution
+    stays within 0.05″, 10⁻⁵ m/s and 5 cm of it, so the algorithm errors are negligible
+    against those any IMU error produces."""
+    rc = run_config("duration_h=2", f"trajectory={trajectory}", "faults=none")
+    e = strapdown_navigation_errors(rc.scenario, 0, torch.zeros(1, 6, dtype=torch.float64),
+                                    imu_rate_hz=100.0)
+    lat = math.radians(rc.scenario.motion.latitude_deg)
+    assert float(e[..., :3].abs().max()) < 0.05 * ARCSEC
+    assert float(e[..., 3:6].abs().max()) < 1e-5
+    assert float(horizontal_position_m(e, lat).max()) < 0.05
+    assert float(e[..., 8].abs().max()) < 0.01
+
+
+def test_stationary_accelerometer_bias_gives_the_schuler_oscillation():
+    """No rotation, moored, a 100 µg accelerometer bias along the IMU x axis (east): the
+    east velocity error oscillates with the Schuler period, and the north tilt about its
+    equilibrium ∇/g, where the tilted gravity cancels the bias (analytic results,
+    independent of the error model)."""
+    rc = run_config("duration_h=3", "trajectory=moored", "rotation=none", "faults=none")
+    bias = torch.tensor([[0.0, 0.0, 0.0, 100 * UG, 0.0, 0.0]], dtype=torch.float64)
+    e = strapdown_navigation_errors(rc.scenario, 0, bias, imu_rate_hz=50.0)[0]
+    t = np.arange(1, e.shape[0] + 1) * rc.scenario.dt_s
+    schuler = earth.schuler_period_s(math.radians(rc.scenario.motion.latitude_deg))
+    dv_e = e[:, 3].numpy()
+    crossings = t[1:][np.diff(np.sign(dv_e - dv_e.mean())) != 0]
+    assert abs(2 * np.mean(np.diff(crossings)) / schuler - 1) < 0.01
+    g = float(earth.gravity(torch.tensor(math.radians(28.222), dtype=torch.float64)))
+    two_periods = t <= 2 * schuler
+    tilt = float(e[two_periods, 1].mean())
+    assert abs(tilt / (100 * UG / g) - 1) < 0.02
+
+
+@pytest.mark.parametrize("trajectory", ["moored", "cruise"])
+def test_error_model_reproduces_the_strapdown_errors_over_24h(trajectory):
+    """The cross-check of the error-state simulation: the same gyro drifts and accelerometer
+    biases, through the nonlinear strapdown solution and through the linear error model
+    (16-position rotation, 24 h).  Horizontal position error within 5 % of its maximum,
+    attitude within 2″, velocity within 5 % of its maximum."""
+    rc = run_config("duration_h=24", f"trajectory={trajectory}", "faults=none", "sim.chunk_s=3600")
+    bias = torch.tensor([[0.01 * DPH, -0.01 * DPH, 0.02 * DPH, 50 * UG, -40 * UG, 30 * UG],
+                         [-0.02 * DPH, 0.005 * DPH, -0.01 * DPH, -80 * UG, 60 * UG, -50 * UG]],
+                        dtype=torch.float64)
+    init = torch.tensor([[5 * ARCSEC, -5 * ARCSEC, 60 * ARCSEC, 0.001, -0.001, 0, 0, 0, 0]] * 2,
+                        dtype=torch.float64)
+    sd = strapdown_navigation_errors(rc.scenario, 1, bias, init, imu_rate_hz=50.0)
+    es = error_state_navigation_errors(rc.scenario, 1, bias, init)
+    lat = math.radians(rc.scenario.motion.latitude_deg)
+    pos_sd, pos_es = (horizontal_position_m(e, lat) for e in (sd, es))
+    diff = horizontal_position_m(sd - es, lat)
+    assert float(diff.max()) < 0.05 * float(pos_sd.max())
+    assert float((sd[..., :3] - es[..., :3]).abs().max()) < 2 * ARCSEC
+    dv = (sd[..., 3:5] - es[..., 3:5]).abs().max()
+    assert float(dv) < 0.05 * float(sd[..., 3:5].abs().max())
+    assert float(pos_sd.max()) > 50.0  # the errors are large enough to make this a test
