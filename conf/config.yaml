@@ -21,7 +21,7 @@ shard: 0                  # shard s holds trajectories [s*n_trajectories, (s+1)*
 batch_size: 512           # trajectories simulated at once (speed only, never the data)
 device: cpu               # cpu | cuda | cuda:N
 dtype: float64            # filter arithmetic: float64 | float32
-fidelity: error_state     # error_state (strapdown is planned)
+fidelity: error_state     # error_state (linear error model) | strapdown (two full mechanisations)
 threads: 0                # torch threads; 0 = all cores, divided among parallel jobs
 progress: auto            # auto (only on a terminal) | on | off
 output_dir: ${hydra:runtime.cwd}/datasets/${dataset_name}
@@ -31,6 +31,7 @@ sim:
   substeps: 4                     # midpoint-rule points for the step mean of C_s^n
   chunk_s: 300.0                  # time simulated per chunk (memory ∝ batch × chunk)
   vertical_damping_period_s: 100.0  # depth-gauge damping loop of the vertical channel
+  imu_rate_hz: 100.0              # IMU samples per second (fidelity=strapdown)
 
 initial:                  # 1-σ navigation errors at the start of navigation
   level_arcsec: 5.0

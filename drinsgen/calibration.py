@@ -24,7 +24,7 @@ import torch
 from .faults import FaultScenario
 from .filter import OBS_SCALE, FilterSettings, StrongTrackingFilter
 from .random import CALIBRATION
-from .simulator import NominalModel, Scenario, TruthSimulator
+from .simulator import NominalModel, Scenario, make_truth
 
 
 def calibrate_normalisation(scenario: Scenario, settings: FilterSettings, dtype=torch.float64,
@@ -33,7 +33,7 @@ def calibrate_normalisation(scenario: Scenario, settings: FilterSettings, dtype=
     sc = replace(scenario, duration_s=settings.calibration_h * 3600.0, faults=FaultScenario())
     n = settings.calibration_trajectories
     nominal = NominalModel(sc, device)
-    truth = TruthSimulator(sc, range(n), namespace=CALIBRATION, device=device)
+    truth = make_truth(sc, range(n), namespace=CALIBRATION, device=device)
     filt = StrongTrackingFilter(replace(settings, variant="kf"), sc.imu, truth.obs_sigma,
                                 sc.dt_s, math.radians(sc.motion.latitude_deg), n, dtype, device)
     dz = torch.as_tensor(OBS_SCALE, dtype=torch.float64, device=device)

@@ -22,7 +22,7 @@ from .rotation import RotationScheme
 from .simulator import InitialErrors, Scenario
 from .trajectory import ShipMotion
 
-FIDELITIES = ("error_state",)
+FIDELITIES = ("error_state", "strapdown")
 TASKS = ("generate", "observability")
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
@@ -120,8 +120,7 @@ def build_run_config(cfg) -> RunConfig:
         raise ValueError(f"task: {task!r}; allowed: {', '.join(TASKS)}")
     fidelity = cfg.get("fidelity", "error_state")
     if fidelity not in FIDELITIES:
-        raise ValueError(f"fidelity: {fidelity!r}; allowed: {', '.join(FIDELITIES)} "
-                         "(strapdown is planned, not implemented yet)")
+        raise ValueError(f"fidelity: {fidelity!r}; allowed: {', '.join(FIDELITIES)}")
     dtype = cfg.get("dtype", "float64")
     if dtype not in DTYPES:
         raise ValueError(f"dtype: {dtype!r}; allowed: {', '.join(DTYPES)}")
@@ -169,7 +168,7 @@ def build_run_config(cfg) -> RunConfig:
         raise ValueError(f"observation.mounting_deg: 3 angles (deg), got {mounting!r}")
     initial = _section(cfg, "initial", InitialErrors)
     sim = dict(cfg.get("sim") or {})
-    allowed_sim = {"dt_s", "substeps", "chunk_s", "vertical_damping_period_s"}
+    allowed_sim = {"dt_s", "substeps", "chunk_s", "vertical_damping_period_s", "imu_rate_hz"}
     for key in sim:
         if key not in allowed_sim:
             raise ValueError(f"sim.{key}: unknown key; allowed: {', '.join(sorted(allowed_sim))}")
@@ -185,11 +184,18 @@ def build_run_config(cfg) -> RunConfig:
     _positive(vdp, "sim.vertical_damping_period_s")
     if offset < 0:
         raise ValueError(f"rotation.offset_s: must be >= 0, got {offset}")
+    imu_rate_hz = float(sim.get("imu_rate_hz", 100.0))
+    _positive(imu_rate_hz, "sim.imu_rate_hz")
+    per_step = imu_rate_hz * dt_s
+    if fidelity == "strapdown" and (abs(per_step - round(per_step)) > 1e-9 or round(per_step) % 2):
+        raise ValueError(f"sim.imu_rate_hz: {imu_rate_hz:g}; allowed: an even number of IMU "
+                         f"samples per sim.dt_s ({dt_s:g} s), e.g. 100, 200, 50")
 
     scenario = Scenario(duration_s=duration_s, dt_s=dt_s, substeps=int(substeps), chunk_s=chunk_s,
                         vertical_damping_period_s=vdp, motion=motion, rotation=scheme,
                         offsets_s=(0.0, offset), mounting_deg=mounting, imu=imu, faults=faults,
-                        observation=obs, initial=initial, seed=int(seed))
+                        observation=obs, initial=initial, seed=int(seed), fidelity=fidelity,
+                        imu_rate_hz=imu_rate_hz)
     filt = _section(cfg, "filter", FilterSettings, drop=("name",))
     filt.validate()
     diag = _section(cfg, "diagnosis", DiagnosisSettings, drop=("name",))

@@ -22,7 +22,7 @@ from .calibration import calibrate_normalisation
 from .config import RunConfig
 from .diagnosis import Diagnoser, Verdicts, correct_diagnosis
 from .random import trajectory_seed
-from .simulator import NominalModel, TruthSimulator
+from .simulator import NominalModel, make_truth
 from .filter import StrongTrackingFilter
 from .faults import FaultLabels, draw_labels
 from .storage import ShardWriter, shard_filename, shard_status
@@ -85,7 +85,7 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights, on_chunk=Non
     number of filter steps that needed a variance reset (0 in float64)."""
     sc = rc.scenario
     nominal = NominalModel(sc, rc.device)
-    truth = TruthSimulator(sc, indices, device=rc.device, labels=labels)
+    truth = make_truth(sc, indices, device=rc.device, labels=labels)
     filt = StrongTrackingFilter(rc.filter, sc.imu, truth.obs_sigma, sc.dt_s,
                                 math.radians(sc.motion.latitude_deg), len(indices),
                                 rc.torch_dtype, rc.device, weights=weights)

@@ -72,6 +72,8 @@ class Scenario:
     observation: ObservationNoise = field(default_factory=ObservationNoise)
     initial: InitialErrors = field(default_factory=InitialErrors)
     seed: int = 0
+    fidelity: str = "error_state"  # or "strapdown" (drinsgen.strapdown_sim)
+    imu_rate_hz: float = 100.0  # IMU sample rate of the strapdown fidelity
 
     @property
     def n_steps(self) -> int:
@@ -243,3 +245,12 @@ class TruthSimulator:
                     phi_ab.numpy(), self.plus.numpy(), self.minus.numpy(), self.gm.numpy(),
                     self.bias.numpy(), self.nav.numpy(), x_true.numpy(), z.numpy())
         return x_true, z
+
+
+def make_truth(scenario: Scenario, indices, namespace: int = DATASET, device="cpu",
+               labels: FaultLabels | None = None):
+    """The truth simulator of the scenario's fidelity (``error_state`` or ``strapdown``)."""
+    if scenario.fidelity == "strapdown":
+        from .strapdown_sim import StrapdownTruthSimulator
+        return StrapdownTruthSimulator(scenario, indices, namespace, device, labels)
+    return TruthSimulator(scenario, indices, namespace, device, labels)

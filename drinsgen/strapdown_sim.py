@@ -15,8 +15,9 @@ import numpy as np
 import torch
 
 from .imu_samples import imu_to_nav, increments
+from .random import DATASET
 from .rotation_math import skew
-from .simulator import Scenario, mounting_matrix
+from .simulator import Scenario, TruthSimulator, mounting_matrix
 from .strapdown import StrapdownSystem, attitude_error
 
 
@@ -94,3 +95,82 @@ def horizontal_position_m(errors: torch.Tensor, lat_rad: float) -> torch.Tensor:
     """|δp_horizontal| (…,) in m from δL, δλ (errors (…, 9))."""
     r = 6.371e6
     return torch.sqrt((errors[..., 6] * r) ** 2 + (errors[..., 7] * r * math.cos(lat_rad)) ** 2)
+
+
+class StrapdownTruthSimulator(TruthSimulator):
+    """The truth of ``fidelity=strapdown``: two full strapdown solutions navigate with the
+    simulated sensors, and the observations are formed from their outputs.
+
+    Same random draws as :class:`TruthSimulator` (IMU errors, initial alignment errors,
+    noise, faults), so a trajectory's sensors are the same in both fidelities.  Per filter
+    step k the sensors of system s carry the bias of that step (residual + instability +
+    fault) and the step's white-noise increment spread evenly over its IMU samples (the
+    navigation errors respond to the integral of the noise, not to its sub-second shape).
+    The navigation computer's side, which is all the filter sees, forms per step::
+
+        C_b^n(s) = Ĉ_s^n (M_s C_s^b(encoders))ᵀ       attitude of the ship from system s
+        z = [φ(Ĉ_b^n(1), Ĉ_b^n(2)) (3), v̂_E1 − v̂_E2, v̂_N1 − v̂_N2, L̂_1 − L̂_2, λ̂_1 − λ̂_2,
+             ĥ_1 − h_gauge, ĥ_2 − h_gauge] + noise
+
+    (both IMUs at the ship's reference point: no lever arm yet).  ``x_true`` holds the
+    strapdown navigation errors (solution minus truth) and the sensor biases, in the joint
+    30-state order, like the error-state truth.
+    """
+
+    def __init__(self, scenario: Scenario, indices, namespace: int = DATASET, device="cpu",
+                 labels=None):
+        super().__init__(scenario, indices, namespace, "cpu", labels, implementation="torch")
+        sc = scenario
+        self.out_device = torch.device(device)
+        dt_imu = 1.0 / sc.imu_rate_hz
+        self.dt_imu, self.per_step = dt_imu, int(round(sc.dt_s / dt_imu))
+        self.mounts = [torch.eye(3, dtype=torch.float64), mounting_matrix(sc.mounting_deg)]
+        self.systems = []
+        B = len(self.indices)
+        for s in (0, 1):
+            c0, v0, p0 = truth_navigation(sc, s, torch.zeros(1, dtype=torch.float64))
+            e0 = self.nav[:, s]
+            sd = StrapdownSystem(B, dt_imu, sc.motion.height_m, sc.vertical_damping_period_s)
+            sd.start(torch.linalg.matrix_exp(skew(-e0[:, :3])) @ c0, v0 + e0[:, 3:6],
+                     p0 + e0[:, 6:9])
+            self.systems.append(sd)
+
+    def step_chunk(self, nominal):
+        from .faults import fault_bias
+        from .simulator import N_NOISE_CHANNELS, _joint, _to_systems
+        sc = self.s
+        B, n = len(self.indices), nominal.t_s.shape[0]
+        noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS))
+        gm_noise = noise[..., :12] * self.gm_q
+        white = noise[..., 12:24] * self.white
+        obs_noise = noise[..., 24:] * self.obs_sigma
+        gm_seq = torch.empty(B, n, 12, dtype=torch.float64)
+        g = self.gm
+        for j in range(n):
+            g = self.gm_a * g + gm_noise[:, j]
+            gm_seq[:, j] = g
+        self.gm = g
+        t_s = nominal.t_s.cpu()
+        bias_seq = self.residual.unsqueeze(1) + gm_seq + fault_bias(self.labels, t_s)
+        bias_prev = torch.cat([self.bias.unsqueeze(1), bias_seq[:, :-1]], 1)
+        rate = bias_prev + white / sc.dt_s  # sensor errors over each step, rad/s and m/s²
+        t0 = nominal.k0 * sc.dt_s
+        nav_err, c_bn, vel, pos = [], [], [], []
+        for s in (0, 1):
+            err = torch.cat([rate[..., 3 * s:3 * s + 3], rate[..., 6 + 3 * s:9 + 3 * s]], -1)
+            dth, dv = increments(sc.motion, sc.rotation, sc.offsets_s[s], self.mounts[s], t0,
+                                 n * self.per_step, self.dt_imu)
+            c, v, p = self.systems[s].run(dth.numpy(), dv.numpy(), err.numpy(), self.per_step)
+            ct, vt, pt = truth_navigation(sc, s, t_s)
+            nav_err.append(torch.cat([attitude_error(c, ct.unsqueeze(0)), v - vt, p - pt], -1))
+            c_sb = self.mounts[s] @ sc.rotation.imu_to_body(t_s - sc.offsets_s[s])
+            c_bn.append(c @ c_sb.transpose(-1, -2))
+            vel.append(v)
+            pos.append(p)
+        h_gauge = sc.motion.height_m
+        z = torch.cat([attitude_error(c_bn[0], c_bn[1]), vel[0][..., :2] - vel[1][..., :2],
+                       pos[0][..., :2] - pos[1][..., :2], pos[0][..., 2:] - h_gauge,
+                       pos[1][..., 2:] - h_gauge], -1) + obs_noise
+        self.bias = bias_seq[:, -1]
+        x_true = _joint(torch.stack(nav_err, 2), _to_systems(bias_seq))
+        return x_true.to(self.out_device), z.to(self.out_device)

@@ -87,3 +87,31 @@ def test_error_model_reproduces_the_strapdown_errors_over_24h(trajectory):
     dv = (sd[..., 3:5] - es[..., 3:5]).abs().max()
     assert float(dv) < 0.05 * float(sd[..., 3:5].abs().max())
     assert float(pos_sd.max()) > 50.0  # the errors are large enough to make this a test
+
+
+def test_diagnosis_agrees_between_fidelities(tmp_path):
+    """The same 16 runs (12 with one fault of the paper's design, every sensor once), through
+    the error-state simulation and through two strapdown solutions at 100 Hz: the same
+    alarms, the same isolated sensors, diagnosis times within a few tens of seconds, and
+    nearly the same learnt residual normalisation."""
+    import h5py
+    from drinsgen.pipeline import run_shard
+    runs = {}
+    for fidelity in ("error_state", "strapdown"):
+        rc = run_config("n_trajectories=16", "batch_size=16", f"fidelity={fidelity}",
+                        "store.truth=true", output_dir=str(tmp_path / fidelity))
+        with h5py.File(run_shard(rc).path) as f:
+            assert f.attrs["fidelity"] == fidelity
+            runs[fidelity] = {k: f[k][...] for k in ("verdicts/alarm", "verdicts/sensor",
+                                                     "verdicts/time_s", "labels/fault_sensor",
+                                                     "filter/normalisation", "truth/x")}
+    a, b = runs["error_state"], runs["strapdown"]
+    assert (a["labels/fault_sensor"] >= 0).sum() == 12
+    assert np.array_equal(a["verdicts/alarm"], b["verdicts/alarm"])
+    assert np.array_equal(a["verdicts/sensor"], b["verdicts/sensor"])
+    assert np.array_equal(b["verdicts/sensor"], b["labels/fault_sensor"])
+    assert np.nanmax(np.abs(a["verdicts/time_s"] - b["verdicts/time_s"])) < 120.0
+    assert np.allclose(a["filter/normalisation"], b["filter/normalisation"], rtol=0.02)
+    # the stored truth of the strapdown run is its navigation error, of the same size
+    att = lambda x: np.abs(x[..., :3]).max()  # noqa: E731
+    assert 0.5 < att(b["truth/x"]) / att(a["truth/x"]) < 2.0
