@@ -15,7 +15,9 @@ subprocess, so the peak resident memory it reports is its own.  Measured in one 
 * ``dense``: the straightforward dense batched torch STF step (the reference implementation);
 * ``filterpy``: ``filterpy.kalman.KalmanFilter``, 30 states and the same 9 observations,
   one trajectory at a time (``pip install -e .[bench]``);
-* ``gemm``: the machine's GEMM rate in the same dtype (a 1024² matrix product).
+* ``gemm``: the machine's GEMM rate in the same dtype (a 1024² matrix product);
+* ``strapdown``: the truth of ``fidelity=strapdown`` alone (ideal increments, two 100 Hz
+  mechanisations, truth and observations), as trajectory-hours per minute.
 """
 
 from __future__ import annotations
@@ -79,6 +81,18 @@ def worker(kind: str, B: int, dtype: str, duration_s: float) -> dict:
             return {"rate": B * steps / el, "seconds": el, "peak_rss_mb": _peak_rss_mb()}
         from .simulator import NominalModel, TruthSimulator
         nominal = NominalModel(sc)
+        if kind == "strapdown":
+            from .strapdown_sim import StrapdownTruthSimulator
+            truth = StrapdownTruthSimulator(sc, range(B))
+            chunks = list(nominal.chunks())
+            truth.step_chunk(nominal.chunk(0, 2))  # compile / load the kernel
+            truth = StrapdownTruthSimulator(sc, range(B))
+            t0 = time.perf_counter()
+            for c in chunks:
+                truth.step_chunk(c)
+            el = time.perf_counter() - t0
+            return {"rate": B * steps / el, "seconds": el, "peak_rss_mb": _peak_rss_mb(),
+                    "trajectory_hours_per_minute": B * sc.duration_s / 3600.0 / el * 60.0}
         truth = TruthSimulator(sc, range(B))
         chunks = [(c.phi, truth.step_chunk(c)[1]) for c in nominal.chunks()]
         if kind in ("filter", "structured", "dense"):
@@ -173,6 +187,8 @@ def main(argv=None):
                 rec[kind] = r
             rows.append(rec)
         results.setdefault("filterpy_rate", {})[dtype] = fp.get("rate") if fp else None
+    results["strapdown"] = {B: _spawn("strapdown", B, "float64", filt_s)
+                            for B in (b for b in batches if b >= 100)}
     if a.full:
         # peak memory against duration (same B): 6 h against 72 h
         results["memory_vs_duration"] = {
@@ -196,6 +212,12 @@ def main(argv=None):
         for kind, _ in kinds:
             if "error" in rec[kind]:
                 print(f"  {kind} failed: {rec[kind]['error']}")
+    for B, r in results["strapdown"].items():
+        if "error" in r:
+            print(f"strapdown B={B} failed: {r['error']}")
+        else:
+            print(f"strapdown truth (two 100 Hz mechanisations) at B={B}: "
+                  f"{r['trajectory_hours_per_minute']:.0f} trajectory-hours per minute")
     if "memory_vs_duration" in results:
         m = results["memory_vs_duration"]
         print("pipeline peak memory at B=100: " + ", ".join(
