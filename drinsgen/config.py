@@ -160,12 +160,16 @@ def build_run_config(cfg) -> RunConfig:
     motion.validate(duration_s)
     faults = _section(cfg, "faults", FaultScenario)
     faults.validate(duration_s)
-    obs = _section(cfg, "observation", ObservationNoise, drop=("mounting_deg",))
+    obs = _section(cfg, "observation", ObservationNoise, drop=("mounting_deg", "lever_arm_m"))
     obs.validate()
     obs_raw = dict(cfg.get("observation") or {})
     mounting = tuple(float(a) for a in obs_raw.get("mounting_deg", (0.0, 0.0, 0.0)))
     if len(mounting) != 3:
         raise ValueError(f"observation.mounting_deg: 3 angles (deg), got {mounting!r}")
+    lever = tuple(float(a) for a in obs_raw.get("lever_arm_m", (0.0, 0.0, 0.0)))
+    if len(lever) != 3 or max(abs(a) for a in lever) > 500.0:
+        raise ValueError(f"observation.lever_arm_m: 3 lengths (m, body axes, each within "
+                         f"±500 m), got {lever!r}")
     initial = _section(cfg, "initial", InitialErrors)
     sim = dict(cfg.get("sim") or {})
     allowed_sim = {"dt_s", "substeps", "chunk_s", "vertical_damping_period_s", "imu_rate_hz"}
@@ -193,7 +197,8 @@ def build_run_config(cfg) -> RunConfig:
 
     scenario = Scenario(duration_s=duration_s, dt_s=dt_s, substeps=int(substeps), chunk_s=chunk_s,
                         vertical_damping_period_s=vdp, motion=motion, rotation=scheme,
-                        offsets_s=(0.0, offset), mounting_deg=mounting, imu=imu, faults=faults,
+                        offsets_s=(0.0, offset), mounting_deg=mounting, lever_arm_m=lever,
+                        imu=imu, faults=faults,
                         observation=obs, initial=initial, seed=int(seed), fidelity=fidelity,
                         imu_rate_hz=imu_rate_hz)
     filt = _section(cfg, "filter", FilterSettings, drop=("name",))

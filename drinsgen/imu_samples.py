@@ -13,7 +13,8 @@ delivers them: Δθ_j = ∫ ω_is^s dt and Δv_j = ∫ f^s dt in the (moving) se
 3-point Gauss-Legendre quadrature, exact for motions that are polynomials of degree 5
 over an interval (the sway has periods of seconds, the interval is 10 ms).  Gimbal flips
 start and stop on whole seconds, so no rate discontinuity falls inside an interval at the
-usual IMU rates.  Both IMUs sit at the ship's reference point (no lever arm yet).
+usual IMU rates.  System 1's IMU sits at the ship's reference point (the centre of the
+sway); system 2's may sit at a lever arm r^b from it (:func:`lever_arm_rates_and_forces`).
 """
 
 from __future__ import annotations
@@ -47,11 +48,99 @@ def rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
 
 
 def increments(motion, rotation, offset_s: float, mounting: torch.Tensor, t0_s: float,
-               n: int, dt_s: float):
-    """Ideal (Δθ (n, 3) rad, Δv (n, 3) m/s) over [t0 + j dt, t0 + (j+1) dt], j = 0 … n−1."""
+               n: int, dt_s: float, lever_b=None):
+    """Ideal (Δθ (n, 3) rad, Δv (n, 3) m/s) over [t0 + j dt, t0 + (j+1) dt], j = 0 … n−1,
+    of an IMU at the reference point or, with ``lever_b`` (3,) m, away from it."""
     starts = t0_s + dt_s * torch.arange(n, dtype=torch.float64)
     nodes = torch.from_numpy(0.5 * (_NODES + 1.0))
     t = (starts.unsqueeze(1) + dt_s * nodes.unsqueeze(0)).reshape(-1)
-    w, f = rates_and_forces(motion, rotation, offset_s, mounting, t)
+    if lever_b is None or not bool(torch.as_tensor(lever_b).any()):
+        w, f = rates_and_forces(motion, rotation, offset_s, mounting, t)
+    else:
+        lever = torch.as_tensor(lever_b, dtype=torch.float64)
+        w, f = lever_arm_rates_and_forces(motion, rotation, offset_s, mounting, lever, t)[:2]
     weights = torch.from_numpy(0.5 * _WEIGHTS).view(1, 3, 1) * dt_s
     return (w.view(n, 3, 3) * weights).sum(1), (f.view(n, 3, 3) * weights).sum(1)
+
+
+def _d1(f, step: float):
+    """Fourth-order central first derivative from samples at offsets −2…2 steps (axis 0)."""
+    return (f[0] - 8.0 * f[1] + 8.0 * f[3] - f[4]) / (12.0 * step)
+
+
+#: time step (s) of the numerical derivatives of the lever-arm point's motion: the motion is
+#: smooth (sway periods of seconds; the gimbals do not move the point), so a long step keeps
+#: rounding negligible (≈ 10⁻⁸ m/s, 0.02 µg) at a truncation error of ≈ 10⁻⁸ m/s²
+LEVER_STEP_S = 0.05
+
+
+def _point_position(motion, lever_b: torch.Tensor, t_s: torch.Tensor):
+    """Geodetic position of the point at ``lever_b`` (body axes, m) from the reference point,
+    to first order in |r|/R (this defines the point's truth): (L, λ, h, nav of the reference)."""
+    nav = motion.sample(t_s)
+    d = (nav["C_bn"] @ lever_b.to(t_s).unsqueeze(-1)).squeeze(-1)
+    r_mh, r_nh = earth.radii(nav["lat"], nav["h"])
+    lat = nav["lat"] + d[..., 1] / r_mh
+    lon = nav["lon"] + d[..., 0] / (r_nh * torch.cos(nav["lat"]))
+    return lat, lon, nav["h"] + d[..., 2], nav
+
+
+def point_truth(motion, lever_b: torch.Tensor, t_s: torch.Tensor):
+    """Navigation truth of a point fixed to the ship at ``lever_b`` (body axes, m) from the
+    reference point, at times ``t_s`` (T,): a dict with ``lat``, ``lon``, ``h``, ``v`` (ENU at
+    the point, the derivative of its position), ``vdot``, ``theta`` (the small rotation
+    from the reference point's ENU frame to the point's: C_nr^np = I − θ×), ``theta_dot``
+    and ``nav`` (the reference point's :meth:`ShipMotion.sample`)."""
+    step = LEVER_STEP_S
+    offs = torch.arange(-4, 5, dtype=torch.float64) * step
+    tt = (t_s.unsqueeze(0) + offs.unsqueeze(1)).reshape(-1)
+    lat, lon, h, nav_all = _point_position(motion, lever_b, tt)
+    lat, lon, h = (a.view(9, -1) for a in (lat, lon, h))
+    lat_ref, lon_ref = nav_all["lat"].view(9, -1), nav_all["lon"].view(9, -1)
+    r_mh, r_nh = earth.radii(lat, h)
+    # velocity at the 5 central offsets (−2…2), each from a 5-point stencil of positions
+    v = torch.stack([torch.stack([r_nh[k] * torch.cos(lat[k]) * _d1(lon[k - 2:k + 3], step),
+                                  r_mh[k] * _d1(lat[k - 2:k + 3], step),
+                                  _d1(h[k - 2:k + 3], step)], -1) for k in range(2, 7)])
+    dlat, dlon = lat - lat_ref, lon - lon_ref
+    theta = torch.stack([-dlat, dlon * torch.cos(lat_ref), dlon * torch.sin(lat_ref)], -1)
+    nav = {k: val.view(9, -1, *val.shape[1:])[4] for k, val in nav_all.items()}
+    return {"lat": lat[4], "lon": lon[4], "h": h[4], "v": v[2], "vdot": _d1(v, step),
+            "theta": theta[4], "theta_dot": _d1(theta[2:7], step), "nav": nav}
+
+
+def lever_arm_rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
+                               lever_b: torch.Tensor, t_s: torch.Tensor):
+    """:func:`rates_and_forces` for an IMU at ``lever_b`` from the reference point, and its
+    true C_s^n (in the point's ENU frame).  With C_nr^np = I − θ× the frame rotation between
+    the reference point's ENU frame and the point's::
+
+        C_s^np = (I − θ×) C_b^n M C_s^b,   ω_np,s^s = (M C_s^b)ᵀ ω_nb^b + ω_bs^s − C_np^s θ̇
+        ω_is^s = C_np^s (ω_ie^np + ω_en^np) + ω_np,s^s
+        f^np   = v̇ + (2 ω_ie^np + ω_en^np) × v − g^np       (the point's own v, L, h)
+    """
+    from .rotation_math import skew
+    p = point_truth(motion, lever_b, t_s)
+    nav = p["nav"]
+    c_sb = mounting.to(t_s) @ rotation.imu_to_body(t_s - offset_s)
+    c_np_nr = torch.eye(3, dtype=torch.float64) - skew(p["theta"])
+    c_sn = c_np_nr @ nav["C_bn"] @ c_sb
+    c_ns = c_sn.transpose(-1, -2)
+    w_ns = (c_sb.transpose(-1, -2) @ nav["w_nb_b"].unsqueeze(-1)).squeeze(-1) \
+        + rotation.rate_in_imu(t_s - offset_s) - (c_ns @ p["theta_dot"].unsqueeze(-1)).squeeze(-1)
+    w_ie = earth.earth_rate_enu(p["lat"])
+    w_en = earth.transport_rate_enu(p["lat"], p["h"], p["v"])
+    w = (c_ns @ (w_ie + w_en).unsqueeze(-1)).squeeze(-1) + w_ns
+    cor = torch.linalg.cross(2 * w_ie + w_en, p["v"])
+    g = earth.gravity(p["lat"], p["h"])
+    f_n = p["vdot"] + cor + torch.stack([torch.zeros_like(g), torch.zeros_like(g), g], -1)
+    return w, (c_ns @ f_n.unsqueeze(-1)).squeeze(-1), c_sn, p
+
+
+def gauge_heights(motion, lever_b, t0_s: float, n_updates: int, update_s: float):
+    """True height (m) of the IMU at ``lever_b`` (or of the reference point, None) at the middle
+    of each update interval: what a depth gauge beside that IMU reads (n_updates,)."""
+    t = t0_s + update_s * (torch.arange(n_updates, dtype=torch.float64) + 0.5)
+    if lever_b is None:
+        return motion.sample(t)["h"]
+    return _point_position(motion, torch.as_tensor(lever_b, dtype=torch.float64), t)[2]

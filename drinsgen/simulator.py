@@ -67,6 +67,9 @@ class Scenario:
     rotation: RotationScheme = None
     offsets_s: tuple[float, float] = (0.0, 120.0)
     mounting_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: system 2's IMU centre relative to system 1's, body axes (m); only the strapdown
+    #: fidelity sees it (the observation is lever-arm compensated, so the error model has none)
+    lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     imu: ImuGrade = field(default_factory=ImuGrade)
     faults: FaultScenario = field(default_factory=FaultScenario)
     observation: ObservationNoise = field(default_factory=ObservationNoise)

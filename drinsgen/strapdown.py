@@ -88,7 +88,8 @@ def mechanise(dtheta, dv, bias, noise, steps_per_out, dt, h_ref, k1, k2,
 
     dtheta, dv (n, 3): ideal increments; bias (B, n_out, 6): gyro drift (rad/s) and
     accelerometer bias (m/s²) in IMU axes, constant over each output step; noise (B, n, 6)
-    increments added as they are (or shape (B, 0, 6): none); h_ref: depth-gauge height (m).
+    increments added as they are (or shape (B, 0, 6): none); h_ref (n/2,): the depth gauge's
+    height (m) at the IMU at the middle of every update.
     State, updated in place: quat (B, 4) C_s^n; vel (B, 3) ENU m/s; pos (B, 3) L, λ (rad), h.
     steps_per_out must be even (two samples per update).  Writes out_q (B, n_out, 4), out_v (B, n_out, 3),
     out_p (B, n_out, 3): the state at the end of every output step."""
@@ -152,7 +153,7 @@ def mechanise(dtheta, dv, bias, noise, steps_per_out, dt, h_ref, k1, k2,
                 fe, fn, fu = (fe - 0.5 * (zn * fu - zu * fn), fn - 0.5 * (zu * fe - ze * fu),
                               fu - 0.5 * (ze * fn - zn * fe))
                 ce, cn, cu = wen_e, 2.0 * wie_n + wen_n, 2.0 * wie_u + wen_u  # 2ω_ie + ω_en
-                dh = h - h_ref
+                dh = h + 0.5 * vu * T - h_ref[k // 2]  # at mid-update, as the gauge
                 ve1 = ve + fe - (cn * vu - cu * vn) * T
                 vn1 = vn + fn - (cu * ve - ce * vu) * T
                 vu1 = vu + fu - (ce * vn - cn * ve) * T - (g + k2 * dh) * T
@@ -232,8 +233,8 @@ class StrapdownSystem:
     pos (B, n_out, 3)) at the end of every output step.
     """
 
-    def __init__(self, batch: int, dt_s: float, h_ref_m: float, vertical_period_s: float):
-        self.B, self.dt, self.h_ref = batch, float(dt_s), float(h_ref_m)
+    def __init__(self, batch: int, dt_s: float, vertical_period_s: float):
+        self.B, self.dt = batch, float(dt_s)
         k1, wv2 = vertical_damping_gains(vertical_period_s)
         self.k1, self.k2 = k1, wv2 + earth.FREE_AIR_GRADIENT
         self.quat = self.vel = self.pos = None
@@ -246,8 +247,12 @@ class StrapdownSystem:
             torch.as_tensor(c_sn, dtype=torch.float64)).expand(self.B, 4).numpy())
         self.vel, self.pos = f64(torch.as_tensor(v)), f64(torch.as_tensor(pos))
 
-    def run(self, dtheta, dv, bias, steps_per_out: int, noise=None):
+    def run(self, dtheta, dv, bias, steps_per_out: int, h_gauge, noise=None):
+        """``h_gauge`` (n/2,) or a number: the depth gauge's height at this IMU (m) at the
+        middle of every two-sample update."""
         n_out = bias.shape[1]
+        h_gauge = np.ascontiguousarray(np.broadcast_to(np.asarray(h_gauge, np.float64),
+                                                       (dtheta.shape[0] // 2,)))
         if dtheta.shape[0] != n_out * steps_per_out or steps_per_out % 2:
             raise ValueError("strapdown: need n_out·steps_per_out increments, steps_per_out even")
         noise = np.zeros((self.B, 0, 6)) if noise is None else np.ascontiguousarray(noise, np.float64)
@@ -256,6 +261,6 @@ class StrapdownSystem:
         out_p = np.empty((self.B, n_out, 3))
         mechanise(np.ascontiguousarray(dtheta, np.float64), np.ascontiguousarray(dv, np.float64),
                   np.ascontiguousarray(bias, np.float64), noise, int(steps_per_out), self.dt,
-                  self.h_ref, self.k1, self.k2, self.quat, self.vel, self.pos, out_q, out_v, out_p)
+                  h_gauge, self.k1, self.k2, self.quat, self.vel, self.pos, out_q, out_v, out_p)
         q = torch.from_numpy(out_q)
         return quaternion_to_dcm(q), torch.from_numpy(out_v), torch.from_numpy(out_p)

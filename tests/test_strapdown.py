@@ -115,3 +115,39 @@ def test_diagnosis_agrees_between_fidelities(tmp_path):
     # the stored truth of the strapdown run is its navigation error, of the same size
     att = lambda x: np.abs(x[..., :3]).max()  # noqa: E731
     assert 0.5 < att(b["truth/x"]) / att(a["truth/x"]) < 2.0
+
+
+LEVER = "observation.lever_arm_m=[5.0,20.0,-3.0]"
+
+
+def test_an_imu_away_from_the_sway_centre_navigates_its_own_point():
+    """System 2 at a 21 m lever arm on a swaying, cruising ship (lever-arm accelerations of
+    ~0.2 m/s²): with error-free sensors its solution follows its own point's truth as
+    closely as the reference IMU follows the reference point."""
+    rc = run_config("duration_h=0.5", "trajectory=cruise", "faults=none", LEVER)
+    e = strapdown_navigation_errors(rc.scenario, 1, torch.zeros(1, 6, dtype=torch.float64),
+                                    imu_rate_hz=50.0)
+    lat = math.radians(rc.scenario.motion.latitude_deg)
+    assert float(e[..., :3].abs().max()) < 0.05 * ARCSEC
+    assert float(e[..., 3:6].abs().max()) < 2e-5
+    assert float(horizontal_position_m(e, lat).max()) < 0.05
+
+
+def test_the_lever_arm_compensated_observation_matches_the_collocated_one():
+    """The navigation computer brings system 2's solution to system 1's point with its own
+    attitude, gyro rates and the calibrated lever arm: the observations then differ from
+    those of collocated systems (same sensors, same draws) by less than a tenth of their
+    noise (the rest: the same sensor errors act on a slightly different motion)."""
+    from drinsgen.simulator import NominalModel
+    from drinsgen.strapdown_sim import StrapdownTruthSimulator
+    base = ("duration_h=0.25", "trajectory=cruise", "faults=none", "fidelity=strapdown")
+    near, far = run_config(*base), run_config(*base, LEVER)
+    a = StrapdownTruthSimulator(near.scenario, range(3))
+    b = StrapdownTruthSimulator(far.scenario, range(3))
+    sigma = a.obs_sigma
+    worst = torch.zeros(9, dtype=torch.float64)
+    for chunk in NominalModel(near.scenario).chunks():
+        (_, za), (_, zb) = a.step_chunk(chunk), b.step_chunk(chunk)
+        worst = torch.maximum(worst, ((za - zb).abs() / sigma).amax((0, 1)))
+    assert float(worst.max()) < 0.1, worst
+    assert float(worst[:3].max()) < 0.01  # attitude: the frames were turned, 0.6″ for 20 m
