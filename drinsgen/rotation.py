@@ -89,6 +89,22 @@ class RotationScheme:
         return out
 
     # ------------------------------------------------------------------ angles
+    def _locate(self, t_s: torch.Tensor):
+        """Where times ``t_s`` fall in the table: (completed cycles, index of the position,
+        time since that position's flip began, per-position angles (rad) and outer flags)."""
+        dev, dt = t_s.device, t_s.dtype
+        dur = torch.tensor(self.position_durations_s, dtype=dt, device=dev)
+        starts = torch.cumsum(dur, 0) - dur
+        axis = torch.tensor([a for a, _ in self.flips], device=dev)
+        ang = torch.tensor([a for _, a in self.flips], dtype=dt, device=dev)
+        is_outer = (axis == self.outer_axis).to(dt)
+        tt = t_s.clamp(min=0.0)
+        n_cycles = torch.floor(tt / self.cycle_s)
+        tc = tt - n_cycles * self.cycle_s
+        idx = (torch.searchsorted(starts, tc.reshape(-1), right=True) - 1).clamp(0, len(dur) - 1)
+        idx = idx.reshape(tc.shape)
+        return n_cycles, idx, tc - starts[idx], ang, is_outer
+
     def encoder_angles(self, t_s: torch.Tensor):
         """Outer and inner gimbal angles α, β (rad) at times ``t_s`` (any shape, float64).
 
@@ -97,26 +113,14 @@ class RotationScheme:
         if not self.flips:
             z = torch.zeros_like(t_s)
             return z, z
-        dev, dt = t_s.device, t_s.dtype
-        dur = torch.tensor(self.position_durations_s, dtype=dt, device=dev)
-        starts = torch.cumsum(dur, 0) - dur
-        axis = torch.tensor([a for a, _ in self.flips], device=dev)
-        ang = torch.tensor([a for _, a in self.flips], dtype=dt, device=dev)
-        is_outer = (axis == self.outer_axis).to(dt)
+        n_cycles, idx, tau, ang, is_outer = self._locate(t_s)
         outer_step, inner_step = ang * is_outer, ang * (1.0 - is_outer)
         outer_before = torch.cumsum(outer_step, 0) - outer_step
         inner_before = torch.cumsum(inner_step, 0) - inner_step
-        cycle = self.cycle_s
-        tt = t_s.clamp(min=0.0)
-        n_cycles = torch.floor(tt / cycle)
-        tc = tt - n_cycles * cycle
-        idx = (torch.searchsorted(starts, tc.reshape(-1), right=True) - 1).clamp(0, len(dur) - 1)
-        idx = idx.reshape(tc.shape)
-        tau = tc - starts[idx]
         progress = torch.minimum(tau * self.rate_radps, ang[idx].abs()) * torch.sign(ang[idx])
         outer = n_cycles * outer_step.sum() + outer_before[idx] + progress * is_outer[idx]
         inner = n_cycles * inner_step.sum() + inner_before[idx] + progress * (1 - is_outer[idx])
-        started = (t_s >= 0).to(dt)
+        started = (t_s >= 0).to(t_s.dtype)
         return outer * started, inner * started
 
     def encoder_rates(self, t_s: torch.Tensor):
@@ -126,17 +130,8 @@ class RotationScheme:
         if not self.flips:
             z = torch.zeros_like(t_s)
             return z, z
-        dev, dt = t_s.device, t_s.dtype
-        dur = torch.tensor(self.position_durations_s, dtype=dt, device=dev)
-        starts = torch.cumsum(dur, 0) - dur
-        axis = torch.tensor([a for a, _ in self.flips], device=dev)
-        ang = torch.tensor([a for _, a in self.flips], dtype=dt, device=dev)
-        is_outer = (axis == self.outer_axis).to(dt)
-        tt = t_s.clamp(min=0.0)
-        tc = tt - torch.floor(tt / self.cycle_s) * self.cycle_s
-        idx = (torch.searchsorted(starts, tc.reshape(-1), right=True) - 1).clamp(0, len(dur) - 1)
-        idx = idx.reshape(tc.shape)
-        moving = ((tc - starts[idx]) * self.rate_radps < ang[idx].abs()).to(dt) * (t_s >= 0).to(dt)
+        _, idx, tau, ang, is_outer = self._locate(t_s)
+        moving = (tau * self.rate_radps < ang[idx].abs()).to(t_s.dtype) * (t_s >= 0).to(t_s.dtype)
         rate = moving * torch.sign(ang[idx]) * self.rate_radps
         return rate * is_outer[idx], rate * (1.0 - is_outer[idx])
 
