@@ -22,7 +22,7 @@ batch_size: 512           # trajectories simulated at once (speed only, never th
 device: cpu               # cpu | cuda | cuda:N
 dtype: float64            # filter arithmetic: float64 | float32
 fidelity: error_state     # error_state (linear error model) | strapdown (two full mechanisations)
-threads: 0                # torch threads; 0 = all cores, divided among parallel jobs
+threads: 0                # torch and kernel threads; 0 = all cores, divided among parallel jobs
 progress: auto            # auto (only on a terminal) | on | off
 output_dir: ${hydra:runtime.cwd}/datasets/${dataset_name}
 

@@ -25,7 +25,8 @@ CONFIG_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 
 
 def _threads(requested: int) -> int:
-    """Torch threads for this job: all cores, divided among the jobs a launcher runs at once."""
+    """Threads for this job (torch and the Numba kernels): all cores, divided among the jobs
+    a launcher runs at once."""
     if requested > 0:
         return requested
     cores = os.cpu_count() or 1
@@ -44,7 +45,10 @@ def _threads(requested: int) -> int:
 
 def generate(cfg: DictConfig):
     rc = build_run_config(cfg)
-    torch.set_num_threads(_threads(rc.threads))
+    threads = _threads(rc.threads)
+    torch.set_num_threads(threads)
+    import numba  # the compiled kernels' thread pool, sized like torch's
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     if rc.task == "observability":
         from .observability import run_observability
         out = run_observability(rc)
