@@ -203,18 +203,7 @@ class TruthSimulator:
         noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS)).to(self.device)
         if self.implementation == "compiled":
             return self._step_chunk_compiled(nominal, noise)
-        gm_noise = noise[..., :_N_GM] * self.gm_q
-        white = noise[..., _N_GM:_N_GM + _N_WHITE] * self.white
-        obs_noise = noise[..., _N_GM + _N_WHITE:] * self.obs_sigma
-        gm_seq = torch.empty(B, n, 12, dtype=torch.float64, device=self.device)
-
-        g = self.gm
-        for j in range(n):
-            g = self.gm_a * g + gm_noise[:, j]
-            gm_seq[:, j] = g
-        self.gm = g
-        bias_seq = self.residual.unsqueeze(1) + gm_seq + fault_bias(self.labels, nominal.t_s)
-        bias_prev = torch.cat([self.bias.unsqueeze(1), bias_seq[:, :-1]], 1)  # bias over step k
+        bias_seq, bias_prev, white, obs_noise = self._sensor_errors(nominal.t_s, noise)
 
         phi = nominal.phi
         phi_s = torch.stack([phi[:, :15, :15], phi[:, 15:, 15:]], 1)  # (n, 2, 15, 15)
@@ -232,6 +221,25 @@ class TruthSimulator:
         padded = torch.nn.functional.pad(x_true, (0, 1))
         z = padded[..., self.plus] - padded[..., self.minus] + obs_noise
         return x_true, z
+
+    def _sensor_errors(self, t_s: torch.Tensor, noise: torch.Tensor):
+        """The sensors' errors over one chunk from its standard-normal draws (B, n, 33):
+        the biases at t_{k+1} (residual + Gauss-Markov instability + fault) and over each
+        step k (B, n, 12), the white-noise increments (B, n, 12) and the observation noise
+        (B, n, 9), all SI.  Advances the instability state."""
+        B, n = noise.shape[0], noise.shape[1]
+        gm_noise = noise[..., :_N_GM] * self.gm_q
+        white = noise[..., _N_GM:_N_GM + _N_WHITE] * self.white
+        obs_noise = noise[..., _N_GM + _N_WHITE:] * self.obs_sigma
+        gm_seq = torch.empty(B, n, 12, dtype=torch.float64, device=noise.device)
+        g = self.gm
+        for j in range(n):
+            g = self.gm_a * g + gm_noise[:, j]
+            gm_seq[:, j] = g
+        self.gm = g
+        bias_seq = self.residual.unsqueeze(1) + gm_seq + fault_bias(self.labels, t_s)
+        bias_prev = torch.cat([self.bias.unsqueeze(1), bias_seq[:, :-1]], 1)  # bias over step k
+        return bias_seq, bias_prev, white, obs_noise
 
     def _step_chunk_compiled(self, nominal: NominalChunk, noise: torch.Tensor):
         """:meth:`step_chunk` in one call of :func:`drinsgen.simulator_kernel.truth_chunk`."""

@@ -152,23 +152,12 @@ class StrapdownTruthSimulator(TruthSimulator):
             self.systems.append(sd)
 
     def step_chunk(self, nominal):
-        from .faults import fault_bias
         from .simulator import N_NOISE_CHANNELS, _joint, _to_systems
         sc = self.s
         B, n = len(self.indices), nominal.t_s.shape[0]
         noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS))
-        gm_noise = noise[..., :12] * self.gm_q
-        white = noise[..., 12:24] * self.white
-        obs_noise = noise[..., 24:] * self.obs_sigma
-        gm_seq = torch.empty(B, n, 12, dtype=torch.float64)
-        g = self.gm
-        for j in range(n):
-            g = self.gm_a * g + gm_noise[:, j]
-            gm_seq[:, j] = g
-        self.gm = g
         t_s = nominal.t_s.cpu()
-        bias_seq = self.residual.unsqueeze(1) + gm_seq + fault_bias(self.labels, t_s)
-        bias_prev = torch.cat([self.bias.unsqueeze(1), bias_seq[:, :-1]], 1)
+        bias_seq, bias_prev, white, obs_noise = self._sensor_errors(t_s, noise)
         rate = bias_prev + white / sc.dt_s  # sensor errors over each step, rad/s and m/s²
         t0 = nominal.k0 * sc.dt_s
         nav_err, c_bn, vel, pos = [], [], [], []
