@@ -154,7 +154,7 @@ class StrapdownTruthSimulator(TruthSimulator):
     def step_chunk(self, nominal):
         from .simulator import N_NOISE_CHANNELS, _joint, _to_systems
         sc = self.s
-        B, n = len(self.indices), nominal.t_s.shape[0]
+        n = nominal.t_s.shape[0]
         noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS))
         t_s = nominal.t_s.cpu()
         bias_seq, bias_prev, white, obs_noise = self._sensor_errors(t_s, noise)
