@@ -58,7 +58,7 @@ def increments(motion, rotation, offset_s: float, mounting: torch.Tensor, t0_s: 
         w, f = rates_and_forces(motion, rotation, offset_s, mounting, t)
     else:
         lever = torch.as_tensor(lever_b, dtype=torch.float64)
-        w, f = lever_arm_rates_and_forces(motion, rotation, offset_s, mounting, lever, t)[:2]
+        w, f = lever_arm_rates_and_forces(motion, rotation, offset_s, mounting, lever, t)
     weights = torch.from_numpy(0.5 * _WEIGHTS).view(1, 3, 1) * dt_s
     return (w.view(n, 3, 3) * weights).sum(1), (f.view(n, 3, 3) * weights).sum(1)
 
@@ -109,22 +109,29 @@ def point_truth(motion, lever_b: torch.Tensor, t_s: torch.Tensor):
             "theta": theta[4], "theta_dot": _d1(theta[2:7], step), "nav": nav}
 
 
+def lever_arm_attitude(motion, rotation, offset_s: float, mounting: torch.Tensor,
+                       lever_b: torch.Tensor, t_s: torch.Tensor):
+    """(C_s^np (T, 3, 3), M C_s^b (T, 3, 3), :func:`point_truth`) of an IMU at ``lever_b``:
+    C_s^np = (I − θ×) C_b^n M C_s^b, its attitude in its own point's ENU frame."""
+    from .rotation_math import skew
+    p = point_truth(motion, lever_b, t_s)
+    c_sb = mounting.to(t_s) @ rotation.imu_to_body(t_s - offset_s)
+    c_np_nr = torch.eye(3, dtype=torch.float64) - skew(p["theta"])
+    return c_np_nr @ p["nav"]["C_bn"] @ c_sb, c_sb, p
+
+
 def lever_arm_rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
                                lever_b: torch.Tensor, t_s: torch.Tensor):
-    """:func:`rates_and_forces` for an IMU at ``lever_b`` from the reference point, and its
-    true C_s^n (in the point's ENU frame).  With C_nr^np = I − θ× the frame rotation between
+    """:func:`rates_and_forces` for an IMU at ``lever_b`` from the reference point.  With
+    C_nr^np = I − θ× the frame rotation between
     the reference point's ENU frame and the point's::
 
         C_s^np = (I − θ×) C_b^n M C_s^b,   ω_np,s^s = (M C_s^b)ᵀ ω_nb^b + ω_bs^s − C_np^s θ̇
         ω_is^s = C_np^s (ω_ie^np + ω_en^np) + ω_np,s^s
         f^np   = v̇ + (2 ω_ie^np + ω_en^np) × v − g^np       (the point's own v, L, h)
     """
-    from .rotation_math import skew
-    p = point_truth(motion, lever_b, t_s)
+    c_sn, c_sb, p = lever_arm_attitude(motion, rotation, offset_s, mounting, lever_b, t_s)
     nav = p["nav"]
-    c_sb = mounting.to(t_s) @ rotation.imu_to_body(t_s - offset_s)
-    c_np_nr = torch.eye(3, dtype=torch.float64) - skew(p["theta"])
-    c_sn = c_np_nr @ nav["C_bn"] @ c_sb
     c_ns = c_sn.transpose(-1, -2)
     w_ns = (c_sb.transpose(-1, -2) @ nav["w_nb_b"].unsqueeze(-1)).squeeze(-1) \
         + rotation.rate_in_imu(t_s - offset_s) - (c_ns @ p["theta_dot"].unsqueeze(-1)).squeeze(-1)
@@ -134,7 +141,7 @@ def lever_arm_rates_and_forces(motion, rotation, offset_s: float, mounting: torc
     cor = torch.linalg.cross(2 * w_ie + w_en, p["v"])
     g = earth.gravity(p["lat"], p["h"])
     f_n = p["vdot"] + cor + torch.stack([torch.zeros_like(g), torch.zeros_like(g), g], -1)
-    return w, (c_ns @ f_n.unsqueeze(-1)).squeeze(-1), c_sn, p
+    return w, (c_ns @ f_n.unsqueeze(-1)).squeeze(-1)
 
 
 def gauge_heights(motion, lever_b, t0_s: float, n_updates: int, update_s: float):

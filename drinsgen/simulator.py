@@ -94,6 +94,12 @@ def mounting_matrix(angles_deg) -> torch.Tensor:
     return axis_rotation(2, t(r[2])) @ axis_rotation(1, t(r[1])) @ axis_rotation(0, t(r[0]))
 
 
+def system_mounting(scenario: Scenario, system: int) -> torch.Tensor:
+    """C_{s0}^b of system ``system`` (0 or 1): the identity for system 1, whose base defines
+    b, and the calibrated mounting (:func:`mounting_matrix`) for system 2."""
+    return torch.eye(3, dtype=torch.float64) if system == 0 else mounting_matrix(scenario.mounting_deg)
+
+
 @dataclass
 class NominalChunk:
     """Shared, truth-free quantities for one chunk of n steps."""
@@ -107,7 +113,7 @@ class NominalModel:
     def __init__(self, scenario: Scenario, device="cpu"):
         self.s = scenario
         self.device = torch.device(device)
-        self.mount = [torch.eye(3, dtype=torch.float64), mounting_matrix(scenario.mounting_deg)]
+        self.mount = [system_mounting(scenario, k) for k in (0, 1)]
 
     def imu_to_nav(self, t_s: torch.Tensor, system: int, nav=None) -> torch.Tensor:
         """C_s^n(t) = C_b^n(t) C_{s0}^b C_s^{s0}(t - offset) for system 0 or 1, (…, 3, 3)."""

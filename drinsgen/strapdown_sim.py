@@ -14,10 +14,10 @@ import math
 import numpy as np
 import torch
 
-from .imu_samples import gauge_heights, imu_to_nav, increments, lever_arm_rates_and_forces
+from .imu_samples import gauge_heights, imu_to_nav, increments, lever_arm_attitude
 from .random import DATASET
 from .rotation_math import skew
-from .simulator import Scenario, TruthSimulator, mounting_matrix
+from .simulator import Scenario, TruthSimulator, system_mounting
 from .strapdown import StrapdownSystem, attitude_error
 
 
@@ -32,11 +32,11 @@ def truth_navigation(scenario: Scenario, system: int, t_s: torch.Tensor):
     """(C_s^n (T, 3, 3), v (T, 3), [L, λ, h] (T, 3)) of system ``system`` (0 or 1), at its
     own IMU's location and in its own ENU frame."""
     sc = scenario
-    mount = torch.eye(3, dtype=torch.float64) if system == 0 else mounting_matrix(sc.mounting_deg)
+    mount = system_mounting(sc, system)
     lever = lever_arm(sc, system)
     if lever is not None:
-        _, _, c_sn, p = lever_arm_rates_and_forces(sc.motion, sc.rotation, sc.offsets_s[system],
-                                                   mount, lever, t_s)
+        c_sn, _, p = lever_arm_attitude(sc.motion, sc.rotation, sc.offsets_s[system], mount,
+                                        lever, t_s)
         return c_sn, p["v"], torch.stack([p["lat"], p["lon"], p["h"]], -1)
     nav = sc.motion.sample(t_s)
     c_sn = imu_to_nav(sc.motion, sc.rotation, sc.offsets_s[system], mount, t_s, nav)
@@ -58,7 +58,7 @@ def strapdown_navigation_errors(scenario: Scenario, system: int, bias_si: torch.
     if abs(per_step * dt - sc.dt_s) > 1e-9 * sc.dt_s or per_step % 2:
         raise ValueError(f"imu_rate_hz: {imu_rate_hz} must give an even number of samples "
                          f"per filter step ({sc.dt_s} s)")
-    mount = torch.eye(3, dtype=torch.float64) if system == 0 else mounting_matrix(sc.mounting_deg)
+    mount = system_mounting(sc, system)
     offset = sc.offsets_s[system]
     e0 = torch.zeros(B, 9, dtype=torch.float64) if initial_errors is None else \
         torch.as_tensor(initial_errors, dtype=torch.float64)
@@ -140,7 +140,7 @@ class StrapdownTruthSimulator(TruthSimulator):
         self.out_device = torch.device(device)
         dt_imu = 1.0 / sc.imu_rate_hz
         self.dt_imu, self.per_step = dt_imu, int(round(sc.dt_s / dt_imu))
-        self.mounts = [torch.eye(3, dtype=torch.float64), mounting_matrix(sc.mounting_deg)]
+        self.mounts = [system_mounting(sc, k) for k in (0, 1)]
         self.systems = []
         B = len(self.indices)
         for s in (0, 1):
