@@ -50,6 +50,7 @@ import torch
 from . import earth
 from .batched import matvec, rowdot
 from .imu import ImuGrade, random_walk_variance_si
+from .lanes import slp_vectorised
 from .observation import MINUS, N_OBS, PLUS, selection_matrix
 from .sensors import STATE_INDEX
 from .units import ARCSEC, DPH, UG
@@ -430,11 +431,12 @@ class StrongTrackingFilter:
         scalars = np.array([s.forgetting, s.weakening, 1.0, 0.0], np_dtype)
         w = vec(self.w) if self.w is not None else np.ones(m, np_dtype)
         numba.set_num_threads(max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
-        fk.run_tiles(u, nz_ptr, nz_col, zt, x, P, V, scalars, self.h_ia.numpy().astype(np.int64),
-                     self.h_ib.numpy().astype(np.int64), vec(self.h_va), vec(self.h_vb),
-                     vec(self.r), vec(self.q_diag), vec(self.hqh), w, vec(self.ceiling),
-                     self.theta_index.numpy().astype(np.int64), fk.VARIANT_CODES[s.variant],
-                     first, o_theta, o_gamma, o_fading, o_pvar, keep_theta_var, failed, resets)
+        with slp_vectorised():  # see drinsgen.lanes
+            fk.run_tiles(u, nz_ptr, nz_col, zt, x, P, V, scalars, self.h_ia.numpy().astype(np.int64),
+                         self.h_ib.numpy().astype(np.int64), vec(self.h_va), vec(self.h_vb),
+                         vec(self.r), vec(self.q_diag), vec(self.hqh), w, vec(self.ceiling),
+                         self.theta_index.numpy().astype(np.int64), fk.VARIANT_CODES[s.variant],
+                         first, o_theta, o_gamma, o_fading, o_pvar, keep_theta_var, failed, resets)
         self.variance_resets += torch.from_numpy(fk.from_tiles(resets, B).copy())
         if bool(fk.from_tiles(failed, B).any()):
             raise FloatingPointError("innovation covariance S lost positive definiteness")

@@ -5,8 +5,12 @@ passes over the (B, 30, 30) covariances per step; at B = 1000 every pass moves m
 so the step is bound by memory traffic, not arithmetic.  This kernel turns the loops
 inside out: trajectories are grouped in tiles of :data:`LANES`, a tile's covariances
 (30 × 30 × LANES) stay in the core's cache for all n steps of a chunk, and every scalar
-operation of the textbook step runs on a whole tile at once (the innermost loop runs over
-the lanes, which the compiler maps onto SIMD registers).  Tiles run in parallel threads.
+operation of the textbook step runs on a whole tile at once.  Two forms of that keep the
+SIMD units busy: long contiguous loops over a row of 30 × LANES values where the multiplier
+is one scalar of Φ (Y = U P, H P⁻: the compiler's loop vectoriser), and the lane vectors of
+:mod:`drinsgen.lanes` where each lane has its own operand (S, the Cholesky factor, W, the
+updates of x and P: accumulators in registers, packed by the SLP vectoriser, which is
+switched on while this kernel compiles).  Tiles run in parallel threads.
 
 It is the same filter as the reference step, term for term, in the y basis of
 :mod:`drinsgen.filter` (y = [d (9), s (9), b (12)]: navigation differences, common modes,
@@ -28,9 +32,11 @@ mirrored.
 
 Reproducibility: lanes never mix and every operation is plain IEEE arithmetic in a fixed
 order, so a trajectory's bits do not depend on its tile, its lane or the batch size.
-Fused multiply-adds are not allowed: the compiler's vector and scalar versions of a loop
-(it picks one at run time, by the arrays' addresses) would then round differently.  The
-kernel is compiled by Numba on first use and cached on disk (``__pycache__``).
+Fused multiply-adds are not allowed: with them, float32 trajectories came out different
+in different lanes (the compiler fuses some lanes' operations and not others', or picks a
+vector or a scalar version of a loop at run time by the arrays' addresses); a test checks
+both dtypes.  The kernel is compiled by Numba on first use and cached on disk
+(``__pycache__``).
 """
 
 from __future__ import annotations
@@ -38,8 +44,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-#: trajectories per tile (one AVX-512 register of float64, two AVX2 registers)
-LANES = 8
+from . import lanes
+from .lanes import LANES
+
 N_NAV2 = 18  # navigation states of both systems (the y basis puts them first)
 
 VARIANT_CODES = {"kf": 0, "stf": 1, "rnstf": 2}
@@ -75,26 +82,22 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
     trm = np.empty(L, dt)
     scale = np.empty((30, L), dt)
     P2 = P.reshape((30, 30 * L))
-    Y2 = Y.reshape((N_NAV2, 30 * L))
     Pm2 = Pm.reshape((30, 30 * L))
+    HP2 = HP.reshape((m, 30 * L))
+    Y2 = Y.reshape((N_NAV2, 30 * L))
     Yt2 = Yt.reshape((30, N_NAV2 * L))
     first_step = first
     for s in range(n):
         u = U[s]
         # x⁻ = Φ x (the bias states are constant)
         for i in range(N_NAV2):
-            for l in range(L):
-                acc[l] = zero
+            v = lanes.splat(zero)
             for kk in range(nz_ptr[i], nz_ptr[i + 1]):
                 k = nz_col[kk]
-                uik = u[i, k]
-                for l in range(L):
-                    acc[l] += uik * x[k, l]
-            for l in range(L):
-                xm[i, l] = acc[l]
+                v = lanes.add_scaled(v, u[i, k], lanes.load1(x, k))
+            lanes.store1(xm, i, v)
         for c in range(N_NAV2, 30):
-            for l in range(L):
-                xm[c, l] = x[c, l]
+            lanes.store1(xm, c, lanes.load1(x, c))
         # Y = U P, row by row: each term is one long contiguous multiply-add over a 30 × L
         # row of P (it vectorises, and no dependency chain runs through memory)
         for i in range(N_NAV2):
@@ -109,8 +112,7 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
         # transpose Yt[k, j] = Y[j, k] so that the rows are contiguous again
         for k in range(30):
             for j in range(N_NAV2):
-                for l in range(L):
-                    Yt[k, j, l] = Y[j, k, l]
+                lanes.store(Yt, k, j, lanes.load(Y, j, k))
         for i in range(N_NAV2):
             lo, hi = i * L, N_NAV2 * L
             for jl in range(lo, hi):
@@ -120,24 +122,22 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
                 uik = u[i, k]
                 for jl in range(lo, hi):
                     Pm2[i, jl] += uik * Yt2[k, jl]
+        # mirror the upper triangle; the cross block (Φ P Φᵀ)_nav,b = Y[:, b]; the bias block
+        # is unchanged
         for i in range(N_NAV2):
             for j in range(i + 1, N_NAV2):
-                for l in range(L):
-                    Pm[j, i, l] = Pm[i, j, l]
-            # cross block (Φ P Φᵀ)_nav,b = Y[:, b]; the bias block is unchanged
+                lanes.store(Pm, j, i, lanes.load(Pm, i, j))
             for c in range(N_NAV2, 30):
-                for l in range(L):
-                    Pm[i, c, l] = Y[i, c, l]
-                    Pm[c, i, l] = Y[i, c, l]
+                v = lanes.load(Y, i, c)
+                lanes.store(Pm, i, c, v)
+                lanes.store(Pm, c, i, v)
         for c in range(N_NAV2, 30):
             for e in range(N_NAV2, 30):
-                for l in range(L):
-                    Pm[c, e, l] = P[c, e, l]
+                lanes.store(Pm, c, e, lanes.load(P, c, e))
         # innovation and fading factor (eq. 14); only the diagonals enter the traces
         for rr in range(m):
-            ia, ib, va, vb = h_ia[rr], h_ib[rr], h_va[rr], h_vb[rr]
-            for l in range(L):
-                gamma[rr, l] = z[s, rr, l] - (va * xm[ia, l] + vb * xm[ib, l])
+            hx = lanes.scaled_sum(h_va[rr], lanes.load1(xm, h_ia[rr]), h_vb[rr], lanes.load1(xm, h_ib[rr]))
+            lanes.store1(gamma, rr, lanes.sub(lanes.load(z, s, rr), hx))
         if variant == 0:
             for l in range(L):
                 lam[l] = one
@@ -163,16 +163,15 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
                 ratio = trn[l] / trm[l]
                 lam[l] = ratio if ratio > one else one
             # P⁻ = λ Φ P Φᵀ (Q is added below)
+            lv = lanes.load0(lam)
             for i in range(30):
                 for j in range(30):
-                    for l in range(L):
-                        Pm[i, j, l] *= lam[l]
+                    lanes.store(Pm, i, j, lanes.mul(lanes.load(Pm, i, j), lv))
         first_step = False
         for i in range(30):
             qi = q[i]
             for l in range(L):
                 Pm[i, i, l] += qi
-        HP2 = HP.reshape((m, 30 * L))
         # H P⁻ (gathers) and S = H P⁻ Hᵀ + R, lower triangle
         for rr in range(m):
             ia, ib, va, vb = h_ia[rr], h_ib[rr], h_va[rr], h_vb[rr]
@@ -180,73 +179,55 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
                 HP2[rr, jl] = va * Pm2[ia, jl] + vb * Pm2[ib, jl]
         for rr in range(m):
             for cc in range(rr + 1):
-                ia, ib, va, vb = h_ia[cc], h_ib[cc], h_va[cc], h_vb[cc]
-                for l in range(L):
-                    Lc[rr, cc, l] = va * HP[rr, ia, l] + vb * HP[rr, ib, l]
+                lanes.store(Lc, rr, cc, lanes.scaled_sum(h_va[cc], lanes.load(HP, rr, h_ia[cc]),
+                                                         h_vb[cc], lanes.load(HP, rr, h_ib[cc])))
             for l in range(L):
                 Lc[rr, rr, l] += r[rr]
         # Cholesky S = L Lᵀ in place (column by column)
         for jc in range(m):
-            for l in range(L):
-                acc[l] = Lc[jc, jc, l]
+            v = lanes.load(Lc, jc, jc)
             for k in range(jc):
-                for l in range(L):
-                    acc[l] -= Lc[jc, k, l] * Lc[jc, k, l]
+                lk = lanes.load(Lc, jc, k)
+                v = lanes.sub_mul(v, lk, lk)
             for l in range(L):
-                d = acc[l]
+                d = v[l]
                 if not d > zero:  # also catches NaN
                     failed[l] = 1
                     d = one
                 piv = np.sqrt(d)
                 Lc[jc, jc, l] = piv
                 inv_pivot[jc, l] = one / piv
+            ip = lanes.load1(inv_pivot, jc)
             for i in range(jc + 1, m):
-                for l in range(L):
-                    acc[l] = Lc[i, jc, l]
+                v = lanes.load(Lc, i, jc)
                 for k in range(jc):
-                    for l in range(L):
-                        acc[l] -= Lc[i, k, l] * Lc[jc, k, l]
-                for l in range(L):
-                    Lc[i, jc, l] = acc[l] * inv_pivot[jc, l]
+                    v = lanes.sub_mul(v, lanes.load(Lc, i, k), lanes.load(Lc, jc, k))
+                lanes.store(Lc, i, jc, lanes.mul(v, ip))
         # W = L⁻¹ H P⁻ and ν = L⁻¹ γ (forward substitution)
         for rr in range(m):
+            ip = lanes.load1(inv_pivot, rr)
             for j in range(30):
-                for l in range(L):
-                    W[rr, j, l] = HP[rr, j, l]
+                v = lanes.load(HP, rr, j)
+                for k in range(rr):
+                    v = lanes.sub_mul(v, lanes.load(Lc, rr, k), lanes.load(W, k, j))
+                lanes.store(W, rr, j, lanes.mul(v, ip))
+            v = lanes.load1(gamma, rr)
             for k in range(rr):
-                for j in range(30):
-                    for l in range(L):
-                        W[rr, j, l] -= Lc[rr, k, l] * W[k, j, l]
-            for j in range(30):
-                for l in range(L):
-                    W[rr, j, l] *= inv_pivot[rr, l]
-            for l in range(L):
-                acc[l] = gamma[rr, l]
-            for k in range(rr):
-                for l in range(L):
-                    acc[l] -= Lc[rr, k, l] * nu[k, l]
-            for l in range(L):
-                nu[rr, l] = acc[l] * inv_pivot[rr, l]
+                v = lanes.sub_mul(v, lanes.load(Lc, rr, k), lanes.load1(nu, k))
+            lanes.store1(nu, rr, lanes.mul(v, ip))
         # x = x⁻ + Wᵀ ν;  P = P⁻ − Wᵀ W (upper triangle, mirrored)
         for i in range(30):
-            for l in range(L):
-                acc[l] = xm[i, l]
+            v = lanes.load1(xm, i)
             for rr in range(m):
-                for l in range(L):
-                    acc[l] += W[rr, i, l] * nu[rr, l]
-            for l in range(L):
-                x[i, l] = acc[l]
+                v = lanes.add_mul(v, lanes.load(W, rr, i), lanes.load1(nu, rr))
+            lanes.store1(x, i, v)
         for i in range(30):
             for j in range(i, 30):
-                for l in range(L):
-                    P[i, j, l] = Pm[i, j, l]
-            for rr in range(m):
-                for j in range(i, 30):
-                    for l in range(L):
-                        P[i, j, l] -= W[rr, i, l] * W[rr, j, l]
-            for j in range(i + 1, 30):
-                for l in range(L):
-                    P[j, i, l] = P[i, j, l]
+                v = lanes.load(Pm, i, j)
+                for rr in range(m):
+                    v = lanes.sub_mul(v, lanes.load(W, rr, i), lanes.load(W, rr, j))
+                lanes.store(P, i, j, v)
+                lanes.store(P, j, i, v)
         # variance ceiling: congruence scaling P ← C P C, C = diag(c), c_i = min(1, √(ceil/P_ii))
         over = False
         for i in range(30):

@@ -99,15 +99,17 @@ def test_covariance_stays_symmetric_positive_definite_over_72h(dtype):
     assert abs(float(out.theta[0, -1, 4]) / 0.3 / 4.8481368e-6 - 1.0) < 0.1
 
 
-@pytest.mark.parametrize("implementation", ["compiled", "structured"])
-def test_filter_is_bit_identical_across_batch_sizes(implementation):
+@pytest.mark.parametrize("implementation,dtype", [("compiled", torch.float64),
+                                                  ("compiled", torch.float32),
+                                                  ("structured", torch.float64)])
+def test_filter_is_bit_identical_across_batch_sizes(implementation, dtype):
     """Trajectory 5 alone, in a batch of 7 and in a batch of 19 starting at 4: the compiled
     kernel puts it in lane 0, 5 and 1 of a tile, in other trajectories' company, with the
-    tile padded or not."""
+    tile padded or not (its SIMD code and fused multiply-adds must treat every lane alike)."""
     rc = run_config("duration_h=0.2", "faults=paper_mc", "faults.onset_window_h=[0.05,0.1]")
     nominal = NominalModel(rc.scenario)
     sets = ([5], range(7), range(4, 23))
-    runs = [make(rc, 0, implementation, indices=s) for s in sets]
+    runs = [make(rc, 0, implementation, dtype=dtype, indices=s) for s in sets]
     for chunk in nominal.chunks():
         outs = []
         for (truth, filt), s in zip(runs, sets):

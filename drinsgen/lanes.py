@@ -1,0 +1,136 @@
+"""Lane vectors for the compiled kernels: eight trajectories' copies of one scalar.
+
+The compiled kernels keep a tile of :data:`LANES` trajectories with the lane as the
+innermost array dimension (``P[i, j, l]``), and every scalar operation of a textbook step
+runs on all lanes at once.  Written as ``for l in range(8)`` loops over arrays, those
+operations compile to scalar code: LLVM unrolls the eight iterations, and cannot pack them
+into one SIMD instruction because a store to one array might alias a load from another.
+Here a lane vector is an 8-tuple held in registers: ``load`` reads the eight lanes of one
+entry, the arithmetic helpers combine tuples element by element, ``store`` writes them back.
+The superword-level-parallelism (SLP) vectoriser then maps each helper onto one or two SIMD
+instructions, and accumulators stay in registers instead of making a round trip through
+memory per multiply-add.
+
+Numba compiles with the SLP vectoriser switched off by default (numba PR #8852, after
+miscompilations in older LLVM); :func:`slp_vectorised` switches it on while our kernels
+compile.  Every kernel stays tested against its PyTorch reference, and the arithmetic is
+plain IEEE (no fused multiply-adds, no reassociation), so a lane's bits do not depend on
+the lane, the tile or whether the compiler vectorised a line.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+from numba import njit
+
+#: trajectories per tile (the length of a lane vector)
+LANES = 8
+
+_INLINE = dict(inline="always", error_model="numpy", boundscheck=False)
+
+
+@contextlib.contextmanager
+def slp_vectorised():
+    """Compile (and call) our kernels with Numba's SLP vectoriser on; restores the setting."""
+    from numba.core import config
+    old = config.SLP_VECTORIZE
+    config.SLP_VECTORIZE = 1
+    try:
+        yield
+    finally:
+        config.SLP_VECTORIZE = old
+
+
+@njit(**_INLINE)
+def splat(s):
+    """(s, …, s): one scalar in every lane."""
+    return (s, s, s, s, s, s, s, s)
+
+
+@njit(**_INLINE)
+def load(a, i, j):
+    """The lanes of a[i, j] (a: (…, …, LANES))."""
+    return (a[i, j, 0], a[i, j, 1], a[i, j, 2], a[i, j, 3],
+            a[i, j, 4], a[i, j, 5], a[i, j, 6], a[i, j, 7])
+
+
+@njit(**_INLINE)
+def store(a, i, j, v):
+    """a[i, j] = v, lane by lane."""
+    a[i, j, 0] = v[0]
+    a[i, j, 1] = v[1]
+    a[i, j, 2] = v[2]
+    a[i, j, 3] = v[3]
+    a[i, j, 4] = v[4]
+    a[i, j, 5] = v[5]
+    a[i, j, 6] = v[6]
+    a[i, j, 7] = v[7]
+
+
+@njit(**_INLINE)
+def load1(a, i):
+    """The lanes of a[i] (a: (…, LANES))."""
+    return (a[i, 0], a[i, 1], a[i, 2], a[i, 3], a[i, 4], a[i, 5], a[i, 6], a[i, 7])
+
+
+@njit(**_INLINE)
+def store1(a, i, v):
+    """a[i] = v, lane by lane."""
+    a[i, 0] = v[0]
+    a[i, 1] = v[1]
+    a[i, 2] = v[2]
+    a[i, 3] = v[3]
+    a[i, 4] = v[4]
+    a[i, 5] = v[5]
+    a[i, 6] = v[6]
+    a[i, 7] = v[7]
+
+
+@njit(**_INLINE)
+def add_scaled(c, s, b):
+    """c + s·b for a scalar s (multiply, then add: no fused multiply-add)."""
+    return (c[0] + s * b[0], c[1] + s * b[1], c[2] + s * b[2], c[3] + s * b[3],
+            c[4] + s * b[4], c[5] + s * b[5], c[6] + s * b[6], c[7] + s * b[7])
+
+
+@njit(**_INLINE)
+def scaled_sum(sa, a, sb, b):
+    """sa·a + sb·b for scalars sa, sb."""
+    return (sa * a[0] + sb * b[0], sa * a[1] + sb * b[1], sa * a[2] + sb * b[2],
+            sa * a[3] + sb * b[3], sa * a[4] + sb * b[4], sa * a[5] + sb * b[5],
+            sa * a[6] + sb * b[6], sa * a[7] + sb * b[7])
+
+
+@njit(**_INLINE)
+def add_mul(c, a, b):
+    """c + a·b, lane by lane."""
+    return (c[0] + a[0] * b[0], c[1] + a[1] * b[1], c[2] + a[2] * b[2], c[3] + a[3] * b[3],
+            c[4] + a[4] * b[4], c[5] + a[5] * b[5], c[6] + a[6] * b[6], c[7] + a[7] * b[7])
+
+
+@njit(**_INLINE)
+def sub_mul(c, a, b):
+    """c − a·b, lane by lane."""
+    return (c[0] - a[0] * b[0], c[1] - a[1] * b[1], c[2] - a[2] * b[2], c[3] - a[3] * b[3],
+            c[4] - a[4] * b[4], c[5] - a[5] * b[5], c[6] - a[6] * b[6], c[7] - a[7] * b[7])
+
+
+@njit(**_INLINE)
+def mul(a, b):
+    """a·b, lane by lane."""
+    return (a[0] * b[0], a[1] * b[1], a[2] * b[2], a[3] * b[3],
+            a[4] * b[4], a[5] * b[5], a[6] * b[6], a[7] * b[7])
+
+
+@njit(**_INLINE)
+def load0(a):
+    """The lanes of a (a: (LANES,))."""
+    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7])
+
+
+@njit(**_INLINE)
+def sub(a, b):
+    """a − b, lane by lane."""
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2], a[3] - b[3],
+            a[4] - b[4], a[5] - b[5], a[6] - b[6], a[7] - b[7])
