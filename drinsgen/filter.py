@@ -392,9 +392,11 @@ class StrongTrackingFilter:
         return FilterOutput(theta, residual, fading.double(), theta_var)
 
     def _navigation_rows(self, phi_si: torch.Tensor):
-        """U = Φ_y[:18] (n, 18, 30) and its nonzero columns per row (CSR: pointers (19,),
-        columns), after checking the structure the compiled kernel relies on: the bias rows of
-        Φ_y are the identity (see :mod:`drinsgen.filter_kernel`)."""
+        """U = Φ_y[:18] (n, 18, 30) and the nonzero columns of its row pairs (i, i + 9) (CSR:
+        pointers (10,), columns: the union over the chunk and over both rows of a pair, which
+        in the y basis have the same pattern), after checking the structure the compiled
+        kernel relies on: the bias rows of Φ_y are the identity (see
+        :mod:`drinsgen.filter_kernel`)."""
         phi = self.scaled_transition(phi_si, torch.float64)
         bias_rows = phi[:, N_NAV2:].clone()
         bias_rows[:, :, N_NAV2:] -= torch.eye(30 - N_NAV2, dtype=torch.float64, device=phi.device)
@@ -403,6 +405,7 @@ class StrongTrackingFilter:
                              "rows); use implementation='structured'")
         u = phi[:, :N_NAV2]
         nonzero = (u != 0).any(0).cpu().numpy()  # (18, 30), union over the chunk
+        nonzero = nonzero[:9] | nonzero[9:]  # (9, 30), union over each row pair
         ptr = np.concatenate([[0], np.cumsum(nonzero.sum(1))]).astype(np.int64)
         cols = np.nonzero(nonzero)[1].astype(np.int64)
         return np.ascontiguousarray(u.to(self.dtype).cpu().numpy()), ptr, cols

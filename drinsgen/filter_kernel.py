@@ -16,11 +16,14 @@ It is the same filter as the reference step, term for term, in the y basis of
 :mod:`drinsgen.filter` (y = [d (9), s (9), b (12)]: navigation differences, common modes,
 the 12 biases) and uses the structure of the joint model there::
 
-    Φ_y = | A  0  G_d |      A (9, 9): the navigation block, common to both systems
-          | 0  A  G_s |      G_d, G_s (9, 12): how the biases drive d and s
-          | 0  0  I   |
+    Φ_y = | A₊  A₋  G_d |    A± = (A₁ ± A₂)/2 (9, 9): half sum and half difference of
+          | A₋  A₊  G_s |    the two systems' navigation blocks (A₋ is rounding residue,
+          | 0   0   I   |    ~1e-17: both share the nominal motion; kept, as in the
+                             reference); G_d, G_s (9, 12): how the biases drive d and s
 
-    Y = Φ_y[:18] P                        (18 × 30: 2·9·30·21 multiply-adds)
+    so rows i and i + 9 of U = Φ_y[:18] have the same nonzero columns (about 21 of 30);
+
+    Y = Φ_y[:18] P                        (18 × 30: 18·30·21 multiply-adds)
     (Φ P Φᵀ)_nav,nav = Y Φ_y[:18]ᵀ        (upper triangle only, then mirrored)
     (Φ P Φᵀ)_nav,b = Y[:, 18:],  (Φ P Φᵀ)_b,b = P_b,b
 
@@ -48,6 +51,7 @@ from . import lanes
 from .lanes import LANES
 
 N_NAV2 = 18  # navigation states of both systems (the y basis puts them first)
+N_PAIRS = 9  # row pairs (i, i + 9) of U: a navigation difference and its common mode
 
 VARIANT_CODES = {"kf": 0, "stf": 1, "rnstf": 2}
 
@@ -59,7 +63,7 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
               ceiling, theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
               failed, resets):
     """n steps for one tile.  U (n, 18, 30): the navigation rows of Φ_y, whose nonzero columns
-    in row i are nz_col[nz_ptr[i]:nz_ptr[i+1]]; z (n, m, L); x (30, L); P (30, 30, L);
+    in rows i and i + 9 are among nz_col[nz_ptr[i]:nz_ptr[i+1]]; z (n, m, L); x (30, L); P (30, 30, L);
     V (m, L), updated in place; outputs o_theta (n, 12, L), o_gamma (n, m, L),
     o_fading (n, L), o_pvar (n, 12, L); ``failed`` and ``resets`` (L,) count per lane."""
     L = LANES
@@ -67,7 +71,6 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
     dt = P.dtype
     rho, beta, one, zero = scalars[0], scalars[1], scalars[2], scalars[3]
     Y = np.empty((N_NAV2, 30, L), dt)
-    Yt = np.empty((30, N_NAV2, L), dt)
     Pm = np.empty((30, 30, L), dt)
     xm = np.empty((30, L), dt)
     HP = np.empty((m, 30, L), dt)
@@ -76,52 +79,72 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
     W = np.empty((m, 30, L), dt)
     gamma = np.empty((m, L), dt)
     nu = np.empty((m, L), dt)
-    acc = np.empty(L, dt)
     lam = np.empty(L, dt)
     trn = np.empty(L, dt)
     trm = np.empty(L, dt)
     scale = np.empty((30, L), dt)
-    P2 = P.reshape((30, 30 * L))
     Pm2 = Pm.reshape((30, 30 * L))
     HP2 = HP.reshape((m, 30 * L))
-    Y2 = Y.reshape((N_NAV2, 30 * L))
-    Yt2 = Yt.reshape((30, N_NAV2 * L))
     first_step = first
     for s in range(n):
         u = U[s]
         # x⁻ = Φ x (the bias states are constant)
         for i in range(N_NAV2):
             v = lanes.splat(zero)
-            for kk in range(nz_ptr[i], nz_ptr[i + 1]):
+            for kk in range(nz_ptr[i % N_PAIRS], nz_ptr[i % N_PAIRS + 1]):
                 k = nz_col[kk]
                 v = lanes.add_scaled(v, u[i, k], lanes.load1(x, k))
             lanes.store1(xm, i, v)
         for c in range(N_NAV2, 30):
             lanes.store1(xm, c, lanes.load1(x, c))
-        # Y = U P, row by row: each term is one long contiguous multiply-add over a 30 × L
-        # row of P (it vectorises, and no dependency chain runs through memory)
-        for i in range(N_NAV2):
-            for jl in range(30 * L):
-                Y2[i, jl] = zero
-            for kk in range(nz_ptr[i], nz_ptr[i + 1]):
-                k = nz_col[kk]
-                uik = u[i, k]
-                for jl in range(30 * L):
-                    Y2[i, jl] += uik * P2[k, jl]
-        # (Φ P Φᵀ)_ij = Σ_k U_ik Y_jk for the navigation block (upper triangle), from the
-        # transpose Yt[k, j] = Y[j, k] so that the rows are contiguous again
-        for k in range(30):
-            for j in range(N_NAV2):
-                lanes.store(Yt, k, j, lanes.load(Y, j, k))
-        for i in range(N_NAV2):
-            lo, hi = i * L, N_NAV2 * L
-            for jl in range(lo, hi):
-                Pm2[i, jl] = zero
-            for kk in range(nz_ptr[i], nz_ptr[i + 1]):
-                k = nz_col[kk]
-                uik = u[i, k]
-                for jl in range(lo, hi):
-                    Pm2[i, jl] += uik * Yt2[k, jl]
+        # Y = U P.  Rows i and i + 9 of U (a navigation difference and its common mode) have
+        # the same nonzero columns, so they share every load of P; three columns at a time
+        # keep twelve independent sums in registers
+        for i in range(N_PAIRS):
+            lo, hi = nz_ptr[i], nz_ptr[i + 1]
+            i2 = i + N_PAIRS
+            for j in range(0, 30, 3):
+                a0 = lanes.splat(zero)
+                a1 = lanes.splat(zero)
+                a2 = lanes.splat(zero)
+                b0 = lanes.splat(zero)
+                b1 = lanes.splat(zero)
+                b2 = lanes.splat(zero)
+                for kk in range(lo, hi):
+                    k = nz_col[kk]
+                    ua, ub = u[i, k], u[i2, k]
+                    p0 = lanes.load(P, k, j)
+                    p1 = lanes.load(P, k, j + 1)
+                    p2 = lanes.load(P, k, j + 2)
+                    a0 = lanes.add_scaled(a0, ua, p0)
+                    a1 = lanes.add_scaled(a1, ua, p1)
+                    a2 = lanes.add_scaled(a2, ua, p2)
+                    b0 = lanes.add_scaled(b0, ub, p0)
+                    b1 = lanes.add_scaled(b1, ub, p1)
+                    b2 = lanes.add_scaled(b2, ub, p2)
+                lanes.store(Y, i, j, a0)
+                lanes.store(Y, i, j + 1, a1)
+                lanes.store(Y, i, j + 2, a2)
+                lanes.store(Y, i2, j, b0)
+                lanes.store(Y, i2, j + 1, b1)
+                lanes.store(Y, i2, j + 2, b2)
+        # (Φ P Φᵀ)_ij = Σ_k U_ik Y_jk for the navigation block, upper triangle (row i + 9's
+        # entries left of its diagonal are computed with row i's and dropped: each entry of
+        # P⁻ is computed once, so P⁻ stays exactly symmetric)
+        for i in range(N_PAIRS):
+            lo, hi = nz_ptr[i], nz_ptr[i + 1]
+            i2 = i + N_PAIRS
+            for j in range(i, N_NAV2):
+                a0 = lanes.splat(zero)
+                b0 = lanes.splat(zero)
+                for kk in range(lo, hi):
+                    k = nz_col[kk]
+                    y = lanes.load(Y, j, k)
+                    a0 = lanes.add_scaled(a0, u[i, k], y)
+                    b0 = lanes.add_scaled(b0, u[i2, k], y)
+                lanes.store(Pm, i, j, a0)
+                if j >= i2:
+                    lanes.store(Pm, i2, j, b0)
         # mirror the upper triangle; the cross block (Φ P Φᵀ)_nav,b = Y[:, b]; the bias block
         # is unchanged
         for i in range(N_NAV2):
