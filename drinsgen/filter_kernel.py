@@ -185,11 +185,17 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
             for l in range(L):
                 ratio = trn[l] / trm[l]
                 lam[l] = ratio if ratio > one else one
-            # P⁻ = λ Φ P Φᵀ (Q is added below)
-            lv = lanes.load0(lam)
-            for i in range(30):
-                for j in range(30):
-                    lanes.store(Pm, i, j, lanes.mul(lanes.load(Pm, i, j), lv))
+            # P⁻ = λ Φ P Φᵀ (Q is added below); most steps have λ = 1 in every lane, and
+            # multiplying by 1 is exact, so those skip the pass
+            faded = False
+            for l in range(L):
+                if lam[l] != one:
+                    faded = True
+            if faded:
+                lv = lanes.load0(lam)
+                for i in range(30):
+                    for j in range(30):
+                        lanes.store(Pm, i, j, lanes.mul(lanes.load(Pm, i, j), lv))
         first_step = False
         for i in range(30):
             qi = q[i]
@@ -229,11 +235,18 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
         # W = L⁻¹ H P⁻ and ν = L⁻¹ γ (forward substitution)
         for rr in range(m):
             ip = lanes.load1(inv_pivot, rr)
-            for j in range(30):
-                v = lanes.load(HP, rr, j)
+            for j in range(0, 30, 3):  # three columns at a time: independent sums
+                v0 = lanes.load(HP, rr, j)
+                v1 = lanes.load(HP, rr, j + 1)
+                v2 = lanes.load(HP, rr, j + 2)
                 for k in range(rr):
-                    v = lanes.sub_mul(v, lanes.load(Lc, rr, k), lanes.load(W, k, j))
-                lanes.store(W, rr, j, lanes.mul(v, ip))
+                    lk = lanes.load(Lc, rr, k)
+                    v0 = lanes.sub_mul(v0, lk, lanes.load(W, k, j))
+                    v1 = lanes.sub_mul(v1, lk, lanes.load(W, k, j + 1))
+                    v2 = lanes.sub_mul(v2, lk, lanes.load(W, k, j + 2))
+                lanes.store(W, rr, j, lanes.mul(v0, ip))
+                lanes.store(W, rr, j + 1, lanes.mul(v1, ip))
+                lanes.store(W, rr, j + 2, lanes.mul(v2, ip))
             v = lanes.load1(gamma, rr)
             for k in range(rr):
                 v = lanes.sub_mul(v, lanes.load(Lc, rr, k), lanes.load1(nu, k))
@@ -245,12 +258,23 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
                 v = lanes.add_mul(v, lanes.load(W, rr, i), lanes.load1(nu, rr))
             lanes.store1(x, i, v)
         for i in range(30):
-            for j in range(i, 30):
-                v = lanes.load(Pm, i, j)
+            for j in range(i, 29, 2):  # two entries at a time share the loads of W[:, i]
+                v0 = lanes.load(Pm, i, j)
+                v1 = lanes.load(Pm, i, j + 1)
                 for rr in range(m):
-                    v = lanes.sub_mul(v, lanes.load(W, rr, i), lanes.load(W, rr, j))
-                lanes.store(P, i, j, v)
-                lanes.store(P, j, i, v)
+                    wi = lanes.load(W, rr, i)
+                    v0 = lanes.sub_mul(v0, wi, lanes.load(W, rr, j))
+                    v1 = lanes.sub_mul(v1, wi, lanes.load(W, rr, j + 1))
+                lanes.store(P, i, j, v0)
+                lanes.store(P, j, i, v0)
+                lanes.store(P, i, j + 1, v1)
+                lanes.store(P, j + 1, i, v1)
+            if (30 - i) % 2 == 1:
+                v = lanes.load(Pm, i, 29)
+                for rr in range(m):
+                    v = lanes.sub_mul(v, lanes.load(W, rr, i), lanes.load(W, rr, 29))
+                lanes.store(P, i, 29, v)
+                lanes.store(P, 29, i, v)
         # variance ceiling: congruence scaling P ← C P C, C = diag(c), c_i = min(1, √(ceil/P_ii))
         over = False
         for i in range(30):
