@@ -5,21 +5,21 @@ passes over the (B, 30, 30) covariances per step; at B = 1000 every pass moves m
 so the step is bound by memory traffic, not arithmetic.  This kernel turns the loops
 inside out: trajectories are grouped in tiles of :data:`LANES`, a tile's covariances
 (30 × 30 × LANES) stay in the core's cache for all n steps of a chunk, and every scalar
-operation of the textbook step runs on a whole tile at once.  Two forms of that keep the
-SIMD units busy: long contiguous loops over a row of 30 × LANES values where the multiplier
-is one scalar of Φ (Y = U P, H P⁻: the compiler's loop vectoriser), and the lane vectors of
-:mod:`drinsgen.lanes` where each lane has its own operand (S, the Cholesky factor, W, the
-updates of x and P: accumulators in registers, packed by the SLP vectoriser, which is
-switched on while this kernel compiles).  Tiles run in parallel threads.
+operation of the textbook step runs on a whole tile at once, as the lane vectors of
+:mod:`drinsgen.lanes` (8-tuples whose sums stay in registers, packed into SIMD
+instructions by the SLP vectoriser, which is switched on while this kernel compiles) or,
+for H P⁻, as long contiguous loops over rows of 30 × LANES values (the loop vectoriser).
+Tiles run in parallel threads.
 
 It is the same filter as the reference step, term for term, in the y basis of
 :mod:`drinsgen.filter` (y = [d (9), s (9), b (12)]: navigation differences, common modes,
 the 12 biases) and uses the structure of the joint model there::
 
     Φ_y = | A₊  A₋  G_d |    A± = (A₁ ± A₂)/2 (9, 9): half sum and half difference of
-          | A₋  A₊  G_s |    the two systems' navigation blocks (A₋ is rounding residue,
-          | 0   0   I   |    ~1e-17: both share the nominal motion; kept, as in the
-                             reference); G_d, G_s (9, 12): how the biases drive d and s
+          | A₋  A₊  G_s |    the two systems' navigation blocks (both follow the same
+          | 0   0   I   |    nominal motion, so A₋ vanishes but for rounding; it is kept,
+                             as in the reference); G_d, G_s (9, 12): how the biases drive
+                             d and s
 
     so rows i and i + 9 of U = Φ_y[:18] have the same nonzero columns (about 21 of 30);
 
@@ -99,7 +99,7 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
             lanes.store1(xm, c, lanes.load1(x, c))
         # Y = U P.  Rows i and i + 9 of U (a navigation difference and its common mode) have
         # the same nonzero columns, so they share every load of P; three columns at a time
-        # keep twelve independent sums in registers
+        # keep six independent lane-vector sums in registers
         for i in range(N_PAIRS):
             lo, hi = nz_ptr[i], nz_ptr[i + 1]
             i2 = i + N_PAIRS

@@ -105,7 +105,8 @@ def test_covariance_stays_symmetric_positive_definite_over_72h(dtype):
 def test_filter_is_bit_identical_across_batch_sizes(implementation, dtype):
     """Trajectory 5 alone, in a batch of 7 and in a batch of 19 starting at 4: the compiled
     kernel puts it in lane 0, 5 and 1 of a tile, in other trajectories' company, with the
-    tile padded or not (its SIMD code and fused multiply-adds must treat every lane alike)."""
+    tile padded or not (its SIMD code must treat every lane alike; fused multiply-adds, which
+    broke this in float32, are not allowed)."""
     rc = run_config("duration_h=0.2", "faults=paper_mc", "faults.onset_window_h=[0.05,0.1]")
     nominal = NominalModel(rc.scenario)
     sets = ([5], range(7), range(4, 23))
