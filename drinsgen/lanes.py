@@ -32,7 +32,9 @@ _INLINE = dict(inline="always", error_model="numpy", boundscheck=False)
 
 @contextlib.contextmanager
 def slp_vectorised():
-    """Compile (and call) our kernels with Numba's SLP vectoriser on; restores the setting."""
+    """Compile (and call) our kernels with Numba's SLP vectoriser on; restores the setting.
+    The setting is process-wide: a function that another thread compiles meanwhile gets the
+    vectoriser too."""
     from numba.core import config
     old = config.SLP_VECTORIZE
     config.SLP_VECTORIZE = 1
