@@ -50,7 +50,6 @@ import torch
 from . import earth
 from .batched import matvec, rowdot
 from .imu import ImuGrade, random_walk_variance_si
-from .lanes import slp_vectorised
 from .observation import MINUS, N_OBS, PLUS, selection_matrix
 from .sensors import STATE_INDEX
 from .units import ARCSEC, DPH, UG
@@ -413,6 +412,7 @@ class StrongTrackingFilter:
     def _run_compiled(self, phi_si, z, keep_theta_var) -> FilterOutput:
         """The chunk in one call of the compiled kernel (state converted to lane tiles)."""
         from . import filter_kernel as fk
+        from .lanes import slp_vectorised
         import numba
         u, nz_ptr, nz_col = self._navigation_rows(phi_si)
         B, n, m = z.shape
