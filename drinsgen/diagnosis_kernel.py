@@ -17,6 +17,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from . import lanes  # noqa: F401  (first: sets the vector width of the code generator)
+
 N_SENSORS = 12
 _FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
 

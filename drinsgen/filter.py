@@ -209,6 +209,7 @@ class StrongTrackingFilter:
         self.hqh = torch.diagonal(self.h @ self.q_mat @ self.ht)
         p0 = torch.as_tensor(initial_covariance_diag(settings, latitude_rad),
                              dtype=torch.float64, device=self.device) / self.d ** 2
+        self._tiles = None  # the compiled kernel's (x, P, V) in lane tiles, between chunks
         self.x = torch.zeros(batch, 30, **opts)
         self.P = (self.t @ torch.diag(p0) @ self.t.T).to(dtype).expand(batch, 30, 30).clone()
         self.ceiling = (torch.as_tensor(STATE_CEILING, dtype=torch.float64) ** 2).to(**opts)
@@ -251,6 +252,46 @@ class StrongTrackingFilter:
         self.theta_index = torch.tensor([18, 19, 20, 24, 25, 26, 21, 22, 23, 27, 28, 29],
                                         device=self.device)
         self.theta_scale = self.d[torch.tensor(STATE_INDEX, device=self.device)]
+
+    # The state: x (B, 30), P (B, 30, 30) and the fading auxiliaries V (B, m) (None before the
+    # first step).  The compiled kernel keeps them in its lane tiles from chunk to chunk;
+    # reading or setting them here converts them back first.
+    def _untile(self):
+        if self._tiles is not None:
+            from .filter_kernel import from_tiles
+            B = self.variance_resets.shape[0]
+            self._x, self._P, self._V = (torch.from_numpy(from_tiles(a, B).copy()) for a in self._tiles)
+            self._tiles = None
+
+    @property
+    def x(self) -> torch.Tensor:
+        self._untile()
+        return self._x
+
+    @x.setter
+    def x(self, value):
+        self._untile()
+        self._x = value
+
+    @property
+    def P(self) -> torch.Tensor:
+        self._untile()
+        return self._P
+
+    @P.setter
+    def P(self, value):
+        self._untile()
+        self._P = value
+
+    @property
+    def V(self):
+        self._untile()
+        return self._V
+
+    @V.setter
+    def V(self, value):
+        self._untile()
+        self._V = value
 
     def scaled_transition(self, phi_si: torch.Tensor, dtype=None) -> torch.Tensor:
         """Φ_y = T D⁻¹ Φ D Tᵀ, (n, 30, 30) in ``dtype`` (default: the filter's)."""
@@ -419,15 +460,17 @@ class StrongTrackingFilter:
         tiles = -(-B // fk.LANES)
         np_dtype = u.dtype
         vec = lambda t: np.ascontiguousarray(t.cpu().numpy().astype(np_dtype))  # noqa: E731
-        x = fk.to_tiles(self.x.numpy(), tiles)
-        P = fk.to_tiles(self.P.numpy(), tiles)
-        first = self.V is None
-        V = fk.to_tiles(np.zeros((B, m), np_dtype) if first else self.V.numpy(), tiles)
+        first = self._tiles is None and self._V is None
+        if self._tiles is None:
+            V = np.zeros((B, m), np_dtype) if self._V is None else self._V.numpy()
+            self._tiles = tuple(fk.to_tiles(a, tiles) for a in (self._x.numpy(), self._P.numpy(), V))
+        x, P, V = self._tiles
         zt = fk.to_tiles(z.numpy(), tiles)
-        o_theta = np.empty((tiles, n, 12, fk.LANES), np_dtype)
-        o_gamma = np.empty((tiles, n, m, fk.LANES), np_dtype)
-        o_fading = np.empty((tiles, n, fk.LANES), np_dtype)
-        o_pvar = np.empty((tiles, n if keep_theta_var else 1, 12, fk.LANES), np_dtype)
+        # outputs trajectory first, padding lanes included (sliced off below: no copy)
+        o_theta = np.empty((tiles * fk.LANES, n, 12), np_dtype)
+        o_gamma = np.empty((tiles * fk.LANES, n, m), np_dtype)
+        o_fading = np.empty((tiles * fk.LANES, n), np_dtype)
+        o_pvar = np.empty((tiles * fk.LANES, n if keep_theta_var else 1, 12), np_dtype)
         failed = np.zeros((tiles, fk.LANES), np.int8)
         resets = np.zeros((tiles, fk.LANES), np.int64)
         s = self.settings
@@ -444,9 +487,6 @@ class StrongTrackingFilter:
         if bool(fk.from_tiles(failed, B).any()):
             raise FloatingPointError("innovation covariance S lost positive definiteness")
         self.n_steps += n
-        self.x = torch.from_numpy(fk.from_tiles(x, B).copy())
-        self.P = torch.from_numpy(fk.from_tiles(P, B).copy())
-        self.V = torch.from_numpy(fk.from_tiles(V, B).copy())  # unused by the kf variant
-        t = lambda arr: torch.from_numpy(fk.from_tiles(arr, B).copy())  # noqa: E731
+        t = lambda arr: torch.from_numpy(arr[:B])  # noqa: E731
         return self._output(t(o_theta), t(o_gamma), t(o_fading),
                             t(o_pvar) if keep_theta_var else None)

@@ -64,19 +64,23 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
               failed, resets):
     """n steps for one tile.  U (n, 18, 30): the navigation rows of Φ_y, whose nonzero columns
     in rows i and i + 9 are among nz_col[nz_ptr[i]:nz_ptr[i+1]]; z (n, m, L); x (30, L); P (30, 30, L);
-    V (m, L), updated in place; outputs o_theta (n, 12, L), o_gamma (n, m, L),
-    o_fading (n, L), o_pvar (n, 12, L); ``failed`` and ``resets`` (L,) count per lane."""
+    V (m, L), updated in place; outputs, trajectory first (the layout the caller stores):
+    o_theta (L, n, 12), o_gamma (L, n, m), o_fading (L, n), o_pvar (L, n, 12);
+    ``failed`` and ``resets`` (L,) count per lane."""
     L = LANES
     n, m = z.shape[0], z.shape[1]
     dt = P.dtype
     rho, beta, one, zero = scalars[0], scalars[1], scalars[2], scalars[3]
     Y = np.empty((N_NAV2, 30, L), dt)
-    Pm = np.empty((30, 30, L), dt)
+    # Φ P Φᵀ overwrites P once Y = U P is formed (the bias block is unchanged, so P⁻ needs
+    # no copy of it), and W = L⁻¹ H P⁻ overwrites H P⁻ row by row: a tile's working set
+    # stays small enough for the core's level-2 cache to feed every pass
+    Pm = P
     xm = np.empty((30, L), dt)
     HP = np.empty((m, 30, L), dt)
     Lc = np.empty((m, m, L), dt)
     inv_pivot = np.empty((m, L), dt)
-    W = np.empty((m, 30, L), dt)
+    W = HP
     gamma = np.empty((m, L), dt)
     nu = np.empty((m, L), dt)
     lam = np.empty(L, dt)
@@ -146,7 +150,7 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
                 if j >= i2:
                     lanes.store(Pm, i2, j, b0)
         # mirror the upper triangle; the cross block (Φ P Φᵀ)_nav,b = Y[:, b]; the bias block
-        # is unchanged
+        # is P's own, unchanged
         for i in range(N_NAV2):
             for j in range(i + 1, N_NAV2):
                 lanes.store(Pm, j, i, lanes.load(Pm, i, j))
@@ -154,9 +158,6 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
                 v = lanes.load(Y, i, c)
                 lanes.store(Pm, i, c, v)
                 lanes.store(Pm, c, i, v)
-        for c in range(N_NAV2, 30):
-            for e in range(N_NAV2, 30):
-                lanes.store(Pm, c, e, lanes.load(P, c, e))
         # innovation and fading factor (eq. 14); only the diagonals enter the traces
         for rr in range(m):
             hx = lanes.scaled_sum(h_va[rr], lanes.load1(xm, h_ia[rr]), h_vb[rr], lanes.load1(xm, h_ib[rr]))
@@ -275,30 +276,33 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
                     v = lanes.sub_mul(v, lanes.load(W, rr, i), lanes.load(W, rr, 29))
                 lanes.store(P, i, 29, v)
                 lanes.store(P, 29, i, v)
-        # variance ceiling: congruence scaling P ← C P C, C = diag(c), c_i = min(1, √(ceil/P_ii))
+        # one scan of the diagonal tells whether either repair below is needed
         over = False
+        lost = False
         for i in range(30):
+            ci = ceiling[i]
             for l in range(L):
-                if P[i, i, l] > ceiling[i]:
-                    over = True
+                p = P[i, i, l]
+                over |= p > ci
+                lost |= not p > zero
+        # variance ceiling: congruence scaling P ← C P C, C = diag(c), c_i = min(1, √(ceil/P_ii))
         if over:
             for i in range(30):
                 for l in range(L):
                     p = P[i, i, l]
                     scale[i, l] = np.sqrt(ceiling[i] / p) if p > ceiling[i] else one
             for i in range(30):
+                si = lanes.load1(scale, i)
                 for j in range(30):
-                    for l in range(L):
-                        # (c_i c_j) first: the same product for (i, j) and (j, i)
-                        P[i, j, l] = P[i, j, l] * (scale[i, l] * scale[j, l])
+                    # (c_i c_j) first: the same product for (i, j) and (j, i)
+                    lanes.store(P, i, j, lanes.mul(lanes.load(P, i, j), lanes.mul(si, lanes.load1(scale, j))))
+            lost = False  # scaling an infinite variance by 0 gives NaN: look again
+            for i in range(30):
+                for l in range(L):
+                    lost |= not P[i, i, l] > zero
         # variance reset: a state whose variance rounding has driven to ≤ 0 (in float32, the
         # unobservable common modes after long fading) is restarted uncorrelated at its
         # ceiling, which keeps P positive semi-definite; in float64 this never happens
-        lost = False
-        for i in range(30):
-            for l in range(L):
-                if not P[i, i, l] > zero:
-                    lost = True
         if lost:
             for i in range(30):
                 for l in range(L):
@@ -313,29 +317,29 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
                     if scale[i, l] == zero:
                         resets[l] += 1
                         break
-        for k in range(theta_index.shape[0]):
-            ti = theta_index[k]
-            for l in range(L):
-                o_theta[s, k, l] = x[ti, l]
-                if keep_pvar:
-                    o_pvar[s, k, l] = P[ti, ti, l]
-        for rr in range(m):
-            for l in range(L):
-                o_gamma[s, rr, l] = gamma[rr, l]
         for l in range(L):
-            o_fading[s, l] = lam[l]
+            for k in range(theta_index.shape[0]):
+                o_theta[l, s, k] = x[theta_index[k], l]
+            for rr in range(m):
+                o_gamma[l, s, rr] = gamma[rr, l]
+            o_fading[l, s] = lam[l]
+            if keep_pvar:
+                for k in range(theta_index.shape[0]):
+                    o_pvar[l, s, k] = P[theta_index[k], theta_index[k], l]
 
 
 @njit(parallel=True, **_FLAGS)
 def run_tiles(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
               ceiling, theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
               failed, resets):
-    """All tiles of the batch, in parallel.  Leading dimension of z, x, P, V, the outputs and
-    ``failed`` (tiles, L): the tile."""
+    """All tiles of the batch, in parallel.  Leading dimension of z, x, P, V, ``failed`` and
+    ``resets``: the tile; of the outputs: the trajectory (tiles · L, padding included)."""
+    L = LANES
     for t in prange(x.shape[0]):
+        lo, hi = t * L, (t + 1) * L
         _run_tile(U, nz_ptr, nz_col, z[t], x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
-                  w, ceiling, theta_index, variant, first, o_theta[t], o_gamma[t], o_fading[t],
-                  o_pvar[t], keep_pvar, failed[t], resets[t])
+                  w, ceiling, theta_index, variant, first, o_theta[lo:hi], o_gamma[lo:hi],
+                  o_fading[lo:hi], o_pvar[lo:hi], keep_pvar, failed[t], resets[t])
 
 
 def to_tiles(a: np.ndarray, n_tiles: int) -> np.ndarray:

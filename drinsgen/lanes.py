@@ -16,16 +16,54 @@ miscompilations in older LLVM); :func:`slp_vectorised` switches it on while our 
 compile.  Every kernel stays tested against its PyTorch reference, and the arithmetic is
 plain IEEE (no fused multiply-adds, no reassociation), so a lane's bits do not depend on
 the lane, the tile or whether the compiler vectorised a line.
+
+Vector width.  On AVX-512 machines LLVM still prefers 256-bit vectors (its
+``prefer-256-bit`` tuning, chosen for older Xeons that lower their clock on 512-bit
+instructions), so an 8-lane float64 vector took two instructions.  Importing this module,
+which every kernel module does before it defines a kernel, calls
+:func:`prefer_512_bit_vectors`: float64 kernels 1.2× faster end to end on the development
+machine, and the same bits (element-wise IEEE arithmetic does not depend on the width).
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 
-from numba import njit
+import numba.core.config
+from numba.core.codegen import get_host_cpu_features
+from numba.core.registry import cpu_target
 
 #: trajectories per tile (the length of a lane vector)
 LANES = 8
+
+
+def prefer_512_bit_vectors() -> bool:
+    """Let LLVM use 512-bit vectors on an AVX-512 machine; returns whether it will.
+
+    Numba builds one code generator per process, when the first function is decorated, so
+    this takes effect only if it runs first; it leaves alone a machine without AVX-512, a
+    CPU name or feature list the user set (``NUMBA_CPU_NAME``, ``NUMBA_CPU_FEATURES``), and
+    ``DRINSGEN_512_BIT=0``.  Process-wide: other Numba code of the process gets the width
+    too (faster or not at all different for plain IEEE code; ``fastmath`` reductions may
+    round differently)."""
+    config = numba.core.config
+    if config.CPU_FEATURES is not None:
+        return "-prefer-256-bit" in config.CPU_FEATURES.split(",")
+    if (os.environ.get("DRINSGEN_512_BIT", "1") == "0" or config.CPU_NAME is not None
+            or "_toplevel_target_context" in vars(cpu_target)):  # the code generator exists
+        return False
+    features = get_host_cpu_features()
+    if "+avx512f" not in features.split(","):
+        return False
+    config.CPU_FEATURES = features + ",-prefer-256-bit"
+    return True
+
+
+#: whether our kernels are compiled with 512-bit vectors (see :func:`prefer_512_bit_vectors`)
+WIDE_VECTORS = prefer_512_bit_vectors()
+
+from numba import njit  # noqa: E402  (after the code generator's settings)
 
 _INLINE = dict(inline="always", error_model="numpy", boundscheck=False)
 

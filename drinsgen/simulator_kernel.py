@@ -18,6 +18,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from . import lanes  # noqa: F401  (first: sets the vector width of the code generator)
+
 _FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
 
 N_GM, N_WHITE = 12, 12  # noise channels: GM (sensor order), white (sensor order), then z

@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from numba import njit, prange
 
-from . import earth
+from . import earth, lanes  # noqa: F401  (lanes first: sets the vector width)
 from .error_model import vertical_damping_gains
 
 _FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)

@@ -1,11 +1,11 @@
 """Lane vectors of the compiled kernels: elementwise IEEE arithmetic, whatever the lane."""
 
 import numpy as np
+
+from drinsgen import lanes  # first: it sets the code generator's vector width
+from drinsgen.lanes import LANES
 from numba import njit
 from numba.core import config
-
-from drinsgen import lanes
-from drinsgen.lanes import LANES
 
 
 @njit
