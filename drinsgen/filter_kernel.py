@@ -6,7 +6,7 @@ so the step is bound by memory traffic, not arithmetic.  This kernel turns the l
 inside out: trajectories are grouped in tiles of :data:`LANES`, a tile's covariances
 (30 × 30 × LANES) stay in the core's cache for all n steps of a chunk, and every scalar
 operation of the textbook step runs on a whole tile at once, as the lane vectors of
-:mod:`drinsgen.lanes` (8-tuples whose sums stay in registers, packed into SIMD
+:mod:`drinsgen.lanes` (16-tuples whose sums stay in registers, packed into SIMD
 instructions by the SLP vectoriser, which is switched on while this kernel compiles) or,
 for H P⁻, as long contiguous loops over rows of 30 × LANES values (the loop vectoriser).
 Tiles run in parallel threads.

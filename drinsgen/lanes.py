@@ -1,28 +1,29 @@
-"""Lane vectors for the compiled kernels: eight trajectories' copies of one scalar.
+"""Lane vectors for the compiled kernels: sixteen trajectories' copies of one scalar.
 
 The compiled kernels keep a tile of :data:`LANES` trajectories with the lane as the
 innermost array dimension (``P[i, j, l]``), and every scalar operation of a textbook step
-runs on all lanes at once.  Written as ``for l in range(8)`` loops over arrays, those
-operations compile to scalar code: LLVM unrolls the eight iterations, and cannot pack them
-into one SIMD instruction because a store to one array might alias a load from another.
-Here a lane vector is an 8-tuple held in registers: ``load`` reads the eight lanes of one
-entry, the arithmetic helpers combine tuples element by element, ``store`` writes them back.
-The superword-level-parallelism (SLP) vectoriser then maps each helper onto one or two SIMD
-instructions, and accumulators stay in registers instead of making a round trip through
-memory per multiply-add.
+runs on all lanes at once.  Written as ``for l in range(LANES)`` loops over arrays, those
+operations compile to scalar code: LLVM unrolls the iterations, and cannot pack them into
+SIMD instructions because a store to one array might alias a load from another.  Here a
+lane vector is a 16-tuple held in registers: ``load`` reads the lanes of one entry, the
+arithmetic helpers combine tuples element by element, ``store`` writes them back.  The
+superword-level-parallelism (SLP) vectoriser then maps each helper onto SIMD instructions
+(one 512-bit register holds 16 float32 or 8 float64 lanes), and accumulators stay in
+registers instead of making a round trip through memory per multiply-add.
 
 Numba compiles with the SLP vectoriser switched off by default (numba PR #8852, after
 miscompilations in older LLVM); :func:`slp_vectorised` switches it on while our kernels
 compile.  Every kernel stays tested against its PyTorch reference, and the arithmetic is
 plain IEEE (no fused multiply-adds, no reassociation), so a lane's bits do not depend on
-the lane, the tile or whether the compiler vectorised a line.
+the lane, the tile, the number of lanes or whether the compiler vectorised a line.
 
 Vector width.  On AVX-512 machines LLVM still prefers 256-bit vectors (its
 ``prefer-256-bit`` tuning, chosen for older Xeons that lower their clock on 512-bit
-instructions), so an 8-lane float64 vector took two instructions.  Importing this module,
-which every kernel module does before it defines a kernel, calls
-:func:`prefer_512_bit_vectors`: float64 kernels 1.2× faster end to end on the development
-machine, and the same bits (element-wise IEEE arithmetic does not depend on the width).
+instructions).  Importing this module, which every kernel module does before it defines a
+kernel, calls :func:`prefer_512_bit_vectors`.  Measured on the development machine (one
+run each, same bits): 512-bit vectors made the float64 pipeline 1.15-1.2× faster; 16 lanes
+instead of 8 made the float32 filter 1.3× and the float64 filter 1.03× faster (8 lanes:
+one float64 register per lane vector, but half a float32 one).
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from numba.core.codegen import get_host_cpu_features
 from numba.core.registry import cpu_target
 
 #: trajectories per tile (the length of a lane vector)
-LANES = 8
+LANES = 16
 
 
 def prefer_512_bit_vectors() -> bool:
@@ -85,14 +86,15 @@ def slp_vectorised():
 @njit(**_INLINE)
 def splat(s):
     """(s, …, s): one scalar in every lane."""
-    return (s, s, s, s, s, s, s, s)
+    return (s, s, s, s, s, s, s, s, s, s, s, s, s, s, s, s)
 
 
 @njit(**_INLINE)
 def load(a, i, j):
     """The lanes of a[i, j] (a: (…, …, LANES))."""
-    return (a[i, j, 0], a[i, j, 1], a[i, j, 2], a[i, j, 3],
-            a[i, j, 4], a[i, j, 5], a[i, j, 6], a[i, j, 7])
+    return (a[i, j, 0], a[i, j, 1], a[i, j, 2], a[i, j, 3], a[i, j, 4], a[i, j, 5], a[i, j, 6],
+            a[i, j, 7], a[i, j, 8], a[i, j, 9], a[i, j, 10], a[i, j, 11], a[i, j, 12],
+            a[i, j, 13], a[i, j, 14], a[i, j, 15])
 
 
 @njit(**_INLINE)
@@ -106,12 +108,21 @@ def store(a, i, j, v):
     a[i, j, 5] = v[5]
     a[i, j, 6] = v[6]
     a[i, j, 7] = v[7]
+    a[i, j, 8] = v[8]
+    a[i, j, 9] = v[9]
+    a[i, j, 10] = v[10]
+    a[i, j, 11] = v[11]
+    a[i, j, 12] = v[12]
+    a[i, j, 13] = v[13]
+    a[i, j, 14] = v[14]
+    a[i, j, 15] = v[15]
 
 
 @njit(**_INLINE)
 def load1(a, i):
     """The lanes of a[i] (a: (…, LANES))."""
-    return (a[i, 0], a[i, 1], a[i, 2], a[i, 3], a[i, 4], a[i, 5], a[i, 6], a[i, 7])
+    return (a[i, 0], a[i, 1], a[i, 2], a[i, 3], a[i, 4], a[i, 5], a[i, 6], a[i, 7], a[i, 8],
+            a[i, 9], a[i, 10], a[i, 11], a[i, 12], a[i, 13], a[i, 14], a[i, 15])
 
 
 @njit(**_INLINE)
@@ -125,13 +136,30 @@ def store1(a, i, v):
     a[i, 5] = v[5]
     a[i, 6] = v[6]
     a[i, 7] = v[7]
+    a[i, 8] = v[8]
+    a[i, 9] = v[9]
+    a[i, 10] = v[10]
+    a[i, 11] = v[11]
+    a[i, 12] = v[12]
+    a[i, 13] = v[13]
+    a[i, 14] = v[14]
+    a[i, 15] = v[15]
+
+
+@njit(**_INLINE)
+def load0(a):
+    """The lanes of a (a: (LANES,))."""
+    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11], a[12],
+            a[13], a[14], a[15])
 
 
 @njit(**_INLINE)
 def add_scaled(c, s, b):
     """c + s·b for a scalar s (multiply, then add: no fused multiply-add)."""
-    return (c[0] + s * b[0], c[1] + s * b[1], c[2] + s * b[2], c[3] + s * b[3],
-            c[4] + s * b[4], c[5] + s * b[5], c[6] + s * b[6], c[7] + s * b[7])
+    return (c[0] + s * b[0], c[1] + s * b[1], c[2] + s * b[2], c[3] + s * b[3], c[4] + s * b[4],
+            c[5] + s * b[5], c[6] + s * b[6], c[7] + s * b[7], c[8] + s * b[8], c[9] + s * b[9],
+            c[10] + s * b[10], c[11] + s * b[11], c[12] + s * b[12], c[13] + s * b[13],
+            c[14] + s * b[14], c[15] + s * b[15])
 
 
 @njit(**_INLINE)
@@ -139,38 +167,43 @@ def scaled_sum(sa, a, sb, b):
     """sa·a + sb·b for scalars sa, sb."""
     return (sa * a[0] + sb * b[0], sa * a[1] + sb * b[1], sa * a[2] + sb * b[2],
             sa * a[3] + sb * b[3], sa * a[4] + sb * b[4], sa * a[5] + sb * b[5],
-            sa * a[6] + sb * b[6], sa * a[7] + sb * b[7])
+            sa * a[6] + sb * b[6], sa * a[7] + sb * b[7], sa * a[8] + sb * b[8],
+            sa * a[9] + sb * b[9], sa * a[10] + sb * b[10], sa * a[11] + sb * b[11],
+            sa * a[12] + sb * b[12], sa * a[13] + sb * b[13], sa * a[14] + sb * b[14],
+            sa * a[15] + sb * b[15])
 
 
 @njit(**_INLINE)
 def add_mul(c, a, b):
     """c + a·b, lane by lane."""
     return (c[0] + a[0] * b[0], c[1] + a[1] * b[1], c[2] + a[2] * b[2], c[3] + a[3] * b[3],
-            c[4] + a[4] * b[4], c[5] + a[5] * b[5], c[6] + a[6] * b[6], c[7] + a[7] * b[7])
+            c[4] + a[4] * b[4], c[5] + a[5] * b[5], c[6] + a[6] * b[6], c[7] + a[7] * b[7],
+            c[8] + a[8] * b[8], c[9] + a[9] * b[9], c[10] + a[10] * b[10],
+            c[11] + a[11] * b[11], c[12] + a[12] * b[12], c[13] + a[13] * b[13],
+            c[14] + a[14] * b[14], c[15] + a[15] * b[15])
 
 
 @njit(**_INLINE)
 def sub_mul(c, a, b):
     """c − a·b, lane by lane."""
     return (c[0] - a[0] * b[0], c[1] - a[1] * b[1], c[2] - a[2] * b[2], c[3] - a[3] * b[3],
-            c[4] - a[4] * b[4], c[5] - a[5] * b[5], c[6] - a[6] * b[6], c[7] - a[7] * b[7])
+            c[4] - a[4] * b[4], c[5] - a[5] * b[5], c[6] - a[6] * b[6], c[7] - a[7] * b[7],
+            c[8] - a[8] * b[8], c[9] - a[9] * b[9], c[10] - a[10] * b[10],
+            c[11] - a[11] * b[11], c[12] - a[12] * b[12], c[13] - a[13] * b[13],
+            c[14] - a[14] * b[14], c[15] - a[15] * b[15])
 
 
 @njit(**_INLINE)
 def mul(a, b):
     """a·b, lane by lane."""
-    return (a[0] * b[0], a[1] * b[1], a[2] * b[2], a[3] * b[3],
-            a[4] * b[4], a[5] * b[5], a[6] * b[6], a[7] * b[7])
-
-
-@njit(**_INLINE)
-def load0(a):
-    """The lanes of a (a: (LANES,))."""
-    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7])
+    return (a[0] * b[0], a[1] * b[1], a[2] * b[2], a[3] * b[3], a[4] * b[4], a[5] * b[5],
+            a[6] * b[6], a[7] * b[7], a[8] * b[8], a[9] * b[9], a[10] * b[10], a[11] * b[11],
+            a[12] * b[12], a[13] * b[13], a[14] * b[14], a[15] * b[15])
 
 
 @njit(**_INLINE)
 def sub(a, b):
     """a − b, lane by lane."""
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2], a[3] - b[3],
-            a[4] - b[4], a[5] - b[5], a[6] - b[6], a[7] - b[7])
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2], a[3] - b[3], a[4] - b[4], a[5] - b[5],
+            a[6] - b[6], a[7] - b[7], a[8] - b[8], a[9] - b[9], a[10] - b[10], a[11] - b[11],
+            a[12] - b[12], a[13] - b[13], a[14] - b[14], a[15] - b[15])

@@ -103,20 +103,21 @@ def test_covariance_stays_symmetric_positive_definite_over_72h(dtype):
                                                   ("compiled", torch.float32),
                                                   ("structured", torch.float64)])
 def test_filter_is_bit_identical_across_batch_sizes(implementation, dtype):
-    """Trajectory 5 alone, in a batch of 7 and in a batch of 19 starting at 4: the compiled
-    kernel puts it in lane 0, 5 and 1 of a tile, in other trajectories' company, with the
-    tile padded or not (its SIMD code must treat every lane alike; fused multiply-adds, which
+    """Trajectory 13 alone, in a batch of 20 and in a batch of 19 starting at 12: the compiled
+    kernel puts it in lane 0, 13 and 1 of a 16-lane tile (in float64, lane 13 lies in the
+    second SIMD register of a lane vector), in other trajectories' company, with the tile
+    padded or not (its SIMD code must treat every lane alike; fused multiply-adds, which
     broke this in float32, are not allowed)."""
     rc = run_config("duration_h=0.2", "faults=paper_mc", "faults.onset_window_h=[0.05,0.1]")
     nominal = NominalModel(rc.scenario)
-    sets = ([5], range(7), range(4, 23))
+    sets = ([13], range(20), range(12, 31))
     runs = [make(rc, 0, implementation, dtype=dtype, indices=s) for s in sets]
     for chunk in nominal.chunks():
         outs = []
         for (truth, filt), s in zip(runs, sets):
             _, z = truth.step_chunk(chunk)
             o = filt.run(chunk.phi, z)
-            outs.append((o.theta[list(s).index(5)], o.fading[list(s).index(5)], o.fading))
+            outs.append((o.theta[list(s).index(13)], o.fading[list(s).index(13)], o.fading))
         for theta, fading, _ in outs[1:]:
             assert torch.equal(outs[0][0], theta) and torch.equal(outs[0][1], fading)
     assert bool((outs[2][2] > 1).any())  # the faults made some of them fade

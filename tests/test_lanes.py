@@ -1,6 +1,12 @@
-"""Lane vectors of the compiled kernels: elementwise IEEE arithmetic, whatever the lane."""
+"""Lane vectors of the compiled kernels: elementwise IEEE arithmetic, whatever the lane or
+the vector width."""
+
+import os
+import subprocess
+import sys
 
 import numpy as np
+import pytest
 
 from drinsgen import lanes  # first: it sets the code generator's vector width
 from drinsgen.lanes import LANES
@@ -38,6 +44,67 @@ def test_lane_vectors_compute_each_lane_as_plain_arithmetic():
         P2[..., 1:], W2[..., 1:] = 0, 0
         with lanes.slp_vectorised():
             assert np.array_equal(_rank_update(P2, W2)[..., 0], got[..., 0])
+
+
+@njit
+def _every_helper(a, b, c, s, out):
+    """Each helper once, on rows of (…, LANES) arrays; row k of ``out`` is one result."""
+    va, vb, vc = lanes.load1(a, 0), lanes.load1(b, 0), lanes.load1(c, 0)
+    lanes.store1(out, 0, lanes.splat(s))
+    lanes.store1(out, 1, lanes.load(a.reshape((1, 1, a.shape[1])), 0, 0))
+    lanes.store1(out, 2, lanes.load0(a[0]))
+    lanes.store1(out, 3, lanes.add_scaled(vc, s, vb))
+    lanes.store1(out, 4, lanes.scaled_sum(s, va, 2.0 * s, vb))
+    lanes.store1(out, 5, lanes.add_mul(vc, va, vb))
+    lanes.store1(out, 6, lanes.sub_mul(vc, va, vb))
+    lanes.store1(out, 7, lanes.mul(va, vb))
+    lanes.store1(out, 8, lanes.sub(va, vb))
+    lanes.store(out.reshape((9, 1, out.shape[1])), 1, 0, vb)  # store: row 1 becomes b
+
+
+def test_every_lane_helper_acts_on_each_lane_alone():
+    rng = np.random.default_rng(5)
+    a, b, c = (rng.standard_normal((1, LANES)) for _ in range(3))
+    s = 0.7
+    out = np.zeros((9, LANES))
+    with lanes.slp_vectorised():
+        _every_helper(a, b, c, s, out)
+    a, b, c = a[0], b[0], c[0]
+    want = [np.full(LANES, s), b, a, c + s * b, s * a + (2.0 * s) * b, c + a * b, c - a * b,
+            a * b, a - b]
+    for k, w in enumerate(want):
+        assert np.array_equal(out[k], w), k
+
+
+_SMALL_RUN = """
+import math, sys, numpy as np, torch
+from drinsgen import lanes
+from drinsgen.filter import StrongTrackingFilter
+from drinsgen.simulator import NominalModel, TruthSimulator
+sys.path.insert(0, {tests!r})
+from conftest import run_config
+rc = run_config("duration_h=0.1", "faults=paper_mc", "faults.onset_window_h=[0.02,0.05]")
+truth = TruthSimulator(rc.scenario, range(20))
+filt = StrongTrackingFilter(rc.filter, rc.scenario.imu, truth.obs_sigma, rc.scenario.dt_s,
+                            math.radians(28.222), 20, torch.float64, weights=[1.0] * 9)
+theta = [filt.run(c.phi, truth.step_chunk(c)[1]).theta for c in NominalModel(rc.scenario).chunks()]
+np.save(sys.argv[1], torch.cat(theta, 1).numpy())
+print(lanes.WIDE_VECTORS)
+"""
+
+
+@pytest.mark.skipif(not lanes.WIDE_VECTORS, reason="this machine has no 512-bit vectors")
+def test_vector_width_changes_the_speed_not_the_bits(tmp_path):
+    code = _SMALL_RUN.format(tests=os.path.dirname(__file__))
+    results = {}
+    for setting in ("1", "0"):
+        path = str(tmp_path / f"theta{setting}.npy")
+        env = dict(os.environ, DRINSGEN_512_BIT=setting)
+        out = subprocess.run([sys.executable, "-c", code, path], env=env, capture_output=True,
+                             text=True, check=True)
+        assert out.stdout.split()[-1] == ("True" if setting == "1" else "False")
+        results[setting] = np.load(path)
+    assert np.array_equal(results["1"], results["0"])
 
 
 def test_slp_switch_restores_numbas_setting():
