@@ -175,8 +175,6 @@ def fault_bias(labels: FaultLabels, t_s: torch.Tensor) -> torch.Tensor:
         shape = (since >= 0).to(dt)
     value = mag.unsqueeze(1) * shape
     out = torch.zeros(len(sensor), t_s.shape[0], N_SENSORS, dtype=dt, device=dev)
-    faulty = sensor >= 0
-    if faulty.any():
-        out[faulty] = out[faulty].scatter(
-            2, sensor[faulty].view(-1, 1, 1).expand(-1, t_s.shape[0], 1), value[faulty].unsqueeze(-1))
+    faulty = torch.nonzero(sensor >= 0).flatten()
+    out[faulty, :, sensor[faulty]] = value[faulty]  # (faulty, T): each its own sensor
     return out

@@ -94,7 +94,9 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights, on_chunk=Non
     for chunk in nominal.chunks():
         x, z = truth.step_chunk(chunk)
         out = filt.run(chunk.phi, z)
-        if not bool(torch.isfinite(out.theta).all()):
+        # one sum instead of a (B, n, 12) mask: NaN or ±inf anywhere makes it non-finite (the
+        # estimates, in SI, are far too small for a finite sum to overflow)
+        if not math.isfinite(float(out.theta.sum())):
             raise FloatingPointError(f"non-finite filter estimate near t = {float(chunk.t_s[-1]):.0f} s")
         d = diag.update(out.theta / scale, chunk.t_s)
         if on_chunk is not None:

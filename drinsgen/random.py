@@ -33,14 +33,21 @@ def generator(seed: int, index: int, stream: str, namespace: int = DATASET) -> n
 class NoiseStreams:
     """Standard-normal white noise for a batch of trajectories, chunk by chunk.
 
-    ``next(n_steps, n_channels)`` returns a float64 array ``(B, n_steps, n_channels)``.
+    ``next(n_steps, n_channels)`` returns a float64 array ``(B, n_steps, n_channels)``: the
+    same buffer every time its shape repeats, so the next call overwrites it (with a fresh
+    array of tens of MB per chunk, the filling threads kept waiting on its first-touch page
+    faults: up to 2× slower).
     """
 
     def __init__(self, seed: int, indices, namespace: int = DATASET):
         self._gens = [generator(seed, i, "noise", namespace) for i in indices]
+        self._buffer = None
 
     def next(self, n_steps: int, n_channels: int) -> np.ndarray:
-        out = np.empty((len(self._gens), n_steps, n_channels))
+        shape = (len(self._gens), n_steps, n_channels)
+        if self._buffer is None or self._buffer.shape != shape:
+            self._buffer = np.empty(shape)
+        out = self._buffer
 
         def fill(lo, hi):
             for b in range(lo, hi):
