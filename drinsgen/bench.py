@@ -167,9 +167,12 @@ def main(argv=None):
     dtypes = a.dtypes.split(",")
     pipe_s = 3600.0 if a.full else 1800.0
     filt_s = 900.0 if a.full else 300.0
+    from . import __version__, lanes
     results = {"machine": {"platform": platform.platform(), "processor": platform.processor(),
                            "cpus": os.cpu_count(), "torch": torch.__version__,
-                           "torch_threads": torch.get_num_threads()},
+                           "torch_threads": torch.get_num_threads(),
+                           "vectors_512_bit": lanes.WIDE_VECTORS},
+               "drinsgen": __version__, "lanes": lanes.LANES,
                "flops_per_step": FLOPS_PER_STEP, "runs": []}
     kinds = (("pipeline", pipe_s), ("filter", filt_s), ("structured", filt_s), ("dense", filt_s))
     rows = []

@@ -34,9 +34,9 @@ class NoiseStreams:
     """Standard-normal white noise for a batch of trajectories, chunk by chunk.
 
     ``next(n_steps, n_channels)`` returns a float64 array ``(B, n_steps, n_channels)``: the
-    same buffer every time its shape repeats, so the next call overwrites it (with a fresh
-    array of tens of MB per chunk, the filling threads kept waiting on its first-touch page
-    faults: up to 2× slower).
+    same buffer every time its shape repeats, so the next call overwrites it (a fresh array
+    of tens of MB per chunk makes the filling threads wait on its first-touch page faults:
+    up to 2× slower in a microbenchmark, 360 trajectories × 300 steps).
     """
 
     def __init__(self, seed: int, indices, namespace: int = DATASET):
