@@ -96,6 +96,24 @@ def sum_difference_basis() -> torch.Tensor:
     return t
 
 
+class _TiledState:
+    """An attribute of the filter's state (x, P or V) that the compiled kernel may be holding
+    in lane tiles: reading or setting it converts the tiles back first."""
+
+    def __set_name__(self, owner, name):
+        self.name = "_" + name
+
+    def __get__(self, filt, owner=None):
+        if filt is None:
+            return self
+        filt._untile()
+        return getattr(filt, self.name)
+
+    def __set__(self, filt, value):
+        filt._untile()
+        setattr(filt, self.name, value)
+
+
 @dataclass(frozen=True)
 class FilterSettings:
     variant: str = "rnstf"
@@ -256,42 +274,16 @@ class StrongTrackingFilter:
     # The state: x (B, 30), P (B, 30, 30) and the fading auxiliaries V (B, m) (None before the
     # first step).  The compiled kernel keeps them in its lane tiles from chunk to chunk;
     # reading or setting them here converts them back first.
+    x = _TiledState()
+    P = _TiledState()
+    V = _TiledState()
+
     def _untile(self):
         if self._tiles is not None:
             from .filter_kernel import from_tiles
             B = self.variance_resets.shape[0]
             self._x, self._P, self._V = (torch.from_numpy(from_tiles(a, B).copy()) for a in self._tiles)
             self._tiles = None
-
-    @property
-    def x(self) -> torch.Tensor:
-        self._untile()
-        return self._x
-
-    @x.setter
-    def x(self, value):
-        self._untile()
-        self._x = value
-
-    @property
-    def P(self) -> torch.Tensor:
-        self._untile()
-        return self._P
-
-    @P.setter
-    def P(self, value):
-        self._untile()
-        self._P = value
-
-    @property
-    def V(self):
-        self._untile()
-        return self._V
-
-    @V.setter
-    def V(self, value):
-        self._untile()
-        self._V = value
 
     def scaled_transition(self, phi_si: torch.Tensor, dtype=None) -> torch.Tensor:
         """Φ_y = T D⁻¹ Φ D Tᵀ, (n, 30, 30) in ``dtype`` (default: the filter's)."""
