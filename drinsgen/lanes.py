@@ -45,8 +45,9 @@ def prefer_512_bit_vectors() -> bool:
     Numba builds one code generator per process, when the first function is decorated, so
     this takes effect only if it runs first; it leaves alone a machine without AVX-512, a
     CPU name or feature list the user set (``NUMBA_CPU_NAME``, ``NUMBA_CPU_FEATURES``), and
-    ``DRINSGEN_512_BIT=0``.  Process-wide: other Numba code of the process gets the width
-    too (faster or not at all different for plain IEEE code; ``fastmath`` reductions may
+    ``DRINSGEN_512_BIT=0`` (for a CPU that lowers its clock on 512-bit instructions, as
+    older Xeons do).  Process-wide: other Numba code of the process gets the width too (the
+    same numbers for plain IEEE code, perhaps at another speed; ``fastmath`` reductions may
     round differently)."""
     config = numba.core.config
     if config.CPU_FEATURES is not None:
