@@ -121,3 +121,19 @@ def test_filter_is_bit_identical_across_batch_sizes(implementation, dtype):
         for theta, fading, _ in outs[1:]:
             assert torch.equal(outs[0][0], theta) and torch.equal(outs[0][1], fading)
     assert bool((outs[2][2] > 1).any())  # the faults made some of them fade
+
+
+def test_reading_the_state_between_chunks_changes_nothing():
+    """The compiled kernel keeps x, P and V in its lane tiles from chunk to chunk; reading
+    them converts the tiles back and the next chunk tiles them again: the same bits."""
+    rc = run_config("duration_h=0.25", "faults=paper_mc", "faults.onset_window_h=[0.05,0.1]")
+    nominal = NominalModel(rc.scenario)
+    (truth, read), (_, untouched) = make(rc, 20, "compiled"), make(rc, 20, "compiled")
+    for chunk in nominal.chunks():
+        _, z = truth.step_chunk(chunk)
+        a, b = read.run(chunk.phi, z), untouched.run(chunk.phi, z)
+        assert torch.equal(a.theta, b.theta) and torch.equal(a.fading, b.fading)
+        P, x = read.P.clone(), read.x.clone()
+        assert P.shape == (20, 30, 30) and x.shape == (20, 30) and read.V.shape == (20, 9)
+    assert torch.equal(read.P, untouched.P) and torch.equal(read.x, untouched.x)
+    assert torch.equal(P, untouched.P) and torch.equal(x, untouched.x)
