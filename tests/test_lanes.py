@@ -59,19 +59,19 @@ def _every_helper(a, b, c, s, out):
     lanes.store1(out, 6, lanes.sub_mul(vc, va, vb))
     lanes.store1(out, 7, lanes.mul(va, vb))
     lanes.store1(out, 8, lanes.sub(va, vb))
-    lanes.store(out.reshape((9, 1, out.shape[1])), 1, 0, vb)  # store: row 1 becomes b
+    lanes.store(out.reshape((10, 1, out.shape[1])), 9, 0, vb)
 
 
 def test_every_lane_helper_acts_on_each_lane_alone():
     rng = np.random.default_rng(5)
     a, b, c = (rng.standard_normal((1, LANES)) for _ in range(3))
     s = 0.7
-    out = np.zeros((9, LANES))
+    out = np.zeros((10, LANES))
     with lanes.slp_vectorised():
         _every_helper(a, b, c, s, out)
     a, b, c = a[0], b[0], c[0]
-    want = [np.full(LANES, s), b, a, c + s * b, s * a + (2.0 * s) * b, c + a * b, c - a * b,
-            a * b, a - b]
+    want = [np.full(LANES, s), a, a, c + s * b, s * a + (2.0 * s) * b, c + a * b, c - a * b,
+            a * b, a - b, b]
     for k, w in enumerate(want):
         assert np.array_equal(out[k], w), k
 
