@@ -9,7 +9,9 @@ It computes exactly what the PyTorch update computes, in the same order: the win
 use the same power-of-two partial sums (so the chunking still cannot change a bit), and
 the window minimum (van Herk / Gil-Werman: block prefix and suffix minima, three
 comparisons per sample) is exact in any order.  The only difference a test can see is
-the last bit of ``log`` between libraries.
+the last bit of ``log`` between libraries.  The sums of d over the confirmation window,
+which decide the isolated sensor, are formed only where an alarm is confirmed (once or
+twice per trajectory), from the same partial sums in the same order.
 """
 
 from __future__ import annotations
@@ -26,43 +28,100 @@ _FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
 @njit(**_FLAGS)
 def _sliding_sum_row(x, length, work, out):
     """out[j] = x[j] + … + x[j + length − 1] as :func:`drinsgen.diagnosis.sliding_sum`;
-    work (levels, T) is scratch."""
+    work (levels, T) is scratch.
+
+    Every loop indexes from 0 into a view that starts at its offset: an index such as
+    ``k − span`` could be negative for all the compiler knows, so Numba would wrap it
+    around (a branch per access, which keeps the loop from being vectorised)."""
     T = x.shape[0]
+    w0 = work[0]
     for k in range(T):
-        work[0, k] = x[k]
+        w0[k] = x[k]
     span, b = 1, 0
     while 2 * span <= length:
+        src, dst = work[b], work[b + 1]
         for k in range(span):
-            work[b + 1, k] = work[b, k]
-        for k in range(span, T):
-            work[b + 1, k] = work[b, k] + work[b, k - span]
+            dst[k] = src[k]
+        src_late, dst_late = src[span:], dst[span:]
+        for k in range(T - span):
+            dst_late[k] = src_late[k] + src[k]
         span *= 2
         b += 1
     offset, first = 0, True
     n_out = T - length + 1
     for bb in range(b, -1, -1):
         if (length >> bb) & 1:
-            start = length - 1 - offset
+            part = work[bb][length - 1 - offset:]
             if first:
                 for j in range(n_out):
-                    out[j] = work[bb, start + j]
+                    out[j] = part[j]
                 first = False
             else:
                 for j in range(n_out):
-                    out[j] = out[j] + work[bb, start + j]
+                    out[j] = out[j] + part[j]
             offset += 1 << bb
 
 
 @njit(**_FLAGS)
+def _block_sum(x, level, p):
+    """The level-``level`` partial sum of :func:`_sliding_sum_row` at p, alone:
+    x[p − 2^level + 1] + … + x[p], added in the same order (so with the same bits)."""
+    if level == 0:
+        return x[p]
+    return _block_sum(x, level - 1, p) + _block_sum(x, level - 1, p - (1 << (level - 1)))
+
+
+@njit(**_FLAGS)
+def _window_sum(x, length, j):
+    """Entry j of :func:`_sliding_sum_row`, x[j] + … + x[j + length − 1], alone and with
+    the same bits (the same partial sums, combined in the same order)."""
+    b = 0
+    while (2 << b) <= length:
+        b += 1
+    offset, total, first = 0, 0.0, True
+    for bb in range(b, -1, -1):
+        if (length >> bb) & 1:
+            v = _block_sum(x, bb, length - 1 - offset + j)
+            total = v if first else total + v
+            first = False
+            offset += 1 << bb
+    return total
+
+
+@njit(**_FLAGS)
 def _sliding_min_row(y, w, prefix, suffix, out):
-    """out[s] = min(y[s], …, y[s + w − 1]) for s = 0 … T − w (van Herk / Gil-Werman)."""
+    """out[s] = min(y[s], …, y[s + w − 1]) for s = 0 … T − w (van Herk / Gil-Werman: the
+    running minima from the start and from the end of each block of w samples)."""
     T = y.shape[0]
-    for k in range(T):
-        prefix[k] = y[k] if k % w == 0 else min(prefix[k - 1], y[k])
-    for k in range(T - 1, -1, -1):
-        suffix[k] = y[k] if (k % w == w - 1 or k == T - 1) else min(suffix[k + 1], y[k])
+    for b0 in range(0, T, w):
+        b1 = min(b0 + w, T)
+        m = y[b0]
+        prefix[b0] = m
+        for k in range(b0 + 1, b1):
+            m = min(m, y[k])
+            prefix[k] = m
+        m = y[b1 - 1]
+        suffix[b1 - 1] = m
+        for k in range(b1 - 2, b0 - 1, -1):
+            m = min(m, y[k])
+            suffix[k] = m
+    late = prefix[w - 1:]
     for s in range(T - w + 1):
-        out[s] = min(suffix[s], prefix[s + w - 1])
+        out[s] = min(suffix[s], late[s])
+
+
+@njit(**_FLAGS)
+def _isolate(dcat, j, length):
+    """The first sensor with the largest sum of d over the ``length`` samples of the
+    confirmation window that ends at chunk sample j (dcat (12, M + n): M samples of history,
+    then the chunk).  Needed once or twice per trajectory, so the sums are formed here, not
+    for every sample."""
+    best, arg = _window_sum(dcat[0], length, j), 0
+    for i in range(1, dcat.shape[0]):
+        v = _window_sum(dcat[i], length, j)
+        if v > best:
+            best, arg = v, i
+    return arg
 
 
 @njit(parallel=True, **_FLAGS)
@@ -82,16 +141,12 @@ def diagnose_chunk(cat_u, hist_d, N, M, threshold, sigma0, n_seen, pre, t,
     lev_u = 1
     while (1 << lev_u) <= N:
         lev_u += 1
-    lev_d = 1
-    while (1 << lev_d) <= M + 1:
-        lev_d += 1
     for b in prange(B):
         work = np.empty((lev_u, Tu))
         sq = np.empty(Tu)
         s1 = np.empty(n)
         s2 = np.empty(n)
-        workd = np.empty((lev_d, Td))
-        wsum = np.empty((N_SENSORS, n))
+        ratio = np.empty(n)
         wmin = np.empty((N_SENSORS, n))
         prefix = np.empty(Td)
         suffix = np.empty(Td)
@@ -106,13 +161,17 @@ def diagnose_chunk(cat_u, hist_d, N, M, threshold, sigma0, n_seen, pre, t,
             dc = dcat_out[b, i]
             for k in range(M):
                 dc[k] = hist_d[b, i, k]
-            r = run[b, i]
+            # x of eq. 24 first, in a loop of its own (its divisions vectorise; log and
+            # the run lengths below do not)
             for j in range(n):
                 var_i = s2[j] / (N - 1)
                 var_ii = (s2[j] - s1[j] * s1[j] / N) / (N - 1)
                 if var_ii < 0.0:
                     var_ii = 0.0
-                xr = (var_i + s0) / (var_ii + s0)
+                ratio[j] = (var_i + s0) / (var_ii + s0)
+            r = run[b, i]
+            for j in range(n):
+                xr = ratio[j]
                 d = xr - np.log(xr) - 1.0
                 if n_seen + j + 1 < N:
                     d = 0.0
@@ -121,7 +180,6 @@ def diagnose_chunk(cat_u, hist_d, N, M, threshold, sigma0, n_seen, pre, t,
                 r = r + 1 if d > threshold[i] else 0
                 runs[i, j] = r
             run[b, i] = r
-            _sliding_sum_row(dc, M + 1, workd, wsum[i])
             _sliding_min_row(dc, M + 1, prefix, suffix, wmin[i])
             for j in range(n):
                 if n_seen + j < M:  # windows reaching before the first sample
@@ -144,17 +202,7 @@ def diagnose_chunk(cat_u, hist_d, N, M, threshold, sigma0, n_seen, pre, t,
                     n_alarms_pre[b] += 1
             state = confirmed
             if confirmed and not v_alarm[b]:
-                v_alarm[b], v_sensor[b], v_time[b] = True, _argmax(wsum, j), t[j]
+                v_alarm[b], v_sensor[b], v_time[b] = True, _isolate(dcat_out[b], j, M + 1), t[j]
             if confirmed and not pre[b, j] and not p_alarm[b]:
-                p_alarm[b], p_sensor[b], p_time[b] = True, _argmax(wsum, j), t[j]
+                p_alarm[b], p_sensor[b], p_time[b] = True, _isolate(dcat_out[b], j, M + 1), t[j]
         alarm_state[b] = state
-
-
-@njit(**_FLAGS)
-def _argmax(wsum, j):
-    """First sensor with the largest confirmation-window sum at sample j."""
-    best, arg = wsum[0, j], 0
-    for i in range(1, wsum.shape[0]):
-        if wsum[i, j] > best:
-            best, arg = wsum[i, j], i
-    return arg

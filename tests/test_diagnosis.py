@@ -106,6 +106,24 @@ def test_sliding_min_matches_a_direct_window():
         assert torch.equal(sliding_min(x, length), ref)
 
 
+def test_one_window_sum_alone_has_the_bits_of_the_sliding_sum():
+    """The isolation forms its confirmation-window sums only where an alarm is confirmed;
+    each must be the entry of the full sliding sum, bit for bit (an argmax of near-equal
+    sums could otherwise pick another sensor)."""
+    from drinsgen.diagnosis_kernel import _sliding_sum_row, _window_sum
+    from drinsgen.diagnosis import sliding_sum
+    x = np.random.default_rng(4).standard_normal(460) * 10.0 ** np.linspace(-3, 3, 460)
+    for length in (1, 2, 3, 60, 64, 161, 300):
+        full = np.empty(len(x) - length + 1)
+        levels = 1
+        while (1 << levels) <= length:
+            levels += 1
+        _sliding_sum_row(x, length, np.empty((levels, len(x))), full)
+        assert np.array_equal(full, sliding_sum(torch.from_numpy(x), length).numpy())
+        alone = np.array([_window_sum(x, length, j) for j in range(len(full))])
+        assert np.array_equal(alone, full), length
+
+
 def test_bad_settings_name_the_field():
     with pytest.raises(ValueError, match="diagnosis.window_s"):
         DiagnosisSettings(window_s=1.0).validate(1.0)
