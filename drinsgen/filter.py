@@ -457,7 +457,7 @@ class StrongTrackingFilter:
             V = np.zeros((B, m), np_dtype) if self._V is None else self._V.numpy()
             self._tiles = tuple(fk.to_tiles(a, tiles) for a in (self._x.numpy(), self._P.numpy(), V))
         x, P, V = self._tiles
-        zt = fk.to_tiles(z.numpy(), tiles)
+        zt = np.ascontiguousarray(z.numpy())  # read trajectory first, as the outputs are written
         # outputs trajectory first, padding lanes included (sliced off below: no copy)
         o_theta = np.empty((tiles * fk.LANES, n, 12), np_dtype)
         o_gamma = np.empty((tiles * fk.LANES, n, m), np_dtype)

@@ -59,16 +59,17 @@ _FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
 
 
 @njit(**_FLAGS)
-def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
+def _run_tile(U, nz_ptr, nz_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
               ceiling, theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
               failed, resets):
     """n steps for one tile.  U (n, 18, 30): the navigation rows of Φ_y, whose nonzero columns
-    in rows i and i + 9 are among nz_col[nz_ptr[i]:nz_ptr[i+1]]; z (n, m, L); x (30, L); P (30, 30, L);
+    in rows i and i + 9 are among nz_col[nz_ptr[i]:nz_ptr[i+1]]; z (B, n, m): the observations
+    of the whole batch, of which the tile's lanes are rows ``rows`` (L,); x (30, L); P (30, 30, L);
     V (m, L), updated in place; outputs, trajectory first (the layout the caller stores):
     o_theta (L, n, 12), o_gamma (L, n, m), o_fading (L, n), o_pvar (L, n, 12);
     ``failed`` and ``resets`` (L,) count per lane."""
     L = LANES
-    n, m = z.shape[0], z.shape[1]
+    n, m = z.shape[1], z.shape[2]
     dt = P.dtype
     rho, beta, one, zero = scalars[0], scalars[1], scalars[2], scalars[3]
     Y = np.empty((N_NAV2, 30, L), dt)
@@ -161,7 +162,7 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
         # innovation and fading factor (eq. 14); only the diagonals enter the traces
         for rr in range(m):
             hx = lanes.scaled_sum(h_va[rr], lanes.load1(xm, h_ia[rr]), h_vb[rr], lanes.load1(xm, h_ib[rr]))
-            lanes.store1(gamma, rr, lanes.sub(lanes.load(z, s, rr), hx))
+            lanes.store1(gamma, rr, lanes.sub(lanes.load_rows(z, rows, s, rr), hx))
         if variant == 0:
             for l in range(L):
                 lam[l] = one
@@ -332,12 +333,18 @@ def _run_tile(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
 def run_tiles(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
               ceiling, theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
               failed, resets):
-    """All tiles of the batch, in parallel.  Leading dimension of z, x, P, V, ``failed`` and
-    ``resets``: the tile; of the outputs: the trajectory (tiles · L, padding included)."""
+    """All tiles of the batch, in parallel.  Leading dimension of x, P, V, ``failed`` and
+    ``resets``: the tile; of z (B, n, m) and of the outputs: the trajectory (the outputs
+    tiles · L, padding included; a padding lane reads the last trajectory's z, as its state
+    is a copy of that trajectory's)."""
     L = LANES
+    last = z.shape[0] - 1
     for t in prange(x.shape[0]):
         lo, hi = t * L, (t + 1) * L
-        _run_tile(U, nz_ptr, nz_col, z[t], x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
+        rows = np.empty(L, np.int64)
+        for l in range(L):
+            rows[l] = min(lo + l, last)
+        _run_tile(U, nz_ptr, nz_col, z, rows, x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
                   w, ceiling, theta_index, variant, first, o_theta[lo:hi], o_gamma[lo:hi],
                   o_fading[lo:hi], o_pvar[lo:hi], keep_pvar, failed[t], resets[t])
 

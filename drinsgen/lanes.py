@@ -155,6 +155,16 @@ def load0(a):
 
 
 @njit(**_INLINE)
+def load_rows(a, rows, i, j):
+    """(a[rows[0], i, j], …, a[rows[15], i, j]): one entry of LANES trajectories stored
+    trajectory first (a: (B, …, …), rows: (LANES,) their indices)."""
+    return (a[rows[0], i, j], a[rows[1], i, j], a[rows[2], i, j], a[rows[3], i, j],
+            a[rows[4], i, j], a[rows[5], i, j], a[rows[6], i, j], a[rows[7], i, j],
+            a[rows[8], i, j], a[rows[9], i, j], a[rows[10], i, j], a[rows[11], i, j],
+            a[rows[12], i, j], a[rows[13], i, j], a[rows[14], i, j], a[rows[15], i, j])
+
+
+@njit(**_INLINE)
 def add_scaled(c, s, b):
     """c + s·b for a scalar s (multiply, then add: no fused multiply-add)."""
     return (c[0] + s * b[0], c[1] + s * b[1], c[2] + s * b[2], c[3] + s * b[3], c[4] + s * b[4],

@@ -10,6 +10,8 @@ so the chunk length does not change the numbers either.
 
 from __future__ import annotations
 
+import functools
+import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -28,6 +30,14 @@ def trajectory_seed(seed: int, index: int, namespace: int = DATASET) -> int:
 def generator(seed: int, index: int, stream: str, namespace: int = DATASET) -> np.random.Generator:
     ss = np.random.SeedSequence(seed, spawn_key=(namespace, int(index), STREAMS[stream]))
     return np.random.Generator(np.random.Philox(ss))
+
+
+@functools.lru_cache(maxsize=4)
+def _fill_pool(workers: int, pid: int) -> ThreadPoolExecutor:
+    """One pool per worker count for the whole process (starting threads for every chunk
+    cost ≈ 2 ms a chunk); keyed by the process id too, because a forked child inherits the
+    pool but not its threads."""
+    return ThreadPoolExecutor(workers, thread_name_prefix="drinsgen-noise")
 
 
 class NoiseStreams:
@@ -60,6 +70,5 @@ class NoiseStreams:
             fill(0, len(self._gens))
         else:
             edges = np.linspace(0, len(self._gens), workers + 1).astype(int)
-            with ThreadPoolExecutor(workers) as pool:
-                list(pool.map(fill, edges[:-1], edges[1:]))
+            list(_fill_pool(workers, os.getpid()).map(fill, edges[:-1], edges[1:]))
         return out

@@ -47,7 +47,7 @@ def test_lane_vectors_compute_each_lane_as_plain_arithmetic():
 
 
 @njit
-def _every_helper(a, b, c, s, out):
+def _every_helper(a, b, c, s, by_trajectory, rows, out):
     """Each helper once, on rows of (…, LANES) arrays; row k of ``out`` is one result."""
     va, vb, vc = lanes.load1(a, 0), lanes.load1(b, 0), lanes.load1(c, 0)
     lanes.store1(out, 0, lanes.splat(s))
@@ -59,19 +59,22 @@ def _every_helper(a, b, c, s, out):
     lanes.store1(out, 6, lanes.sub_mul(vc, va, vb))
     lanes.store1(out, 7, lanes.mul(va, vb))
     lanes.store1(out, 8, lanes.sub(va, vb))
-    lanes.store(out.reshape((10, 1, out.shape[1])), 9, 0, vb)
+    lanes.store(out.reshape((11, 1, out.shape[1])), 9, 0, vb)
+    lanes.store1(out, 10, lanes.load_rows(by_trajectory, rows, 1, 0))
 
 
 def test_every_lane_helper_acts_on_each_lane_alone():
     rng = np.random.default_rng(5)
     a, b, c = (rng.standard_normal((1, LANES)) for _ in range(3))
     s = 0.7
-    out = np.zeros((10, LANES))
+    by_trajectory = rng.standard_normal((LANES + 3, 2, 1))  # (B, n, m), trajectory first
+    rows = rng.permutation(LANES + 3)[:LANES]
+    out = np.zeros((11, LANES))
     with lanes.slp_vectorised():
-        _every_helper(a, b, c, s, out)
+        _every_helper(a, b, c, s, by_trajectory, rows, out)
     a, b, c = a[0], b[0], c[0]
     want = [np.full(LANES, s), a, a, c + s * b, s * a + (2.0 * s) * b, c + a * b, c - a * b,
-            a * b, a - b, b]
+            a * b, a - b, b, by_trajectory[rows, 1, 0]]
     for k, w in enumerate(want):
         assert np.array_equal(out[k], w), k
 
