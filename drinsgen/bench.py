@@ -8,7 +8,8 @@ would otherwise pick, and against the machine's own GEMM roofline.
 One trajectory-step = one filter step of one trajectory.  Every measurement runs in a fresh
 subprocess, so the peak resident memory it reports is its own.  Measured in one run:
 
-* ``pipeline``: simulate + filter + diagnose + write HDF5 (``run_shard``);
+* ``pipeline``: simulate + filter + diagnose + write HDF5 (``run_shard``), after a short
+  run that loads the compiled kernels (its time is reported as ``warmup_seconds``);
 * ``filter``: the filter alone, as the pipeline runs it (on the CPU: the compiled kernel of
   :mod:`drinsgen.filter_kernel`);
 * ``structured``: the eager PyTorch step arranged for speed (the CUDA path);
@@ -75,10 +76,18 @@ def worker(kind: str, B: int, dtype: str, duration_s: float) -> dict:
         steps = sc.n_steps
         if kind == "pipeline":
             from .pipeline import run_shard
+            # load the compiled kernels (and the HDF5 library) outside the timing, as for the
+            # filter alone: a 72 h run pays the ≈ 1 s once, a benchmark run of an hour would
+            # count it against every step
+            with tempfile.TemporaryDirectory() as warm:
+                t0 = time.perf_counter()
+                run_shard(_config(min(B, 16), dtype, 600.0, warm))
+                warmup = time.perf_counter() - t0
             t0 = time.perf_counter()
             run_shard(rc)
             el = time.perf_counter() - t0
-            return {"rate": B * steps / el, "seconds": el, "peak_rss_mb": _peak_rss_mb()}
+            return {"rate": B * steps / el, "seconds": el, "warmup_seconds": warmup,
+                    "peak_rss_mb": _peak_rss_mb()}
         from .simulator import NominalModel, TruthSimulator
         nominal = NominalModel(sc)
         if kind == "strapdown":

@@ -92,7 +92,7 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights, on_chunk=Non
     diag = Diagnoser(rc.diagnosis, sc.dt_s, labels.onset_s, rc.device)
     scale = USER_SCALE.to(rc.device)
     for chunk in nominal.chunks():
-        x, z = truth.step_chunk(chunk)
+        x, z = truth.step_chunk(chunk, keep_truth=rc.store.truth)
         out = filt.run(chunk.phi, z)
         # one sum instead of a (B, n, 12) mask: NaN or ±inf anywhere makes it non-finite (the
         # estimates, in SI, are far too small for a finite sum to overflow)

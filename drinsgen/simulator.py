@@ -203,12 +203,15 @@ class TruthSimulator:
         self.plus = torch.tensor(PLUS, device=self.device)
         self.minus = torch.tensor([m if m >= 0 else 30 for m in MINUS], device=self.device)
 
-    def step_chunk(self, nominal: NominalChunk):
-        """Propagate over one chunk: returns ``(x_true (B, n, 30), z (B, n, 9))`` in SI."""
+    def step_chunk(self, nominal: NominalChunk, keep_truth: bool = True):
+        """Propagate over one chunk: returns ``(x_true (B, n, 30), z (B, n, 9))`` in SI.
+
+        ``keep_truth=False`` says that the caller needs z only: the compiled kernel then
+        does not write x_true (72 MB a chunk at B = 1000) and returns None for it."""
         B, n = len(self.indices), nominal.t_s.shape[0]
         noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS)).to(self.device)
         if self.implementation == "compiled":
-            return self._step_chunk_compiled(nominal, noise)
+            return self._step_chunk_compiled(nominal, noise, keep_truth)
         bias_seq, bias_prev, white, obs_noise = self._sensor_errors(nominal.t_s, noise)
 
         phi = nominal.phi
@@ -247,21 +250,27 @@ class TruthSimulator:
         bias_prev = torch.cat([self.bias.unsqueeze(1), bias_seq[:, :-1]], 1)  # bias over step k
         return bias_seq, bias_prev, white, obs_noise
 
-    def _step_chunk_compiled(self, nominal: NominalChunk, noise: torch.Tensor):
-        """:meth:`step_chunk` in one call of :func:`drinsgen.simulator_kernel.truth_chunk`."""
-        from .simulator_kernel import truth_chunk
+    def _step_chunk_compiled(self, nominal: NominalChunk, noise: torch.Tensor, keep_truth: bool):
+        """:meth:`step_chunk` in one call of :func:`drinsgen.simulator_kernel.truth_chunk`
+        (which forms the fault biases itself, as :func:`drinsgen.faults.fault_bias` does)."""
+        from .simulator_kernel import FAULT_KINDS, truth_chunk
         B, n = noise.shape[0], noise.shape[1]
         phi = nominal.phi
         phi_aa = phi[:, :9, :9].contiguous()
         phi_ab = torch.stack([phi[:, :9, 9:15], phi[:, 15:24, 24:30]], 1).contiguous()
-        fault = fault_bias(self.labels, nominal.t_s).contiguous()
-        x_true = torch.empty(B, n, 30, dtype=torch.float64)
+        lab = self.labels
+        x_true = torch.empty(B, n if keep_truth else 0, 30, dtype=torch.float64)
         z = torch.empty(B, n, N_OBS, dtype=torch.float64)
         truth_chunk(noise.numpy(), self.gm_q.numpy(), self.white.numpy(), self.obs_sigma.numpy(),
-                    self.gm_a.numpy(), self.residual.numpy(), fault.numpy(), phi_aa.numpy(),
+                    self.gm_a.numpy(), self.residual.numpy(),
+                    np.ascontiguousarray(lab.sensor, dtype=np.int64),
+                    np.nan_to_num(np.asarray(lab.onset_s, dtype=np.float64), nan=np.inf),
+                    np.ascontiguousarray(lab.magnitude_si, dtype=np.float64),
+                    FAULT_KINDS[lab.kind], float(lab.ramp_s) if lab.kind == "ramp" else 1.0,
+                    nominal.t_s.to(torch.float64).contiguous().numpy(), phi_aa.numpy(),
                     phi_ab.numpy(), self.plus.numpy(), self.minus.numpy(), self.gm.numpy(),
-                    self.bias.numpy(), self.nav.numpy(), x_true.numpy(), z.numpy())
-        return x_true, z
+                    self.bias.numpy(), self.nav.numpy(), keep_truth, x_true.numpy(), z.numpy())
+        return (x_true if keep_truth else None), z
 
 
 def make_truth(scenario: Scenario, indices, namespace: int = DATASET, device="cpu",

@@ -7,10 +7,17 @@ Per trajectory and step k (t_k → t_{k+1}), with the standard-normal draws n_k:
     x_{k+1} = A_k x_k + G_k^s b_k + [σ_g n_k^g; σ_a n_k^a; 0]   per system s
     z_{k+1} = x_{k+1}[plus] − x_{k+1}[minus] + σ_z ⊙ n_k^z   (observation)
 
-Eagerly this is a dozen small PyTorch calls per step over the batch; here one trajectory
-runs the whole chunk in registers and the trajectories run in parallel threads.  Every
-trajectory executes the same arithmetic in the same order whatever the batch.  The
-PyTorch loop in :meth:`TruthSimulator.step_chunk` is the reference it is tested against.
+with the fault f of :func:`drinsgen.faults.fault_bias` (D on the faulty sensor from the
+onset on, or D·clip((t − onset)/ramp_s, 0, 1) for a ramp; 0 on the other sensors).
+
+Eagerly this is a dozen small PyTorch calls per step over the batch.  Here tiles of
+:data:`~drinsgen.lanes.LANES` trajectories run the whole chunk with the lane vectors of
+:mod:`drinsgen.lanes` (the step's arithmetic on 16 trajectories per SIMD instruction), and
+the tiles run in parallel threads.  Every lane executes the same arithmetic in the same
+order (that of the one-trajectory-per-thread kernel it replaced: the same bits), so a
+trajectory's numbers depend neither on its lane nor on the batch.  The PyTorch loop in
+:meth:`TruthSimulator.step_chunk` (``implementation="torch"``) is the reference it is tested
+against.
 """
 
 from __future__ import annotations
@@ -18,72 +25,122 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from . import lanes  # noqa: F401  (first: sets the vector width of the code generator)
+from . import lanes
+from .lanes import LANES
 
 _FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
 
 N_GM, N_WHITE = 12, 12  # noise channels: GM (sensor order), white (sensor order), then z
+FAULT_KINDS = {"step": 0, "ramp": 1}
+
+
+@njit(**_FLAGS)
+def _truth_tile(rows, n_real, noise, gm_q, white_sd, obs_sd, gm_a, residual, fault_sensor,
+                fault_onset, fault_magnitude, fault_kind, ramp_s, t, phi_aa, phi_ab, plus,
+                minus, gm, bias, nav, keep_x, x_out, z_out):
+    """n steps of one tile: lanes l < n_real are trajectories rows[l]; the others repeat the
+    last one and write nothing."""
+    L = LANES
+    n = noise.shape[1]
+    m = z_out.shape[2]
+    zero = 0.0
+    g = np.empty((12, L))
+    bprev = np.empty((12, L))
+    bnew = np.empty((12, L))
+    res = np.empty((12, L))
+    fb = np.zeros((12, L))  # this step's fault bias, per sensor and lane
+    x = np.empty((18, L))  # system s, state i at 9 s + i
+    xt = np.empty((31, L))  # the joint truth, and a 0 for the observation rows without a minus
+    zs = np.empty((m, L))
+    gm3 = gm.reshape((gm.shape[0], 12, 1))
+    bias3 = bias.reshape((bias.shape[0], 12, 1))
+    res3 = residual.reshape((residual.shape[0], 12, 1))
+    nav3 = nav.reshape((nav.shape[0], 18, 1))
+    for i in range(12):
+        lanes.store1(g, i, lanes.load_rows(gm3, rows, i, 0))
+        lanes.store1(bprev, i, lanes.load_rows(bias3, rows, i, 0))
+        lanes.store1(res, i, lanes.load_rows(res3, rows, i, 0))
+    for i in range(18):
+        lanes.store1(x, i, lanes.load_rows(nav3, rows, i, 0))
+    lanes.store1(xt, 30, lanes.splat(zero))
+    for k in range(n):
+        for l in range(L):
+            sensor = fault_sensor[rows[l]]
+            if sensor >= 0:
+                since = t[k] - fault_onset[rows[l]]
+                if fault_kind == 1:
+                    shape = since / ramp_s
+                    shape = zero if shape < zero else (1.0 if shape > 1.0 else shape)
+                else:
+                    shape = 1.0 if since >= zero else zero
+                fb[sensor, l] = fault_magnitude[rows[l]] * shape
+        for i in range(12):
+            gi = lanes.scaled_sum(gm_a[i], lanes.load1(g, i), gm_q[i], lanes.load_rows(noise, rows, k, i))
+            lanes.store1(g, i, gi)
+            lanes.store1(bnew, i, lanes.add(lanes.add(lanes.load1(res, i), gi), lanes.load1(fb, i)))
+        for s in range(2):
+            for i in range(9):
+                acc = lanes.splat(zero)
+                for j in range(9):
+                    acc = lanes.add_scaled(acc, phi_aa[k, i, j], lanes.load1(x, 9 * s + j))
+                acc2 = lanes.splat(zero)
+                for j in range(3):  # ε_s, then ∇_s (sensor order: g1 g2 a1 a2)
+                    acc2 = lanes.add_scaled(acc2, phi_ab[k, s, i, j], lanes.load1(bprev, 3 * s + j))
+                for j in range(3):
+                    acc2 = lanes.add_scaled(acc2, phi_ab[k, s, i, 3 + j], lanes.load1(bprev, 6 + 3 * s + j))
+                y = lanes.add(acc, acc2)
+                if i < 3:  # gyro white noise → attitude
+                    c = 3 * s + i
+                    y = lanes.add(y, lanes.mul(lanes.load_rows(noise, rows, k, N_GM + c), lanes.splat(white_sd[c])))
+                elif i < 6:  # accelerometer white noise → velocity
+                    c = 6 + 3 * s + i - 3
+                    y = lanes.add(y, lanes.mul(lanes.load_rows(noise, rows, k, N_GM + c), lanes.splat(white_sd[c])))
+                else:  # the reference adds a zero
+                    y = lanes.add(y, lanes.splat(zero))
+                lanes.store1(xt, 15 * s + i, y)
+            for i in range(9):
+                lanes.store1(x, 9 * s + i, lanes.load1(xt, 15 * s + i))
+            for j in range(3):
+                lanes.store1(xt, 15 * s + 9 + j, lanes.load1(bnew, 3 * s + j))
+                lanes.store1(xt, 15 * s + 12 + j, lanes.load1(bnew, 6 + 3 * s + j))
+        for r in range(m):
+            zr = lanes.add(lanes.sub(lanes.load1(xt, plus[r]), lanes.load1(xt, minus[r])),
+                           lanes.mul(lanes.load_rows(noise, rows, k, N_GM + N_WHITE + r), lanes.splat(obs_sd[r])))
+            lanes.store1(zs, r, zr)
+        for l in range(n_real):
+            for r in range(m):
+                z_out[rows[l], k, r] = zs[r, l]
+        if keep_x:
+            for l in range(n_real):
+                for i in range(30):
+                    x_out[rows[l], k, i] = xt[i, l]
+        for i in range(12):
+            lanes.store1(bprev, i, lanes.load1(bnew, i))
+    for l in range(n_real):
+        b = rows[l]
+        for i in range(12):
+            gm[b, i] = g[i, l]
+            bias[b, i] = bprev[i, l]
+        for i in range(18):
+            nav[b, i // 9, i % 9] = x[i, l]
 
 
 @njit(parallel=True, **_FLAGS)
-def truth_chunk(noise, gm_q, white_sd, obs_sd, gm_a, residual, fault, phi_aa, phi_ab, plus,
-                minus, gm, bias, nav, x_out, z_out):
+def truth_chunk(noise, gm_q, white_sd, obs_sd, gm_a, residual, fault_sensor, fault_onset,
+                fault_magnitude, fault_kind, ramp_s, t, phi_aa, phi_ab, plus, minus, gm, bias,
+                nav, keep_x, x_out, z_out):
     """noise (B, n, 33); gm_q, white_sd, gm_a (12,) and obs_sd (m,) in SI; residual (B, 12);
-    fault (B, n, 12) at t_{k+1}; phi_aa (n, 9, 9); phi_ab (n, 2, 9, 6); plus, minus (m,)
+    the faults: sensor (B,) (−1 none), onset (B,) s, magnitude (B,) SI, kind (0 step, 1 ramp),
+    ramp_s; t (n,) the times t_{k+1}; phi_aa (n, 9, 9); phi_ab (n, 2, 9, 6); plus, minus (m,)
     joint-state indices (minus = 30: none).  State gm, bias (B, 12) and nav (B, 2, 9) is
-    advanced in place; writes x_out (B, n, 30) and z_out (B, n, m)."""
-    B, n = noise.shape[0], noise.shape[1]
-    m = z_out.shape[2]
-    for b in prange(B):
-        g = np.empty(12)
-        bprev = np.empty(12)
-        bnew = np.empty(12)
-        x = np.empty((2, 9))
-        y = np.empty(9)
-        xt = np.empty(31)
-        xt[30] = 0.0
-        for i in range(12):
-            g[i] = gm[b, i]
-            bprev[i] = bias[b, i]
-        for s in range(2):
-            for i in range(9):
-                x[s, i] = nav[b, s, i]
-        for k in range(n):
-            for i in range(12):
-                g[i] = gm_a[i] * g[i] + noise[b, k, i] * gm_q[i]
-                bnew[i] = residual[b, i] + g[i] + fault[b, k, i]
-            for s in range(2):
-                for i in range(9):
-                    acc = 0.0
-                    for j in range(9):
-                        acc += phi_aa[k, i, j] * x[s, j]
-                    acc2 = 0.0
-                    for j in range(3):  # ε_s, then ∇_s (sensor order: g1 g2 a1 a2)
-                        acc2 += phi_ab[k, s, i, j] * bprev[3 * s + j]
-                    for j in range(3):
-                        acc2 += phi_ab[k, s, i, 3 + j] * bprev[6 + 3 * s + j]
-                    if i < 3:  # gyro white noise → attitude
-                        w = noise[b, k, N_GM + 3 * s + i] * white_sd[3 * s + i]
-                    elif i < 6:  # accelerometer white noise → velocity
-                        w = noise[b, k, N_GM + 6 + 3 * s + i - 3] * white_sd[6 + 3 * s + i - 3]
-                    else:
-                        w = 0.0
-                    y[i] = acc + acc2 + w
-                for i in range(9):
-                    x[s, i] = y[i]
-                    xt[15 * s + i] = y[i]
-                for j in range(3):
-                    xt[15 * s + 9 + j] = bnew[3 * s + j]
-                    xt[15 * s + 12 + j] = bnew[6 + 3 * s + j]
-            for i in range(30):
-                x_out[b, k, i] = xt[i]
-            for r in range(m):
-                z_out[b, k, r] = xt[plus[r]] - xt[minus[r]] + noise[b, k, N_GM + N_WHITE + r] * obs_sd[r]
-            for i in range(12):
-                bprev[i] = bnew[i]
-        for i in range(12):
-            gm[b, i] = g[i]
-            bias[b, i] = bprev[i]
-        for s in range(2):
-            for i in range(9):
-                nav[b, s, i] = x[s, i]
+    advanced in place; writes z_out (B, n, m) and, if ``keep_x``, x_out (B, n, 30)."""
+    B = noise.shape[0]
+    L = LANES
+    for tile in prange((B + L - 1) // L):
+        lo = tile * L
+        rows = np.empty(L, np.int64)
+        for l in range(L):
+            rows[l] = min(lo + l, B - 1)
+        _truth_tile(rows, min(L, B - lo), noise, gm_q, white_sd, obs_sd, gm_a, residual,
+                    fault_sensor, fault_onset, fault_magnitude, fault_kind, ramp_s, t, phi_aa,
+                    phi_ab, plus, minus, gm, bias, nav, keep_x, x_out, z_out)

@@ -151,7 +151,7 @@ class StrapdownTruthSimulator(TruthSimulator):
                      p0 + e0[:, 6:9])
             self.systems.append(sd)
 
-    def step_chunk(self, nominal):
+    def step_chunk(self, nominal, keep_truth: bool = True):  # the truth is always formed
         from .simulator import N_NOISE_CHANNELS, _joint, _to_systems
         sc = self.s
         n = nominal.t_s.shape[0]
