@@ -228,6 +228,7 @@ class StrongTrackingFilter:
         p0 = torch.as_tensor(initial_covariance_diag(settings, latitude_rad),
                              dtype=torch.float64, device=self.device) / self.d ** 2
         self._tiles = None  # the compiled kernel's (x, P, V) in lane tiles, between chunks
+        self._out_buffers = None  # the compiled kernel's output arrays, reused
         self.x = torch.zeros(batch, 30, **opts)
         self.P = (self.t @ torch.diag(p0) @ self.t.T).to(dtype).expand(batch, 30, 30).clone()
         self.ceiling = (torch.as_tensor(STATE_CEILING, dtype=torch.float64) ** 2).to(**opts)
@@ -418,10 +419,11 @@ class StrongTrackingFilter:
         return self._output(xs[..., self.theta_index], gammas, fading, pd)
 
     def _output(self, theta, gammas, fading, pvar) -> FilterOutput:
+        """SI outputs in new tensors (the compiled path's arguments are its reused buffers)."""
         theta = theta.double() * self.theta_scale
         residual = gammas.double() * self.dz
         theta_var = pvar.double() * self.theta_scale ** 2 if pvar is not None else None
-        return FilterOutput(theta, residual, fading.double(), theta_var)
+        return FilterOutput(theta, residual, fading.to(torch.float64, copy=True), theta_var)
 
     def _navigation_rows(self, phi_si: torch.Tensor):
         """U = Φ_y[:18] (n, 18, 30) and the nonzero columns of its row pairs (i, i + 9) (CSR:
@@ -458,11 +460,15 @@ class StrongTrackingFilter:
             self._tiles = tuple(fk.to_tiles(a, tiles) for a in (self._x.numpy(), self._P.numpy(), V))
         x, P, V = self._tiles
         zt = np.ascontiguousarray(z.numpy())  # read trajectory first, as the outputs are written
-        # outputs trajectory first, padding lanes included (sliced off below: no copy)
-        o_theta = np.empty((tiles * fk.LANES, n, 12), np_dtype)
-        o_gamma = np.empty((tiles * fk.LANES, n, m), np_dtype)
-        o_fading = np.empty((tiles * fk.LANES, n), np_dtype)
-        o_pvar = np.empty((tiles * fk.LANES, n if keep_theta_var else 1, 12), np_dtype)
+        # outputs trajectory first, padding lanes included (sliced off below: no copy), in
+        # buffers kept from chunk to chunk (:meth:`_output` copies them): fresh arrays of
+        # tens of MB a chunk cost their first-touch page faults every time
+        shapes = ((tiles * fk.LANES, n, 12), (tiles * fk.LANES, n, m), (tiles * fk.LANES, n),
+                  (tiles * fk.LANES, n if keep_theta_var else 1, 12))
+        if self._out_buffers is None or [b.shape for b in self._out_buffers] != list(shapes) \
+                or self._out_buffers[0].dtype != np_dtype:
+            self._out_buffers = [np.empty(s, np_dtype) for s in shapes]
+        o_theta, o_gamma, o_fading, o_pvar = self._out_buffers
         failed = np.zeros((tiles, fk.LANES), np.int8)
         resets = np.zeros((tiles, fk.LANES), np.int64)
         s = self.settings

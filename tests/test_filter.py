@@ -137,3 +137,19 @@ def test_reading_the_state_between_chunks_changes_nothing():
         assert P.shape == (20, 30, 30) and x.shape == (20, 30) and read.V.shape == (20, 9)
     assert torch.equal(read.P, untouched.P) and torch.equal(read.x, untouched.x)
     assert torch.equal(P, untouched.P) and torch.equal(x, untouched.x)
+
+
+def test_a_chunk_outputs_survive_the_next_chunk():
+    """The compiled path reuses its output arrays from chunk to chunk: what a chunk returned
+    must not change when the next one runs."""
+    rc = run_config("duration_h=0.25", "faults=paper_mc", "faults.onset_window_h=[0.05,0.1]")
+    truth, filt = make(rc, 20, "compiled")
+    kept = []
+    for chunk in NominalModel(rc.scenario).chunks():
+        _, z = truth.step_chunk(chunk)
+        out = filt.run(chunk.phi, z, keep_theta_var=True)
+        kept.append((out, [t.clone() for t in (out.theta, out.residual, out.fading, out.theta_var)]))
+    assert len(kept) == 3
+    for out, copies in kept:
+        for now, then in zip((out.theta, out.residual, out.fading, out.theta_var), copies):
+            assert torch.equal(now, then)
