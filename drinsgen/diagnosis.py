@@ -244,12 +244,16 @@ class Diagnoser:
         from .diagnosis_kernel import diagnose_chunk
         u = theta.to(torch.float64).transpose(1, 2)
         B, _, n = u.shape
-        cat = torch.cat([self.hist_u, u], -1).contiguous()
+        # the estimates after their history, and d after its history, in two pairs of
+        # buffers used in turn (the histories are views of the other one): no fresh arrays
+        # of tens of MB, and their page faults, per chunk
+        cat, dcat = self._buffers(n)
+        cat[..., :self.N - 1] = self.hist_u
+        cat[..., self.N - 1:] = u
         d = torch.empty(B, N_SENSORS, n, dtype=torch.float64)
-        dcat = torch.empty(B, N_SENSORS, self.M + n, dtype=torch.float64)
         t = t_s.to(torch.float64).contiguous()
         pre = (t.view(1, n) < self.onset.view(B, 1)).contiguous()
-        diagnose_chunk(cat.numpy(), self.hist_d.contiguous().numpy(), self.N, self.M,
+        diagnose_chunk(cat.numpy(), self.hist_d.numpy(), self.N, self.M,
                        self.h.numpy(), self.sigma0.numpy(), self.n_seen, pre.numpy(), t.numpy(),
                        self.run.numpy(), self.alarm_state.numpy(), self.v_alarm.numpy(),
                        self.v_sensor.numpy(), self.v_time.numpy(), self.p_alarm.numpy(),
@@ -260,6 +264,18 @@ class Diagnoser:
         self.hist_d = dcat[..., dcat.shape[-1] - self.M:]
         self.n_seen += n
         return d.transpose(1, 2)
+
+    def _buffers(self, n: int):
+        """This chunk's (B, 12, N−1+n) and (B, 12, M+n) float64 buffers: the pair not used by
+        the previous chunk (whose tails are the histories ``hist_u`` and ``hist_d``)."""
+        shape_u, shape_d = (self.B, N_SENSORS, self.N - 1 + n), (self.B, N_SENSORS, self.M + n)
+        pairs = getattr(self, "_pairs", None)
+        if pairs is None or pairs[0][0].shape != shape_u:
+            pairs = self._pairs = [(torch.empty(shape_u, dtype=torch.float64),
+                                    torch.empty(shape_d, dtype=torch.float64)) for _ in range(2)]
+            self._turn = 0
+        self._turn ^= 1
+        return pairs[self._turn]
 
     @staticmethod
     def _latch(events, window_sum, t, flag, sensor, time):

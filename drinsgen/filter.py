@@ -212,6 +212,7 @@ class StrongTrackingFilter:
         self.d = torch.as_tensor(STATE_SCALE, dtype=torch.float64, device=self.device)
         # rows: which of the 9 observation components the filter uses (default all; the
         # observability analysis uses the velocity-position subset "VP")
+        self._all_rows = rows is None or list(rows) == list(range(N_OBS))
         self.obs_rows = torch.arange(N_OBS, device=self.device) if rows is None else \
             torch.as_tensor(list(rows), device=self.device)
         self.dz = torch.as_tensor(OBS_SCALE, dtype=torch.float64, device=self.device)[self.obs_rows]
@@ -383,7 +384,10 @@ class StrongTrackingFilter:
 
     def run(self, phi_si: torch.Tensor, z_si: torch.Tensor, keep_theta_var: bool = False) -> FilterOutput:
         """Filter one chunk: Φ (n, 30, 30) shared by the batch, z (B, n, 9), both SI."""
-        z = (z_si.to(self.device)[..., self.obs_rows] / self.dz).to(self.dtype)
+        z = z_si.to(self.device)
+        if not self._all_rows:  # a subset of the rows (a copy; all of them need none)
+            z = z[..., self.obs_rows]
+        z = (z / self.dz).to(self.dtype)
         if self.implementation == "compiled":
             return self._run_compiled(phi_si, z, keep_theta_var)
         phi = self.scaled_transition(phi_si)
