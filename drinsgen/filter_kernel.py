@@ -104,11 +104,13 @@ def _run_tile(U, nz_ptr, nz_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_
             lanes.store1(xm, c, lanes.load1(x, c))
         # Y = U P.  Rows i and i + 9 of U (a navigation difference and its common mode) have
         # the same nonzero columns, so they share every load of P; three columns at a time
-        # keep six independent lane-vector sums in registers
-        for i in range(N_PAIRS):
-            lo, hi = nz_ptr[i], nz_ptr[i + 1]
-            i2 = i + N_PAIRS
-            for j in range(0, 30, 3):
+        # keep six independent lane-vector sums in registers.  Columns outermost: P (115 kB
+        # in float64) does not fit the level-1 cache, its three columns (12 kB) do, and all
+        # nine row pairs read them (1.12× the filter, the same sums in the same order)
+        for j in range(0, 30, 3):
+            for i in range(N_PAIRS):
+                lo, hi = nz_ptr[i], nz_ptr[i + 1]
+                i2 = i + N_PAIRS
                 a0 = lanes.splat(zero)
                 a1 = lanes.splat(zero)
                 a2 = lanes.splat(zero)
@@ -135,11 +137,12 @@ def _run_tile(U, nz_ptr, nz_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_
                 lanes.store(Y, i2, j + 2, b2)
         # (Φ P Φᵀ)_ij = Σ_k U_ik Y_jk for the navigation block, upper triangle (row i + 9's
         # entries left of its diagonal are computed with row i's and dropped: each entry of
-        # P⁻ is computed once, so P⁻ stays exactly symmetric)
-        for i in range(N_PAIRS):
-            lo, hi = nz_ptr[i], nz_ptr[i + 1]
-            i2 = i + N_PAIRS
-            for j in range(i, N_NAV2):
+        # P⁻ is computed once, so P⁻ stays exactly symmetric).  Rows of Y outermost, for the
+        # same reason as above: one row (4 kB) serves every row pair i ≤ j
+        for j in range(N_NAV2):
+            for i in range(min(j + 1, N_PAIRS)):
+                lo, hi = nz_ptr[i], nz_ptr[i + 1]
+                i2 = i + N_PAIRS
                 a0 = lanes.splat(zero)
                 b0 = lanes.splat(zero)
                 for kk in range(lo, hi):
