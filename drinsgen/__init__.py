@@ -6,7 +6,7 @@ geometric constraint between them, diagnoses inertial-sensor faults with the
 modified-Bayes test, and streams everything into self-describing HDF5 shards.
 """
 
-__version__ = "0.2.2"
+__version__ = "0.2.3"
 
 #: Numerical version of the generator, part of every dataset's config hash: bumped whenever
 #: the same configuration and seed would give different numbers (2: the compiled CPU

@@ -117,16 +117,19 @@ def test_trajectory_is_bit_identical_alone_in_a_batch_or_another_shard():
     rc = run_config("faults=paper_mc", "faults.onset_window_h=[0.1,0.2]", "duration_h=0.3",
                     "faults.fault_fraction=0.5")
     nominal = NominalModel(rc.scenario)
-    alone = TruthSimulator(rc.scenario, [5])
-    batch = TruthSimulator(rc.scenario, range(8))
-    other_shard = TruthSimulator(rc.scenario, range(4, 12))
+    # trajectory 21: lane 0 of a lone tile, lane 5 of the second tile of a batch of 40 (whose
+    # last tile is padded), lane 8 of the first tile of another shard
+    alone = TruthSimulator(rc.scenario, [21])
+    batch = TruthSimulator(rc.scenario, range(40))
+    other_shard = TruthSimulator(rc.scenario, range(13, 30))
     for chunk in nominal.chunks():
         xa, za = alone.step_chunk(chunk)
         xb, zb = batch.step_chunk(chunk)
         xc, zc = other_shard.step_chunk(chunk)
-        assert torch.equal(xa[0], xb[5]) and torch.equal(za[0], zb[5])
-        assert torch.equal(xa[0], xc[1]) and torch.equal(za[0], zc[1])
+        assert torch.equal(xa[0], xb[21]) and torch.equal(za[0], zb[21])
+        assert torch.equal(xa[0], xc[8]) and torch.equal(za[0], zc[8])
     assert not torch.equal(xb[0], xb[1])
+    assert (batch.labels.sensor[:40] >= 0).any() and (batch.labels.sensor[:40] < 0).any()
 
 
 def test_chunk_length_does_not_change_the_data():
