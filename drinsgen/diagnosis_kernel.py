@@ -124,7 +124,7 @@ def _isolate(dcat, j, length):
     return arg
 
 
-@njit(parallel=True, **_FLAGS)
+@njit(parallel=True, nogil=True, **_FLAGS)
 def diagnose_chunk(cat_u, hist_d, N, M, threshold, sigma0, n_seen, pre, t,
                    run, alarm_state, v_alarm, v_sensor, v_time, p_alarm, p_sensor, p_time,
                    n_alarms, n_alarms_pre, score_pre, score_post, d_out, dcat_out):

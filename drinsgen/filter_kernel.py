@@ -332,7 +332,7 @@ def _run_tile(U, nz_ptr, nz_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_
                     o_pvar[l, s, k] = P[theta_index[k], theta_index[k], l]
 
 
-@njit(parallel=True, **_FLAGS)
+@njit(parallel=True, nogil=True, **_FLAGS)
 def run_tiles(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
               ceiling, theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
               failed, resets):

@@ -211,7 +211,12 @@ class TruthSimulator:
         B, n = len(self.indices), nominal.t_s.shape[0]
         noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS)).to(self.device)
         if self.implementation == "compiled":
-            return self._step_chunk_compiled(nominal, noise, keep_truth)
+            out = self._step_chunk_compiled(nominal, noise, keep_truth)
+            # the next chunk's draws, in background threads while the caller filters and
+            # diagnoses this one (they fill the cores' idle moments; the same numbers)
+            k_next = nominal.k0 + n
+            self.noise.prefetch(min(self.s.chunk_steps, self.s.n_steps - k_next), N_NOISE_CHANNELS)
+            return out
         bias_seq, bias_prev, white, obs_noise = self._sensor_errors(nominal.t_s, noise)
 
         phi = nominal.phi

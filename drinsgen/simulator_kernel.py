@@ -125,7 +125,7 @@ def _truth_tile(rows, n_real, noise, gm_q, white_sd, obs_sd, gm_a, residual, fau
             nav[b, i // 9, i % 9] = x[i, l]
 
 
-@njit(parallel=True, **_FLAGS)
+@njit(parallel=True, nogil=True, **_FLAGS)
 def truth_chunk(noise, gm_q, white_sd, obs_sd, gm_a, residual, fault_sensor, fault_onset,
                 fault_magnitude, fault_kind, ramp_s, t, phi_aa, phi_ab, plus, minus, gm, bias,
                 nav, keep_x, x_out, z_out):
