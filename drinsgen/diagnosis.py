@@ -173,6 +173,7 @@ class Diagnoser:
         # estimates exist), so every chunk, the first included, has full histories
         self.hist_u = torch.zeros(B, N_SENSORS, self.N - 1, **f64)  # last N-1 estimates
         self.hist_d = torch.zeros(B, N_SENSORS, self.M, **f64)  # last M values of d
+        self._pairs = None  # the compiled update's buffers (see _buffers)
         self.run = torch.zeros(B, N_SENSORS, dtype=torch.long, device=self.dev)
         self.alarm_state = torch.zeros(B, dtype=torch.bool, device=self.dev)
         self.n_seen = 0
@@ -269,7 +270,7 @@ class Diagnoser:
         """This chunk's (B, 12, N−1+n) and (B, 12, M+n) float64 buffers: the pair not used by
         the previous chunk (whose tails are the histories ``hist_u`` and ``hist_d``)."""
         shape_u, shape_d = (self.B, N_SENSORS, self.N - 1 + n), (self.B, N_SENSORS, self.M + n)
-        pairs = getattr(self, "_pairs", None)
+        pairs = self._pairs
         if pairs is None or pairs[0][0].shape != shape_u:
             pairs = self._pairs = [(torch.empty(shape_u, dtype=torch.float64),
                                     torch.empty(shape_d, dtype=torch.float64)) for _ in range(2)]
