@@ -341,13 +341,9 @@ def run_tiles(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
     tiles · L, padding included; a padding lane reads the last trajectory's z, as its state
     is a copy of that trajectory's)."""
     L = LANES
-    last = z.shape[0] - 1
     for t in prange(x.shape[0]):
         lo, hi = t * L, (t + 1) * L
-        rows = np.empty(L, np.int64)
-        for l in range(L):
-            rows[l] = min(lo + l, last)
-        _run_tile(U, nz_ptr, nz_col, z, rows, x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
+        _run_tile(U, nz_ptr, nz_col, z, lanes.tile_rows(t, z.shape[0]), x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
                   w, ceiling, theta_index, variant, first, o_theta[lo:hi], o_gamma[lo:hi],
                   o_fading[lo:hi], o_pvar[lo:hi], keep_pvar, failed[t], resets[t])
 

@@ -31,6 +31,8 @@ from __future__ import annotations
 import contextlib
 import os
 
+import numpy as np
+
 import numba.core.config
 from numba.core.codegen import get_host_cpu_features
 from numba.core.registry import cpu_target
@@ -152,6 +154,17 @@ def load0(a):
     """The lanes of a (a: (LANES,))."""
     return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11], a[12],
             a[13], a[14], a[15])
+
+
+@njit(**_INLINE)
+def tile_rows(tile, batch):
+    """(LANES,) the trajectories whose lanes tile ``tile`` of a batch of ``batch`` holds, the
+    lanes past the batch's end repeating its last trajectory (the padding of
+    :func:`drinsgen.filter_kernel.to_tiles`)."""
+    rows = np.empty(LANES, np.int64)
+    for l in range(LANES):
+        rows[l] = min(tile * LANES + l, batch - 1)
+    return rows
 
 
 @njit(**_INLINE)

@@ -89,11 +89,8 @@ def _truth_tile(rows, n_real, noise, gm_q, white_sd, obs_sd, gm_a, residual, fau
                 for j in range(3):
                     acc2 = lanes.add_scaled(acc2, phi_ab[k, s, i, 3 + j], lanes.load1(bprev, 6 + 3 * s + j))
                 y = lanes.add(acc, acc2)
-                if i < 3:  # gyro white noise → attitude
-                    c = 3 * s + i
-                    y = lanes.add(y, lanes.mul(lanes.load_rows(noise, rows, k, N_GM + c), lanes.splat(white_sd[c])))
-                elif i < 6:  # accelerometer white noise → velocity
-                    c = 6 + 3 * s + i - 3
+                if i < 6:  # gyro white noise → attitude, accelerometer white noise → velocity
+                    c = 3 * s + i if i < 3 else 6 + 3 * s + i - 3  # its sensor
                     y = lanes.add(y, lanes.mul(lanes.load_rows(noise, rows, k, N_GM + c), lanes.splat(white_sd[c])))
                 else:  # the reference adds a zero
                     y = lanes.add(y, lanes.splat(zero))
@@ -137,10 +134,6 @@ def truth_chunk(noise, gm_q, white_sd, obs_sd, gm_a, residual, fault_sensor, fau
     B = noise.shape[0]
     L = LANES
     for tile in prange((B + L - 1) // L):
-        lo = tile * L
-        rows = np.empty(L, np.int64)
-        for l in range(L):
-            rows[l] = min(lo + l, B - 1)
-        _truth_tile(rows, min(L, B - lo), noise, gm_q, white_sd, obs_sd, gm_a, residual,
+        _truth_tile(lanes.tile_rows(tile, B), min(L, B - tile * L), noise, gm_q, white_sd, obs_sd, gm_a, residual,
                     fault_sensor, fault_onset, fault_magnitude, fault_kind, ramp_s, t, phi_aa,
                     phi_ab, plus, minus, gm, bias, nav, keep_x, x_out, z_out)

@@ -115,3 +115,9 @@ def test_slp_switch_restores_numbas_setting():
     with lanes.slp_vectorised():
         assert config.SLP_VECTORIZE == 1
     assert config.SLP_VECTORIZE == before
+
+
+def test_tile_rows_pad_with_the_last_trajectory():
+    assert lanes.tile_rows(0, 5).tolist() == [0, 1, 2, 3, 4] + [4] * (LANES - 5)
+    assert lanes.tile_rows(1, LANES + 3).tolist() == [LANES, LANES + 1, LANES + 2] + [LANES + 2] * (LANES - 3)
+    assert lanes.tile_rows(0, 2 * LANES).tolist() == list(range(LANES))
