@@ -429,34 +429,62 @@ class StrongTrackingFilter:
         theta_var = pvar.double() * self.theta_scale ** 2 if pvar is not None else None
         return FilterOutput(theta, residual, fading.to(torch.float64, copy=True), theta_var)
 
-    def _navigation_rows(self, phi_si: torch.Tensor):
-        """U = Φ_y[:18] (n, 18, 30) and the nonzero columns of its row pairs (i, i + 9) (CSR:
-        pointers (10,), columns: the union over the chunk and over both rows of a pair, which
-        in the y basis have the same pattern), after checking the structure the compiled
-        kernel relies on: the bias rows of Φ_y are the identity (see
-        :mod:`drinsgen.filter_kernel`)."""
-        phi = self.scaled_transition(phi_si, torch.float64)
-        bias_rows = phi[:, N_NAV2:].clone()
-        bias_rows[:, :, N_NAV2:] -= torch.eye(30 - N_NAV2, dtype=torch.float64, device=phi.device)
-        if float(bias_rows.abs().max()) > 0.0:
-            raise ValueError("the compiled filter needs constant biases in Φ (identity bias "
-                             "rows); use implementation='structured'")
-        u = phi[:, :N_NAV2]
-        nonzero = (u != 0).any(0).cpu().numpy()  # (18, 30), union over the chunk
-        nonzero = nonzero[:9] | nonzero[9:]  # (9, 30), union over each row pair
-        ptr = np.concatenate([[0], np.cumsum(nonzero.sum(1))]).astype(np.int64)
-        cols = np.nonzero(nonzero)[1].astype(np.int64)
-        return np.ascontiguousarray(u.to(self.dtype).cpu().numpy()), ptr, cols
+    def _navigation_blocks(self, phi_si: torch.Tensor):
+        """The blocks of Φ_y that the compiled kernel uses, formed from Φ's blocks directly
+        (see :mod:`drinsgen.filter_kernel`).  With Φ = blkdiag(Φ₁, Φ₂), Φ_i = [[A, B_i], [0, I]]
+        and A common to both systems (they follow the same nominal motion),
+
+            Φ_y = | A   0   G₁  −G₂ |    in the scaled y basis: A ← D⁻¹ A D,
+                  | 0   A   G₁   G₂ |    G_i = D⁻¹ B_i D / √2
+                  | 0   0   I       |
+
+        exactly: A₊ = A and A₋ = 0, where T Φ Tᵀ would leave rounding in both.
+
+        Returns A (n, 9, 9) and G (n, 9, 30) (G₁ in columns 18-23, G₂ in 24-29: indexed by
+        the y state it multiplies, as P's rows are) in the filter's dtype, and the nonzero
+        columns of the rows of A, G₁ and G₂ (unions over the chunk) as unsigned pointers
+        (3, 10) into unsigned column lists (4, 81): A's columns for P_d (list 0) and P_s
+        (list 1, the same + 9), G₁'s (2), G₂'s (3).  Unsigned, because Numba wraps around a
+        signed index it cannot prove non-negative, a fix-up per access that made the inner
+        loops as many integer instructions as arithmetic.  Raises if Φ lacks the structure
+        (the joint model always has it; a Φ from elsewhere may not)."""
+        phi = phi_si.to(torch.float64).cpu().numpy()
+        n = phi.shape[0]
+        a, b1, b2 = phi[:, :9, :9], phi[:, :9, 9:15], phi[:, 15:24, 24:30]
+        expected = np.zeros_like(phi)
+        expected[:, :9, :9] = expected[:, 15:24, 15:24] = a
+        expected[:, :9, 9:15], expected[:, 15:24, 24:30] = b1, b2
+        expected[:, 9:15, 9:15] = expected[:, 24:, 24:] = np.eye(6)
+        if not np.array_equal(phi, expected):
+            raise ValueError("the compiled filter needs Φ = blkdiag(Φ₁, Φ₂) with constant biases "
+                             "and a navigation block common to both systems; use "
+                             "implementation='structured'")
+        d = self.d.cpu().numpy()
+        d_nav, d_bias = d[:9], d[9:15]
+        a_s = a * d_nav / d_nav[:, None]
+        g = np.zeros((n, 9, 30))
+        g[..., N_NAV2:N_NAV2 + 6] = b1 * d_bias / d_nav[:, None] / math.sqrt(2.0)
+        g[..., N_NAV2 + 6:] = b2 * d_bias / d_nav[:, None] / math.sqrt(2.0)
+        ptr = np.zeros((3, 10), np.uint64)
+        col = np.zeros((4, 81), np.uint64)
+        for p, block in enumerate((a_s, g[..., N_NAV2:N_NAV2 + 6], g[..., N_NAV2 + 6:])):
+            nonzero = (block != 0).any(0)  # (9, columns), union over the chunk
+            ptr[p, 1:] = np.cumsum(nonzero.sum(1))
+            cols = np.nonzero(nonzero)[1] + (0, N_NAV2, N_NAV2 + 6)[p]
+            col[(0, 2, 3)[p], :len(cols)] = cols
+        col[1] = col[0] + 9  # the common modes' columns
+        np_dtype = np.float64 if self.dtype == torch.float64 else np.float32
+        return a_s.astype(np_dtype), g.astype(np_dtype), ptr, col
 
     def _run_compiled(self, phi_si, z, keep_theta_var) -> FilterOutput:
         """The chunk in one call of the compiled kernel (state converted to lane tiles)."""
         from . import filter_kernel as fk
         from .lanes import slp_vectorised
         import numba
-        u, nz_ptr, nz_col = self._navigation_rows(phi_si)
+        a, g, pat_ptr, pat_col = self._navigation_blocks(phi_si)
         B, n, m = z.shape
         tiles = -(-B // fk.LANES)
-        np_dtype = u.dtype
+        np_dtype = a.dtype
         vec = lambda t: np.ascontiguousarray(t.cpu().numpy().astype(np_dtype))  # noqa: E731
         first = self._tiles is None and self._V is None
         if self._tiles is None:
@@ -480,10 +508,10 @@ class StrongTrackingFilter:
         w = vec(self.w) if self.w is not None else np.ones(m, np_dtype)
         numba.set_num_threads(max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
         with slp_vectorised():  # see drinsgen.lanes
-            fk.run_tiles(u, nz_ptr, nz_col, zt, x, P, V, scalars, self.h_ia.numpy().astype(np.int64),
-                         self.h_ib.numpy().astype(np.int64), vec(self.h_va), vec(self.h_vb),
+            fk.run_tiles(a, g, pat_ptr, pat_col, zt, x, P, V, scalars, self.h_ia.numpy().astype(np.uint64),
+                         self.h_ib.numpy().astype(np.uint64), vec(self.h_va), vec(self.h_vb),
                          vec(self.r), vec(self.q_diag), vec(self.hqh), w, vec(self.ceiling),
-                         self.theta_index.numpy().astype(np.int64), fk.VARIANT_CODES[s.variant],
+                         self.theta_index.numpy().astype(np.uint64), fk.VARIANT_CODES[s.variant],
                          first, o_theta, o_gamma, o_fading, o_pvar, keep_theta_var, failed, resets)
         self.variance_resets += torch.from_numpy(fk.from_tiles(resets, B).copy())
         if bool(fk.from_tiles(failed, B).any()):

@@ -12,34 +12,40 @@ for H P⁻, as long contiguous loops over rows of 30 × LANES values (the loop v
 Tiles run in parallel threads.
 
 It is the same filter as the reference step, term for term, in the y basis of
-:mod:`drinsgen.filter` (y = [d (9), s (9), b (12)]: navigation differences, common modes,
-the 12 biases) and uses the structure of the joint model there::
+:mod:`drinsgen.filter` (y = [d (9), s (9), b₁ (6), b₂ (6)]: navigation differences and
+common modes, scaled by 1/√2, and the two systems' biases), and uses the structure of the
+joint model there (:meth:`StrongTrackingFilter._navigation_blocks` forms the blocks)::
 
-    Φ_y = | A₊  A₋  G_d |    A± = (A₁ ± A₂)/2 (9, 9): half sum and half difference of
-          | A₋  A₊  G_s |    the two systems' navigation blocks (both follow the same
-          | 0   0   I   |    nominal motion, so A₋ vanishes but for rounding; it is kept,
-                             as in the reference); G_d, G_s (9, 12): how the biases drive
-                             d and s
+    Φ_y = | A   0   G₁  −G₂ |    A (9, 9): the navigation block, common to both systems
+          | 0   A   G₁   G₂ |    (they follow the same nominal motion); G_i (9, 6): how
+          | 0   0   I       |    system i's biases drive its navigation errors, / √2
 
-    so rows i and i + 9 of U = Φ_y[:18] have the same nonzero columns (about 21 of 30);
-
-    Y = Φ_y[:18] P                        (18 × 30: 18·30·21 multiply-adds)
-    (Φ P Φᵀ)_nav,nav = Y Φ_y[:18]ᵀ        (upper triangle only, then mirrored)
+    Y = Φ_y[:18] P:   Y_d = A P_d + G₁ P_b₁ − G₂ P_b₂,   Y_s = A P_s + G₁ P_b₁ + G₂ P_b₂
+    (Φ P Φᵀ)_nav,nav = Y Φ_y[:18]ᵀ        (the same form; upper triangle, mirrored)
     (Φ P Φᵀ)_nav,b = Y[:, 18:],  (Φ P Φᵀ)_b,b = P_b,b
 
-H is a ±1/√2 selection of one or two states per row, so H P Hᵀ and H P are gathers.  The
-update uses the Cholesky factor of S (S = L Lᵀ, W = L⁻¹ H P⁻, ν = L⁻¹ γ, x = x⁻ + Wᵀν,
-P = P⁻ − Wᵀ W, only the upper triangle computed); no matrix is inverted, only the 9
-pivots of L are.  P stays exactly symmetric because each entry is computed once and
-mirrored.
+so a difference row and its common mode share A's coefficients and the two bias sums,
+and each skips the other's navigation columns: 52 + 38 + 38 multiply-adds per column of
+Y instead of the 180 of the rows of a dense T Φ Tᵀ (whose A₋ = (A₁ − A₂)/2 is zero but
+for rounding).  H is a ±1/√2 selection of one or two states per row, so H P Hᵀ and H P
+are gathers.  The update uses the Cholesky factor of S (S = L Lᵀ, W = L⁻¹ H P⁻,
+ν = L⁻¹ γ, x = x⁻ + Wᵀν, P = P⁻ − Wᵀ W, only the upper triangle computed, in 3 × 3
+blocks); no matrix is inverted, only the 9 pivots of L are.  P stays exactly symmetric
+because each entry is computed once and mirrored.
 
-Reproducibility: lanes never mix and every operation is plain IEEE arithmetic in a fixed
-order, so a trajectory's bits do not depend on its tile, its lane or the batch size.
-Fused multiply-adds are not allowed: with them, float32 trajectories came out different
-in different lanes (the compiler fuses some lanes' operations and not others', or picks a
-vector or a scalar version of a loop at run time by the arrays' addresses); a test checks
-both dtypes.  The kernel is compiled by Numba on first use and cached on disk
-(``__pycache__``).
+Arithmetic and reproducibility.  The multiply-adds of the products are fused (one
+rounding for a·b + c, :func:`drinsgen.lanes.fma`): the inner loops then issue one
+instruction per multiply-add, with its load folded in, instead of two.  A fused
+multiply-add is specified by IEEE 754 and asked for explicitly, lane by lane, while the
+compiler itself never fuses (no ``fastmath``), so lanes never mix and every operation is
+correctly rounded in a fixed order: a trajectory's bits do not depend on its tile, its
+lane or the batch size (a test checks both dtypes; letting the compiler fuse as it likes
+did break this in float32: it fused some lanes and not others).  On a CPU without FMA
+instructions the fused operation is computed in software, slowly but with the same bits.
+The indices the inner loops read from arrays (column lists, H's states, the tile's
+trajectories) are unsigned: Numba wraps a signed index it cannot prove non-negative around,
+a few integer instructions per access that cost as much as the arithmetic.  The kernel is
+compiled by Numba on first use and cached on disk (``__pycache__``).
 """
 
 from __future__ import annotations
@@ -59,15 +65,16 @@ _FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
 
 
 @njit(**_FLAGS)
-def _run_tile(U, nz_ptr, nz_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
+def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
               ceiling, theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
               failed, resets):
-    """n steps for one tile.  U (n, 18, 30): the navigation rows of Φ_y, whose nonzero columns
-    in rows i and i + 9 are among nz_col[nz_ptr[i]:nz_ptr[i+1]]; z (B, n, m): the observations
-    of the whole batch, of which the tile's lanes are rows ``rows`` (L,); x (30, L); P (30, 30, L);
-    V (m, L), updated in place; outputs, trajectory first (the layout the caller stores):
-    o_theta (L, n, 12), o_gamma (L, n, m), o_fading (L, n), o_pvar (L, n, 12);
-    ``failed`` and ``resets`` (L,) count per lane."""
+    """n steps for one tile.  A (n, 9, 9), G (n, 9, 12): the blocks of Φ_y (module docstring),
+    whose nonzero columns in row i are ``pat_col[p, pat_ptr[p, i]:pat_ptr[p, i + 1]]`` for
+    p = 0 (A), 1 (G's system-1 columns 0-5), 2 (G's system-2 columns 6-11), unions over the
+    chunk; z (B, n, m): the observations of the whole batch, of which the tile's lanes are
+    rows ``rows`` (L,); x (30, L); P (30, 30, L); V (m, L), updated in place; outputs,
+    trajectory first (the layout the caller stores): o_theta (L, n, 12), o_gamma (L, n, m),
+    o_fading (L, n), o_pvar (L, n, 12); ``failed`` and ``resets`` (L,) count per lane."""
     L = LANES
     n, m = z.shape[1], z.shape[2]
     dt = P.dtype
@@ -84,32 +91,41 @@ def _run_tile(U, nz_ptr, nz_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_
     W = HP
     gamma = np.empty((m, L), dt)
     nu = np.empty((m, L), dt)
-    lam = np.empty(L, dt)
-    trn = np.empty(L, dt)
-    trm = np.empty(L, dt)
+    lam_tile = np.empty((1, L), dt)
+    lam = lam_tile[0]
     scale = np.empty((30, L), dt)
     Pm2 = Pm.reshape((30, 30 * L))
     HP2 = HP.reshape((m, 30 * L))
     first_step = first
     for s in range(n):
-        u = U[s]
-        # x⁻ = Φ x (the bias states are constant)
-        for i in range(N_NAV2):
-            v = lanes.splat(zero)
-            for kk in range(nz_ptr[i % N_PAIRS], nz_ptr[i % N_PAIRS + 1]):
-                k = nz_col[kk]
-                v = lanes.add_scaled(v, u[i, k], lanes.load1(x, k))
-            lanes.store1(xm, i, v)
+        a_s, g_s = A[s], G[s]
+        # x⁻ = Φ x (the bias states are constant): d⁻ = A d + g₁ − g₂, s⁻ = A s + g₁ + g₂
+        for i in range(N_PAIRS):
+            vd = lanes.splat(zero)
+            vs = lanes.splat(zero)
+            for kk in range(pat_ptr[0, i], pat_ptr[0, i + 1]):
+                k, k2 = pat_col[0, kk], pat_col[1, kk]
+                vd = lanes.fused_add_scaled(vd, a_s[i, k], lanes.load1(x, k))
+                vs = lanes.fused_add_scaled(vs, a_s[i, k], lanes.load1(x, k2))
+            g1 = lanes.splat(zero)
+            for kk in range(pat_ptr[1, i], pat_ptr[1, i + 1]):
+                k = pat_col[2, kk]
+                g1 = lanes.fused_add_scaled(g1, g_s[i, k], lanes.load1(x, k))
+            g2 = lanes.splat(zero)
+            for kk in range(pat_ptr[2, i], pat_ptr[2, i + 1]):
+                k = pat_col[3, kk]
+                g2 = lanes.fused_add_scaled(g2, g_s[i, k], lanes.load1(x, k))
+            lanes.store1(xm, i, lanes.sub(lanes.add(vd, g1), g2))
+            lanes.store1(xm, i + N_PAIRS, lanes.add(lanes.add(vs, g1), g2))
         for c in range(N_NAV2, 30):
             lanes.store1(xm, c, lanes.load1(x, c))
-        # Y = U P.  Rows i and i + 9 of U (a navigation difference and its common mode) have
-        # the same nonzero columns, so they share every load of P; three columns at a time
-        # keep six independent lane-vector sums in registers.  Columns outermost: P (115 kB
-        # in float64) does not fit the level-1 cache, its three columns (12 kB) do, and all
-        # nine row pairs read them (1.12× the filter, the same sums in the same order)
+        # Y = U P, U = Φ_y[:18]: row i (a difference) is A P_d + G₁ P_b₁ − G₂ P_b₂ and row
+        # i + 9 (its common mode) A P_s + G₁ P_b₁ + G₂ P_b₂, so the pair shares A's scalars
+        # and the two bias sums.  Three columns at a time; columns outermost: P (115 kB in
+        # float64) does not fit the level-1 cache, its three columns (12 kB) do, and all
+        # nine row pairs read them
         for j in range(0, 30, 3):
             for i in range(N_PAIRS):
-                lo, hi = nz_ptr[i], nz_ptr[i + 1]
                 i2 = i + N_PAIRS
                 a0 = lanes.splat(zero)
                 a1 = lanes.splat(zero)
@@ -117,79 +133,111 @@ def _run_tile(U, nz_ptr, nz_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_
                 b0 = lanes.splat(zero)
                 b1 = lanes.splat(zero)
                 b2 = lanes.splat(zero)
-                for kk in range(lo, hi):
-                    k = nz_col[kk]
-                    ua, ub = u[i, k], u[i2, k]
-                    p0 = lanes.load(P, k, j)
-                    p1 = lanes.load(P, k, j + 1)
-                    p2 = lanes.load(P, k, j + 2)
-                    a0 = lanes.add_scaled(a0, ua, p0)
-                    a1 = lanes.add_scaled(a1, ua, p1)
-                    a2 = lanes.add_scaled(a2, ua, p2)
-                    b0 = lanes.add_scaled(b0, ub, p0)
-                    b1 = lanes.add_scaled(b1, ub, p1)
-                    b2 = lanes.add_scaled(b2, ub, p2)
-                lanes.store(Y, i, j, a0)
-                lanes.store(Y, i, j + 1, a1)
-                lanes.store(Y, i, j + 2, a2)
-                lanes.store(Y, i2, j, b0)
-                lanes.store(Y, i2, j + 1, b1)
-                lanes.store(Y, i2, j + 2, b2)
-        # (Φ P Φᵀ)_ij = Σ_k U_ik Y_jk for the navigation block, upper triangle (row i + 9's
-        # entries left of its diagonal are computed with row i's and dropped: each entry of
-        # P⁻ is computed once, so P⁻ stays exactly symmetric).  Rows of Y outermost, for the
-        # same reason as above: one row (4 kB) serves every row pair i ≤ j
+                for kk in range(pat_ptr[0, i], pat_ptr[0, i + 1]):
+                    k, k2 = pat_col[0, kk], pat_col[1, kk]
+                    ua = a_s[i, k]
+                    a0 = lanes.fused_add_scaled(a0, ua, lanes.load(P, k, j))
+                    a1 = lanes.fused_add_scaled(a1, ua, lanes.load(P, k, j + 1))
+                    a2 = lanes.fused_add_scaled(a2, ua, lanes.load(P, k, j + 2))
+                    b0 = lanes.fused_add_scaled(b0, ua, lanes.load(P, k2, j))
+                    b1 = lanes.fused_add_scaled(b1, ua, lanes.load(P, k2, j + 1))
+                    b2 = lanes.fused_add_scaled(b2, ua, lanes.load(P, k2, j + 2))
+                c0 = lanes.splat(zero)
+                c1 = lanes.splat(zero)
+                c2 = lanes.splat(zero)
+                for kk in range(pat_ptr[1, i], pat_ptr[1, i + 1]):
+                    k = pat_col[2, kk]
+                    ug = g_s[i, k]
+                    c0 = lanes.fused_add_scaled(c0, ug, lanes.load(P, k, j))
+                    c1 = lanes.fused_add_scaled(c1, ug, lanes.load(P, k, j + 1))
+                    c2 = lanes.fused_add_scaled(c2, ug, lanes.load(P, k, j + 2))
+                a0 = lanes.add(a0, c0)
+                a1 = lanes.add(a1, c1)
+                a2 = lanes.add(a2, c2)
+                b0 = lanes.add(b0, c0)
+                b1 = lanes.add(b1, c1)
+                b2 = lanes.add(b2, c2)
+                c0 = lanes.splat(zero)
+                c1 = lanes.splat(zero)
+                c2 = lanes.splat(zero)
+                for kk in range(pat_ptr[2, i], pat_ptr[2, i + 1]):
+                    k = pat_col[3, kk]
+                    ug = g_s[i, k]
+                    c0 = lanes.fused_add_scaled(c0, ug, lanes.load(P, k, j))
+                    c1 = lanes.fused_add_scaled(c1, ug, lanes.load(P, k, j + 1))
+                    c2 = lanes.fused_add_scaled(c2, ug, lanes.load(P, k, j + 2))
+                lanes.store(Y, i, j, lanes.sub(a0, c0))
+                lanes.store(Y, i, j + 1, lanes.sub(a1, c1))
+                lanes.store(Y, i, j + 2, lanes.sub(a2, c2))
+                lanes.store(Y, i2, j, lanes.add(b0, c0))
+                lanes.store(Y, i2, j + 1, lanes.add(b1, c1))
+                lanes.store(Y, i2, j + 2, lanes.add(b2, c2))
+        # (Φ P Φᵀ)_ij = Σ_k U_ik Y_jk for the navigation block, upper triangle, in the same
+        # form as Y; each entry is computed once and mirrored at once, so P⁻ stays exactly
+        # symmetric.  Rows of Y outermost: one row (4 kB) serves every row pair i ≤ j, and
+        # its bias columns are the cross block (Φ P Φᵀ)_nav,b while it is in the level-1
+        # cache (the bias block is P's own, unchanged)
         for j in range(N_NAV2):
+            for c in range(N_NAV2, 30):
+                v = lanes.load(Y, j, c)
+                lanes.store(Pm, j, c, v)
+                lanes.store(Pm, c, j, v)
             for i in range(min(j + 1, N_PAIRS)):
-                lo, hi = nz_ptr[i], nz_ptr[i + 1]
                 i2 = i + N_PAIRS
+                both = j >= i2
                 a0 = lanes.splat(zero)
                 b0 = lanes.splat(zero)
-                for kk in range(lo, hi):
-                    k = nz_col[kk]
-                    y = lanes.load(Y, j, k)
-                    a0 = lanes.add_scaled(a0, u[i, k], y)
-                    b0 = lanes.add_scaled(b0, u[i2, k], y)
+                for kk in range(pat_ptr[0, i], pat_ptr[0, i + 1]):
+                    k, k2 = pat_col[0, kk], pat_col[1, kk]
+                    ua = a_s[i, k]
+                    a0 = lanes.fused_add_scaled(a0, ua, lanes.load(Y, j, k))
+                    if both:
+                        b0 = lanes.fused_add_scaled(b0, ua, lanes.load(Y, j, k2))
+                c0 = lanes.splat(zero)
+                for kk in range(pat_ptr[1, i], pat_ptr[1, i + 1]):
+                    k = pat_col[2, kk]
+                    c0 = lanes.fused_add_scaled(c0, g_s[i, k], lanes.load(Y, j, k))
+                a0 = lanes.add(a0, c0)
+                b0 = lanes.add(b0, c0)
+                c0 = lanes.splat(zero)
+                for kk in range(pat_ptr[2, i], pat_ptr[2, i + 1]):
+                    k = pat_col[3, kk]
+                    c0 = lanes.fused_add_scaled(c0, g_s[i, k], lanes.load(Y, j, k))
+                a0 = lanes.sub(a0, c0)
                 lanes.store(Pm, i, j, a0)
-                if j >= i2:
+                lanes.store(Pm, j, i, a0)
+                if both:
+                    b0 = lanes.add(b0, c0)
                     lanes.store(Pm, i2, j, b0)
-        # mirror the upper triangle; the cross block (Φ P Φᵀ)_nav,b = Y[:, b]; the bias block
-        # is P's own, unchanged
-        for i in range(N_NAV2):
-            for j in range(i + 1, N_NAV2):
-                lanes.store(Pm, j, i, lanes.load(Pm, i, j))
-            for c in range(N_NAV2, 30):
-                v = lanes.load(Y, i, c)
-                lanes.store(Pm, i, c, v)
-                lanes.store(Pm, c, i, v)
+                    lanes.store(Pm, j, i2, b0)
         # innovation and fading factor (eq. 14); only the diagonals enter the traces
         for rr in range(m):
-            hx = lanes.scaled_sum(h_va[rr], lanes.load1(xm, h_ia[rr]), h_vb[rr], lanes.load1(xm, h_ib[rr]))
+            hx = lanes.fused_scaled_sum(h_va[rr], lanes.load1(xm, h_ia[rr]), h_vb[rr], lanes.load1(xm, h_ib[rr]))
             lanes.store1(gamma, rr, lanes.sub(lanes.load_rows(z, rows, s, rr), hx))
         if variant == 0:
             for l in range(L):
                 lam[l] = one
         else:
-            for l in range(L):
-                trn[l] = zero
-                trm[l] = zero
+            tn = lanes.splat(zero)
+            tm = lanes.splat(zero)
             for rr in range(m):
                 ia, ib, va, vb = h_ia[rr], h_ib[rr], h_va[rr], h_vb[rr]
-                wr, bias_r = w[rr], hqh[rr] + beta * r[rr]
-                for l in range(L):
-                    g2 = gamma[rr, l] * gamma[rr, l]
-                    if first_step:
-                        vr = g2
-                    else:
-                        vr = (rho * V[rr, l] + g2) / (one + rho)
-                    V[rr, l] = vr
-                    trn[l] += wr * (vr - bias_r)
-                    m_r = va * (va * Pm[ia, ia, l] + vb * Pm[ia, ib, l]) \
-                        + vb * (va * Pm[ib, ia, l] + vb * Pm[ib, ib, l])
-                    trm[l] += wr * m_r
-            for l in range(L):
-                ratio = trn[l] / trm[l]
-                lam[l] = ratio if ratio > one else one
+                g = lanes.load1(gamma, rr)
+                g2 = lanes.mul(g, g)
+                if first_step:
+                    vr = g2
+                else:
+                    vr = lanes.div(lanes.add(lanes.scale(rho, lanes.load1(V, rr)), g2),
+                                   lanes.splat(one + rho))
+                lanes.store1(V, rr, vr)
+                tn = lanes.add(tn, lanes.scale(w[rr], lanes.sub(vr, lanes.splat(hqh[rr] + beta * r[rr]))))
+                # (H P⁻ Hᵀ)_rr before the fading, from the two states row rr selects
+                m_r = lanes.add(lanes.scale(va, lanes.add(lanes.scale(va, lanes.load(Pm, ia, ia)),
+                                                          lanes.scale(vb, lanes.load(Pm, ia, ib)))),
+                                lanes.scale(vb, lanes.add(lanes.scale(va, lanes.load(Pm, ib, ia)),
+                                                          lanes.scale(vb, lanes.load(Pm, ib, ib)))))
+                tm = lanes.add(tm, lanes.scale(w[rr], m_r))
+            lanes.store1(lam_tile, 0, lanes.at_least(lanes.div(tn, tm), one))
             # P⁻ = λ Φ P Φᵀ (Q is added below); most steps have λ = 1 in every lane, and
             # multiplying by 1 is exact, so those skip the pass
             faded = False
@@ -210,10 +258,10 @@ def _run_tile(U, nz_ptr, nz_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_
         for rr in range(m):
             ia, ib, va, vb = h_ia[rr], h_ib[rr], h_va[rr], h_vb[rr]
             for jl in range(30 * L):
-                HP2[rr, jl] = va * Pm2[ia, jl] + vb * Pm2[ib, jl]
+                HP2[rr, jl] = lanes.fma(va, Pm2[ia, jl], vb * Pm2[ib, jl])
         for rr in range(m):
             for cc in range(rr + 1):
-                lanes.store(Lc, rr, cc, lanes.scaled_sum(h_va[cc], lanes.load(HP, rr, h_ia[cc]),
+                lanes.store(Lc, rr, cc, lanes.fused_scaled_sum(h_va[cc], lanes.load(HP, rr, h_ia[cc]),
                                                          h_vb[cc], lanes.load(HP, rr, h_ib[cc])))
             for l in range(L):
                 Lc[rr, rr, l] += r[rr]
@@ -222,20 +270,23 @@ def _run_tile(U, nz_ptr, nz_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_
             v = lanes.load(Lc, jc, jc)
             for k in range(jc):
                 lk = lanes.load(Lc, jc, k)
-                v = lanes.sub_mul(v, lk, lk)
+                v = lanes.fused_sub_mul(v, lk, lk)
+            bad = False
             for l in range(L):
-                d = v[l]
-                if not d > zero:  # also catches NaN
-                    failed[l] = 1
-                    d = one
-                piv = np.sqrt(d)
-                Lc[jc, jc, l] = piv
-                inv_pivot[jc, l] = one / piv
+                bad |= not v[l] > zero  # also catches NaN
+            if bad:  # the step fails (the caller raises); keep the numbers finite meanwhile
+                for l in range(L):
+                    if not v[l] > zero:
+                        failed[l] = 1
+                v = lanes.positive_or(v, one)
+            piv = lanes.sqrt(v)
+            lanes.store(Lc, jc, jc, piv)
+            lanes.store1(inv_pivot, jc, lanes.div(lanes.splat(one), piv))
             ip = lanes.load1(inv_pivot, jc)
             for i in range(jc + 1, m):
                 v = lanes.load(Lc, i, jc)
                 for k in range(jc):
-                    v = lanes.sub_mul(v, lanes.load(Lc, i, k), lanes.load(Lc, jc, k))
+                    v = lanes.fused_sub_mul(v, lanes.load(Lc, i, k), lanes.load(Lc, jc, k))
                 lanes.store(Lc, i, jc, lanes.mul(v, ip))
         # W = L⁻¹ H P⁻ and ν = L⁻¹ γ (forward substitution)
         for rr in range(m):
@@ -246,40 +297,76 @@ def _run_tile(U, nz_ptr, nz_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_
                 v2 = lanes.load(HP, rr, j + 2)
                 for k in range(rr):
                     lk = lanes.load(Lc, rr, k)
-                    v0 = lanes.sub_mul(v0, lk, lanes.load(W, k, j))
-                    v1 = lanes.sub_mul(v1, lk, lanes.load(W, k, j + 1))
-                    v2 = lanes.sub_mul(v2, lk, lanes.load(W, k, j + 2))
+                    v0 = lanes.fused_sub_mul(v0, lk, lanes.load(W, k, j))
+                    v1 = lanes.fused_sub_mul(v1, lk, lanes.load(W, k, j + 1))
+                    v2 = lanes.fused_sub_mul(v2, lk, lanes.load(W, k, j + 2))
                 lanes.store(W, rr, j, lanes.mul(v0, ip))
                 lanes.store(W, rr, j + 1, lanes.mul(v1, ip))
                 lanes.store(W, rr, j + 2, lanes.mul(v2, ip))
             v = lanes.load1(gamma, rr)
             for k in range(rr):
-                v = lanes.sub_mul(v, lanes.load(Lc, rr, k), lanes.load1(nu, k))
+                v = lanes.fused_sub_mul(v, lanes.load(Lc, rr, k), lanes.load1(nu, k))
             lanes.store1(nu, rr, lanes.mul(v, ip))
         # x = x⁻ + Wᵀ ν;  P = P⁻ − Wᵀ W (upper triangle, mirrored)
         for i in range(30):
             v = lanes.load1(xm, i)
             for rr in range(m):
-                v = lanes.add_mul(v, lanes.load(W, rr, i), lanes.load1(nu, rr))
+                v = lanes.fused_add_mul(v, lanes.load(W, rr, i), lanes.load1(nu, rr))
             lanes.store1(x, i, v)
-        for i in range(30):
-            for j in range(i, 29, 2):  # two entries at a time share the loads of W[:, i]
-                v0 = lanes.load(Pm, i, j)
-                v1 = lanes.load(Pm, i, j + 1)
+        # P = P⁻ − Wᵀ W on the upper triangle in 3 × 3 blocks: nine independent sums share
+        # six loads of W per row of W (each entry is still the same sum in the same order)
+        for i0 in range(0, 30, 3):
+            for ii in range(i0, i0 + 3):  # the diagonal block's upper triangle
+                for j in range(ii, i0 + 3):
+                    v = lanes.load(Pm, ii, j)
+                    for rr in range(m):
+                        v = lanes.fused_sub_mul(v, lanes.load(W, rr, ii), lanes.load(W, rr, j))
+                    lanes.store(P, ii, j, v)
+                    lanes.store(P, j, ii, v)
+            for j0 in range(i0 + 3, 30, 3):
+                v00 = lanes.load(Pm, i0, j0)
+                v01 = lanes.load(Pm, i0, j0 + 1)
+                v02 = lanes.load(Pm, i0, j0 + 2)
+                v10 = lanes.load(Pm, i0 + 1, j0)
+                v11 = lanes.load(Pm, i0 + 1, j0 + 1)
+                v12 = lanes.load(Pm, i0 + 1, j0 + 2)
+                v20 = lanes.load(Pm, i0 + 2, j0)
+                v21 = lanes.load(Pm, i0 + 2, j0 + 1)
+                v22 = lanes.load(Pm, i0 + 2, j0 + 2)
                 for rr in range(m):
-                    wi = lanes.load(W, rr, i)
-                    v0 = lanes.sub_mul(v0, wi, lanes.load(W, rr, j))
-                    v1 = lanes.sub_mul(v1, wi, lanes.load(W, rr, j + 1))
-                lanes.store(P, i, j, v0)
-                lanes.store(P, j, i, v0)
-                lanes.store(P, i, j + 1, v1)
-                lanes.store(P, j + 1, i, v1)
-            if (30 - i) % 2 == 1:
-                v = lanes.load(Pm, i, 29)
-                for rr in range(m):
-                    v = lanes.sub_mul(v, lanes.load(W, rr, i), lanes.load(W, rr, 29))
-                lanes.store(P, i, 29, v)
-                lanes.store(P, 29, i, v)
+                    w0 = lanes.load(W, rr, i0)
+                    w1 = lanes.load(W, rr, i0 + 1)
+                    w2 = lanes.load(W, rr, i0 + 2)
+                    c0 = lanes.load(W, rr, j0)
+                    c1 = lanes.load(W, rr, j0 + 1)
+                    c2 = lanes.load(W, rr, j0 + 2)
+                    v00 = lanes.fused_sub_mul(v00, w0, c0)
+                    v01 = lanes.fused_sub_mul(v01, w0, c1)
+                    v02 = lanes.fused_sub_mul(v02, w0, c2)
+                    v10 = lanes.fused_sub_mul(v10, w1, c0)
+                    v11 = lanes.fused_sub_mul(v11, w1, c1)
+                    v12 = lanes.fused_sub_mul(v12, w1, c2)
+                    v20 = lanes.fused_sub_mul(v20, w2, c0)
+                    v21 = lanes.fused_sub_mul(v21, w2, c1)
+                    v22 = lanes.fused_sub_mul(v22, w2, c2)
+                lanes.store(P, i0, j0, v00)
+                lanes.store(P, i0, j0 + 1, v01)
+                lanes.store(P, i0, j0 + 2, v02)
+                lanes.store(P, i0 + 1, j0, v10)
+                lanes.store(P, i0 + 1, j0 + 1, v11)
+                lanes.store(P, i0 + 1, j0 + 2, v12)
+                lanes.store(P, i0 + 2, j0, v20)
+                lanes.store(P, i0 + 2, j0 + 1, v21)
+                lanes.store(P, i0 + 2, j0 + 2, v22)
+                lanes.store(P, j0, i0, v00)
+                lanes.store(P, j0 + 1, i0, v01)
+                lanes.store(P, j0 + 2, i0, v02)
+                lanes.store(P, j0, i0 + 1, v10)
+                lanes.store(P, j0 + 1, i0 + 1, v11)
+                lanes.store(P, j0 + 2, i0 + 1, v12)
+                lanes.store(P, j0, i0 + 2, v20)
+                lanes.store(P, j0 + 1, i0 + 2, v21)
+                lanes.store(P, j0 + 2, i0 + 2, v22)
         # one scan of the diagonal tells whether either repair below is needed
         over = False
         lost = False
@@ -333,7 +420,7 @@ def _run_tile(U, nz_ptr, nz_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_
 
 
 @njit(parallel=True, nogil=True, **_FLAGS)
-def run_tiles(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
+def run_tiles(A, G, pat_ptr, pat_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
               ceiling, theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
               failed, resets):
     """All tiles of the batch, in parallel.  Leading dimension of x, P, V, ``failed`` and
@@ -343,7 +430,7 @@ def run_tiles(U, nz_ptr, nz_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r,
     L = LANES
     for t in prange(x.shape[0]):
         lo, hi = t * L, (t + 1) * L
-        _run_tile(U, nz_ptr, nz_col, z, lanes.tile_rows(t, z.shape[0]), x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
+        _run_tile(A, G, pat_ptr, pat_col, z, lanes.tile_rows(t, z.shape[0]), x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
                   w, ceiling, theta_index, variant, first, o_theta[lo:hi], o_gamma[lo:hi],
                   o_fading[lo:hi], o_pvar[lo:hi], keep_pvar, failed[t], resets[t])
 

@@ -50,6 +50,42 @@ def test_fast_steps_equal_the_dense_reference(variant, implementation):
         assert max_fading > 1.0  # the fault made the normalised filter fade
 
 
+def test_compiled_blocks_are_the_transition_in_the_y_basis():
+    """The blocks the compiled kernel gets (A, G₁, G₂ formed from Φ's own blocks) against
+    T D⁻¹ Φ D Tᵀ formed densely: equal up to that product's rounding, with the blocks
+    that vanish in exact arithmetic (A₋, the bias rows) exactly zero or the identity."""
+    rc = run_config("duration_h=0.1", "faults=none")
+    chunk = next(iter(NominalModel(rc.scenario).chunks()))
+    _, filt = make(rc, 2, "compiled")
+    a, g, ptr, col = filt._navigation_blocks(chunk.phi)
+    u = np.zeros((a.shape[0], 18, 30))
+    u[:, :9, :9] = u[:, 9:, 9:18] = a
+    u[:, :9, 18:24], u[:, :9, 24:] = g[..., 18:24], -g[..., 24:]
+    u[:, 9:, 18:] = g[..., 18:]
+    dense = filt.scaled_transition(chunk.phi).numpy()
+    assert np.abs(u - dense[:, :18]).max() < 1e-14 * np.abs(dense[:, :18]).max()
+    assert np.array_equal(dense[:, 18:, 18:], np.broadcast_to(np.eye(12), (a.shape[0], 12, 12)))
+    assert np.abs(dense[:, :9, 9:18]).max() < 1e-15  # A₋: rounding in the dense product
+    # the column lists hold every nonzero coefficient of the chunk, and only those
+    for p, (block, first) in enumerate(((a, 0), (g[..., 18:24], 18), (g[..., 24:], 24))):
+        for i in range(9):
+            listed = col[(0, 2, 3)[p], ptr[p, i]:ptr[p, i + 1]].astype(int) - first
+            assert sorted(listed) == list(np.nonzero((block[:, i] != 0).any(0))[0])
+    assert np.array_equal(col[1], col[0] + 9)
+
+
+def test_compiled_filter_refuses_a_transition_without_the_joint_structure():
+    rc = run_config("duration_h=0.1", "faults=none")
+    chunk = next(iter(NominalModel(rc.scenario).chunks()))
+    _, filt = make(rc, 2, "compiled")
+    coupled = chunk.phi.clone()
+    coupled[:, 0, 15] = 1e-6  # system 2's attitude error driving system 1's
+    with pytest.raises(ValueError, match="blkdiag"):
+        filt._navigation_blocks(coupled)
+    with pytest.raises(ValueError, match="blkdiag"):
+        filt.run(coupled, torch.zeros(2, coupled.shape[0], 9))
+
+
 def test_bias_estimates_are_consistent_with_their_covariance():
     """Fault-free, the KF's bias errors after 3 h lie within its own 3σ (a truth-based check)."""
     rc = run_config("duration_h=3", "faults=none", "sim.chunk_s=900")

@@ -79,6 +79,54 @@ def test_every_lane_helper_acts_on_each_lane_alone():
         assert np.array_equal(out[k], w), k
 
 
+@njit
+def _fused_helpers(a, b, one, s, minus_one, out):
+    """With a = 1 + e, b = 1 − e (lanes) and s = 1 + e: four ways to form ±(a·b − 1)."""
+    va, vb, v1 = lanes.load1(a, 0), lanes.load1(b, 0), lanes.load1(one, 0)
+    lanes.store1(out, 0, lanes.fused_add_mul(lanes.splat(minus_one), va, vb))  # a·b − 1
+    lanes.store1(out, 1, lanes.fused_sub_mul(v1, va, vb))  # 1 − a·b
+    lanes.store1(out, 2, lanes.fused_add_scaled(lanes.splat(minus_one), s, vb))  # s·b − 1
+    lanes.store1(out, 3, lanes.fused_scaled_sum(s, vb, minus_one, v1))  # s·b + (−1)·1
+
+
+@pytest.mark.parametrize("dtype,bits", [(np.float64, 27), (np.float32, 13)])
+def test_fused_multiply_adds_round_once_in_every_lane(dtype, bits):
+    """(1 + e)(1 − e) − 1 = −e² exactly, for e = 2^-bits; as a product rounded to the
+    nearest float (1) and then a sum it is 0.  Every lane of every fused helper must give
+    ±e², whatever the lane and whether the compiler vectorised the line."""
+    e = dtype(2.0 ** -bits)
+    a = np.full((1, LANES), 1 + e, dtype)
+    b = np.full((1, LANES), 1 - e, dtype)
+    assert a[0, 0] * b[0, 0] == 1  # unfused, the product rounds to 1
+    out = np.zeros((4, LANES), dtype)
+    with lanes.slp_vectorised():
+        _fused_helpers(a, b, np.ones((1, LANES), dtype), dtype(1 + e), dtype(-1), out)
+    assert out.dtype == dtype
+    for k, sign in enumerate((-1, 1, -1, -1)):
+        assert np.all(out[k] == sign * e * e), k
+
+
+@njit
+def _lane_functions(a, s, out):
+    va = lanes.load1(a, 0)
+    lanes.store1(out, 0, lanes.scale(s, va))
+    lanes.store1(out, 1, lanes.div(va, lanes.splat(s)))
+    lanes.store1(out, 2, lanes.sqrt(lanes.positive_or(va, s)))
+    lanes.store1(out, 3, lanes.at_least(va, s))
+
+
+def test_lane_functions_act_on_each_lane_alone():
+    a = np.linspace(-2.0, 2.0, LANES).reshape(1, LANES)
+    a[0, 3] = np.nan
+    out = np.zeros((4, LANES))
+    with lanes.slp_vectorised():
+        _lane_functions(a, 0.5, out)
+    a = a[0]
+    positive = np.where(a > 0, a, 0.5)  # NaN is not positive
+    for k, want in enumerate((0.5 * a, a / 0.5, np.sqrt(positive), np.where(a > 0.5, a, 0.5))):
+        assert np.array_equal(out[k], want, equal_nan=True), k
+
+
 _SMALL_RUN = """
 import math, sys, numpy as np, torch
 from drinsgen import lanes
