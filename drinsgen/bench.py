@@ -32,16 +32,29 @@ import sys
 import tempfile
 import time
 
-def step_flops(nonzero_per_row: int = 21) -> int:
+#: nonzero columns per row of A, G₁ and G₂ (the blocks of Φ_y the kernel multiplies, see
+#: :mod:`drinsgen.filter_kernel`) for the paper's moored ship, unions over a chunk
+PAPER_PATTERN = ((6, 7, 7, 7, 6, 6, 4, 5, 4), (6, 5, 5, 6, 5, 3, 3, 2, 3), (6, 5, 5, 6, 5, 3, 3, 2, 3))
+
+
+def step_flops(pattern=PAPER_PATTERN, m: int = 9) -> int:
     """Floating-point operations of one filter step of one trajectory as the compiled kernel
-    does it, counted by hand (U = Φ[:18] has ``nonzero_per_row`` nonzeros per row: 9
-    navigation + 12 bias columns before the zeros of Φ itself are skipped):
-    Y = U P 2·18·nnz·30; (Φ P Φᵀ)_nav upper triangle 2·nnz·Σ(18−i); x⁻ 2·18·nnz;
-    λ·(…) 900; H P⁻ and S 3·9·30 + 3·45; Cholesky ≈ 9³/3; W = L⁻¹ H P⁻ 2·30·36; x update
-    2·30·9; P⁻ − Wᵀ W (upper triangle) 2·465·9; the fading traces ≈ 100."""
-    nnz = nonzero_per_row
-    return (2 * 18 * nnz * 30 + 2 * nnz * 171 + 2 * 18 * nnz + 900 + 3 * 9 * 30 + 3 * 45
-            + 243 + 2 * 30 * 36 + 2 * 30 * 9 + 2 * 465 * 9 + 100)
+    does them (a fused multiply-add counts 2), from the nonzero columns per row of A, G₁ and
+    G₂: x⁻ and each column of Y = U P, 2 (2 n_A + n_G₁ + n_G₂) + 4 per row pair;
+    (Φ P Φᵀ)_nav, the upper triangle in the same form (a common-mode row reuses its pair's
+    bias sums); λ's traces 14 per observation; H P⁻ 3·m·30 and S 3·m(m+1)/2; the Cholesky
+    factor ≈ m³/3 + 2m; W = L⁻¹ H P⁻ 30·m(m−1) + 30·m; ν m²; x = x⁻ + Wᵀν 2·30·m;
+    P⁻ − Wᵀ W (upper triangle) 2·465·m."""
+    n_a, n_1, n_2 = pattern
+    per_column = sum(2 * (2 * a + g1 + g2) + 4 for a, g1, g2 in zip(n_a, n_1, n_2))
+    nav = 0
+    for j in range(18):
+        for i in range(min(j + 1, 9)):
+            nav += 2 * (n_a[i] + n_1[i] + n_2[i]) + 3
+            if j >= i + 9:
+                nav += 2 * n_a[i] + 1
+    return (31 * per_column + nav + 14 * m + 3 * m * 30 + 3 * m * (m + 1) // 2
+            + m ** 3 // 3 + 2 * m + 30 * m * (m - 1) + 30 * m + m * m + 2 * 30 * m + 2 * 465 * m)
 
 
 FLOPS_PER_STEP = step_flops()

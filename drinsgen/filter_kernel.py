@@ -68,10 +68,12 @@ _FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
 def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
               ceiling, theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
               failed, resets):
-    """n steps for one tile.  A (n, 9, 9), G (n, 9, 12): the blocks of Φ_y (module docstring),
-    whose nonzero columns in row i are ``pat_col[p, pat_ptr[p, i]:pat_ptr[p, i + 1]]`` for
-    p = 0 (A), 1 (G's system-1 columns 0-5), 2 (G's system-2 columns 6-11), unions over the
-    chunk; z (B, n, m): the observations of the whole batch, of which the tile's lanes are
+    """n steps for one tile.  A (n, 9, 9) and G (n, 9, 30): the blocks of Φ_y (module
+    docstring; G's columns are the y states it multiplies, G₁ in 18-23 and G₂ in 24-29).
+    The nonzero columns of row i (unions over the chunk, unsigned) are
+    ``pat_col[q, pat_ptr[p, i]:pat_ptr[p, i + 1]]``: p = 0 for A, whose columns are listed
+    as the rows of P_d (q = 0) and of P_s (q = 1, the same + 9); p = 1, q = 2 for G₁;
+    p = 2, q = 3 for G₂.  z (B, n, m): the observations of the whole batch, of which the tile's lanes are
     rows ``rows`` (L,); x (30, L); P (30, 30, L); V (m, L), updated in place; outputs,
     trajectory first (the layout the caller stores): o_theta (L, n, 12), o_gamma (L, n, m),
     o_fading (L, n), o_pvar (L, n, 12); ``failed`` and ``resets`` (L,) count per lane."""

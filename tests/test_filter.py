@@ -72,6 +72,8 @@ def test_compiled_blocks_are_the_transition_in_the_y_basis():
             listed = col[(0, 2, 3)[p], ptr[p, i]:ptr[p, i + 1]].astype(int) - first
             assert sorted(listed) == list(np.nonzero((block[:, i] != 0).any(0))[0])
     assert np.array_equal(col[1], col[0] + 9)
+    from drinsgen.bench import PAPER_PATTERN  # the flop count the benchmark reports
+    assert tuple(map(tuple, np.diff(ptr.astype(int), axis=1))) == PAPER_PATTERN
 
 
 def test_compiled_filter_refuses_a_transition_without_the_joint_structure():
