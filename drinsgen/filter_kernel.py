@@ -123,9 +123,9 @@ def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_v
             lanes.store1(xm, c, lanes.load1(x, c))
         # Y = U P, U = Φ_y[:18]: row i (a difference) is A P_d + G₁ P_b₁ − G₂ P_b₂ and row
         # i + 9 (its common mode) A P_s + G₁ P_b₁ + G₂ P_b₂, so the pair shares A's scalars
-        # and the two bias sums.  Three columns at a time; columns outermost: P (115 kB in
-        # float64) does not fit the level-1 cache, its three columns (12 kB) do, and all
-        # nine row pairs read them
+        # and the two bias sums (written out: as an inlined helper they ran 0.90-0.95x).
+        # Three columns at a time; columns outermost: P (115 kB in float64) does not fit
+        # the level-1 cache, its three columns (12 kB) do, and all nine row pairs read them
         for j in range(0, 30, 3):
             for i in range(N_PAIRS):
                 i2 = i + N_PAIRS
