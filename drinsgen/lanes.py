@@ -266,52 +266,88 @@ def sub(a, b):
 @njit(**_INLINE)
 def fused_add_scaled(c, s, b):
     """c + s·b for a scalar s, fused (one rounding per lane)."""
-    return (fma(s, b[0], c[0]), fma(s, b[1], c[1]), fma(s, b[2], c[2]), fma(s, b[3], c[3]), fma(s, b[4], c[4]), fma(s, b[5], c[5]), fma(s, b[6], c[6]), fma(s, b[7], c[7]), fma(s, b[8], c[8]), fma(s, b[9], c[9]), fma(s, b[10], c[10]), fma(s, b[11], c[11]), fma(s, b[12], c[12]), fma(s, b[13], c[13]), fma(s, b[14], c[14]), fma(s, b[15], c[15]))
+    return (fma(s, b[0], c[0]), fma(s, b[1], c[1]), fma(s, b[2], c[2]), fma(s, b[3], c[3]),
+            fma(s, b[4], c[4]), fma(s, b[5], c[5]), fma(s, b[6], c[6]), fma(s, b[7], c[7]),
+            fma(s, b[8], c[8]), fma(s, b[9], c[9]), fma(s, b[10], c[10]), fma(s, b[11], c[11]),
+            fma(s, b[12], c[12]), fma(s, b[13], c[13]), fma(s, b[14], c[14]),
+            fma(s, b[15], c[15]))
 
 
 @njit(**_INLINE)
 def fused_add_mul(c, a, b):
     """c + a·b, fused, lane by lane."""
-    return (fma(a[0], b[0], c[0]), fma(a[1], b[1], c[1]), fma(a[2], b[2], c[2]), fma(a[3], b[3], c[3]), fma(a[4], b[4], c[4]), fma(a[5], b[5], c[5]), fma(a[6], b[6], c[6]), fma(a[7], b[7], c[7]), fma(a[8], b[8], c[8]), fma(a[9], b[9], c[9]), fma(a[10], b[10], c[10]), fma(a[11], b[11], c[11]), fma(a[12], b[12], c[12]), fma(a[13], b[13], c[13]), fma(a[14], b[14], c[14]), fma(a[15], b[15], c[15]))
+    return (fma(a[0], b[0], c[0]), fma(a[1], b[1], c[1]), fma(a[2], b[2], c[2]),
+            fma(a[3], b[3], c[3]), fma(a[4], b[4], c[4]), fma(a[5], b[5], c[5]),
+            fma(a[6], b[6], c[6]), fma(a[7], b[7], c[7]), fma(a[8], b[8], c[8]),
+            fma(a[9], b[9], c[9]), fma(a[10], b[10], c[10]), fma(a[11], b[11], c[11]),
+            fma(a[12], b[12], c[12]), fma(a[13], b[13], c[13]), fma(a[14], b[14], c[14]),
+            fma(a[15], b[15], c[15]))
 
 
 @njit(**_INLINE)
 def fused_sub_mul(c, a, b):
     """c − a·b, fused, lane by lane."""
-    return (fma(-a[0], b[0], c[0]), fma(-a[1], b[1], c[1]), fma(-a[2], b[2], c[2]), fma(-a[3], b[3], c[3]), fma(-a[4], b[4], c[4]), fma(-a[5], b[5], c[5]), fma(-a[6], b[6], c[6]), fma(-a[7], b[7], c[7]), fma(-a[8], b[8], c[8]), fma(-a[9], b[9], c[9]), fma(-a[10], b[10], c[10]), fma(-a[11], b[11], c[11]), fma(-a[12], b[12], c[12]), fma(-a[13], b[13], c[13]), fma(-a[14], b[14], c[14]), fma(-a[15], b[15], c[15]))
+    return (fma(-a[0], b[0], c[0]), fma(-a[1], b[1], c[1]), fma(-a[2], b[2], c[2]),
+            fma(-a[3], b[3], c[3]), fma(-a[4], b[4], c[4]), fma(-a[5], b[5], c[5]),
+            fma(-a[6], b[6], c[6]), fma(-a[7], b[7], c[7]), fma(-a[8], b[8], c[8]),
+            fma(-a[9], b[9], c[9]), fma(-a[10], b[10], c[10]), fma(-a[11], b[11], c[11]),
+            fma(-a[12], b[12], c[12]), fma(-a[13], b[13], c[13]), fma(-a[14], b[14], c[14]),
+            fma(-a[15], b[15], c[15]))
 
 
 @njit(**_INLINE)
 def fused_scaled_sum(sa, a, sb, b):
     """sa·a + sb·b for scalars sa, sb: sb·b rounded, then fused with sa·a."""
-    return (fma(sa, a[0], sb * b[0]), fma(sa, a[1], sb * b[1]), fma(sa, a[2], sb * b[2]), fma(sa, a[3], sb * b[3]), fma(sa, a[4], sb * b[4]), fma(sa, a[5], sb * b[5]), fma(sa, a[6], sb * b[6]), fma(sa, a[7], sb * b[7]), fma(sa, a[8], sb * b[8]), fma(sa, a[9], sb * b[9]), fma(sa, a[10], sb * b[10]), fma(sa, a[11], sb * b[11]), fma(sa, a[12], sb * b[12]), fma(sa, a[13], sb * b[13]), fma(sa, a[14], sb * b[14]), fma(sa, a[15], sb * b[15]))
+    return (fma(sa, a[0], sb * b[0]), fma(sa, a[1], sb * b[1]), fma(sa, a[2], sb * b[2]),
+            fma(sa, a[3], sb * b[3]), fma(sa, a[4], sb * b[4]), fma(sa, a[5], sb * b[5]),
+            fma(sa, a[6], sb * b[6]), fma(sa, a[7], sb * b[7]), fma(sa, a[8], sb * b[8]),
+            fma(sa, a[9], sb * b[9]), fma(sa, a[10], sb * b[10]), fma(sa, a[11], sb * b[11]),
+            fma(sa, a[12], sb * b[12]), fma(sa, a[13], sb * b[13]), fma(sa, a[14], sb * b[14]),
+            fma(sa, a[15], sb * b[15]))
 
 
 @njit(**_INLINE)
 def scale(s, a):
     """s·a for a scalar s."""
-    return (s * a[0], s * a[1], s * a[2], s * a[3], s * a[4], s * a[5], s * a[6], s * a[7], s * a[8], s * a[9], s * a[10], s * a[11], s * a[12], s * a[13], s * a[14], s * a[15])
+    return (s * a[0], s * a[1], s * a[2], s * a[3], s * a[4], s * a[5], s * a[6], s * a[7],
+            s * a[8], s * a[9], s * a[10], s * a[11], s * a[12], s * a[13], s * a[14],
+            s * a[15])
 
 
 @njit(**_INLINE)
 def div(a, b):
     """a / b, lane by lane."""
-    return (a[0] / b[0], a[1] / b[1], a[2] / b[2], a[3] / b[3], a[4] / b[4], a[5] / b[5], a[6] / b[6], a[7] / b[7], a[8] / b[8], a[9] / b[9], a[10] / b[10], a[11] / b[11], a[12] / b[12], a[13] / b[13], a[14] / b[14], a[15] / b[15])
+    return (a[0] / b[0], a[1] / b[1], a[2] / b[2], a[3] / b[3], a[4] / b[4], a[5] / b[5],
+            a[6] / b[6], a[7] / b[7], a[8] / b[8], a[9] / b[9], a[10] / b[10], a[11] / b[11],
+            a[12] / b[12], a[13] / b[13], a[14] / b[14], a[15] / b[15])
 
 
 @njit(**_INLINE)
 def sqrt(a):
     """√a, lane by lane (correctly rounded, as the scalar square root)."""
-    return (np.sqrt(a[0]), np.sqrt(a[1]), np.sqrt(a[2]), np.sqrt(a[3]), np.sqrt(a[4]), np.sqrt(a[5]), np.sqrt(a[6]), np.sqrt(a[7]), np.sqrt(a[8]), np.sqrt(a[9]), np.sqrt(a[10]), np.sqrt(a[11]), np.sqrt(a[12]), np.sqrt(a[13]), np.sqrt(a[14]), np.sqrt(a[15]))
+    return (np.sqrt(a[0]), np.sqrt(a[1]), np.sqrt(a[2]), np.sqrt(a[3]), np.sqrt(a[4]),
+            np.sqrt(a[5]), np.sqrt(a[6]), np.sqrt(a[7]), np.sqrt(a[8]), np.sqrt(a[9]),
+            np.sqrt(a[10]), np.sqrt(a[11]), np.sqrt(a[12]), np.sqrt(a[13]), np.sqrt(a[14]),
+            np.sqrt(a[15]))
 
 
 @njit(**_INLINE)
 def at_least(a, s):
     """a where a > s, else the scalar s (NaN gives s)."""
-    return (a[0] if a[0] > s else s, a[1] if a[1] > s else s, a[2] if a[2] > s else s, a[3] if a[3] > s else s, a[4] if a[4] > s else s, a[5] if a[5] > s else s, a[6] if a[6] > s else s, a[7] if a[7] > s else s, a[8] if a[8] > s else s, a[9] if a[9] > s else s, a[10] if a[10] > s else s, a[11] if a[11] > s else s, a[12] if a[12] > s else s, a[13] if a[13] > s else s, a[14] if a[14] > s else s, a[15] if a[15] > s else s)
+    return (a[0] if a[0] > s else s, a[1] if a[1] > s else s, a[2] if a[2] > s else s,
+            a[3] if a[3] > s else s, a[4] if a[4] > s else s, a[5] if a[5] > s else s,
+            a[6] if a[6] > s else s, a[7] if a[7] > s else s, a[8] if a[8] > s else s,
+            a[9] if a[9] > s else s, a[10] if a[10] > s else s, a[11] if a[11] > s else s,
+            a[12] if a[12] > s else s, a[13] if a[13] > s else s, a[14] if a[14] > s else s,
+            a[15] if a[15] > s else s)
 
 
 @njit(**_INLINE)
 def positive_or(a, s):
     """a where a > 0, else the scalar s (NaN gives s)."""
-    return (a[0] if a[0] > 0 else s, a[1] if a[1] > 0 else s, a[2] if a[2] > 0 else s, a[3] if a[3] > 0 else s, a[4] if a[4] > 0 else s, a[5] if a[5] > 0 else s, a[6] if a[6] > 0 else s, a[7] if a[7] > 0 else s, a[8] if a[8] > 0 else s, a[9] if a[9] > 0 else s, a[10] if a[10] > 0 else s, a[11] if a[11] > 0 else s, a[12] if a[12] > 0 else s, a[13] if a[13] > 0 else s, a[14] if a[14] > 0 else s, a[15] if a[15] > 0 else s)
+    return (a[0] if a[0] > 0 else s, a[1] if a[1] > 0 else s, a[2] if a[2] > 0 else s,
+            a[3] if a[3] > 0 else s, a[4] if a[4] > 0 else s, a[5] if a[5] > 0 else s,
+            a[6] if a[6] > 0 else s, a[7] if a[7] > 0 else s, a[8] if a[8] > 0 else s,
+            a[9] if a[9] > 0 else s, a[10] if a[10] > 0 else s, a[11] if a[11] > 0 else s,
+            a[12] if a[12] > 0 else s, a[13] if a[13] > 0 else s, a[14] if a[14] > 0 else s,
+            a[15] if a[15] > 0 else s)
