@@ -25,9 +25,10 @@ joint model there (:meth:`StrongTrackingFilter._navigation_blocks` forms the blo
     (Φ P Φᵀ)_nav,b = Y[:, 18:],  (Φ P Φᵀ)_b,b = P_b,b
 
 so a difference row and its common mode share A's coefficients and the two bias sums,
-and each skips the other's navigation columns: 52 + 38 + 38 multiply-adds per column of
-Y instead of the 180 of the rows of a dense T Φ Tᵀ (whose A₋ = (A₁ − A₂)/2 is zero but
-for rounding).  H is a ±1/√2 selection of one or two states per row, so H P Hᵀ and H P
+and each skips the other's navigation columns: for the paper's ship 2·52 + 38 + 38 = 180
+multiply-adds per column of Y, half the 360 of the rows of a dense T Φ Tᵀ (whose
+A₋ = (A₁ − A₂)/2 is zero but for rounding, so each row pair multiplied the union of its
+two rows' columns).  H is a ±1/√2 selection of one or two states per row, so H P Hᵀ and H P
 are gathers.  The update uses the Cholesky factor of S (S = L Lᵀ, W = L⁻¹ H P⁻,
 ν = L⁻¹ γ, x = x⁻ + Wᵀν, P = P⁻ − Wᵀ W, only the upper triangle computed, in 3 × 3
 blocks); no matrix is inverted, only the 9 pivots of L are.  P stays exactly symmetric
