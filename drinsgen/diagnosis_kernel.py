@@ -9,7 +9,8 @@ It computes exactly what the PyTorch update computes, in the same order: the win
 use the same power-of-two partial sums (so the chunking still cannot change a bit), and
 the window minimum (van Herk / Gil-Werman: block prefix and suffix minima, three
 comparisons per sample) is exact in any order.  The only difference a test can see is
-the last bit of ``log`` between libraries.  The sums of d over the confirmation window,
+the last bits of ``ln``: the kernel's is written out (:mod:`drinsgen.elementary`, so that
+its loop vectorises), within 2 units in the last place of the library's.  The sums of d over the confirmation window,
 which decide the isolated sensor, are formed only where an alarm is confirmed (once or
 twice per trajectory), from the same partial sums in the same order.
 """
@@ -20,6 +21,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import lanes  # noqa: F401  (first: sets the vector width of the code generator)
+from .elementary import ln
 
 N_SENSORS = 12
 _FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
@@ -146,7 +148,7 @@ def diagnose_chunk(cat_u, hist_d, N, M, threshold, sigma0, n_seen, pre, t,
         sq = np.empty(Tu)
         s1 = np.empty(n)
         s2 = np.empty(n)
-        ratio = np.empty(n)
+        d_row = np.empty(n)
         wmin = np.empty((N_SENSORS, n))
         prefix = np.empty(Td)
         suffix = np.empty(Td)
@@ -161,20 +163,19 @@ def diagnose_chunk(cat_u, hist_d, N, M, threshold, sigma0, n_seen, pre, t,
             dc = dcat_out[b, i]
             for k in range(M):
                 dc[k] = hist_d[b, i, k]
-            # x of eq. 24 first, in a loop of its own (its divisions vectorise; log and
-            # the run lengths below do not)
+            # d of eq. 24 in a loop of its own, which vectorises (the written-out ln);
+            # the run lengths below do not
             for j in range(n):
                 var_i = s2[j] / (N - 1)
                 var_ii = (s2[j] - s1[j] * s1[j] / N) / (N - 1)
                 if var_ii < 0.0:
                     var_ii = 0.0
-                ratio[j] = (var_i + s0) / (var_ii + s0)
+                xr = (var_i + s0) / (var_ii + s0)
+                dj = xr - ln(xr) - 1.0
+                d_row[j] = dj if n_seen + j + 1 >= N else 0.0
             r = run[b, i]
             for j in range(n):
-                xr = ratio[j]
-                d = xr - np.log(xr) - 1.0
-                if n_seen + j + 1 < N:
-                    d = 0.0
+                d = d_row[j]
                 d_out[b, i, j] = d
                 dc[M + j] = d
                 r = r + 1 if d > threshold[i] else 0

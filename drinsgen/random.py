@@ -1,21 +1,21 @@
 """Per-trajectory random streams.
 
-Every random number of trajectory ``i`` comes from generators seeded by
+Every random number of trajectory ``i`` comes from streams seeded by
 ``SeedSequence(seed, spawn_key=(namespace, i, stream))``, so trajectory ``i`` is
 bit-identical whether it is simulated alone, in a batch of thousands or in another shard.
 Streams are independent of each other: drawing more scenario numbers never shifts the
-noise.  The per-step noise stream is consumed in (step, channel) order, chunk after chunk,
-so the chunk length does not change the numbers either.
+noise.
+
+The few draws per trajectory (scenario, IMU, initial errors) come from numpy ``Generator``
+objects.  The per-step noise, 33 normals per step, is counter based
+(:mod:`drinsgen.random_kernel`): normal number j = step·channels + channel of trajectory
+``i`` is a function of the trajectory's four key words and of j alone, consumed in (step,
+channel) order, so the chunk length does not change the numbers either.
 """
 
 from __future__ import annotations
 
-import functools
-import os
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
-import torch
 
 STREAMS = {"scenario": 0, "imu": 1, "initial": 2, "noise": 3}
 DATASET, CALIBRATION = 0, 1  # namespaces: the dataset's trajectories, the Λ calibration run
@@ -32,35 +32,66 @@ def generator(seed: int, index: int, stream: str, namespace: int = DATASET) -> n
     return np.random.Generator(np.random.Philox(ss))
 
 
-@functools.lru_cache(maxsize=4)
-def _fill_pool(workers: int, pid: int) -> ThreadPoolExecutor:
-    """One pool per worker count for the whole process (starting threads for every chunk
-    cost ≈ 2 ms a chunk); keyed by the process id too, because a forked child inherits the
-    pool but not its threads."""
-    return ThreadPoolExecutor(workers, thread_name_prefix="drinsgen-noise")
+def noise_key(seed: int, index: int, namespace: int = DATASET) -> np.ndarray:
+    """The four 32-bit words (k₀, k₁, s₀, s₁) of trajectory ``index``'s noise stream: the
+    Philox key and the two upper counter words (128 bits from its seed sequence)."""
+    ss = np.random.SeedSequence(seed, spawn_key=(namespace, int(index), STREAMS["noise"]))
+    return ss.generate_state(4, np.uint32)
+
+
+_PHILOX_M = (0xD2511F53, 0xCD9E8D57)
+_PHILOX_W = (0x9E3779B9, 0xBB67AE85)
+
+
+def philox4x32_10(counter, key) -> np.ndarray:
+    """Philox4x32-10 (Salmon et al. 2011, Random123's reference) in numpy, for reference:
+    counter (…, 4) and key (…, 2) as 32-bit words → (…, 4) uint32.  The compiled noise
+    kernel is tested against this and this against Random123's known answers."""
+    m = np.uint64(0xFFFFFFFF)
+    c = [np.asarray(counter, dtype=np.uint64)[..., i] for i in range(4)]
+    k = [np.asarray(key, dtype=np.uint64)[..., i] for i in range(2)]
+    for _ in range(10):
+        p0, p1 = np.uint64(_PHILOX_M[0]) * c[0], np.uint64(_PHILOX_M[1]) * c[2]
+        c = [(p1 >> np.uint64(32)) ^ c[1] ^ k[0], p1 & m, (p0 >> np.uint64(32)) ^ c[3] ^ k[1], p0 & m]
+        k = [(k[0] + np.uint64(_PHILOX_W[0])) & m, (k[1] + np.uint64(_PHILOX_W[1])) & m]
+    return np.stack(c, -1).astype(np.uint32)
+
+
+def standard_normals_reference(key, first: int, n: int) -> np.ndarray:
+    """Normals ``first … first + n − 1`` of the stream with key words ``key`` (4,), from
+    :func:`philox4x32_10` and the Box-Muller transform with numpy's ``log``, ``cos`` and
+    ``sin`` (the compiled kernel writes these out; they agree to ≈ 10⁻¹⁴)."""
+    p = np.arange(first // 2, (first + n + 1) // 2 + 1, dtype=np.uint64)
+    k = np.asarray(key, dtype=np.uint64)
+    ctr = np.stack([p & np.uint64(0xFFFFFFFF), p >> np.uint64(32),
+                    np.full_like(p, k[2]), np.full_like(p, k[3])], -1)
+    x = philox4x32_10(ctr, k[:2]).astype(np.uint64)
+    top52 = lambda hi, lo: ((hi << np.uint64(32)) | lo) >> np.uint64(12)  # noqa: E731
+    u1 = (2.0 * top52(x[:, 0], x[:, 1]) + 1.0) * 2.0 ** -53
+    u2 = (2.0 * top52(x[:, 2], x[:, 3]) + 1.0) * 2.0 ** -53
+    r = np.sqrt(-2.0 * np.log(u1))
+    z = np.stack([r * np.cos(2 * np.pi * u2), r * np.sin(2 * np.pi * u2)], -1).reshape(-1)
+    lo = first - 2 * (first // 2)
+    return z[lo:lo + n]
 
 
 class NoiseStreams:
     """Standard-normal white noise for a batch of trajectories, chunk by chunk.
 
-    ``next(n_steps, n_channels)`` returns a float64 array ``(B, n_steps, n_channels)``, one of
-    two buffers kept per shape, so the call after next overwrites it (a fresh array of tens
-    of MB per chunk makes the filling threads wait on its first-touch page faults: up to 2×
-    slower in a microbenchmark, 360 trajectories × 300 steps).
-
-    ``prefetch(n_steps, n_channels)`` starts drawing the next block in background threads
-    (into the other buffer) and returns at once, so the draws overlap whatever the caller
-    does meanwhile; ``next`` then waits for them.  A prefetched block is consumed like any
-    other draws: a ``next`` of another length takes its first steps and keeps the rest for
-    the calls after it, so prefetching never changes the numbers.
+    ``next(n_steps, n_channels)`` returns a float64 array ``(B, n_steps, n_channels)``: the
+    next ``n_steps`` steps of every trajectory's stream, one of two buffers kept per shape,
+    so the call after next overwrites it (a fresh array of tens of MB per chunk would cost
+    its first-touch page faults every chunk).  The number of channels must stay the same
+    from call to call (it fixes which normal is which step's).
     """
 
     def __init__(self, seed: int, indices, namespace: int = DATASET):
-        self._gens = [generator(seed, i, "noise", namespace) for i in indices]
+        self._keys = np.stack([noise_key(seed, i, namespace) for i in indices]) if len(indices) \
+            else np.empty((0, 4), np.uint32)
         self._buffers = {}  # shape -> [two arrays]
         self._last = None  # the array the last ``next`` returned (the caller may still read it)
-        self._carry = None  # drawn steps not yet returned, (B, p, n_channels)
-        self._pending = []  # futures still filling ``_carry``
+        self._step = 0
+        self._channels = None
 
     def _buffer(self, shape) -> np.ndarray:
         pair = self._buffers.get(shape)
@@ -68,60 +99,25 @@ class NoiseStreams:
             pair = self._buffers[shape] = [np.empty(shape), np.empty(shape)]
         return pair[1] if pair[0] is self._last else pair[0]
 
-    def _fill(self, out: np.ndarray, first_step: int, wait: bool):
-        """Draw steps ``first_step:`` of ``out`` (B, n, c), each trajectory from its own
-        generator; returns the futures (none once done, if ``wait``)."""
-        def fill(lo, hi):
-            for b in range(lo, hi):
-                self._gens[b].standard_normal(out=out[b, first_step:])
+    @property
+    def keys(self) -> np.ndarray:
+        """(B, 4) uint32: every trajectory's key words (:func:`noise_key`)."""
+        return self._keys
 
-        # numpy releases the GIL while it fills an array: split the batch over threads (each
-        # trajectory still draws from its own generator, so the numbers do not change)
-        workers = max(1, min(torch.get_num_threads(), len(self._gens) // 64))
-        edges = np.linspace(0, len(self._gens), workers + 1).astype(int)
-        if wait and workers == 1:
-            fill(0, len(self._gens))
-            return []
-        pool = _fill_pool(workers, os.getpid())
-        futures = [pool.submit(fill, lo, hi) for lo, hi in zip(edges[:-1], edges[1:])]
-        if wait:
-            for f in futures:
-                f.result()
-            return []
-        return futures
-
-    def _settle(self):
-        for f in self._pending:
-            f.result()
-        self._pending = []
+    def take(self, n_steps: int, n_channels: int) -> int:
+        """Claim the next ``n_steps`` steps without drawing them (a kernel that draws its own
+        normals does that): returns the number of the first of their normals."""
+        if self._channels is not None and n_channels != self._channels:
+            raise ValueError(f"noise: {n_channels} channels asked, the stream has {self._channels}")
+        self._channels = n_channels
+        first = self._step * n_channels
+        self._step += n_steps
+        return first
 
     def next(self, n_steps: int, n_channels: int) -> np.ndarray:
-        shape = (len(self._gens), n_steps, n_channels)
-        self._settle()
-        carry, self._carry = self._carry, None
-        if carry is not None and carry.shape == shape:
-            self._last = carry
-            return carry
-        out = self._buffer(shape)
-        have = 0
-        if carry is not None:
-            if carry.shape[2] != n_channels:
-                raise ValueError(f"noise: {n_channels} channels asked, {carry.shape[2]} drawn")
-            have = min(n_steps, carry.shape[1])
-            out[:, :have] = carry[:, :have]
-            if have < carry.shape[1]:
-                self._carry = carry[:, have:].copy()
-        if have < n_steps:
-            self._fill(out, have, wait=True)
+        from .random_kernel import standard_normals
+        first = self.take(n_steps, n_channels)
+        out = self._buffer((len(self._keys), n_steps, n_channels))
+        standard_normals(self._keys, first, out.reshape(len(self._keys), -1))
         self._last = out
         return out
-
-    def prefetch(self, n_steps: int, n_channels: int):
-        """Start drawing the next ``n_steps`` steps in the background (nothing if drawn
-        steps are still waiting)."""
-        self._settle()
-        if self._carry is not None or n_steps <= 0:
-            return
-        out = self._buffer((len(self._gens), n_steps, n_channels))
-        self._carry = out
-        self._pending = self._fill(out, 0, wait=False)

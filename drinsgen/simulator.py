@@ -209,14 +209,9 @@ class TruthSimulator:
         ``keep_truth=False`` says that the caller needs z only: the compiled kernel then
         does not write x_true (72 MB a chunk at B = 1000) and returns None for it."""
         B, n = len(self.indices), nominal.t_s.shape[0]
+        if self.implementation == "compiled":  # the kernel draws its own normals
+            return self._step_chunk_compiled(nominal, self.noise.take(n, N_NOISE_CHANNELS), keep_truth)
         noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS)).to(self.device)
-        if self.implementation == "compiled":
-            out = self._step_chunk_compiled(nominal, noise, keep_truth)
-            # the next chunk's draws, in background threads while the caller filters and
-            # diagnoses this one (they fill the cores' idle moments; the same numbers)
-            k_next = nominal.k0 + n
-            self.noise.prefetch(min(self.s.chunk_steps, self.s.n_steps - k_next), N_NOISE_CHANNELS)
-            return out
         bias_seq, bias_prev, white, obs_noise = self._sensor_errors(nominal.t_s, noise)
 
         phi = nominal.phi
@@ -255,19 +250,20 @@ class TruthSimulator:
         bias_prev = torch.cat([self.bias.unsqueeze(1), bias_seq[:, :-1]], 1)  # bias over step k
         return bias_seq, bias_prev, white, obs_noise
 
-    def _step_chunk_compiled(self, nominal: NominalChunk, noise: torch.Tensor, keep_truth: bool):
+    def _step_chunk_compiled(self, nominal: NominalChunk, first_normal: int, keep_truth: bool):
         """:meth:`step_chunk` in one call of :func:`drinsgen.simulator_kernel.truth_chunk`
-        (which forms the fault biases itself, as :func:`drinsgen.faults.fault_bias` does)."""
+        (which draws the normals from ``first_normal`` on, and forms the fault biases, as
+        :class:`drinsgen.random.NoiseStreams` and :func:`drinsgen.faults.fault_bias` do)."""
         from .simulator_kernel import FAULT_KINDS, truth_chunk
-        B, n = noise.shape[0], noise.shape[1]
+        B, n = len(self.indices), nominal.t_s.shape[0]
         phi = nominal.phi
         phi_aa = phi[:, :9, :9].contiguous()
         phi_ab = torch.stack([phi[:, :9, 9:15], phi[:, 15:24, 24:30]], 1).contiguous()
         lab = self.labels
         x_true = torch.empty(B, n if keep_truth else 0, 30, dtype=torch.float64)
         z = torch.empty(B, n, N_OBS, dtype=torch.float64)
-        truth_chunk(noise.numpy(), self.gm_q.numpy(), self.white.numpy(), self.obs_sigma.numpy(),
-                    self.gm_a.numpy(), self.residual.numpy(),
+        truth_chunk(self.noise.keys, first_normal, self.gm_q.numpy(), self.white.numpy(),
+                    self.obs_sigma.numpy(), self.gm_a.numpy(), self.residual.numpy(),
                     np.ascontiguousarray(lab.sensor, dtype=np.int64),
                     np.nan_to_num(np.asarray(lab.onset_s, dtype=np.float64), nan=np.inf),
                     np.ascontiguousarray(lab.magnitude_si, dtype=np.float64),

@@ -27,19 +27,22 @@ from numba import njit, prange
 
 from . import lanes
 from .lanes import LANES
+from .random_kernel import fill_normals
 
 _FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
 
 N_GM, N_WHITE = 12, 12  # noise channels: GM (sensor order), white (sensor order), then z
 FAULT_KINDS = {"step": 0, "ramp": 1}
+#: steps of noise a tile draws at once (16 lanes × 32 steps × 33 normals: 135 kB, in cache)
+NOISE_BLOCK_STEPS = 32
 
 
 @njit(**_FLAGS)
-def _truth_tile(rows, n_real, noise, gm_q, white_sd, obs_sd, gm_a, residual, fault_sensor,
+def _truth_tile(rows, noise_rows, n_real, noise, gm_q, white_sd, obs_sd, gm_a, residual, fault_sensor,
                 fault_onset, fault_magnitude, fault_kind, ramp_s, t, phi_aa, phi_ab, plus,
                 minus, gm, bias, nav, keep_x, x_out, z_out):
-    """n steps of one tile: lanes l < n_real are trajectories rows[l]; the others repeat the
-    last one and write nothing."""
+    """n steps of one tile: lanes l < n_real are trajectories rows[l], whose normals are
+    noise[noise_rows[l]]; the other lanes repeat the last one and write nothing."""
     L = LANES
     n = noise.shape[1]
     m = z_out.shape[2]
@@ -75,7 +78,7 @@ def _truth_tile(rows, n_real, noise, gm_q, white_sd, obs_sd, gm_a, residual, fau
                     shape = 1.0 if since >= zero else zero
                 fb[sensor, l] = fault_magnitude[rows[l]] * shape
         for i in range(12):
-            gi = lanes.scaled_sum(gm_a[i], lanes.load1(g, i), gm_q[i], lanes.load_rows(noise, rows, k, i))
+            gi = lanes.scaled_sum(gm_a[i], lanes.load1(g, i), gm_q[i], lanes.load_rows(noise, noise_rows, k, i))
             lanes.store1(g, i, gi)
             lanes.store1(bnew, i, lanes.add(lanes.add(lanes.load1(res, i), gi), lanes.load1(fb, i)))
         for s in range(2):
@@ -91,7 +94,7 @@ def _truth_tile(rows, n_real, noise, gm_q, white_sd, obs_sd, gm_a, residual, fau
                 y = lanes.add(acc, acc2)
                 if i < 6:  # gyro white noise → attitude, accelerometer white noise → velocity
                     c = 3 * s + i if i < 3 else 6 + 3 * s + i - 3  # its sensor
-                    y = lanes.add(y, lanes.mul(lanes.load_rows(noise, rows, k, N_GM + c), lanes.splat(white_sd[c])))
+                    y = lanes.add(y, lanes.mul(lanes.load_rows(noise, noise_rows, k, N_GM + c), lanes.splat(white_sd[c])))
                 else:  # the reference adds a zero
                     y = lanes.add(y, lanes.splat(zero))
                 lanes.store1(xt, 15 * s + i, y)
@@ -102,7 +105,7 @@ def _truth_tile(rows, n_real, noise, gm_q, white_sd, obs_sd, gm_a, residual, fau
                 lanes.store1(xt, 15 * s + 12 + j, lanes.load1(bnew, 6 + 3 * s + j))
         for r in range(m):
             zr = lanes.add(lanes.sub(lanes.load1(xt, plus[r]), lanes.load1(xt, minus[r])),
-                           lanes.mul(lanes.load_rows(noise, rows, k, N_GM + N_WHITE + r), lanes.splat(obs_sd[r])))
+                           lanes.mul(lanes.load_rows(noise, noise_rows, k, N_GM + N_WHITE + r), lanes.splat(obs_sd[r])))
             lanes.store1(zs, r, zr)
         for l in range(n_real):
             for r in range(m):
@@ -123,17 +126,39 @@ def _truth_tile(rows, n_real, noise, gm_q, white_sd, obs_sd, gm_a, residual, fau
 
 
 @njit(parallel=True, nogil=True, **_FLAGS)
-def truth_chunk(noise, gm_q, white_sd, obs_sd, gm_a, residual, fault_sensor, fault_onset,
-                fault_magnitude, fault_kind, ramp_s, t, phi_aa, phi_ab, plus, minus, gm, bias,
-                nav, keep_x, x_out, z_out):
-    """noise (B, n, 33); gm_q, white_sd, gm_a (12,) and obs_sd (m,) in SI; residual (B, 12);
-    the faults: sensor (B,) (−1 none), onset (B,) s, magnitude (B,) SI, kind (0 step, 1 ramp),
-    ramp_s; t (n,) the times t_{k+1}; phi_aa (n, 9, 9); phi_ab (n, 2, 9, 6); plus, minus (m,)
-    joint-state indices (minus = 30: none).  State gm, bias (B, 12) and nav (B, 2, 9) is
-    advanced in place; writes z_out (B, n, m) and, if ``keep_x``, x_out (B, n, 30)."""
-    B = noise.shape[0]
+def truth_chunk(noise_keys, first_normal, gm_q, white_sd, obs_sd, gm_a, residual, fault_sensor,
+                fault_onset, fault_magnitude, fault_kind, ramp_s, t, phi_aa, phi_ab, plus, minus,
+                gm, bias, nav, keep_x, x_out, z_out):
+    """noise_keys (B, 4) uint32, the trajectories' noise streams, whose normal number
+    ``first_normal`` is the chunk's first (:mod:`drinsgen.random_kernel`: step k's channel c
+    is normal ``first_normal + 33 k + c``); gm_q, white_sd, gm_a (12,) and obs_sd (m,) in SI;
+    residual (B, 12); the faults: sensor (B,) (−1 none), onset (B,) s, magnitude (B,) SI,
+    kind (0 step, 1 ramp), ramp_s; t (n,) the times t_{k+1}; phi_aa (n, 9, 9); phi_ab
+    (n, 2, 9, 6); plus, minus (m,) joint-state indices (minus = 30: none).  State gm, bias
+    (B, 12) and nav (B, 2, 9) is advanced in place; writes z_out (B, n, m) and, if
+    ``keep_x``, x_out (B, n, 30).
+
+    A tile draws its noise :data:`NOISE_BLOCK_STEPS` steps at a time into a buffer that stays
+    in cache, and propagates those steps (the state carried exactly between blocks: the
+    same bits as one pass), so no (B, n, 33) array of normals is ever written."""
+    B = noise_keys.shape[0]
+    n = t.shape[0]
     L = LANES
+    channels = N_GM + N_WHITE + z_out.shape[2]
+    local = lanes.tile_rows(0, L)
     for tile in prange((B + L - 1) // L):
-        _truth_tile(lanes.tile_rows(tile, B), min(L, B - tile * L), noise, gm_q, white_sd, obs_sd, gm_a, residual,
-                    fault_sensor, fault_onset, fault_magnitude, fault_kind, ramp_s, t, phi_aa,
-                    phi_ab, plus, minus, gm, bias, nav, keep_x, x_out, z_out)
+        rows = lanes.tile_rows(tile, B)
+        n_real = min(L, B - tile * L)
+        noise = np.empty((L, NOISE_BLOCK_STEPS, channels))
+        flat = noise.reshape((L, NOISE_BLOCK_STEPS * channels))
+        for k0 in range(0, n, NOISE_BLOCK_STEPS):
+            k1 = min(n, k0 + NOISE_BLOCK_STEPS)
+            first = first_normal + k0 * channels
+            for l in range(L):
+                key = noise_keys[rows[l]]
+                fill_normals(np.uint64(key[0]), np.uint64(key[1]), np.uint64(key[2]),
+                             np.uint64(key[3]), first, flat[l, :(k1 - k0) * channels])
+            _truth_tile(rows, local, n_real, noise[:, :k1 - k0], gm_q, white_sd, obs_sd, gm_a,
+                        residual, fault_sensor, fault_onset, fault_magnitude, fault_kind, ramp_s,
+                        t[k0:k1], phi_aa[k0:k1], phi_ab[k0:k1], plus, minus, gm, bias, nav,
+                        keep_x, x_out[:, k0:k1], z_out[:, k0:k1])

@@ -92,8 +92,10 @@ def test_error_model_reproduces_the_strapdown_errors_over_24h(trajectory):
 def test_diagnosis_agrees_between_fidelities(tmp_path):
     """The same 16 runs (12 with one fault of the paper's design, every sensor once), through
     the error-state simulation and through two strapdown solutions at 100 Hz: the same
-    alarms, the same isolated sensors, diagnosis times within a few tens of seconds, and
-    nearly the same learnt residual normalisation."""
+    alarms, the same isolated sensors, detection delays that agree to a few per cent (a
+    slowly rising diagnosis function, whose threshold crossing a small difference in the
+    estimates moves, may differ by up to a third of its delay: 26 % and 20 % were the worst
+    of three seeds), and nearly the same learnt residual normalisation."""
     import h5py
     from drinsgen.pipeline import run_shard
     runs = {}
@@ -104,13 +106,16 @@ def test_diagnosis_agrees_between_fidelities(tmp_path):
             assert f.attrs["fidelity"] == fidelity
             runs[fidelity] = {k: f[k][...] for k in ("verdicts/alarm", "verdicts/sensor",
                                                      "verdicts/time_s", "labels/fault_sensor",
+                                                     "labels/fault_time_s",
                                                      "filter/normalisation", "truth/x")}
     a, b = runs["error_state"], runs["strapdown"]
     assert (a["labels/fault_sensor"] >= 0).sum() == 12
     assert np.array_equal(a["verdicts/alarm"], b["verdicts/alarm"])
     assert np.array_equal(a["verdicts/sensor"], b["verdicts/sensor"])
     assert np.array_equal(b["verdicts/sensor"], b["labels/fault_sensor"])
-    assert np.nanmax(np.abs(a["verdicts/time_s"] - b["verdicts/time_s"])) < 120.0
+    delay = a["verdicts/time_s"] - a["labels/fault_time_s"]
+    relative = np.abs(a["verdicts/time_s"] - b["verdicts/time_s"])[delay > 0] / delay[delay > 0]
+    assert len(relative) >= 10 and np.median(relative) < 0.05 and relative.max() < 0.33
     assert np.allclose(a["filter/normalisation"], b["filter/normalisation"], rtol=0.02)
     # the stored truth of the strapdown run is its navigation error, of the same size
     att = lambda x: np.abs(x[..., :3]).max()  # noqa: E731
