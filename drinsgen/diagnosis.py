@@ -173,7 +173,6 @@ class Diagnoser:
         # estimates exist), so every chunk, the first included, has full histories
         self.hist_u = torch.zeros(B, N_SENSORS, self.N - 1, **f64)  # last N-1 estimates
         self.hist_d = torch.zeros(B, N_SENSORS, self.M, **f64)  # last M values of d
-        self._pairs = None  # the compiled update's buffers (see _buffers)
         self.run = torch.zeros(B, N_SENSORS, dtype=torch.long, device=self.dev)
         self.alarm_state = torch.zeros(B, dtype=torch.bool, device=self.dev)
         self.n_seen = 0
@@ -188,10 +187,16 @@ class Diagnoser:
         self.score_pre = torch.zeros(B, N_SENSORS, **f64)
         self.score_post = torch.zeros(B, N_SENSORS, **f64)
 
-    def update(self, theta: torch.Tensor, t_s: torch.Tensor) -> torch.Tensor:
-        """Consume one chunk θ̂ (B, n, 12) at times t_s (n,); returns d (B, n, 12)."""
+    def update(self, theta: torch.Tensor, t_s: torch.Tensor, unit: torch.Tensor | None = None) -> torch.Tensor:
+        """Consume one chunk θ̂ (B, n, 12) at times t_s (n,); returns d (B, n, 12).
+
+        θ̂ is in deg/h and µg, or θ̂ / unit is, for a unit (12,) given (the pipeline passes
+        the filter's SI estimates and the units in SI, and the compiled update divides as it
+        reads them)."""
         if self.implementation == "compiled":
-            return self._update_compiled(theta, t_s)
+            return self._update_compiled(theta, t_s, unit)
+        if unit is not None:
+            theta = theta / unit.to(theta.device)
         # time last: every sliding operation then runs over contiguous memory
         u = theta.to(self.dev, torch.float64).transpose(1, 2).contiguous()  # (B, 12, n); θ_0 = 0
         B, _, n = u.shape
@@ -240,43 +245,25 @@ class Diagnoser:
         self.n_seen += n
         return d.transpose(1, 2)
 
-    def _update_compiled(self, theta: torch.Tensor, t_s: torch.Tensor) -> torch.Tensor:
-        """The same update in one call of :func:`drinsgen.diagnosis_kernel.diagnose_chunk`."""
+    def _update_compiled(self, theta: torch.Tensor, t_s: torch.Tensor, unit) -> torch.Tensor:
+        """The same update in one call of :func:`drinsgen.diagnosis_kernel.diagnose_chunk`,
+        which advances the histories in place."""
         from .diagnosis_kernel import diagnose_chunk
-        u = theta.to(torch.float64).transpose(1, 2)
-        B, _, n = u.shape
-        # the estimates after their history, and d after its history, in two pairs of
-        # buffers used in turn (the histories are views of the other one): no fresh arrays
-        # of tens of MB, and their page faults, per chunk
-        cat, dcat = self._buffers(n)
-        cat[..., :self.N - 1] = self.hist_u
-        cat[..., self.N - 1:] = u
-        d = torch.empty(B, N_SENSORS, n, dtype=torch.float64)
+        th = np.ascontiguousarray(theta.cpu().numpy(), dtype=np.float64)
+        B, n, _ = th.shape
+        unit = np.ones(N_SENSORS) if unit is None else unit.cpu().numpy().astype(np.float64)
+        d = torch.empty(B, n, N_SENSORS, dtype=torch.float64)
         t = t_s.to(torch.float64).contiguous()
         pre = (t.view(1, n) < self.onset.view(B, 1)).contiguous()
-        diagnose_chunk(cat.numpy(), self.hist_d.numpy(), self.N, self.M,
+        diagnose_chunk(th, unit, self.hist_u.numpy(), self.hist_d.numpy(), self.N, self.M,
                        self.h.numpy(), self.sigma0.numpy(), self.n_seen, pre.numpy(), t.numpy(),
                        self.run.numpy(), self.alarm_state.numpy(), self.v_alarm.numpy(),
                        self.v_sensor.numpy(), self.v_time.numpy(), self.p_alarm.numpy(),
                        self.p_sensor.numpy(), self.p_time.numpy(), self.n_alarms.numpy(),
                        self.n_alarms_pre.numpy(), self.score_pre.numpy(), self.score_post.numpy(),
-                       d.numpy(), dcat.numpy())
-        self.hist_u = cat[..., cat.shape[-1] - (self.N - 1):]
-        self.hist_d = dcat[..., dcat.shape[-1] - self.M:]
+                       d.numpy())
         self.n_seen += n
-        return d.transpose(1, 2)
-
-    def _buffers(self, n: int):
-        """This chunk's (B, 12, N−1+n) and (B, 12, M+n) float64 buffers: the pair not used by
-        the previous chunk (whose tails are the histories ``hist_u`` and ``hist_d``)."""
-        shape_u, shape_d = (self.B, N_SENSORS, self.N - 1 + n), (self.B, N_SENSORS, self.M + n)
-        pairs = self._pairs
-        if pairs is None or pairs[0][0].shape != shape_u:
-            pairs = self._pairs = [(torch.empty(shape_u, dtype=torch.float64),
-                                    torch.empty(shape_d, dtype=torch.float64)) for _ in range(2)]
-            self._turn = 0
-        self._turn ^= 1
-        return pairs[self._turn]
+        return d
 
     @staticmethod
     def _latch(events, window_sum, t, flag, sensor, time):

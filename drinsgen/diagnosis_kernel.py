@@ -3,7 +3,8 @@
 The eager PyTorch update makes some forty passes over (B, 12, n) arrays per chunk (the
 power-of-two window sums, the doubling minimum), each one through main memory.  This
 kernel runs one trajectory at a time, all twelve sensors and the whole chunk, with its
-rows in cache; trajectories run in parallel threads.
+rows in cache (it reads the estimates as the filter writes them, time first, and keeps
+the histories itself); trajectories run in parallel threads.
 
 It computes exactly what the PyTorch update computes, in the same order: the window sums
 use the same power-of-two partial sums (so the chunking still cannot change a bit), and
@@ -127,42 +128,52 @@ def _isolate(dcat, j, length):
 
 
 @njit(parallel=True, nogil=True, **_FLAGS)
-def diagnose_chunk(cat_u, hist_d, N, M, threshold, sigma0, n_seen, pre, t,
+def diagnose_chunk(theta, unit, hist_u, hist_d, N, M, threshold, sigma0, n_seen, pre, t,
                    run, alarm_state, v_alarm, v_sensor, v_time, p_alarm, p_sensor, p_time,
-                   n_alarms, n_alarms_pre, score_pre, score_post, d_out, dcat_out):
+                   n_alarms, n_alarms_pre, score_pre, score_post, d_out):
     """One chunk of n samples for B trajectories.
 
-    cat_u (B, 12, N−1+n): the previous N−1 estimates, then the chunk; hist_d (B, 12, M):
-    the previous M values of d; pre (B, n): t_k < onset; t (n,).  Writes d (B, 12, n) and
-    the new d history source dcat (B, 12, M+n); updates the per-trajectory state in place
-    (shapes as in :class:`drinsgen.diagnosis.Diagnoser`)."""
-    B = cat_u.shape[0]
-    n = d_out.shape[2]
-    Tu = cat_u.shape[2]
+    theta (B, n, 12): the estimates, θ̂ / unit in the test's units (deg/h, µg); hist_u
+    (B, 12, N−1) and hist_d (B, 12, M): the previous N−1 estimates and M values of d, both
+    advanced in place; pre (B, n): t_k < onset; t (n,).  Writes d (B, n, 12); updates the
+    per-trajectory state in place (shapes as in :class:`drinsgen.diagnosis.Diagnoser`)."""
+    B, n = theta.shape[0], theta.shape[1]
+    Tu = N - 1 + n
     Td = M + n
     lev_u = 1
     while (1 << lev_u) <= N:
         lev_u += 1
     for b in prange(B):
+        x = np.empty(Tu)  # one sensor's estimates: its history, then the chunk
         work = np.empty((lev_u, Tu))
         sq = np.empty(Tu)
         s1 = np.empty(n)
         s2 = np.empty(n)
         d_row = np.empty(n)
+        dcat = np.empty((N_SENSORS, Td))  # every sensor's d: its history, then the chunk
         wmin = np.empty((N_SENSORS, n))
         prefix = np.empty(Td)
         suffix = np.empty(Td)
         runs = np.empty((N_SENSORS, n), np.int64)
         for i in range(N_SENSORS):
-            x = cat_u[b, i]
+            hu = hist_u[b, i]
+            for k in range(N - 1):
+                x[k] = hu[k]
+            late = x[N - 1:]
+            for j in range(n):
+                late[j] = theta[b, j, i] / unit[i]
+            tail = x[n:]
+            for k in range(N - 1):
+                hu[k] = tail[k]
             for k in range(Tu):
                 sq[k] = x[k] * x[k]
             _sliding_sum_row(x, N, work, s1)
             _sliding_sum_row(sq, N, work, s2)
             s0 = sigma0[i] ** 2
-            dc = dcat_out[b, i]
+            dc = dcat[i]
+            hd = hist_d[b, i]
             for k in range(M):
-                dc[k] = hist_d[b, i, k]
+                dc[k] = hd[k]
             # d of eq. 24 in a loop of its own, which vectorises (the written-out ln);
             # the run lengths below do not
             for j in range(n):
@@ -176,11 +187,14 @@ def diagnose_chunk(cat_u, hist_d, N, M, threshold, sigma0, n_seen, pre, t,
             r = run[b, i]
             for j in range(n):
                 d = d_row[j]
-                d_out[b, i, j] = d
+                d_out[b, j, i] = d
                 dc[M + j] = d
                 r = r + 1 if d > threshold[i] else 0
                 runs[i, j] = r
             run[b, i] = r
+            dtail = dc[n:]
+            for k in range(M):
+                hd[k] = dtail[k]
             _sliding_min_row(dc, M + 1, prefix, suffix, wmin[i])
             for j in range(n):
                 if n_seen + j < M:  # windows reaching before the first sample
@@ -203,7 +217,7 @@ def diagnose_chunk(cat_u, hist_d, N, M, threshold, sigma0, n_seen, pre, t,
                     n_alarms_pre[b] += 1
             state = confirmed
             if confirmed and not v_alarm[b]:
-                v_alarm[b], v_sensor[b], v_time[b] = True, _isolate(dcat_out[b], j, M + 1), t[j]
+                v_alarm[b], v_sensor[b], v_time[b] = True, _isolate(dcat, j, M + 1), t[j]
             if confirmed and not pre[b, j] and not p_alarm[b]:
-                p_alarm[b], p_sensor[b], p_time[b] = True, _isolate(dcat_out[b], j, M + 1), t[j]
+                p_alarm[b], p_sensor[b], p_time[b] = True, _isolate(dcat, j, M + 1), t[j]
         alarm_state[b] = state

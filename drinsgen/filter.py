@@ -229,7 +229,6 @@ class StrongTrackingFilter:
         p0 = torch.as_tensor(initial_covariance_diag(settings, latitude_rad),
                              dtype=torch.float64, device=self.device) / self.d ** 2
         self._tiles = None  # the compiled kernel's (x, P, V) in lane tiles, between chunks
-        self._out_buffers = None  # the compiled kernel's output arrays, reused
         self.x = torch.zeros(batch, 30, **opts)
         self.P = (self.t @ torch.diag(p0) @ self.t.T).to(dtype).expand(batch, 30, 30).clone()
         self.ceiling = (torch.as_tensor(STATE_CEILING, dtype=torch.float64) ** 2).to(**opts)
@@ -423,7 +422,7 @@ class StrongTrackingFilter:
         return self._output(xs[..., self.theta_index], gammas, fading, pd)
 
     def _output(self, theta, gammas, fading, pvar) -> FilterOutput:
-        """SI outputs in new tensors (the compiled path's arguments are its reused buffers)."""
+        """The outputs in float64 SI, in new tensors (the compiled kernel writes them so)."""
         theta = theta.double() * self.theta_scale
         residual = gammas.double() * self.dz
         theta_var = pvar.double() * self.theta_scale ** 2 if pvar is not None else None
@@ -492,15 +491,11 @@ class StrongTrackingFilter:
             self._tiles = tuple(fk.to_tiles(a, tiles) for a in (self._x.numpy(), self._P.numpy(), V))
         x, P, V = self._tiles
         zt = np.ascontiguousarray(z.numpy())  # read trajectory first, as the outputs are written
-        # outputs trajectory first, padding lanes included (sliced off below: no copy), in
-        # buffers kept from chunk to chunk (:meth:`_output` copies them): fresh arrays of
-        # tens of MB a chunk cost their first-touch page faults every time
-        shapes = ((tiles * fk.LANES, n, 12), (tiles * fk.LANES, n, m), (tiles * fk.LANES, n),
-                  (tiles * fk.LANES, n if keep_theta_var else 1, 12))
-        if self._out_buffers is None or [b.shape for b in self._out_buffers] != list(shapes) \
-                or self._out_buffers[0].dtype != np_dtype:
-            self._out_buffers = [np.empty(s, np_dtype) for s in shapes]
-        o_theta, o_gamma, o_fading, o_pvar = self._out_buffers
+        # the outputs, trajectory first, padding lanes included (sliced off below: no copy),
+        # written by the kernel in float64 SI (what :meth:`_output` makes of the other paths')
+        pad = tiles * fk.LANES
+        o_theta, o_gamma, o_fading = np.empty((pad, n, 12)), np.empty((pad, n, m)), np.empty((pad, n))
+        o_pvar = np.empty((pad, n if keep_theta_var else 1, 12))
         failed = np.zeros((tiles, fk.LANES), np.int8)
         resets = np.zeros((tiles, fk.LANES), np.int64)
         s = self.settings
@@ -512,11 +507,12 @@ class StrongTrackingFilter:
                          self.h_ib.numpy().astype(np.uint64), vec(self.h_va), vec(self.h_vb),
                          vec(self.r), vec(self.q_diag), vec(self.hqh), w, vec(self.ceiling),
                          self.theta_index.numpy().astype(np.uint64), fk.VARIANT_CODES[s.variant],
-                         first, o_theta, o_gamma, o_fading, o_pvar, keep_theta_var, failed, resets)
+                         first, self.theta_scale.numpy(), self.dz.numpy(),
+                         (self.theta_scale ** 2).numpy(), o_theta, o_gamma, o_fading, o_pvar,
+                         keep_theta_var, failed, resets)
         self.variance_resets += torch.from_numpy(fk.from_tiles(resets, B).copy())
         if bool(fk.from_tiles(failed, B).any()):
             raise FloatingPointError("innovation covariance S lost positive definiteness")
         self.n_steps += n
         t = lambda arr: torch.from_numpy(arr[:B])  # noqa: E731
-        return self._output(t(o_theta), t(o_gamma), t(o_fading),
-                            t(o_pvar) if keep_theta_var else None)
+        return FilterOutput(t(o_theta), t(o_gamma), t(o_fading), t(o_pvar) if keep_theta_var else None)

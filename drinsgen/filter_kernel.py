@@ -67,8 +67,8 @@ _FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
 
 @njit(**_FLAGS)
 def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
-              ceiling, theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
-              failed, resets):
+              ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
+              o_theta, o_gamma, o_fading, o_pvar, keep_pvar, failed, resets):
     """n steps for one tile.  A (n, 9, 9) and G (n, 9, 30): the blocks of Φ_y (module
     docstring; G's columns are the y states it multiplies, G₁ in 18-23 and G₂ in 24-29).
     The nonzero columns of row i (unions over the chunk, unsigned) are
@@ -76,8 +76,10 @@ def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_v
     as the rows of P_d (q = 0) and of P_s (q = 1, the same + 9); p = 1, q = 2 for G₁;
     p = 2, q = 3 for G₂.  z (B, n, m): the observations of the whole batch, of which the tile's lanes are
     rows ``rows`` (L,); x (30, L); P (30, 30, L); V (m, L), updated in place; outputs,
-    trajectory first (the layout the caller stores): o_theta (L, n, 12), o_gamma (L, n, m),
-    o_fading (L, n), o_pvar (L, n, 12); ``failed`` and ``resets`` (L,) count per lane."""
+    trajectory first (the layout the caller stores) and in float64 SI, each of the filter's
+    values times its scale (theta_scale (12,), gamma_scale (m,), theta_var_scale (12,)):
+    o_theta (L, n, 12), o_gamma (L, n, m), o_fading (L, n), o_pvar (L, n, 12); ``failed``
+    and ``resets`` (L,) count per lane."""
     L = LANES
     n, m = z.shape[1], z.shape[2]
     dt = P.dtype
@@ -413,19 +415,19 @@ def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_v
                         break
         for l in range(L):
             for k in range(theta_index.shape[0]):
-                o_theta[l, s, k] = x[theta_index[k], l]
+                o_theta[l, s, k] = np.float64(x[theta_index[k], l]) * theta_scale[k]
             for rr in range(m):
-                o_gamma[l, s, rr] = gamma[rr, l]
-            o_fading[l, s] = lam[l]
+                o_gamma[l, s, rr] = np.float64(gamma[rr, l]) * gamma_scale[rr]
+            o_fading[l, s] = np.float64(lam[l])
             if keep_pvar:
                 for k in range(theta_index.shape[0]):
-                    o_pvar[l, s, k] = P[theta_index[k], theta_index[k], l]
+                    o_pvar[l, s, k] = np.float64(P[theta_index[k], theta_index[k], l]) * theta_var_scale[k]
 
 
 @njit(parallel=True, nogil=True, **_FLAGS)
 def run_tiles(A, G, pat_ptr, pat_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
-              ceiling, theta_index, variant, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
-              failed, resets):
+              ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
+              o_theta, o_gamma, o_fading, o_pvar, keep_pvar, failed, resets):
     """All tiles of the batch, in parallel.  Leading dimension of x, P, V, ``failed`` and
     ``resets``: the tile; of z (B, n, m) and of the outputs: the trajectory (the outputs
     tiles · L, padding included; a padding lane reads the last trajectory's z, as its state
@@ -434,8 +436,9 @@ def run_tiles(A, G, pat_ptr, pat_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_v
     for t in prange(x.shape[0]):
         lo, hi = t * L, (t + 1) * L
         _run_tile(A, G, pat_ptr, pat_col, z, lanes.tile_rows(t, z.shape[0]), x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
-                  w, ceiling, theta_index, variant, first, o_theta[lo:hi], o_gamma[lo:hi],
-                  o_fading[lo:hi], o_pvar[lo:hi], keep_pvar, failed[t], resets[t])
+                  w, ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
+                  o_theta[lo:hi], o_gamma[lo:hi], o_fading[lo:hi], o_pvar[lo:hi], keep_pvar,
+                  failed[t], resets[t])
 
 
 def to_tiles(a: np.ndarray, n_tiles: int) -> np.ndarray:

@@ -98,7 +98,7 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights, on_chunk=Non
         # estimates, in SI, are far too small for a finite sum to overflow)
         if not math.isfinite(float(out.theta.sum())):
             raise FloatingPointError(f"non-finite filter estimate near t = {float(chunk.t_s[-1]):.0f} s")
-        d = diag.update(out.theta / scale, chunk.t_s)
+        d = diag.update(out.theta, chunk.t_s, unit=scale)
         if on_chunk is not None:
             on_chunk(chunk, x, z, out, d)
     return diag.verdicts(), filt.variance_resets.numpy()

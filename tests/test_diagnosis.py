@@ -10,12 +10,12 @@ SETTINGS = DiagnosisSettings(window_s=20.0, confirm_s=30.0, threshold=100.0,
                              sigma0_gyro_dph=0.006, sigma0_acc_ug=80.0)
 
 
-def run(theta, onset=np.inf, settings=SETTINGS, chunk=None, implementation="auto"):
+def run(theta, onset=np.inf, settings=SETTINGS, chunk=None, implementation="auto", unit=None):
     B, T, _ = theta.shape
     d = Diagnoser(settings, 1.0, np.full(B, onset), implementation=implementation)
     t = torch.arange(1, T + 1, dtype=torch.float64)
     chunk = chunk or T
-    ds = [d.update(theta[:, k:k + chunk], t[k:k + chunk]) for k in range(0, T, chunk)]
+    ds = [d.update(theta[:, k:k + chunk], t[k:k + chunk], unit) for k in range(0, T, chunk)]
     return torch.cat(ds, 1), d.verdicts()
 
 
@@ -83,6 +83,22 @@ def test_compiled_kernel_reproduces_the_torch_update(confirm_s):
             assert np.allclose(a, b, rtol=1e-12), name
         else:
             assert np.array_equal(a, b, equal_nan=True), name
+
+
+@pytest.mark.parametrize("implementation", ["torch", "compiled"])
+def test_estimates_in_si_with_their_unit_give_the_same_bits(implementation):
+    """The pipeline passes the filter's SI estimates and the units (deg/h, µg) in SI: the
+    same d and verdicts, bit for bit, as the estimates divided beforehand."""
+    from drinsgen.pipeline import USER_SCALE
+    g = torch.Generator().manual_seed(5)
+    user = torch.randn(8, 500, 12, generator=g, dtype=torch.float64) * 0.004
+    user[:, 250:, 3] += 0.08
+    si = user * USER_SCALE
+    d_a, v_a = run(si / USER_SCALE, onset=251.0, chunk=120, implementation=implementation)
+    d_b, v_b = run(si, onset=251.0, chunk=120, implementation=implementation, unit=USER_SCALE)
+    assert torch.equal(d_a, d_b) and v_a.alarm.sum() == 8
+    for name in v_a.__dataclass_fields__:
+        assert np.array_equal(getattr(v_a, name), getattr(v_b, name), equal_nan=True), name
 
 
 @pytest.mark.parametrize("h", [20.0, 80.0, 150.0, 400.0, 1000.0])
