@@ -29,7 +29,7 @@ output_dir: ${hydra:runtime.cwd}/datasets/${dataset_name}
 sim:
   dt_s: 1.0                       # filter and observation step
   substeps: 4                     # midpoint-rule points for the step mean of C_s^n
-  chunk_s: 300.0                  # time simulated per chunk (memory ∝ batch × chunk)
+  chunk_s: 300.0                  # time simulated per chunk, at most 3e5 trajectory-steps (memory ∝ batch × chunk)
   vertical_damping_period_s: 100.0  # depth-gauge damping loop of the vertical channel
   imu_rate_hz: 100.0              # IMU samples per second (fidelity=strapdown)
 

@@ -2,7 +2,9 @@
 
 The shard's trajectories are processed in batches of ``batch_size`` (all tensors carry the
 batch as their leading dimension) and each batch in time chunks of ``sim.chunk_s``, so
-memory depends on the batch and chunk sizes, not on the duration or the shard size.
+memory depends on the batch and chunk sizes, not on the duration or the shard size.  A
+chunk holds at most :data:`CHUNK_TRAJECTORY_STEPS` trajectory-steps: a large batch takes
+shorter chunks (the numbers do not depend on the chunk length).
 """
 
 from __future__ import annotations
@@ -31,6 +33,13 @@ from .units import DPH, UG
 log = logging.getLogger("drinsgen")
 
 USER_SCALE = torch.tensor([DPH] * 6 + [UG] * 6, dtype=torch.float64)
+
+#: the most trajectory-steps (batch × steps) per chunk.  Beyond it the per-chunk arrays
+#: (B × n × 12 float64 estimates: 29 MB at 300 000) outgrow what the allocator recycles
+#: (glibc serves blocks above 32 MB with fresh pages, each page faulted in anew every
+#: chunk) and the caches: at B = 4000, 75-step chunks ran 1.16× faster than 300-step ones
+#: (float32, 30 min, twice each); at B = 1000, 75-step chunks were 0.93× 300-step ones
+CHUNK_TRAJECTORY_STEPS = 300_000
 
 
 @dataclass
@@ -91,7 +100,7 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights, on_chunk=Non
                                 rc.torch_dtype, rc.device, weights=weights)
     diag = Diagnoser(rc.diagnosis, sc.dt_s, labels.onset_s, rc.device)
     scale = USER_SCALE.to(rc.device)
-    for chunk in nominal.chunks():
+    for chunk in nominal.chunks(max_steps=CHUNK_TRAJECTORY_STEPS // len(indices)):
         x, z = truth.step_chunk(chunk, keep_truth=rc.store.truth)
         out = filt.run(chunk.phi, z)
         # one sum instead of a (B, n, 12) mask: NaN or ±inf anywhere makes it non-finite (the

@@ -139,10 +139,12 @@ class NominalModel:
                                            error_model.system_transition(a, c_mean[1], dt))
         return NominalChunk(k0, t_start + dt, phi)
 
-    def chunks(self):
+    def chunks(self, max_steps: int | None = None):
+        """The chunks of the run, of ``chunk_steps`` steps (or ``max_steps`` if fewer)."""
+        steps = self.s.chunk_steps if max_steps is None else max(1, min(self.s.chunk_steps, max_steps))
         k0 = 0
         while k0 < self.s.n_steps:
-            n = min(self.s.chunk_steps, self.s.n_steps - k0)
+            n = min(steps, self.s.n_steps - k0)
             yield self.chunk(k0, n)
             k0 += n
 

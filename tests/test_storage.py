@@ -81,6 +81,27 @@ def test_same_config_same_data_whatever_batch_size_or_shard_split(tmp_path):
         assert np.array_equal(a[name], joined, equal_nan=True), name
 
 
+def test_a_batch_too_large_for_whole_chunks_takes_shorter_ones_with_the_same_data(tmp_path, monkeypatch):
+    """A batch whose chunks would exceed ``CHUNK_TRAJECTORY_STEPS`` runs in shorter chunks
+    (here 37 steps instead of 300, not a divisor of the stored-sample stride): the same
+    shard, bit for bit."""
+    import drinsgen.pipeline as pipeline
+    from conftest import run_config
+    whole = run_shard(run_config(*SMALL, "n_trajectories=6", "batch_size=6", "store.truth=true",
+                                 output_dir=str(tmp_path / "a")))
+    monkeypatch.setattr(pipeline, "CHUNK_TRAJECTORY_STEPS", 6 * 37)
+    seen = []
+    original = pipeline.NominalModel.chunks
+    monkeypatch.setattr(pipeline.NominalModel, "chunks",
+                        lambda self, max_steps=None: (seen.append(max_steps) or original(self, max_steps)))
+    short = run_shard(run_config(*SMALL, "n_trajectories=6", "batch_size=6", "store.truth=true",
+                                 output_dir=str(tmp_path / "b")))
+    assert seen == [37]
+    a, b = arrays(whole.path), arrays(short.path)
+    for name in DATA_NAMES:
+        assert np.array_equal(a[name], b[name], equal_nan=True), name
+
+
 def test_rerun_skips_a_complete_shard_and_refuses_a_foreign_one(make_run_config):
     rc = make_run_config(*SMALL, "n_trajectories=2")
     first = run_shard(rc)
