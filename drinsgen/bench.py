@@ -119,12 +119,15 @@ def worker(kind: str, B: int, dtype: str, duration_s: float) -> dict:
         chunks = [(c.phi, truth.step_chunk(c)[1]) for c in nominal.chunks()]
         if kind in ("filter", "structured", "dense"):
             from .filter import StrongTrackingFilter
-            filt = StrongTrackingFilter(rc.filter, sc.imu, truth.obs_sigma, sc.dt_s,
-                                        math.radians(sc.motion.latitude_deg), B, rc.torch_dtype,
-                                        weights=[1.0] * 9,
-                                        implementation="auto" if kind == "filter" else kind)
+
+            def make():
+                return StrongTrackingFilter(rc.filter, sc.imu, truth.obs_sigma, sc.dt_s,
+                                            math.radians(sc.motion.latitude_deg), B, rc.torch_dtype,
+                                            weights=[1.0] * 9,
+                                            implementation="auto" if kind == "filter" else kind)
             phi, z = chunks[0]
-            filt.run(phi[:2], z[:, :2])  # compile / load the kernel outside the timing
+            make().run(phi[:2], z[:, :2])  # compile / load the kernel outside the timing
+            filt = make()  # and filter the run from its start, as the pipeline does
             t0 = time.perf_counter()
             for phi, z in chunks:
                 filt.run(phi, z)

@@ -61,6 +61,33 @@ def _chunks(shape, store):
     return (b, t) + tuple(shape[2:])
 
 
+def _next_prime(n: int) -> int:
+    n = max(2, n)
+    while any(n % k == 0 for k in range(2, int(n ** 0.5) + 1)):
+        n += 1
+    return n
+
+
+def _chunk_cache(shapes, store, batch_size: int) -> dict:
+    """HDF5 chunk-cache settings under which every chunk is compressed and written once.
+
+    The pipeline writes a batch's rows a few stored samples at a time, so one chunk
+    (``chunk_trajectories`` × ``chunk_samples``) receives many writes.  Every chunk of the
+    batch's current time block must stay in the cache until it is complete: evicted early,
+    it is compressed, and read back and decompressed at the next write, again and again
+    (with HDF5's 1 MiB default, B = 4000 over 1 h spent 69 % of the run in HDF5).  So the
+    cache holds a batch's time row of chunks of the largest dataset (ceil(b / c) + 1
+    chunks, one more for a batch that straddles a chunk row), and it has more hash slots
+    than the file has chunks, so no two chunks compete for a slot."""
+    layouts = [(shape, _chunks(shape, store)) for shape in shapes if shape[1]]
+    if not layouts:
+        return {}
+    chunk_bytes = max(4 * int(np.prod(c)) for _, c in layouts)
+    rows = -(-min(batch_size, shapes[0][0]) // layouts[0][1][0]) + 1
+    n_chunks = max(-(-s[0] // c[0]) * -(-s[1] // c[1]) for s, c in layouts)
+    return dict(rdcc_nbytes=max(1 << 20, rows * chunk_bytes), rdcc_nslots=_next_prime(max(521, n_chunks)))
+
+
 class ShardWriter:
     def __init__(self, path: str, run_config, labels, seeds, time_s, normalisation):
         self.path = path
@@ -69,9 +96,14 @@ class ShardWriter:
             os.remove(self.partial)
         store = run_config.store
         self.store = store
-        self.f = h5py.File(self.partial, "w")
-        f = self.f
         B, T = run_config.n_trajectories, len(time_s)
+        series = {"residuals": (B, T, 9), "estimates/theta": (B, T, 12), "diagnosis/d": (B, T, 12),
+                  "diagnosis/fading": (B, T)}
+        if store.truth:
+            series["truth/x"] = (B, T, 30)
+        self.f = h5py.File(self.partial, "w", **_chunk_cache(list(series.values()), store,
+                                                            run_config.batch_size))
+        f = self.f
         f.attrs.update({
             "schema": SCHEMA, "drinsgen_version": __version__,
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -99,13 +131,13 @@ class ShardWriter:
         fg.create_dataset("normalisation", data=np.asarray(normalisation, dtype=np.float64))
         fg.attrs["variant"] = run_config.filter.variant
         self.arrays = {}
-        self._make("residuals", (B, T, 9), components=list(COMPONENTS), units=list(UNITS))
-        self._make("estimates/theta", (B, T, 12), components=list(SENSOR_NAMES),
+        self._make("residuals", series["residuals"], components=list(COMPONENTS), units=list(UNITS))
+        self._make("estimates/theta", series["estimates/theta"], components=list(SENSOR_NAMES),
                    units=UNITS_ATTR["theta"])
-        self._make("diagnosis/d", (B, T, 12), components=list(SENSOR_NAMES))
-        self._make("diagnosis/fading", (B, T))
+        self._make("diagnosis/d", series["diagnosis/d"], components=list(SENSOR_NAMES))
+        self._make("diagnosis/fading", series["diagnosis/fading"])
         if store.truth:
-            self._make("truth/x", (B, T, 30), components=list(STATE_NAMES), units="SI")
+            self._make("truth/x", series["truth/x"], components=list(STATE_NAMES), units="SI")
 
     def _make(self, name, shape, **attrs):
         kw = {}
