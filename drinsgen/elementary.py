@@ -38,26 +38,23 @@ _ONE_BITS = np.uint64(0x3FF0000000000000)
 _U52 = np.uint64(52)
 
 
-@intrinsic
-def float_bits(typingctx, x):
-    """The 64 bits of a float64, as a uint64 (a reinterpretation, no conversion)."""
-    if x != _types.float64:
-        return None
+def _reinterpretation(source, target):
+    """An intrinsic that reads the bits of a ``source`` value as a ``target`` value (LLVM's
+    bitcast: no conversion, no instruction)."""
+    def typer(typingctx, x):
+        if x != source:
+            return None
 
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], context.get_value_type(_types.uint64))
-    return _types.uint64(x), codegen
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], context.get_value_type(target))
+        return target(x), codegen
+    return intrinsic(typer)
 
 
-@intrinsic
-def bits_float(typingctx, u):
-    """The float64 whose 64 bits are the uint64 u."""
-    if u != _types.uint64:
-        return None
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], context.get_value_type(_types.float64))
-    return _types.float64(u), codegen
+#: the 64 bits of a float64, as a uint64
+float_bits = _reinterpretation(_types.float64, _types.uint64)
+#: the float64 whose 64 bits are a uint64's
+bits_float = _reinterpretation(_types.uint64, _types.float64)
 
 
 @njit(**_INLINE)
