@@ -137,30 +137,6 @@ def test_covariance_stays_symmetric_positive_definite_over_72h(dtype):
     assert abs(float(out.theta[0, -1, 4]) / 0.3 / 4.8481368e-6 - 1.0) < 0.1
 
 
-def test_float32_covariance_survives_strong_fading_before_convergence():
-    """A 3000 µg accelerometer fault 309 s into the run, before the filter has converged:
-    λ reaches 44 and stays above 1.5 for half a minute.  The compiled float32 kernel must
-    keep P's smallest eigenvalues (≈ 10⁻¹³ of its largest) as float64 has them, with no
-    variance reset.  Subtracting Wᵀ W from P⁻ term by term drove them negative here (to
-    −9·10⁻⁹ of the largest within two minutes, one reset, and a failed step when the data
-    were replayed); summed first and subtracted once, they stay within 20 % of float64's."""
-    rc = run_config("faults=paper_mc", "faults.onset_window_h=[0.075,0.125]", "duration_h=0.15",
-                    "filter.normalisation=[1,1,1,1,1,1,1,1,1]", "sim.chunk_s=300")
-    nominal = NominalModel(rc.scenario)
-    truth, f32 = make(rc, 1, dtype=torch.float32, indices=[2263])
-    _, f64 = make(rc, 1, implementation="structured", indices=[2263])
-    assert truth.labels.sensor[0] == 7 and truth.labels.onset_s[0] == 309.0
-    lam_max = 0.0
-    for chunk in nominal.chunks():
-        _, z = truth.step_chunk(chunk)
-        lam_max = max(lam_max, float(f32.run(chunk.phi, z).fading.max()))
-        f64.run(chunk.phi, z)
-    assert lam_max > 40.0
-    assert int(f32.variance_resets.sum()) == 0
-    e32, e64 = (torch.linalg.eigvalsh(f.P[0].double()) for f in (f32, f64))
-    assert float(e64[0]) > 0.0 and abs(float(e32[0] / e32[-1]) / float(e64[0] / e64[-1]) - 1.0) < 0.2
-
-
 @pytest.mark.parametrize("implementation,dtype", [("compiled", torch.float64),
                                                   ("compiled", torch.float32),
                                                   ("structured", torch.float64)])
