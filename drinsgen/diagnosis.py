@@ -165,7 +165,6 @@ class Diagnoser:
         self.M = int(round(settings.confirm_s / dt_s))
         self.dt = dt_s
         B = len(onset_s)
-        self.B = B
         self.h = torch.as_tensor(settings.thresholds, **f64)
         self.sigma0 = torch.as_tensor(settings.sigma0, **f64)
         self.onset = torch.as_tensor(np.nan_to_num(onset_s, nan=np.inf), **f64)
