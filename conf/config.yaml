@@ -20,6 +20,7 @@ seed: 0                   # with the config, fixes every trajectory bit for bit
 shard: 0                  # shard s holds trajectories [s*n_trajectories, (s+1)*n_trajectories)
 batch_size: 512           # trajectories simulated at once (speed only, never the data)
 device: cpu               # cpu | cuda | cuda:N
+backend: auto             # auto | compiled (Numba CPU kernels) | torch (eager references; the GPU path)
 dtype: float64            # filter arithmetic: float64 | float32
 fidelity: error_state     # error_state (linear error model) | strapdown (two full mechanisations)
 threads: 0                # torch and kernel threads; 0 = all cores, divided among parallel jobs

@@ -9,19 +9,17 @@ from __future__ import annotations
 
 import logging
 import os
-from pathlib import Path
 
 import hydra
 import torch
 from omegaconf import DictConfig
 
+from .conf import CONFIG_DIR
 from .config import build_run_config
 from .pipeline import run_shard
 
 log = logging.getLogger("drinsgen")
 
-#: the project's Hydra configuration tree (``conf/`` next to the package)
-CONFIG_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 
 
 def _threads(requested: int) -> int:

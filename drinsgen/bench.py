@@ -11,9 +11,10 @@ subprocess, so the peak resident memory it reports is its own.  Measured in one 
 * ``pipeline``: simulate + filter + diagnose + write HDF5 (``run_shard``), after a short
   run that loads the compiled kernels (its time is reported as ``warmup_seconds``);
 * ``filter``: the filter alone, as the pipeline runs it (on the CPU: the compiled kernel of
-  :mod:`drinsgen.filter_kernel`);
-* ``structured``: the eager PyTorch step arranged for speed (the CUDA path);
-* ``dense``: the straightforward dense batched torch STF step (the reference implementation);
+  :mod:`drinsgen.kernels.filter`);
+* ``truth``: the error-state truth alone (its compiled kernel: noise, sensor errors,
+  propagation, observations), z only, as the pipeline runs it;
+* ``dense``: the eager PyTorch reference step (``backend=torch``, the device path);
 * ``filterpy``: ``filterpy.kalman.KalmanFilter``, 30 states and the same 9 observations,
   one trajectory at a time (``pip install -e .[bench]``);
 * ``gemm``: the machine's GEMM rate in the same dtype (a 1024² matrix product);
@@ -33,7 +34,7 @@ import tempfile
 import time
 
 #: nonzero columns per row of A, G₁ and G₂ (the blocks of Φ_y the kernel multiplies, see
-#: :mod:`drinsgen.filter_kernel`) for the paper's moored ship, unions over a chunk
+#: :mod:`drinsgen.kernels.filter`) for the paper's moored ship, unions over a chunk
 PAPER_PATTERN = ((6, 7, 7, 7, 6, 6, 4, 5, 4), (6, 5, 5, 6, 5, 3, 3, 2, 3), (6, 5, 5, 6, 5, 3, 3, 2, 3))
 
 
@@ -70,7 +71,8 @@ def _overrides(B, dtype, duration_s, tmp):
 
 def _config(B, dtype, duration_s, tmp):
     from hydra import compose, initialize_config_dir
-    from .app import CONFIG_DIR
+
+    from .conf import CONFIG_DIR
     from .config import build_run_config
     with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
         return build_run_config(compose("config", overrides=_overrides(B, dtype, duration_s, tmp)))
@@ -101,10 +103,11 @@ def worker(kind: str, B: int, dtype: str, duration_s: float) -> dict:
             el = time.perf_counter() - t0
             return {"rate": B * steps / el, "seconds": el, "warmup_seconds": warmup,
                     "peak_rss_mb": _peak_rss_mb()}
-        from .simulator import NominalModel, TruthSimulator
+        from .model.nominal import NominalModel
+        from .truth.error_state import TruthSimulator
         nominal = NominalModel(sc)
         if kind == "strapdown":
-            from .strapdown_sim import StrapdownTruthSimulator
+            from .truth.strapdown import StrapdownTruthSimulator
             truth = StrapdownTruthSimulator(sc, range(B))
             chunks = list(nominal.chunks())
             truth.step_chunk(nominal.chunk(0, 2))  # compile / load the kernel
@@ -115,16 +118,24 @@ def worker(kind: str, B: int, dtype: str, duration_s: float) -> dict:
             el = time.perf_counter() - t0
             return {"rate": B * steps / el, "seconds": el, "peak_rss_mb": _peak_rss_mb(),
                     "trajectory_hours_per_minute": B * sc.duration_s / 3600.0 / el * 60.0}
+        if kind == "truth":
+            chunks = list(nominal.chunks())
+            TruthSimulator(sc, range(B)).step_chunk(nominal.chunk(0, 2))  # compile / load
+            truth = TruthSimulator(sc, range(B))
+            t0 = time.perf_counter()
+            for c in chunks:
+                truth.step_chunk(c, keep_truth=False)
+            el = time.perf_counter() - t0
+            return {"rate": B * steps / el, "seconds": el, "peak_rss_mb": _peak_rss_mb()}
         truth = TruthSimulator(sc, range(B))
         chunks = [(c.phi, truth.step_chunk(c)[1]) for c in nominal.chunks()]
-        if kind in ("filter", "structured", "dense"):
-            from .filter import StrongTrackingFilter
+        if kind in ("filter", "dense"):
+            from .estimation.filter import StrongTrackingFilter
 
             def make():
-                return StrongTrackingFilter(rc.filter, sc.imu, truth.obs_sigma, sc.dt_s,
-                                            math.radians(sc.motion.latitude_deg), B, rc.torch_dtype,
+                return StrongTrackingFilter(rc.filter, nominal, B, rc.torch_dtype,
                                             weights=[1.0] * 9,
-                                            implementation="auto" if kind == "filter" else kind)
+                                            backend="compiled" if kind == "filter" else "torch")
             phi, z = chunks[0]
             make().run(phi[:2], z[:, :2])  # compile / load the kernel outside the timing
             filt = make()  # and filter the run from its start, as the pipeline does
@@ -136,10 +147,11 @@ def worker(kind: str, B: int, dtype: str, duration_s: float) -> dict:
         if kind == "filterpy":
             import numpy as np
             from filterpy.kalman import KalmanFilter
-            from .filter import initial_covariance_diag, process_noise_diag
-            from .observation import selection_matrix
+
+            from .estimation.filter import initial_covariance_diag, process_noise_diag
+            from .model.observation import selection_matrix
             H = selection_matrix().numpy()
-            R = np.diag(truth.obs_sigma.numpy() ** 2)
+            R = np.diag(nominal.obs_sigma_si.numpy() ** 2)
             Q = np.diag(process_noise_diag(rc.filter, sc.imu, sc.dt_s))
             P0 = np.diag(initial_covariance_diag(rc.filter, math.radians(sc.motion.latitude_deg)))
             phis = [p.numpy() for p, _ in chunks]
@@ -192,14 +204,16 @@ def main(argv=None):
     dtypes = a.dtypes.split(",")
     pipe_s = 3600.0 if a.full else 1800.0
     filt_s = 900.0 if a.full else 300.0
-    from . import __version__, lanes
+    from . import __version__
+    from .kernels import compiler
+    from .kernels.lanes import LANES
     results = {"machine": {"platform": platform.platform(), "processor": platform.processor(),
                            "cpus": os.cpu_count(), "torch": torch.__version__,
                            "torch_threads": torch.get_num_threads(),
-                           "vectors_512_bit": lanes.WIDE_VECTORS},
-               "drinsgen": __version__, "lanes": lanes.LANES,
+                           "vectors_512_bit": compiler.WIDE_VECTORS},
+               "drinsgen": __version__, "lanes": LANES,
                "flops_per_step": FLOPS_PER_STEP, "runs": []}
-    kinds = (("pipeline", pipe_s), ("filter", filt_s), ("structured", filt_s), ("dense", filt_s))
+    kinds = (("pipeline", pipe_s), ("filter", filt_s), ("truth", filt_s), ("dense", filt_s))
     rows = []
     for dtype in dtypes:
         peak = gemm_gflops(dtype)
@@ -226,11 +240,11 @@ def main(argv=None):
           + ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in results["gemm_gflops"].items())
           + (f"; filterpy {fp_rate:.0f} traj-steps/s" if fp_rate else "")
           + f"; {FLOPS_PER_STEP} flop per filter step")
-    print(f"{'dtype':8s} {'B':>5s} {'pipeline/s':>11s} {'filter/s':>11s} {'structured/s':>12s} "
+    print(f"{'dtype':8s} {'B':>5s} {'pipeline/s':>11s} {'filter/s':>11s} {'truth/s':>12s} "
           f"{'dense/s':>10s} {'pipe/fpy':>8s} {'pipe/dense':>10s} {'filt/dense':>10s} "
           f"{'roofline':>8s} {'peak MB':>8s}")
     for rec in rows:
-        p, f, st, d = (rec[k].get("rate") for k in ("pipeline", "filter", "structured", "dense"))
+        p, f, st, d = (rec[k].get("rate") for k in ("pipeline", "filter", "truth", "dense"))
         gemm = results["gemm_gflops"][rec["dtype"]]
         ratio = lambda x, y: x / y if (x and y) else 0.0  # noqa: E731
         print(f"{rec['dtype']:8s} {rec['B']:5d} {p or 0:11.0f} {f or 0:11.0f} {st or 0:12.0f} "

@@ -13,14 +13,15 @@ from dataclasses import dataclass, field
 
 import torch
 
-from .diagnosis import DiagnosisSettings
-from .faults import FaultScenario
-from .filter import FilterSettings
-from .imu import ImuGrade
-from .observation import ObservationNoise
-from .rotation import RotationScheme
-from .simulator import InitialErrors, Scenario
-from .trajectory import ShipMotion
+from .backend import resolve_backend
+from .estimation.diagnosis import DiagnosisSettings
+from .estimation.filter import FilterSettings
+from .model.faults import FaultScenario
+from .model.imu import ImuGrade
+from .model.observation import ObservationNoise
+from .model.rotation import RotationScheme
+from .model.scenario import InitialErrors, Scenario
+from .model.trajectory import ShipMotion
 
 FIDELITIES = ("error_state", "strapdown")
 TASKS = ("generate", "observability")
@@ -50,6 +51,7 @@ class RunConfig:
     shard: int = 0
     batch_size: int = 512
     device: str = "cpu"
+    backend: str = "compiled"  # resolved: compiled | torch (drinsgen.backend)
     dtype: str = "float64"
     fidelity: str = "error_state"
     output_dir: str = "datasets/default"
@@ -109,7 +111,7 @@ def build_run_config(cfg) -> RunConfig:
     cfg.pop("experiment", None)
     known = {"imu", "rotation", "trajectory", "faults", "filter", "diagnosis", "store",
              "observation", "initial", "sim", "n_trajectories", "duration_h", "seed", "shard",
-             "batch_size", "device", "dtype", "fidelity", "output_dir", "threads", "progress",
+             "batch_size", "device", "backend", "dtype", "fidelity", "output_dir", "threads", "progress",
              "dataset_name", "name", "task"}
     for key in cfg:
         if key not in known:
@@ -130,6 +132,9 @@ def build_run_config(cfg) -> RunConfig:
     if device.startswith("cuda") and not torch.cuda.is_available():
         raise ValueError(f"device: {device!r} was asked for but CUDA is not available here; "
                          "allowed: cpu")
+    # resolved here, once: the stages get compiled or torch, and the data hash the resolved name
+    backend = resolve_backend(str(cfg.get("backend", "auto")), device)
+    cfg["backend"] = backend
     duration_h = cfg.get("duration_h", 72.0)
     if not isinstance(duration_h, (int, float)) or duration_h <= 0:
         raise ValueError(f"duration_h: must be > 0, got {duration_h!r}")
@@ -216,7 +221,8 @@ def build_run_config(cfg) -> RunConfig:
         raise ValueError(f"progress: {progress!r}; allowed: auto, on, off")
     return RunConfig(scenario=scenario, filter=filt, diagnosis=diag, store=store,
                      n_trajectories=int(cfg.get("n_trajectories", 24)), shard=int(shard),
-                     batch_size=int(cfg.get("batch_size", 512)), device=device, dtype=dtype,
+                     batch_size=int(cfg.get("batch_size", 512)), device=device, backend=backend,
+                     dtype=dtype,
                      fidelity=fidelity, output_dir=str(cfg.get("output_dir", "datasets/default")),
                      threads=int(cfg.get("threads", 0)), progress=str(progress), task=task,
                      resolved=cfg)

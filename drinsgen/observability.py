@@ -23,9 +23,9 @@ import numpy as np
 import torch
 
 from .config import RunConfig
-from .filter import StrongTrackingFilter, initial_covariance_diag
-from .sensors import STATE_INDEX
-from .simulator import NominalModel
+from .estimation.filter import StrongTrackingFilter, initial_covariance_diag
+from .model.nominal import NominalModel
+from .model.sensors import STATE_INDEX
 
 SETS = {"VP": (3, 4, 5, 6, 7, 8), "AVP": tuple(range(9))}
 BIASES = ("gyro1_x", "gyro1_y", "gyro1_z", "acc1_x", "acc1_y", "acc1_z")
@@ -38,13 +38,13 @@ def observability_degree(rc: RunConfig, rows, every_s: float = 60.0):
     sc = rc.scenario
     # biases as random constants (no random walk), as in a covariance observability analysis
     settings = replace(rc.filter, variant="kf", bias_walk_scale=0.0)
-    sigma = sc.observation.sigma_si(math.radians(sc.motion.latitude_deg))
-    filt = StrongTrackingFilter(settings, sc.imu, sigma, sc.dt_s, math.radians(sc.motion.latitude_deg),
-                                1, torch.float64, rc.device, rows=rows)
+    nominal = NominalModel(sc, rc.device)
+    filt = StrongTrackingFilter(settings, nominal, 1, torch.float64, rc.device,
+                                backend=rc.backend, rows=rows)
     p0 = initial_covariance_diag(settings, math.radians(sc.motion.latitude_deg))[list(STATE_INDEX)]
     stride = int(round(every_s / sc.dt_s))
     times, eta = [], []
-    for chunk in NominalModel(sc, rc.device).chunks():
+    for chunk in nominal.chunks():
         z = torch.zeros(1, chunk.t_s.shape[0], 9, dtype=torch.float64, device=rc.device)
         out = filt.run(chunk.phi, z, keep_theta_var=True)
         k = chunk.k0 + 1 + np.arange(chunk.t_s.shape[0])

@@ -15,24 +15,25 @@ import math
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 
-from .calibration import calibrate_normalisation
+from .backend import describe
 from .config import RunConfig
-from .diagnosis import Diagnoser, Verdicts, correct_diagnosis
-from .random import trajectory_seed
-from .simulator import NominalModel, make_truth
-from .filter import StrongTrackingFilter
-from .faults import FaultLabels, draw_labels
-from .storage import ShardWriter, shard_filename, shard_status
-from .units import DPH, UG
+from .estimation.calibration import calibrate_normalisation
+from .estimation.diagnosis import Diagnoser
+from .estimation.filter import StrongTrackingFilter
+from .io.definitions import Verdicts, correct_diagnosis
+from .io.storage import ShardWriter, shard_filename, shard_status
+from .model.faults import FaultLabels, FaultScenario, draw_labels
+from .model.nominal import NominalModel
+from .model.streams import CALIBRATION, trajectory_seed
+from .model.units import sensor_unit_si
+from .truth import make_truth
 
 log = logging.getLogger("drinsgen")
-
-USER_SCALE = torch.tensor([DPH] * 6 + [UG] * 6, dtype=torch.float64)
 
 #: the most trajectory-steps (batch × steps) per chunk.  Beyond it the per-chunk arrays
 #: (B × n × 12 float64 estimates: 29 MB at 300 000) outgrow what the allocator recycles
@@ -69,7 +70,14 @@ def normalisation_for(rc: RunConfig) -> np.ndarray:
         with open(cache) as f:
             return np.asarray(json.load(f)["weights"], dtype=np.float64)
     t0 = time.perf_counter()
-    w = calibrate_normalisation(rc.scenario, rc.filter, rc.torch_dtype, rc.device)
+    # fault-free calibration trajectories in their own random namespace: Λ is the same for
+    # every shard and batch size
+    sc = replace(rc.scenario, duration_s=rc.filter.calibration_h * 3600.0, faults=FaultScenario())
+    nominal = NominalModel(sc, rc.device)
+    truth = make_truth(sc, range(rc.filter.calibration_trajectories), namespace=CALIBRATION,
+                       device=rc.device, backend=rc.backend)
+    w = calibrate_normalisation(nominal, truth, rc.filter, rc.torch_dtype, rc.device,
+                                rc.backend)
     log.info("residual normalisation learnt from a %d-trajectory, %.1f h fault-free run in %.1f s",
              rc.filter.calibration_trajectories, rc.filter.calibration_h, time.perf_counter() - t0)
     os.makedirs(rc.output_dir, exist_ok=True)
@@ -94,12 +102,10 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights, on_chunk=Non
     number of filter steps that needed a variance reset (0 in float64)."""
     sc = rc.scenario
     nominal = NominalModel(sc, rc.device)
-    truth = make_truth(sc, indices, device=rc.device, labels=labels)
-    filt = StrongTrackingFilter(rc.filter, sc.imu, truth.obs_sigma, sc.dt_s,
-                                math.radians(sc.motion.latitude_deg), len(indices),
-                                rc.torch_dtype, rc.device, weights=weights)
-    diag = Diagnoser(rc.diagnosis, sc.dt_s, labels.onset_s, rc.device)
-    scale = USER_SCALE.to(rc.device)
+    truth = make_truth(sc, indices, device=rc.device, labels=labels, backend=rc.backend)
+    filt = StrongTrackingFilter(rc.filter, nominal, len(indices), rc.torch_dtype, rc.device,
+                                weights=weights, backend=rc.backend)
+    diag = Diagnoser(rc.diagnosis, sc.dt_s, labels.onset_s, rc.device, backend=rc.backend)
     for chunk in nominal.chunks(max_steps=CHUNK_TRAJECTORY_STEPS // len(indices)):
         x, z = truth.step_chunk(chunk, keep_truth=rc.store.truth)
         out = filt.run(chunk.phi, z)
@@ -107,7 +113,7 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights, on_chunk=Non
         # estimates, in SI, are far too small for a finite sum to overflow)
         if not math.isfinite(float(out.theta.sum())):
             raise FloatingPointError(f"non-finite filter estimate near t = {float(chunk.t_s[-1]):.0f} s")
-        d = diag.update(out.theta, chunk.t_s, unit=scale)
+        d = diag.update(out.theta, chunk.t_s, unit=sensor_unit_si(out.theta))
         if on_chunk is not None:
             on_chunk(chunk, x, z, out, d)
     return diag.verdicts(), filt.variance_resets.numpy()
@@ -136,6 +142,7 @@ def run_shard(rc: RunConfig) -> ShardResult:
         raise FileExistsError(
             f"{path}: a shard of another configuration (or an unreadable file) is in the way; "
             "choose another output_dir or remove it")
+    log.info("%s: %s, %s, device %s", path, describe(rc.backend), rc.dtype, rc.device)
     t0 = time.perf_counter()
     sc = rc.scenario
     indices = list(rc.indices)
@@ -160,7 +167,7 @@ def run_shard(rc: RunConfig) -> ShardResult:
                     s0 = int(k[keep[0]] // stride) - 1
                     sel = torch.as_tensor(keep, device=out.theta.device)
                     arrays = dict(residuals=out.residual[:, sel].cpu(),
-                                  **{"estimates/theta": (out.theta[:, sel] / USER_SCALE.to(sel.device)).cpu(),
+                                  **{"estimates/theta": (out.theta[:, sel] / sensor_unit_si(sel)).cpu(),
                                      "diagnosis/d": d[:, sel].cpu(),
                                      "diagnosis/fading": out.fading[:, sel].cpu()})
                     if rc.store.truth:

@@ -10,10 +10,10 @@ import json
 import os
 
 import hydra
+from drinsgen.conf import CONFIG_DIR
 from omegaconf import DictConfig
 
-from drinsgen.app import CONFIG_DIR
-from drinsgen.data import open_datasets
+from drinsgen.io.data import open_datasets
 
 from .metrics import compute_metrics, run_table
 from .report import headline, write_report

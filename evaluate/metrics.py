@@ -20,8 +20,7 @@ import math
 import numpy as np
 from sklearn.metrics import auc, confusion_matrix, roc_auc_score, roc_curve
 
-from drinsgen.diagnosis import correct_diagnosis
-from drinsgen.sensors import SENSOR_NAMES
+from drinsgen.io.definitions import SENSOR_NAMES, correct_diagnosis
 
 LABELS = list(SENSOR_NAMES) + ["none"]
 

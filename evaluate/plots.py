@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from drinsgen.sensors import SENSOR_NAMES  # noqa: E402
+from drinsgen.io.definitions import SENSOR_NAMES  # noqa: E402
 
 
 def _save(fig, path):

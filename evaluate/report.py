@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from drinsgen.sensors import SENSOR_NAMES
+from drinsgen.io.definitions import SENSOR_NAMES
 
 from . import paper
 from .metrics import class_means

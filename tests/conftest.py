@@ -2,9 +2,9 @@ import os
 
 import pytest
 import torch
+from drinsgen.conf import CONFIG_DIR
 from hydra import compose, initialize_config_dir
 
-from drinsgen.app import CONFIG_DIR
 from drinsgen.config import build_run_config
 
 torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))

@@ -1,9 +1,8 @@
 """Bad input fails at start with the field and what is allowed."""
 
 import pytest
-from hydra.errors import ConfigCompositionException, MissingConfigException
-
 from conftest import compose_config, run_config
+from hydra.errors import ConfigCompositionException, MissingConfigException
 
 
 @pytest.mark.parametrize("overrides,match", [

@@ -3,8 +3,8 @@
 import h5py
 import numpy as np
 
+from drinsgen.io.definitions import SENSOR_NAMES
 from drinsgen.pipeline import run_shard
-from drinsgen.sensors import SENSOR_NAMES
 
 
 def test_short_fault_scenario_end_to_end(make_run_config):

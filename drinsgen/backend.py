@@ -1,0 +1,47 @@
+"""Which implementation of each stage runs: the one door to the compiled kernels.
+
+Every stage (truth, noise, filter, diagnosis, strapdown mechanisation) has a readable eager
+reference, in PyTorch or numpy, which is its specification, its test oracle and its device
+path, and at most one compiled CPU kernel (:mod:`drinsgen.kernels`) tested against it.
+``backend`` chooses between them for a whole run:
+
+* ``compiled``: the Numba kernels (CPU only; the default there);
+* ``torch``: the eager references (the default on CUDA);
+* ``auto``: ``compiled`` on the CPU, ``torch`` on a GPU.
+
+It is resolved once (:func:`resolve_backend`, called by the configuration), logged, and
+stored in every shard's attributes (``backend``); the stages receive the resolved name.
+The two backends agree to rounding (≈ 10⁻¹², tested per stage), not bit for bit, so the
+resolved backend is part of what defines a dataset.
+"""
+
+from __future__ import annotations
+
+BACKENDS = ("auto", "compiled", "torch")
+
+
+def resolve_backend(backend: str, device: str = "cpu") -> str:
+    """``compiled`` or ``torch`` for ``backend`` (one of :data:`BACKENDS`) on ``device``;
+    a clear error for a name it does not know or a compiled backend on a GPU."""
+    kind = str(device).split(":")[0]
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: {backend!r}; allowed: {', '.join(BACKENDS)}")
+    if backend == "auto":
+        return "compiled" if kind == "cpu" else "torch"
+    if backend == "compiled" and kind != "cpu":
+        raise ValueError(f"backend: 'compiled' runs on the CPU only, device is {device!r}; "
+                         "allowed with a GPU: torch, auto")
+    return backend
+
+
+def describe(backend: str) -> str:
+    """One line for the log: the backend and, for the kernels, Numba's version and the
+    vector width they were built for."""
+    if backend != "compiled":
+        import torch
+        return f"backend torch (eager PyTorch {torch.__version__})"
+    import numba
+
+    from .kernels.compiler import WIDE_VECTORS
+    return (f"backend compiled (Numba {numba.__version__}, "
+            f"{512 if WIDE_VECTORS else 256}-bit vectors preferred)")

@@ -1,0 +1,46 @@
+"""Learning the residual normalisation Λ from a fault-free calibration run (paper eqs. 15-18).
+
+The paper sets Λ from the residuals of a fault-free prior run so that, without fault, every
+normalised residual component has about the same variance.  We run the plain Kalman filter
+(λ ≡ 1, so Λ cannot influence its own calibration) on ``calibration_trajectories``
+fault-free trajectories of the same scenario for ``calibration_h`` hours, drop the first
+``calibration_skip_h`` hours (the P0 transient), and set
+
+    Λ_i² = 1 / mean(γ_i²)        (scaled units of the filter)
+
+The calibration trajectories use their own random namespace, so Λ is the same for every
+shard and batch size of a dataset; it is stored in every shard and can be passed back in
+(``filter.normalisation=[…]``) to reuse it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+from ..model.nominal import NominalModel
+from .filter import OBS_SCALE, FilterSettings, StrongTrackingFilter
+
+
+def calibrate_normalisation(nominal: NominalModel, truth, settings: FilterSettings,
+                            dtype=torch.float64, device="cpu", backend="auto") -> np.ndarray:
+    """(9,) weights Λ_i² for the rnstf variant, from the residuals of the plain Kalman filter
+    over the fault-free calibration trajectories that ``truth`` simulates along ``nominal``
+    (both built for the calibration's duration by the caller; the residuals are all this
+    function sees of them)."""
+    filt = StrongTrackingFilter(replace(settings, variant="kf"), nominal, len(truth.indices),
+                                dtype, device, backend=backend)
+    dz = torch.as_tensor(OBS_SCALE, dtype=torch.float64, device=device)
+    total, count = torch.zeros(9, dtype=torch.float64, device=device), 0
+    skip = settings.calibration_skip_h * 3600.0
+    for chunk in nominal.chunks():
+        _, z = truth.step_chunk(chunk)
+        out = filt.run(chunk.phi, z)
+        keep = chunk.t_s > skip
+        if bool(keep.any()):
+            g = out.residual[:, keep.to(out.residual.device)] / dz
+            total += (g * g).sum((0, 1))
+            count += g.shape[0] * g.shape[1]
+    return (count / total).cpu().numpy()

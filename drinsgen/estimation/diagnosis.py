@@ -1,0 +1,258 @@
+"""Modified-Bayes fault detection and diagnosis with a confirmation stage (paper §2.2).
+
+For each monitored parameter θ_i (the 12 estimated biases, in deg/h and µg) and a sliding
+window of the last N estimates (eqs. 21-24)::
+
+    σ_I²  = 1/(N-1) Σ (θ̂_{k-j} − θ_0)²        spread about the no-fault value
+    σ_II² = 1/(N-1) Σ (θ̂_{k-j} − θ̄_k)²       spread about the window mean
+    x = (σ_I² + σ_0²) / (σ_II² + σ_0²),   d_k(i) = x − ln x − 1
+
+θ_0 is the no-fault value after the fine alignment, which removed its bias estimate: 0.
+σ_0 is the no-fault spread of eq. 19 (the sensor's bias stability).  Adding it to both
+variances is our reading of the "modified" test: without it a well-converged, nearly
+constant estimate of a residual bias well inside the specification would give
+σ_II → 0 and an unbounded d.  With it, d is a function of the deviation in units of σ_0,
+and d > 100 needs |θ̄ − θ_0| ≳ 10.5 σ_0 with an estimate that is steady over the window.
+Every monotone form of x gives the same decisions once the threshold is mapped.
+
+Decision (eq. 25): H1 for sensor i when d_k(i) > threshold_i.  Confirmation (eqs. 26-27):
+after a first crossing at τ̂ the alarm is confirmed if d stays above the threshold for the
+whole confirmation time M (M/dt further samples); the isolated sensor is
+argmax_i Σ_{k=τ̂}^{τ̂+M} d_k(i) and the declared time τ̂ + M.  If d drops below first, the
+candidate is cancelled.
+
+After a confirmed fault the verdict is latched (the first confirmed alarm is the verdict)
+and monitoring goes on: d, the alarm state and the scores keep being computed for every
+sensor, the filter is not reset, and later alarms are counted.
+
+ROC scores: with W_k(i) = min of d(i) over the M+1 samples ending at k, an alarm is
+confirmed at time k for threshold h exactly when W_k(i) > h for some i.  So
+``score_pre(i) = max_{t_k < onset} W_k(i)`` and ``score_post(i) = max_{t_k ≥ onset} W_k(i)``
+give, for every threshold h at once, "an alarm would have been confirmed before/after the
+onset" as ``score > h``.  Running sums over the windows (:func:`sliding_sum`, carried across chunks by a short
+history) give the window statistics; nothing is recomputed per step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..backend import resolve_backend
+from ..io.definitions import Verdicts
+from ..model.sensors import N_SENSORS, NO_FAULT
+
+
+@dataclass(frozen=True)
+class DiagnosisSettings:
+    window_s: float = 60.0  # N·dt
+    confirm_s: float = 160.0  # M
+    threshold: object = 100.0  # one value or 12 per-sensor values
+    sigma0_gyro_dph: float = 0.006
+    sigma0_acc_ug: float = 80.0
+
+    def validate(self, dt_s: float):
+        if self.window_s < 2 * dt_s:
+            raise ValueError(f"diagnosis.window_s: {self.window_s}; allowed: >= 2 filter steps "
+                             f"({2 * dt_s:g} s)")
+        if self.confirm_s < 0:
+            raise ValueError(f"diagnosis.confirm_s: must be >= 0, got {self.confirm_s}")
+        th = self.thresholds
+        if th.shape != (N_SENSORS,) or (th <= 0).any():
+            raise ValueError("diagnosis.threshold: one positive number or 12 positive numbers "
+                             f"(sensor order), got {self.threshold!r}")
+        if self.sigma0_gyro_dph <= 0 or self.sigma0_acc_ug <= 0:
+            raise ValueError("diagnosis.sigma0_gyro_dph / sigma0_acc_ug: must be > 0")
+
+    @property
+    def thresholds(self) -> np.ndarray:
+        t = np.asarray(self.threshold, dtype=np.float64).reshape(-1)
+        return np.full(N_SENSORS, t[0]) if t.size == 1 else t
+
+    @property
+    def sigma0(self) -> np.ndarray:
+        return np.array([self.sigma0_gyro_dph] * 6 + [self.sigma0_acc_ug] * 6)
+
+
+def diagnosis_function(var_i: torch.Tensor, var_ii: torch.Tensor, sigma0: torch.Tensor) -> torch.Tensor:
+    """d = x − ln x − 1 with x = (σ_I² + σ_0²)/(σ_II² + σ_0²) (eq. 24, regularised)."""
+    x = (var_i + sigma0 ** 2) / (var_ii + sigma0 ** 2)
+    return x - torch.log(x) - 1.0
+
+
+def sliding_sum(x: torch.Tensor, length: int) -> torch.Tensor:
+    """Sums of ``length`` consecutive samples along the last dimension, for every window
+    that fits: shape (…, T - length + 1), entry j = x[j] + … + x[j + length - 1].
+
+    Built from power-of-two partial sums (S_{b+1}[k] = S_b[k] + S_b[k - 2^b]) combined over
+    the set bits of ``length``: every window is summed in the same order whatever precedes
+    it, so the result does not depend on where the chunks of a run begin, unlike
+    differences of one long cumulative sum.  O(T log length).
+    """
+    T = x.shape[-1]
+    levels, cur, span = [x], x, 1
+    while 2 * span <= length:
+        nxt = cur.clone()
+        nxt[..., span:] = cur[..., span:] + cur[..., :-span]
+        levels.append(nxt)
+        cur, span = nxt, 2 * span
+    out, offset = None, 0
+    for b in range(len(levels) - 1, -1, -1):
+        if length >> b & 1:
+            part = levels[b][..., length - 1 - offset:T - offset]
+            out = part if out is None else out + part
+            offset += 1 << b
+    return out
+
+
+def sliding_min(x: torch.Tensor, length: int) -> torch.Tensor:
+    """Minimum over the last ``length`` samples along the last dimension.
+
+    Doubling: after step j, ``out[k]`` is the minimum of the 2^j samples ending at k; a
+    last shifted minimum covers the remainder.  O(T log length) with contiguous slices.
+    Positions before ``length - 1`` see only the samples that exist.
+    """
+    if length <= 1:
+        return x
+    out, span = x.clone(), 1
+    while 2 * span <= length:
+        out[..., span:] = torch.minimum(out[..., span:], out[..., :-span])
+        span *= 2
+    rest = length - span
+    if rest:
+        out[..., rest:] = torch.minimum(out[..., rest:], out[..., :-rest])
+    return out
+
+
+class Diagnoser:
+    """Streaming modified-Bayes FDD over chunks of estimates θ̂ (B, n, 12) in deg/h and µg."""
+
+    def __init__(self, settings: DiagnosisSettings, dt_s: float, onset_s: np.ndarray,
+                 device="cpu", backend: str = "auto"):
+        self.s = settings
+        self.dev = torch.device(device)
+        self.backend = resolve_backend(backend, device)
+        f64 = dict(dtype=torch.float64, device=self.dev)
+        self.N = max(2, int(round(settings.window_s / dt_s)))
+        self.M = int(round(settings.confirm_s / dt_s))
+        self.dt = dt_s
+        B = len(onset_s)
+        self.h = torch.as_tensor(settings.thresholds, **f64)
+        self.sigma0 = torch.as_tensor(settings.sigma0, **f64)
+        self.onset = torch.as_tensor(np.nan_to_num(onset_s, nan=np.inf), **f64)
+        # before the first sample the windows see zeros (and d is not evaluated until N
+        # estimates exist), so every chunk, the first included, has full histories
+        self.hist_u = torch.zeros(B, N_SENSORS, self.N - 1, **f64)  # last N-1 estimates
+        self.hist_d = torch.zeros(B, N_SENSORS, self.M, **f64)  # last M values of d
+        self.run = torch.zeros(B, N_SENSORS, dtype=torch.long, device=self.dev)
+        self.alarm_state = torch.zeros(B, dtype=torch.bool, device=self.dev)
+        self.n_seen = 0
+        self.v_alarm = torch.zeros(B, dtype=torch.bool, device=self.dev)
+        self.v_sensor = torch.full((B,), NO_FAULT, dtype=torch.long, device=self.dev)
+        self.v_time = torch.full((B,), float("nan"), **f64)
+        self.p_alarm = torch.zeros(B, dtype=torch.bool, device=self.dev)
+        self.p_sensor = torch.full((B,), NO_FAULT, dtype=torch.long, device=self.dev)
+        self.p_time = torch.full((B,), float("nan"), **f64)
+        self.n_alarms = torch.zeros(B, dtype=torch.long, device=self.dev)
+        self.n_alarms_pre = torch.zeros(B, dtype=torch.long, device=self.dev)
+        self.score_pre = torch.zeros(B, N_SENSORS, **f64)
+        self.score_post = torch.zeros(B, N_SENSORS, **f64)
+
+    def update(self, theta: torch.Tensor, t_s: torch.Tensor, unit: torch.Tensor | None = None) -> torch.Tensor:
+        """Consume one chunk θ̂ (B, n, 12) at times t_s (n,); returns d (B, n, 12).
+
+        θ̂ is in deg/h and µg, or θ̂ / unit is, for a unit (12,) given (the pipeline passes
+        the filter's SI estimates and the units in SI, and the compiled update divides as it
+        reads them)."""
+        if self.backend == "compiled":
+            return self._update_compiled(theta, t_s, unit)
+        if unit is not None:
+            theta = theta / unit.to(theta.device)
+        # time last: every sliding operation then runs over contiguous memory
+        u = theta.to(self.dev, torch.float64).transpose(1, 2).contiguous()  # (B, 12, n); θ_0 = 0
+        B, _, n = u.shape
+        N, M = self.N, self.M
+        cat = torch.cat([self.hist_u, u], -1)  # the N-1 previous estimates, then the chunk
+        s1 = sliding_sum(cat, N)
+        s2 = sliding_sum(cat * cat, N)
+        var_i = s2 / (N - 1)
+        var_ii = ((s2 - s1 * s1 / N) / (N - 1)).clamp(min=0.0)
+        d = diagnosis_function(var_i, var_ii, self.sigma0.view(1, -1, 1))
+        full = (self.n_seen + torch.arange(1, n + 1, device=self.dev)) >= N
+        d = d * full
+        self.hist_u = cat[..., -(N - 1):]
+
+        # run lengths of d > threshold, per sensor, carried across chunks
+        above = d > self.h.view(1, -1, 1)
+        idx = torch.arange(n, device=self.dev)
+        last_false = torch.cummax(torch.where(~above, idx, torch.full_like(idx, -1)), -1).values
+        run = torch.where(last_false >= 0, idx - last_false, self.run.unsqueeze(-1) + idx + 1)
+        self.run = run[..., -1]
+        confirmed = (run >= M + 1).any(1)  # (B, n) alarm state
+
+        # sums of d over the confirmation window, and its minimum, with history
+        dcat = torch.cat([self.hist_d, d], -1)  # the M previous values of d, then the chunk
+        hd = self.hist_d.shape[-1]
+        window_sum = sliding_sum(dcat, M + 1)  # (B, 12, n)
+        wmin = sliding_min(dcat, M + 1)[..., hd:]
+        if self.n_seen < M:  # windows reaching before the first sample see only zeros
+            early = (self.n_seen + torch.arange(n, device=self.dev)) < M
+            wmin = wmin.masked_fill(early, 0.0)
+        self.hist_d = dcat[..., -M:] if M > 0 else dcat[..., :0]
+
+        pre = t_s.to(self.dev).view(1, n) < self.onset.view(B, 1)  # (B, n)
+        self.score_pre = torch.maximum(self.score_pre, wmin.masked_fill(~pre.unsqueeze(1), 0.0).amax(-1))
+        self.score_post = torch.maximum(self.score_post, wmin.masked_fill(pre.unsqueeze(1), 0.0).amax(-1))
+
+        prev = torch.cat([self.alarm_state.view(B, 1), confirmed[:, :-1]], 1)
+        rising = confirmed & ~prev
+        self.n_alarms += rising.sum(1)
+        self.n_alarms_pre += (rising & pre).sum(1)
+        self.alarm_state = confirmed[:, -1]
+
+        t = t_s.to(self.dev, torch.float64)
+        self._latch(confirmed, window_sum, t, self.v_alarm, self.v_sensor, self.v_time)
+        self._latch(confirmed & ~pre, window_sum, t, self.p_alarm, self.p_sensor, self.p_time)
+        self.n_seen += n
+        return d.transpose(1, 2)
+
+    def _update_compiled(self, theta: torch.Tensor, t_s: torch.Tensor, unit) -> torch.Tensor:
+        """The same update in one call of :func:`drinsgen.kernels.diagnosis.diagnose_chunk`,
+        which advances the histories in place."""
+        from ..kernels.diagnosis import diagnose_chunk
+        th = np.ascontiguousarray(theta.cpu().numpy(), dtype=np.float64)
+        B, n, _ = th.shape
+        unit = np.ones(N_SENSORS) if unit is None else unit.cpu().numpy().astype(np.float64)
+        d = torch.empty(B, n, N_SENSORS, dtype=torch.float64)
+        t = t_s.to(torch.float64).contiguous()
+        pre = (t.view(1, n) < self.onset.view(B, 1)).contiguous()
+        diagnose_chunk(th, unit, self.hist_u.numpy(), self.hist_d.numpy(), self.N, self.M,
+                       self.h.numpy(), self.sigma0.numpy(), self.n_seen, pre.numpy(), t.numpy(),
+                       self.run.numpy(), self.alarm_state.numpy(), self.v_alarm.numpy(),
+                       self.v_sensor.numpy(), self.v_time.numpy(), self.p_alarm.numpy(),
+                       self.p_sensor.numpy(), self.p_time.numpy(), self.n_alarms.numpy(),
+                       self.n_alarms_pre.numpy(), self.score_pre.numpy(), self.score_post.numpy(),
+                       d.numpy())
+        self.n_seen += n
+        return d
+
+    @staticmethod
+    def _latch(events, window_sum, t, flag, sensor, time):
+        """Record the first event of every trajectory that has none yet (in place)."""
+        new = events.any(1) & ~flag
+        if not bool(new.any()):
+            return
+        first = torch.argmax(events.to(torch.int8), 1)  # first True per row
+        rows = torch.nonzero(new).squeeze(1)
+        k = first[rows]
+        sensor[rows] = torch.argmax(window_sum[rows, :, k], -1)
+        time[rows] = t[k]
+        flag[rows] = True
+
+    def verdicts(self) -> Verdicts:
+        c = lambda x: x.cpu().numpy()  # noqa: E731
+        return Verdicts(c(self.v_alarm), c(self.v_sensor), c(self.v_time), c(self.p_alarm),
+                        c(self.p_sensor), c(self.p_time), c(self.n_alarms), c(self.n_alarms_pre),
+                        c(self.score_pre), c(self.score_post))

@@ -1,0 +1,485 @@
+"""Batched Kalman / strong tracking filters on the joint 30-state model.
+
+Three variants (``filter.variant``):
+
+* ``kf``: the plain Kalman filter;
+* ``stf``: the strong tracking filter with the suboptimal fading factor (Zhou & Frank);
+* ``rnstf`` (default): the paper's residual-normalised STF (eqs. 13-18).
+
+One step, for every trajectory of the batch at once (shapes: x (B, 30), P (B, 30, 30))::
+
+    x⁻ = Φ x;   γ = z − H x⁻                                   (innovation)
+    V_1 = γγᵀ;  V_k = (ρ V_{k-1} + γγᵀ) / (1 + ρ)             (eq. 14 auxiliaries)
+    N = Λ (V − H Q Hᵀ − β R) Λ;   M = Λ H Φ P Φᵀ Hᵀ Λ
+    λ = max(1, tr N / tr M)                                    (fading factor, eq. 14)
+    P⁻ = λ Φ P Φᵀ + Q                                          (eq. 13)
+    S = H P⁻ Hᵀ + R;  K = P⁻ Hᵀ S⁻¹ (Cholesky solve);  x = x⁻ + K γ;  P = P⁻ − K S Kᵀ
+
+Only traces enter λ, so only the diagonals of V, N and M are kept.  Λ is diagonal:
+``rnstf`` uses Λ_i² = 1 / E[γ_i²] learnt from a fault-free calibration run (the paper's
+eq. 18: each normalised residual component then has unit mean square); ``stf`` uses the
+SI units as they are (Λ = I in SI), so the largest-valued components dominate the trace,
+which is what the normalisation fixes.
+
+Numerics.  The observation sees only *differences* of the two systems' navigation errors,
+so the common mode (φ_1 + φ_2, δv_1 + δv_2, …) is unobservable.  In the x_1, x_2
+coordinates the small observed differences are then differences of large, strongly
+correlated numbers, and every fading step λ > 1 multiplies the unobservable covariance
+again.  The filter therefore runs in an exactly equivalent, orthonormal basis
+``y = T x = [(x1_nav - x2_nav)/√2, (x1_nav + x2_nav)/√2, ε1, ∇1, ε2, ∇2]``, scaled by
+D (arcsec, mm/s, 1e-7 rad, 0.1 m, 0.001 °/h, µg) so that every state is O(1).  A ceiling
+(:data:`STATE_CEILING`, far above any real error or fault) bounds every variance by a
+congruence scaling that keeps P symmetric positive definite; without fading it never
+binds for the observable states.  In float32 the unobservable common-mode block spans
+more decades than the format resolves, and after long fading its variances can round to
+≤ 0; such a state is restarted uncorrelated at its ceiling (a *variance reset*: P stays
+positive semi-definite, the estimates are untouched; counted in ``variance_resets`` and in
+every shard; it never happens in float64).  P is symmetrised after each update; S is
+factored with a Cholesky decomposition and no matrix is ever inverted explicitly.  The
+filter is open loop: it estimates, and feeds nothing back into the two systems.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+import torch
+
+from ..backend import resolve_backend
+from ..model import earth
+from ..model.batched import matvec, rowdot
+from ..model.imu import ImuGrade, random_walk_variance_si
+from ..model.nominal import NominalModel
+from ..model.observation import MINUS, N_OBS, PLUS, selection_matrix
+from ..model.sensors import STATE_INDEX
+from ..model.units import ARCSEC, DPH, UG
+
+VARIANTS = ("kf", "stf", "rnstf")
+N_NAV2 = 18  # navigation states of both systems (the y basis puts them first)
+
+_SYSTEM_SCALE = [ARCSEC] * 3 + [1e-3] * 3 + [1e-7, 1e-7, 0.1] + [1e-3 * DPH] * 3 + [UG] * 3
+#: (30,) scale of each joint state in SI: x_SI = D x_scaled
+STATE_SCALE = np.array(_SYSTEM_SCALE * 2)
+#: (9,) scale of each observation component (the scale of the states it selects)
+OBS_SCALE = STATE_SCALE[list(PLUS)]
+assert np.allclose(STATE_SCALE[[m for m in MINUS if m >= 0]], OBS_SCALE[:7])
+
+#: 1-σ ceiling of every state in the y basis (scaled units): navigation differences and
+#: common modes 1 deg, 10 m/s, ~64 km, 1 km; biases 10 °/h and 10⁴ µg.  Free-inertial errors
+#: and faults of any grade we model stay far below these over 72 h; the ceiling only stops
+#: repeated fading factors λ > 1 from inflating the weakly observed and unobservable parts of
+#: P without bound (which overflows float32 within minutes when Λ is badly chosen).
+NAV_CEILING = [3600.0] * 3 + [1e4] * 3 + [1e5, 1e5, 1e4]
+STATE_CEILING = np.array(NAV_CEILING * 2 + [1e4] * 12)
+
+
+#: y-basis states the observation reaches: the nine differences, the common vertical channel
+#: (δv_U, δh: the depth gauges observe each height) and the twelve biases.  The remaining
+#: common-mode states (attitude, horizontal velocity and position) are unobservable.
+OBSERVABLE_STATES = tuple(range(9)) + (14, 17) + tuple(range(18, 30))
+
+
+def sum_difference_basis() -> torch.Tensor:
+    """Orthonormal T (30, 30): y = T x, y = [d_nav (9), s_nav (9), biases1 (6), biases2 (6)]."""
+    t = torch.zeros(30, 30, dtype=torch.float64)
+    r = 1.0 / math.sqrt(2.0)
+    for i in range(9):
+        t[i, i], t[i, 15 + i] = r, -r
+        t[9 + i, i], t[9 + i, 15 + i] = r, r
+    for i in range(6):
+        t[18 + i, 9 + i] = 1.0
+        t[24 + i, 24 + i] = 1.0
+    return t
+
+
+class _TiledState:
+    """An attribute of the filter's state (x, P or V) that the compiled kernel may be holding
+    in lane tiles: reading or setting it converts the tiles back first."""
+
+    def __set_name__(self, owner, name):
+        self.name = "_" + name
+
+    def __get__(self, filt, owner=None):
+        if filt is None:
+            return self
+        filt._untile()
+        return getattr(filt, self.name)
+
+    def __set__(self, filt, value):
+        filt._untile()
+        setattr(filt, self.name, value)
+
+
+@dataclass(frozen=True)
+class FilterSettings:
+    variant: str = "rnstf"
+    forgetting: float = 0.95  # ρ
+    weakening: float = 3.0  # β
+    bias_walk_scale: float = 1.0  # multiplies the bias random-walk density of the IMU grade
+    # initial 1-σ of the filter (P0)
+    level_arcsec: float = 5.0
+    heading_arcsec: float = 60.0
+    velocity_mps: float = 0.001
+    position_m: float = 1.0
+    height_m: float = 0.1
+    gyro_dph: float = 0.005
+    acc_ug: float = 20.0
+    # residual normalisation: "auto" (calibration run) or 9 explicit weights Λ_i²
+    normalisation: object = "auto"
+    calibration_trajectories: int = 8
+    calibration_h: float = 3.0
+    calibration_skip_h: float = 1.0
+
+    def validate(self):
+        if self.variant not in VARIANTS:
+            raise ValueError(f"filter.variant: {self.variant!r}; allowed: {', '.join(VARIANTS)}")
+        if not 0.0 < self.forgetting < 1.0:
+            raise ValueError(f"filter.forgetting: {self.forgetting}; allowed: 0 < ρ < 1 "
+                             "(the paper: 0.95-0.995)")
+        if self.weakening < 1.0:
+            raise ValueError(f"filter.weakening: {self.weakening}; allowed: β >= 1")
+        for f in ("level_arcsec", "heading_arcsec", "velocity_mps", "position_m", "height_m",
+                  "gyro_dph", "acc_ug", "bias_walk_scale"):
+            if getattr(self, f) <= 0:
+                raise ValueError(f"filter.{f}: must be > 0, got {getattr(self, f)}")
+        if self.normalisation != "auto":
+            w = list(self.normalisation)
+            if len(w) != N_OBS or min(w) <= 0:
+                raise ValueError("filter.normalisation: 'auto' or 9 positive weights, "
+                                 f"got {self.normalisation!r}")
+        if self.calibration_skip_h >= self.calibration_h:
+            raise ValueError("filter.calibration_skip_h must be < filter.calibration_h")
+
+
+def initial_covariance_diag(settings: FilterSettings, latitude_rad: float) -> np.ndarray:
+    """(30,) P0 diagonal in SI."""
+    r_m, r_n = earth.radii(torch.tensor(latitude_rad, dtype=torch.float64))
+    lev, hdg = settings.level_arcsec * ARCSEC, settings.heading_arcsec * ARCSEC
+    v, p = settings.velocity_mps, settings.position_m
+    one = [lev, lev, hdg, v, v, v, p / float(r_m), p / (float(r_n) * math.cos(latitude_rad)),
+           settings.height_m] + [settings.gyro_dph * DPH] * 3 + [settings.acc_ug * UG] * 3
+    return np.array(one * 2) ** 2
+
+
+def process_noise_diag(settings: FilterSettings, grade: ImuGrade, dt_s: float) -> np.ndarray:
+    """(30,) per-step Q diagonal in SI: ARW/VRW on φ/δv, random walk on the biases.
+
+    The filter's model comes from the IMU specification, not from the truth switch
+    ``imu.noise``, so a noise-free truth is still filtered with a realistic Q.
+    """
+    spec = replace(grade, noise=True)
+    white = spec.white_density_si  # gyro1, gyro2, acc1, acc2
+    walk = random_walk_variance_si(spec) * settings.bias_walk_scale
+    q = []
+    for k in (0, 1):
+        g, a = slice(3 * k, 3 * k + 3), slice(6 + 3 * k, 9 + 3 * k)
+        q += list(white[g] ** 2 * dt_s) + list(white[a] ** 2 * dt_s) + [0.0, 0.0, 0.0]
+        q += list(walk[g] * dt_s) + list(walk[a] * dt_s)
+    return np.array(q)
+
+
+@dataclass
+class FilterOutput:
+    """Per-step outputs of one chunk (SI)."""
+
+    theta: torch.Tensor  # (B, n, 12) estimated biases in the sensor order, SI
+    residual: torch.Tensor  # (B, n, 9) innovation γ_k, SI
+    fading: torch.Tensor  # (B, n) λ_k
+    theta_var: torch.Tensor | None = None  # (B, n, 12) variance of θ̂ in SI, if asked
+
+
+class StrongTrackingFilter:
+    """Batched KF/STF/RN-STF.  State lives in scaled coordinates in ``dtype``."""
+
+    def __init__(self, settings: FilterSettings, nominal: NominalModel, batch: int,
+                 dtype=torch.float64, device="cpu", weights=None, backend: str = "auto",
+                 rows=None):
+        """The filter of ``batch`` trajectories on ``nominal``'s model (the navigation
+        computer's: the IMU grade's noise for Q, the observation's σ for R, the time step
+        and latitude), in ``dtype`` on ``device``.  ``weights``: Λ² (9,) for the rnstf
+        variant; ``backend``: :mod:`drinsgen.backend`; ``rows``: the observation
+        components used (default all nine)."""
+        self.settings = settings
+        sc = nominal.s
+        grade, dt_s, latitude_rad = sc.imu, sc.dt_s, math.radians(sc.motion.latitude_deg)
+        obs_sigma_si = nominal.obs_sigma_si
+        self.backend = resolve_backend(backend, device)
+        self.dtype, self.device = dtype, torch.device(device)
+        opts = dict(dtype=dtype, device=self.device)
+        self.d = torch.as_tensor(STATE_SCALE, dtype=torch.float64, device=self.device)
+        # rows: which of the 9 observation components the filter uses (default all; the
+        # observability analysis uses the velocity-position subset "VP")
+        self._all_rows = rows is None or list(rows) == list(range(N_OBS))
+        self.obs_rows = torch.arange(N_OBS, device=self.device) if rows is None else \
+            torch.as_tensor(list(rows), device=self.device)
+        self.dz = torch.as_tensor(OBS_SCALE, dtype=torch.float64, device=self.device)[self.obs_rows]
+        self.t = sum_difference_basis().to(self.device)
+        self.h = (selection_matrix(dtype=torch.float64, device=self.device)[self.obs_rows]
+                  @ self.t.T).to(dtype)
+        self.ht = self.h.T.contiguous()
+        self.r = ((obs_sigma_si.to(self.device)[self.obs_rows] / self.dz) ** 2).to(dtype)
+        q = torch.as_tensor(process_noise_diag(settings, grade, dt_s), dtype=torch.float64,
+                            device=self.device) / self.d ** 2
+        # both systems share the same Q and P0, so T keeps them diagonal
+        self.q_mat = (self.t @ torch.diag(q) @ self.t.T).to(dtype)
+        self.hqh = torch.diagonal(self.h @ self.q_mat @ self.ht)
+        p0 = torch.as_tensor(initial_covariance_diag(settings, latitude_rad),
+                             dtype=torch.float64, device=self.device) / self.d ** 2
+        self._tiles = None  # the compiled kernel's (x, P, V) in lane tiles, between chunks
+        self.x = torch.zeros(batch, 30, **opts)
+        self.P = (self.t @ torch.diag(p0) @ self.t.T).to(dtype).expand(batch, 30, 30).clone()
+        self.ceiling = (torch.as_tensor(STATE_CEILING, dtype=torch.float64) ** 2).to(**opts)
+        self.q_diag = torch.diagonal(self.q_mat).contiguous()
+        off = self.q_mat - torch.diag(self.q_diag)
+        assert float(off.abs().max()) <= 1e-12 * float(self.q_diag.abs().max()), \
+            "Q must stay diagonal in the y basis"
+        self.q_mat = torch.diag(self.q_diag)
+        # sparse form of H: row r = va[r]·y[ia[r]] + vb[r]·y[ib[r]]
+        ia, ib, va, vb = [], [], [], []
+        for row in self.h.double().cpu():
+            nz = torch.nonzero(row).flatten().tolist()
+            if not 1 <= len(nz) <= 2:
+                raise AssertionError("each observation row must select one or two states")
+            ia.append(nz[0])
+            va.append(float(row[nz[0]]))
+            ib.append(nz[-1])
+            vb.append(float(row[nz[1]]) if len(nz) == 2 else 0.0)
+        self.h_ia = torch.tensor(ia, device=self.device)
+        self.h_ib = torch.tensor(ib, device=self.device)
+        self.h_va = torch.tensor(va, **opts)
+        self.h_vb = torch.tensor(vb, **opts)
+        self.rows = torch.arange(len(self.obs_rows), device=self.device)
+        self.qht = (self.q_mat @ self.ht).contiguous()  # Q Hᵀ (30, 9)
+        self.n_steps = 0
+        #: (B,) steps at which a variance had to be reset (see :mod:`drinsgen.kernels.filter`)
+        self.variance_resets = torch.zeros(batch, dtype=torch.long)
+        self.V = None
+        if settings.variant == "stf":
+            self.w = (self.dz ** 2).to(dtype)  # the trace in SI units
+        elif settings.variant == "rnstf":
+            if weights is None:
+                raise ValueError("filter.normalisation: the rnstf variant needs Λ "
+                                 "(run the calibration or give 9 weights)")
+            self.w = torch.as_tensor(weights, **opts)[self.obs_rows]
+        else:
+            self.w = None
+        # θ in the y basis: ε1, ε2, ∇1, ∇2 in the paper's sensor order
+        self.theta_index = torch.tensor([18, 19, 20, 24, 25, 26, 21, 22, 23, 27, 28, 29],
+                                        device=self.device)
+        self.theta_scale = self.d[torch.tensor(STATE_INDEX, device=self.device)]
+
+    # The state: x (B, 30), P (B, 30, 30) and the fading auxiliaries V (B, m) (None before the
+    # first step).  The compiled kernel keeps them in its lane tiles from chunk to chunk;
+    # reading or setting them here converts them back first.
+    x = _TiledState()
+    P = _TiledState()
+    V = _TiledState()
+
+    def _untile(self):
+        if self._tiles is not None:
+            from ..kernels.filter import from_tiles
+            B = self.variance_resets.shape[0]
+            self._x, self._P, self._V = (torch.from_numpy(from_tiles(a, B).copy()) for a in self._tiles)
+            self._tiles = None
+
+    def scaled_transition(self, phi_si: torch.Tensor, dtype=None) -> torch.Tensor:
+        """Φ_y = T D⁻¹ Φ D Tᵀ, (n, 30, 30) in ``dtype`` (default: the filter's)."""
+        phi_s = phi_si.to(self.device) * self.d.unsqueeze(0) / self.d.unsqueeze(1)
+        return (self.t @ phi_s @ self.t.T).to(dtype or self.dtype)
+
+    def covariance_si(self) -> torch.Tensor:
+        """(B, 30, 30) float64 P in SI, in the original joint-state order."""
+        p = self.t.T @ self.P.double() @ self.t
+        return p * self.d.unsqueeze(-1) * self.d.unsqueeze(-2)
+
+    # ------------------------------------------------------------------ steps
+    def _fading(self, V, gamma, m_diag):
+        """Suboptimal fading factor λ (B,) and the updated V diagonal (eq. 14)."""
+        s = self.settings
+        g2 = gamma * gamma
+        V = g2 if V is None else (s.forgetting * V + g2) / (1.0 + s.forgetting)
+        tr_n = rowdot(V - self.hqh - s.weakening * self.r, self.w)
+        tr_m = rowdot(m_diag, self.w)
+        return torch.clamp(tr_n / tr_m, min=1.0), V
+
+    def reference_step(self, f, x, P, V, z):
+        """One step of the filter for the whole batch, written as the equations read: the
+        specification the compiled kernel is tested against, and the device path.
+
+        Parameters
+        ----------
+        f : (30, 30) Φ_y, the transition in the scaled y basis (:meth:`scaled_transition`)
+        x : (B, 30) state estimate; P : (B, 30, 30) its covariance
+        V : (B, m) diagonal of the fading auxiliary matrix, None before the first step
+        z : (B, m) scaled observation
+
+        Returns x, P, V after the update, the innovation γ (B, m) and the fading factor λ
+        (B,) (None for the plain Kalman filter).
+        """
+        # x⁻ = Φ x
+        x = matvec(f, x)
+        # Φ P Φᵀ
+        P0 = f @ P @ f.T
+        # γ = z − H x⁻
+        gamma = z - matvec(self.h, x)
+        lam = None
+        if self.settings.variant != "kf":
+            # M = H Φ P Φᵀ Hᵀ (its diagonal: only traces enter λ)
+            m_diag = torch.diagonal(self.h @ P0 @ self.ht, dim1=-2, dim2=-1)
+            # V_k = (ρ V_{k-1} + γγᵀ) / (1 + ρ),  λ = max(1, tr N / tr M)   (eq. 14)
+            lam, V = self._fading(V, gamma, m_diag)
+            # λ Φ P Φᵀ                                                       (eq. 13)
+            P0 = lam.view(-1, 1, 1) * P0
+        # P⁻ = λ Φ P Φᵀ + Q
+        P_pred = P0 + self.q_mat
+        # P⁻ Hᵀ
+        pht = P_pred @ self.ht
+        # S = H P⁻ Hᵀ + R
+        S = self.h @ pht + torch.diag(self.r)
+        # S = L Lᵀ
+        L, info = torch.linalg.cholesky_ex(S)
+        if bool(info.any()):
+            raise FloatingPointError("innovation covariance S lost positive definiteness")
+        # K = P⁻ Hᵀ S⁻¹, by two triangular solves with L (no inverse is formed)
+        K = torch.cholesky_solve(pht.transpose(-1, -2), L).transpose(-1, -2)
+        # x = x⁻ + K γ
+        x = x + (K @ gamma.unsqueeze(-1)).squeeze(-1)
+        # P = P⁻ − K H P⁻
+        P = P_pred - K @ pht.transpose(-1, -2)
+        return x, P, V, gamma, lam
+
+    def run(self, phi_si: torch.Tensor, z_si: torch.Tensor, keep_theta_var: bool = False) -> FilterOutput:
+        """Filter one chunk: Φ (n, 30, 30) shared by the batch, z (B, n, 9), both SI."""
+        z = z_si.to(self.device)
+        if not self._all_rows:  # a subset of the rows (a copy; all of them need none)
+            z = z[..., self.obs_rows]
+        z = (z / self.dz).to(self.dtype)
+        if self.backend == "compiled":
+            return self._run_compiled(phi_si, z, keep_theta_var)
+        phi = self.scaled_transition(phi_si)
+        B, n = z.shape[0], z.shape[1]
+        opts = dict(dtype=self.dtype, device=self.device)
+        xs = torch.empty(B, n, 30, **opts)
+        gammas = torch.empty(B, n, len(self.obs_rows), **opts)
+        fading = torch.ones(B, n, **opts)
+        pd = torch.empty(B, n, 12, **opts) if keep_theta_var else None
+        x, P, V = self.x, self.P, self.V
+        for j in range(n):
+            x, P, V, gamma, lam = self.reference_step(phi[j], x, P, V, z[:, j])
+            self.n_steps += 1
+            diag = torch.diagonal(P, dim1=-2, dim2=-1)
+            if bool((diag > self.ceiling).any()):
+                c = torch.sqrt(torch.clamp(self.ceiling / diag, max=1.0))
+                P = P * c.unsqueeze(-1) * c.unsqueeze(-2)
+            lost = ~(torch.diagonal(P, dim1=-2, dim2=-1) > 0)  # see filter_kernel: variance reset
+            if bool(lost.any()):
+                self.variance_resets += lost.any(-1).cpu().long()
+                P = torch.where(lost.unsqueeze(-1) | lost.unsqueeze(-2), torch.zeros_like(P), P)
+                P = P + torch.diag_embed(torch.where(lost, self.ceiling, torch.zeros_like(self.ceiling)))
+            # without this, float32 loses positive definiteness within seconds of the start
+            P = 0.5 * (P + P.transpose(-1, -2))
+            xs[:, j] = x
+            gammas[:, j] = gamma
+            if lam is not None:
+                fading[:, j] = lam
+            if keep_theta_var:
+                pd[:, j] = torch.diagonal(P, dim1=-2, dim2=-1)[:, self.theta_index]
+        self.x, self.P, self.V = x, P, V
+        return self._output(xs[..., self.theta_index], gammas, fading, pd)
+
+    def _output(self, theta, gammas, fading, pvar) -> FilterOutput:
+        """The outputs in float64 SI, in new tensors (the compiled kernel writes them so)."""
+        theta = theta.double() * self.theta_scale
+        residual = gammas.double() * self.dz
+        theta_var = pvar.double() * self.theta_scale ** 2 if pvar is not None else None
+        return FilterOutput(theta, residual, fading.to(torch.float64, copy=True), theta_var)
+
+    def _navigation_blocks(self, phi_si: torch.Tensor):
+        """The blocks of Φ_y that the compiled kernel uses, formed from Φ's blocks directly
+        (see :mod:`drinsgen.kernels.filter`).  With Φ = blkdiag(Φ₁, Φ₂), Φ_i = [[A, B_i], [0, I]]
+        and A common to both systems (they follow the same nominal motion),
+
+            Φ_y = | A   0   G₁  −G₂ |    in the scaled y basis: A ← D⁻¹ A D,
+                  | 0   A   G₁   G₂ |    G_i = D⁻¹ B_i D / √2
+                  | 0   0   I       |
+
+        exactly: A₊ = A and A₋ = 0, where T Φ Tᵀ would leave rounding in both.
+
+        Returns A (n, 9, 9) and G (n, 9, 30) (G₁ in columns 18-23, G₂ in 24-29: indexed by
+        the y state it multiplies, as P's rows are) in the filter's dtype, and the nonzero
+        columns of the rows of A, G₁ and G₂ (unions over the chunk) as unsigned pointers
+        (3, 10) into unsigned column lists (4, 81): A's columns for P_d (list 0) and P_s
+        (list 1, the same + 9), G₁'s (2), G₂'s (3).  Unsigned, because Numba wraps around a
+        signed index it cannot prove non-negative, a fix-up per access that made the inner
+        loops as many integer instructions as arithmetic.  Raises if Φ lacks the structure
+        (the joint model always has it; a Φ from elsewhere may not)."""
+        phi = phi_si.to(torch.float64).cpu().numpy()
+        n = phi.shape[0]
+        a, b1, b2 = phi[:, :9, :9], phi[:, :9, 9:15], phi[:, 15:24, 24:30]
+        expected = np.zeros_like(phi)
+        expected[:, :9, :9] = expected[:, 15:24, 15:24] = a
+        expected[:, :9, 9:15], expected[:, 15:24, 24:30] = b1, b2
+        expected[:, 9:15, 9:15] = expected[:, 24:, 24:] = np.eye(6)
+        if not np.array_equal(phi, expected):
+            raise ValueError("the compiled filter needs Φ = blkdiag(Φ₁, Φ₂) with constant biases "
+                             "and a navigation block common to both systems; use "
+                             "backend='torch'")
+        d = self.d.cpu().numpy()
+        d_nav, d_bias = d[:9], d[9:15]
+        a_s = a * d_nav / d_nav[:, None]
+        g = np.zeros((n, 9, 30))
+        g[..., N_NAV2:N_NAV2 + 6] = b1 * d_bias / d_nav[:, None] / math.sqrt(2.0)
+        g[..., N_NAV2 + 6:] = b2 * d_bias / d_nav[:, None] / math.sqrt(2.0)
+        ptr = np.zeros((3, 10), np.uint64)
+        col = np.zeros((4, 81), np.uint64)
+        for p, block in enumerate((a_s, g[..., N_NAV2:N_NAV2 + 6], g[..., N_NAV2 + 6:])):
+            nonzero = (block != 0).any(0)  # (9, columns), union over the chunk
+            ptr[p, 1:] = np.cumsum(nonzero.sum(1))
+            cols = np.nonzero(nonzero)[1] + (0, N_NAV2, N_NAV2 + 6)[p]
+            col[(0, 2, 3)[p], :len(cols)] = cols
+        col[1] = col[0] + 9  # the common modes' columns
+        np_dtype = np.float64 if self.dtype == torch.float64 else np.float32
+        return a_s.astype(np_dtype), g.astype(np_dtype), ptr, col
+
+    def _run_compiled(self, phi_si, z, keep_theta_var) -> FilterOutput:
+        """The chunk in one call of the compiled kernel (state converted to lane tiles)."""
+        import numba
+
+        from ..kernels import filter as fk
+        a, g, pat_ptr, pat_col = self._navigation_blocks(phi_si)
+        B, n, m = z.shape
+        tiles = -(-B // fk.LANES)
+        np_dtype = a.dtype
+        vec = lambda t: np.ascontiguousarray(t.cpu().numpy().astype(np_dtype))  # noqa: E731
+        first = self._tiles is None and self._V is None
+        if self._tiles is None:
+            V = np.zeros((B, m), np_dtype) if self._V is None else self._V.numpy()
+            self._tiles = tuple(fk.to_tiles(a, tiles) for a in (self._x.numpy(), self._P.numpy(), V))
+        x, P, V = self._tiles
+        zt = np.ascontiguousarray(z.numpy())  # read trajectory first, as the outputs are written
+        # the outputs, trajectory first, padding lanes included (sliced off below: no copy),
+        # written by the kernel in float64 SI (what :meth:`_output` makes of the other paths')
+        pad = tiles * fk.LANES
+        o_theta, o_gamma, o_fading = np.empty((pad, n, 12)), np.empty((pad, n, m)), np.empty((pad, n))
+        o_pvar = np.empty((pad, n if keep_theta_var else 1, 12))
+        failed = np.zeros((tiles, fk.LANES), np.int8)
+        resets = np.zeros((tiles, fk.LANES), np.int64)
+        s = self.settings
+        scalars = np.array([s.forgetting, s.weakening, 1.0, 0.0], np_dtype)
+        w = vec(self.w) if self.w is not None else np.ones(m, np_dtype)
+        numba.set_num_threads(max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
+        fk.run_tiles(a, g, pat_ptr, pat_col, zt, x, P, V, scalars, self.h_ia.numpy().astype(np.uint64),
+                         self.h_ib.numpy().astype(np.uint64), vec(self.h_va), vec(self.h_vb),
+                         vec(self.r), vec(self.q_diag), vec(self.hqh), w, vec(self.ceiling),
+                         self.theta_index.numpy().astype(np.uint64), fk.VARIANT_CODES[s.variant],
+                         first, self.theta_scale.numpy(), self.dz.numpy(),
+                         (self.theta_scale ** 2).numpy(), o_theta, o_gamma, o_fading, o_pvar,
+                         keep_theta_var, failed, resets)
+        self.variance_resets += torch.from_numpy(fk.from_tiles(resets, B).copy())
+        if bool(fk.from_tiles(failed, B).any()):
+            raise FloatingPointError("innovation covariance S lost positive definiteness")
+        self.n_steps += n
+        t = lambda arr: torch.from_numpy(arr[:B])  # noqa: E731
+        return FilterOutput(t(o_theta), t(o_gamma), t(o_fading), t(o_pvar) if keep_theta_var else None)

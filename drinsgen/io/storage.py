@@ -1,0 +1,202 @@
+"""HDF5 shard files: one writer per shard, streamed, chunked, atomic.
+
+Layout (schema ``drinsgen/1``; documented in ``datasets/README.md``)::
+
+    /                       attrs: schema, drinsgen_version, created, config (YAML), config_hash,
+                            seed, shard, first_trajectory, n_trajectories, sensors, units,
+                            complete
+    /time_s                 (T,)        stored sample times, s since navigation start
+    /labels/...             (B,)        fault_sensor, fault_time_s, fault_magnitude,
+                                        fault_class, trajectory_seed, trajectory_index
+    /residuals              (B, T, 9)   innovation γ_k (SI; attrs: components, units)
+    /estimates/theta        (B, T, 12)  estimated biases (deg/h, µg)
+    /diagnosis/d            (B, T, 12)  diagnosis function
+    /diagnosis/fading       (B, T)      fading factor λ_k
+    /verdicts/...           (B,)        alarm, sensor, time_s, post_onset_*, n_alarms, …
+    /scores/pre, /scores/post (B, 12)   ROC scores (attrs: thresholds)
+    /filter/normalisation   (9,)        Λ² used by the rnstf variant
+    /truth/x                (B, T, 30)  optional true error states (SI)
+
+The file is written as ``NAME.h5.partial`` and renamed to ``NAME.h5`` only after every
+array and the ``complete`` flag are on disk, so a killed run never leaves a file that
+looks complete.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+
+import h5py
+import numpy as np
+import yaml
+
+from .. import __version__
+from ..model.error_model import STATE_NAMES
+from ..model.observation import COMPONENTS, UNITS
+from ..model.sensors import SENSOR_NAMES
+
+SCHEMA = "drinsgen/1"
+UNITS_ATTR = {"theta": "deg/h (sensors 0-5), ug (sensors 6-11)", "time": "s",
+              "fault_magnitude": "deg/h for gyros, ug for accelerometers",
+              "residuals": "SI per component (rad, m/s, rad, m)", "truth": "SI"}
+
+
+def shard_filename(shard: int) -> str:
+    return f"shard-{shard:05d}.h5"
+
+
+def _chunks(shape, store):
+    """Chunk shape along (B, T, …) within the 10 KiB-1 MiB band for float32."""
+    b = min(shape[0], store.chunk_trajectories)
+    if len(shape) == 1:
+        return (max(1, shape[0]),)
+    t = min(shape[1], store.chunk_samples)
+    rest = int(np.prod(shape[2:])) if len(shape) > 2 else 1
+    while b * t * rest * 4 > (1 << 20) and t > 16:
+        t //= 2
+    while b * t * rest * 4 < (10 << 10) and t < shape[1]:
+        t = min(shape[1], t * 2)
+    return (b, t) + tuple(shape[2:])
+
+
+def _next_prime(n: int) -> int:
+    n = max(2, n)
+    while any(n % k == 0 for k in range(2, int(n ** 0.5) + 1)):
+        n += 1
+    return n
+
+
+def _chunk_cache(shapes, store, batch_size: int) -> dict:
+    """HDF5 chunk-cache settings under which every chunk is compressed and written once.
+
+    The pipeline writes a batch's rows a few stored samples at a time, so one chunk
+    (``chunk_trajectories`` × ``chunk_samples``) receives many writes.  Every chunk of the
+    batch's current time block must stay in the cache until it is complete: evicted early,
+    it is compressed, and read back and decompressed at the next write, again and again
+    (with HDF5's 1 MiB default, B = 4000 over 1 h spent 69 % of the run in HDF5).  So the
+    cache holds a batch's time row of chunks of the largest dataset (ceil(b / c) + 1
+    chunks, one more for a batch that straddles a chunk row), and it has more hash slots
+    than the file has chunks, so no two chunks compete for a slot."""
+    layouts = [(shape, _chunks(shape, store)) for shape in shapes if shape[1]]
+    if not layouts:
+        return {}
+    chunk_bytes = max(4 * int(np.prod(c)) for _, c in layouts)
+    rows = -(-min(batch_size, shapes[0][0]) // layouts[0][1][0]) + 1
+    n_chunks = max(-(-s[0] // c[0]) * -(-s[1] // c[1]) for s, c in layouts)
+    return dict(rdcc_nbytes=max(1 << 20, rows * chunk_bytes), rdcc_nslots=_next_prime(max(521, n_chunks)))
+
+
+class ShardWriter:
+    def __init__(self, path: str, run_config, labels, seeds, time_s, normalisation):
+        self.path = path
+        self.partial = path + ".partial"
+        if os.path.exists(self.partial):
+            os.remove(self.partial)
+        store = run_config.store
+        self.store = store
+        B, T = run_config.n_trajectories, len(time_s)
+        series = {"residuals": (B, T, 9), "estimates/theta": (B, T, 12), "diagnosis/d": (B, T, 12),
+                  "diagnosis/fading": (B, T)}
+        if store.truth:
+            series["truth/x"] = (B, T, 30)
+        self.f = h5py.File(self.partial, "w", **_chunk_cache(list(series.values()), store,
+                                                            run_config.batch_size))
+        f = self.f
+        f.attrs.update({
+            "schema": SCHEMA, "drinsgen_version": __version__,
+            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "config": yaml.safe_dump(run_config.resolved, sort_keys=False),
+            "config_hash": run_config.data_hash(), "seed": run_config.scenario.seed,
+            "shard": run_config.shard, "first_trajectory": run_config.indices.start,
+            "n_trajectories": B, "dt_s": run_config.scenario.dt_s,
+            "duration_s": run_config.scenario.duration_s, "every_s": store.every_s,
+            "sensors": list(SENSOR_NAMES), "units": json.dumps(UNITS_ATTR),
+            "fidelity": run_config.fidelity, "filter_variant": run_config.filter.variant,
+            "backend": run_config.backend,
+            "complete": False,
+        })
+        f.create_dataset("time_s", data=np.asarray(time_s, dtype=np.float64))
+        lab = f.create_group("labels")
+        lab.create_dataset("fault_sensor", data=labels.sensor.astype(np.int8))
+        lab.create_dataset("fault_time_s", data=labels.onset_s.astype(np.float64))
+        m = lab.create_dataset("fault_magnitude", data=labels.magnitude.astype(np.float64))
+        m.attrs["units"] = UNITS_ATTR["fault_magnitude"]
+        m.attrs["kind"] = labels.kind
+        m.attrs["ramp_s"] = labels.ramp_s
+        lab.create_dataset("fault_class", data=labels.magnitude_class.astype(np.int8))
+        lab.create_dataset("trajectory_seed", data=np.asarray(seeds, dtype=np.int64))
+        lab.create_dataset("trajectory_index", data=np.asarray(run_config.indices, dtype=np.int64))
+        fg = f.create_group("filter")
+        fg.create_dataset("normalisation", data=np.asarray(normalisation, dtype=np.float64))
+        fg.attrs["variant"] = run_config.filter.variant
+        self.arrays = {}
+        self._make("residuals", series["residuals"], components=list(COMPONENTS), units=list(UNITS))
+        self._make("estimates/theta", series["estimates/theta"], components=list(SENSOR_NAMES),
+                   units=UNITS_ATTR["theta"])
+        self._make("diagnosis/d", series["diagnosis/d"], components=list(SENSOR_NAMES))
+        self._make("diagnosis/fading", series["diagnosis/fading"])
+        if store.truth:
+            self._make("truth/x", series["truth/x"], components=list(STATE_NAMES), units="SI")
+
+    def _make(self, name, shape, **attrs):
+        kw = {}
+        if self.store.compression == "gzip":
+            kw = dict(compression="gzip", compression_opts=self.store.compression_level, shuffle=True)
+        elif self.store.compression == "lzf":
+            kw = dict(compression="lzf", shuffle=True)
+        ds = self.f.create_dataset(name, shape=shape, dtype=np.float32,
+                                   chunks=_chunks(shape, self.store) if shape[1] else None, **kw)
+        ds.attrs.update(attrs)
+        self.arrays[name] = ds
+
+    def write(self, b0: int, s0: int, **arrays):
+        """Write rows ``b0:b0+b`` and stored samples ``s0:s0+s`` of each named array."""
+        for name, value in arrays.items():
+            v = np.asarray(value, dtype=np.float32)
+            self.arrays[name][b0:b0 + v.shape[0], s0:s0 + v.shape[1]] = v
+
+    def finish(self, verdicts, thresholds, extra_attrs=None):
+        f = self.f
+        v = f.create_group("verdicts")
+        v.create_dataset("alarm", data=verdicts.alarm.astype(bool))
+        v.create_dataset("sensor", data=verdicts.sensor.astype(np.int8))
+        v.create_dataset("time_s", data=verdicts.time_s.astype(np.float64))
+        v.create_dataset("post_onset_alarm", data=verdicts.post_onset_alarm.astype(bool))
+        v.create_dataset("post_onset_sensor", data=verdicts.post_onset_sensor.astype(np.int8))
+        v.create_dataset("post_onset_time_s", data=verdicts.post_onset_time_s.astype(np.float64))
+        v.create_dataset("n_alarms", data=verdicts.n_alarms.astype(np.int32))
+        v.create_dataset("n_alarms_pre_onset", data=verdicts.n_alarms_pre_onset.astype(np.int32))
+        s = f.create_group("scores")
+        s.attrs["thresholds"] = np.asarray(thresholds, dtype=np.float64)
+        s.attrs["definition"] = ("max over time of the min of d over the confirmation window; "
+                                 "an alarm is confirmed at threshold h iff score > h")
+        s.create_dataset("pre", data=verdicts.score_pre.astype(np.float64))
+        s.create_dataset("post", data=verdicts.score_post.astype(np.float64))
+        if extra_attrs:
+            f.attrs.update(extra_attrs)
+        f.attrs["complete"] = True
+        f.flush()
+        f.close()
+        os.replace(self.partial, self.path)
+
+    def abort(self):
+        try:
+            self.f.close()
+        finally:
+            if os.path.exists(self.partial):
+                os.remove(self.partial)
+
+
+def shard_status(path: str, config_hash: str) -> str:
+    """'missing', 'complete' (same config) or 'foreign' (a complete file of another config)."""
+    if not os.path.exists(path):
+        return "missing"
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("schema") != SCHEMA or not f.attrs.get("complete", False):
+                return "foreign"
+            return "complete" if f.attrs.get("config_hash") == config_hash else "foreign"
+    except OSError:
+        return "foreign"

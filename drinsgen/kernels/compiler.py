@@ -1,0 +1,109 @@
+"""The compiler settings of every kernel, in one place.
+
+Every kernel module imports this first (through :mod:`.lanes` or directly) and defines its
+entry points with :func:`kernel` and its helpers with :func:`helper`; nothing else in the
+package touches Numba's configuration.
+
+Numba compiles with the SLP vectoriser switched off by default (numba PR #8852, after
+miscompilations in older LLVM); :func:`slp_vectorised` switches it on while our kernels
+compile.  Every kernel stays tested against its PyTorch reference, and the arithmetic is
+IEEE arithmetic in the order written, with no reassociation: plain operations, and fused
+multiply-adds only where a helper asks for them (``fused_*``, :func:`fma`), so a lane's
+bits do not depend on the lane, the tile, the number of lanes or whether the compiler
+vectorised a line.
+
+Vector width.  On AVX-512 machines LLVM still prefers 256-bit vectors (its
+``prefer-256-bit`` tuning, chosen for older Xeons that lower their clock on 512-bit
+instructions).  Importing this module, which every kernel module does before it defines a
+kernel, calls :func:`prefer_512_bit_vectors`.  Measured on the development machine (one
+run each, same bits): 512-bit vectors made the float64 pipeline 1.15-1.2× faster; 16 lanes
+instead of 8 made the float32 filter 1.3× and the float64 filter 1.03× faster (8 lanes:
+one float64 register per lane vector, but half a float32 one).
+
+A kernel defined with :func:`kernel` is compiled, and called, with the SLP vectoriser on
+(:func:`slp_vectorised`), whoever calls it and whenever it is first compiled: with the
+setting left to the caller, a kernel that happened to compile outside the context was
+cached as scalar code (the truth kernel's tile loop, once: 0 packed and 404 scalar
+double-precision instructions, against 82 packed inside).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import os
+
+import numba.core.config
+from numba.core.codegen import get_host_cpu_features
+from numba.core.registry import cpu_target
+
+#: every kernel and helper: cached on disk next to its module (``__pycache__``), NumPy's
+#: error model (no exception machinery in the loops), no bounds checks
+FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
+#: small helpers that must disappear into their caller (lane vectors, elementary functions)
+INLINE = dict(inline="always", error_model="numpy", boundscheck=False)
+
+
+def prefer_512_bit_vectors() -> bool:
+    """Let LLVM use 512-bit vectors on an AVX-512 machine; returns whether it will.
+
+    Numba builds one code generator per process, when the first function is decorated, so
+    this takes effect only if it runs first; it leaves alone a machine without AVX-512, a
+    CPU name or feature list the user set (``NUMBA_CPU_NAME``, ``NUMBA_CPU_FEATURES``), and
+    ``DRINSGEN_512_BIT=0`` (for a CPU that lowers its clock on 512-bit instructions, as
+    older Xeons do).  Process-wide: other Numba code of the process gets the width too (the
+    same numbers for plain IEEE code, perhaps at another speed; ``fastmath`` reductions may
+    round differently)."""
+    config = numba.core.config
+    if config.CPU_FEATURES is not None:
+        return "-prefer-256-bit" in config.CPU_FEATURES.split(",")
+    if (os.environ.get("DRINSGEN_512_BIT", "1") == "0" or config.CPU_NAME is not None
+            or "_toplevel_target_context" in vars(cpu_target)):  # the code generator exists
+        return False
+    features = get_host_cpu_features()
+    if "+avx512f" not in features.split(","):
+        return False
+    config.CPU_FEATURES = features + ",-prefer-256-bit"
+    return True
+
+
+#: whether our kernels are compiled with 512-bit vectors (see :func:`prefer_512_bit_vectors`)
+WIDE_VECTORS = prefer_512_bit_vectors()
+
+
+@contextlib.contextmanager
+def slp_vectorised():
+    """Compile (and call) our kernels with Numba's SLP vectoriser on; restores the setting.
+    The setting is process-wide: a function that another thread compiles meanwhile gets the
+    vectoriser too."""
+    from numba.core import config
+    old = config.SLP_VECTORIZE
+    config.SLP_VECTORIZE = 1
+    try:
+        yield
+    finally:
+        config.SLP_VECTORIZE = old
+
+
+def helper(**options):
+    """``@helper()``: a Numba function called from kernels (compiled as part of them)."""
+    from numba import njit
+    return njit(**FLAGS, **options)
+
+
+def kernel(**options):
+    """``@kernel(parallel=True, …)``: a kernel entry point, called from Python.  Compiled
+    with :data:`FLAGS` and run under :func:`slp_vectorised`; ``.dispatcher`` is the Numba
+    dispatcher (for ``inspect_asm`` and the like)."""
+    from numba import njit
+
+    def wrap(py_func):
+        dispatcher = njit(**FLAGS, **options)(py_func)
+
+        @functools.wraps(py_func)
+        def call(*args):
+            with slp_vectorised():
+                return dispatcher(*args)
+        call.dispatcher = dispatcher
+        return call
+    return wrap

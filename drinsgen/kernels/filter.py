@@ -1,0 +1,458 @@
+"""Compiled CPU kernel of the strong tracking filter: a whole chunk of steps per call.
+
+The eager PyTorch step (:meth:`StrongTrackingFilter._step_structured`) makes about twenty
+passes over the (B, 30, 30) covariances per step; at B = 1000 every pass moves megabytes,
+so the step is bound by memory traffic, not arithmetic.  This kernel turns the loops
+inside out: trajectories are grouped in tiles of :data:`LANES`, a tile's covariances
+(30 × 30 × LANES) stay in the core's cache for all n steps of a chunk, and every scalar
+operation of the textbook step runs on a whole tile at once, as the lane vectors of
+:mod:`drinsgen.kernels.lanes` (16-tuples whose sums stay in registers, packed into SIMD
+instructions by the SLP vectoriser, which is switched on while this kernel compiles) or,
+for H P⁻, as long contiguous loops over rows of 30 × LANES values (the loop vectoriser).
+Tiles run in parallel threads.
+
+It is the same filter as the reference step, term for term, in the y basis of
+:mod:`drinsgen.estimation.filter` (y = [d (9), s (9), b₁ (6), b₂ (6)]: navigation differences and
+common modes, scaled by 1/√2, and the two systems' biases), and uses the structure of the
+joint model there (:meth:`StrongTrackingFilter._navigation_blocks` forms the blocks)::
+
+    Φ_y = | A   0   G₁  −G₂ |    A (9, 9): the navigation block, common to both systems
+          | 0   A   G₁   G₂ |    (they follow the same nominal motion); G_i (9, 6): how
+          | 0   0   I       |    system i's biases drive its navigation errors, / √2
+
+    Y = Φ_y[:18] P:   Y_d = A P_d + G₁ P_b₁ − G₂ P_b₂,   Y_s = A P_s + G₁ P_b₁ + G₂ P_b₂
+    (Φ P Φᵀ)_nav,nav = Y Φ_y[:18]ᵀ        (the same form; upper triangle, mirrored)
+    (Φ P Φᵀ)_nav,b = Y[:, 18:],  (Φ P Φᵀ)_b,b = P_b,b
+
+so a difference row and its common mode share A's coefficients and the two bias sums,
+and each skips the other's navigation columns: for the paper's ship 2·52 + 38 + 38 = 180
+multiply-adds per column of Y, half the 360 of the rows of a dense T Φ Tᵀ (whose
+A₋ = (A₁ − A₂)/2 is zero but for rounding, so each row pair multiplied the union of its
+two rows' columns).  H is a ±1/√2 selection of one or two states per row, so H P Hᵀ and H P
+are gathers.  The update uses the Cholesky factor of S (S = L Lᵀ, W = L⁻¹ H P⁻,
+ν = L⁻¹ γ, x = x⁻ + Wᵀν, P = P⁻ − Wᵀ W, only the upper triangle computed, in 3 × 3
+blocks); no matrix is inverted, only the 9 pivots of L are.  P stays exactly symmetric
+because each entry is computed once and mirrored.
+
+Arithmetic and reproducibility.  The multiply-adds of the products are fused (one
+rounding for a·b + c, :func:`drinsgen.kernels.lanes.fma`): the inner loops then issue one
+instruction per multiply-add, with its load folded in, instead of two.  A fused
+multiply-add is specified by IEEE 754 and asked for explicitly, lane by lane, while the
+compiler itself never fuses (no ``fastmath``), so lanes never mix and every operation is
+correctly rounded in a fixed order: a trajectory's bits do not depend on its tile, its
+lane or the batch size (a test checks both dtypes; letting the compiler fuse as it likes
+did break this in float32: it fused some lanes and not others).  On a CPU without FMA
+instructions the fused operation is computed in software, slowly but with the same bits.
+The indices the inner loops read from arrays (column lists, H's states, the tile's
+trajectories) are unsigned: Numba wraps a signed index it cannot prove non-negative around,
+a few integer instructions per access that cost as much as the arithmetic.  The kernel is
+compiled by Numba on first use and cached on disk (``__pycache__``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from . import lanes
+from .compiler import helper, kernel  # first: the code generator's settings
+from .lanes import LANES
+
+N_NAV2 = 18  # navigation states of both systems (the y basis puts them first)
+N_PAIRS = 9  # row pairs (i, i + 9) of U: a navigation difference and its common mode
+
+VARIANT_CODES = {"kf": 0, "stf": 1, "rnstf": 2}
+
+
+
+@helper()
+def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
+              ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
+              o_theta, o_gamma, o_fading, o_pvar, keep_pvar, failed, resets):
+    """n steps for one tile.  A (n, 9, 9) and G (n, 9, 30): the blocks of Φ_y (module
+    docstring; G's columns are the y states it multiplies, G₁ in 18-23 and G₂ in 24-29).
+    The nonzero columns of row i (unions over the chunk, unsigned) are
+    ``pat_col[q, pat_ptr[p, i]:pat_ptr[p, i + 1]]``: p = 0 for A, whose columns are listed
+    as the rows of P_d (q = 0) and of P_s (q = 1, the same + 9); p = 1, q = 2 for G₁;
+    p = 2, q = 3 for G₂.  z (B, n, m): the observations of the whole batch, of which the tile's lanes are
+    rows ``rows`` (L,); x (30, L); P (30, 30, L); V (m, L), updated in place; outputs,
+    trajectory first (the layout the caller stores) and in float64 SI, each of the filter's
+    values times its scale (theta_scale (12,), gamma_scale (m,), theta_var_scale (12,)):
+    o_theta (L, n, 12), o_gamma (L, n, m), o_fading (L, n), o_pvar (L, n, 12); ``failed``
+    and ``resets`` (L,) count per lane."""
+    L = LANES
+    n, m = z.shape[1], z.shape[2]
+    dt = P.dtype
+    rho, beta, one, zero = scalars[0], scalars[1], scalars[2], scalars[3]
+    Y = np.empty((N_NAV2, 30, L), dt)
+    # Φ P Φᵀ overwrites P once Y = U P is formed (the bias block is unchanged, so P⁻ needs
+    # no copy of it), and W = L⁻¹ H P⁻ overwrites H P⁻ row by row: two arrays and a copy
+    # pass fewer per tile and step (the filter alone 1.13× faster, the same bits)
+    Pm = P
+    xm = np.empty((30, L), dt)
+    HP = np.empty((m, 30, L), dt)
+    Lc = np.empty((m, m, L), dt)
+    inv_pivot = np.empty((m, L), dt)
+    W = HP
+    gamma = np.empty((m, L), dt)
+    nu = np.empty((m, L), dt)
+    lam_tile = np.empty((1, L), dt)
+    lam = lam_tile[0]
+    scale = np.empty((30, L), dt)
+    Pm2 = Pm.reshape((30, 30 * L))
+    HP2 = HP.reshape((m, 30 * L))
+    first_step = first
+    for s in range(n):
+        a_s, g_s = A[s], G[s]
+        # x⁻ = Φ x (the bias states are constant): d⁻ = A d + g₁ − g₂, s⁻ = A s + g₁ + g₂
+        for i in range(N_PAIRS):
+            vd = lanes.splat(zero)
+            vs = lanes.splat(zero)
+            for kk in range(pat_ptr[0, i], pat_ptr[0, i + 1]):
+                k, k2 = pat_col[0, kk], pat_col[1, kk]
+                vd = lanes.fused_add_scaled(vd, a_s[i, k], lanes.load1(x, k))
+                vs = lanes.fused_add_scaled(vs, a_s[i, k], lanes.load1(x, k2))
+            g1 = lanes.splat(zero)
+            for kk in range(pat_ptr[1, i], pat_ptr[1, i + 1]):
+                k = pat_col[2, kk]
+                g1 = lanes.fused_add_scaled(g1, g_s[i, k], lanes.load1(x, k))
+            g2 = lanes.splat(zero)
+            for kk in range(pat_ptr[2, i], pat_ptr[2, i + 1]):
+                k = pat_col[3, kk]
+                g2 = lanes.fused_add_scaled(g2, g_s[i, k], lanes.load1(x, k))
+            lanes.store1(xm, i, lanes.sub(lanes.add(vd, g1), g2))
+            lanes.store1(xm, i + N_PAIRS, lanes.add(lanes.add(vs, g1), g2))
+        for c in range(N_NAV2, 30):
+            lanes.store1(xm, c, lanes.load1(x, c))
+        # Y = U P, U = Φ_y[:18]: row i (a difference) is A P_d + G₁ P_b₁ − G₂ P_b₂ and row
+        # i + 9 (its common mode) A P_s + G₁ P_b₁ + G₂ P_b₂, so the pair shares A's scalars
+        # and the two bias sums (written out: as an inlined helper they ran 0.90-0.95x).
+        # Three columns at a time; columns outermost: P (115 kB in float64) does not fit
+        # the level-1 cache, its three columns (12 kB) do, and all nine row pairs read them
+        for j in range(0, 30, 3):
+            for i in range(N_PAIRS):
+                i2 = i + N_PAIRS
+                a0 = lanes.splat(zero)
+                a1 = lanes.splat(zero)
+                a2 = lanes.splat(zero)
+                b0 = lanes.splat(zero)
+                b1 = lanes.splat(zero)
+                b2 = lanes.splat(zero)
+                for kk in range(pat_ptr[0, i], pat_ptr[0, i + 1]):
+                    k, k2 = pat_col[0, kk], pat_col[1, kk]
+                    ua = a_s[i, k]
+                    a0 = lanes.fused_add_scaled(a0, ua, lanes.load(P, k, j))
+                    a1 = lanes.fused_add_scaled(a1, ua, lanes.load(P, k, j + 1))
+                    a2 = lanes.fused_add_scaled(a2, ua, lanes.load(P, k, j + 2))
+                    b0 = lanes.fused_add_scaled(b0, ua, lanes.load(P, k2, j))
+                    b1 = lanes.fused_add_scaled(b1, ua, lanes.load(P, k2, j + 1))
+                    b2 = lanes.fused_add_scaled(b2, ua, lanes.load(P, k2, j + 2))
+                c0 = lanes.splat(zero)
+                c1 = lanes.splat(zero)
+                c2 = lanes.splat(zero)
+                for kk in range(pat_ptr[1, i], pat_ptr[1, i + 1]):
+                    k = pat_col[2, kk]
+                    ug = g_s[i, k]
+                    c0 = lanes.fused_add_scaled(c0, ug, lanes.load(P, k, j))
+                    c1 = lanes.fused_add_scaled(c1, ug, lanes.load(P, k, j + 1))
+                    c2 = lanes.fused_add_scaled(c2, ug, lanes.load(P, k, j + 2))
+                a0 = lanes.add(a0, c0)
+                a1 = lanes.add(a1, c1)
+                a2 = lanes.add(a2, c2)
+                b0 = lanes.add(b0, c0)
+                b1 = lanes.add(b1, c1)
+                b2 = lanes.add(b2, c2)
+                c0 = lanes.splat(zero)
+                c1 = lanes.splat(zero)
+                c2 = lanes.splat(zero)
+                for kk in range(pat_ptr[2, i], pat_ptr[2, i + 1]):
+                    k = pat_col[3, kk]
+                    ug = g_s[i, k]
+                    c0 = lanes.fused_add_scaled(c0, ug, lanes.load(P, k, j))
+                    c1 = lanes.fused_add_scaled(c1, ug, lanes.load(P, k, j + 1))
+                    c2 = lanes.fused_add_scaled(c2, ug, lanes.load(P, k, j + 2))
+                lanes.store(Y, i, j, lanes.sub(a0, c0))
+                lanes.store(Y, i, j + 1, lanes.sub(a1, c1))
+                lanes.store(Y, i, j + 2, lanes.sub(a2, c2))
+                lanes.store(Y, i2, j, lanes.add(b0, c0))
+                lanes.store(Y, i2, j + 1, lanes.add(b1, c1))
+                lanes.store(Y, i2, j + 2, lanes.add(b2, c2))
+        # (Φ P Φᵀ)_ij = Σ_k U_ik Y_jk for the navigation block, upper triangle, in the same
+        # form as Y; each entry is computed once and mirrored at once, so P⁻ stays exactly
+        # symmetric.  Rows of Y outermost: one row (4 kB) serves every row pair i ≤ j, and
+        # its bias columns are the cross block (Φ P Φᵀ)_nav,b while it is in the level-1
+        # cache (the bias block is P's own, unchanged)
+        for j in range(N_NAV2):
+            for c in range(N_NAV2, 30):
+                v = lanes.load(Y, j, c)
+                lanes.store(Pm, j, c, v)
+                lanes.store(Pm, c, j, v)
+            for i in range(min(j + 1, N_PAIRS)):
+                i2 = i + N_PAIRS
+                both = j >= i2
+                a0 = lanes.splat(zero)
+                b0 = lanes.splat(zero)
+                for kk in range(pat_ptr[0, i], pat_ptr[0, i + 1]):
+                    k, k2 = pat_col[0, kk], pat_col[1, kk]
+                    ua = a_s[i, k]
+                    a0 = lanes.fused_add_scaled(a0, ua, lanes.load(Y, j, k))
+                    if both:
+                        b0 = lanes.fused_add_scaled(b0, ua, lanes.load(Y, j, k2))
+                c0 = lanes.splat(zero)
+                for kk in range(pat_ptr[1, i], pat_ptr[1, i + 1]):
+                    k = pat_col[2, kk]
+                    c0 = lanes.fused_add_scaled(c0, g_s[i, k], lanes.load(Y, j, k))
+                a0 = lanes.add(a0, c0)
+                b0 = lanes.add(b0, c0)
+                c0 = lanes.splat(zero)
+                for kk in range(pat_ptr[2, i], pat_ptr[2, i + 1]):
+                    k = pat_col[3, kk]
+                    c0 = lanes.fused_add_scaled(c0, g_s[i, k], lanes.load(Y, j, k))
+                a0 = lanes.sub(a0, c0)
+                lanes.store(Pm, i, j, a0)
+                lanes.store(Pm, j, i, a0)
+                if both:
+                    b0 = lanes.add(b0, c0)
+                    lanes.store(Pm, i2, j, b0)
+                    lanes.store(Pm, j, i2, b0)
+        # innovation and fading factor (eq. 14); only the diagonals enter the traces
+        for rr in range(m):
+            hx = lanes.fused_scaled_sum(h_va[rr], lanes.load1(xm, h_ia[rr]), h_vb[rr], lanes.load1(xm, h_ib[rr]))
+            lanes.store1(gamma, rr, lanes.sub(lanes.load_rows(z, rows, s, rr), hx))
+        if variant == 0:
+            for l in range(L):
+                lam[l] = one
+        else:
+            tn = lanes.splat(zero)
+            tm = lanes.splat(zero)
+            for rr in range(m):
+                ia, ib, va, vb = h_ia[rr], h_ib[rr], h_va[rr], h_vb[rr]
+                g = lanes.load1(gamma, rr)
+                g2 = lanes.mul(g, g)
+                if first_step:
+                    vr = g2
+                else:
+                    vr = lanes.div(lanes.add(lanes.scale(rho, lanes.load1(V, rr)), g2),
+                                   lanes.splat(one + rho))
+                lanes.store1(V, rr, vr)
+                tn = lanes.add(tn, lanes.scale(w[rr], lanes.sub(vr, lanes.splat(hqh[rr] + beta * r[rr]))))
+                # (H P⁻ Hᵀ)_rr before the fading, from the two states row rr selects
+                m_r = lanes.add(lanes.scale(va, lanes.add(lanes.scale(va, lanes.load(Pm, ia, ia)),
+                                                          lanes.scale(vb, lanes.load(Pm, ia, ib)))),
+                                lanes.scale(vb, lanes.add(lanes.scale(va, lanes.load(Pm, ib, ia)),
+                                                          lanes.scale(vb, lanes.load(Pm, ib, ib)))))
+                tm = lanes.add(tm, lanes.scale(w[rr], m_r))
+            lanes.store1(lam_tile, 0, lanes.at_least(lanes.div(tn, tm), one))
+            # P⁻ = λ Φ P Φᵀ (Q is added below); most steps have λ = 1 in every lane, and
+            # multiplying by 1 is exact, so those skip the pass
+            faded = False
+            for l in range(L):
+                if lam[l] != one:
+                    faded = True
+            if faded:
+                lv = lanes.load0(lam)
+                for i in range(30):
+                    for j in range(30):
+                        lanes.store(Pm, i, j, lanes.mul(lanes.load(Pm, i, j), lv))
+        first_step = False
+        for i in range(30):
+            qi = q[i]
+            for l in range(L):
+                Pm[i, i, l] += qi
+        # H P⁻ (gathers) and S = H P⁻ Hᵀ + R, lower triangle
+        for rr in range(m):
+            ia, ib, va, vb = h_ia[rr], h_ib[rr], h_va[rr], h_vb[rr]
+            for jl in range(30 * L):
+                HP2[rr, jl] = lanes.fma(va, Pm2[ia, jl], vb * Pm2[ib, jl])
+        for rr in range(m):
+            for cc in range(rr + 1):
+                lanes.store(Lc, rr, cc, lanes.fused_scaled_sum(h_va[cc], lanes.load(HP, rr, h_ia[cc]),
+                                                         h_vb[cc], lanes.load(HP, rr, h_ib[cc])))
+            for l in range(L):
+                Lc[rr, rr, l] += r[rr]
+        # Cholesky S = L Lᵀ in place (column by column)
+        for jc in range(m):
+            v = lanes.load(Lc, jc, jc)
+            for k in range(jc):
+                lk = lanes.load(Lc, jc, k)
+                v = lanes.fused_sub_mul(v, lk, lk)
+            bad = False
+            for l in range(L):
+                bad |= not v[l] > zero  # also catches NaN
+            if bad:  # the step fails (the caller raises); keep the numbers finite meanwhile
+                for l in range(L):
+                    if not v[l] > zero:
+                        failed[l] = 1
+                v = lanes.positive_or(v, one)
+            piv = lanes.sqrt(v)
+            lanes.store(Lc, jc, jc, piv)
+            lanes.store1(inv_pivot, jc, lanes.div(lanes.splat(one), piv))
+            ip = lanes.load1(inv_pivot, jc)
+            for i in range(jc + 1, m):
+                v = lanes.load(Lc, i, jc)
+                for k in range(jc):
+                    v = lanes.fused_sub_mul(v, lanes.load(Lc, i, k), lanes.load(Lc, jc, k))
+                lanes.store(Lc, i, jc, lanes.mul(v, ip))
+        # W = L⁻¹ H P⁻ and ν = L⁻¹ γ (forward substitution)
+        for rr in range(m):
+            ip = lanes.load1(inv_pivot, rr)
+            for j in range(0, 30, 3):  # three columns at a time: independent sums
+                v0 = lanes.load(HP, rr, j)
+                v1 = lanes.load(HP, rr, j + 1)
+                v2 = lanes.load(HP, rr, j + 2)
+                for k in range(rr):
+                    lk = lanes.load(Lc, rr, k)
+                    v0 = lanes.fused_sub_mul(v0, lk, lanes.load(W, k, j))
+                    v1 = lanes.fused_sub_mul(v1, lk, lanes.load(W, k, j + 1))
+                    v2 = lanes.fused_sub_mul(v2, lk, lanes.load(W, k, j + 2))
+                lanes.store(W, rr, j, lanes.mul(v0, ip))
+                lanes.store(W, rr, j + 1, lanes.mul(v1, ip))
+                lanes.store(W, rr, j + 2, lanes.mul(v2, ip))
+            v = lanes.load1(gamma, rr)
+            for k in range(rr):
+                v = lanes.fused_sub_mul(v, lanes.load(Lc, rr, k), lanes.load1(nu, k))
+            lanes.store1(nu, rr, lanes.mul(v, ip))
+        # x = x⁻ + Wᵀ ν;  P = P⁻ − Wᵀ W (upper triangle, mirrored)
+        for i in range(30):
+            v = lanes.load1(xm, i)
+            for rr in range(m):
+                v = lanes.fused_add_mul(v, lanes.load(W, rr, i), lanes.load1(nu, rr))
+            lanes.store1(x, i, v)
+        # P = P⁻ − Wᵀ W on the upper triangle in 3 × 3 blocks: nine independent sums share
+        # six loads of W per row of W (each entry is still the same sum in the same order)
+        for i0 in range(0, 30, 3):
+            for ii in range(i0, i0 + 3):  # the diagonal block's upper triangle
+                for j in range(ii, i0 + 3):
+                    v = lanes.load(Pm, ii, j)
+                    for rr in range(m):
+                        v = lanes.fused_sub_mul(v, lanes.load(W, rr, ii), lanes.load(W, rr, j))
+                    lanes.store(P, ii, j, v)
+                    lanes.store(P, j, ii, v)
+            for j0 in range(i0 + 3, 30, 3):
+                v00 = lanes.load(Pm, i0, j0)
+                v01 = lanes.load(Pm, i0, j0 + 1)
+                v02 = lanes.load(Pm, i0, j0 + 2)
+                v10 = lanes.load(Pm, i0 + 1, j0)
+                v11 = lanes.load(Pm, i0 + 1, j0 + 1)
+                v12 = lanes.load(Pm, i0 + 1, j0 + 2)
+                v20 = lanes.load(Pm, i0 + 2, j0)
+                v21 = lanes.load(Pm, i0 + 2, j0 + 1)
+                v22 = lanes.load(Pm, i0 + 2, j0 + 2)
+                for rr in range(m):
+                    w0 = lanes.load(W, rr, i0)
+                    w1 = lanes.load(W, rr, i0 + 1)
+                    w2 = lanes.load(W, rr, i0 + 2)
+                    c0 = lanes.load(W, rr, j0)
+                    c1 = lanes.load(W, rr, j0 + 1)
+                    c2 = lanes.load(W, rr, j0 + 2)
+                    v00 = lanes.fused_sub_mul(v00, w0, c0)
+                    v01 = lanes.fused_sub_mul(v01, w0, c1)
+                    v02 = lanes.fused_sub_mul(v02, w0, c2)
+                    v10 = lanes.fused_sub_mul(v10, w1, c0)
+                    v11 = lanes.fused_sub_mul(v11, w1, c1)
+                    v12 = lanes.fused_sub_mul(v12, w1, c2)
+                    v20 = lanes.fused_sub_mul(v20, w2, c0)
+                    v21 = lanes.fused_sub_mul(v21, w2, c1)
+                    v22 = lanes.fused_sub_mul(v22, w2, c2)
+                lanes.store(P, i0, j0, v00)
+                lanes.store(P, i0, j0 + 1, v01)
+                lanes.store(P, i0, j0 + 2, v02)
+                lanes.store(P, i0 + 1, j0, v10)
+                lanes.store(P, i0 + 1, j0 + 1, v11)
+                lanes.store(P, i0 + 1, j0 + 2, v12)
+                lanes.store(P, i0 + 2, j0, v20)
+                lanes.store(P, i0 + 2, j0 + 1, v21)
+                lanes.store(P, i0 + 2, j0 + 2, v22)
+                lanes.store(P, j0, i0, v00)
+                lanes.store(P, j0 + 1, i0, v01)
+                lanes.store(P, j0 + 2, i0, v02)
+                lanes.store(P, j0, i0 + 1, v10)
+                lanes.store(P, j0 + 1, i0 + 1, v11)
+                lanes.store(P, j0 + 2, i0 + 1, v12)
+                lanes.store(P, j0, i0 + 2, v20)
+                lanes.store(P, j0 + 1, i0 + 2, v21)
+                lanes.store(P, j0 + 2, i0 + 2, v22)
+        # one scan of the diagonal tells whether either repair below is needed
+        over = False
+        lost = False
+        for i in range(30):
+            ci = ceiling[i]
+            for l in range(L):
+                p = P[i, i, l]
+                over |= p > ci
+                lost |= not p > zero
+        # variance ceiling: congruence scaling P ← C P C, C = diag(c), c_i = min(1, √(ceil/P_ii))
+        if over:
+            for i in range(30):
+                for l in range(L):
+                    p = P[i, i, l]
+                    scale[i, l] = np.sqrt(ceiling[i] / p) if p > ceiling[i] else one
+            for i in range(30):
+                si = lanes.load1(scale, i)
+                for j in range(30):
+                    # (c_i c_j) first: the same product for (i, j) and (j, i)
+                    lanes.store(P, i, j, lanes.mul(lanes.load(P, i, j), lanes.mul(si, lanes.load1(scale, j))))
+            lost = False  # scaling an infinite variance by 0 gives NaN: look again
+            for i in range(30):
+                for l in range(L):
+                    lost |= not P[i, i, l] > zero
+        # variance reset: a state whose variance rounding has driven to ≤ 0 (in float32, the
+        # unobservable common modes after long fading) is restarted uncorrelated at its
+        # ceiling, which keeps P positive semi-definite; in float64 this never happens
+        if lost:
+            for i in range(30):
+                for l in range(L):
+                    scale[i, l] = one if P[i, i, l] > zero else zero
+            for i in range(30):
+                for j in range(30):
+                    for l in range(L):
+                        if scale[i, l] == zero or scale[j, l] == zero:
+                            P[i, j, l] = ceiling[i] if i == j else zero
+            for l in range(L):
+                for i in range(30):
+                    if scale[i, l] == zero:
+                        resets[l] += 1
+                        break
+        for l in range(L):
+            for k in range(theta_index.shape[0]):
+                o_theta[l, s, k] = np.float64(x[theta_index[k], l]) * theta_scale[k]
+            for rr in range(m):
+                o_gamma[l, s, rr] = np.float64(gamma[rr, l]) * gamma_scale[rr]
+            o_fading[l, s] = np.float64(lam[l])
+            if keep_pvar:
+                for k in range(theta_index.shape[0]):
+                    o_pvar[l, s, k] = np.float64(P[theta_index[k], theta_index[k], l]) * theta_var_scale[k]
+
+
+@kernel(parallel=True, nogil=True)
+def run_tiles(A, G, pat_ptr, pat_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
+              ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
+              o_theta, o_gamma, o_fading, o_pvar, keep_pvar, failed, resets):
+    """All tiles of the batch, in parallel.  Leading dimension of x, P, V, ``failed`` and
+    ``resets``: the tile; of z (B, n, m) and of the outputs: the trajectory (the outputs
+    tiles · L, padding included; a padding lane reads the last trajectory's z, as its state
+    is a copy of that trajectory's)."""
+    L = LANES
+    for t in prange(x.shape[0]):
+        lo, hi = t * L, (t + 1) * L
+        _run_tile(A, G, pat_ptr, pat_col, z, lanes.tile_rows(t, z.shape[0]), x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
+                  w, ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
+                  o_theta[lo:hi], o_gamma[lo:hi], o_fading[lo:hi], o_pvar[lo:hi], keep_pvar,
+                  failed[t], resets[t])
+
+
+def to_tiles(a: np.ndarray, n_tiles: int) -> np.ndarray:
+    """(B, …) → (tiles, …, L), padding the batch with copies of its last trajectory (so the
+    padding lanes compute a real trajectory's numbers and can never fail on their own)."""
+    B = a.shape[0]
+    pad = n_tiles * LANES - B
+    if pad:
+        a = np.concatenate([a, np.repeat(a[-1:], pad, axis=0)], 0)
+    a = a.reshape((n_tiles, LANES) + a.shape[1:])
+    return np.ascontiguousarray(np.moveaxis(a, 1, -1))
+
+
+def from_tiles(a: np.ndarray, B: int) -> np.ndarray:
+    """(tiles, …, L) → (B, …)."""
+    a = np.moveaxis(a, -1, 1)
+    return a.reshape((-1,) + a.shape[2:])[:B]

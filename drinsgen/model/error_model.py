@@ -1,0 +1,134 @@
+"""The 15-state phi-angle error model of one INS and the joint 30-state model.
+
+State of system k (DESIGN.md §2): ``[φ_E, φ_N, φ_U, δv_E, δv_N, δv_U, δL, δλ, δh,
+ε_x, ε_y, ε_z, ∇_x, ∇_y, ∇_z]`` in rad, m/s, rad, rad, m, rad/s (IMU frame), m/s² (IMU frame).
+
+Continuous model (ENU, Titterton & Weston ch. 12; PSINS ``etm``)::
+
+    φ̇  = -ω_in×φ + Mav δv + Map δp - C_s^n(t) ε
+    δv̇ = f^n×φ + Mvv δv + Mvp δp + C_s^n(t) ∇
+    δṗ = Mpv δv + Mpp δp
+
+The inertial vertical channel is unstable (time constant ≈ √(R/2g) ≈ 570 s); marine
+systems damp it with a depth gauge.  We model the classical second-order damping loop
+``δḣ += -k1 δh``, ``δv̇_U += -k2 δh`` with ``k1 = 2ζω_v``, ``k2 = ω_v² + 2g/R`` so the height
+error obeys ``s² + k1 s + ω_v² = 0`` (ζ = 0.707, period ``2π/ω_v`` in config).
+
+Joint model: ``F = blkdiag(F_1, F_2)``; the two systems couple only through the observation.
+
+Discretisation over a step [t_k, t_k + dt]: the navigation block ``A`` (9×9) varies slowly
+and is evaluated at mid-step; the bias input ``B(t) = [[-C_s^n], [C_s^n], [0]]`` turns fast
+during a flip (10°/s) and is replaced by its mean over the step, computed with an
+``n_sub``-point midpoint rule.  Then, with ``F̄ = [[A, B̄], [0, 0]]``,
+``Φ = I + F̄ dt + F̄² dt²/2``: ``Φ_AA = I + A dt + A² dt²/2``, ``Φ_AB = B̄ dt + A B̄ dt²/2``.
+The error of this scheme is measured by the step-halving test.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from . import earth
+from .attitude import skew
+
+N_NAV = 9
+N_SYS = 15
+N_JOINT = 30
+STATE_NAMES_SYSTEM = ("phi_E", "phi_N", "phi_U", "dv_E", "dv_N", "dv_U", "dL", "dlon", "dh",
+                      "eps_x", "eps_y", "eps_z", "nabla_x", "nabla_y", "nabla_z")
+STATE_NAMES = tuple(f"{n}{k}" for k in (1, 2) for n in STATE_NAMES_SYSTEM)
+
+
+def gravity_latitude_derivative(lat: torch.Tensor) -> torch.Tensor:
+    """dg/dL of Somigliana's normal gravity (m/s² per rad)."""
+    s, c = torch.sin(lat), torch.cos(lat)
+    w = 1.0 - earth.E2 * s * s
+    k = earth.SOMIGLIANA_K
+    return earth.GRAVITY_EQUATOR * (2 * k * s * c / torch.sqrt(w)
+                                    + (1 + k * s * s) * earth.E2 * s * c / w ** 1.5)
+
+
+def vertical_damping_gains(period_s: float, damping_ratio: float = 0.707):
+    """(k1, ω_v²) of the depth-gauge damping loop."""
+    w = 2.0 * math.pi / period_s
+    return 2.0 * damping_ratio * w, w * w
+
+
+def navigation_matrix(nav: dict, vertical_period_s: float = 100.0) -> torch.Tensor:
+    """Continuous-time A (…, 9, 9) for the φ, δv, δp block from the navigation state.
+
+    ``nav`` holds ``lat``, ``h`` (…,), ``v`` and ``f`` (…, 3), as from
+    :meth:`drinsgen.model.trajectory.ShipMotion.sample`.
+    """
+    lat, h, v, f = nav["lat"], nav["h"], nav["v"], nav["f"]
+    r_mh, r_nh = earth.radii(lat, h)
+    tl, secl = torch.tan(lat), 1.0 / torch.cos(lat)
+    ve, vn = v[..., 0], v[..., 1]
+    w_ie = earth.earth_rate_enu(lat)
+    w_en = earth.transport_rate_enu(lat, h, v)
+    z = torch.zeros_like(lat)
+
+    def mat(rows):
+        return torch.stack([torch.stack(r, -1) for r in rows], -2)
+
+    mp1 = mat([[z, z, z], [-w_ie[..., 2], z, z], [w_ie[..., 1], z, z]])
+    mp2 = mat([[z, z, vn / r_mh ** 2], [z, z, -ve / r_nh ** 2],
+               [ve * secl * secl / r_nh, z, -ve * tl / r_nh ** 2]])
+    a_vn = skew(v)
+    maa = skew(-(w_ie + w_en))
+    mav = mat([[z, -1 / r_mh, z], [1 / r_nh, z, z], [tl / r_nh, z, z]])
+    map_ = mp1 + mp2
+    mva = skew(f)
+    mvv = a_vn @ mav - skew(2 * w_ie + w_en)
+    mvp = a_vn @ (mp1 + map_)
+    k1, wv2 = vertical_damping_gains(vertical_period_s)
+    mvp = mvp.clone()
+    mvp[..., 2, 0] -= gravity_latitude_derivative(lat)
+    # +2g/R (free-air gradient) from gravity, minus the damping gain k2 = ω_v² + 2g/R
+    mvp[..., 2, 2] += earth.FREE_AIR_GRADIENT - (wv2 + earth.FREE_AIR_GRADIENT)
+    mpv = mat([[z, 1 / r_mh, z], [secl / r_nh, z, z], [z, z, z + 1]])
+    mpp = mat([[z, z, -vn / r_mh ** 2], [ve * secl * tl / r_nh, z, -ve * secl / r_nh ** 2],
+               [z, z, z - k1]])
+    zero = torch.zeros_like(maa)
+    return torch.cat([torch.cat([maa, mav, map_], -1),
+                      torch.cat([mva, mvv, mvp], -1),
+                      torch.cat([zero, mpv, mpp], -1)], -2)
+
+
+def system_transition(a: torch.Tensor, c_sn_mean: torch.Tensor, dt_s: float) -> torch.Tensor:
+    """Discrete Φ (…, 15, 15) of one system from A (…, 9, 9) and the step-mean C_s^n (…, 3, 3)."""
+    shape = a.shape[:-2]
+    eye9 = torch.eye(N_NAV, dtype=a.dtype, device=a.device)
+    b = torch.zeros(*shape, N_NAV, 6, dtype=a.dtype, device=a.device)
+    b[..., 0:3, 0:3] = -c_sn_mean
+    b[..., 3:6, 3:6] = c_sn_mean
+    a_dt = a * dt_s
+    phi_aa = eye9 + a_dt + 0.5 * a_dt @ a_dt
+    phi_ab = b * dt_s + 0.5 * dt_s * (a_dt @ b)
+    phi = torch.zeros(*shape, N_SYS, N_SYS, dtype=a.dtype, device=a.device)
+    phi[..., :N_NAV, :N_NAV] = phi_aa
+    phi[..., :N_NAV, N_NAV:] = phi_ab
+    phi[..., N_NAV:, N_NAV:] = torch.eye(6, dtype=a.dtype, device=a.device)
+    return phi
+
+
+def joint_transition(phi1: torch.Tensor, phi2: torch.Tensor) -> torch.Tensor:
+    """Φ = blkdiag(Φ_1, Φ_2), shape (…, 30, 30)."""
+    shape = phi1.shape[:-2]
+    phi = torch.zeros(*shape, N_JOINT, N_JOINT, dtype=phi1.dtype, device=phi1.device)
+    phi[..., :N_SYS, :N_SYS] = phi1
+    phi[..., N_SYS:, N_SYS:] = phi2
+    return phi
+
+
+def per_system(per_sensor: torch.Tensor) -> torch.Tensor:
+    """(…, 12) in sensor order [g1, g2, a1, a2] → (…, 2, 6) [system, (ε, ∇)]."""
+    g1, g2, a1, a2 = per_sensor.split(3, -1)
+    return torch.stack([torch.cat([g1, a1], -1), torch.cat([g2, a2], -1)], -2)
+
+
+def joint_state(nav: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """nav (…, 2, 9), bias (…, 2, 6) → joint 30-state (…, 30)."""
+    return torch.cat([nav, bias], -1).flatten(-2)

@@ -1,0 +1,74 @@
+"""What the integrated navigation computer knows: the nominal model of both systems.
+
+The navigation output (here the nominal trajectory), the encoder angles and the calibrated
+mounting give, per step, the transition matrices Φ_k of the joint 30-state error model
+(shared by every trajectory of a batch): the truth propagates with them and the filter
+predicts with them.  Nothing here depends on a trajectory's sensors, faults or noise.
+
+Time grid: step k spans [t_k, t_k+1) with t_k = k·dt.  A chunk of n steps starting at k0
+yields samples at t_{k0+1} … t_{k0+n}: Φ_k maps the state at t_k to t_{k+1}, and z is
+observed at t_{k+1}.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from . import error_model
+from .scenario import Scenario, system_mounting
+
+
+@dataclass
+class NominalChunk:
+    """Shared, truth-free quantities for one chunk of n steps."""
+
+    k0: int
+    t_s: torch.Tensor  # (n,) sample times t_{k0+1} … t_{k0+n}
+    phi: torch.Tensor  # (n, 30, 30) float64, Φ_k from t_k to t_{k+1}
+
+
+class NominalModel:
+    def __init__(self, scenario: Scenario, device="cpu"):
+        self.s = scenario
+        self.device = torch.device(device)
+        self.mount = [system_mounting(scenario, k) for k in (0, 1)]
+        #: (9,) float64 σ of the observation noise in SI, the square root of R's diagonal:
+        #: the navigation computer's knowledge of its own observation (the truth draws its
+        #: noise with the same σ)
+        self.obs_sigma_si = scenario.observation.sigma_si(math.radians(scenario.motion.latitude_deg))
+
+    def imu_to_nav(self, t_s: torch.Tensor, system: int, nav=None) -> torch.Tensor:
+        """C_s^n(t) = C_b^n(t) C_{s0}^b C_s^{s0}(t - offset) for system 0 or 1, (…, 3, 3)."""
+        if nav is None:
+            nav = self.s.motion.sample(t_s)
+        c_sb = self.s.rotation.imu_to_body(t_s - self.s.offsets_s[system])
+        return nav["C_bn"] @ self.mount[system].to(t_s.device) @ c_sb
+
+    def chunk(self, k0: int, n: int) -> NominalChunk:
+        s, dev = self.s, self.device
+        dt = s.dt_s
+        k = torch.arange(k0, k0 + n, dtype=torch.float64, device=dev)
+        t_start = k * dt
+        # midpoint-rule sub-samples for the step mean of C_s^n
+        frac = (torch.arange(s.substeps, dtype=torch.float64, device=dev) + 0.5) / s.substeps
+        t_sub = (t_start.unsqueeze(1) + frac.unsqueeze(0) * dt).reshape(-1)
+        nav_sub = s.motion.sample(t_sub)
+        c_mean = [self.imu_to_nav(t_sub, a, nav_sub).reshape(n, s.substeps, 3, 3).mean(1)
+                  for a in (0, 1)]
+        nav_mid = s.motion.sample(t_start + 0.5 * dt)
+        a = error_model.navigation_matrix(nav_mid, s.vertical_damping_period_s)
+        phi = error_model.joint_transition(error_model.system_transition(a, c_mean[0], dt),
+                                           error_model.system_transition(a, c_mean[1], dt))
+        return NominalChunk(k0, t_start + dt, phi)
+
+    def chunks(self, max_steps: int | None = None):
+        """The chunks of the run, of ``chunk_steps`` steps (or ``max_steps`` if fewer)."""
+        steps = self.s.chunk_steps if max_steps is None else max(1, min(self.s.chunk_steps, max_steps))
+        k0 = 0
+        while k0 < self.s.n_steps:
+            n = min(steps, self.s.n_steps - k0)
+            yield self.chunk(k0, n)
+            k0 += n

@@ -1,0 +1,75 @@
+"""Per-trajectory random streams.
+
+Every random number of trajectory ``i`` comes from streams seeded by
+``SeedSequence(seed, spawn_key=(namespace, i, stream))``, so trajectory ``i`` is
+bit-identical whether it is simulated alone, in a batch of thousands or in another shard.
+Streams are independent of each other: drawing more scenario numbers never shifts the
+noise.
+
+The few draws per trajectory (scenario, IMU, initial errors) come from numpy ``Generator``
+objects.  The per-step noise, 33 normals per step, is counter based
+(:mod:`drinsgen.kernels.noise`): normal number j = step·channels + channel of trajectory
+``i`` is a function of the trajectory's four key words and of j alone, consumed in (step,
+channel) order, so the chunk length does not change the numbers either.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+STREAMS = {"scenario": 0, "imu": 1, "initial": 2, "noise": 3}
+DATASET, CALIBRATION = 0, 1  # namespaces: the dataset's trajectories, the Λ calibration run
+
+
+def trajectory_seed(seed: int, index: int, namespace: int = DATASET) -> int:
+    """A 63-bit integer that identifies trajectory ``index`` (stored as a label)."""
+    ss = np.random.SeedSequence(seed, spawn_key=(namespace, int(index)))
+    return int(ss.generate_state(2, np.uint32).view(np.uint64)[0] >> np.uint64(1))
+
+
+def generator(seed: int, index: int, stream: str, namespace: int = DATASET) -> np.random.Generator:
+    ss = np.random.SeedSequence(seed, spawn_key=(namespace, int(index), STREAMS[stream]))
+    return np.random.Generator(np.random.Philox(ss))
+
+
+def noise_key(seed: int, index: int, namespace: int = DATASET) -> np.ndarray:
+    """The four 32-bit words (k₀, k₁, s₀, s₁) of trajectory ``index``'s noise stream: the
+    Philox key and the two upper counter words (128 bits from its seed sequence)."""
+    ss = np.random.SeedSequence(seed, spawn_key=(namespace, int(index), STREAMS["noise"]))
+    return ss.generate_state(4, np.uint32)
+
+
+_PHILOX_M = (0xD2511F53, 0xCD9E8D57)
+_PHILOX_W = (0x9E3779B9, 0xBB67AE85)
+
+
+def philox4x32_10(counter, key) -> np.ndarray:
+    """Philox4x32-10 (Salmon et al. 2011, Random123's reference) in numpy, for reference:
+    counter (…, 4) and key (…, 2) as 32-bit words → (…, 4) uint32.  The compiled noise
+    kernel is tested against this and this against Random123's known answers."""
+    m = np.uint64(0xFFFFFFFF)
+    c = [np.asarray(counter, dtype=np.uint64)[..., i] for i in range(4)]
+    k = [np.asarray(key, dtype=np.uint64)[..., i] for i in range(2)]
+    for _ in range(10):
+        p0, p1 = np.uint64(_PHILOX_M[0]) * c[0], np.uint64(_PHILOX_M[1]) * c[2]
+        c = [(p1 >> np.uint64(32)) ^ c[1] ^ k[0], p1 & m, (p0 >> np.uint64(32)) ^ c[3] ^ k[1], p0 & m]
+        k = [(k[0] + np.uint64(_PHILOX_W[0])) & m, (k[1] + np.uint64(_PHILOX_W[1])) & m]
+    return np.stack(c, -1).astype(np.uint32)
+
+
+def standard_normals_reference(key, first: int, n: int) -> np.ndarray:
+    """Normals ``first … first + n − 1`` of the stream with key words ``key`` (4,), from
+    :func:`philox4x32_10` and the Box-Muller transform with numpy's ``log``, ``cos`` and
+    ``sin`` (the compiled kernel writes these out; they agree to ≈ 10⁻¹⁴)."""
+    p = np.arange(first // 2, (first + n + 1) // 2 + 1, dtype=np.uint64)
+    k = np.asarray(key, dtype=np.uint64)
+    ctr = np.stack([p & np.uint64(0xFFFFFFFF), p >> np.uint64(32),
+                    np.full_like(p, k[2]), np.full_like(p, k[3])], -1)
+    x = philox4x32_10(ctr, k[:2]).astype(np.uint64)
+    top52 = lambda hi, lo: ((hi << np.uint64(32)) | lo) >> np.uint64(12)  # noqa: E731
+    u1 = (2.0 * top52(x[:, 0], x[:, 1]) + 1.0) * 2.0 ** -53
+    u2 = (2.0 * top52(x[:, 2], x[:, 3]) + 1.0) * 2.0 ** -53
+    r = np.sqrt(-2.0 * np.log(u1))
+    z = np.stack([r * np.cos(2 * np.pi * u2), r * np.sin(2 * np.pi * u2)], -1).reshape(-1)
+    lo = first - 2 * (first // 2)
+    return z[lo:lo + n]

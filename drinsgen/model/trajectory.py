@@ -1,0 +1,144 @@
+"""Nominal ship motion: what the error model needs along the trajectory.
+
+Two motions, both shared by every trajectory of a shard (the per-trajectory part of a
+scenario is the IMU errors and faults, not the ship's path):
+
+* ``moored``: static at a site (default the paper's turntable site 28.222° N, 112.993° E).
+* ``cruise``: constant speed over ground and mean heading (a rhumb line), with sinusoidal
+  roll, pitch and yaw sway from sea waves.  Sway is a rotation about the IMU centre, so it
+  changes C_b^n but not the specific force; heave and surge are not modelled here.
+
+For an ENU frame the specific force of a vehicle at constant velocity is
+``f^n = (2 ω_ie^n + ω_en^n) × v^n - g^n`` with ``g^n = [0, 0, -g]`` (Titterton & Weston eq. 3.69).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from . import earth
+from .attitude import axis_rotation, body_to_nav, skew
+
+_GL_NODES, _GL_WEIGHTS = (torch.from_numpy(a) for a in np.polynomial.legendre.leggauss(16))
+
+
+def _integral(fun, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """∫_a^b fun(x) dx elementwise by 16-point Gauss-Legendre (exact to rounding for the
+    smooth integrands here over spans of a few degrees)."""
+    nodes = _GL_NODES.to(a.dtype).to(a.device)
+    weights = _GL_WEIGHTS.to(a.dtype).to(a.device)
+    half, mid = 0.5 * (b - a), 0.5 * (b + a)
+    x = mid.unsqueeze(-1) + half.unsqueeze(-1) * nodes
+    return half * (fun(x) * weights).sum(-1)
+
+
+def rhumb_line(lat0: torch.Tensor, lon0: float, h: float, ve: float, vn: float,
+               t_s: torch.Tensor):
+    """Latitude and longitude (rad) at times ``t_s`` of a constant-velocity course v^n =
+    [ve, vn, 0] on the WGS-84 ellipsoid at height h, solving the navigation equations
+    L̇ = v_N/(R_M + h), λ̇ = v_E/((R_N + h) cos L) exactly: L from the meridian arc
+    ∫(R_M + h) dL = v_N t (Newton), λ from dλ/dL = (R_M + h)/((R_N + h) cos L)·v_E/v_N.
+    A truth that satisfies its own navigation equations is what lets a strapdown solution
+    reproduce it."""
+    t = t_s.to(torch.float64)
+    lat0 = torch.as_tensor(lat0, dtype=torch.float64, device=t.device)
+    r_m0, r_n0 = earth.radii(lat0, h)
+    if vn == 0.0:
+        lat = lat0 + torch.zeros_like(t)
+        lon = lon0 + ve * t / (r_n0 * torch.cos(lat0))
+        return lat.to(t_s.dtype), lon.to(t_s.dtype)
+    r_meridian = lambda x: earth.radii(x, h)[0]  # noqa: E731
+    lat = lat0 + vn * t / r_m0
+    for _ in range(4):  # Newton on ∫_{L0}^{L} (R_M + h) dL − v_N t = 0
+        arc = _integral(r_meridian, lat0.expand_as(lat), lat)
+        lat = lat - (arc - vn * t) / r_meridian(lat)
+    dlon_dlat = lambda x: earth.radii(x, h)[0] / (earth.radii(x, h)[1] * torch.cos(x))  # noqa: E731
+    lon = lon0 + (ve / vn) * _integral(dlon_dlat, lat0.expand_as(lat), lat)
+    return lat.to(t_s.dtype), lon.to(t_s.dtype)
+
+
+@dataclass(frozen=True)
+class ShipMotion:
+    kind: str = "moored"
+    latitude_deg: float = 28.222
+    longitude_deg: float = 112.993
+    height_m: float = 0.0
+    heading_deg: float = 0.0
+    speed_mps: float = 0.0
+    roll_amplitude_deg: float = 0.0
+    roll_period_s: float = 10.0
+    pitch_amplitude_deg: float = 0.0
+    pitch_period_s: float = 8.0
+    yaw_amplitude_deg: float = 0.0
+    yaw_period_s: float = 12.0
+
+    def validate(self, duration_s: float) -> None:
+        if self.kind not in ("moored", "cruise"):
+            raise ValueError(f"trajectory.kind: {self.kind!r}; allowed: moored, cruise")
+        if not -80.0 <= self.latitude_deg <= 80.0:
+            raise ValueError(
+                f"trajectory.latitude_deg: {self.latitude_deg}; allowed: -80 to 80 "
+                "(the ENU error model is singular at the poles)")
+        if self.speed_mps < 0:
+            raise ValueError(f"trajectory.speed_mps: must be >= 0, got {self.speed_mps}")
+        for name in ("roll_period_s", "pitch_period_s", "yaw_period_s"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"trajectory.{name}: must be > 0, got {getattr(self, name)}")
+        if self.kind == "cruise":
+            r_m, _ = earth.radii(torch.tensor(math.radians(self.latitude_deg)))
+            dlat = math.degrees(self.speed_mps * math.cos(math.radians(self.heading_deg))
+                                * duration_s / float(r_m))
+            if abs(self.latitude_deg + dlat) > 80.0:
+                raise ValueError(
+                    "trajectory: the cruise leaves the latitude band -80..80 deg within "
+                    f"duration ({self.latitude_deg:+.1f} → {self.latitude_deg + dlat:+.1f} deg); "
+                    "lower trajectory.speed_mps or change trajectory.heading_deg")
+
+    # ---------------------------------------------------------------- sampling
+    def sample(self, t_s: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Navigation quantities at times ``t_s`` (shape (T,), float64).
+
+        Returns a dict of tensors: ``lat``, ``lon`` (rad, (T,)), ``h`` (m, (T,)),
+        ``v`` (m/s ENU, (T, 3)), ``f`` (specific force ENU m/s², (T, 3)),
+        ``C_bn`` (body to nav, (T, 3, 3)) and ``w_nb_b`` (body rate w.r.t. n in b, (T, 3)).
+        """
+        dt, dev = t_s.dtype, t_s.device
+        lat0 = torch.tensor(math.radians(self.latitude_deg), dtype=dt, device=dev)
+        lon0 = math.radians(self.longitude_deg)
+        psi = math.radians(self.heading_deg)
+        moving = self.kind == "cruise"
+        speed = self.speed_mps if moving else 0.0
+        ve, vn = speed * math.sin(psi), speed * math.cos(psi)
+        lat, lon = rhumb_line(lat0, lon0, self.height_m, ve, vn, t_s)
+        h = torch.full_like(t_s, self.height_m)
+        v = torch.stack([torch.full_like(t_s, ve), torch.full_like(t_s, vn), torch.zeros_like(t_s)], -1)
+        g = earth.gravity(lat, h)
+        w_ie = earth.earth_rate_enu(lat)
+        w_en = earth.transport_rate_enu(lat, h, v)
+        f = (skew(2 * w_ie + w_en) @ v.unsqueeze(-1)).squeeze(-1)
+        f = f + torch.stack([torch.zeros_like(g), torch.zeros_like(g), g], -1)
+
+        def sway(amp_deg, period_s, phase):
+            if not moving or amp_deg == 0.0:
+                return torch.zeros_like(t_s), torch.zeros_like(t_s)
+            w = 2 * math.pi / period_s
+            a = math.radians(amp_deg)
+            return a * torch.sin(w * t_s + phase), a * w * torch.cos(w * t_s + phase)
+
+        roll, droll = sway(self.roll_amplitude_deg, self.roll_period_s, 0.0)
+        pitch, dpitch = sway(self.pitch_amplitude_deg, self.pitch_period_s, 1.0)
+        yaw, dyaw = sway(self.yaw_amplitude_deg, self.yaw_period_s, 2.0)
+        c_bn = body_to_nav(roll, pitch, psi + yaw)
+        # exact Euler kinematics for C = Rz(-ψ) Rx(θ) Ry(γ):
+        # w_nb^b = Ry(γ)ᵀ [θ̇, 0, 0] + [0, γ̇, 0] + C_n^b [0, 0, -ψ̇]
+        ry_t = axis_rotation(1, roll).transpose(-1, -2)
+        e_x = torch.stack([dpitch, torch.zeros_like(t_s), torch.zeros_like(t_s)], -1)
+        e_y = torch.stack([torch.zeros_like(t_s), droll, torch.zeros_like(t_s)], -1)
+        e_z = torch.stack([torch.zeros_like(t_s), torch.zeros_like(t_s), -dyaw], -1)
+        w_nb_b = ((ry_t @ e_x.unsqueeze(-1)).squeeze(-1) + e_y
+                  + (c_bn.transpose(-1, -2) @ e_z.unsqueeze(-1)).squeeze(-1))
+        return {"lat": lat, "lon": lon, "h": h, "v": v, "f": f, "C_bn": c_bn, "w_nb_b": w_nb_b}

@@ -1,0 +1,35 @@
+"""The truth: what really happens to both systems, which the filter never sees.
+
+Two fidelities behind one door, :func:`make_truth`:
+
+* ``error_state`` (:mod:`.error_state`): the joint 30-state linear error model propagated
+  with the nominal transition matrices, sensor errors and faults injected;
+* ``strapdown`` (:mod:`.strapdown`): ideal IMU increments along the true motion
+  (:mod:`.imu_samples`) with the same sensor errors drive two full nonlinear
+  mechanisations (:mod:`.mechanisation`), and the navigation computer forms the
+  observation from their outputs.
+
+Both return, chunk by chunk, the true joint error state (B, n, 30) and the observation
+(B, n, 9) in SI, from the same per-trajectory random draws (:mod:`.noise`,
+:mod:`drinsgen.model.streams`).
+"""
+
+from __future__ import annotations
+
+from ..model.faults import FaultLabels
+from ..model.scenario import Scenario
+from ..model.streams import DATASET
+from .error_state import TruthSimulator
+
+
+def make_truth(scenario: Scenario, indices, namespace: int = DATASET, device="cpu",
+               labels: FaultLabels | None = None, backend: str = "auto"):
+    """The truth simulator of the scenario's fidelity (``error_state`` or ``strapdown``)
+    for the trajectories ``indices`` (global indices), with the stages' ``backend`` (:mod:`drinsgen.backend`)."""
+    if scenario.fidelity == "strapdown":
+        from .strapdown import StrapdownTruthSimulator
+        return StrapdownTruthSimulator(scenario, indices, namespace, device, labels, backend)
+    return TruthSimulator(scenario, indices, namespace, device, labels, backend)
+
+
+__all__ = ["make_truth", "TruthSimulator"]

@@ -1,0 +1,135 @@
+"""Error-state truth of two DRINS on one ship, chunk by chunk.
+
+:class:`TruthSimulator` owns everything the filter must never see: the per-trajectory IMU
+errors and faults, the true error states and the noise.  It propagates the joint 30-state
+error model with the nominal model's transition matrices
+(:class:`drinsgen.model.nominal.NominalModel`) and returns the true states and the
+observations z_k = H x_k + v_k (:func:`drinsgen.model.observation.observe`).
+Memory is O(B·n) whatever the duration.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from ..backend import resolve_backend
+from ..model.batched import matvec
+from ..model.error_model import joint_state, per_system
+from ..model.faults import FaultLabels, FaultScenario, draw_labels, fault_bias
+from ..model.nominal import NominalChunk, NominalModel
+from ..model.observation import MINUS, N_OBS, PLUS
+from ..model.scenario import Scenario
+from ..model.streams import DATASET, generator
+from .noise import NoiseStreams
+
+# noise channels drawn per step, in this order
+_N_GM, _N_WHITE = 12, 12
+N_NOISE_CHANNELS = _N_GM + _N_WHITE + N_OBS
+
+
+class TruthSimulator:
+    """True error states and observations for trajectories ``indices`` (global indices).
+
+    The truth is always propagated in float64 (it is cheap); the filter may run in float32.
+    """
+
+    def __init__(self, scenario: Scenario, indices, namespace: int = DATASET, device="cpu",
+                 labels: FaultLabels | None = None, backend: str = "auto"):
+        self.s = scenario
+        self.backend = resolve_backend(backend, device)
+        self.indices = list(indices)
+        self.device = torch.device(device)
+        B = len(self.indices)
+        f64 = dict(dtype=torch.float64, device=self.device)
+        faults = scenario.faults if namespace == DATASET else FaultScenario()
+        self.labels = labels if labels is not None else draw_labels(
+            faults, scenario.seed, self.indices, scenario.dt_s)
+        residual, gm0, nav0 = np.empty((B, 12)), np.empty((B, 12)), np.empty((B, 2, 9))
+        sig0 = scenario.initial.sigma_si(math.radians(scenario.motion.latitude_deg))
+        for b, i in enumerate(self.indices):
+            residual[b], gm0[b] = scenario.imu.draw_initial(generator(scenario.seed, i, "imu", namespace))
+            nav0[b] = sig0 * generator(scenario.seed, i, "initial", namespace).standard_normal((2, 9))
+        self.residual = torch.from_numpy(residual).to(**f64)
+        self.gm = torch.from_numpy(gm0).to(**f64)
+        self.nav = torch.from_numpy(nav0).to(**f64)
+        self.bias = self.residual + self.gm + fault_bias(self.labels, torch.zeros(1, **f64))[:, 0]
+        self.gm_a, self.gm_q = (torch.from_numpy(v).to(**f64)
+                                for v in scenario.imu.gauss_markov_coefficients(scenario.dt_s))
+        self.white = torch.from_numpy(scenario.imu.white_density_si * math.sqrt(scenario.dt_s)).to(**f64)
+        self.obs_sigma = NominalModel(scenario).obs_sigma_si.to(**f64)
+        self.noise = NoiseStreams(scenario.seed, self.indices, namespace)
+        self.plus = torch.tensor(PLUS, device=self.device)
+        self.minus = torch.tensor([m if m >= 0 else 30 for m in MINUS], device=self.device)
+
+    def step_chunk(self, nominal: NominalChunk, keep_truth: bool = True):
+        """Propagate over one chunk: returns ``(x_true (B, n, 30), z (B, n, 9))`` in SI.
+
+        ``keep_truth=False`` says that the caller needs z only: the compiled kernel then
+        does not write x_true (72 MB a chunk at B = 1000) and returns None for it."""
+        B, n = len(self.indices), nominal.t_s.shape[0]
+        if self.backend == "compiled":  # the kernel draws its own normals
+            return self._step_chunk_compiled(nominal, self.noise.take(n, N_NOISE_CHANNELS), keep_truth)
+        noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS)).to(self.device)
+        bias_seq, bias_prev, white, obs_noise = self._sensor_errors(nominal.t_s, noise)
+
+        phi = nominal.phi
+        phi_s = torch.stack([phi[:, :15, :15], phi[:, 15:, 15:]], 1)  # (n, 2, 15, 15)
+        phi_aa = phi_s[:, 0, :9, :9]  # A is common to both systems
+        phi_ab = phi_s[:, :, :9, 9:]  # (n, 2, 9, 6)
+        bias_sys = per_system(bias_prev)  # (B, n, 2, 6)
+        w = torch.nn.functional.pad(per_system(white), (0, 3))  # gyro white → φ, accel → δv
+        nav_seq = torch.empty(B, n, 2, 9, dtype=torch.float64, device=self.device)
+        x = self.nav
+        for j in range(n):
+            x = matvec(phi_aa[j], x) + matvec(phi_ab[j], bias_sys[:, j]) + w[:, j]
+            nav_seq[:, j] = x
+        self.nav, self.bias = x, bias_seq[:, -1]
+        x_true = joint_state(nav_seq, per_system(bias_seq))
+        padded = torch.nn.functional.pad(x_true, (0, 1))
+        z = padded[..., self.plus] - padded[..., self.minus] + obs_noise
+        return x_true, z
+
+    def _sensor_errors(self, t_s: torch.Tensor, noise: torch.Tensor):
+        """The sensors' errors over one chunk from its standard-normal draws (B, n, 33):
+        the biases at t_{k+1} (residual + Gauss-Markov instability + fault) and over each
+        step k (B, n, 12), the white-noise increments (B, n, 12) and the observation noise
+        (B, n, 9), all SI.  Advances the instability state."""
+        B, n = noise.shape[0], noise.shape[1]
+        gm_noise = noise[..., :_N_GM] * self.gm_q
+        white = noise[..., _N_GM:_N_GM + _N_WHITE] * self.white
+        obs_noise = noise[..., _N_GM + _N_WHITE:] * self.obs_sigma
+        gm_seq = torch.empty(B, n, 12, dtype=torch.float64, device=noise.device)
+        g = self.gm
+        for j in range(n):
+            g = self.gm_a * g + gm_noise[:, j]
+            gm_seq[:, j] = g
+        self.gm = g
+        bias_seq = self.residual.unsqueeze(1) + gm_seq + fault_bias(self.labels, t_s)
+        bias_prev = torch.cat([self.bias.unsqueeze(1), bias_seq[:, :-1]], 1)  # bias over step k
+        return bias_seq, bias_prev, white, obs_noise
+
+    def _step_chunk_compiled(self, nominal: NominalChunk, first_normal: int, keep_truth: bool):
+        """:meth:`step_chunk` in one call of :func:`drinsgen.kernels.truth.truth_chunk`
+        (which draws the normals from ``first_normal`` on, and forms the fault biases, as
+        :class:`drinsgen.model.streams.NoiseStreams` and :func:`drinsgen.model.faults.fault_bias` do)."""
+        from ..kernels.truth import FAULT_KINDS, truth_chunk
+        B, n = len(self.indices), nominal.t_s.shape[0]
+        phi = nominal.phi
+        phi_aa = phi[:, :9, :9].contiguous()
+        phi_ab = torch.stack([phi[:, :9, 9:15], phi[:, 15:24, 24:30]], 1).contiguous()
+        lab = self.labels
+        x_true = torch.empty(B, n if keep_truth else 0, 30, dtype=torch.float64)
+        z = torch.empty(B, n, N_OBS, dtype=torch.float64)
+        truth_chunk(self.noise.keys, first_normal, self.gm_q.numpy(), self.white.numpy(),
+                    self.obs_sigma.numpy(), self.gm_a.numpy(), self.residual.numpy(),
+                    np.ascontiguousarray(lab.sensor, dtype=np.int64),
+                    np.nan_to_num(np.asarray(lab.onset_s, dtype=np.float64), nan=np.inf),
+                    np.ascontiguousarray(lab.magnitude_si, dtype=np.float64),
+                    FAULT_KINDS[lab.kind], float(lab.ramp_s) if lab.kind == "ramp" else 1.0,
+                    nominal.t_s.to(torch.float64).contiguous().numpy(), phi_aa.numpy(),
+                    phi_ab.numpy(), self.plus.numpy(), self.minus.numpy(), self.gm.numpy(),
+                    self.bias.numpy(), self.nav.numpy(), keep_truth, x_true.numpy(), z.numpy())
+        return (x_true if keep_truth else None), z

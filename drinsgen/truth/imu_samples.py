@@ -1,0 +1,153 @@
+"""Ideal IMU samples along the true motion: what error-free sensors of each system output.
+
+System k's IMU frame s_k is carried by the ship (C_b^n, from :class:`ShipMotion`), mounted
+on the base with M_k and turned by its gimbals (C_s^b(t − offset_k), from
+:class:`RotationScheme`)::
+
+    C_s^n(t) = C_b^n(t) M_k C_s^b(t − offset_k)
+    ω_is^s   = C_n^s (ω_ie^n + ω_en^n) + (M_k C_s^b)ᵀ ω_nb^b + ω_bs^s      (gyros)
+    f^s      = C_n^s f^n                                                  (accelerometers)
+
+The samples are increments over each IMU interval [t_j, t_j + dt], as an integrating IMU
+delivers them: Δθ_j = ∫ ω_is^s dt and Δv_j = ∫ f^s dt in the (moving) sensor axes, by
+3-point Gauss-Legendre quadrature, exact for motions that are polynomials of degree 5
+over an interval (the sway has periods of seconds, the interval is 10 ms).  Gimbal flips
+start and stop on whole seconds, so no rate discontinuity falls inside an interval at the
+usual IMU rates.  System 1's IMU sits at the ship's reference point (the centre of the
+sway); system 2's may sit at a lever arm r^b from it (:func:`lever_arm_rates_and_forces`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..model import earth
+
+_NODES, _WEIGHTS = np.polynomial.legendre.leggauss(3)
+
+
+def imu_to_nav(motion, rotation, offset_s: float, mounting: torch.Tensor, t_s: torch.Tensor,
+               nav=None) -> torch.Tensor:
+    """True C_s^n (…, 3, 3) of one system at times ``t_s``."""
+    nav = motion.sample(t_s) if nav is None else nav
+    return nav["C_bn"] @ mounting.to(t_s) @ rotation.imu_to_body(t_s - offset_s)
+
+
+def rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
+                     t_s: torch.Tensor):
+    """(ω_is^s (T, 3) rad/s, f^s (T, 3) m/s²) of one system's ideal IMU at times ``t_s``."""
+    nav = motion.sample(t_s)
+    c_sb = mounting.to(t_s) @ rotation.imu_to_body(t_s - offset_s)
+    c_ns = (nav["C_bn"] @ c_sb).transpose(-1, -2)
+    w_in = earth.earth_rate_enu(nav["lat"]) + earth.transport_rate_enu(nav["lat"], nav["h"], nav["v"])
+    w = (c_ns @ w_in.unsqueeze(-1) + c_sb.transpose(-1, -2) @ nav["w_nb_b"].unsqueeze(-1)).squeeze(-1)
+    w = w + rotation.rate_in_imu(t_s - offset_s)
+    f = (c_ns @ nav["f"].unsqueeze(-1)).squeeze(-1)
+    return w, f
+
+
+def increments(motion, rotation, offset_s: float, mounting: torch.Tensor, t0_s: float,
+               n: int, dt_s: float, lever_b=None):
+    """Ideal (Δθ (n, 3) rad, Δv (n, 3) m/s) over [t0 + j dt, t0 + (j+1) dt], j = 0 … n−1,
+    of an IMU at the reference point or, with ``lever_b`` (3,) m, away from it."""
+    starts = t0_s + dt_s * torch.arange(n, dtype=torch.float64)
+    nodes = torch.from_numpy(0.5 * (_NODES + 1.0))
+    t = (starts.unsqueeze(1) + dt_s * nodes.unsqueeze(0)).reshape(-1)
+    if lever_b is None or not bool(torch.as_tensor(lever_b).any()):
+        w, f = rates_and_forces(motion, rotation, offset_s, mounting, t)
+    else:
+        lever = torch.as_tensor(lever_b, dtype=torch.float64)
+        w, f = lever_arm_rates_and_forces(motion, rotation, offset_s, mounting, lever, t)
+    weights = torch.from_numpy(0.5 * _WEIGHTS).view(1, 3, 1) * dt_s
+    return (w.view(n, 3, 3) * weights).sum(1), (f.view(n, 3, 3) * weights).sum(1)
+
+
+def _d1(f, step: float):
+    """Fourth-order central first derivative from samples at offsets −2…2 steps (axis 0)."""
+    return (f[0] - 8.0 * f[1] + 8.0 * f[3] - f[4]) / (12.0 * step)
+
+
+#: time step (s) of the numerical derivatives of the lever-arm point's motion: the motion is
+#: smooth (sway periods of seconds; the gimbals do not move the point), so a long step keeps
+#: rounding negligible (≈ 10⁻⁸ m/s, 0.02 µg) at a truncation error of ≈ 10⁻⁸ m/s²
+LEVER_STEP_S = 0.05
+
+
+def _point_position(motion, lever_b: torch.Tensor, t_s: torch.Tensor):
+    """Geodetic position of the point at ``lever_b`` (body axes, m) from the reference point,
+    to first order in |r|/R (this defines the point's truth): (L, λ, h, nav of the reference)."""
+    nav = motion.sample(t_s)
+    d = (nav["C_bn"] @ lever_b.to(t_s).unsqueeze(-1)).squeeze(-1)
+    r_mh, r_nh = earth.radii(nav["lat"], nav["h"])
+    lat = nav["lat"] + d[..., 1] / r_mh
+    lon = nav["lon"] + d[..., 0] / (r_nh * torch.cos(nav["lat"]))
+    return lat, lon, nav["h"] + d[..., 2], nav
+
+
+def point_truth(motion, lever_b: torch.Tensor, t_s: torch.Tensor):
+    """Navigation truth of a point fixed to the ship at ``lever_b`` (body axes, m) from the
+    reference point, at times ``t_s`` (T,): a dict with ``lat``, ``lon``, ``h``, ``v`` (ENU at
+    the point, the derivative of its position), ``vdot``, ``theta`` (the small rotation
+    from the reference point's ENU frame to the point's: C_nr^np = I − θ×), ``theta_dot``
+    and ``nav`` (the reference point's :meth:`ShipMotion.sample`)."""
+    step = LEVER_STEP_S
+    offs = torch.arange(-4, 5, dtype=torch.float64) * step
+    tt = (t_s.unsqueeze(0) + offs.unsqueeze(1)).reshape(-1)
+    lat, lon, h, nav_all = _point_position(motion, lever_b, tt)
+    lat, lon, h = (a.view(9, -1) for a in (lat, lon, h))
+    lat_ref, lon_ref = nav_all["lat"].view(9, -1), nav_all["lon"].view(9, -1)
+    r_mh, r_nh = earth.radii(lat, h)
+    # velocity at the 5 central offsets (−2…2), each from a 5-point stencil of positions
+    v = torch.stack([torch.stack([r_nh[k] * torch.cos(lat[k]) * _d1(lon[k - 2:k + 3], step),
+                                  r_mh[k] * _d1(lat[k - 2:k + 3], step),
+                                  _d1(h[k - 2:k + 3], step)], -1) for k in range(2, 7)])
+    dlat, dlon = lat - lat_ref, lon - lon_ref
+    theta = torch.stack([-dlat, dlon * torch.cos(lat_ref), dlon * torch.sin(lat_ref)], -1)
+    nav = {k: val.view(9, -1, *val.shape[1:])[4] for k, val in nav_all.items()}
+    return {"lat": lat[4], "lon": lon[4], "h": h[4], "v": v[2], "vdot": _d1(v, step),
+            "theta": theta[4], "theta_dot": _d1(theta[2:7], step), "nav": nav}
+
+
+def lever_arm_attitude(motion, rotation, offset_s: float, mounting: torch.Tensor,
+                       lever_b: torch.Tensor, t_s: torch.Tensor):
+    """(C_s^np (T, 3, 3), M C_s^b (T, 3, 3), :func:`point_truth`) of an IMU at ``lever_b``:
+    C_s^np = (I − θ×) C_b^n M C_s^b, its attitude in its own point's ENU frame."""
+    from ..model.attitude import skew
+    p = point_truth(motion, lever_b, t_s)
+    c_sb = mounting.to(t_s) @ rotation.imu_to_body(t_s - offset_s)
+    c_np_nr = torch.eye(3, dtype=torch.float64) - skew(p["theta"])
+    return c_np_nr @ p["nav"]["C_bn"] @ c_sb, c_sb, p
+
+
+def lever_arm_rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
+                               lever_b: torch.Tensor, t_s: torch.Tensor):
+    """:func:`rates_and_forces` for an IMU at ``lever_b`` from the reference point.  With
+    C_nr^np = I − θ× the frame rotation between
+    the reference point's ENU frame and the point's::
+
+        C_s^np = (I − θ×) C_b^n M C_s^b,   ω_np,s^s = (M C_s^b)ᵀ ω_nb^b + ω_bs^s − C_np^s θ̇
+        ω_is^s = C_np^s (ω_ie^np + ω_en^np) + ω_np,s^s
+        f^np   = v̇ + (2 ω_ie^np + ω_en^np) × v − g^np       (the point's own v, L, h)
+    """
+    c_sn, c_sb, p = lever_arm_attitude(motion, rotation, offset_s, mounting, lever_b, t_s)
+    nav = p["nav"]
+    c_ns = c_sn.transpose(-1, -2)
+    w_ns = (c_sb.transpose(-1, -2) @ nav["w_nb_b"].unsqueeze(-1)).squeeze(-1) \
+        + rotation.rate_in_imu(t_s - offset_s) - (c_ns @ p["theta_dot"].unsqueeze(-1)).squeeze(-1)
+    w_ie = earth.earth_rate_enu(p["lat"])
+    w_en = earth.transport_rate_enu(p["lat"], p["h"], p["v"])
+    w = (c_ns @ (w_ie + w_en).unsqueeze(-1)).squeeze(-1) + w_ns
+    cor = torch.linalg.cross(2 * w_ie + w_en, p["v"])
+    g = earth.gravity(p["lat"], p["h"])
+    f_n = p["vdot"] + cor + torch.stack([torch.zeros_like(g), torch.zeros_like(g), g], -1)
+    return w, (c_ns @ f_n.unsqueeze(-1)).squeeze(-1)
+
+
+def gauge_heights(motion, lever_b, t0_s: float, n_updates: int, update_s: float):
+    """True height (m) of the IMU at ``lever_b`` (or of the reference point, None) at the middle
+    of each update interval: what a depth gauge beside that IMU reads (n_updates,)."""
+    t = t0_s + update_s * (torch.arange(n_updates, dtype=torch.float64) + 0.5)
+    if lever_b is None:
+        return motion.sample(t)["h"]
+    return _point_position(motion, torch.as_tensor(lever_b, dtype=torch.float64), t)[2]

@@ -1,0 +1,191 @@
+"""The batched filters: structure vs reference, consistency with the truth, numerics."""
+
+
+import numpy as np
+import pytest
+import torch
+from conftest import run_config
+
+from drinsgen.estimation.filter import OBSERVABLE_STATES, StrongTrackingFilter
+from drinsgen.model.nominal import NominalModel
+from drinsgen.truth.error_state import TruthSimulator
+
+WEIGHTS = [1.0] * 9
+
+
+def make(rc, B, backend="auto", dtype=torch.float64, variant=None, indices=None):
+    from dataclasses import replace
+    settings = replace(rc.filter, variant=variant) if variant else rc.filter
+    indices = list(range(B)) if indices is None else list(indices)
+    B = len(indices)
+    truth = TruthSimulator(rc.scenario, indices)
+    filt = StrongTrackingFilter(settings, NominalModel(rc.scenario), B, dtype, weights=WEIGHTS,
+                                backend=backend)
+    return truth, filt
+
+
+@pytest.mark.parametrize("backend", ["compiled"])
+@pytest.mark.parametrize("variant", ["kf", "stf", "rnstf"])
+def test_fast_steps_equal_the_dense_reference(variant, backend):
+    rc = run_config("duration_h=0.3", "faults=single", "faults.onset_s=300", "faults.sensor=acc2_x",
+                    "faults.magnitude=2000")
+    nominal = NominalModel(rc.scenario)
+    truth, fast = make(rc, 11, backend, variant=variant)
+    _, ref = make(rc, 11, "torch", variant=variant)
+    max_fading = 1.0
+    for chunk in nominal.chunks():
+        _, z = truth.step_chunk(chunk)
+        a, b = fast.run(chunk.phi, z), ref.run(chunk.phi, z)
+        # rounding differs (operation order, fused multiply-adds) and strong fading amplifies
+        # it: compare each sensor's estimates on that sensor's scale
+        column = b.theta.abs().amax((0, 1))
+        assert float(((a.theta - b.theta).abs() / column).max()) < 1e-8
+        assert torch.allclose(a.fading, b.fading, rtol=1e-7)
+        max_fading = max(max_fading, float(a.fading.max()))
+    sd = torch.diagonal(ref.P, dim1=-2, dim2=-1).sqrt()
+    assert float(((fast.P - ref.P).abs() / (sd.unsqueeze(-1) * sd.unsqueeze(-2))).max()) < 1e-7
+    if variant == "rnstf":
+        assert max_fading > 1.0  # the fault made the normalised filter fade
+
+
+def test_compiled_blocks_are_the_transition_in_the_y_basis():
+    """The blocks the compiled kernel gets (A, G₁, G₂ formed from Φ's own blocks) against
+    T D⁻¹ Φ D Tᵀ formed densely: equal up to that product's rounding, with the blocks
+    that vanish in exact arithmetic (A₋, the bias rows) exactly zero or the identity."""
+    rc = run_config("duration_h=0.1", "faults=none")
+    chunk = next(iter(NominalModel(rc.scenario).chunks()))
+    _, filt = make(rc, 2, "compiled")
+    a, g, ptr, col = filt._navigation_blocks(chunk.phi)
+    u = np.zeros((a.shape[0], 18, 30))
+    u[:, :9, :9] = u[:, 9:, 9:18] = a
+    u[:, :9, 18:24], u[:, :9, 24:] = g[..., 18:24], -g[..., 24:]
+    u[:, 9:, 18:] = g[..., 18:]
+    dense = filt.scaled_transition(chunk.phi).numpy()
+    assert np.abs(u - dense[:, :18]).max() < 1e-14 * np.abs(dense[:, :18]).max()
+    assert np.array_equal(dense[:, 18:, 18:], np.broadcast_to(np.eye(12), (a.shape[0], 12, 12)))
+    assert np.abs(dense[:, :9, 9:18]).max() < 1e-15  # A₋: rounding in the dense product
+    # the column lists hold every nonzero coefficient of the chunk, and only those
+    for p, (block, first) in enumerate(((a, 0), (g[..., 18:24], 18), (g[..., 24:], 24))):
+        for i in range(9):
+            listed = col[(0, 2, 3)[p], ptr[p, i]:ptr[p, i + 1]].astype(int) - first
+            assert sorted(listed) == list(np.nonzero((block[:, i] != 0).any(0))[0])
+    assert np.array_equal(col[1], col[0] + 9)
+    from drinsgen.bench import PAPER_PATTERN  # the flop count the benchmark reports
+    assert tuple(map(tuple, np.diff(ptr.astype(int), axis=1))) == PAPER_PATTERN
+
+
+def test_compiled_filter_refuses_a_transition_without_the_joint_structure():
+    rc = run_config("duration_h=0.1", "faults=none")
+    chunk = next(iter(NominalModel(rc.scenario).chunks()))
+    _, filt = make(rc, 2, "compiled")
+    coupled = chunk.phi.clone()
+    coupled[:, 0, 15] = 1e-6  # system 2's attitude error driving system 1's
+    with pytest.raises(ValueError, match="blkdiag"):
+        filt._navigation_blocks(coupled)
+    with pytest.raises(ValueError, match="blkdiag"):
+        filt.run(coupled, torch.zeros(2, coupled.shape[0], 9))
+
+
+def test_bias_estimates_are_consistent_with_their_covariance():
+    """Fault-free, the KF's bias errors after 3 h lie within its own 3σ (a truth-based check)."""
+    rc = run_config("duration_h=3", "faults=none", "sim.chunk_s=900")
+    nominal = NominalModel(rc.scenario)
+    truth, filt = make(rc, 16, variant="kf")
+    for chunk in nominal.chunks():
+        x, z = truth.step_chunk(chunk)
+        out = filt.run(chunk.phi, z, keep_theta_var=True)
+    from drinsgen.model.sensors import STATE_INDEX
+    err = out.theta[:, -1] - x[:, -1, list(STATE_INDEX)]
+    sigma = out.theta_var[:, -1].sqrt()
+    ratio = (err.abs() / sigma).numpy()
+    assert (ratio < 3).mean() > 0.95
+    assert 0.5 < np.sqrt((ratio ** 2).mean()) < 1.5  # neither over- nor under-confident
+    # and the estimates did converge: σ well below the initial 0.005 °/h, 20 µg
+    from drinsgen.model.units import DPH, UG
+    assert float(sigma[:, :6].max()) < 0.003 * DPH and float(sigma[:, 6:].max()) < 10 * UG
+
+
+def test_truth_never_reaches_the_filter():
+    """The filter's only inputs are Φ (nominal model) and z; the same z gives the same estimates
+    whatever the truth's hidden faults were."""
+    import inspect
+    params = list(inspect.signature(StrongTrackingFilter.run).parameters)
+    assert params[:3] == ["self", "phi_si", "z_si"]
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_covariance_stays_symmetric_positive_definite_over_72h(dtype):
+    """72 h with a fault at 24 h.  float64: the whole P is SPD.  float32: the observable block
+    is SPD; the unobservable common-mode block spans ~12 decades below its ceiling, beyond
+    float32's resolution, and never enters an estimate (documented in filter.py)."""
+    rc = run_config("duration_h=72", "faults=single", "faults.onset_s=86400", "faults.sensor=gyro2_y",
+                    "faults.magnitude=0.3", "sim.chunk_s=3600")
+    nominal = NominalModel(rc.scenario)
+    truth, filt = make(rc, 2, dtype=dtype)
+    block = list(OBSERVABLE_STATES) if dtype == torch.float32 else list(range(30))
+    for k, chunk in enumerate(nominal.chunks()):
+        _, z = truth.step_chunk(chunk)
+        out = filt.run(chunk.phi, z)
+        assert bool(torch.isfinite(out.theta).all()) and bool(torch.isfinite(filt.P).all())
+        if k % 6 == 5:
+            assert torch.equal(filt.P, filt.P.transpose(-1, -2))
+            P = filt.P.double()[:, block][:, :, block]
+            assert float(torch.linalg.eigvalsh(P).min()) > 0.0, f"not SPD after {k + 1} h"
+    # the fault was tracked to the end in either precision
+    assert abs(float(out.theta[0, -1, 4]) / 0.3 / 4.8481368e-6 - 1.0) < 0.1
+
+
+@pytest.mark.parametrize("backend,dtype", [("compiled", torch.float64),
+                                           ("compiled", torch.float32),
+                                           ("torch", torch.float64)])
+def test_filter_is_bit_identical_across_batch_sizes(backend, dtype):
+    """Trajectory 13 alone, in a batch of 20 and in a batch of 19 starting at 12: the compiled
+    kernel puts it in lane 0, 13 and 1 of a 16-lane tile (in float64, lane 13 lies in the
+    second SIMD register of a lane vector), in other trajectories' company, with the tile
+    padded or not (its SIMD code must treat every lane alike: fused multiply-adds are asked
+    for lane by lane, never left to the compiler, which fused some lanes and not others)."""
+    rc = run_config("duration_h=0.2", "faults=paper_mc", "faults.onset_window_h=[0.05,0.1]")
+    nominal = NominalModel(rc.scenario)
+    sets = ([13], range(20), range(12, 31))
+    runs = [make(rc, 0, backend, dtype=dtype, indices=s) for s in sets]
+    for chunk in nominal.chunks():
+        outs = []
+        for (truth, filt), s in zip(runs, sets):
+            _, z = truth.step_chunk(chunk)
+            o = filt.run(chunk.phi, z)
+            outs.append((o.theta[list(s).index(13)], o.fading[list(s).index(13)], o.fading))
+        for theta, fading, _ in outs[1:]:
+            assert torch.equal(outs[0][0], theta) and torch.equal(outs[0][1], fading)
+    assert bool((outs[2][2] > 1).any())  # the faults made some of them fade
+
+
+def test_reading_the_state_between_chunks_changes_nothing():
+    """The compiled kernel keeps x, P and V in its lane tiles from chunk to chunk; reading
+    them converts the tiles back and the next chunk tiles them again: the same bits."""
+    rc = run_config("duration_h=0.25", "faults=paper_mc", "faults.onset_window_h=[0.05,0.1]")
+    nominal = NominalModel(rc.scenario)
+    (truth, read), (_, untouched) = make(rc, 20, "compiled"), make(rc, 20, "compiled")
+    for chunk in nominal.chunks():
+        _, z = truth.step_chunk(chunk)
+        a, b = read.run(chunk.phi, z), untouched.run(chunk.phi, z)
+        assert torch.equal(a.theta, b.theta) and torch.equal(a.fading, b.fading)
+        P, x = read.P.clone(), read.x.clone()
+        assert P.shape == (20, 30, 30) and x.shape == (20, 30) and read.V.shape == (20, 9)
+    assert torch.equal(read.P, untouched.P) and torch.equal(read.x, untouched.x)
+    assert torch.equal(P, untouched.P) and torch.equal(x, untouched.x)
+
+
+def test_a_chunk_outputs_survive_the_next_chunk():
+    """The compiled path reuses its output arrays from chunk to chunk: what a chunk returned
+    must not change when the next one runs."""
+    rc = run_config("duration_h=0.25", "faults=paper_mc", "faults.onset_window_h=[0.05,0.1]")
+    truth, filt = make(rc, 20, "compiled")
+    kept = []
+    for chunk in NominalModel(rc.scenario).chunks():
+        _, z = truth.step_chunk(chunk)
+        out = filt.run(chunk.phi, z, keep_theta_var=True)
+        kept.append((out, [t.clone() for t in (out.theta, out.residual, out.fading, out.theta_var)]))
+    assert len(kept) == 3
+    for out, copies in kept:
+        for now, then in zip((out.theta, out.residual, out.fading, out.theta_var), copies):
+            assert torch.equal(now, then)
