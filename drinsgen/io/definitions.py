@@ -39,3 +39,4 @@ class Verdicts:
 
 __all__ = ["SENSOR_NAMES", "N_SENSORS", "NO_FAULT", "sensor_index", "Verdicts",
            "correct_diagnosis"]
+

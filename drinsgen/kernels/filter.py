@@ -1,13 +1,14 @@
 """Compiled CPU kernel of the strong tracking filter: a whole chunk of steps per call.
 
-The eager PyTorch step (:meth:`StrongTrackingFilter._step_structured`) makes about twenty
-passes over the (B, 30, 30) covariances per step; at B = 1000 every pass moves megabytes,
-so the step is bound by memory traffic, not arithmetic.  This kernel turns the loops
+The eager PyTorch step (:meth:`StrongTrackingFilter.reference_step`, the specification this
+kernel is tested against) makes a dozen batched passes over the (B, 30, 30) covariances per
+step; at B = 1000 every pass moves megabytes, so that step is bound by memory traffic, not
+arithmetic.  This kernel turns the loops
 inside out: trajectories are grouped in tiles of :data:`LANES`, a tile's covariances
 (30 × 30 × LANES) stay in the core's cache for all n steps of a chunk, and every scalar
 operation of the textbook step runs on a whole tile at once, as the lane vectors of
 :mod:`drinsgen.kernels.lanes` (16-tuples whose sums stay in registers, packed into SIMD
-instructions by the SLP vectoriser, which is switched on while this kernel compiles) or,
+instructions by the SLP vectoriser, which :mod:`drinsgen.kernels.compiler` switches on for it) or,
 for H P⁻, as long contiguous loops over rows of 30 × LANES values (the loop vectoriser).
 Tiles run in parallel threads.
 

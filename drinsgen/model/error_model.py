@@ -1,6 +1,6 @@
 """The 15-state phi-angle error model of one INS and the joint 30-state model.
 
-State of system k (DESIGN.md §2): ``[φ_E, φ_N, φ_U, δv_E, δv_N, δv_U, δL, δλ, δh,
+State of system k: ``[φ_E, φ_N, φ_U, δv_E, δv_N, δv_U, δL, δλ, δh,
 ε_x, ε_y, ε_z, ∇_x, ∇_y, ∇_z]`` in rad, m/s, rad, rad, m, rad/s (IMU frame), m/s² (IMU frame).
 
 Continuous model (ENU, Titterton & Weston ch. 12; PSINS ``etm``)::

@@ -9,7 +9,7 @@ Mechanism (documented convention):
 
 A scheme is a table of positions; position ``i`` is a flip of the axis ``axis_i`` by
 ``angle_i`` at ``rate`` followed by a stop of ``stop_s``.  The classical 16-position scheme
-(DESIGN.md §4, PSINS ``test_RSINS_2_axis.m``) flips 180° at 10 °/s (18 s) and stops 60 s:
+(as in PSINS' ``test_RSINS_2_axis.m``) flips 180° at 10 °/s (18 s) and stops 60 s:
 78 s per position, 1248 s per cycle, and returns the IMU to its start orientation.
 System k runs the same table delayed by its start offset; before it starts it rests at
 zero angles.

@@ -1,4 +1,4 @@
-"""The 12 monitored inertial sensors and their index (DESIGN.md §2).
+"""The 12 monitored inertial sensors and their index (the paper's order).
 
 The index is the paper's order of the monitored parameter vector θ (eq. 19) and is used
 everywhere: labels, verdicts, tables.  ``-1`` means "no fault".

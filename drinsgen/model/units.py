@@ -1,6 +1,6 @@
 """Unit conversions between the user-facing units and SI.
 
-User-facing units (DESIGN.md §2): gyro drift deg/h, angle random walk deg/√h,
+User-facing units: gyro drift deg/h, angle random walk deg/√h,
 accelerometer bias µg, accelerometer noise µg/√Hz, angles deg or arcsec, time s.
 Internally everything is SI (rad, rad/s, m/s², s).
 
