@@ -1,4 +1,4 @@
-# drinseval / python -m evaluate: score a drinsgen dataset.
+# drinseval / python -m drinsgen.evaluate: score a drinsgen dataset.
 dataset: ???                # a shard file, a dataset folder or a multirun folder
 output_dir: ${hydra:runtime.cwd}/evaluation/${now:%Y-%m-%d_%H-%M-%S}
 figures: true

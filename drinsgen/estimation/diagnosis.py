@@ -221,20 +221,20 @@ class Diagnoser:
     def _update_compiled(self, theta: torch.Tensor, t_s: torch.Tensor, unit) -> torch.Tensor:
         """The same update in one call of :func:`drinsgen.kernels.diagnosis.diagnose_chunk`,
         which advances the histories in place."""
-        from ..kernels.diagnosis import diagnose_chunk
+        from ..kernels import diagnosis as kernel
         th = np.ascontiguousarray(theta.cpu().numpy(), dtype=np.float64)
         B, n, _ = th.shape
         unit = np.ones(N_SENSORS) if unit is None else unit.cpu().numpy().astype(np.float64)
         d = torch.empty(B, n, N_SENSORS, dtype=torch.float64)
         t = t_s.to(torch.float64).contiguous()
         pre = (t.view(1, n) < self.onset.view(B, 1)).contiguous()
-        diagnose_chunk(th, unit, self.hist_u.numpy(), self.hist_d.numpy(), self.N, self.M,
-                       self.h.numpy(), self.sigma0.numpy(), self.n_seen, pre.numpy(), t.numpy(),
-                       self.run.numpy(), self.alarm_state.numpy(), self.v_alarm.numpy(),
-                       self.v_sensor.numpy(), self.v_time.numpy(), self.p_alarm.numpy(),
-                       self.p_sensor.numpy(), self.p_time.numpy(), self.n_alarms.numpy(),
-                       self.n_alarms_pre.numpy(), self.score_pre.numpy(), self.score_post.numpy(),
-                       d.numpy())
+        test = kernel.BayesTest(self.N, self.M, self.h.numpy(), self.sigma0.numpy())
+        # the arrays share their memory with the state tensors: updated in place
+        state = kernel.DiagnosisState(*(getattr(self, f).numpy() for f in (
+            "hist_u", "hist_d", "run", "alarm_state", "v_alarm", "v_sensor", "v_time", "p_alarm",
+            "p_sensor", "p_time", "n_alarms", "n_alarms_pre", "score_pre", "score_post")))
+        kernel.diagnose_chunk(th, unit, test, state, self.n_seen, pre.numpy(), t.numpy(),
+                              d.numpy())
         self.n_seen += n
         return d
 

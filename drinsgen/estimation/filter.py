@@ -228,6 +228,7 @@ class StrongTrackingFilter:
         p0 = torch.as_tensor(initial_covariance_diag(settings, latitude_rad),
                              dtype=torch.float64, device=self.device) / self.d ** 2
         self._tiles = None  # the compiled kernel's (x, P, V) in lane tiles, between chunks
+        self._model = None  # the compiled kernel's constants (made on its first call)
         self.x = torch.zeros(batch, 30, **opts)
         self.P = (self.t @ torch.diag(p0) @ self.t.T).to(dtype).expand(batch, 30, 30).clone()
         self.ceiling = (torch.as_tensor(STATE_CEILING, dtype=torch.float64) ** 2).to(**opts)
@@ -443,6 +444,23 @@ class StrongTrackingFilter:
         np_dtype = np.float64 if self.dtype == torch.float64 else np.float32
         return a_s.astype(np_dtype), g.astype(np_dtype), ptr, col
 
+    def _kernel_model(self, np_dtype):
+        """The kernel's :class:`~drinsgen.kernels.filter.FilterModel` (made once)."""
+        if self._model is None:
+            from ..kernels import filter as fk
+            vec = lambda t: np.ascontiguousarray(t.cpu().numpy().astype(np_dtype))  # noqa: E731
+            s, m = self.settings, len(self.obs_rows)
+            self._model = fk.FilterModel(
+                h_ia=self.h_ia.numpy().astype(np.uint64), h_ib=self.h_ib.numpy().astype(np.uint64),
+                h_va=vec(self.h_va), h_vb=vec(self.h_vb), r=vec(self.r), q=vec(self.q_diag),
+                hqh=vec(self.hqh), w=vec(self.w) if self.w is not None else np.ones(m, np_dtype),
+                ceiling=vec(self.ceiling), theta_index=self.theta_index.numpy().astype(np.uint64),
+                variant=fk.VARIANT_CODES[s.variant], forgetting=np_dtype(s.forgetting),
+                weakening=np_dtype(s.weakening), one=np_dtype(1.0), zero=np_dtype(0.0),
+                theta_scale=self.theta_scale.numpy(), gamma_scale=self.dz.numpy(),
+                theta_var_scale=(self.theta_scale ** 2).numpy())
+        return self._model
+
     def _run_compiled(self, phi_si, z, keep_theta_var) -> FilterOutput:
         """The chunk in one call of the compiled kernel (state converted to lane tiles)."""
         import numba
@@ -451,35 +469,28 @@ class StrongTrackingFilter:
         a, g, pat_ptr, pat_col = self._navigation_blocks(phi_si)
         B, n, m = z.shape
         tiles = -(-B // fk.LANES)
-        np_dtype = a.dtype
-        vec = lambda t: np.ascontiguousarray(t.cpu().numpy().astype(np_dtype))  # noqa: E731
+        np_dtype = a.dtype.type
         first = self._tiles is None and self._V is None
         if self._tiles is None:
             V = np.zeros((B, m), np_dtype) if self._V is None else self._V.numpy()
-            self._tiles = tuple(fk.to_tiles(a, tiles) for a in (self._x.numpy(), self._P.numpy(), V))
-        x, P, V = self._tiles
+            self._tiles = fk.FilterState(*(fk.to_tiles(a, tiles)
+                                           for a in (self._x.numpy(), self._P.numpy(), V)))
         zt = np.ascontiguousarray(z.numpy())  # read trajectory first, as the outputs are written
         # the outputs, trajectory first, padding lanes included (sliced off below: no copy),
         # written by the kernel in float64 SI (what :meth:`_output` makes of the other paths')
         pad = tiles * fk.LANES
-        o_theta, o_gamma, o_fading = np.empty((pad, n, 12)), np.empty((pad, n, m)), np.empty((pad, n))
-        o_pvar = np.empty((pad, n if keep_theta_var else 1, 12))
-        failed = np.zeros((tiles, fk.LANES), np.int8)
-        resets = np.zeros((tiles, fk.LANES), np.int64)
-        s = self.settings
-        scalars = np.array([s.forgetting, s.weakening, 1.0, 0.0], np_dtype)
-        w = vec(self.w) if self.w is not None else np.ones(m, np_dtype)
+        out = fk.FilterOutputs(theta=np.empty((pad, n, 12)), gamma=np.empty((pad, n, m)),
+                               fading=np.empty((pad, n)),
+                               pvar=np.empty((pad, n if keep_theta_var else 1, 12)),
+                               keep_pvar=keep_theta_var, failed=np.zeros((tiles, fk.LANES), np.int8),
+                               resets=np.zeros((tiles, fk.LANES), np.int64))
         numba.set_num_threads(max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
-        fk.run_tiles(a, g, pat_ptr, pat_col, zt, x, P, V, scalars, self.h_ia.numpy().astype(np.uint64),
-                         self.h_ib.numpy().astype(np.uint64), vec(self.h_va), vec(self.h_vb),
-                         vec(self.r), vec(self.q_diag), vec(self.hqh), w, vec(self.ceiling),
-                         self.theta_index.numpy().astype(np.uint64), fk.VARIANT_CODES[s.variant],
-                         first, self.theta_scale.numpy(), self.dz.numpy(),
-                         (self.theta_scale ** 2).numpy(), o_theta, o_gamma, o_fading, o_pvar,
-                         keep_theta_var, failed, resets)
-        self.variance_resets += torch.from_numpy(fk.from_tiles(resets, B).copy())
-        if bool(fk.from_tiles(failed, B).any()):
+        fk.run_tiles(fk.Transition(a, g, pat_ptr, pat_col), self._kernel_model(np_dtype), zt,
+                     self._tiles, first, out)
+        self.variance_resets += torch.from_numpy(fk.from_tiles(out.resets, B).copy())
+        if bool(fk.from_tiles(out.failed, B).any()):
             raise FloatingPointError("innovation covariance S lost positive definiteness")
         self.n_steps += n
         t = lambda arr: torch.from_numpy(arr[:B])  # noqa: E731
-        return FilterOutput(t(o_theta), t(o_gamma), t(o_fading), t(o_pvar) if keep_theta_var else None)
+        return FilterOutput(t(out.theta), t(out.gamma), t(out.fading),
+                            t(out.pvar) if keep_theta_var else None)

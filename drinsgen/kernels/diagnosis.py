@@ -18,6 +18,8 @@ twice per trajectory), from the same partial sums in the same order.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import prange
 
@@ -126,16 +128,57 @@ def _isolate(dcat, j, length):
     return arg
 
 
+class BayesTest(NamedTuple):
+    """The test's settings: window ``N`` and confirmation ``M`` (samples), the thresholds
+    (12,) and the estimates' a-priori σ₀ (12,), in the test's units (deg/h, µg)."""
+
+    N: int
+    M: int
+    threshold: np.ndarray
+    sigma0: np.ndarray
+
+
+class DiagnosisState(NamedTuple):
+    """Per trajectory, carried from chunk to chunk and updated in place (shapes as in
+    :class:`drinsgen.estimation.diagnosis.Diagnoser`): the previous N−1 estimates ``hist_u``
+    (B, 12, N−1) and M values of d ``hist_d`` (B, 12, M), the run lengths above threshold
+    ``run`` (B, 12), the alarm state, the first verdict (``v_*``) and the first verdict
+    after the onset (``p_*``), the alarm counts and the ROC scores before and after the
+    onset (B, 12)."""
+
+    hist_u: np.ndarray
+    hist_d: np.ndarray
+    run: np.ndarray
+    alarm_state: np.ndarray
+    v_alarm: np.ndarray
+    v_sensor: np.ndarray
+    v_time: np.ndarray
+    p_alarm: np.ndarray
+    p_sensor: np.ndarray
+    p_time: np.ndarray
+    n_alarms: np.ndarray
+    n_alarms_pre: np.ndarray
+    score_pre: np.ndarray
+    score_post: np.ndarray
+
+
 @kernel(parallel=True, nogil=True)
-def diagnose_chunk(theta, unit, hist_u, hist_d, N, M, threshold, sigma0, n_seen, pre, t,
-                   run, alarm_state, v_alarm, v_sensor, v_time, p_alarm, p_sensor, p_time,
-                   n_alarms, n_alarms_pre, score_pre, score_post, d_out):
+def diagnose_chunk(theta, unit, test, state, n_seen, pre, t, d_out):
     """One chunk of n samples for B trajectories.
 
-    theta (B, n, 12): the estimates, θ̂ / unit in the test's units (deg/h, µg); hist_u
-    (B, 12, N−1) and hist_d (B, 12, M): the previous N−1 estimates and M values of d, both
-    advanced in place; pre (B, n): t_k < onset; t (n,).  Writes d (B, n, 12); updates the
-    per-trajectory state in place (shapes as in :class:`drinsgen.estimation.diagnosis.Diagnoser`)."""
+    Parameters
+    ----------
+    theta : (B, n, 12) the estimates; θ̂ / unit is in the test's units (deg/h, µg)
+    unit : (12,) the SI value of each sensor's unit (:data:`drinsgen.model.units.SENSOR_UNIT_SI`)
+    test : :class:`BayesTest`; state : :class:`DiagnosisState`, updated in place
+    n_seen : samples before this chunk; pre : (B, n) t_k < onset; t : (n,) times (s)
+    d_out : (B, n, 12) written: the diagnosis function d."""
+    N, M, threshold, sigma0 = test.N, test.M, test.threshold, test.sigma0
+    hist_u, hist_d, run, alarm_state = state.hist_u, state.hist_d, state.run, state.alarm_state
+    v_alarm, v_sensor, v_time = state.v_alarm, state.v_sensor, state.v_time
+    p_alarm, p_sensor, p_time = state.p_alarm, state.p_sensor, state.p_time
+    n_alarms, n_alarms_pre = state.n_alarms, state.n_alarms_pre
+    score_pre, score_post = state.score_pre, state.score_post
     B, n = theta.shape[0], theta.shape[1]
     Tu = N - 1 + n
     Td = M + n

@@ -52,6 +52,8 @@ compiled by Numba on first use and cached on disk (``__pycache__``).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import prange
 
@@ -65,11 +67,74 @@ N_PAIRS = 9  # row pairs (i, i + 9) of U: a navigation difference and its common
 VARIANT_CODES = {"kf": 0, "stf": 1, "rnstf": 2}
 
 
+class Transition(NamedTuple):
+    """One chunk's Φ_y in the blocks the kernel uses (:meth:`StrongTrackingFilter.
+    _navigation_blocks`): ``A`` (n, 9, 9), ``G`` (n, 9, 30), and the nonzero columns of their
+    rows, ``pat_ptr`` (3, 10) into ``pat_col`` (4, 81), unsigned."""
+
+    A: np.ndarray
+    G: np.ndarray
+    pat_ptr: np.ndarray
+    pat_col: np.ndarray
+
+
+class FilterModel(NamedTuple):
+    """What stays fixed over a run, in the filter's dtype unless said: H as two (index,
+    value) pairs per row (``h_ia``, ``h_ib`` unsigned, ``h_va``, ``h_vb``), the diagonals
+    of R (``r``, m), Q (``q``, 30) and H Q Hᵀ (``hqh``, m), the fading weights Λ² (``w``,
+    m), the variance ceiling (``ceiling``, 30), θ's states (``theta_index``, 12, unsigned),
+    the variant (:data:`VARIANT_CODES`), the forgetting factor ρ and weakening factor β,
+    ``one`` and ``zero`` in the filter's dtype (Numba would make a literal float64), and the
+    output scales to float64 SI (``theta_scale`` (12,), ``gamma_scale`` (m,),
+    ``theta_var_scale`` (12,), float64)."""
+
+    h_ia: np.ndarray
+    h_ib: np.ndarray
+    h_va: np.ndarray
+    h_vb: np.ndarray
+    r: np.ndarray
+    q: np.ndarray
+    hqh: np.ndarray
+    w: np.ndarray
+    ceiling: np.ndarray
+    theta_index: np.ndarray
+    variant: int
+    forgetting: np.floating
+    weakening: np.floating
+    one: np.floating
+    zero: np.floating
+    theta_scale: np.ndarray
+    gamma_scale: np.ndarray
+    theta_var_scale: np.ndarray
+
+
+class FilterState(NamedTuple):
+    """The lane tiles, advanced in place: ``x`` (tiles, 30, L), ``P`` (tiles, 30, 30, L),
+    ``V`` (tiles, m, L)."""
+
+    x: np.ndarray
+    P: np.ndarray
+    V: np.ndarray
+
+
+class FilterOutputs(NamedTuple):
+    """Written by the kernel, trajectory first (padding lanes included), float64 SI:
+    ``theta`` (tiles·L, n, 12), ``gamma`` (…, n, m), ``fading`` (…, n), ``pvar`` (…, n, 12)
+    if ``keep_pvar`` (else (…, 1, 12)); ``failed`` and ``resets`` (tiles, L) per lane."""
+
+    theta: np.ndarray
+    gamma: np.ndarray
+    fading: np.ndarray
+    pvar: np.ndarray
+    keep_pvar: bool
+    failed: np.ndarray
+    resets: np.ndarray
+
+
 
 @helper()
-def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
-              ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
-              o_theta, o_gamma, o_fading, o_pvar, keep_pvar, failed, resets):
+def _run_tile(tr, model, z, rows, x, P, V, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
+              failed, resets):
     """n steps for one tile.  A (n, 9, 9) and G (n, 9, 30): the blocks of Φ_y (module
     docstring; G's columns are the y states it multiplies, G₁ in 18-23 and G₂ in 24-29).
     The nonzero columns of row i (unions over the chunk, unsigned) are
@@ -84,7 +149,13 @@ def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_v
     L = LANES
     n, m = z.shape[1], z.shape[2]
     dt = P.dtype
-    rho, beta, one, zero = scalars[0], scalars[1], scalars[2], scalars[3]
+    A, G, pat_ptr, pat_col = tr.A, tr.G, tr.pat_ptr, tr.pat_col
+    h_ia, h_ib, h_va, h_vb = model.h_ia, model.h_ib, model.h_va, model.h_vb
+    r, q, hqh, w, ceiling = model.r, model.q, model.hqh, model.w, model.ceiling
+    theta_index, variant = model.theta_index, model.variant
+    rho, beta, one, zero = model.forgetting, model.weakening, model.one, model.zero
+    theta_scale, gamma_scale = model.theta_scale, model.gamma_scale
+    theta_var_scale = model.theta_var_scale
     Y = np.empty((N_NAV2, 30, L), dt)
     # Φ P Φᵀ overwrites P once Y = U P is formed (the bias block is unchanged, so P⁻ needs
     # no copy of it), and W = L⁻¹ H P⁻ overwrites H P⁻ row by row: two arrays and a copy
@@ -426,20 +497,24 @@ def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_v
 
 
 @kernel(parallel=True, nogil=True)
-def run_tiles(A, G, pat_ptr, pat_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
-              ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
-              o_theta, o_gamma, o_fading, o_pvar, keep_pvar, failed, resets):
-    """All tiles of the batch, in parallel.  Leading dimension of x, P, V, ``failed`` and
-    ``resets``: the tile; of z (B, n, m) and of the outputs: the trajectory (the outputs
-    tiles · L, padding included; a padding lane reads the last trajectory's z, as its state
-    is a copy of that trajectory's)."""
+def run_tiles(tr, model, z, state, first, out):
+    """One chunk of n steps for all tiles of the batch, in parallel.
+
+    Parameters
+    ----------
+    tr : :class:`Transition` of the chunk; model : :class:`FilterModel`
+    z : (B, n, m) the scaled observations, trajectory first (a padding lane reads the last
+        trajectory's, as its state is a copy of that trajectory's)
+    state : :class:`FilterState`, advanced in place
+    first : whether this is the filter's first step (V starts from γγᵀ)
+    out : :class:`FilterOutputs`, written
+    """
     L = LANES
-    for t in prange(x.shape[0]):
+    for t in prange(state.x.shape[0]):
         lo, hi = t * L, (t + 1) * L
-        _run_tile(A, G, pat_ptr, pat_col, z, lanes.tile_rows(t, z.shape[0]), x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
-                  w, ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
-                  o_theta[lo:hi], o_gamma[lo:hi], o_fading[lo:hi], o_pvar[lo:hi], keep_pvar,
-                  failed[t], resets[t])
+        _run_tile(tr, model, z, lanes.tile_rows(t, z.shape[0]), state.x[t], state.P[t],
+                  state.V[t], first, out.theta[lo:hi], out.gamma[lo:hi], out.fading[lo:hi],
+                  out.pvar[lo:hi], out.keep_pvar, out.failed[t], out.resets[t])
 
 
 def to_tiles(a: np.ndarray, n_tiles: int) -> np.ndarray:

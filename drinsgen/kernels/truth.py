@@ -22,6 +22,8 @@ against.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import prange
 
@@ -36,12 +38,62 @@ FAULT_KINDS = {"step": 0, "ramp": 1}
 NOISE_BLOCK_STEPS = 32
 
 
+class SensorErrors(NamedTuple):
+    """What stays fixed over a run, per batch (SI): the noise streams' key words
+    ``noise_keys`` (B, 4) uint32 (:mod:`drinsgen.kernels.noise`), the Gauss-Markov
+    coefficients ``gm_a`` and driving σ ``gm_q`` (12,), the white-noise σ per step
+    ``white_sd`` (12,), the observation noise σ ``obs_sd`` (m,), the residual biases
+    ``residual`` (B, 12), and the observation's joint-state indices ``plus``, ``minus`` (m,)
+    (minus = 30: none)."""
+
+    noise_keys: np.ndarray
+    gm_a: np.ndarray
+    gm_q: np.ndarray
+    white_sd: np.ndarray
+    obs_sd: np.ndarray
+    residual: np.ndarray
+    plus: np.ndarray
+    minus: np.ndarray
+
+
+class Faults(NamedTuple):
+    """The batch's faults: ``sensor`` (B,) int64 (−1: none), ``onset_s`` (B,) (inf: none),
+    ``magnitude`` (B,) SI, ``kind`` (:data:`FAULT_KINDS`), ``ramp_s`` (the ramp's length)."""
+
+    sensor: np.ndarray
+    onset_s: np.ndarray
+    magnitude: np.ndarray
+    kind: int
+    ramp_s: float
+
+
+class TruthState(NamedTuple):
+    """Carried from chunk to chunk, advanced in place: the instability ``gm`` (B, 12), the
+    bias over the last step ``bias`` (B, 12), the navigation errors ``nav`` (B, 2, 9)."""
+
+    gm: np.ndarray
+    bias: np.ndarray
+    nav: np.ndarray
+
+
+class TruthOutputs(NamedTuple):
+    """Written by the kernel: ``z`` (B, n, m) and, if ``keep_x``, ``x`` (B, n, 30)."""
+
+    keep_x: bool
+    x: np.ndarray
+    z: np.ndarray
+
+
 @helper()
-def _truth_tile(rows, noise_rows, n_real, noise, gm_q, white_sd, obs_sd, gm_a, residual, fault_sensor,
-                fault_onset, fault_magnitude, fault_kind, ramp_s, t, phi_aa, phi_ab, plus,
-                minus, gm, bias, nav, keep_x, x_out, z_out):
+def _truth_tile(rows, noise_rows, n_real, noise, errors, faults, t, phi_aa, phi_ab, state,
+                keep_x, x_out, z_out):
     """n steps of one tile: lanes l < n_real are trajectories rows[l], whose normals are
     noise[noise_rows[l]]; the other lanes repeat the last one and write nothing."""
+    gm_a, gm_q, white_sd, obs_sd = errors.gm_a, errors.gm_q, errors.white_sd, errors.obs_sd
+    residual, plus, minus = errors.residual, errors.plus, errors.minus
+    fault_sensor, fault_onset, fault_magnitude = faults.sensor, faults.onset_s, faults.magnitude
+    fault_kind, ramp_s = faults.kind, faults.ramp_s
+    gm, bias, nav = state.gm, state.bias, state.nav
     L = LANES
     n = noise.shape[1]
     m = z_out.shape[2]
@@ -125,25 +177,26 @@ def _truth_tile(rows, noise_rows, n_real, noise, gm_q, white_sd, obs_sd, gm_a, r
 
 
 @kernel(parallel=True, nogil=True)
-def truth_chunk(noise_keys, first_normal, gm_q, white_sd, obs_sd, gm_a, residual, fault_sensor,
-                fault_onset, fault_magnitude, fault_kind, ramp_s, t, phi_aa, phi_ab, plus, minus,
-                gm, bias, nav, keep_x, x_out, z_out):
-    """noise_keys (B, 4) uint32, the trajectories' noise streams, whose normal number
-    ``first_normal`` is the chunk's first (:mod:`drinsgen.kernels.noise`: step k's channel c
-    is normal ``first_normal + 33 k + c``); gm_q, white_sd, gm_a (12,) and obs_sd (m,) in SI;
-    residual (B, 12); the faults: sensor (B,) (−1 none), onset (B,) s, magnitude (B,) SI,
-    kind (0 step, 1 ramp), ramp_s; t (n,) the times t_{k+1}; phi_aa (n, 9, 9); phi_ab
-    (n, 2, 9, 6); plus, minus (m,) joint-state indices (minus = 30: none).  State gm, bias
-    (B, 12) and nav (B, 2, 9) is advanced in place; writes z_out (B, n, m) and, if
-    ``keep_x``, x_out (B, n, 30).
+def truth_chunk(errors, faults, first_normal, t, phi_aa, phi_ab, state, out):
+    """One chunk of n steps for the whole batch.
+
+    Parameters
+    ----------
+    errors : :class:`SensorErrors`; faults : :class:`Faults`
+    first_normal : the number of the chunk's first normal in every trajectory's stream
+        (step k's channel c is normal ``first_normal + 33 k + c``)
+    t : (n,) the times t_{k+1} (s); phi_aa : (n, 9, 9) the navigation block A_k of Φ_k;
+    phi_ab : (n, 2, 9, 6) the bias blocks of both systems
+    state : :class:`TruthState`, advanced in place; out : :class:`TruthOutputs`, written
 
     A tile draws its noise :data:`NOISE_BLOCK_STEPS` steps at a time into a buffer that stays
     in cache, and propagates those steps (the state carried exactly between blocks: the
     same bits as one pass), so no (B, n, 33) array of normals is ever written."""
+    noise_keys = errors.noise_keys
     B = noise_keys.shape[0]
     n = t.shape[0]
     L = LANES
-    channels = N_GM + N_WHITE + z_out.shape[2]
+    channels = N_GM + N_WHITE + out.z.shape[2]
     local = lanes.tile_rows(0, L)
     for tile in prange((B + L - 1) // L):
         rows = lanes.tile_rows(tile, B)
@@ -157,7 +210,6 @@ def truth_chunk(noise_keys, first_normal, gm_q, white_sd, obs_sd, gm_a, residual
                 key = noise_keys[rows[l]]
                 fill_normals(np.uint64(key[0]), np.uint64(key[1]), np.uint64(key[2]),
                              np.uint64(key[3]), first, flat[l, :(k1 - k0) * channels])
-            _truth_tile(rows, local, n_real, noise[:, :k1 - k0], gm_q, white_sd, obs_sd, gm_a,
-                        residual, fault_sensor, fault_onset, fault_magnitude, fault_kind, ramp_s,
-                        t[k0:k1], phi_aa[k0:k1], phi_ab[k0:k1], plus, minus, gm, bias, nav,
-                        keep_x, x_out[:, k0:k1], z_out[:, k0:k1])
+            _truth_tile(rows, local, n_real, noise[:, :k1 - k0], errors, faults, t[k0:k1],
+                        phi_aa[k0:k1], phi_ab[k0:k1], state, out.keep_x, out.x[:, k0:k1],
+                        out.z[:, k0:k1])

@@ -1,4 +1,5 @@
-"""Small batched rotation helpers: skew matrices, elementary rotations, Euler angles."""
+"""Small batched rotation helpers: skew matrices, elementary rotations, Euler angles, and
+the small-angle attitude error between two direction-cosine matrices."""
 
 import torch
 
@@ -40,3 +41,11 @@ def body_to_nav(roll: torch.Tensor, pitch: torch.Tensor, heading: torch.Tensor) 
     (body y) points to ``[sin ψ, cos ψ, 0]`` in ENU.
     """
     return axis_rotation(2, -heading) @ axis_rotation(0, pitch) @ axis_rotation(1, roll)
+
+
+def attitude_error(c_computed: torch.Tensor, c_true: torch.Tensor) -> torch.Tensor:
+    """φ (…, 3) rad with C_computed = (I − φ×) C_true (the phi-angle convention of the error
+    model): φ× is the antisymmetric part of I − C_computed C_trueᵀ."""
+    a = -(c_computed @ c_true.transpose(-1, -2))
+    return 0.5 * torch.stack([a[..., 2, 1] - a[..., 1, 2], a[..., 0, 2] - a[..., 2, 0],
+                              a[..., 1, 0] - a[..., 0, 1]], -1)

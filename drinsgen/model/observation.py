@@ -21,13 +21,52 @@ from dataclasses import dataclass
 import torch
 
 from . import earth
+from .attitude import attitude_error
 from .units import ARCSEC
 
 COMPONENTS = ("dphi_E", "dphi_N", "dphi_U", "ddv_E", "ddv_N", "ddL", "ddlon", "dh1", "dh2")
 UNITS = ("rad", "rad", "rad", "m/s", "m/s", "rad", "rad", "m", "m")
 PLUS = (0, 1, 2, 3, 4, 6, 7, 8, 23)
 MINUS = (15, 16, 17, 18, 19, 21, 22, -1, -1)
+#: :data:`MINUS` with 30 for "none": the index of a zero appended to the joint state
+MINUS_OR_ZERO = tuple(m if m >= 0 else 30 for m in MINUS)
 N_OBS = 9
+
+
+def observe(x: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+    """z = H x + v (eq. 9) for the error-state truth.
+
+    Parameters
+    ----------
+    x : (…, 30) the true joint error state, SI
+    noise : (…, 9) the observation noise v, SI
+
+    Returns z (…, 9), SI."""
+    padded = torch.nn.functional.pad(x, (0, 1))
+    plus = torch.tensor(PLUS, device=x.device)
+    minus = torch.tensor(MINUS_OR_ZERO, device=x.device)
+    return padded[..., plus] - padded[..., minus] + noise
+
+
+def observe_solutions(c_bn, velocity, position, gauge_height_m, noise: torch.Tensor) -> torch.Tensor:
+    """z from the two systems' own navigation outputs, as the navigation computer forms it
+    (the strapdown truth): the attitude difference of the ship's attitude from each system,
+    the horizontal velocity and position differences, and each system's height against the
+    depth gauge, with system 2's outputs already brought to system 1's location.
+
+    Parameters
+    ----------
+    c_bn : two (…, 3, 3) C_b^n, one per system
+    velocity, position : two (…, 3) each: [v_E, v_N, v_U] m/s, [L, λ (rad), h (m)]
+    gauge_height_m : the depth gauge's height at the reference point (m)
+    noise : (…, 9) the observation noise v, SI
+
+    Returns z (…, 9), SI, in the order of :data:`COMPONENTS`."""
+    return torch.cat([attitude_error(c_bn[0], c_bn[1]),
+                      velocity[0][..., :2] - velocity[1][..., :2],
+                      position[0][..., :2] - position[1][..., :2],
+                      position[0][..., 2:] - gauge_height_m,
+                      position[1][..., 2:] - gauge_height_m], -1) + noise
 
 
 def selection_matrix(dtype=torch.float64, device=None) -> torch.Tensor:

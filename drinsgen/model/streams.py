@@ -58,18 +58,20 @@ def philox4x32_10(counter, key) -> np.ndarray:
 
 
 def standard_normals_reference(key, first: int, n: int) -> np.ndarray:
-    """Normals ``first … first + n − 1`` of the stream with key words ``key`` (4,), from
-    :func:`philox4x32_10` and the Box-Muller transform with numpy's ``log``, ``cos`` and
-    ``sin`` (the compiled kernel writes these out; they agree to ≈ 10⁻¹⁴)."""
+    """Normals ``first … first + n − 1`` of the streams with key words ``key`` (4,) or
+    (B, 4): (n,) or (B, n), from :func:`philox4x32_10` and the Box-Muller transform with
+    numpy's ``log``, ``cos`` and ``sin`` (the compiled kernel writes these out; they agree
+    to ≈ 10⁻¹⁴)."""
     p = np.arange(first // 2, (first + n + 1) // 2 + 1, dtype=np.uint64)
-    k = np.asarray(key, dtype=np.uint64)
-    ctr = np.stack([p & np.uint64(0xFFFFFFFF), p >> np.uint64(32),
-                    np.full_like(p, k[2]), np.full_like(p, k[3])], -1)
-    x = philox4x32_10(ctr, k[:2]).astype(np.uint64)
+    k = np.asarray(key, dtype=np.uint64)[..., None, :]  # (…, 1, 4) against p's (P,)
+    ctr = np.stack(np.broadcast_arrays(p & np.uint64(0xFFFFFFFF), p >> np.uint64(32),
+                                       k[..., 2], k[..., 3]), -1)
+    x = philox4x32_10(ctr, k[..., :2]).astype(np.uint64)
     top52 = lambda hi, lo: ((hi << np.uint64(32)) | lo) >> np.uint64(12)  # noqa: E731
-    u1 = (2.0 * top52(x[:, 0], x[:, 1]) + 1.0) * 2.0 ** -53
-    u2 = (2.0 * top52(x[:, 2], x[:, 3]) + 1.0) * 2.0 ** -53
+    u1 = (2.0 * top52(x[..., 0], x[..., 1]) + 1.0) * 2.0 ** -53
+    u2 = (2.0 * top52(x[..., 2], x[..., 3]) + 1.0) * 2.0 ** -53
     r = np.sqrt(-2.0 * np.log(u1))
-    z = np.stack([r * np.cos(2 * np.pi * u2), r * np.sin(2 * np.pi * u2)], -1).reshape(-1)
+    z = np.stack([r * np.cos(2 * np.pi * u2), r * np.sin(2 * np.pi * u2)], -1)
+    z = z.reshape(z.shape[:-2] + (-1,))
     lo = first - 2 * (first // 2)
-    return z[lo:lo + n]
+    return z[..., lo:lo + n]

@@ -20,7 +20,7 @@ from ..model.batched import matvec
 from ..model.error_model import joint_state, per_system
 from ..model.faults import FaultLabels, FaultScenario, draw_labels, fault_bias
 from ..model.nominal import NominalChunk, NominalModel
-from ..model.observation import MINUS, N_OBS, PLUS
+from ..model.observation import MINUS_OR_ZERO, N_OBS, PLUS, observe
 from ..model.scenario import Scenario
 from ..model.streams import DATASET, generator
 from .noise import NoiseStreams
@@ -61,8 +61,6 @@ class TruthSimulator:
         self.white = torch.from_numpy(scenario.imu.white_density_si * math.sqrt(scenario.dt_s)).to(**f64)
         self.obs_sigma = NominalModel(scenario).obs_sigma_si.to(**f64)
         self.noise = NoiseStreams(scenario.seed, self.indices, namespace)
-        self.plus = torch.tensor(PLUS, device=self.device)
-        self.minus = torch.tensor([m if m >= 0 else 30 for m in MINUS], device=self.device)
 
     def step_chunk(self, nominal: NominalChunk, keep_truth: bool = True):
         """Propagate over one chunk: returns ``(x_true (B, n, 30), z (B, n, 9))`` in SI.
@@ -72,7 +70,7 @@ class TruthSimulator:
         B, n = len(self.indices), nominal.t_s.shape[0]
         if self.backend == "compiled":  # the kernel draws its own normals
             return self._step_chunk_compiled(nominal, self.noise.take(n, N_NOISE_CHANNELS), keep_truth)
-        noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS)).to(self.device)
+        noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS, "torch")).to(self.device)
         bias_seq, bias_prev, white, obs_noise = self._sensor_errors(nominal.t_s, noise)
 
         phi = nominal.phi
@@ -88,8 +86,7 @@ class TruthSimulator:
             nav_seq[:, j] = x
         self.nav, self.bias = x, bias_seq[:, -1]
         x_true = joint_state(nav_seq, per_system(bias_seq))
-        padded = torch.nn.functional.pad(x_true, (0, 1))
-        z = padded[..., self.plus] - padded[..., self.minus] + obs_noise
+        z = observe(x_true, obs_noise)
         return x_true, z
 
     def _sensor_errors(self, t_s: torch.Tensor, noise: torch.Tensor):
@@ -114,22 +111,28 @@ class TruthSimulator:
     def _step_chunk_compiled(self, nominal: NominalChunk, first_normal: int, keep_truth: bool):
         """:meth:`step_chunk` in one call of :func:`drinsgen.kernels.truth.truth_chunk`
         (which draws the normals from ``first_normal`` on, and forms the fault biases, as
-        :class:`drinsgen.model.streams.NoiseStreams` and :func:`drinsgen.model.faults.fault_bias` do)."""
-        from ..kernels.truth import FAULT_KINDS, truth_chunk
+        :class:`drinsgen.truth.noise.NoiseStreams` and :func:`drinsgen.model.faults.fault_bias`
+        do)."""
+        from ..kernels import truth as kernel
         B, n = len(self.indices), nominal.t_s.shape[0]
         phi = nominal.phi
         phi_aa = phi[:, :9, :9].contiguous()
         phi_ab = torch.stack([phi[:, :9, 9:15], phi[:, 15:24, 24:30]], 1).contiguous()
         lab = self.labels
-        x_true = torch.empty(B, n if keep_truth else 0, 30, dtype=torch.float64)
-        z = torch.empty(B, n, N_OBS, dtype=torch.float64)
-        truth_chunk(self.noise.keys, first_normal, self.gm_q.numpy(), self.white.numpy(),
-                    self.obs_sigma.numpy(), self.gm_a.numpy(), self.residual.numpy(),
-                    np.ascontiguousarray(lab.sensor, dtype=np.int64),
-                    np.nan_to_num(np.asarray(lab.onset_s, dtype=np.float64), nan=np.inf),
-                    np.ascontiguousarray(lab.magnitude_si, dtype=np.float64),
-                    FAULT_KINDS[lab.kind], float(lab.ramp_s) if lab.kind == "ramp" else 1.0,
-                    nominal.t_s.to(torch.float64).contiguous().numpy(), phi_aa.numpy(),
-                    phi_ab.numpy(), self.plus.numpy(), self.minus.numpy(), self.gm.numpy(),
-                    self.bias.numpy(), self.nav.numpy(), keep_truth, x_true.numpy(), z.numpy())
-        return (x_true if keep_truth else None), z
+        out = kernel.TruthOutputs(keep_truth, np.empty((B, n if keep_truth else 0, 30)),
+                                  np.empty((B, n, N_OBS)))
+        errors = kernel.SensorErrors(self.noise.keys, self.gm_a.numpy(), self.gm_q.numpy(),
+                                     self.white.numpy(), self.obs_sigma.numpy(),
+                                     self.residual.numpy(), np.array(PLUS, np.int64),
+                                     np.array(MINUS_OR_ZERO, np.int64))
+        faults = kernel.Faults(np.ascontiguousarray(lab.sensor, dtype=np.int64),
+                               np.nan_to_num(np.asarray(lab.onset_s, dtype=np.float64), nan=np.inf),
+                               np.ascontiguousarray(lab.magnitude_si, dtype=np.float64),
+                               kernel.FAULT_KINDS[lab.kind],
+                               float(lab.ramp_s) if lab.kind == "ramp" else 1.0)
+        # the state tensors share their memory with these arrays: advanced in place
+        state = kernel.TruthState(self.gm.numpy(), self.bias.numpy(), self.nav.numpy())
+        kernel.truth_chunk(errors, faults, first_normal,
+                           nominal.t_s.to(torch.float64).contiguous().numpy(), phi_aa.numpy(),
+                           phi_ab.numpy(), state, out)
+        return (torch.from_numpy(out.x) if keep_truth else None), torch.from_numpy(out.z)

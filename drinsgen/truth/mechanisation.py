@@ -72,14 +72,6 @@ def quaternion_to_dcm(q: torch.Tensor) -> torch.Tensor:
                      q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3], -1)], -2)
 
 
-def attitude_error(c_computed: torch.Tensor, c_true: torch.Tensor) -> torch.Tensor:
-    """φ (…, 3) rad with C_computed = (I − φ×) C_true (the phi-angle convention of the error
-    model): φ× is the antisymmetric part of I − C_computed C_trueᵀ."""
-    a = -(c_computed @ c_true.transpose(-1, -2))
-    return 0.5 * torch.stack([a[..., 2, 1] - a[..., 1, 2], a[..., 0, 2] - a[..., 2, 0],
-                              a[..., 1, 0] - a[..., 0, 1]], -1)
-
-
 class StrapdownSystem:
     """B strapdown solutions of one system, advanced chunk by chunk.
 

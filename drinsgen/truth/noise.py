@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model.streams import DATASET, noise_key
+from ..model.streams import DATASET, noise_key, standard_normals_reference
 
 
 class NoiseStreams:
@@ -53,10 +53,18 @@ class NoiseStreams:
         self._step += n_steps
         return first
 
-    def next(self, n_steps: int, n_channels: int) -> np.ndarray:
-        from ..kernels.noise import standard_normals
+    def next(self, n_steps: int, n_channels: int, backend: str = "compiled") -> np.ndarray:
+        """The next ``n_steps`` steps (B, n_steps, n_channels), from the compiled kernel
+        (:func:`drinsgen.kernels.noise.standard_normals`) or, with ``backend="torch"``, from
+        the numpy reference (:func:`drinsgen.model.streams.standard_normals_reference`, with
+        numpy's ln, cos and sin: the same numbers to ≈ 10⁻¹⁴)."""
         first = self.take(n_steps, n_channels)
         out = self._buffer((len(self._keys), n_steps, n_channels))
-        standard_normals(self._keys, first, out.reshape(len(self._keys), -1))
+        flat = out.reshape(len(self._keys), -1)
+        if backend == "compiled":
+            from ..kernels.noise import standard_normals
+            standard_normals(self._keys, first, flat)
+        else:
+            flat[:] = standard_normals_reference(self._keys, first, flat.shape[1])
         self._last = out
         return out

@@ -14,12 +14,15 @@ import math
 import numpy as np
 import torch
 
-from ..model.attitude import skew
+from ..model import earth
+from ..model.attitude import attitude_error, skew
+from ..model.error_model import joint_state, per_system
+from ..model.observation import observe_solutions
 from ..model.scenario import Scenario, system_mounting
 from ..model.streams import DATASET
-from .error_state import TruthSimulator
+from .error_state import N_NOISE_CHANNELS, TruthSimulator
 from .imu_samples import gauge_heights, imu_to_nav, increments, lever_arm_attitude
-from .mechanisation import StrapdownSystem, attitude_error
+from .mechanisation import StrapdownSystem
 
 
 def lever_arm(scenario: Scenario, system: int):
@@ -137,7 +140,7 @@ class StrapdownTruthSimulator(TruthSimulator):
     def __init__(self, scenario: Scenario, indices, namespace: int = DATASET, device="cpu",
                  labels=None, backend: str = "auto"):
         # the sensor errors come from the eager reference (the mechanisation is the cost)
-        super().__init__(scenario, indices, namespace, "cpu", labels, backend="torch")
+        super().__init__(scenario, indices, namespace, "cpu", labels, backend)
         sc = scenario
         self.out_device = torch.device(device)
         dt_imu = 1.0 / sc.imu_rate_hz
@@ -154,11 +157,9 @@ class StrapdownTruthSimulator(TruthSimulator):
             self.systems.append(sd)
 
     def step_chunk(self, nominal, keep_truth: bool = True):  # the truth is always formed
-        from ..model.error_model import joint_state, per_system
-        from .error_state import N_NOISE_CHANNELS
         sc = self.s
         n = nominal.t_s.shape[0]
-        noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS))
+        noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS, self.backend))
         t_s = nominal.t_s.cpu()
         bias_seq, bias_prev, white, obs_noise = self._sensor_errors(t_s, noise)
         rate = bias_prev + white / sc.dt_s  # sensor errors over each step, rad/s and m/s²
@@ -184,9 +185,7 @@ class StrapdownTruthSimulator(TruthSimulator):
             vel.append(v)
             pos.append(p)
         h_gauge = sc.motion.height_m  # the reference point's, where system 2 was brought
-        z = torch.cat([attitude_error(c_bn[0], c_bn[1]), vel[0][..., :2] - vel[1][..., :2],
-                       pos[0][..., :2] - pos[1][..., :2], pos[0][..., 2:] - h_gauge,
-                       pos[1][..., 2:] - h_gauge], -1) + obs_noise
+        z = observe_solutions(c_bn, vel, pos, h_gauge, obs_noise)
         self.bias = bias_seq[:, -1]
         x_true = joint_state(torch.stack(nav_err, 2), per_system(bias_seq))
         return x_true.to(self.out_device), z.to(self.out_device)
@@ -199,7 +198,6 @@ class StrapdownTruthSimulator(TruthSimulator):
         encoder rates and the solution's own ω_in^n; attitude and velocity turned from the
         IMU's local-level frame to the reference point's, C_np^nr = I + θ̂× with
         θ̂ = [−δL̂, δλ̂ cos L, δλ̂ sin L] (0.6″ for 20 m).  Shapes (B, n, …)."""
-        from ..model import earth
         dt = self.dt_imu
         w_is = (1.5 * last_dtheta[..., 1, :] - 0.5 * last_dtheta[..., 0, :]) / dt
         w_bs = self.s.rotation.rate_in_imu(t_gimbal_s - 0.5 * dt)

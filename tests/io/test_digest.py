@@ -2,11 +2,10 @@
 array a changed value is in."""
 
 import h5py
+from conftest import run_config
 
 from drinsgen.io.digest import differences, digests
 from drinsgen.pipeline import run_shard
-
-from conftest import run_config
 
 SMALL = ("duration_h=0.1", "faults=paper_mc", "faults.onset_window_h=[0.03,0.06]", "store.every_s=30")
 

@@ -8,18 +8,27 @@ import torch
 from conftest import run_config
 
 from drinsgen.model import earth
+from drinsgen.model.attitude import attitude_error
 from drinsgen.model.units import ARCSEC, DPH, UG
-from drinsgen.truth.mechanisation import (
-    attitude_error,
-    dcm_to_quaternion,
-    quaternion_to_dcm,
-)
+from drinsgen.truth.mechanisation import dcm_to_quaternion, quaternion_to_dcm
 from drinsgen.truth.strapdown import (
     error_state_navigation_errors,
     horizontal_position_m,
     strapdown_navigation_errors,
 )
 
+
+
+def error_free_solution(rc, system, imu_rate_hz, velocity_mps):
+    """System ``system``'s strapdown errors (1, T, 9) with error-free sensors, checked to stay
+    within 0.05″ in attitude, ``velocity_mps`` in velocity and 5 cm horizontally."""
+    e = strapdown_navigation_errors(rc.scenario, system, torch.zeros(1, 6, dtype=torch.float64),
+                                    imu_rate_hz=imu_rate_hz)
+    lat = math.radians(rc.scenario.motion.latitude_deg)
+    assert float(e[..., :3].abs().max()) < 0.05 * ARCSEC
+    assert float(e[..., 3:6].abs().max()) < velocity_mps
+    assert float(horizontal_position_m(e, lat).max()) < 0.05
+    return e
 
 def test_quaternion_round_trip():
     g = torch.Generator().manual_seed(0)
@@ -43,12 +52,7 @@ def test_error_free_sensors_navigate_the_true_motion(trajectory):
     stays within 0.05″, 10⁻⁵ m/s and 5 cm of it, so the algorithm errors are negligible
     against those any IMU error produces."""
     rc = run_config("duration_h=2", f"trajectory={trajectory}", "faults=none")
-    e = strapdown_navigation_errors(rc.scenario, 0, torch.zeros(1, 6, dtype=torch.float64),
-                                    imu_rate_hz=100.0)
-    lat = math.radians(rc.scenario.motion.latitude_deg)
-    assert float(e[..., :3].abs().max()) < 0.05 * ARCSEC
-    assert float(e[..., 3:6].abs().max()) < 1e-5
-    assert float(horizontal_position_m(e, lat).max()) < 0.05
+    e = error_free_solution(rc, 0, 100.0, velocity_mps=1e-5)
     assert float(e[..., 8].abs().max()) < 0.01
 
 
@@ -137,12 +141,7 @@ def test_an_imu_away_from_the_sway_centre_navigates_its_own_point():
     ~0.2 m/s²): with error-free sensors its solution follows its own point's truth as
     closely as the reference IMU follows the reference point."""
     rc = run_config("duration_h=0.5", "trajectory=cruise", "faults=none", LEVER)
-    e = strapdown_navigation_errors(rc.scenario, 1, torch.zeros(1, 6, dtype=torch.float64),
-                                    imu_rate_hz=50.0)
-    lat = math.radians(rc.scenario.motion.latitude_deg)
-    assert float(e[..., :3].abs().max()) < 0.05 * ARCSEC
-    assert float(e[..., 3:6].abs().max()) < 2e-5
-    assert float(horizontal_position_m(e, lat).max()) < 0.05
+    error_free_solution(rc, 1, 50.0, velocity_mps=2e-5)
 
 
 def test_the_lever_arm_compensated_observation_matches_the_collocated_one():
