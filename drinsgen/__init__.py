@@ -4,9 +4,16 @@ The package simulates two dual-axis rotational inertial navigation systems (DRIN
 one ship, runs the residual-normalised strong tracking filter of the seed paper on the
 geometric constraint between them, diagnoses inertial-sensor faults with the
 modified-Bayes test, and streams everything into self-describing HDF5 shards.
+
+The stages are subpackages: :mod:`drinsgen.model` (what defines the data),
+:mod:`drinsgen.truth` (what really happens), :mod:`drinsgen.estimation` (what the
+navigation computer runs), :mod:`drinsgen.io` (the format and its reader),
+:mod:`drinsgen.kernels` (the compiled CPU kernels, chosen by :mod:`drinsgen.backend`) and
+:mod:`drinsgen.evaluate` (scoring); :mod:`drinsgen.pipeline` runs them for one shard and
+:mod:`drinsgen.app` is the ``drinsgen`` command.
 """
 
-__version__ = "0.4.0"
+__version__ = "0.5.0"
 
 #: Numerical version of the generator, part of every dataset's config hash: bumped whenever
 #: the same configuration and seed would give different numbers (2: the compiled CPU
