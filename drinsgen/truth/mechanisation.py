@@ -26,7 +26,10 @@ damping gains k₁, k₂ = ω_v² + 2g/R are those of the error model
 (:func:`drinsgen.model.error_model.vertical_damping_gains`), so that linearising this loop gives
 exactly the vertical channel of :mod:`drinsgen.model.error_model`.
 
-The recursion runs in the compiled kernel :func:`drinsgen.kernels.strapdown.mechanise`.
+The recursion has one eager reference, :func:`mechanise_reference` (PyTorch, batched, the
+specification and test oracle, and the device path), and one compiled CPU kernel,
+:func:`drinsgen.kernels.strapdown.mechanise`, tested against it to rounding;
+:class:`StrapdownSystem` runs either (``backend``).
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ..backend import resolve_backend
 from ..kernels.strapdown import mechanise
 from ..model import earth
 from ..model.error_model import vertical_damping_gains
@@ -80,42 +84,197 @@ def attitude_error(c_computed: torch.Tensor, c_true: torch.Tensor) -> torch.Tens
                               a[..., 1, 0] - a[..., 0, 1]], -1)
 
 
+def quaternion_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """(…, 4) Hamilton product a ⊗ b, so that C(a ⊗ b) = C(a) C(b)."""
+    a0, a1, a2, a3 = a.unbind(-1)
+    b0, b1, b2, b3 = b.unbind(-1)
+    return torch.stack([a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+                        a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+                        a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+                        a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0], -1)
+
+
+def rotation_vector_to_quaternion(r: torch.Tensor) -> torch.Tensor:
+    """(…, 3) rotation vector r (rad) → (…, 4) unit quaternion [cos(|r|/2), sin(|r|/2) r/|r|]
+    (series 1 − |r|²/8, ½ − |r|²/48 below |r| = 10⁻⁸ rad), so that C = exp(r×)."""
+    x, y, z = r.unbind(-1)
+    a2 = x * x + y * y + z * z
+    a = torch.sqrt(a2)
+    small = a2 < 1e-16
+    c = torch.where(small, 1.0 - a2 / 8.0, torch.cos(0.5 * a))
+    s = torch.where(small, 0.5 - a2 / 48.0, torch.sin(0.5 * a) / a)
+    return torch.stack([c, s * x, s * y, s * z], -1)
+
+
+def mechanise_reference(dtheta: torch.Tensor, dv: torch.Tensor, bias: torch.Tensor,
+                        noise: torch.Tensor | None, steps_per_out: int, dt: float,
+                        h_ref: torch.Tensor, k1: float, k2: float, quat: torch.Tensor,
+                        vel: torch.Tensor, pos: torch.Tensor):
+    """Advance B strapdown solutions over n = n_out · steps_per_out IMU samples: the eager
+    reference of :func:`drinsgen.kernels.strapdown.mechanise`, the equations of this
+    module's docstring in the kernel's order.
+
+    Parameters
+    ----------
+    dtheta, dv : (n, 3) float64
+        Ideal angle (rad) and velocity (m/s) increments in the sensor axes, shared by the
+        batch; two consecutive samples form one update of T = 2 dt.
+    bias : (B, n_out, 6) float64
+        Gyro drift (rad/s) and accelerometer bias (m/s²) in the sensor axes, constant over
+        each output step.
+    noise : (B, n, 6) float64, (B, 0, 6) or None
+        Increments (rad, m/s) added to every sample as they are; none if empty or None.
+    steps_per_out : int
+        Samples per output step (even).
+    dt : float
+        Sample interval (s).
+    h_ref : (n/2,) float64
+        The depth gauge's height (m) at the IMU at the middle of every update.
+    k1, k2 : float
+        Vertical damping gains (1/s, 1/s²).
+    quat : (B, 4) float64
+        C_s^n as a unit quaternion [q0, q1, q2, q3]; updated in place.
+    vel : (B, 3) float64
+        v (m/s, E, N, U); updated in place.
+    pos : (B, 3) float64
+        [L (rad), λ (rad), h (m)]; updated in place.
+
+    Returns
+    -------
+    out_q (B, n_out, 4), out_v (B, n_out, 3), out_p (B, n_out, 3) : the state at the end of
+    every output step.  The state arguments hold the last one, so that a next call goes on.
+    """
+    n_out = bias.shape[1]
+    per = steps_per_out // 2  # updates per output step
+    if n_out == 0:
+        return quat.new_empty(quat.shape[0], 0, 4), vel.new_empty(vel.shape[0], 0, 3), \
+            pos.new_empty(pos.shape[0], 0, 3)
+    T = 2.0 * dt  # update interval
+    # samples with the sensor errors: Δθ + ε dt (+ noise), Δv + ∇ dt (+ noise)
+    err = torch.repeat_interleave(bias * dt, steps_per_out, dim=1)  # (B, n, 6)
+    th = dtheta + err[..., :3]
+    du = dv + err[..., 3:]
+    if noise is not None and noise.shape[1] > 0:
+        th = th + noise[..., :3]
+        du = du + noise[..., 3:]
+    th1, th2, du1, du2 = th[:, 0::2], th[:, 1::2], du[:, 0::2], du[:, 1::2]  # (B, n/2, 3)
+    cross = torch.linalg.cross
+    # Δθ = Δθ₁ + Δθ₂,  Δv = Δv₁ + Δv₂
+    th, du = th1 + th2, du1 + du2
+    # φ = Δθ + (2/3) Δθ₁ × Δθ₂                                    (coning)
+    phi = th + (2.0 / 3.0) * cross(th1, th2)
+    # Δv_s = Δv + ½ Δθ × Δv + (2/3)(Δθ₁ × Δv₂ + Δv₁ × Δθ₂)         (rotation, sculling)
+    r = cross(th, du)
+    dv_s = du + 0.5 * r + (2.0 / 3.0) * (cross(th1, du2) + cross(du1, th2))
+    # Δv_s += (1/6) Δθ × (Δθ × Δv)                                 (third-order rotation)
+    dv_s = dv_s + cross(th, r) / 6.0
+
+    q, v = quat.clone(), vel.clone()
+    lat, lon, h = pos.unbind(-1)
+    zero = torch.zeros_like(lat)
+    out_q, out_v, out_p = [], [], []
+    for i in range(n_out * per):
+        # earth model at the start of the interval: R_M + h, g, ω_ie^n, ω_en^n
+        r_mh = earth.radii(lat, h)[0]
+        g = earth.gravity(lat, h)
+        w_ie = earth.earth_rate_enu(lat)
+        w_en = earth.transport_rate_enu(lat, h, v)
+        # ζ = (ω_ie^n + ω_en^n) T                                  (nav-frame rotation)
+        zeta = (w_ie + w_en) * T
+        # f = C_s^n Δv_s
+        f = (quaternion_to_dcm(q) @ dv_s[:, i].unsqueeze(-1)).squeeze(-1)
+        # f ← (I − ½ ζ×) f
+        f = f - 0.5 * cross(zeta, f)
+        # c = 2 ω_ie^n + ω_en^n                                    (Coriolis)
+        c = 2.0 * w_ie + w_en
+        # δh = h + ½ v_U T − h_ref, the height error at mid-update, where the gauge reads
+        dh = h + 0.5 * v[:, 2] * T - h_ref[i]
+        # g^n = [0, 0, −(g + k₂ δh)]                              (gravity, damped)
+        g_n = torch.stack([zero, zero, -(g + k2 * dh)], -1)
+        # v' = v + f − (c × v) T + g^n T
+        v1 = v + f - cross(c, v) * T + g_n * T
+        # v̄ = ½ (v + v')
+        vm = 0.5 * (v + v1)
+        # h' = h + (v̄_U − k₁ δh) T
+        h1 = h + (vm[:, 2] - k1 * dh) * T
+        # h̄ = ½ (h + h')
+        hm = 0.5 * (h + h1)
+        # L' = L + v̄_N T / (R_M + h̄)                             (R_M at the first L)
+        lat1 = lat + vm[:, 1] * T / (r_mh - h + hm)
+        # L̄ = ½ (L + L')
+        latm = 0.5 * (lat + lat1)
+        # λ' = λ + v̄_E T / ((R_N(L̄) + h̄) cos L̄)
+        lon = lon + vm[:, 0] * T / (earth.radii(latm, hm)[1] * torch.cos(latm))
+        lat, h, v = lat1, h1, v1
+        # q ← q ⊗ q(φ)                                            (body rotation)
+        q = quaternion_multiply(q, rotation_vector_to_quaternion(phi[:, i]))
+        # q ← q(−ζ) ⊗ q                                           (nav-frame rotation)
+        q = quaternion_multiply(rotation_vector_to_quaternion(-zeta), q)
+        # q ← q / |q|
+        q = q / torch.sqrt((q * q).sum(-1, keepdim=True))
+        if (i + 1) % per == 0:
+            out_q.append(q)
+            out_v.append(v)
+            out_p.append(torch.stack([lat, lon, h], -1))
+    quat.copy_(q)
+    vel.copy_(v)
+    pos.copy_(torch.stack([lat, lon, h], -1))
+    return torch.stack(out_q, 1), torch.stack(out_v, 1), torch.stack(out_p, 1)
+
+
 class StrapdownSystem:
     """B strapdown solutions of one system, advanced chunk by chunk.
 
     ``start(c_sn, v, pos)`` sets the initial solution (B, …); ``run(dtheta, dv, bias,
     steps_per_out)`` advances it and returns (C_s^n (B, n_out, 3, 3), v (B, n_out, 3),
-    pos (B, n_out, 3)) at the end of every output step.
+    pos (B, n_out, 3)) at the end of every output step.  ``backend``: ``compiled`` runs the
+    kernel :func:`drinsgen.kernels.strapdown.mechanise`, ``torch`` the eager reference
+    :func:`mechanise_reference` (``auto``: the kernel, the mechanisation runs on the CPU).
     """
 
-    def __init__(self, batch: int, dt_s: float, vertical_period_s: float):
+    def __init__(self, batch: int, dt_s: float, vertical_period_s: float,
+                 backend: str = "compiled"):
         self.B, self.dt = batch, float(dt_s)
+        self.backend = resolve_backend(backend)
         k1, wv2 = vertical_damping_gains(vertical_period_s)
         self.k1, self.k2 = k1, wv2 + earth.FREE_AIR_GRADIENT
-        self.quat = self.vel = self.pos = None
+        self.quat = self.vel = self.pos = None  # (B, 4), (B, 3), (B, 3) float64 tensors
 
     def start(self, c_sn, v, pos):
-        f64 = lambda t: np.ascontiguousarray(  # noqa: E731
-            torch.as_tensor(t, dtype=torch.float64).expand(self.B, *t.shape[-1:]).numpy()) \
-            if t.dim() == 2 else None
-        self.quat = np.ascontiguousarray(dcm_to_quaternion(
-            torch.as_tensor(c_sn, dtype=torch.float64)).expand(self.B, 4).numpy())
-        self.vel, self.pos = f64(torch.as_tensor(v)), f64(torch.as_tensor(pos))
+        f64 = lambda t: torch.as_tensor(t, dtype=torch.float64)  # noqa: E731
+        own = lambda t, k: t.expand(self.B, k).clone(  # noqa: E731
+            memory_format=torch.contiguous_format)  # the solution's own memory
+        self.quat = own(dcm_to_quaternion(f64(c_sn)), 4)
+        self.vel, self.pos = own(f64(v), 3), own(f64(pos), 3)
 
     def run(self, dtheta, dv, bias, steps_per_out: int, h_gauge, noise=None):
         """``h_gauge`` (n/2,) or a number: the depth gauge's height at this IMU (m) at the
         middle of every two-sample update."""
         n_out = bias.shape[1]
-        h_gauge = np.ascontiguousarray(np.broadcast_to(np.asarray(h_gauge, np.float64),
-                                                       (dtheta.shape[0] // 2,)))
         if dtheta.shape[0] != n_out * steps_per_out or steps_per_out % 2:
             raise ValueError("strapdown: need n_out·steps_per_out increments, steps_per_out even")
-        noise = np.zeros((self.B, 0, 6)) if noise is None else np.ascontiguousarray(noise, np.float64)
+        if self.backend == "torch":
+            def f64(t):  # a read-only array (a broadcast bias) is copied, not shared
+                if isinstance(t, np.ndarray) and not t.flags.writeable:
+                    t = np.array(t)
+                return torch.as_tensor(t, dtype=torch.float64)
+            h_gauge = f64(h_gauge).expand(dtheta.shape[0] // 2)
+            q, v, p = mechanise_reference(
+                f64(dtheta), f64(dv), f64(bias), None if noise is None else f64(noise),
+                int(steps_per_out), self.dt, h_gauge, self.k1, self.k2,
+                self.quat, self.vel, self.pos)
+            return quaternion_to_dcm(q), v, p
+        f64 = lambda t: np.ascontiguousarray(  # noqa: E731
+            t.numpy() if isinstance(t, torch.Tensor) else t, np.float64)
+        h_gauge = np.ascontiguousarray(np.broadcast_to(np.asarray(h_gauge, np.float64),
+                                                       (dtheta.shape[0] // 2,)))
+        noise = np.zeros((self.B, 0, 6)) if noise is None else f64(noise)
         out_q = np.empty((self.B, n_out, 4))
         out_v = np.empty((self.B, n_out, 3))
         out_p = np.empty((self.B, n_out, 3))
-        mechanise(np.ascontiguousarray(dtheta, np.float64), np.ascontiguousarray(dv, np.float64),
-                  np.ascontiguousarray(bias, np.float64), noise, int(steps_per_out), self.dt,
-                  h_gauge, self.k1, self.k2, self.quat, self.vel, self.pos, out_q, out_v, out_p)
+        # the state tensors' memory, updated in place by the kernel
+        mechanise(f64(dtheta), f64(dv), f64(bias), noise, int(steps_per_out), self.dt,
+                  h_gauge, self.k1, self.k2, self.quat.numpy(), self.vel.numpy(),
+                  self.pos.numpy(), out_q, out_v, out_p)
         q = torch.from_numpy(out_q)
         return quaternion_to_dcm(q), torch.from_numpy(out_v), torch.from_numpy(out_p)
