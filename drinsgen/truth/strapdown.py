@@ -46,11 +46,13 @@ def truth_navigation(scenario: Scenario, system: int, t_s: torch.Tensor):
 
 def strapdown_navigation_errors(scenario: Scenario, system: int, bias_si: torch.Tensor,
                                 initial_errors: torch.Tensor | None = None,
-                                imu_rate_hz: float = 100.0, chunk_s: float = 3600.0):
+                                imu_rate_hz: float = 100.0, chunk_s: float = 3600.0,
+                                backend: str = "compiled"):
     """Navigation errors (B, T, 9) at t_k = k·dt_s, k = 1 … T, of B strapdown solutions.
 
     bias_si (B, 6): constant gyro drift (rad/s) and accelerometer bias (m/s²) in IMU axes;
-    initial_errors (B, 9): φ, δv, δL δλ δh at t = 0 (default zero).
+    initial_errors (B, 9): φ, δv, δL δλ δh at t = 0 (default zero); backend: the
+    mechanisation's (:class:`StrapdownSystem`).
     """
     sc = scenario
     B = bias_si.shape[0]
@@ -65,7 +67,7 @@ def strapdown_navigation_errors(scenario: Scenario, system: int, bias_si: torch.
         torch.as_tensor(initial_errors, dtype=torch.float64)
     c0, v0, p0 = truth_navigation(sc, system, torch.zeros(1, dtype=torch.float64))
     c_start = torch.linalg.matrix_exp(skew(-e0[:, :3])) @ c0
-    sd = StrapdownSystem(B, dt, sc.vertical_damping_period_s)
+    sd = StrapdownSystem(B, dt, sc.vertical_damping_period_s, backend)
     sd.start(c_start, v0 + e0[:, 3:6], p0 + e0[:, 6:9])
     n_total = sc.n_steps
     steps_chunk = max(1, int(round(chunk_s / sc.dt_s)))
@@ -136,7 +138,8 @@ class StrapdownTruthSimulator(TruthSimulator):
 
     def __init__(self, scenario: Scenario, indices, namespace: int = DATASET, device="cpu",
                  labels=None, backend: str = "auto"):
-        # the sensor errors come from the eager reference (the mechanisation is the cost)
+        # the sensor errors come from the eager reference (the mechanisation is the cost);
+        # the mechanisation runs on the CPU, with the kernel or its reference (``backend``)
         super().__init__(scenario, indices, namespace, "cpu", labels, backend="torch")
         sc = scenario
         self.out_device = torch.device(device)
@@ -148,7 +151,7 @@ class StrapdownTruthSimulator(TruthSimulator):
         for s in (0, 1):
             c0, v0, p0 = truth_navigation(sc, s, torch.zeros(1, dtype=torch.float64))
             e0 = self.nav[:, s]
-            sd = StrapdownSystem(B, dt_imu, sc.vertical_damping_period_s)
+            sd = StrapdownSystem(B, dt_imu, sc.vertical_damping_period_s, backend)
             sd.start(torch.linalg.matrix_exp(skew(-e0[:, :3])) @ c0, v0 + e0[:, 3:6],
                      p0 + e0[:, 6:9])
             self.systems.append(sd)
