@@ -8,11 +8,13 @@ corrections), Δθ = Δθ₁ + Δθ₂, Δv = Δv₁ + Δv₂:
     Δv_s  = Δv + ½ Δθ × Δv + (1/6) Δθ × (Δθ × Δv)              rotation
             + (2/3)(Δθ₁ × Δv₂ + Δv₁ × Δθ₂)                     sculling
     ζ     = (ω_ie^n + ω_en^n) T                                nav-frame rotation
+    δh    = h + ½ v_U T − h_ref                                height error carried to mid-update
     v     ← v + (I − ½ ζ×) C_s^n Δv_s + (g^n − (2ω_ie^n + ω_en^n) × v) T
-            − [0, 0, k₂ (h − h_ref) T]                         depth-gauge damping
-    h     ← h + (v_U − k₁ (h − h_ref)) T
-    L     ← L + v_N T / (R_M + h),  λ ← λ + v_E T / ((R_N + h) cos L)
-            (v, L, h at mid-interval)
+            − [0, 0, k₂ δh T]                                  depth-gauge damping
+    h     ← h + (v_U − k₁ δh) T                                (v_U at mid-interval)
+    L     ← L + v_N T / (R_M(L) + h),  λ ← λ + v_E T / ((R_N + h) cos L)
+            (v and h at mid-interval; R_M at the update's first latitude, R_N and cos L
+            at mid-interval)
     C_s^n ← exp(−ζ×) C_s^n exp(φ×)                             (as a unit quaternion)
 
 The corrections use the two samples of the same update only, so a gimbal flip, which
@@ -22,7 +24,8 @@ and sculling, and with the ship's sway that leaves ~0.01″ and ~10⁻³ m/s per
 third-order rotation term removes the (1/6)ω²T³ error of a flip across gravity.
 
 g^n = [0, 0, −g(L, h)] is WGS-84 normal gravity (:func:`drinsgen.model.earth.gravity`); the
-damping gains k₁, k₂ = ω_v² + 2g/R are those of the error model
+damping gains k₁ and k₂ = ω_v² + ∂g/∂h (the gravity model's free-air gradient,
+3.086·10⁻⁶ s⁻², ≈ 2g/R) are those of the error model
 (:func:`drinsgen.model.error_model.vertical_damping_gains`), so that linearising this loop gives
 exactly the vertical channel of :mod:`drinsgen.model.error_model`.
 
