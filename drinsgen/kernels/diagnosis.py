@@ -163,22 +163,15 @@ class DiagnosisState(NamedTuple):
 
 
 @kernel(parallel=True, nogil=True)
-def diagnose_chunk(theta, unit, test, state, n_seen, pre, t, d_out):
+def _diagnose_chunk(theta, unit, hist_u, hist_d, N, M, threshold, sigma0, n_seen, pre, t,
+                   run, alarm_state, v_alarm, v_sensor, v_time, p_alarm, p_sensor, p_time,
+                   n_alarms, n_alarms_pre, score_pre, score_post, d_out):
     """One chunk of n samples for B trajectories.
 
-    Parameters
-    ----------
-    theta : (B, n, 12) the estimates; θ̂ / unit is in the test's units (deg/h, µg)
-    unit : (12,) the SI value of each sensor's unit (:data:`drinsgen.model.units.SENSOR_UNIT_SI`)
-    test : :class:`BayesTest`; state : :class:`DiagnosisState`, updated in place
-    n_seen : samples before this chunk; pre : (B, n) t_k < onset; t : (n,) times (s)
-    d_out : (B, n, 12) written: the diagnosis function d."""
-    N, M, threshold, sigma0 = test.N, test.M, test.threshold, test.sigma0
-    hist_u, hist_d, run, alarm_state = state.hist_u, state.hist_d, state.run, state.alarm_state
-    v_alarm, v_sensor, v_time = state.v_alarm, state.v_sensor, state.v_time
-    p_alarm, p_sensor, p_time = state.p_alarm, state.p_sensor, state.p_time
-    n_alarms, n_alarms_pre = state.n_alarms, state.n_alarms_pre
-    score_pre, score_post = state.score_pre, state.score_post
+    theta (B, n, 12): the estimates, θ̂ / unit in the test's units (deg/h, µg); hist_u
+    (B, 12, N−1) and hist_d (B, 12, M): the previous N−1 estimates and M values of d, both
+    advanced in place; pre (B, n): t_k < onset; t (n,).  Writes d (B, n, 12); updates the
+    per-trajectory state in place (shapes as in :class:`drinsgen.estimation.diagnosis.Diagnoser`)."""
     B, n = theta.shape[0], theta.shape[1]
     Tu = N - 1 + n
     Td = M + n
@@ -263,3 +256,24 @@ def diagnose_chunk(theta, unit, test, state, n_seen, pre, t, d_out):
             if confirmed and not pre[b, j] and not p_alarm[b]:
                 p_alarm[b], p_sensor[b], p_time[b] = True, _isolate(dcat, j, M + 1), t[j]
         alarm_state[b] = state
+
+
+def diagnose_chunk(theta, unit, test: BayesTest, carried: DiagnosisState, n_seen: int, pre, t,
+                   d_out):
+    """One chunk of n samples for B trajectories.
+
+    Parameters
+    ----------
+    theta : (B, n, 12) the estimates; θ̂ / unit is in the test's units (deg/h, µg)
+    unit : (12,) the SI value of each sensor's unit (:data:`drinsgen.model.units.SENSOR_UNIT_SI`)
+    test : :class:`BayesTest`; carried : :class:`DiagnosisState`, updated in place
+    n_seen : samples before this chunk; pre : (B, n) t_k < onset; t : (n,) times (s)
+    d_out : (B, n, 12) written: the diagnosis function d.
+
+    The named tuples are unpacked here, in Python (Numba's parallel loops lost writes through
+    tuples)."""
+    c = carried
+    _diagnose_chunk(theta, unit, c.hist_u, c.hist_d, test.N, test.M, test.threshold,
+                    test.sigma0, n_seen, pre, t, c.run, c.alarm_state, c.v_alarm, c.v_sensor,
+                    c.v_time, c.p_alarm, c.p_sensor, c.p_time, c.n_alarms, c.n_alarms_pre,
+                    c.score_pre, c.score_post, d_out)

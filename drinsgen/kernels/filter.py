@@ -133,8 +133,9 @@ class FilterOutputs(NamedTuple):
 
 
 @helper()
-def _run_tile(tr, model, z, rows, x, P, V, first, o_theta, o_gamma, o_fading, o_pvar, keep_pvar,
-              failed, resets):
+def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
+              ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
+              o_theta, o_gamma, o_fading, o_pvar, keep_pvar, failed, resets):
     """n steps for one tile.  A (n, 9, 9) and G (n, 9, 30): the blocks of Φ_y (module
     docstring; G's columns are the y states it multiplies, G₁ in 18-23 and G₂ in 24-29).
     The nonzero columns of row i (unions over the chunk, unsigned) are
@@ -149,13 +150,7 @@ def _run_tile(tr, model, z, rows, x, P, V, first, o_theta, o_gamma, o_fading, o_
     L = LANES
     n, m = z.shape[1], z.shape[2]
     dt = P.dtype
-    A, G, pat_ptr, pat_col = tr.A, tr.G, tr.pat_ptr, tr.pat_col
-    h_ia, h_ib, h_va, h_vb = model.h_ia, model.h_ib, model.h_va, model.h_vb
-    r, q, hqh, w, ceiling = model.r, model.q, model.hqh, model.w, model.ceiling
-    theta_index, variant = model.theta_index, model.variant
-    rho, beta, one, zero = model.forgetting, model.weakening, model.one, model.zero
-    theta_scale, gamma_scale = model.theta_scale, model.gamma_scale
-    theta_var_scale = model.theta_var_scale
+    rho, beta, one, zero = scalars[0], scalars[1], scalars[2], scalars[3]
     Y = np.empty((N_NAV2, 30, L), dt)
     # Φ P Φᵀ overwrites P once Y = U P is formed (the bias block is unchanged, so P⁻ needs
     # no copy of it), and W = L⁻¹ H P⁻ overwrites H P⁻ row by row: two arrays and a copy
@@ -497,7 +492,24 @@ def _run_tile(tr, model, z, rows, x, P, V, first, o_theta, o_gamma, o_fading, o_
 
 
 @kernel(parallel=True, nogil=True)
-def run_tiles(tr, model, z, state, first, out):
+def _run_tiles(A, G, pat_ptr, pat_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
+              ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
+              o_theta, o_gamma, o_fading, o_pvar, keep_pvar, failed, resets):
+    """All tiles of the batch, in parallel.  Leading dimension of x, P, V, ``failed`` and
+    ``resets``: the tile; of z (B, n, m) and of the outputs: the trajectory (the outputs
+    tiles · L, padding included; a padding lane reads the last trajectory's z, as its state
+    is a copy of that trajectory's)."""
+    L = LANES
+    for t in prange(x.shape[0]):
+        lo, hi = t * L, (t + 1) * L
+        _run_tile(A, G, pat_ptr, pat_col, z, lanes.tile_rows(t, z.shape[0]), x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
+                  w, ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
+                  o_theta[lo:hi], o_gamma[lo:hi], o_fading[lo:hi], o_pvar[lo:hi], keep_pvar,
+                  failed[t], resets[t])
+
+
+def run_tiles(tr: Transition, model: FilterModel, z, state: FilterState, first: bool,
+              out: FilterOutputs):
     """One chunk of n steps for all tiles of the batch, in parallel.
 
     Parameters
@@ -508,13 +520,16 @@ def run_tiles(tr, model, z, state, first, out):
     state : :class:`FilterState`, advanced in place
     first : whether this is the filter's first step (V starts from γγᵀ)
     out : :class:`FilterOutputs`, written
-    """
-    L = LANES
-    for t in prange(state.x.shape[0]):
-        lo, hi = t * L, (t + 1) * L
-        _run_tile(tr, model, z, lanes.tile_rows(t, z.shape[0]), state.x[t], state.P[t],
-                  state.V[t], first, out.theta[lo:hi], out.gamma[lo:hi], out.fading[lo:hi],
-                  out.pvar[lo:hi], out.keep_pvar, out.failed[t], out.resets[t])
+
+    The named tuples are unpacked here, in Python (see :func:`drinsgen.kernels.truth.
+    truth_chunk`: Numba's parallel loops lost writes through tuples)."""
+    scalars = np.array([model.forgetting, model.weakening, model.one, model.zero],
+                       dtype=type(model.one))
+    _run_tiles(tr.A, tr.G, tr.pat_ptr, tr.pat_col, z, state.x, state.P, state.V, scalars,
+               model.h_ia, model.h_ib, model.h_va, model.h_vb, model.r, model.q, model.hqh,
+               model.w, model.ceiling, model.theta_index, model.variant, first,
+               model.theta_scale, model.gamma_scale, model.theta_var_scale, out.theta,
+               out.gamma, out.fading, out.pvar, out.keep_pvar, out.failed, out.resets)
 
 
 def to_tiles(a: np.ndarray, n_tiles: int) -> np.ndarray:

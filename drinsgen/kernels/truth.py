@@ -16,7 +16,7 @@ Eagerly this is a dozen small PyTorch calls per step over the batch.  Here tiles
 the tiles run in parallel threads.  Every lane executes the same arithmetic in the same
 order (that of the one-trajectory-per-thread kernel it replaced: the same bits), so a
 trajectory's numbers depend neither on its lane nor on the batch.  The PyTorch loop in
-:meth:`TruthSimulator.step_chunk` (``implementation="torch"``) is the reference it is tested
+:meth:`TruthSimulator.step_chunk` (``backend="torch"``) is the reference it is tested
 against.
 """
 
@@ -85,15 +85,11 @@ class TruthOutputs(NamedTuple):
 
 
 @helper()
-def _truth_tile(rows, noise_rows, n_real, noise, errors, faults, t, phi_aa, phi_ab, state,
-                keep_x, x_out, z_out):
+def _truth_tile(rows, noise_rows, n_real, noise, gm_q, white_sd, obs_sd, gm_a, residual, fault_sensor,
+                fault_onset, fault_magnitude, fault_kind, ramp_s, t, phi_aa, phi_ab, plus,
+                minus, gm, bias, nav, keep_x, x_out, z_out):
     """n steps of one tile: lanes l < n_real are trajectories rows[l], whose normals are
     noise[noise_rows[l]]; the other lanes repeat the last one and write nothing."""
-    gm_a, gm_q, white_sd, obs_sd = errors.gm_a, errors.gm_q, errors.white_sd, errors.obs_sd
-    residual, plus, minus = errors.residual, errors.plus, errors.minus
-    fault_sensor, fault_onset, fault_magnitude = faults.sensor, faults.onset_s, faults.magnitude
-    fault_kind, ramp_s = faults.kind, faults.ramp_s
-    gm, bias, nav = state.gm, state.bias, state.nav
     L = LANES
     n = noise.shape[1]
     m = z_out.shape[2]
@@ -177,26 +173,25 @@ def _truth_tile(rows, noise_rows, n_real, noise, errors, faults, t, phi_aa, phi_
 
 
 @kernel(parallel=True, nogil=True)
-def truth_chunk(errors, faults, first_normal, t, phi_aa, phi_ab, state, out):
-    """One chunk of n steps for the whole batch.
-
-    Parameters
-    ----------
-    errors : :class:`SensorErrors`; faults : :class:`Faults`
-    first_normal : the number of the chunk's first normal in every trajectory's stream
-        (step k's channel c is normal ``first_normal + 33 k + c``)
-    t : (n,) the times t_{k+1} (s); phi_aa : (n, 9, 9) the navigation block A_k of Φ_k;
-    phi_ab : (n, 2, 9, 6) the bias blocks of both systems
-    state : :class:`TruthState`, advanced in place; out : :class:`TruthOutputs`, written
+def _truth_chunk(noise_keys, first_normal, gm_q, white_sd, obs_sd, gm_a, residual, fault_sensor,
+                fault_onset, fault_magnitude, fault_kind, ramp_s, t, phi_aa, phi_ab, plus, minus,
+                gm, bias, nav, keep_x, x_out, z_out):
+    """noise_keys (B, 4) uint32, the trajectories' noise streams, whose normal number
+    ``first_normal`` is the chunk's first (:mod:`drinsgen.kernels.noise`: step k's channel c
+    is normal ``first_normal + 33 k + c``); gm_q, white_sd, gm_a (12,) and obs_sd (m,) in SI;
+    residual (B, 12); the faults: sensor (B,) (−1 none), onset (B,) s, magnitude (B,) SI,
+    kind (0 step, 1 ramp), ramp_s; t (n,) the times t_{k+1}; phi_aa (n, 9, 9); phi_ab
+    (n, 2, 9, 6); plus, minus (m,) joint-state indices (minus = 30: none).  State gm, bias
+    (B, 12) and nav (B, 2, 9) is advanced in place; writes z_out (B, n, m) and, if
+    ``keep_x``, x_out (B, n, 30).
 
     A tile draws its noise :data:`NOISE_BLOCK_STEPS` steps at a time into a buffer that stays
     in cache, and propagates those steps (the state carried exactly between blocks: the
     same bits as one pass), so no (B, n, 33) array of normals is ever written."""
-    noise_keys = errors.noise_keys
     B = noise_keys.shape[0]
     n = t.shape[0]
     L = LANES
-    channels = N_GM + N_WHITE + out.z.shape[2]
+    channels = N_GM + N_WHITE + z_out.shape[2]
     local = lanes.tile_rows(0, L)
     for tile in prange((B + L - 1) // L):
         rows = lanes.tile_rows(tile, B)
@@ -210,6 +205,29 @@ def truth_chunk(errors, faults, first_normal, t, phi_aa, phi_ab, state, out):
                 key = noise_keys[rows[l]]
                 fill_normals(np.uint64(key[0]), np.uint64(key[1]), np.uint64(key[2]),
                              np.uint64(key[3]), first, flat[l, :(k1 - k0) * channels])
-            _truth_tile(rows, local, n_real, noise[:, :k1 - k0], errors, faults, t[k0:k1],
-                        phi_aa[k0:k1], phi_ab[k0:k1], state, out.keep_x, out.x[:, k0:k1],
-                        out.z[:, k0:k1])
+            _truth_tile(rows, local, n_real, noise[:, :k1 - k0], gm_q, white_sd, obs_sd, gm_a,
+                        residual, fault_sensor, fault_onset, fault_magnitude, fault_kind, ramp_s,
+                        t[k0:k1], phi_aa[k0:k1], phi_ab[k0:k1], plus, minus, gm, bias, nav,
+                        keep_x, x_out[:, k0:k1], z_out[:, k0:k1])
+
+
+def truth_chunk(errors: SensorErrors, faults: Faults, first_normal: int, t, phi_aa, phi_ab,
+                state: TruthState, out: TruthOutputs):
+    """One chunk of n steps for the whole batch.
+
+    Parameters
+    ----------
+    errors : :class:`SensorErrors`; faults : :class:`Faults`
+    first_normal : the number of the chunk's first normal in every trajectory's stream
+        (step k's channel c is normal ``first_normal + 33 k + c``)
+    t : (n,) the times t_{k+1} (s); phi_aa : (n, 9, 9) the navigation block A_k of Φ_k;
+    phi_ab : (n, 2, 9, 6) the bias blocks of both systems
+    state : :class:`TruthState`, advanced in place; out : :class:`TruthOutputs`, written
+
+    The named tuples are unpacked here, in Python: Numba's parallel loops lost writes to
+    arrays reached through a tuple (a test of a two-field tuple showed it), so the compiled
+    function takes its arrays one by one."""
+    _truth_chunk(errors.noise_keys, first_normal, errors.gm_q, errors.white_sd, errors.obs_sd,
+                 errors.gm_a, errors.residual, faults.sensor, faults.onset_s, faults.magnitude,
+                 faults.kind, faults.ramp_s, t, phi_aa, phi_ab, errors.plus, errors.minus,
+                 state.gm, state.bias, state.nav, out.keep_x, out.x, out.z)
