@@ -1,6 +1,7 @@
 # drinsgen: the default run is a small, complete dataset (about 20 s on 2 cores).
 # Every key can be overridden on the command line; see README.md.
 defaults:
+  - config_schema          # types and choices of every key (drinsgen/schema.py)
   - imu: paper
   - rotation: sixteen
   - trajectory: moored

@@ -17,6 +17,7 @@ from omegaconf import DictConfig
 from .conf import CONFIG_DIR
 from .config import build_run_config
 from .pipeline import run_shard
+from . import schema  # noqa: F401  (registers config_schema before Hydra composes)
 
 log = logging.getLogger("drinsgen")
 

@@ -1,7 +1,9 @@
 """From a (Hydra) configuration to validated run settings.
 
-Every section is checked before any work starts: unknown keys, unknown presets and values
-out of range fail with a message that names the field and what is allowed.
+Keys, types and choices are checked by the schema (:mod:`drinsgen.schema`) when Hydra
+composes; :func:`build_run_config` checks what types cannot say (ranges, a whole number of
+steps, an onset inside the run), before any work starts, with a message that names the
+field and what is allowed.
 """
 
 from __future__ import annotations
@@ -22,23 +24,14 @@ from .model.observation import ObservationNoise
 from .model.rotation import RotationScheme
 from .model.scenario import InitialErrors, Scenario
 from .model.trajectory import ShipMotion
+from .schema import Config, RotationSettings, SimSettings, StoreSettings, unknown_key_message
 
-FIDELITIES = ("error_state", "strapdown")
-TASKS = ("generate", "observability")
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
 #: keys that change how fast a dataset is made, not what it contains
 PERFORMANCE_KEYS = ("batch_size", "threads", "output_dir", "progress", "dataset_name", "task")
 
-
-@dataclass(frozen=True)
-class StoreSettings:
-    every_s: float = 60.0
-    truth: bool = False
-    compression: str = "gzip"
-    compression_level: int = 4
-    chunk_trajectories: int = 64
-    chunk_samples: int = 256
+__all__ = ["RunConfig", "StoreSettings", "build_run_config", "PERFORMANCE_KEYS", "DTYPES"]
 
 
 @dataclass(frozen=True)
@@ -78,88 +71,77 @@ class RunConfig:
 
 
 def _section(cfg: dict, name: str, cls, drop=()):
-    """Build dataclass ``cls`` from ``cfg[name]``, refusing unknown keys."""
-    raw = dict(cfg.get(name) or {})
-    for k in drop:
-        raw.pop(k, None)
-    allowed = {f.name for f in dataclasses.fields(cls)}
-    out = {}
-    for key, value in raw.items():
-        if key not in allowed:
-            raise ValueError(f"{name}.{key}: unknown key; allowed: {', '.join(sorted(allowed))}")
-        out[key] = tuple(value) if isinstance(value, list) else value
-    return cls(**out)
+    """Build dataclass ``cls`` from ``cfg[name]`` (lists as tuples); the schema has checked
+    the keys and their types, and the fields a preset leaves out take ``cls``'s defaults."""
+    return cls(**{k: tuple(v) if isinstance(v, list) else v
+                  for k, v in (cfg.get(name) or {}).items() if k not in drop})
 
 
-def _positive(value, name, integer=False):
-    if integer and (not isinstance(value, int) or isinstance(value, bool)):
-        raise ValueError(f"{name}: must be a positive integer, got {value!r}")
+def _positive(value, name):
     if not value > 0:
         raise ValueError(f"{name}: must be > 0, got {value!r}")
 
 
-def build_run_config(cfg) -> RunConfig:
-    """Validate a resolved configuration (a dict or an OmegaConf DictConfig)."""
-    try:
-        from omegaconf import DictConfig, OmegaConf
-        if isinstance(cfg, DictConfig):
-            cfg = OmegaConf.to_container(cfg, resolve=True)
-    except ImportError:  # pragma: no cover
-        pass
+def _plain(cfg) -> dict:
+    """The configuration as plain data, checked against the schema (again for a composed
+    config, where "+key=value" skips it; only here for a dict). Choices become their names
+    and values no preset set (``???``) are left out, so the result holds what the presets
+    and overrides say and nothing more: it is stored, and hashed, as the dataset's config."""
+    from omegaconf import DictConfig, OmegaConf
+    from omegaconf.errors import ConfigAttributeError, ConfigKeyError
+    if isinstance(cfg, DictConfig):
+        cfg = OmegaConf.to_container(cfg, resolve=True)
     cfg = dict(cfg)
     cfg.pop("hydra", None)
     cfg.pop("experiment", None)
-    known = {"imu", "rotation", "trajectory", "faults", "filter", "diagnosis", "store",
-             "observation", "initial", "sim", "n_trajectories", "duration_h", "seed", "shard",
-             "batch_size", "device", "backend", "dtype", "fidelity", "output_dir", "threads", "progress",
-             "dataset_name", "name", "task"}
-    for key in cfg:
-        if key not in known:
-            raise ValueError(f"{key}: unknown top-level key; allowed: {', '.join(sorted(known))}")
+    try:  # "+imu.colour=red" gets past composition (appending skips the schema); not here
+        cfg = OmegaConf.to_container(OmegaConf.merge(Config, cfg), resolve=True,
+                                     enum_to_str=True)
+    except (ConfigKeyError, ConfigAttributeError) as ex:
+        raise ValueError(unknown_key_message(ex) or str(ex)) from ex
 
-    task = cfg.get("task", "generate")
-    if task not in TASKS:
-        raise ValueError(f"task: {task!r}; allowed: {', '.join(TASKS)}")
-    fidelity = cfg.get("fidelity", "error_state")
-    if fidelity not in FIDELITIES:
-        raise ValueError(f"fidelity: {fidelity!r}; allowed: {', '.join(FIDELITIES)}")
-    dtype = cfg.get("dtype", "float64")
-    if dtype not in DTYPES:
-        raise ValueError(f"dtype: {dtype!r}; allowed: {', '.join(DTYPES)}")
-    device = str(cfg.get("device", "cpu"))
+    def set_only(value):
+        if isinstance(value, dict):
+            return {k: set_only(v) for k, v in value.items() if v != "???"}
+        if isinstance(value, list):
+            return [set_only(v) for v in value]
+        return value
+    cfg = set_only(cfg)
+    unset = [f.name for f in dataclasses.fields(Config) if f.name not in cfg]
+    if unset:
+        raise ValueError(f"{', '.join(unset)}: no value; set it in conf/config.yaml or on "
+                         "the command line")
+    return cfg
+
+
+def build_run_config(cfg) -> RunConfig:
+    """Validate a configuration (a composed DictConfig, or a dict) and build the run."""
+    cfg = _plain(cfg)
+    task, fidelity, dtype = cfg["task"], cfg["fidelity"], cfg["dtype"]
+    device = cfg["device"]
     if device.split(":")[0] not in ("cpu", "cuda"):
         raise ValueError(f"device: {device!r}; allowed: cpu, cuda, cuda:N")
     if device.startswith("cuda") and not torch.cuda.is_available():
         raise ValueError(f"device: {device!r} was asked for but CUDA is not available here; "
                          "allowed: cpu")
     # resolved here, once: the stages get compiled or torch, and the data hash the resolved name
-    backend = resolve_backend(str(cfg.get("backend", "auto")), device)
+    backend = resolve_backend(cfg["backend"], device)
     cfg["backend"] = backend
-    duration_h = cfg.get("duration_h", 72.0)
-    if not isinstance(duration_h, (int, float)) or duration_h <= 0:
-        raise ValueError(f"duration_h: must be > 0, got {duration_h!r}")
+    duration_h = cfg["duration_h"]
+    _positive(duration_h, "duration_h")
     for key in ("n_trajectories", "batch_size"):
-        _positive(cfg.get(key, 1), key, integer=True)
-    shard = cfg.get("shard", 0)
-    if not isinstance(shard, int) or shard < 0:
-        raise ValueError(f"shard: must be an integer >= 0, got {shard!r}")
-    seed = cfg.get("seed", 0)
-    if not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
+        _positive(cfg[key], key)
+    for key in ("shard", "seed"):
+        if cfg[key] < 0:
+            raise ValueError(f"{key}: must be an integer >= 0, got {cfg[key]!r}")
 
     imu = _section(cfg, "imu", ImuGrade)
     imu.validate()
-    rot = dict(cfg.get("rotation") or {})
-    allowed_rot = {"name", "sequence", "rate_dps", "stop_s", "angle_deg", "outer_axis",
-                   "inner_axis", "offset_s"}
-    for key in rot:
-        if key not in allowed_rot:
-            raise ValueError(f"rotation.{key}: unknown key; allowed: {', '.join(sorted(allowed_rot))}")
-    scheme = RotationScheme.from_table(
-        rot.get("name", "custom"), list(rot.get("sequence", [])), float(rot.get("rate_dps", 10.0)),
-        float(rot.get("stop_s", 60.0)), float(rot.get("angle_deg", 180.0)),
-        str(rot.get("outer_axis", "x")), str(rot.get("inner_axis", "z")))
-    offset = float(rot.get("offset_s", 120.0))
+    rot = _section(cfg, "rotation", RotationSettings)
+    scheme = RotationScheme.from_table(rot.name, list(rot.sequence), rot.rate_dps, rot.stop_s,
+                                       rot.angle_deg, rot.outer_axis, rot.inner_axis)
+    if rot.offset_s < 0:
+        raise ValueError(f"rotation.offset_s: must be >= 0, got {rot.offset_s}")
     motion = _section(cfg, "trajectory", ShipMotion)
     duration_s = float(duration_h) * 3600.0
     motion.validate(duration_s)
@@ -167,62 +149,44 @@ def build_run_config(cfg) -> RunConfig:
     faults.validate(duration_s)
     obs = _section(cfg, "observation", ObservationNoise, drop=("mounting_deg", "lever_arm_m"))
     obs.validate()
-    obs_raw = dict(cfg.get("observation") or {})
-    mounting = tuple(float(a) for a in obs_raw.get("mounting_deg", (0.0, 0.0, 0.0)))
+    obs_raw = cfg.get("observation") or {}
+    mounting = tuple(obs_raw.get("mounting_deg", (0.0, 0.0, 0.0)))
     if len(mounting) != 3:
         raise ValueError(f"observation.mounting_deg: 3 angles (deg), got {mounting!r}")
-    lever = tuple(float(a) for a in obs_raw.get("lever_arm_m", (0.0, 0.0, 0.0)))
+    lever = tuple(obs_raw.get("lever_arm_m", (0.0, 0.0, 0.0)))
     if len(lever) != 3 or max(abs(a) for a in lever) > 500.0:
         raise ValueError(f"observation.lever_arm_m: 3 lengths (m, body axes, each within "
                          f"±500 m), got {lever!r}")
     initial = _section(cfg, "initial", InitialErrors)
-    sim = dict(cfg.get("sim") or {})
-    allowed_sim = {"dt_s", "substeps", "chunk_s", "vertical_damping_period_s", "imu_rate_hz"}
-    for key in sim:
-        if key not in allowed_sim:
-            raise ValueError(f"sim.{key}: unknown key; allowed: {', '.join(sorted(allowed_sim))}")
-    dt_s = float(sim.get("dt_s", 1.0))
+    sim = _section(cfg, "sim", SimSettings)
+    dt_s = sim.dt_s
     _positive(dt_s, "sim.dt_s")
     if abs(duration_s / dt_s - round(duration_s / dt_s)) > 1e-6:
         raise ValueError(f"duration_h: {duration_h} h is not a whole number of sim.dt_s steps")
-    substeps = sim.get("substeps", 4)
-    _positive(substeps, "sim.substeps", integer=True)
-    chunk_s = float(sim.get("chunk_s", 300.0))
-    _positive(chunk_s, "sim.chunk_s")
-    vdp = float(sim.get("vertical_damping_period_s", 100.0))
-    _positive(vdp, "sim.vertical_damping_period_s")
-    if offset < 0:
-        raise ValueError(f"rotation.offset_s: must be >= 0, got {offset}")
-    imu_rate_hz = float(sim.get("imu_rate_hz", 100.0))
-    _positive(imu_rate_hz, "sim.imu_rate_hz")
-    per_step = imu_rate_hz * dt_s
+    for key in ("substeps", "chunk_s", "vertical_damping_period_s", "imu_rate_hz"):
+        _positive(getattr(sim, key), f"sim.{key}")
+    per_step = sim.imu_rate_hz * dt_s
     if fidelity == "strapdown" and (abs(per_step - round(per_step)) > 1e-9 or round(per_step) % 2):
-        raise ValueError(f"sim.imu_rate_hz: {imu_rate_hz:g}; allowed: an even number of IMU "
+        raise ValueError(f"sim.imu_rate_hz: {sim.imu_rate_hz:g}; allowed: an even number of IMU "
                          f"samples per sim.dt_s ({dt_s:g} s), e.g. 100, 200, 50")
 
-    scenario = Scenario(duration_s=duration_s, dt_s=dt_s, substeps=int(substeps), chunk_s=chunk_s,
-                        vertical_damping_period_s=vdp, motion=motion, rotation=scheme,
-                        offsets_s=(0.0, offset), mounting_deg=mounting, lever_arm_m=lever,
-                        imu=imu, faults=faults,
-                        observation=obs, initial=initial, seed=int(seed), fidelity=fidelity,
-                        imu_rate_hz=imu_rate_hz)
-    filt = _section(cfg, "filter", FilterSettings, drop=("name",))
+    scenario = Scenario(duration_s=duration_s, dt_s=dt_s, substeps=sim.substeps,
+                        chunk_s=sim.chunk_s,
+                        vertical_damping_period_s=sim.vertical_damping_period_s,
+                        motion=motion, rotation=scheme, offsets_s=(0.0, rot.offset_s),
+                        mounting_deg=mounting, lever_arm_m=lever, imu=imu, faults=faults,
+                        observation=obs, initial=initial, seed=cfg["seed"], fidelity=fidelity,
+                        imu_rate_hz=sim.imu_rate_hz)
+    filt = _section(cfg, "filter", FilterSettings)
     filt.validate()
-    diag = _section(cfg, "diagnosis", DiagnosisSettings, drop=("name",))
+    diag = _section(cfg, "diagnosis", DiagnosisSettings)
     diag.validate(dt_s)
     store = _section(cfg, "store", StoreSettings)
     if store.every_s < dt_s or abs(store.every_s / dt_s - round(store.every_s / dt_s)) > 1e-9:
         raise ValueError(f"store.every_s: {store.every_s}; allowed: a whole multiple of "
                          f"sim.dt_s ({dt_s:g} s)")
-    if store.compression not in ("gzip", "lzf", "none"):
-        raise ValueError(f"store.compression: {store.compression!r}; allowed: gzip, lzf, none")
-    progress = cfg.get("progress", "auto")
-    if progress not in ("auto", "on", "off", True, False):
-        raise ValueError(f"progress: {progress!r}; allowed: auto, on, off")
     return RunConfig(scenario=scenario, filter=filt, diagnosis=diag, store=store,
-                     n_trajectories=int(cfg.get("n_trajectories", 24)), shard=int(shard),
-                     batch_size=int(cfg.get("batch_size", 512)), device=device, backend=backend,
-                     dtype=dtype,
-                     fidelity=fidelity, output_dir=str(cfg.get("output_dir", "datasets/default")),
-                     threads=int(cfg.get("threads", 0)), progress=str(progress), task=task,
-                     resolved=cfg)
+                     n_trajectories=cfg["n_trajectories"], shard=cfg["shard"],
+                     batch_size=cfg["batch_size"], device=device, backend=backend, dtype=dtype,
+                     fidelity=fidelity, output_dir=cfg["output_dir"], threads=cfg["threads"],
+                     progress=cfg["progress"], task=task, resolved=cfg)

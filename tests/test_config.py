@@ -1,5 +1,7 @@
 """Bad input fails at start with the field and what is allowed."""
 
+import re
+
 import pytest
 from conftest import compose_config, run_config
 from hydra.errors import ConfigCompositionException, MissingConfigException
@@ -10,11 +12,11 @@ from hydra.errors import ConfigCompositionException, MissingConfigException
     (["faults=single", "duration_h=2", "faults.onset_s=9000"], r"faults.onset_s: .*allowed: 0 <= onset_s"),
     (["faults=single", "faults.sensor=gyro3_x"], r"faults.sensor: unknown sensor 'gyro3_x'; allowed: gyro1_x"),
     (["faults=paper_mc", "duration_h=24"], r"faults.onset_window_h"),
-    (["dtype=float16"], "dtype: 'float16'; allowed: float64, float32"),
-    (["fidelity=hifi"], "fidelity: 'hifi'; allowed: error_state, strapdown"),
     (["fidelity=strapdown", "sim.imu_rate_hz=75"], r"sim.imu_rate_hz: 75; allowed: an even number"),
-    (["+imu.colour=red"], r"imu.colour: unknown key; allowed:"),
-    (["filter.variant=ukf"], "filter.variant: 'ukf'; allowed: kf, stf, rnstf"),
+    (["+imu.colour=red"], r"imu.colour: unknown key; allowed:"),  # "+" gets past composition
+    (["+foo=1"], r"foo: unknown key; allowed: backend, batch_size,"),
+    (["faults=cases", "duration_h=25", "faults.cases=[{sensor: acc1_x, magnitude: 1}]"],
+     r"faults.cases\[0\]: needs exactly the keys sensor, magnitude, onset_s"),
     (["store.every_s=1.5"], "store.every_s"),
     (["trajectory.latitude_deg=89"], "trajectory.latitude_deg"),
     (["n_trajectories=0"], "n_trajectories"),
@@ -22,6 +24,49 @@ from hydra.errors import ConfigCompositionException, MissingConfigException
 def test_bad_values_name_the_field(overrides, match):
     with pytest.raises(ValueError, match=match):
         run_config(*overrides)
+
+
+def _chain(e) -> str:
+    """An exception's message with its causes', as Hydra prints them."""
+    parts = []
+    while e is not None:
+        parts.append(str(e))
+        e = e.__cause__
+    return "\n".join(parts)
+
+
+# the schema (drinsgen.schema) rejects these while Hydra composes, before build_run_config
+@pytest.mark.parametrize("overrides,match", [
+    (["dtype=float16"], r"Invalid value 'float16', expected one of \[float64, float32\]\n"
+                        r"\s*full_key: dtype"),
+    (["fidelity=hifi"], r"Invalid value 'hifi', expected one of \[error_state, strapdown\]\n"
+                        r"\s*full_key: fidelity"),
+    (["filter.variant=ukf"], r"Invalid value 'ukf', expected one of \[kf, stf, rnstf\]\n"
+                             r"\s*full_key: filter.variant"),
+    (["store.compression=zstd"], r"expected one of \[gzip, lzf, none\]\n"
+                                 r"\s*full_key: store.compression"),
+    (["rotation.outer_axis=w"], r"expected one of \[x, y, z\]\n\s*full_key: rotation.outer_axis"),
+    (["n_trajectories=abc"], r"Value 'abc' of type 'str' could not be converted to Integer\n"
+                             r"\s*full_key: n_trajectories"),
+    (["imu.noise=maybe"], r"full_key: imu.noise"),
+    (["imu.foo=1"], r"Key 'foo' not in 'ImuSchema'\n\s*full_key: imu.foo"),
+])
+def test_schema_rejects_at_compose_time(overrides, match):
+    with pytest.raises(ConfigCompositionException) as e:
+        compose_config(*overrides)
+    assert re.search(match, _chain(e.value)), _chain(e.value)
+
+
+def test_schema_checks_plain_dicts_too():
+    from drinsgen.config import build_run_config
+    from omegaconf import OmegaConf
+    cfg = OmegaConf.to_container(compose_config("progress=off"), resolve=False)
+    cfg["output_dir"] = "/tmp/unused"
+    assert build_run_config(cfg).data_hash() == run_config().data_hash()
+    with pytest.raises(ValueError, match=r"sim.foo: unknown key; allowed: chunk_s, dt_s"):
+        build_run_config({**cfg, "sim": {**cfg["sim"], "foo": 1}})
+    with pytest.raises(ValueError, match=r"expected one of \[float64, float32\]"):
+        build_run_config({**cfg, "dtype": "float16"})
 
 
 def test_unknown_preset_lists_the_allowed_ones():

@@ -1,0 +1,182 @@
+"""The configuration schema: Hydra structured configs, registered in Hydra's ConfigStore.
+
+``conf/config.yaml`` starts its defaults list with ``config_schema`` (Hydra's "extending
+configs" pattern), so every preset and every command-line override is checked against
+:class:`Config` while Hydra composes, before any work starts: an unknown key, a value of
+the wrong type or a name outside a choice fails with OmegaConf's message, which names the
+full key and, for a choice, the allowed values. What types cannot say (ranges, a whole
+number of steps, an onset inside the run) stays in :func:`drinsgen.config.build_run_config`
+and the settings' ``validate()``.
+
+Declared once: a section's field names, and the defaults of fields a preset leaves out,
+are those of its domain dataclass (:class:`~drinsgen.model.imu.ImuGrade`,
+:class:`~drinsgen.estimation.filter.FilterSettings`, …); the nodes below are derived from
+them, with a choice (an :class:`enum.Enum`) where a field takes one of a few names. The
+nodes hold no defaults of their own (``???`` in ``--cfg job``: "not set by the preset,
+the domain default applies"), so the resolved configuration, stored in each shard and
+hashed by ``RunConfig.data_hash()``, is what the presets and overrides say and nothing
+more, as before the schema.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import typing
+from dataclasses import dataclass, field
+from typing import Any, List, Tuple
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+from .backend import BACKENDS
+from .estimation.diagnosis import DiagnosisSettings
+from .estimation.filter import VARIANTS, FilterSettings
+from .model.faults import KINDS, MODES, FaultScenario
+from .model.imu import ImuGrade
+from .model.observation import ObservationNoise
+from .model.scenario import InitialErrors
+from .model.trajectory import ShipMotion
+
+
+def _choice(name: str, values) -> type[enum.Enum]:
+    """An Enum whose members are named (and valued) by ``values``: what OmegaConf checks a
+    name against and lists when it is not one of them."""
+    return enum.Enum(name, [(v, v) for v in values], module=__name__, qualname=name)
+
+
+Task = _choice("Task", ("generate", "observability"))
+Fidelity = _choice("Fidelity", ("error_state", "strapdown"))
+Dtype = _choice("Dtype", ("float64", "float32"))
+Backend = _choice("Backend", BACKENDS)
+Progress = _choice("Progress", ("auto", "on", "off"))
+FilterVariant = _choice("FilterVariant", VARIANTS)
+FaultMode = _choice("FaultMode", MODES)
+FaultKind = _choice("FaultKind", KINDS)
+FaultSign = _choice("FaultSign", ("positive", "random"))
+FaultAssignment = _choice("FaultAssignment", ("balanced", "random"))
+Compression = _choice("Compression", ("gzip", "lzf", "none"))
+TrajectoryKind = _choice("TrajectoryKind", ("moored", "cruise"))
+Axis = _choice("Axis", ("x", "y", "z"))
+
+
+# ------------------------------------------------- sections without a domain class of their own
+@dataclass(frozen=True)
+class StoreSettings:
+    every_s: float = 60.0
+    truth: bool = False
+    compression: str = "gzip"
+    compression_level: int = 4
+    chunk_trajectories: int = 64
+    chunk_samples: int = 256
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    dt_s: float = 1.0
+    substeps: int = 4
+    chunk_s: float = 300.0
+    vertical_damping_period_s: float = 100.0
+    imu_rate_hz: float = 100.0
+
+
+@dataclass(frozen=True)
+class RotationSettings:
+    """The rotation table as configured (:meth:`RotationScheme.from_table`'s arguments)."""
+
+    name: str = "custom"
+    sequence: tuple = ()  # "Z+" / "X-" entries, or {axis, angle_deg}
+    rate_dps: float = 10.0
+    stop_s: float = 60.0
+    angle_deg: float = 180.0
+    outer_axis: str = "x"
+    inner_axis: str = "z"
+    offset_s: float = 120.0  # system 2's start after system 1's
+
+
+# ------------------------------------------------------------------------------ nodes
+def _node(cls, name: str, extra: dict | None = None, **types):
+    """A structured-config node with the fields of dataclass ``cls`` (then ``extra``), typed
+    as there unless ``types`` says otherwise (``object`` becomes ``Any``), none with a
+    default."""
+    hints = typing.get_type_hints(cls)
+    spec = [(f.name, types.get(f.name, hints[f.name])) for f in dataclasses.fields(cls)]
+    spec += list((extra or {}).items())
+    node = dataclasses.make_dataclass(
+        name, [(n, Any if t is object else t, field(default=MISSING)) for n, t in spec])
+    node.__module__, node.__qualname__ = __name__, name  # importable: configs pickle
+    node.__doc__ = f"Schema of {cls.__module__}.{cls.__qualname__} (see drinsgen.schema)."
+    return node
+
+
+@dataclass
+class FaultCaseSchema:
+    sensor: str = MISSING
+    magnitude: float = MISSING
+    onset_s: float = MISSING
+
+
+ImuSchema = _node(ImuGrade, "ImuSchema")
+RotationSchema = _node(RotationSettings, "RotationSchema", sequence=List[Any],
+                       outer_axis=Axis, inner_axis=Axis)
+TrajectorySchema = _node(ShipMotion, "TrajectorySchema", kind=TrajectoryKind)
+FaultsSchema = _node(FaultScenario, "FaultsSchema", mode=FaultMode, kind=FaultKind,
+                     cases=List[FaultCaseSchema], sign=FaultSign, assignment=FaultAssignment)
+FilterSchema = _node(FilterSettings, "FilterSchema", variant=FilterVariant)
+DiagnosisSchema = _node(DiagnosisSettings, "DiagnosisSchema")
+ObservationSchema = _node(ObservationNoise, "ObservationSchema",
+                          extra={"mounting_deg": Tuple[float, float, float],
+                                 "lever_arm_m": Tuple[float, float, float]})
+StoreSchema = _node(StoreSettings, "StoreSchema", compression=Compression)
+InitialSchema = _node(InitialErrors, "InitialSchema")
+SimSchema = _node(SimSettings, "SimSchema")
+
+
+@dataclass
+class Config:
+    """The generator's primary config (``conf/config.yaml`` gives the values)."""
+
+    imu: ImuSchema = field(default_factory=ImuSchema)
+    rotation: RotationSchema = field(default_factory=RotationSchema)
+    trajectory: TrajectorySchema = field(default_factory=TrajectorySchema)
+    faults: FaultsSchema = field(default_factory=FaultsSchema)
+    filter: FilterSchema = field(default_factory=FilterSchema)
+    diagnosis: DiagnosisSchema = field(default_factory=DiagnosisSchema)
+    observation: ObservationSchema = field(default_factory=ObservationSchema)
+    store: StoreSchema = field(default_factory=StoreSchema)
+    initial: InitialSchema = field(default_factory=InitialSchema)
+    sim: SimSchema = field(default_factory=SimSchema)
+    task: Task = MISSING
+    dataset_name: str = MISSING
+    n_trajectories: int = MISSING
+    duration_h: float = MISSING
+    seed: int = MISSING
+    shard: int = MISSING
+    batch_size: int = MISSING
+    device: str = MISSING
+    backend: Backend = MISSING
+    dtype: Dtype = MISSING
+    fidelity: Fidelity = MISSING
+    threads: int = MISSING
+    progress: Progress = MISSING
+    output_dir: str = MISSING
+
+
+def unknown_key_message(ex) -> str | None:
+    """For OmegaConf's "Key 'k' not in 'ImuSchema'": the field and the keys allowed there."""
+    from omegaconf.errors import ConfigAttributeError, ConfigKeyError
+    node = getattr(ex, "object_type", None)
+    if not (isinstance(ex, (ConfigKeyError, ConfigAttributeError))
+            and dataclasses.is_dataclass(node)):
+        return None
+    allowed = ", ".join(sorted(f.name for f in dataclasses.fields(node)))
+    return f"{ex.full_key}: unknown key; allowed: {allowed}"
+
+
+def register() -> None:
+    """Put the schemas in Hydra's ConfigStore (done on import; idempotent)."""
+    cs = ConfigStore.instance()
+    cs.store(name="config_schema", node=Config)
+
+
+register()
