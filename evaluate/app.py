@@ -6,12 +6,15 @@ comparison table and ROC plot across them is added, labelled by how their config
 
 from __future__ import annotations
 
+import enum
 import json
 import os
+from dataclasses import dataclass
 
 import hydra
 from drinsgen.conf import CONFIG_DIR
-from omegaconf import DictConfig
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig
 
 from drinsgen.io.data import open_datasets
 
@@ -73,9 +76,26 @@ def evaluate(dataset: str, output_dir: str, figures: bool = True, traces: str = 
     return all_metrics[0] if len(all_metrics) == 1 else {"datasets": all_metrics}
 
 
+Traces = enum.Enum("Traces", [(v, v) for v in ("summary", "per_run")], module=__name__)
+
+
+@dataclass
+class EvaluateConfig:
+    """Schema of ``conf/evaluate.yaml`` (registered as ``evaluate_schema``, first in its
+    defaults list): types and choices checked when Hydra composes."""
+
+    dataset: str = MISSING
+    output_dir: str = MISSING
+    figures: bool = MISSING
+    traces: Traces = MISSING
+
+
+ConfigStore.instance().store(name="evaluate_schema", node=EvaluateConfig)
+
+
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="evaluate")
 def main(cfg: DictConfig):
-    evaluate(str(cfg.dataset), str(cfg.output_dir), bool(cfg.figures), str(cfg.traces))
+    evaluate(cfg.dataset, cfg.output_dir, cfg.figures, cfg.traces.name)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -5,6 +5,7 @@ import torch
 from drinsgen.conf import CONFIG_DIR
 from hydra import compose, initialize_config_dir
 
+import drinsgen.schema  # noqa: F401  (registers config_schema before Hydra composes)
 from drinsgen.config import build_run_config
 
 torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))

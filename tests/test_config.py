@@ -95,3 +95,14 @@ def test_cfg_job_prints_the_resolved_config(experiment):
     out = subprocess.run([sys.executable, "-m", "drinsgen", f"experiment={experiment}", "--cfg", "job"],
                          capture_output=True, text=True, check=True, timeout=120)
     assert "n_trajectories:" in out.stdout and "faults:" in out.stdout
+
+
+def test_evaluate_config_has_a_schema_too():
+    import drinsgen.evaluate.app  # noqa: F401  (registers evaluate_schema)
+    from drinsgen.conf import CONFIG_DIR
+    from hydra import compose, initialize_config_dir
+    with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
+        assert compose("evaluate", overrides=["dataset=/x"]).traces.name == "summary"
+        with pytest.raises(ConfigCompositionException) as e:
+            compose("evaluate", overrides=["dataset=/x", "traces=all"])
+    assert re.search(r"expected one of \[summary, per_run\]\n\s*full_key: traces", _chain(e.value))
