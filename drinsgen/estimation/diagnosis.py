@@ -161,11 +161,15 @@ class Diagnoser:
         self.score_post = torch.zeros(B, N_SENSORS, **f64)
 
     def update(self, theta: torch.Tensor, t_s: torch.Tensor, unit: torch.Tensor | None = None) -> torch.Tensor:
-        """Consume one chunk θ̂ (B, n, 12) at times t_s (n,); returns d (B, n, 12).
+        """Consume one chunk of estimates; returns the diagnosis function d (B, n, 12).
 
-        θ̂ is in deg/h and µg, or θ̂ / unit is, for a unit (12,) given (the pipeline passes
-        the filter's SI estimates and the units in SI, and the compiled update divides as it
-        reads them)."""
+        Parameters
+        ----------
+        theta : (B, n, 12) the bias estimates θ̂, sensor order, in deg/h and µg, or such
+            that θ̂ / unit is (the pipeline passes the filter's SI estimates with
+            ``unit = sensor_unit_si``, and the compiled update divides as it reads them)
+        t_s : (n,) the samples' times (s)
+        unit : (12,) or None, see ``theta``"""
         if self.backend == "compiled":
             return self._update_compiled(theta, t_s, unit)
         if unit is not None:

@@ -352,7 +352,18 @@ class StrongTrackingFilter:
         return x, P, V, gamma, lam
 
     def run(self, phi_si: torch.Tensor, z_si: torch.Tensor, keep_theta_var: bool = False) -> FilterOutput:
-        """Filter one chunk: Φ (n, 30, 30) shared by the batch, z (B, n, 9), both SI."""
+        """Filter one chunk of n steps for the whole batch (eqs. 13-18).
+
+        Parameters
+        ----------
+        phi_si : (n, 30, 30) float64, Φ_k in SI, shared by the batch (the nominal model's)
+        z_si : (B, n, 9) the observations in SI (the rows the filter uses are picked here)
+        keep_theta_var : also return the variances of θ̂
+
+        Returns a :class:`FilterOutput`: θ̂ (B, n, 12) in SI (rad/s, m/s²; sensor order),
+        the innovations γ (B, n, m) in SI, the fading factors λ (B, n) and, if asked, θ̂'s
+        variances (B, n, 12), all float64; the state (x, P, V) carries over to the next
+        chunk."""
         z = z_si.to(self.device)
         if not self._all_rows:  # a subset of the rows (a copy; all of them need none)
             z = z[..., self.obs_rows]

@@ -48,6 +48,9 @@ class NominalModel:
         return nav["C_bn"] @ self.mount[system].to(t_s.device) @ c_sb
 
     def chunk(self, k0: int, n: int) -> NominalChunk:
+        """Steps k0 … k0 + n − 1: their sample times (n,) and transition matrices Φ_k
+        (n, 30, 30), float64 SI, with C_s^n averaged over each step by the midpoint rule
+        (``substeps`` points) and the navigation matrix at its middle."""
         s, dev = self.s, self.device
         dt = s.dt_s
         k = torch.arange(k0, k0 + n, dtype=torch.float64, device=dev)

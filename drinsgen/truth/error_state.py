@@ -63,10 +63,16 @@ class TruthSimulator:
         self.noise = NoiseStreams(scenario.seed, self.indices, namespace)
 
     def step_chunk(self, nominal: NominalChunk, keep_truth: bool = True):
-        """Propagate over one chunk: returns ``(x_true (B, n, 30), z (B, n, 9))`` in SI.
+        """Propagate over one chunk of n steps.
 
-        ``keep_truth=False`` says that the caller needs z only: the compiled kernel then
-        does not write x_true (72 MB a chunk at B = 1000) and returns None for it."""
+        Parameters
+        ----------
+        nominal : the chunk's :class:`~drinsgen.model.nominal.NominalChunk` (Φ_k, times)
+        keep_truth : False when the caller needs z only: the compiled kernel then does not
+            write x_true (72 MB a chunk at B = 1000) and None is returned for it
+
+        Returns ``(x_true, z)``: the true joint error state (B, n, 30) and the observation
+        (B, n, 9) at t_{k0+1} … t_{k0+n}, SI, float64."""
         B, n = len(self.indices), nominal.t_s.shape[0]
         if self.backend == "compiled":  # the kernel draws its own normals
             return self._step_chunk_compiled(nominal, self.noise.take(n, N_NOISE_CHANNELS), keep_truth)
