@@ -8,13 +8,12 @@ import torch
 from conftest import run_config
 
 from drinsgen.model import earth
-from drinsgen.model.attitude import skew
+from drinsgen.model.attitude import attitude_error, skew
 from drinsgen.model.scenario import system_mounting
 from drinsgen.model.units import DPH, UG
 from drinsgen.truth.imu_samples import gauge_heights, increments
 from drinsgen.truth.mechanisation import (
     StrapdownSystem,
-    attitude_error,
     dcm_to_quaternion,
     mechanise_reference,
     quaternion_to_dcm,
