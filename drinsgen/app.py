@@ -14,6 +14,7 @@ import hydra
 import torch
 from omegaconf import DictConfig
 
+from ._cli import run_hydra, user_errors
 from .conf import CONFIG_DIR
 from .config import build_run_config
 from .pipeline import run_shard
@@ -63,8 +64,15 @@ def generate(cfg: DictConfig):
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")
-def main(cfg: DictConfig):
+@user_errors("drinsgen")
+def _hydra_main(cfg: DictConfig):
     generate(cfg)
+
+
+def main():
+    """The ``drinsgen`` command: a bad value stops with one line on stderr (the field, the
+    value, what is allowed); ``HYDRA_FULL_ERROR=1`` gives the traceback instead."""
+    run_hydra("drinsgen", _hydra_main)
 
 
 if __name__ == "__main__":  # pragma: no cover

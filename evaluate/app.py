@@ -10,8 +10,10 @@ import json
 import os
 
 import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from drinsgen._cli import run_hydra, user_errors
 from drinsgen.conf import CONFIG_DIR
-from omegaconf import DictConfig
 
 from drinsgen.io.data import open_datasets
 
@@ -74,8 +76,17 @@ def evaluate(dataset: str, output_dir: str, figures: bool = True, traces: str = 
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="evaluate")
-def main(cfg: DictConfig):
+@user_errors("drinseval")
+def _hydra_main(cfg: DictConfig):
+    if OmegaConf.is_missing(cfg, "dataset"):
+        raise ValueError("dataset: missing; allowed: dataset=PATH, a shard file, a dataset "
+                         "folder or a multirun folder")
     evaluate(str(cfg.dataset), str(cfg.output_dir), bool(cfg.figures), str(cfg.traces))
+
+
+def main():
+    """The ``drinseval`` command: a bad value or path stops with one line on stderr."""
+    run_hydra("drinseval", _hydra_main)
 
 
 if __name__ == "__main__":  # pragma: no cover
