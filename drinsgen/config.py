@@ -21,6 +21,7 @@ from .model.imu import ImuGrade
 from .model.observation import ObservationNoise
 from .model.rotation import RotationScheme
 from .model.scenario import InitialErrors, Scenario
+from .model.sensors import sensor_index
 from .model.trajectory import ShipMotion
 
 FIDELITIES = ("error_state", "strapdown")
@@ -98,6 +99,27 @@ def _positive(value, name, integer=False):
         raise ValueError(f"{name}: must be > 0, got {value!r}")
 
 
+def _single_fault_keys(cfg: dict) -> None:
+    """Every faults preset has the keys of ``faults=single`` (null where unused), so that
+    ``faults.sensor=…`` reaches this check instead of Hydra's "not in struct": the nulls are
+    dropped (the data hash stays what it was) and a single-fault key set for another mode is
+    refused, naming the field."""
+    raw = cfg.get("faults")
+    if not isinstance(raw, dict):
+        return
+    raw = {k: v for k, v in raw.items() if v is not None}
+    cfg["faults"] = raw
+    mode = raw.get("mode", "none")
+    if mode == "single":
+        return
+    for key in ("sensor", "onset_s", "magnitude"):
+        if key in raw:
+            if key == "sensor":
+                sensor_index(raw["sensor"], "faults.sensor")
+            raise ValueError(f"faults.{key}: used only by a single fault, but these faults are "
+                             f"mode {mode!r}; allowed: faults=single faults.{key}=…")
+
+
 def build_run_config(cfg) -> RunConfig:
     """Validate a resolved configuration (a dict or an OmegaConf DictConfig)."""
     try:
@@ -163,6 +185,7 @@ def build_run_config(cfg) -> RunConfig:
     motion = _section(cfg, "trajectory", ShipMotion)
     duration_s = float(duration_h) * 3600.0
     motion.validate(duration_s)
+    _single_fault_keys(cfg)
     faults = _section(cfg, "faults", FaultScenario)
     faults.validate(duration_s)
     obs = _section(cfg, "observation", ObservationNoise, drop=("mounting_deg", "lever_arm_m"))

@@ -11,3 +11,8 @@ fault_fraction: 1.0
 assignment: balanced
 sign: positive       # positive | random
 kind: step
+# the keys of faults=single, unused here: faults.sensor=… on this preset is refused by name
+sensor: null
+onset_s: null
+magnitude: null
+ramp_s: null       # kind=ramp: time to reach the full magnitude (null: 600 s)
