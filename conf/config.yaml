@@ -11,6 +11,7 @@ defaults:
   - store: default
   - _self_
   - experiment: null
+  - override hydra/help: drinsgen
 
 task: generate           # generate (a dataset shard) | observability (paper Fig. 1)
 dataset_name: default

@@ -1,4 +1,8 @@
 # drinseval / python -m evaluate: score a drinsgen dataset.
+defaults:
+  - override hydra/help: drinseval
+  - _self_
+
 dataset: ???                # a shard file, a dataset folder or a multirun folder
 output_dir: ${hydra:runtime.cwd}/evaluation/${now:%Y-%m-%d_%H-%M-%S}
 figures: true

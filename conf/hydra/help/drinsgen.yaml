@@ -1,0 +1,38 @@
+# `drinsgen --help` (selected in config.yaml). Keep in step with README.md's tables.
+app_name: drinsgen
+header: |
+  drinsgen: labelled fault datasets for redundant dual-axis rotational INS (one job = one shard).
+
+  Usage: drinsgen [KEY=VALUE ...]      one shard, e.g. datasets/default/shard-00000.h5
+         drinsgen -m KEY=A,B ...       a sweep (hydra/launcher=joblib for parallel jobs)
+         drinsgen --cfg job --resolve  print the resolved configuration and stop
+         drinseval dataset=PATH        score a dataset (drinseval --help)
+footer: |
+  Bad values stop before any work with one line naming the field (HYDRA_FULL_ERROR=1: traceback).
+  Hydra's own flags: drinsgen --hydra-help
+template: |
+  ${hydra.help.header}
+  == Experiments (experiment=NAME) ==
+    experiment=paper_table2   the paper's Monte Carlo: 12 sensors x 3 classes x 10 runs, 72 h each
+    experiment=paper_fig5     the six single faults of Fig. 5 at 24 h, stored every 5 s
+    experiment=fault_free     100 fault-free 72 h runs, for the false-alarm rate
+    experiment=observability  Fig. 1: observability degree of system 1's biases, VP vs AVP
+    experiment=quick          a one-minute smoke dataset
+
+  == Overrides users need most ==
+    n_trajectories=N duration_h=H seed=S shard=K output_dir=DIR   size, length (h), randomness, shard, where
+    device=cpu|cuda dtype=float64|float32 batch_size=N threads=N  where and how fast (batch_size never changes the data)
+    fidelity=error_state|strapdown sim.imu_rate_hz=HZ             linear error model, or two strapdown mechanisations
+    rotation=sixteen|single_axis|none rotation.offset_s=S         the scheme and system 2's start offset
+    trajectory=moored|cruise trajectory.latitude_deg=D trajectory.speed_mps=V
+    imu=paper|marine_fog imu.noise=false                          IMU grade; noise=false: deterministic errors only
+    faults=none | faults=paper_mc faults.fault_fraction=0.5       no faults; the paper's design with half the runs fault-free
+    faults=single faults.sensor=acc1_y faults.onset_s=S faults.magnitude=M   one fault in every run (deg/h or ug); faults.kind=ramp faults.ramp_s=S
+    filter=rnstf|stf|kf filter.weakening=B filter.forgetting=RHO  the filter variant and its parameters
+    diagnosis.threshold=T diagnosis.window_s=S diagnosis.confirm_s=S   the test
+    store.every_s=S store.truth=true                              decimation of the stored series; also the true error states
+
+  == Configuration groups (group=option) ==
+  $APP_CONFIG_GROUPS
+
+  ${hydra.help.footer}
