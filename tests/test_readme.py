@@ -1,0 +1,86 @@
+"""Every ```bash and ```python block of README.md runs, at small sizes, in a fresh folder.
+
+drinsgen commands get SMALL in place of the README's values for those keys, which keeps
+the README's other overrides and shrinks the run; the lines listed in SKIP are not run, each for
+the reason given.
+"""
+
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+BIN = Path(sys.executable).parent
+
+SMALL = ["n_trajectories=4", "duration_h=0.5", "faults.onset_window_h=[0.1,0.2]",
+         "filter.calibration_trajectories=2", "filter.calibration_h=0.5",
+         "filter.calibration_skip_h=0.1", "progress=off"]
+
+#: a line's start → why it is not run here
+SKIP = {
+    "pip install": "installs packages: tests/test_install.py covers the install",
+    "python -m pytest": "the test suite itself",
+    "drinsgen -m shard='range(0,64)' hydra/launcher=slurm": "needs a SLURM cluster",
+    "drinsgen -m experiment=paper_table2": "a joblib sweep: too slow for CI here (joblib workers "
+        "each import torch); tests/io/test_storage.py runs a joblib multirun",
+}
+
+
+def blocks():
+    text = README.read_text()
+    return re.findall(r"```(bash|python)\n(.*?)```", text, flags=re.S)
+
+
+def _command(line):
+    """A README command line as argv, shrunk; None with a reason when it is skipped."""
+    line = line.split("   #")[0].split("  #")[0].strip()
+    for start, why in SKIP.items():
+        if line.startswith(start):
+            return None, why
+    argv = shlex.split(line)
+    if argv[0] == "drinsgen":
+        multirun = "-m" in argv
+        small = dict(a.split("=", 1) for a in SMALL)
+        keep = [a for a in argv if a.split("=", 1)[0] not in small]  # Hydra refuses a key twice
+        argv = keep + SMALL
+        if multirun:  # two shards of the sweep, not eight
+            argv = [re.sub(r"^shard=range\(0,\d+\)$", "shard=range(0,2)", a) for a in argv]
+    return argv, None
+
+
+@pytest.mark.slow
+def test_readme_blocks_run(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
+    found = blocks()
+    assert [lang for lang, _ in found].count("python") >= 1
+    skipped, ran = [], []
+    # the Python block reads what the bash blocks wrote: run them in README order
+    for lang, body in found:
+        if lang == "python":
+            code = body + "\nassert len(next(iter(loader))['d']) > 0\n"
+            r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                               capture_output=True, text=True, timeout=120)
+            assert r.returncode == 0, f"README python block failed:\n{body}\n{r.stderr}"
+            ran.append("python block")
+            continue
+        for line in body.splitlines():
+            if not line.strip() or line.lstrip().startswith("#"):
+                continue
+            argv, why = _command(line)
+            if argv is None:
+                skipped.append((line.strip(), why))
+                continue
+            r = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True,
+                               timeout=300)
+            assert r.returncode == 0, f"README line failed: {line}\n{r.stdout}\n{r.stderr}"
+            ran.append(line.strip())
+    assert len(skipped) == len(SKIP), skipped  # every listed skip still matches a README line
+    assert (tmp_path / "datasets" / "default" / "shard-00000.h5").exists()
+    assert (tmp_path / "evaluation" / "default" / "report.md").exists()
+    print("ran:", *ran, "skipped:", *(f"{line}  ({why})" for line, why in skipped), sep="\n  ")
