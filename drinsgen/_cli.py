@@ -97,7 +97,8 @@ def one_line(text: str) -> str:
 def run_hydra(prog: str, hydra_main) -> None:
     """Run a ``@hydra.main`` function; a composition error is printed as one line."""
     global _held
-    if full_error():
+    if full_error() or {"-m", "--multirun"} & set(sys.argv[1:]):
+        # a sweep's jobs may run in other processes: nothing would release stderr here
         return hydra_main()
     real = sys.stderr
     _held = _HeldStderr(real)
