@@ -1,6 +1,7 @@
 # drinseval / python -m drinsgen.evaluate: score a drinsgen dataset.
 defaults:
   - evaluate_schema         # types and choices (drinsgen/evaluate/app.py)
+  - override hydra/help: drinseval
   - _self_
 
 dataset: ???                # a shard file, a dataset folder or a multirun folder

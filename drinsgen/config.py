@@ -23,6 +23,7 @@ from .model.imu import ImuGrade
 from .model.observation import ObservationNoise
 from .model.rotation import RotationScheme
 from .model.scenario import InitialErrors, Scenario
+from .model.sensors import sensor_index
 from .model.trajectory import ShipMotion
 from .schema import Config, RotationSettings, SimSettings, StoreSettings, unknown_key_message
 
@@ -82,6 +83,23 @@ def _positive(value, name):
         raise ValueError(f"{name}: must be > 0, got {value!r}")
 
 
+def _single_fault_keys(cfg: dict) -> None:
+    """A single fault's keys (``faults.sensor=…``, …) set for faults of another mode would
+    be ignored: refused instead, naming the field (a bad sensor name first)."""
+    raw = cfg.get("faults")
+    if not isinstance(raw, dict):
+        return
+    mode = raw.get("mode", "none")
+    if mode == "single":
+        return
+    for key in ("sensor", "onset_s", "magnitude"):
+        if key in raw:
+            if key == "sensor":
+                sensor_index(raw["sensor"], "faults.sensor")
+            raise ValueError(f"faults.{key}: used only by a single fault, but these faults are "
+                             f"mode {mode!r}; allowed: faults=single faults.{key}=…")
+
+
 def _plain(cfg) -> dict:
     """The configuration as plain data, checked against the schema (again for a composed
     config, where "+key=value" skips it; only here for a dict). Choices become their names
@@ -117,6 +135,7 @@ def _plain(cfg) -> dict:
 def build_run_config(cfg) -> RunConfig:
     """Validate a configuration (a composed DictConfig, or a dict) and build the run."""
     cfg = _plain(cfg)
+    _single_fault_keys(cfg)
     task, fidelity, dtype = cfg["task"], cfg["fidelity"], cfg["dtype"]
     device = cfg["device"]
     if device.split(":")[0] not in ("cpu", "cuda"):
@@ -145,6 +164,7 @@ def build_run_config(cfg) -> RunConfig:
     motion = _section(cfg, "trajectory", ShipMotion)
     duration_s = float(duration_h) * 3600.0
     motion.validate(duration_s)
+    _single_fault_keys(cfg)
     faults = _section(cfg, "faults", FaultScenario)
     faults.validate(duration_s)
     obs = _section(cfg, "observation", ObservationNoise, drop=("mounting_deg", "lever_arm_m"))

@@ -12,9 +12,11 @@ import os
 from dataclasses import dataclass
 
 import hydra
-from drinsgen.conf import CONFIG_DIR
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING, DictConfig
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+from drinsgen._cli import run_hydra, user_errors
+from drinsgen.conf import CONFIG_DIR
 
 from drinsgen.io.data import open_datasets
 
@@ -94,8 +96,17 @@ ConfigStore.instance().store(name="evaluate_schema", node=EvaluateConfig)
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="evaluate")
-def main(cfg: DictConfig):
+@user_errors("drinseval")
+def _hydra_main(cfg: DictConfig):
+    if OmegaConf.is_missing(cfg, "dataset"):
+        raise ValueError("dataset: missing; allowed: dataset=PATH, a shard file, a dataset "
+                         "folder or a multirun folder")
     evaluate(cfg.dataset, cfg.output_dir, cfg.figures, cfg.traces.name)
+
+
+def main():
+    """The ``drinseval`` command: a bad value or path stops with one line on stderr."""
+    run_hydra("drinseval", _hydra_main)
 
 
 if __name__ == "__main__":  # pragma: no cover
