@@ -14,7 +14,7 @@ import hydra
 import torch
 from omegaconf import DictConfig
 
-from ._cli import run_hydra, user_errors
+from .cli import run_hydra, user_errors
 from .conf import CONFIG_DIR
 from .config import build_run_config
 from .pipeline import run_shard

@@ -15,7 +15,7 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from drinsgen._cli import run_hydra, user_errors
+from drinsgen.cli import run_hydra, user_errors
 from drinsgen.conf import CONFIG_DIR
 
 from drinsgen.io.data import open_datasets

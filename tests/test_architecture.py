@@ -5,8 +5,11 @@ import ast
 import pathlib
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-#: a room may import from the rooms listed before it (and from ``drinsgen.backend``, the
-#: one door to the kernels, which imports nothing at module level)
+#: a room may import from the rooms listed before it, and from the few top-level modules
+#: every room may use: ``drinsgen.backend`` (the one door to the kernels, which imports
+#: nothing at module level), ``drinsgen.conf`` (the configuration tree) and ``drinsgen.cli``
+#: (the commands' one-line errors, shared by drinsgen and drinseval)
+SHARED = ("drinsgen", "drinsgen.backend", "drinsgen.conf", "drinsgen.cli")
 ORDER = ["model", "kernels", "io", "truth", "estimation", "evaluate", "top"]
 #: the rooms that may call a kernel (the stage that owns it)
 KERNEL_USERS = {"truth", "estimation", "kernels", "top"}
@@ -54,7 +57,7 @@ def test_rooms_import_only_from_the_rooms_below():
     for module, path, is_package in modules():
         room = room_of(module)
         for target, names in imports(module, path, is_package):
-            if target in ("drinsgen", "drinsgen.backend", "drinsgen.conf") or not target:
+            if target in SHARED or not target:
                 continue
             # "from drinsgen.model import earth" names a room's module: judge by the module
             if target.count(".") == 1 and target.split(".")[1] in ORDER:
