@@ -76,8 +76,13 @@ def normalisation_for(rc: RunConfig) -> np.ndarray:
     nominal = NominalModel(sc, rc.device)
     truth = make_truth(sc, range(rc.filter.calibration_trajectories), namespace=CALIBRATION,
                        device=rc.device, backend=rc.backend)
-    w = calibrate_normalisation(nominal, truth, rc.filter, rc.torch_dtype, rc.device,
-                                rc.backend)
+    n = rc.filter.calibration_trajectories
+    bar = _progress(rc, n * rc.filter.calibration_h, "calibration (Λ)")
+    try:
+        w = calibrate_normalisation(nominal, truth, rc.filter, rc.torch_dtype, rc.device,
+                                    rc.backend, on_chunk=lambda k: bar.update(n * k * sc.dt_s / 3600.0))
+    finally:
+        bar.close()
     log.info("residual normalisation learnt from a %d-trajectory, %.1f h fault-free run in %.1f s",
              rc.filter.calibration_trajectories, rc.filter.calibration_h, time.perf_counter() - t0)
     os.makedirs(rc.output_dir, exist_ok=True)
@@ -88,10 +93,10 @@ def normalisation_for(rc: RunConfig) -> np.ndarray:
     return w
 
 
-def _progress(rc: RunConfig, total_h: float):
+def _progress(rc: RunConfig, total_h: float, desc: str | None = None):
     enabled = rc.progress in ("on", True) or (rc.progress == "auto" and sys.stderr.isatty())
     from tqdm.auto import tqdm
-    return tqdm(total=total_h, unit="traj·h", desc=f"shard {rc.shard}", disable=not enabled,
+    return tqdm(total=total_h, unit="traj·h", desc=desc or f"shard {rc.shard}", disable=not enabled,
                 dynamic_ncols=True, bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} traj·h "
                 "[{elapsed}<{remaining}, {rate_fmt}]")
 

@@ -25,11 +25,12 @@ from .filter import OBS_SCALE, FilterSettings, StrongTrackingFilter
 
 
 def calibrate_normalisation(nominal: NominalModel, truth, settings: FilterSettings,
-                            dtype=torch.float64, device="cpu", backend="auto") -> np.ndarray:
+                            dtype=torch.float64, device="cpu", backend="auto",
+                            on_chunk=None) -> np.ndarray:
     """(9,) weights Λ_i² for the rnstf variant, from the residuals of the plain Kalman filter
     over the fault-free calibration trajectories that ``truth`` simulates along ``nominal``
     (both built for the calibration's duration by the caller; the residuals are all this
-    function sees of them)."""
+    function sees of them).  ``on_chunk(n_steps)`` is called after every chunk (progress)."""
     filt = StrongTrackingFilter(replace(settings, variant="kf"), nominal, len(truth.indices),
                                 dtype, device, backend=backend)
     dz = torch.as_tensor(OBS_SCALE, dtype=torch.float64, device=device)
@@ -43,4 +44,6 @@ def calibrate_normalisation(nominal: NominalModel, truth, settings: FilterSettin
             g = out.residual[:, keep.to(out.residual.device)] / dz
             total += (g * g).sum((0, 1))
             count += g.shape[0] * g.shape[1]
+        if on_chunk is not None:
+            on_chunk(chunk.t_s.shape[0])
     return (count / total).cpu().numpy()
