@@ -25,11 +25,16 @@ CONFIG_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 
 
 def _threads(requested: int) -> int:
-    """Threads for this job (torch and the Numba kernels): all cores, divided among the jobs
-    a launcher runs at once."""
+    """Threads for this job (torch and the Numba kernels): all cores (in a SLURM job, the
+    cores it was given), divided among the jobs a launcher runs at once."""
     if requested > 0:
         return requested
     cores = os.cpu_count() or 1
+    # os.cpu_count() is the whole node's: on a shared node a SLURM job would oversubscribe
+    # (four 1-CPU jobs with 2 threads each on a 2-core node: 3-5 s per shard against 0.7 s)
+    slurm_cpus = os.environ.get("SLURM_CPUS_PER_TASK", "")
+    if slurm_cpus.isdigit() and int(slurm_cpus) > 0:
+        cores = int(slurm_cpus)
     parallel = 1
     try:
         from hydra.core.hydra_config import HydraConfig
