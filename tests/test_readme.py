@@ -21,13 +21,19 @@ SMALL = ["n_trajectories=4", "duration_h=0.5", "faults.onset_window_h=[0.1,0.2]"
          "filter.calibration_trajectories=2", "filter.calibration_h=0.5",
          "filter.calibration_skip_h=0.1", "progress=off"]
 
+_SLURM_DEMO = "the real-SLURM demo: tests/test_slurm.py runs it on a local cluster"
 #: a line's start → why it is not run here
 SKIP = {
     "pip install": "installs packages: tests/test_install.py covers the install",
     "python -m pytest": "the test suite itself",
     "drinsgen -m shard='range(0,64)' hydra/launcher=slurm": "needs a SLURM cluster",
+    "drinsgen -m experiment=paper_table2 n_trajectories=1000": "needs a SLURM cluster",
     "drinsgen -m experiment=paper_table2": "a joblib sweep: too slow for CI here (joblib workers "
         "each import torch); tests/io/test_storage.py runs a joblib multirun",
+    "sudo scripts/slurm-local-cluster": _SLURM_DEMO,
+    'eval "$(scripts/slurm-local-cluster env)"': _SLURM_DEMO,
+    "python -m drinsgen -m faults=paper_mc": _SLURM_DEMO,
+    "drinseval dataset=/tmp/slurm-demo": _SLURM_DEMO,
 }
 
 
@@ -59,7 +65,7 @@ def test_readme_blocks_run(tmp_path):
     env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
     found = blocks()
     assert [lang for lang, _ in found].count("python") >= 1
-    skipped, ran = [], []
+    skipped, ran, matched = [], [], set()
     # the Python block reads what the bash blocks wrote: run them in README order
     for lang, body in found:
         if lang == "python":
@@ -69,18 +75,19 @@ def test_readme_blocks_run(tmp_path):
             assert r.returncode == 0, f"README python block failed:\n{body}\n{r.stderr}"
             ran.append("python block")
             continue
-        for line in body.splitlines():
+        for line in body.replace("\\\n", " ").splitlines():  # continuation lines joined
             if not line.strip() or line.lstrip().startswith("#"):
                 continue
             argv, why = _command(line)
             if argv is None:
                 skipped.append((line.strip(), why))
+                matched.add(next(k for k in SKIP if line.split("   #")[0].strip().startswith(k)))
                 continue
             r = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True,
                                timeout=300)
             assert r.returncode == 0, f"README line failed: {line}\n{r.stdout}\n{r.stderr}"
             ran.append(line.strip())
-    assert len(skipped) == len(SKIP), skipped  # every listed skip still matches a README line
+    assert matched == set(SKIP), set(SKIP) - matched  # every listed skip still matches a line
     assert (tmp_path / "datasets" / "default" / "shard-00000.h5").exists()
     assert (tmp_path / "evaluation" / "default" / "report.md").exists()
     print("ran:", *ran, "skipped:", *(f"{line}  ({why})" for line, why in skipped), sep="\n  ")

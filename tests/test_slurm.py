@@ -9,7 +9,6 @@ cluster that does not start is a failure.
 
 import json
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -21,8 +20,8 @@ import h5py
 import numpy as np
 import pytest
 
-from drinsgen.data import open_dataset, open_datasets
-from drinsgen.storage import shard_status
+from drinsgen.io.data import open_dataset, open_datasets
+from drinsgen.io.storage import shard_status
 
 pytestmark = pytest.mark.slurm
 
@@ -210,7 +209,7 @@ def test_slurm_sweep_gives_the_local_shards(slurm_sweep):
 
 
 def test_drinseval_on_the_slurm_folder(slurm_sweep, slurm_cluster):
-    from evaluate.metrics import compute_metrics
+    from drinsgen.evaluate.metrics import compute_metrics
     out = slurm_sweep.base / "evaluation"
     p = subprocess.run([sys.executable, "-m", "evaluate", f"dataset={slurm_sweep.slurm}",
                         f"output_dir={out}", f"hydra.run.dir={slurm_sweep.base / 'outputs-eval'}"],
