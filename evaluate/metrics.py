@@ -6,7 +6,13 @@ Definitions (per run; "onset" is the labelled fault time, +∞ for a fault-free 
 * false alarm: a confirmed alarm before the onset (``n_alarms_pre_onset > 0``);
 * correct diagnosis (the paper's sense): the first confirmed alarm is after the onset and
   isolates the faulty sensor, i.e. detected, right sensor, no earlier false alarm;
-* delay: declared time of the first post-onset alarm − onset;
+* delay: declared time of the first confirmed alarm at or after the onset − onset, over the
+  detected runs (a run with an earlier false alarm counts with its first post-onset alarm;
+  missed and fault-free runs have no delay).  Table 2's delays are narrower: the first
+  confirmed alarm of the run, over the correct diagnoses only;
+* false-alarm rate: with k alarms in T fault-free hours, the point estimate k/T and the
+  one-sided 95 % Poisson upper bound χ²₀.₉₅(2k+2)/(2T) (= −ln 0.05 / T ≈ 3.0/T for k = 0),
+  the rate that T hours can rule out;
 * ROC: each fault run gives a positive sample with its post-onset score, each run with
   pre-onset time gives a negative sample with its pre-onset score.  A run's score is
   ``h_ref · max_i score_i / h_i``, so that at the dataset's thresholds (``h_ref`` = the
@@ -22,6 +28,8 @@ from sklearn.metrics import auc, confusion_matrix, roc_auc_score, roc_curve
 
 from drinsgen.io.definitions import SENSOR_NAMES, correct_diagnosis
 
+from .paper import design_differences
+
 LABELS = list(SENSOR_NAMES) + ["none"]
 
 
@@ -34,6 +42,39 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> list[float] 
     centre = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
     return [max(0.0, centre - half), min(1.0, centre + half)]
+
+
+def poisson_upper_bound(k: int, hours: float, confidence: float = 0.95) -> float | None:
+    """One-sided upper confidence bound of a Poisson rate (per hour) with ``k`` events seen
+    in ``hours``: ``chi2.ppf(confidence, 2k+2) / (2 hours)``, i.e. the rate λ at which
+    P(N ≤ k | λ·hours) = 1 − confidence (None when ``hours`` is 0).
+
+    Solved here without scipy: P(N ≤ k | μ) falls monotonically in μ, so bisection on μ
+    (k = 0 is closed-form: −ln(1 − confidence))."""
+    if not hours or hours <= 0:
+        return None
+    k = int(k)
+    if k < 0:
+        raise ValueError(f"k = {k}: a count of events is never negative")
+    alpha = 1.0 - confidence
+    if k == 0:
+        return -math.log(alpha) / hours
+    i = np.arange(k + 1)
+    log_fact = np.array([math.lgamma(j + 1.0) for j in i])
+
+    def cdf(mu):
+        return float(np.exp(-mu + i * math.log(mu) - log_fact).sum())
+
+    lo, hi = float(k), k + 10.0 * math.sqrt(k + 1.0) + 10.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if cdf(mid) > alpha:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= 1e-12 * hi:
+            break
+    return 0.5 * (lo + hi) / hours
 
 
 def _rate(k, n):
@@ -111,11 +152,14 @@ def compute_metrics(ds) -> dict:
     isolated = detected & (r["post_sensor"] == r["sensor"])
     m = {
         "dataset": ds.name, "paths": ds.paths, "config_hash": str(ds.attrs["config_hash"]),
+        "paper_design_differences": design_differences(ds.config),
+        "n_detected_after_false_alarm": int((detected & (r["n_false"] > 0)).sum()),
         "n_runs": n, "n_fault_runs": n_fault, "n_fault_free_runs": int(n - n_fault),
         "hours_fault_free": hours_ff,
         "detection_rate": _rate(int(detected.sum()), n_fault),
         "missed_detection_rate": _rate(int(n_fault - detected.sum()), n_fault),
         "false_alarms_per_hour": (float(r["n_false"].sum()) / hours_ff) if hours_ff > 0 else None,
+        "false_alarms_per_hour_ub95": poisson_upper_bound(int(r["n_false"].sum()), hours_ff),
         "n_false_alarms": int(r["n_false"].sum()),
         "runs_with_false_alarm": int((r["n_false"] > 0).sum()),
         "correct_diagnosis_rate": _rate(int(correct.sum()), n_fault),
@@ -164,14 +208,28 @@ def compute_metrics(ds) -> dict:
     sys_pred = np.where(r["alarm"], 1 + (np.maximum(r["first_sensor"], 0) % 6) // 3, 0)
     m["system_confusion"] = {"labels": ["none", "system 1", "system 2"],
                              "matrix": confusion_matrix(sys_true, sys_pred, labels=[0, 1, 2]).tolist()}
-    # false-alarm budget: runs with a pre-onset alarm per fault-free hour, versus threshold
-    grid = np.unique(np.concatenate([np.geomspace(1, 1e5, 60), [float(r["h_ref"])]]))
-    m["false_alarm_budget"] = {
-        "threshold": grid.tolist(),
-        "runs_with_alarm_per_hour": [float((r["score_pre"] > h).sum() / hours_ff) if hours_ff else None
-                                     for h in grid],
-        "detection_rate": [_rate(int((r["score_post"][fault] > h).sum()), n_fault) for h in grid]}
+    m["false_alarm_budget"] = false_alarm_budget(r, hours_ff)
     return m
+
+
+def false_alarm_budget(r: dict, hours_ff: float) -> dict:
+    """False-alarm rate and detection rate versus the threshold on d.
+
+    At each threshold h, k(h) = runs whose pre-onset score exceeds h (a run alarms at most
+    once in this count); the rate is k/T over the T fault-free hours, with its one-sided
+    95 % Poisson upper bound (see :func:`poisson_upper_bound`): with k = 0 the data say only
+    "below 3.0/T", never zero."""
+    fault = r["fault"]
+    n_fault = int(fault.sum())
+    grid = np.unique(np.concatenate([np.geomspace(1, 1e5, 60), [float(r["h_ref"])]]))
+    k = [int((r["score_pre"] > h).sum()) for h in grid]
+    return {
+        "threshold": grid.tolist(),
+        "hours_fault_free": hours_ff,
+        "runs_with_alarm": k,
+        "runs_with_alarm_per_hour": [float(n / hours_ff) if hours_ff else None for n in k],
+        "runs_with_alarm_per_hour_ub95": [poisson_upper_bound(n, hours_ff) for n in k],
+        "detection_rate": [_rate(int((r["score_post"][fault] > h).sum()), n_fault) for h in grid]}
 
 
 def class_means(m: dict) -> dict:

@@ -18,3 +18,42 @@ TABLE2 = {
 #: class means over the six gyros / six accelerometers
 CLASS_MEANS = {"gyro": (1348.2, 643.8, 449.3), "acc": (360.0, 252.7, 233.9)}
 CORRECT_RATE = 357 / 360
+
+#: the paper's Monte Carlo design (faults: paper_mc, experiment: paper_table2)
+DURATION_H = 72.0
+ONSET_WINDOW_H = (24.0, 48.0)
+SENSORS = tuple(TABLE2)
+GYRO_CLASSES_DPH = (0.1, 0.2, 0.3)
+ACC_CLASSES_UG = (1000.0, 2000.0, 3000.0)
+
+
+def design_differences(config: dict) -> list[str]:
+    """How a dataset's stored config (the shard's ``config`` attribute, parsed) departs from
+    the paper's Table 2 design: 72 h runs, step faults on all 12 sensors in the three
+    magnitude classes, onsets in [24 h, 48 h].  Empty: the Table 2 comparison is meaningful
+    (the number of runs may differ; the report shows it)."""
+    faults = config.get("faults") or {}
+    out = []
+
+    def same(a, b):
+        try:
+            return len(a) == len(b) and all(abs(float(x) - float(y)) < 1e-9 for x, y in zip(a, b))
+        except (TypeError, ValueError):
+            return False
+
+    if not same([config.get("duration_h")], [DURATION_H]):
+        out.append(f"duration {config.get('duration_h')} h, not {DURATION_H:g} h")
+    if faults.get("mode") != "paper_mc":
+        out.append(f"fault mode {faults.get('mode')!r}, not 'paper_mc' (12 sensors × 3 classes)")
+    else:
+        if list(faults.get("sensors") or []) != list(SENSORS):
+            out.append(f"faulty sensors {faults.get('sensors')}, not all 12")
+        if not same(faults.get("gyro_classes_dph") or [], GYRO_CLASSES_DPH):
+            out.append(f"gyro classes {faults.get('gyro_classes_dph')} °/h, not {list(GYRO_CLASSES_DPH)}")
+        if not same(faults.get("acc_classes_ug") or [], ACC_CLASSES_UG):
+            out.append(f"accelerometer classes {faults.get('acc_classes_ug')} µg, not {list(ACC_CLASSES_UG)}")
+        if not same(faults.get("onset_window_h") or [], ONSET_WINDOW_H):
+            out.append(f"onset window {faults.get('onset_window_h')} h, not {list(ONSET_WINDOW_H)}")
+        if faults.get("kind", "step") != "step":
+            out.append(f"fault kind {faults.get('kind')!r}, not 'step'")
+    return out

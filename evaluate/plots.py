@@ -13,8 +13,8 @@ import numpy as np  # noqa: E402
 from drinsgen.io.definitions import SENSOR_NAMES  # noqa: E402
 
 
-def _save(fig, path):
-    fig.tight_layout()
+def _save(fig, path, rect=(0, 0, 1, 1)):
+    fig.tight_layout(rect=rect)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -77,53 +77,108 @@ def confusion_figure(conf: dict, path: str):
 
 
 def budget_figure(b: dict, path: str, threshold: float):
-    fig, ax = plt.subplots(figsize=(5.5, 4))
+    """False-alarm rate versus the threshold: the one-sided 95 % Poisson upper bound (what
+    the fault-free hours can rule out; never zero), with the observed rate k/T where k > 0."""
+    fig, ax = plt.subplots(figsize=(6.2, 5.0))
     th = np.asarray(b["threshold"])
+    ub = np.array([np.nan if v is None else v for v in b["runs_with_alarm_per_hour_ub95"]], dtype=float)
     fa = np.array([np.nan if v is None else v for v in b["runs_with_alarm_per_hour"]], dtype=float)
-    ax.loglog(th, np.maximum(fa, 1e-7), label="false alarms per fault-free hour")
+    hours = b["hours_fault_free"]
+    ax.loglog(th, ub, label="false-alarm rate, 95 % upper bound (Poisson)")
+    observed = np.where(fa > 0, fa, np.nan)
+    if np.isfinite(observed).any():
+        ax.loglog(th, observed, ls="--", lw=0.9, color="tab:blue", label="false-alarm rate, observed k/T (k > 0)")
     ax.axvline(threshold, ls="--", color="k", lw=0.8, label=f"dataset threshold {threshold:g}")
-    ax.set_xlabel("threshold on d")
-    ax.set_ylabel("runs with a false alarm / hour")
+    ax.set_xlabel("threshold on the diagnosis function d")
+    ax.set_ylabel("false-alarm rate (runs alarming before onset\nper fault-free hour)")
     det = [np.nan if v is None else v for v in b["detection_rate"]]
     ax2 = ax.twinx()
     ax2.semilogx(th, det, color="tab:green", label="detection rate")
-    ax2.set_ylabel("detection rate", color="tab:green")
+    ax2.set_ylabel("detection rate (fault runs)", color="tab:green")
     ax2.set_ylim(0, 1.05)
-    ax.legend(fontsize=7, loc="lower left")
-    ax.set_title("false-alarm budget", fontsize=9)
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2,
+              frameon=False)
+    low = np.nanmin(np.concatenate([ub, observed, [np.inf]]))
+    if np.isfinite(low):
+        ax.set_ylim(bottom=low / 2)
+    floor = f"; with no alarm the bound is 3.0/T = {3.0 / hours:.2g} /h" if hours else ""
+    ax.set_title(f"false-alarm budget over T = {hours:.0f} fault-free hours\n"
+                 f"k runs alarming before onset: bound χ²₀.₉₅(2k+2)/(2T){floor}", fontsize=8)
     return _save(fig, path)
 
 
-def traces_figure(ds, r: dict, path: str, n_fault=3, n_free=2, threshold=100.0, runs=None):
-    """Diagnosis functions of a few runs: the true sensor's d, the largest other one, the
-    threshold and the onset."""
+#: the units of ``labels/fault_magnitude`` by sensor type (gyros 0-5, accelerometers 6-11)
+MAGNITUDE_UNITS = ("°/h", "µg")
+D_LABEL = "diagnosis function d"
+D_CAPTION = ("d: the diagnosis function of each sensor (modified-Bayes statistic, dimensionless); "
+             "an alarm is confirmed when d crosses the threshold (dotted). Fault runs are shown "
+             "from 0.3 h before the onset (red) to 1 h after; green dashed: declared time.")
+
+
+def fault_title(sensor: int, magnitude: float) -> str:
+    """``gyro1_y fault of 0.1 °/h``, ``acc2_x fault of 2000 µg``."""
+    return f"{SENSOR_NAMES[sensor]} fault of {magnitude:g} {MAGNITUDE_UNITS[int(sensor >= 6)]}"
+
+
+def trace_runs(r: dict, n_free: int = 1, per_kind: int = 3) -> list[int]:
+    """Runs worth a look: per sensor type (gyro, accelerometer), the first fault run of each
+    magnitude (of the smallest, a middle and the largest when there are more than
+    ``per_kind``), then ``n_free`` fault-free runs."""
+    runs = []
+    for sel in (r["sensor"] < 6, r["sensor"] >= 6):
+        sel = sel & r["fault"]
+        mags = sorted(set(np.abs(r["magnitude"][sel]).tolist()))
+        if len(mags) > per_kind:
+            mags = [mags[round(j * (len(mags) - 1) / (per_kind - 1))] for j in range(per_kind)]
+        runs += [int(np.nonzero(sel & (np.abs(r["magnitude"]) == g))[0][0]) for g in mags]
+    return runs + [int(i) for i in np.nonzero(~r["fault"])[0][:n_free]]
+
+
+def traces_figure(ds, r: dict, path: str, threshold=100.0, runs=None):
+    """Diagnosis functions of a few runs (:func:`trace_runs` unless ``runs``): the true
+    sensor's d, the largest other one, the threshold, the onset and the declared time."""
     if runs is None:
-        runs = list(np.nonzero(r["fault"])[0][:n_fault]) + list(np.nonzero(~r["fault"])[0][:n_free])
+        runs = trace_runs(r)
     if not runs:
         return None
     d = ds.series("diagnosis/d", runs)
     t_h = ds.time_s / 3600.0
-    fig, axes = plt.subplots(len(runs), 1, figsize=(8, 2.6 * len(runs) + 0.4), sharex=False, squeeze=False)
-    for ax, run, dr in zip(axes[:, 0], runs, d):
+    ncol = 2 if len(runs) > 2 else 1
+    nrow = -(-len(runs) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(6.0 * ncol, 2.5 * nrow + 0.9), squeeze=False)
+    for ax, run, dr in zip(axes.flat, runs, d):
         s = r["sensor"][run]
         if s >= 0:
             on = r["onset"][run] / 3600.0
             window = (t_h > on - 0.3) & (t_h < on + 1.0)
             others = np.delete(dr, s, axis=1).max(1)
-            ax.semilogy(t_h[window], np.maximum(dr[window, s], 1e-3), label=f"d({SENSOR_NAMES[s]})")
-            ax.semilogy(t_h[window], np.maximum(others[window], 1e-3), label="max of the others", lw=0.8)
+            ax.semilogy(t_h[window], np.maximum(dr[window, s], 1e-3), label="d of the faulty sensor")
+            ax.semilogy(t_h[window], np.maximum(others[window], 1e-3), lw=0.8, color="tab:orange",
+                        label="largest d of the other sensors")
             ax.axvline(on, color="r", lw=0.8, label="onset")
             if np.isfinite(r["post_time"][run]):
                 ax.axvline(r["post_time"][run] / 3600.0, color="g", lw=0.8, ls="--", label="declared")
-            ax.set_title(f"run {run}: {SENSOR_NAMES[s]} fault of {r['magnitude'][run]:g}", fontsize=8)
+            ax.set_title(f"run {run}: {fault_title(s, r['magnitude'][run])}", fontsize=9)
         else:
-            ax.semilogy(t_h, np.maximum(dr.max(1), 1e-3), label="max over sensors", lw=0.8)
-            ax.set_title(f"run {run}: fault-free", fontsize=8)
-        ax.axhline(threshold, color="k", ls=":", lw=0.8, label="threshold")
-        ax.set_ylabel("d")
-        ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.0, 1.0))
-    axes[-1, 0].set_xlabel("time (h)")
-    return _save(fig, path)
+            ax.semilogy(t_h, np.maximum(dr.max(1), 1e-3), lw=0.8, color="tab:purple",
+                        label="largest d over the sensors")
+            ax.set_title(f"run {run}: fault-free", fontsize=9)
+        ax.axhline(threshold, color="k", ls=":", lw=0.8, label=f"threshold {threshold:g}")
+        ax.set_ylabel(D_LABEL, fontsize=8)
+        ax.set_xlabel("time since navigation start (h)", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[len(runs):]:
+        ax.set_visible(False)
+    handles = {}
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, (h, lab))
+    fig.legend([h for h, _ in handles.values()], [lab for _, lab in handles.values()],
+               loc="upper center", ncol=min(3, len(handles)), fontsize=8, frameon=False)
+    fig.text(0.5, 0.005, D_CAPTION, ha="center", va="bottom", fontsize=7.5, wrap=True)
+    return _save(fig, path, rect=(0, 0.6 / fig.get_figheight(), 1, 1 - 0.55 / fig.get_figheight()))
 
 
 def all_figures(ds, r, m, folder, traces="summary") -> list[str]:

@@ -22,12 +22,18 @@ def _num(x, fmt="{:.1f}"):
     return "–" if x is None else fmt.format(x)
 
 
+def follows_paper(m: dict) -> bool:
+    """The dataset follows the paper's Table 2 design (decided from its stored config)."""
+    return not m.get("paper_design_differences", ["unknown design"])
+
+
 def headline(m: dict) -> list[str]:
+    paper_ref = " (paper: 357/360 = 99.17 %)" if follows_paper(m) else ""
     return [
         f"{m['dataset']}: {m['n_runs']} runs ({m['n_fault_runs']} with a fault, "
         f"{m['n_fault_free_runs']} fault-free), {m['hours_fault_free']:.0f} fault-free hours",
         f"correct diagnosis {m['n_correct']}/{m['n_fault_runs']} = {_pct(m['correct_diagnosis_rate'])}"
-        f"{_ci(m['ci95']['correct_diagnosis_rate'])} (paper: 357/360 = 99.17 %)",
+        f"{_ci(m['ci95']['correct_diagnosis_rate'])}{paper_ref}",
         f"detection rate {_pct(m['detection_rate'])}{_ci(m['ci95']['detection_rate'])}, "
         f"isolation accuracy {_pct(m['isolation_accuracy'])}, "
         f"false alarms {m['n_false_alarms']} ({_num(m['false_alarms_per_hour'], '{:.2e}')} per hour), "
@@ -65,28 +71,48 @@ def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict
     lines += [f"- {h}" for h in headline(m)]
     lines += ["", f"Shards: {len(m['paths'])}; config hash `{m['config_hash']}`.", "",
               "## Detection", "",
-              "| metric | value | 95 % CI (Wilson) |", "|---|---|---|",
+              "| metric | value | 95 % CI (Wilson) or bound |", "|---|---|---|",
               f"| detection rate | {_pct(m['detection_rate'])} | {_ci(m['ci95']['detection_rate'])} |",
               f"| missed detection rate | {_pct(m['missed_detection_rate'])} | |",
               f"| correct diagnosis rate | {_pct(m['correct_diagnosis_rate'])} | {_ci(m['ci95']['correct_diagnosis_rate'])} |",
               f"| isolation accuracy (detected runs) | {_pct(m['isolation_accuracy'])} | {_ci(m['ci95']['isolation_accuracy'])} |",
               f"| runs with a false alarm | {m['runs_with_false_alarm']} / {m['n_runs']} | {_ci(m['ci95']['false_alarm_run_rate'])} |",
-              f"| false alarms per hour | {_num(m['false_alarms_per_hour'], '{:.2e}')} | |",
+              f"| false alarms per hour | {_num(m['false_alarms_per_hour'], '{:.2e}')} "
+              f"({m['n_false_alarms']} in {m['hours_fault_free']:.1f} fault-free h) | "
+              f"≤ {_num(m.get('false_alarms_per_hour_ub95'), '{:.2e}')} (one-sided, Poisson) |",
               f"| ROC AUC (all / gyro / accelerometer) | {_num(m['roc']['overall']['auc'], '{:.4f}')} / "
               f"{_num(m['roc']['gyro']['auc'], '{:.4f}')} / {_num(m['roc']['acc']['auc'], '{:.4f}')} | |",
               f"| partial AUC, FPR ≤ 0.1 (McClish) | {_num(m['roc']['overall'].get('partial_auc_fpr_0_1'), '{:.4f}')} | |",
+              "",
+              "The false-alarm rate is bounded, not just counted: with k alarms in T fault-free "
+              "hours the one-sided 95 % Poisson upper bound is χ²₀.₉₅(2k+2)/(2T), 3.0/T when k = 0, "
+              "so a dataset with no false alarm shows only that the rate is below that bound "
+              "(the false-alarm budget figure plots this bound against the threshold).",
               "", "## Detection delay", "",
+              "Delay = declared time of the first confirmed alarm at or after the onset − the "
+              "labelled onset, over the detected fault runs. Excluded: fault-free runs, and fault "
+              "runs with no confirmed alarm after the onset (missed). A run with a false alarm "
+              "before the onset is kept, with its first post-onset alarm "
+              f"({m.get('n_detected_after_false_alarm', 0)} such runs here).", "",
               f"Mean {_num(m['delay_s']['mean'])} s, median {_num(m['delay_s']['median'])} s, "
               f"90th percentile {_num(m['delay_s']['p90'])} s over {m['delay_s']['n']} detected runs; "
               f"{m['n_undetected']} fault runs were never detected and are not in these figures.", "",
               "| sensor | runs | detected | correct | mean delay (s) |", "|---|---|---|---|---|"]
     for name, row in m["per_sensor"].items():
         lines.append(f"| {name} | {row['runs']} | {row['detected']} | {row['correct']} | {_num(row['delay_s_mean'])} |")
-    if m["table2"]:
+    if m["table2"] and follows_paper(m):
         lines += ["", "## The paper's Table 2", "",
                   "Mean diagnosis time of the correct diagnoses per magnitude class, ours beside the "
-                  "paper's (gyro 0.1/0.2/0.3 °/h, accelerometer 1000/2000/3000 µg).", ""]
+                  "paper's (gyro 0.1/0.2/0.3 °/h, accelerometer 1000/2000/3000 µg). Here the "
+                  "diagnosis time is the first confirmed alarm's time − onset over the correct "
+                  "diagnoses only (first alarm after the onset, on the faulty sensor): missed runs, "
+                  "runs blamed on another sensor and runs with a false alarm before the onset are "
+                  "excluded, and counted in correct/runs.", ""]
         lines += table2_markdown(m)
+    elif m["table2"]:
+        lines += ["", "No comparison with the paper's Table 2: this dataset does not follow its "
+                  "design (" + "; ".join(m.get("paper_design_differences", ["design unknown"])) +
+                  "). Generate with `experiment=paper_table2` for that comparison."]
     lines += ["", "## Isolation", "", "Which system was blamed (rows: truth, columns: first alarm):", "",
               "| | " + " | ".join(m["system_confusion"]["labels"]) + " |",
               "|---" * (len(m["system_confusion"]["labels"]) + 1) + "|"]

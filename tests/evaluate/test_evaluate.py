@@ -27,8 +27,8 @@ RUNS = [
 ]
 
 
-def write_dataset(folder, runs=RUNS, shard=0):
-    rc = run_config("duration_h=1", "faults=none", f"n_trajectories={len(runs)}", f"shard={shard}",
+def write_dataset(folder, runs=RUNS, shard=0, design=("duration_h=1", "faults=none")):
+    rc = run_config(*design, f"n_trajectories={len(runs)}", f"shard={shard}",
                     output_dir=str(folder))
     col = lambda k, t: np.array([r[k] for r in runs], dtype=t)  # noqa: E731
     labels = FaultLabels(col(0, np.int64), col(1, float), col(2, float), col(3, np.int64))
@@ -118,7 +118,8 @@ def test_report_and_figures_render(tmp_path):
     out = tmp_path / "eval"
     evaluate(str(tmp_path / "ds"), str(out))
     report = (out / "report.md").read_text()
-    assert "| detection rate | 75.00 %" in report and "## The paper's Table 2" in report
+    assert "| detection rate | 75.00 %" in report
+    assert "## The paper's Table 2" not in report  # 1 h, no fault design: nothing to compare
     m = json.loads((out / "metrics.json").read_text())
     for key in ("n_runs", "n_fault_runs", "n_fault_free_runs", "hours_fault_free", "detection_rate",
                 "missed_detection_rate", "false_alarms_per_hour", "correct_diagnosis_rate",
