@@ -1,4 +1,5 @@
-"""Reading drinsgen datasets: one shard file, a folder of shards, or a multirun folder.
+"""Reading drinsgen datasets: one shard file, a folder of shards, or a run/multirun folder
+(whose jobs' ``.hydra/config.yaml`` name the ``output_dir`` their shards went to).
 
     >>> ds = open_dataset("datasets/paper_table2")       # doctest: +SKIP
     >>> ds.n_runs, ds.labels["fault_sensor"][:5]
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import glob
 import os
+import re
 from dataclasses import dataclass, field
 
 import h5py
@@ -22,7 +24,7 @@ import numpy as np
 import torch
 import yaml
 
-from .storage import SCHEMA
+from .storage import SCHEMA, shard_filename
 
 SERIES = ("residuals", "estimates/theta", "diagnosis/d", "diagnosis/fading", "truth/x")
 PER_RUN = ("labels", "verdicts", "scores")
@@ -55,16 +57,86 @@ def _check_shard(path: str) -> dict:
                 "T": int(f["time_s"].shape[0])}
 
 
+_INTERPOLATION = re.compile(r"\$\{([^${}]+)\}")
+
+
+def _lookup(tree: dict, dotted: str):
+    node = tree
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            raise KeyError(dotted)
+        node = node[part]
+    return node
+
+
+def job_output_dir(job_dir: str) -> str | None:
+    """The ``output_dir`` a drinsgen Hydra job (a run or multirun job folder holding
+    ``.hydra/config.yaml``) wrote its shard to, resolved as the job resolved it:
+    ``${hydra:runtime.cwd}`` and the like from ``.hydra/hydra.yaml``, other ``${key}`` from
+    the config, a relative path against the job's working directory.  None for a job that
+    writes no shard (another task, or not a drinsgen job: e.g. drinseval's own folder)."""
+    hydra_dir = os.path.join(job_dir, ".hydra")
+    with open(os.path.join(hydra_dir, "config.yaml")) as f:
+        cfg = yaml.safe_load(f) or {}
+    if not isinstance(cfg, dict) or cfg.get("task", "generate") != "generate" \
+            or "output_dir" not in cfg or "n_trajectories" not in cfg:
+        return None
+    hydra_cfg = {}
+    if os.path.exists(os.path.join(hydra_dir, "hydra.yaml")):
+        with open(os.path.join(hydra_dir, "hydra.yaml")) as f:
+            hydra_cfg = (yaml.safe_load(f) or {}).get("hydra", {})
+
+    def resolve(text: str, depth: int = 0) -> str:
+        def one(match):
+            key = match.group(1).strip()
+            try:
+                value = _lookup(hydra_cfg, key[len("hydra:"):]) if key.startswith("hydra:") else _lookup(cfg, key)
+            except KeyError:
+                raise DatasetError(f"{job_dir}: cannot resolve ${{{key}}} in its output_dir "
+                                   f"{cfg['output_dir']!r} (.hydra/config.yaml)") from None
+            return resolve(str(value), depth + 1) if depth < 10 else str(value)
+        return _INTERPOLATION.sub(one, text)
+
+    out = resolve(str(cfg["output_dir"]))
+    if not os.path.isabs(out):
+        out = os.path.join(str(_lookup(hydra_cfg, "runtime.cwd")) if "runtime" in hydra_cfg else job_dir, out)
+    return os.path.normpath(out)
+
+
+def _job_shards(path: str) -> list[str]:
+    """The shards that the Hydra jobs under ``path`` wrote elsewhere (a multirun writes its
+    shards to each job's ``output_dir``, not under ``multirun/DATE/TIME``)."""
+    found = []
+    for cfg_path in sorted(glob.glob(os.path.join(path, "**", ".hydra", "config.yaml"), recursive=True)):
+        job_dir = os.path.dirname(os.path.dirname(cfg_path))
+        out = job_output_dir(job_dir)
+        if out is None:
+            continue
+        with open(cfg_path) as f:
+            shard = int((yaml.safe_load(f) or {}).get("shard", 0))
+        expected = os.path.join(out, shard_filename(shard))
+        if not os.path.isfile(expected):
+            raise FileNotFoundError(
+                f"{job_dir}: this job's output_dir {out} (from .hydra/config.yaml) holds no shard "
+                f"{shard_filename(shard)}; did the job fail, or was its dataset moved?")
+        found.append(expected)
+    return found
+
+
 def shard_paths(path: str) -> list[str]:
-    """The shard files under ``path`` (a file, or a folder searched recursively)."""
+    """The shard files under ``path``: a file; or a folder searched recursively, together
+    with the shards its Hydra job folders (``*/.hydra/config.yaml``: a run or multirun
+    folder) name through their ``output_dir``."""
     if os.path.isfile(path):
         return [path]
     if not os.path.isdir(path):
         raise FileNotFoundError(f"{path}: no such file or folder")
-    found = sorted(glob.glob(os.path.join(path, "**", "shard-*.h5"), recursive=True))
-    if not found:
-        raise FileNotFoundError(f"{path}: no drinsgen shard files (shard-*.h5) in this folder")
-    return found
+    found = glob.glob(os.path.join(path, "**", "shard-*.h5"), recursive=True) + _job_shards(path)
+    unique = {os.path.realpath(p): p for p in found}
+    if not unique:
+        raise FileNotFoundError(f"{path}: no drinsgen shard files (shard-*.h5) in this folder, "
+                                "and no drinsgen job folder (.hydra/config.yaml) that names one")
+    return sorted(unique.values())
 
 
 @dataclass
