@@ -1,0 +1,169 @@
+"""What the report and figures claim: the false-alarm bound, the paper comparison only for
+the paper's design, the trace panels, and multirun folders followed to their datasets."""
+
+import math
+import os
+
+import numpy as np
+import pytest
+import yaml
+from conftest import compose_config
+from omegaconf import OmegaConf
+from test_evaluate import RUNS, write_dataset
+
+from drinsgen.evaluate import plots
+from drinsgen.evaluate.app import evaluate
+from drinsgen.evaluate.metrics import compute_metrics, poisson_upper_bound, run_table
+from drinsgen.evaluate.paper import design_differences
+from drinsgen.io.data import open_dataset, open_datasets
+
+PAPER = ("experiment=paper_table2",)
+
+
+def _config(*overrides):
+    """A composed config as plain data, the way a shard stores it."""
+    return OmegaConf.to_container(compose_config(*overrides, "output_dir=/x"), enum_to_str=True)
+
+
+# --- 1. false-alarm rate: the upper bound, not a made-up floor ------------------------------
+
+def test_poisson_upper_bound_is_the_chi2_quantile():
+    chi2 = pytest.importorskip("scipy.stats").chi2
+    assert poisson_upper_bound(0, 184.0) == pytest.approx(-math.log(0.05) / 184.0, rel=1e-12)
+    assert poisson_upper_bound(0, 184.0) == pytest.approx(3.0 / 184.0, rel=2e-3)
+    for k in (1, 2, 7, 50, 3000):
+        assert poisson_upper_bound(k, 184.0) == pytest.approx(chi2.ppf(0.95, 2 * k + 2) / 368.0, rel=1e-9)
+    assert poisson_upper_bound(3, 0.0) is None
+
+
+def test_budget_is_the_bound_over_the_fault_free_hours(tmp_path):
+    write_dataset(tmp_path / "ds")
+    ds = open_dataset(str(tmp_path / "ds"))
+    m = compute_metrics(ds)
+    b, T = m["false_alarm_budget"], m["hours_fault_free"]
+    assert b["hours_fault_free"] == T
+    pre = run_table(ds)["score_pre"]
+    for h, k, rate, ub in zip(b["threshold"], b["runs_with_alarm"], b["runs_with_alarm_per_hour"],
+                              b["runs_with_alarm_per_hour_ub95"]):
+        assert k == int((pre > h).sum()) and rate == pytest.approx(k / T)
+        assert ub == pytest.approx(poisson_upper_bound(k, T)) and ub > rate
+    # above every pre-onset score no run alarms: the bound is 3.0/T, not zero or 1e-7
+    assert b["runs_with_alarm_per_hour_ub95"][-1] == pytest.approx(-math.log(0.05) / T)
+    assert m["false_alarms_per_hour_ub95"] == pytest.approx(poisson_upper_bound(2, T))
+
+
+def _capture(monkeypatch):
+    figs = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path, rect=None: figs.append(fig) or path)
+    return figs
+
+
+def test_budget_figure_labels_name_the_plotted_quantity(tmp_path, monkeypatch):
+    write_dataset(tmp_path / "ds")
+    m = compute_metrics(open_dataset(str(tmp_path / "ds")))
+    figs = _capture(monkeypatch)
+    plots.budget_figure(m["false_alarm_budget"], str(tmp_path / "b.png"), 100.0)
+    ax = figs[0].axes[0]
+    assert "false-alarm rate" in ax.get_ylabel()
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "false-alarm rate, 95 % upper bound (Poisson)" in legend
+    y = ax.lines[0].get_ydata()
+    assert np.allclose(y, m["false_alarm_budget"]["runs_with_alarm_per_hour_ub95"]) and (y > 0).all()
+    assert "3.0/T" in ax.get_title()
+
+
+# --- 2. the trace figure: units, the classes, labelled axes ---------------------------------
+
+def test_trace_titles_carry_units():
+    assert plots.fault_title(1, 0.1) == "gyro1_y fault of 0.1 °/h"
+    assert plots.fault_title(9, 2000.0) == "acc2_x fault of 2000 µg"
+
+
+def test_traces_show_every_magnitude_per_sensor_type(tmp_path, monkeypatch):
+    write_dataset(tmp_path / "ds")
+    ds = open_dataset(str(tmp_path / "ds"))
+    r = run_table(ds)
+    runs = plots.trace_runs(r)
+    # RUNS: gyros of 0.1 and 0.2 °/h, accelerometers of 1000 and 2000 µg, then a fault-free run
+    assert runs == [0, 2, 1, 3, 4]
+    figs = _capture(monkeypatch)
+    plots.traces_figure(ds, r, str(tmp_path / "t.png"))
+    panels = [ax for ax in figs[0].axes if ax.get_visible()]
+    assert len(panels) == 5
+    for ax in panels:
+        assert ax.get_xlabel() == "time since navigation start (h)"
+        assert ax.get_ylabel() == "diagnosis function d"
+    titles = [ax.get_title() for ax in panels]
+    assert "run 0: gyro1_x fault of 0.1 °/h" in titles and "run 3: acc1_x fault of 2000 µg" in titles
+    caption = " ".join(t.get_text() for t in figs[0].texts)
+    assert "modified-Bayes statistic, dimensionless" in caption and "threshold" in caption
+
+
+def test_trace_runs_pick_smallest_middle_largest():
+    mags = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 1000.0])
+    r = {"sensor": np.array([0, 1, 2, 3, 4, 6, -1]), "fault": np.array([1, 1, 1, 1, 1, 1, 0], bool),
+         "magnitude": np.append(mags, np.nan)}
+    assert plots.trace_runs(r) == [0, 2, 4, 5, 6]
+
+
+# --- 3. the paper's Table 2 only for the paper's design; delay defined ----------------------
+
+def test_paper_design_is_read_from_the_config():
+    assert design_differences(_config(*PAPER)) == []
+    diff = design_differences(_config("experiment=quick"))
+    assert any("duration 2.0 h" in d for d in diff) and any("onset window" in d for d in diff)
+    assert design_differences(_config())  # the 3 h default
+    diff = design_differences(_config(*PAPER, "faults=single"))
+    assert any("fault mode" in d for d in diff)
+
+
+def test_report_compares_with_table2_only_for_the_paper_design(tmp_path):
+    write_dataset(tmp_path / "other")
+    evaluate(str(tmp_path / "other"), str(tmp_path / "e1"), figures=False)
+    other = (tmp_path / "e1" / "report.md").read_text()
+    assert "## The paper's Table 2" not in other and "357/360" not in other
+    assert "No comparison with the paper's Table 2" in other and "duration 1.0 h, not 72 h" in other
+    write_dataset(tmp_path / "paper", design=PAPER)
+    evaluate(str(tmp_path / "paper"), str(tmp_path / "e2"), figures=False)
+    paper = (tmp_path / "e2" / "report.md").read_text()
+    assert "## The paper's Table 2" in paper and "(paper: 357/360 = 99.17 %)" in paper
+    for report in (other, paper):
+        assert "Delay = declared time of the first confirmed alarm at or after the onset" in report
+        assert "Excluded: fault-free runs, and fault runs with no confirmed alarm" in report
+        assert "(1 such runs here)" in report  # RUNS[3]: a false alarm, then detected
+        assert "one-sided 95 % Poisson upper bound" in report
+
+
+# --- 4. a multirun folder is followed to its jobs' output_dir -------------------------------
+
+def _fake_job(job_dir, cwd, shard, output_dir="${hydra:runtime.cwd}/ds"):
+    """A job folder as Hydra writes it: .hydra/config.yaml unresolved, hydra.yaml with the cwd."""
+    cfg = _config("experiment=quick", f"shard={shard}")
+    cfg["output_dir"] = output_dir
+    os.makedirs(job_dir / ".hydra")
+    (job_dir / ".hydra" / "config.yaml").write_text(yaml.safe_dump(cfg))
+    (job_dir / ".hydra" / "hydra.yaml").write_text(yaml.safe_dump(
+        {"hydra": {"runtime": {"cwd": str(cwd), "output_dir": str(job_dir)}}}))
+
+
+def test_a_multirun_folder_is_followed_to_its_datasets(tmp_path):
+    write_dataset(tmp_path / "ds", shard=0)
+    write_dataset(tmp_path / "ds", shard=1)
+    mr = tmp_path / "multirun" / "2026-01-01" / "12-00-00"
+    (mr).mkdir(parents=True)
+    (mr / "multirun.yaml").write_text("hydra: {}\n")
+    _fake_job(mr / "0", tmp_path, 0)
+    _fake_job(mr / "1", tmp_path, 1, output_dir=str(tmp_path / "ds"))  # a literal path too
+    (found,) = open_datasets(str(mr))
+    assert found.paths == [str(tmp_path / "ds" / "shard-00000.h5"), str(tmp_path / "ds" / "shard-00001.h5")]
+    res = evaluate(str(mr), str(tmp_path / "eval"), figures=False)
+    assert res["n_runs"] == 2 * len(RUNS)
+
+
+def test_a_job_whose_output_dir_has_no_shard_is_named(tmp_path):
+    write_dataset(tmp_path / "ds", shard=0)
+    mr = tmp_path / "mr"
+    _fake_job(mr / "0", tmp_path, 0)
+    _fake_job(mr / "1", tmp_path, 1)
+    with pytest.raises(FileNotFoundError, match=r"mr/1: this job's output_dir .*/ds .*holds no shard shard-00001.h5"):
+        open_datasets(str(mr))
