@@ -24,6 +24,6 @@ def test_digest_depends_on_the_values_only(tmp_path):
     assert {"labels/fault_sensor", "verdicts/alarm", "estimates/theta", "diagnosis/d"} <= set(
         next(iter(da.values())))
     with h5py.File(b, "r+") as f:
-        f["estimates/theta"][2, 3, 4] += 1e-12
+        f["estimates/theta"][2, 3, 4] = f["estimates/theta"][2, 3, 4] * 1.5 + 1.0  # any change
     changed = rename(digests([str(tmp_path / "b")]))
     assert differences(rename(da), changed) == ["shard-00000.h5: estimates/theta"]
