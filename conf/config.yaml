@@ -46,6 +46,9 @@ initial:                  # 1-σ navigation errors at the start of navigation
 hydra:
   job:
     chdir: false
+    config:
+      override_dirname:   # ${hydra:job.override_dirname} names a sweep job's data, not its run
+        exclude_keys: [output_dir, shard, batch_size, threads, progress]
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:

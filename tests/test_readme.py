@@ -90,4 +90,8 @@ def test_readme_blocks_run(tmp_path):
     assert matched == set(SKIP), set(SKIP) - matched  # every listed skip still matches a line
     assert (tmp_path / "datasets" / "default" / "shard-00000.h5").exists()
     assert (tmp_path / "evaluation" / "default" / "report.md").exists()
+    # the sweep recipe: one folder per threshold, named by the swept key, not nested
+    sweep = sorted(p.name for p in (tmp_path / "datasets" / "sweep").iterdir())
+    assert len(sweep) == 2 and all(n.startswith("diagnosis.threshold=") for n in sweep), sweep
+    assert all(list((tmp_path / "datasets" / "sweep" / n).glob("shard-*.h5")) for n in sweep)
     print("ran:", *ran, "skipped:", *(f"{line}  ({why})" for line, why in skipped), sep="\n  ")
