@@ -1,4 +1,5 @@
-# drinsgen: the default run is a small, complete dataset (about 20 s on 2 cores).
+# drinsgen: the default run is a small, complete dataset (4 s on 2 cores once the kernels
+# are compiled; the first run compiles them, about a minute: README, Quick start).
 # Every key can be overridden on the command line; see README.md.
 defaults:
   - config_schema          # types and choices of every key (drinsgen/schema.py)
