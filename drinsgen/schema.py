@@ -73,10 +73,17 @@ class StoreSettings:
 
 @dataclass(frozen=True)
 class SimSettings:
+    """The time grid and how it is computed (``sim`` in the config)."""
+
+    #: the filter and observation step
     dt_s: float = 1.0
+    #: midpoint-rule points for the step mean of C_s^n
     substeps: int = 4
+    #: time simulated per chunk (memory ∝ batch × chunk)
     chunk_s: float = 300.0
+    #: the depth-gauge damping loop of the vertical channel
     vertical_damping_period_s: float = 100.0
+    #: IMU samples per second of the strapdown fidelity
     imu_rate_hz: float = 100.0
 
 

@@ -25,14 +25,22 @@ from .units import DPH, DPSH, UG, UG_PER_SQRT_HZ
 
 @dataclass(frozen=True)
 class ImuGrade:
+    """The error budget of one grade of IMU, per axis, in the units of the names (the paper's
+    Table 1 by default)."""
+
     name: str = "paper"
+    #: left by the fine alignment: a random constant per run (1 σ)
     gyro_residual_bias_dph: float = 0.003
+    #: bias instability: a first-order Gauss-Markov process of this σ ...
     gyro_instability_dph: float = 0.003
+    #: ... and this correlation time
     gyro_correlation_s: float = 3600.0
+    #: angle random walk
     gyro_arw_dpsh: float = 0.0005
     acc_residual_bias_ug: float = 20.0
     acc_instability_ug: float = 20.0
     acc_correlation_s: float = 3600.0
+    #: velocity random walk, as a white-noise density
     acc_noise_ug_per_sqrt_hz: float = 10.0
     noise: bool = True  # False: deterministic errors only (no random walks, no instability)
 

@@ -81,11 +81,16 @@ def selection_matrix(dtype=torch.float64, device=None) -> torch.Tensor:
 
 @dataclass(frozen=True)
 class ObservationNoise:
-    """1-σ noise of each observation component, user units."""
+    """1-σ noise of each observation component, user units (R = diag(σ²) in SI,
+    :meth:`sigma_si`)."""
 
+    #: the attitude difference, after the encoder angles and the mounting are removed
     attitude_arcsec: float = 2.0
+    #: the lever-arm-compensated horizontal velocity difference
     velocity_mps: float = 0.005
+    #: the horizontal position difference
     position_m: float = 0.5
+    #: each system's height against its depth gauge
     height_m: float = 0.1
 
     def validate(self):
