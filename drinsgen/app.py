@@ -1,6 +1,6 @@
 """The ``drinsgen`` Hydra application: one job generates one shard.
 
-    drinsgen                                   # the default dataset, about a minute
+    drinsgen                                   # the default dataset (4 s once compiled)
     drinsgen experiment=paper_table2           # the paper's Monte Carlo
     drinsgen -m shard='range(0,8)' hydra/launcher=joblib   # 8 shards in parallel
 """
@@ -14,14 +14,13 @@ import hydra
 import torch
 from omegaconf import DictConfig
 
+from . import schema  # noqa: F401  (registers config_schema before Hydra composes)
 from .cli import run_hydra, user_errors
 from .conf import CONFIG_DIR
 from .config import build_run_config
 from .pipeline import run_shard
-from . import schema  # noqa: F401  (registers config_schema before Hydra composes)
 
 log = logging.getLogger("drinsgen")
-
 
 
 def _threads(requested: int) -> int:

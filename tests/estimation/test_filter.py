@@ -113,6 +113,7 @@ def test_truth_never_reaches_the_filter():
     assert params[:3] == ["self", "phi_si", "z_si"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
 def test_covariance_stays_symmetric_positive_definite_over_72h(dtype):
     """72 h with a fault at 24 h.  float64: the whole P is SPD.  float32: the observable block

@@ -204,6 +204,7 @@ def test_virtual_index_joins_shards(tmp_path):
         assert np.array_equal(f["labels/trajectory_index"][...], np.arange(4))
 
 
+@pytest.mark.slow
 def test_joblib_multirun_writes_two_shards(tmp_path):
     out = tmp_path / "sweep"
     subprocess.run([sys.executable, "-m", "drinsgen", "-m", "shard=0,1", "hydra/launcher=joblib",
@@ -215,6 +216,7 @@ def test_joblib_multirun_writes_two_shards(tmp_path):
     assert np.array_equal(ds.labels["trajectory_index"], np.arange(4))
 
 
+@pytest.mark.slow
 def test_submitit_local_launcher_runs_a_sweep(tmp_path):
     """The SLURM launcher config, run as local processes (hydra/launcher=slurm_local)."""
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher")

@@ -145,6 +145,7 @@ print(compiler.WIDE_VECTORS)
 """
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not compiler.WIDE_VECTORS, reason="this machine has no 512-bit vectors")
 def test_vector_width_changes_the_speed_not_the_bits(tmp_path):
     code = _SMALL_RUN.format(tests=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))

@@ -79,6 +79,7 @@ def test_rotation_cuts_the_position_error_of_a_gyro_drift_tenfold(drift_runs):
     assert fixed[-1] > 1000.0  # a 0.01 deg/h north gyro drift: kilometres in a day
 
 
+@pytest.mark.slow
 def test_halving_the_internal_step_changes_the_24h_position_error_by_under_1_percent():
     common = ["faults=single", "faults.sensor=acc1_x", "faults.magnitude=50", "faults.onset_s=0",
               "duration_h=24", "imu.noise=false", "imu.acc_residual_bias_ug=0",

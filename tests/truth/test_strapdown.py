@@ -75,6 +75,7 @@ def test_stationary_accelerometer_bias_gives_the_schuler_oscillation():
     assert abs(tilt / (100 * UG / g) - 1) < 0.02
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("trajectory", ["moored", "cruise"])
 def test_error_model_reproduces_the_strapdown_errors_over_24h(trajectory):
     """The cross-check of the error-state simulation: the same gyro drifts and accelerometer
@@ -99,6 +100,7 @@ def test_error_model_reproduces_the_strapdown_errors_over_24h(trajectory):
     assert float(pos_sd.max()) > 50.0  # the errors are large enough to make this a test
 
 
+@pytest.mark.slow
 def test_diagnosis_agrees_between_fidelities(tmp_path):
     """The same 16 runs (12 with one fault of the paper's design, every sensor once), through
     the error-state simulation and through two strapdown solutions at 100 Hz: the same
