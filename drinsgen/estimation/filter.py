@@ -21,6 +21,11 @@ eq. 18: each normalised residual component then has unit mean square); ``stf`` u
 SI units as they are (Λ = I in SI), so the largest-valued components dominate the trace,
 which is what the normalisation fixes.
 
+Two implementations of the step, one choice per run (``backend``, :mod:`drinsgen.backend`):
+:meth:`StrongTrackingFilter.reference_step`, the equations above in eager PyTorch (the
+specification, the test oracle and the GPU path), and the compiled CPU kernel
+:mod:`drinsgen.kernels.filter`, tested against it.
+
 Numerics.  The observation sees only *differences* of the two systems' navigation errors,
 so the common mode (φ_1 + φ_2, δv_1 + δv_2, …) is unobservable.  In the x_1, x_2
 coordinates the small observed differences are then differences of large, strongly
@@ -237,7 +242,7 @@ class StrongTrackingFilter:
         assert float(off.abs().max()) <= 1e-12 * float(self.q_diag.abs().max()), \
             "Q must stay diagonal in the y basis"
         self.q_mat = torch.diag(self.q_diag)
-        # sparse form of H: row r = va[r]·y[ia[r]] + vb[r]·y[ib[r]]
+        # sparse form of H for the kernel: row r = va[r]·y[ia[r]] + vb[r]·y[ib[r]]
         ia, ib, va, vb = [], [], [], []
         for row in self.h.double().cpu():
             nz = torch.nonzero(row).flatten().tolist()
@@ -251,8 +256,6 @@ class StrongTrackingFilter:
         self.h_ib = torch.tensor(ib, device=self.device)
         self.h_va = torch.tensor(va, **opts)
         self.h_vb = torch.tensor(vb, **opts)
-        self.rows = torch.arange(len(self.obs_rows), device=self.device)
-        self.qht = (self.q_mat @ self.ht).contiguous()  # Q Hᵀ (30, 9)
         self.n_steps = 0
         #: (B,) steps at which a variance had to be reset (see :mod:`drinsgen.kernels.filter`)
         self.variance_resets = torch.zeros(batch, dtype=torch.long)
