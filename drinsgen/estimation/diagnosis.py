@@ -77,7 +77,21 @@ class DiagnosisSettings:
 
 
 def diagnosis_function(var_i: torch.Tensor, var_ii: torch.Tensor, sigma0: torch.Tensor) -> torch.Tensor:
-    """d = x − ln x − 1 with x = (σ_I² + σ_0²)/(σ_II² + σ_0²) (eq. 24, regularised)."""
+    """d = x − ln x − 1 with x = (σ_I² + σ_0²)/(σ_II² + σ_0²) (eq. 24, regularised).
+
+    Parameters
+    ----------
+    var_i : (…) float64
+        σ_I², the window's spread about the no-fault value (deg²/h² or µg²).
+    var_ii : (…) float64
+        σ_II², the window's spread about its mean, same units.
+    sigma0 : (…) float64
+        σ_0 (deg/h or µg), broadcast against the variances.
+
+    Returns
+    -------
+    (…) float64: d ≥ 0.
+    """
     x = (var_i + sigma0 ** 2) / (var_ii + sigma0 ** 2)
     return x - torch.log(x) - 1.0
 
@@ -90,6 +104,17 @@ def sliding_sum(x: torch.Tensor, length: int) -> torch.Tensor:
     the set bits of ``length``: every window is summed in the same order whatever precedes
     it, so the result does not depend on where the chunks of a run begin, unlike
     differences of one long cumulative sum.  O(T log length).
+
+    Parameters
+    ----------
+    x : (…, T)
+        Samples, time last.
+    length : int
+        Window length, 1 ≤ length ≤ T.
+
+    Returns
+    -------
+    (…, T − length + 1), ``x.dtype``: the window sums.
     """
     T = x.shape[-1]
     levels, cur, span = [x], x, 1
@@ -113,6 +138,17 @@ def sliding_min(x: torch.Tensor, length: int) -> torch.Tensor:
     Doubling: after step j, ``out[k]`` is the minimum of the 2^j samples ending at k; a
     last shifted minimum covers the remainder.  O(T log length) with contiguous slices.
     Positions before ``length - 1`` see only the samples that exist.
+
+    Parameters
+    ----------
+    x : (…, T)
+        Samples, time last.
+    length : int
+        Window length (≤ 1: ``x`` itself is returned).
+
+    Returns
+    -------
+    (…, T), ``x.dtype``: entry k is min(x[max(0, k − length + 1)], …, x[k]).
     """
     if length <= 1:
         return x

@@ -82,7 +82,15 @@ OBSERVABLE_STATES = tuple(range(9)) + (14, 17) + tuple(range(18, 30))
 
 
 def sum_difference_basis() -> torch.Tensor:
-    """Orthonormal T (30, 30): y = T x, y = [d_nav (9), s_nav (9), biases1 (6), biases2 (6)]."""
+    """Orthonormal T (30, 30): y = T x, y = [d_nav (9), s_nav (9), biases1 (6), biases2 (6)].
+
+    d_nav = (x1_nav − x2_nav)/√2 and s_nav = (x1_nav + x2_nav)/√2, x in the joint 30-state
+    order of :mod:`drinsgen.model.error_model`.
+
+    Returns
+    -------
+    (30, 30) float64: T, with T Tᵀ = I.
+    """
     t = torch.zeros(30, 30, dtype=torch.float64)
     r = 1.0 / math.sqrt(2.0)
     for i in range(9):
@@ -154,7 +162,19 @@ class FilterSettings:
 
 
 def initial_covariance_diag(settings: FilterSettings, latitude_rad: float) -> np.ndarray:
-    """(30,) P0 diagonal in SI."""
+    """P0 diagonal in SI.
+
+    Parameters
+    ----------
+    settings : FilterSettings
+        The filter's initial 1-σ (arcsec, m/s, m, deg/h, µg).
+    latitude_rad : float
+        Latitude (rad) at which the position σ (m) is turned into δL, δλ.
+
+    Returns
+    -------
+    (30,) float64: the initial variances, joint-state order, SI squared.
+    """
     r_m, r_n = earth.radii(torch.tensor(latitude_rad, dtype=torch.float64))
     lev, hdg = settings.level_arcsec * ARCSEC, settings.heading_arcsec * ARCSEC
     v, p = settings.velocity_mps, settings.position_m
@@ -168,6 +188,20 @@ def process_noise_diag(settings: FilterSettings, grade: ImuGrade, dt_s: float) -
 
     The filter's model comes from the IMU specification, not from the truth switch
     ``imu.noise``, so a noise-free truth is still filtered with a realistic Q.
+
+    Parameters
+    ----------
+    settings : FilterSettings
+        Its ``bias_walk_scale`` multiplies the bias random walk.
+    grade : ImuGrade
+        The IMU specification (ARW, VRW, instability σ and τ).
+    dt_s : float
+        Filter step (s).
+
+    Returns
+    -------
+    (30,) float64: per-step variances, joint-state order: N² dt on φ (rad²) and δv
+    ((m/s)²), 0 on δp, 2σ²/τ · dt on ε ((rad/s)²) and ∇ ((m/s²)²).
     """
     spec = replace(grade, noise=True)
     white = spec.white_density_si  # gyro1, gyro2, acc1, acc2

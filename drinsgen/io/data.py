@@ -74,7 +74,19 @@ def job_output_dir(job_dir: str) -> str | None:
     ``.hydra/config.yaml``) wrote its shard to, resolved as the job resolved it:
     ``${hydra:runtime.cwd}`` and the like from ``.hydra/hydra.yaml``, other ``${key}`` from
     the config, a relative path against the job's working directory.  None for a job that
-    writes no shard (another task, or not a drinsgen job: e.g. drinseval's own folder)."""
+    writes no shard (another task, or not a drinsgen job: e.g. drinseval's own folder).
+
+    Parameters
+    ----------
+    job_dir : str
+        The job folder (the one holding ``.hydra/``).
+
+    Returns
+    -------
+    str or None: the normalised output folder.
+
+    Raises ``DatasetError`` for an interpolation it cannot resolve.
+    """
     hydra_dir = os.path.join(job_dir, ".hydra")
     with open(os.path.join(hydra_dir, "config.yaml")) as f:
         cfg = yaml.safe_load(f) or {}
@@ -126,7 +138,19 @@ def _job_shards(path: str) -> list[str]:
 def shard_paths(path: str) -> list[str]:
     """The shard files under ``path``: a file; or a folder searched recursively, together
     with the shards its Hydra job folders (``*/.hydra/config.yaml``: a run or multirun
-    folder) name through their ``output_dir``."""
+    folder) name through their ``output_dir``.
+
+    Parameters
+    ----------
+    path : str
+        A shard file, or a folder (dataset, run or multirun).
+
+    Returns
+    -------
+    list of str: the shard paths, sorted, each file once.
+
+    Raises ``FileNotFoundError`` if ``path`` holds none, or a job's shard is missing.
+    """
     if os.path.isfile(path):
         return [path]
     if not os.path.isdir(path):
@@ -194,7 +218,21 @@ class Dataset:
 
     def series(self, name: str, runs=None) -> np.ndarray:
         """A (B, T, …) array (``residuals``, ``estimates/theta``, ``diagnosis/d``, …) for the
-        global run positions ``runs`` (all if None)."""
+        global run positions ``runs`` (all if None).
+
+        Parameters
+        ----------
+        name : str
+            One of :data:`SERIES`.
+        runs : (B,) int, optional
+            Global run positions in [0, ``n_runs``), any order, repeats allowed.
+
+        Returns
+        -------
+        (B, T, …) as stored (float32), in the order of ``runs``: ``residuals`` (B, T, 9) SI,
+        ``estimates/theta`` and ``diagnosis/d`` (B, T, 12) (deg/h, µg), ``diagnosis/fading``
+        (B, T), ``truth/x`` (B, T, 30) SI.
+        """
         if name not in SERIES:
             raise KeyError(f"{name!r}: allowed: {', '.join(SERIES)}")
         runs = np.arange(self.n_runs) if runs is None else np.asarray(runs, dtype=np.int64)
@@ -233,7 +271,19 @@ class Dataset:
 
 
 def open_datasets(path: str) -> list[Dataset]:
-    """One :class:`Dataset` per configuration found under ``path``."""
+    """One :class:`Dataset` per configuration found under ``path``.
+
+    Parameters
+    ----------
+    path : str
+        A shard file or a folder (see :func:`shard_paths`).
+
+    Returns
+    -------
+    list of Dataset: one per ``config_hash``, shards ordered by first trajectory.
+
+    Raises ``DatasetError`` for an invalid or incomplete shard, or a shard given twice.
+    """
     groups: dict[str, list[dict]] = {}
     for p in shard_paths(path):
         info = _check_shard(p)
@@ -253,6 +303,17 @@ def open_datasets(path: str) -> list[Dataset]:
 
 
 def open_dataset(path: str) -> Dataset:
+    """The one :class:`Dataset` under ``path``.
+
+    Parameters
+    ----------
+    path : str
+        A shard file or a folder (see :func:`shard_paths`).
+
+    Returns
+    -------
+    Dataset. Raises ``DatasetError`` if ``path`` holds shards of more than one configuration.
+    """
     found = open_datasets(path)
     if len(found) != 1:
         raise DatasetError(f"{path}: holds {len(found)} configurations; use open_datasets() "
@@ -262,7 +323,19 @@ def open_dataset(path: str) -> Dataset:
 
 def write_virtual_index(ds: Dataset, out_path: str) -> str:
     """One HDF5 file whose (B, T, …) arrays are virtual datasets over the shards, plus the
-    concatenated per-run groups; the shards stay where they are (relative paths)."""
+    concatenated per-run groups; the shards stay where they are (relative paths).
+
+    Parameters
+    ----------
+    ds : Dataset
+        The dataset to index.
+    out_path : str
+        The index file to write (overwritten).
+
+    Returns
+    -------
+    str: ``out_path``.
+    """
     base = os.path.dirname(os.path.abspath(out_path))
     with h5py.File(out_path, "w") as out:
         out.attrs.update({k: v for k, v in ds.attrs.items() if k not in ("shard", "first_trajectory")})

@@ -44,6 +44,7 @@ UNITS_ATTR = {"theta": "deg/h (sensors 0-5), ug (sensors 6-11)", "time": "s",
 
 
 def shard_filename(shard: int) -> str:
+    """File name of shard ``shard``: ``shard-NNNNN.h5``."""
     return f"shard-{shard:05d}.h5"
 
 
@@ -89,6 +90,24 @@ def _chunk_cache(shapes, store, batch_size: int) -> dict:
 
 
 class ShardWriter:
+    """Streams one shard into ``PATH.partial`` and renames it to ``PATH`` on :meth:`finish`.
+
+    Parameters
+    ----------
+    path : str
+        The final shard path.
+    run_config : RunConfig
+        The run (storage settings, scenario, filter, shard and trajectory indices, B).
+    labels : FaultLabels
+        The (B,) fault labels.
+    seeds : (B,) int
+        Per-trajectory seeds.
+    time_s : (T,) float
+        Stored sample times (s since the start of navigation).
+    normalisation : (9,) float
+        Λ² used by the rnstf variant.
+    """
+
     def __init__(self, path: str, run_config, labels, seeds, time_s, normalisation):
         self.path = path
         self.partial = path + ".partial"
@@ -152,12 +171,33 @@ class ShardWriter:
         self.arrays[name] = ds
 
     def write(self, b0: int, s0: int, **arrays):
-        """Write rows ``b0:b0+b`` and stored samples ``s0:s0+s`` of each named array."""
+        """Write rows ``b0:b0+b`` and stored samples ``s0:s0+s`` of each named array.
+
+        Parameters
+        ----------
+        b0 : int
+            First trajectory row.
+        s0 : int
+            First stored sample.
+        **arrays : (b, s, …) array-like
+            By dataset name (``residuals``, ``estimates/theta``, …); cast to float32.
+        """
         for name, value in arrays.items():
             v = np.asarray(value, dtype=np.float32)
             self.arrays[name][b0:b0 + v.shape[0], s0:s0 + v.shape[1]] = v
 
     def finish(self, verdicts, thresholds, extra_attrs=None):
+        """Write the verdicts and scores, set ``complete`` and rename the file into place.
+
+        Parameters
+        ----------
+        verdicts : Verdicts
+            The (B,) verdicts and (B, 12) scores.
+        thresholds : (12,) float
+            The diagnosis thresholds.
+        extra_attrs : dict, optional
+            More root attributes.
+        """
         f = self.f
         v = f.create_group("verdicts")
         v.create_dataset("alarm", data=verdicts.alarm.astype(bool))
@@ -182,6 +222,7 @@ class ShardWriter:
         os.replace(self.partial, self.path)
 
     def abort(self):
+        """Close the file and remove ``PATH.partial``."""
         try:
             self.f.close()
         finally:
@@ -190,7 +231,19 @@ class ShardWriter:
 
 
 def shard_status(path: str, config_hash: str) -> str:
-    """'missing', 'complete' (same config) or 'foreign' (a complete file of another config)."""
+    """'missing', 'complete' (same config) or 'foreign' (a complete file of another config).
+
+    Parameters
+    ----------
+    path : str
+        The shard path.
+    config_hash : str
+        The hash of the configuration the caller would write.
+
+    Returns
+    -------
+    str: one of ``"missing"``, ``"complete"``, ``"foreign"``.
+    """
     if not os.path.exists(path):
         return "missing"
     try:

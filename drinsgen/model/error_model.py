@@ -42,7 +42,17 @@ STATE_NAMES = tuple(f"{n}{k}" for k in (1, 2) for n in STATE_NAMES_SYSTEM)
 
 
 def gravity_latitude_derivative(lat: torch.Tensor) -> torch.Tensor:
-    """dg/dL of Somigliana's normal gravity (m/s² per rad)."""
+    """dg/dL of Somigliana's normal gravity (m/s² per rad).
+
+    Parameters
+    ----------
+    lat : (…) float
+        Geodetic latitude L (rad).
+
+    Returns
+    -------
+    (…) float: dg/dL on the ellipsoid (m/s²/rad).
+    """
     s, c = torch.sin(lat), torch.cos(lat)
     w = 1.0 - earth.E2 * s * s
     k = earth.SOMIGLIANA_K
@@ -51,16 +61,41 @@ def gravity_latitude_derivative(lat: torch.Tensor) -> torch.Tensor:
 
 
 def vertical_damping_gains(period_s: float, damping_ratio: float = 0.707):
-    """(k1, ω_v²) of the depth-gauge damping loop."""
+    """(k1, ω_v²) of the depth-gauge damping loop.
+
+    Parameters
+    ----------
+    period_s : float
+        Natural period 2π/ω_v of the damped height error (s).
+    damping_ratio : float, default 0.707
+        ζ.
+
+    Returns
+    -------
+    k1 : float
+        2ζω_v (1/s).
+    wv2 : float
+        ω_v² (1/s²); the loop's k2 is ω_v² + 2g/R.
+    """
     w = 2.0 * math.pi / period_s
     return 2.0 * damping_ratio * w, w * w
 
 
 def navigation_matrix(nav: dict, vertical_period_s: float = 100.0) -> torch.Tensor:
-    """Continuous-time A (…, 9, 9) for the φ, δv, δp block from the navigation state.
+    """Continuous-time A for the φ, δv, δp block from the navigation state.
 
-    ``nav`` holds ``lat``, ``h`` (…,), ``v`` and ``f`` (…, 3), as from
-    :meth:`drinsgen.model.trajectory.ShipMotion.sample`.
+    Parameters
+    ----------
+    nav : dict of tensors
+        ``lat`` (…) rad, ``h`` (…) m, ``v`` (…, 3) m/s ENU and ``f`` (…, 3) m/s² ENU, as from
+        :meth:`drinsgen.model.trajectory.ShipMotion.sample` (other keys are ignored).
+    vertical_period_s : float, default 100
+        Period of the depth-gauge damping loop (s), see :func:`vertical_damping_gains`.
+
+    Returns
+    -------
+    (…, 9, 9) in ``nav["lat"]``'s dtype: A acting on [φ_E, φ_N, φ_U (rad), δv_E, δv_N, δv_U
+    (m/s), δL, δλ (rad), δh (m)], SI (1/s and the ratios of those units).
     """
     lat, h, v, f = nav["lat"], nav["h"], nav["v"], nav["f"]
     r_mh, r_nh = earth.radii(lat, h)
@@ -98,7 +133,24 @@ def navigation_matrix(nav: dict, vertical_period_s: float = 100.0) -> torch.Tens
 
 
 def system_transition(a: torch.Tensor, c_sn_mean: torch.Tensor, dt_s: float) -> torch.Tensor:
-    """Discrete Φ (…, 15, 15) of one system from A (…, 9, 9) and the step-mean C_s^n (…, 3, 3)."""
+    """Discrete Φ of one system from A and the step-mean C_s^n.
+
+    Φ_AA = I + A dt + A² dt²/2, Φ_AB = B̄ dt + A B̄ dt²/2 with B̄ = [[-C̄_s^n], [C̄_s^n], [0]],
+    and constant biases (identity block).
+
+    Parameters
+    ----------
+    a : (…, 9, 9) float
+        Navigation matrix A (:func:`navigation_matrix`), SI.
+    c_sn_mean : (…, 3, 3) float
+        The mean of C_s^n over the step.
+    dt_s : float
+        Step length (s).
+
+    Returns
+    -------
+    (…, 15, 15) in ``a.dtype``: Φ from t_k to t_k + dt, SI, in the 15-state order.
+    """
     shape = a.shape[:-2]
     eye9 = torch.eye(N_NAV, dtype=a.dtype, device=a.device)
     b = torch.zeros(*shape, N_NAV, 6, dtype=a.dtype, device=a.device)
@@ -115,7 +167,17 @@ def system_transition(a: torch.Tensor, c_sn_mean: torch.Tensor, dt_s: float) -> 
 
 
 def joint_transition(phi1: torch.Tensor, phi2: torch.Tensor) -> torch.Tensor:
-    """Φ = blkdiag(Φ_1, Φ_2), shape (…, 30, 30)."""
+    """Φ = blkdiag(Φ_1, Φ_2).
+
+    Parameters
+    ----------
+    phi1, phi2 : (…, 15, 15) float
+        The two systems' transitions (:func:`system_transition`).
+
+    Returns
+    -------
+    (…, 30, 30) in ``phi1.dtype``: the joint transition.
+    """
     shape = phi1.shape[:-2]
     phi = torch.zeros(*shape, N_JOINT, N_JOINT, dtype=phi1.dtype, device=phi1.device)
     phi[..., :N_SYS, :N_SYS] = phi1
@@ -124,11 +186,33 @@ def joint_transition(phi1: torch.Tensor, phi2: torch.Tensor) -> torch.Tensor:
 
 
 def per_system(per_sensor: torch.Tensor) -> torch.Tensor:
-    """(…, 12) in sensor order [g1, g2, a1, a2] → (…, 2, 6) [system, (ε, ∇)]."""
+    """(…, 12) in sensor order [g1, g2, a1, a2] → (…, 2, 6) [system, (ε, ∇)].
+
+    Parameters
+    ----------
+    per_sensor : (…, 12)
+        One value per sensor, in the order of :mod:`drinsgen.model.sensors`.
+
+    Returns
+    -------
+    (…, 2, 6): per system, [ε_x, ε_y, ε_z, ∇_x, ∇_y, ∇_z].
+    """
     g1, g2, a1, a2 = per_sensor.split(3, -1)
     return torch.stack([torch.cat([g1, a1], -1), torch.cat([g2, a2], -1)], -2)
 
 
 def joint_state(nav: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
-    """nav (…, 2, 9), bias (…, 2, 6) → joint 30-state (…, 30)."""
+    """nav (…, 2, 9), bias (…, 2, 6) → joint 30-state (…, 30).
+
+    Parameters
+    ----------
+    nav : (…, 2, 9)
+        Per system [φ, δv, δL, δλ, δh], SI.
+    bias : (…, 2, 6)
+        Per system [ε, ∇] (:func:`per_system`), SI.
+
+    Returns
+    -------
+    (…, 30): [nav_1, bias_1, nav_2, bias_2], in the order of :data:`STATE_NAMES`.
+    """
     return torch.cat([nav, bias], -1).flatten(-2)

@@ -50,6 +50,13 @@ class FaultScenario:
     sign: str = "positive"
 
     def validate(self, duration_s: float) -> None:
+        """Check the fields; ``ValueError`` names the offending ``faults.*`` field.
+
+        Parameters
+        ----------
+        duration_s : float
+            Length of the run (s): every onset and the onset window must lie inside it.
+        """
         if self.mode not in MODES:
             raise ValueError(f"faults.mode: {self.mode!r}; allowed: {', '.join(MODES)}")
         if self.kind not in KINDS:
@@ -97,6 +104,7 @@ class FaultScenario:
 
     @property
     def n_classes(self) -> int:
+        """Number of magnitude classes of the ``paper_mc`` design."""
         return len(self.gyro_classes_dph)
 
 
@@ -119,7 +127,23 @@ class FaultLabels:
 
 
 def draw_labels(scenario: FaultScenario, seed: int, indices, dt_s: float) -> FaultLabels:
-    """Fault labels for trajectories ``indices`` (global indices, so shards agree)."""
+    """Fault labels for trajectories ``indices`` (global indices, so shards agree).
+
+    Parameters
+    ----------
+    scenario : FaultScenario
+        The fault design.
+    seed : int
+        The dataset seed (``paper_mc`` draws from each trajectory's ``"scenario"`` stream).
+    indices : sequence of int, length B
+        Global trajectory indices.
+    dt_s : float
+        Filter step (s): onsets are rounded up to a multiple of it.
+
+    Returns
+    -------
+    FaultLabels: (B,) arrays; magnitudes in deg/h (gyros) and µg (accelerometers).
+    """
     n = len(indices)
     sensor = np.full(n, NO_FAULT, dtype=np.int64)
     onset = np.full(n, np.nan)
@@ -160,9 +184,21 @@ def draw_labels(scenario: FaultScenario, seed: int, indices, dt_s: float) -> Fau
 
 
 def fault_bias(labels: FaultLabels, t_s: torch.Tensor) -> torch.Tensor:
-    """Additive bias (SI) of every sensor at times ``t_s`` (T,): shape (B, T, 12).
+    """Additive bias of every sensor at times ``t_s`` (paper eq. 20).
 
     A step is active for ``t >= onset``; a ramp is ``D·clip((t - onset)/ramp_s, 0, 1)``.
+
+    Parameters
+    ----------
+    labels : FaultLabels
+        The B trajectories' faults (``magnitude_si`` gives D).
+    t_s : (T,) float
+        Times since the start of navigation (s).
+
+    Returns
+    -------
+    (B, T, 12) in ``t_s.dtype``: the fault bias per sensor (sensor order), rad/s (gyros) and
+    m/s² (accelerometers); zero for a fault-free trajectory and before the onset.
     """
     dev, dt = t_s.device, t_s.dtype
     sensor = torch.as_tensor(labels.sensor, device=dev)

@@ -31,6 +31,16 @@ class NominalChunk:
 
 
 class NominalModel:
+    """The navigation computer's model of the scenario: the Φ_k of every chunk.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario (motion, rotation, mounting, offsets, time grid, observation noise).
+    device : torch.device or str, default "cpu"
+        Where the chunks' tensors are made.
+    """
+
     def __init__(self, scenario: Scenario, device="cpu"):
         self.s = scenario
         self.device = torch.device(device)
@@ -41,16 +51,42 @@ class NominalModel:
         self.obs_sigma_si = scenario.observation.sigma_si(math.radians(scenario.motion.latitude_deg))
 
     def imu_to_nav(self, t_s: torch.Tensor, system: int, nav=None) -> torch.Tensor:
-        """C_s^n(t) = C_b^n(t) C_{s0}^b C_s^{s0}(t - offset) for system 0 or 1, (…, 3, 3)."""
+        """C_s^n(t) = C_b^n(t) C_{s0}^b C_s^{s0}(t - offset) for system 0 or 1.
+
+        Parameters
+        ----------
+        t_s : (T,) float64
+            Times since the start of navigation (s).
+        system : {0, 1}
+            0 for system 1, 1 for system 2 (its start offset and mounting apply).
+        nav : dict, optional
+            :meth:`ShipMotion.sample` at ``t_s``, if already computed.
+
+        Returns
+        -------
+        (T, 3, 3) float64: C_s^n.
+        """
         if nav is None:
             nav = self.s.motion.sample(t_s)
         c_sb = self.s.rotation.imu_to_body(t_s - self.s.offsets_s[system])
         return nav["C_bn"] @ self.mount[system].to(t_s.device) @ c_sb
 
     def chunk(self, k0: int, n: int) -> NominalChunk:
-        """Steps k0 … k0 + n − 1: their sample times (n,) and transition matrices Φ_k
-        (n, 30, 30), float64 SI, with C_s^n averaged over each step by the midpoint rule
-        (``substeps`` points) and the navigation matrix at its middle."""
+        """Steps k0 … k0 + n − 1, with C_s^n averaged over each step by the midpoint rule
+        (``substeps`` points) and the navigation matrix at its middle.
+
+        Parameters
+        ----------
+        k0 : int
+            Index of the first step.
+        n : int
+            Number of steps.
+
+        Returns
+        -------
+        NominalChunk: sample times t_{k0+1} … t_{k0+n} (n,) (s) and transition matrices
+        Φ_k (n, 30, 30), float64 SI.
+        """
         s, dev = self.s, self.device
         dt = s.dt_s
         k = torch.arange(k0, k0 + n, dtype=torch.float64, device=dev)
@@ -68,7 +104,18 @@ class NominalModel:
         return NominalChunk(k0, t_start + dt, phi)
 
     def chunks(self, max_steps: int | None = None):
-        """The chunks of the run, of ``chunk_steps`` steps (or ``max_steps`` if fewer)."""
+        """The chunks of the run, of ``chunk_steps`` steps (or ``max_steps`` if fewer).
+
+        Parameters
+        ----------
+        max_steps : int, optional
+            Upper bound on the steps per chunk.
+
+        Yields
+        ------
+        NominalChunk: consecutive chunks covering steps 0 … ``n_steps`` − 1 (the last may
+        be shorter).
+        """
         steps = self.s.chunk_steps if max_steps is None else max(1, min(self.s.chunk_steps, max_steps))
         k0 = 0
         while k0 < self.s.n_steps:

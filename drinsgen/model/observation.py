@@ -70,7 +70,17 @@ def observe_solutions(c_bn, velocity, position, gauge_height_m, noise: torch.Ten
 
 
 def selection_matrix(dtype=torch.float64, device=None) -> torch.Tensor:
-    """H (9, 30) as a dense ±1 matrix (the reference implementation uses it as is)."""
+    """H (9, 30) as a dense ±1 matrix (the reference implementation uses it as is).
+
+    Parameters
+    ----------
+    dtype : torch.dtype, default float64
+    device : torch.device or str, optional
+
+    Returns
+    -------
+    (9, 30) ``dtype``: H with z = H x (eq. 9), rows in the order of :data:`COMPONENTS`.
+    """
     h = torch.zeros(N_OBS, 30, dtype=dtype, device=device)
     for row, (p, m) in enumerate(zip(PLUS, MINUS)):
         h[row, p] = 1.0
@@ -94,12 +104,23 @@ class ObservationNoise:
     height_m: float = 0.1
 
     def validate(self):
+        """Check the fields; ``ValueError`` names the offending ``observation.*`` field."""
         for f in ("attitude_arcsec", "velocity_mps", "position_m", "height_m"):
             if getattr(self, f) <= 0:
                 raise ValueError(f"observation.{f}: must be > 0, got {getattr(self, f)}")
 
     def sigma_si(self, latitude_rad: float) -> torch.Tensor:
-        """(9,) float64: σ of each component in SI (rad, m/s, rad, m)."""
+        """σ of each component in SI: the square root of R's diagonal.
+
+        Parameters
+        ----------
+        latitude_rad : float
+            Latitude (rad) at which the horizontal position σ (m) is turned into δL, δλ.
+
+        Returns
+        -------
+        (9,) float64: σ in the order of :data:`COMPONENTS` (rad, m/s, rad, m).
+        """
         lat = torch.tensor(latitude_rad, dtype=torch.float64)
         r_m, r_n = earth.radii(lat)
         a = self.attitude_arcsec * ARCSEC

@@ -42,7 +42,30 @@ class RotationScheme:
     def from_table(cls, name, sequence, rate_dps, stop_s, angle_deg=180.0,
                    outer_axis="x", inner_axis="z") -> "RotationScheme":
         """Build from entries like ``"Z+"``/``"X-"`` (``angle_deg`` each) or
-        ``{"axis": "z", "angle_deg": -90}``."""
+        ``{"axis": "z", "angle_deg": -90}``.
+
+        Parameters
+        ----------
+        name : str
+            The scheme's name.
+        sequence : sequence of str or dict
+            The positions in order: ``"Z+"``-style flips of ``±angle_deg`` or dicts with
+            ``axis`` (x, y or z) and ``angle_deg``; every axis must be a gimbal axis.
+        rate_dps : float
+            Flip rate (deg/s), > 0 when there are flips.
+        stop_s : float
+            Stop after each flip (s), >= 0.
+        angle_deg : float, default 180
+            The flip angle of a ``"Z+"``-style entry (deg).
+        outer_axis, inner_axis : {"x", "y", "z"}, default "x", "z"
+            The gimbal axes (two different ones).
+
+        Returns
+        -------
+        RotationScheme: angles in rad, rate in rad/s, axes as 0/1/2.
+
+        Raises ``ValueError`` naming the offending ``rotation.*`` field.
+        """
         if outer_axis not in _AXES or inner_axis not in _AXES or outer_axis == inner_axis:
             raise ValueError(
                 f"rotation.outer_axis/inner_axis: got {outer_axis!r}/{inner_axis!r}; "
@@ -73,6 +96,7 @@ class RotationScheme:
     # ------------------------------------------------------------------ timing
     @property
     def position_durations_s(self) -> list[float]:
+        """Duration of each position (s): |angle| / rate + ``stop_s``, one per flip."""
         return [abs(a) / self.rate_radps + self.stop_s for _, a in self.flips]
 
     @property
@@ -106,9 +130,19 @@ class RotationScheme:
         return n_cycles, idx, tc - starts[idx], ang, is_outer
 
     def encoder_angles(self, t_s: torch.Tensor):
-        """Outer and inner gimbal angles α, β (rad) at times ``t_s`` (any shape, float64).
+        """Outer and inner gimbal angles α, β (rad) at times ``t_s``.
 
         Negative times (before the system starts) give zero angles.
+
+        Parameters
+        ----------
+        t_s : (…) float64
+            Times since this system's start (s), any shape.
+
+        Returns
+        -------
+        alpha, beta : (…) float64
+            The outer and inner encoder angles (rad), accumulated over completed cycles.
         """
         if not self.flips:
             z = torch.zeros_like(t_s)
@@ -126,7 +160,18 @@ class RotationScheme:
     def encoder_rates(self, t_s: torch.Tensor):
         """Outer and inner gimbal rates α̇, β̇ (rad/s) at times ``t_s``: ±rate during a flip,
         0 during a stop and before the start (one-sided at a breakpoint: the rate of the
-        segment that starts there)."""
+        segment that starts there).
+
+        Parameters
+        ----------
+        t_s : (…) float64
+            Times since this system's start (s), any shape.
+
+        Returns
+        -------
+        alpha_dot, beta_dot : (…) float64
+            The outer and inner encoder rates (rad/s).
+        """
         if not self.flips:
             z = torch.zeros_like(t_s)
             return z, z
@@ -136,8 +181,18 @@ class RotationScheme:
         return rate * is_outer[idx], rate * (1.0 - is_outer[idx])
 
     def rate_in_imu(self, t_s: torch.Tensor) -> torch.Tensor:
-        """ω_bs^s (rad/s, ``t_s.shape + (3,)``): the IMU's angular rate relative to the base, in
-        IMU axes.  With C_s^b = R_o(α) R_i(β): ω_bs^s = α̇ R_i(β)ᵀ e_o + β̇ e_i."""
+        """ω_bs^s: the IMU's angular rate relative to the base, in IMU axes.
+        With C_s^b = R_o(α) R_i(β): ω_bs^s = α̇ R_i(β)ᵀ e_o + β̇ e_i.
+
+        Parameters
+        ----------
+        t_s : (…) float64
+            Times since this system's start (s), any shape.
+
+        Returns
+        -------
+        (…, 3) float64: ω_bs^s (rad/s).
+        """
         outer, inner = self.encoder_angles(t_s)
         d_outer, d_inner = self.encoder_rates(t_s)
         e_o = torch.zeros(t_s.shape + (3,), dtype=t_s.dtype, device=t_s.device)
@@ -147,6 +202,16 @@ class RotationScheme:
         return w
 
     def imu_to_body(self, t_s: torch.Tensor) -> torch.Tensor:
-        """C_s^b(t) = R_outer(α) R_inner(β), shape ``t_s.shape + (3, 3)``."""
+        """C_s^b(t) = R_outer(α) R_inner(β).
+
+        Parameters
+        ----------
+        t_s : (…) float64
+            Times since this system's start (s), any shape.
+
+        Returns
+        -------
+        (…, 3, 3) float64: C_s^b, IMU frame to base (body) frame.
+        """
         outer, inner = self.encoder_angles(t_s)
         return axis_rotation(self.outer_axis, outer) @ axis_rotation(self.inner_axis, inner)

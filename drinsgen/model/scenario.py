@@ -35,7 +35,18 @@ class InitialErrors:
     height_m: float = 0.1
 
     def sigma_si(self, latitude_rad: float) -> np.ndarray:
-        """(9,) σ of [φ_E, φ_N, φ_U, δv_E, δv_N, δv_U, δL, δλ, δh] in SI."""
+        """1-σ of the nine navigation errors in SI.
+
+        Parameters
+        ----------
+        latitude_rad : float
+            Latitude (rad) at which the position σ (m) is turned into δL, δλ.
+
+        Returns
+        -------
+        (9,) float64: σ of [φ_E, φ_N, φ_U, δv_E, δv_N, δv_U, δL, δλ, δh]
+        (rad, m/s, rad, m).
+        """
         r_m, r_n = earth.radii(torch.tensor(latitude_rad, dtype=torch.float64))
         lev, hdg = self.level_arcsec * ARCSEC, self.heading_arcsec * ARCSEC
         v = self.velocity_mps
@@ -69,15 +80,27 @@ class Scenario:
 
     @property
     def n_steps(self) -> int:
+        """Number of filter steps in the run, ``round(duration_s / dt_s)``."""
         return int(round(self.duration_s / self.dt_s))
 
     @property
     def chunk_steps(self) -> int:
+        """Filter steps per chunk, ``round(chunk_s / dt_s)`` (at least 1)."""
         return max(1, int(round(self.chunk_s / self.dt_s)))
 
 
 def mounting_matrix(angles_deg) -> torch.Tensor:
-    """C_{s20}^b: system 2's base frame relative to system 1's (roll, pitch, yaw about x, y, z)."""
+    """C_{s20}^b: system 2's base frame relative to system 1's (roll, pitch, yaw about x, y, z).
+
+    Parameters
+    ----------
+    angles_deg : sequence of 3 float
+        Rotations about x, y and z (deg), applied as Rz(yaw) Ry(pitch) Rx(roll).
+
+    Returns
+    -------
+    (3, 3) float64: C_{s20}^b.
+    """
     r = [math.radians(a) for a in angles_deg]
     t = lambda a: torch.tensor(a, dtype=torch.float64)  # noqa: E731
     return axis_rotation(2, t(r[2])) @ axis_rotation(1, t(r[1])) @ axis_rotation(0, t(r[0]))
@@ -85,5 +108,17 @@ def mounting_matrix(angles_deg) -> torch.Tensor:
 
 def system_mounting(scenario: Scenario, system: int) -> torch.Tensor:
     """C_{s0}^b of system ``system`` (0 or 1): the identity for system 1, whose base defines
-    b, and the calibrated mounting (:func:`mounting_matrix`) for system 2."""
+    b, and the calibrated mounting (:func:`mounting_matrix`) for system 2.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``mounting_deg`` gives system 2's mounting.
+    system : {0, 1}
+        0 for system 1, 1 for system 2.
+
+    Returns
+    -------
+    (3, 3) float64: C_{s0}^b.
+    """
     return torch.eye(3, dtype=torch.float64) if system == 0 else mounting_matrix(scenario.mounting_deg)

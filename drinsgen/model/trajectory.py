@@ -43,7 +43,26 @@ def rhumb_line(lat0: torch.Tensor, lon0: float, h: float, ve: float, vn: float,
     L̇ = v_N/(R_M + h), λ̇ = v_E/((R_N + h) cos L) exactly: L from the meridian arc
     ∫(R_M + h) dL = v_N t (Newton), λ from dλ/dL = (R_M + h)/((R_N + h) cos L)·v_E/v_N.
     A truth that satisfies its own navigation equations is what lets a strapdown solution
-    reproduce it."""
+    reproduce it.
+
+    Parameters
+    ----------
+    lat0 : () float64 tensor or float
+        Latitude at t = 0 (rad).
+    lon0 : float
+        Longitude at t = 0 (rad).
+    h : float
+        Constant height above the ellipsoid (m).
+    ve, vn : float
+        Constant east and north velocity (m/s).
+    t_s : (…) float
+        Times since the start of navigation (s); computed in float64.
+
+    Returns
+    -------
+    lat, lon : (…) in ``t_s.dtype``
+        Latitude L and longitude λ (rad).
+    """
     t = t_s.to(torch.float64)
     lat0 = torch.as_tensor(lat0, dtype=torch.float64, device=t.device)
     r_m0, r_n0 = earth.radii(lat0, h)
@@ -77,6 +96,13 @@ class ShipMotion:
     yaw_period_s: float = 12.0
 
     def validate(self, duration_s: float) -> None:
+        """Check the fields; ``ValueError`` names the offending ``trajectory.*`` field.
+
+        Parameters
+        ----------
+        duration_s : float
+            Length of the run (s): a cruise must stay within latitudes ±80° over it.
+        """
         if self.kind not in ("moored", "cruise"):
             raise ValueError(f"trajectory.kind: {self.kind!r}; allowed: moored, cruise")
         if not -80.0 <= self.latitude_deg <= 80.0:
@@ -100,11 +126,22 @@ class ShipMotion:
 
     # ---------------------------------------------------------------- sampling
     def sample(self, t_s: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Navigation quantities at times ``t_s`` (shape (T,), float64).
+        """Navigation quantities at times ``t_s``.
 
-        Returns a dict of tensors: ``lat``, ``lon`` (rad, (T,)), ``h`` (m, (T,)),
-        ``v`` (m/s ENU, (T, 3)), ``f`` (specific force ENU m/s², (T, 3)),
-        ``C_bn`` (body to nav, (T, 3, 3)) and ``w_nb_b`` (body rate w.r.t. n in b, (T, 3)).
+        Parameters
+        ----------
+        t_s : (T,) float64
+            Times since the start of navigation (s).
+
+        Returns
+        -------
+        dict of tensors, in ``t_s.dtype``:
+            ``lat``, ``lon`` : (T,) latitude and longitude (rad);
+            ``h`` : (T,) height (m);
+            ``v`` : (T, 3) velocity, ENU (m/s);
+            ``f`` : (T, 3) specific force f^n = (2 ω_ie^n + ω_en^n) × v^n − g^n, ENU (m/s²);
+            ``C_bn`` : (T, 3, 3) C_b^n, body to nav;
+            ``w_nb_b`` : (T, 3) ω_nb^b, body rate w.r.t. n in body axes (rad/s).
         """
         dt, dev = t_s.dtype, t_s.device
         lat0 = torch.tensor(math.radians(self.latitude_deg), dtype=dt, device=dev)

@@ -29,14 +29,55 @@ _NODES, _WEIGHTS = np.polynomial.legendre.leggauss(3)
 
 def imu_to_nav(motion, rotation, offset_s: float, mounting: torch.Tensor, t_s: torch.Tensor,
                nav=None) -> torch.Tensor:
-    """True C_s^n (…, 3, 3) of one system at times ``t_s``."""
+    """True C_s^n of one system at times ``t_s``: C_b^n(t) M_k C_s^b(t − offset_k).
+
+    Parameters
+    ----------
+    motion : ShipMotion
+        The ship's true motion.
+    rotation : RotationScheme
+        The gimbal scheme.
+    offset_s : float
+        The system's start offset (s): its gimbals run at ``t_s - offset_s``.
+    mounting : (3, 3) float64
+        M_k = C_{s0}^b, the system's base relative to b.
+    t_s : (T,) float64
+        Times since the start of navigation (s).
+    nav : dict, optional
+        ``motion.sample(t_s)``, if already computed.
+
+    Returns
+    -------
+    (T, 3, 3) float64: C_s^n.
+    """
     nav = motion.sample(t_s) if nav is None else nav
     return nav["C_bn"] @ mounting.to(t_s) @ rotation.imu_to_body(t_s - offset_s)
 
 
 def rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
                      t_s: torch.Tensor):
-    """(ω_is^s (T, 3) rad/s, f^s (T, 3) m/s²) of one system's ideal IMU at times ``t_s``."""
+    """ω_is^s and f^s of one system's ideal IMU (at the reference point) at times ``t_s``.
+
+    Parameters
+    ----------
+    motion : ShipMotion
+        The ship's true motion.
+    rotation : RotationScheme
+        The gimbal scheme.
+    offset_s : float
+        The system's start offset (s): its gimbals run at ``t_s - offset_s``.
+    mounting : (3, 3) float64
+        M_k = C_{s0}^b, the system's base relative to b.
+    t_s : (T,) float64
+        Times since the start of navigation (s).
+
+    Returns
+    -------
+    w : (T, 3) float64
+        ω_is^s, IMU axes (rad/s).
+    f : (T, 3) float64
+        f^s, IMU axes (m/s²).
+    """
     nav = motion.sample(t_s)
     c_sb = mounting.to(t_s) @ rotation.imu_to_body(t_s - offset_s)
     c_ns = (nav["C_bn"] @ c_sb).transpose(-1, -2)
@@ -49,8 +90,36 @@ def rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
 
 def increments(motion, rotation, offset_s: float, mounting: torch.Tensor, t0_s: float,
                n: int, dt_s: float, lever_b=None):
-    """Ideal (Δθ (n, 3) rad, Δv (n, 3) m/s) over [t0 + j dt, t0 + (j+1) dt], j = 0 … n−1,
-    of an IMU at the reference point or, with ``lever_b`` (3,) m, away from it."""
+    """Ideal increments over [t0 + j dt, t0 + (j+1) dt], j = 0 … n−1, of an IMU at the
+    reference point or, with ``lever_b``, away from it (3-point Gauss-Legendre).
+
+    Parameters
+    ----------
+    motion : ShipMotion
+        The ship's true motion.
+    rotation : RotationScheme
+        The gimbal scheme.
+    offset_s : float
+        The system's start offset (s): its gimbals run at ``t_s - offset_s``.
+    mounting : (3, 3) float64
+        M_k = C_{s0}^b, the system's base relative to b.
+    t0_s : float
+        Start of the first interval (s since the start of navigation).
+    n : int
+        Number of intervals.
+    dt_s : float
+        IMU interval (s).
+    lever_b : (3,) float, optional
+        The IMU's lever arm r^b from the reference point, body axes (m); None or zero:
+        at the reference point.
+
+    Returns
+    -------
+    dtheta : (n, 3) float64
+        Δθ_j = ∫ ω_is^s dt (rad).
+    dv : (n, 3) float64
+        Δv_j = ∫ f^s dt (m/s).
+    """
     starts = t0_s + dt_s * torch.arange(n, dtype=torch.float64)
     nodes = torch.from_numpy(0.5 * (_NODES + 1.0))
     t = (starts.unsqueeze(1) + dt_s * nodes.unsqueeze(0)).reshape(-1)
@@ -90,7 +159,25 @@ def point_truth(motion, lever_b: torch.Tensor, t_s: torch.Tensor):
     reference point, at times ``t_s`` (T,): a dict with ``lat``, ``lon``, ``h``, ``v`` (ENU at
     the point, the derivative of its position), ``vdot``, ``theta`` (the small rotation
     from the reference point's ENU frame to the point's: C_nr^np = I − θ×), ``theta_dot``
-    and ``nav`` (the reference point's :meth:`ShipMotion.sample`)."""
+    and ``nav`` (the reference point's :meth:`ShipMotion.sample`).
+
+    Parameters
+    ----------
+    motion : ShipMotion
+        The ship's true motion.
+    lever_b : (3,) float64
+        The point's lever arm r^b, body axes (m).
+    t_s : (T,) float64
+        Times since the start of navigation (s).
+
+    Returns
+    -------
+    dict of float64 tensors:
+        ``lat``, ``lon`` : (T,) rad; ``h`` : (T,) m;
+        ``v`` : (T, 3) m/s ENU; ``vdot`` : (T, 3) m/s²;
+        ``theta`` : (T, 3) rad; ``theta_dot`` : (T, 3) rad/s;
+        ``nav`` : dict of (T, …), the reference point's.
+    """
     step = LEVER_STEP_S
     offs = torch.arange(-4, 5, dtype=torch.float64) * step
     tt = (t_s.unsqueeze(0) + offs.unsqueeze(1)).reshape(-1)
@@ -111,8 +198,33 @@ def point_truth(motion, lever_b: torch.Tensor, t_s: torch.Tensor):
 
 def lever_arm_attitude(motion, rotation, offset_s: float, mounting: torch.Tensor,
                        lever_b: torch.Tensor, t_s: torch.Tensor):
-    """(C_s^np (T, 3, 3), M C_s^b (T, 3, 3), :func:`point_truth`) of an IMU at ``lever_b``:
-    C_s^np = (I − θ×) C_b^n M C_s^b, its attitude in its own point's ENU frame."""
+    """The attitude of an IMU at ``lever_b`` in its own point's ENU frame,
+    C_s^np = (I − θ×) C_b^n M C_s^b.
+
+    Parameters
+    ----------
+    motion : ShipMotion
+        The ship's true motion.
+    rotation : RotationScheme
+        The gimbal scheme.
+    offset_s : float
+        The system's start offset (s): its gimbals run at ``t_s - offset_s``.
+    mounting : (3, 3) float64
+        M_k = C_{s0}^b, the system's base relative to b.
+    lever_b : (3,) float64
+        The IMU's lever arm r^b from the reference point, body axes (m).
+    t_s : (T,) float64
+        Times since the start of navigation (s).
+
+    Returns
+    -------
+    c_sn : (T, 3, 3) float64
+        C_s^np.
+    c_sb : (T, 3, 3) float64
+        M C_s^b.
+    p : dict
+        :func:`point_truth` at ``t_s``.
+    """
     from ..model.attitude import skew
     p = point_truth(motion, lever_b, t_s)
     c_sb = mounting.to(t_s) @ rotation.imu_to_body(t_s - offset_s)
@@ -129,6 +241,28 @@ def lever_arm_rates_and_forces(motion, rotation, offset_s: float, mounting: torc
         C_s^np = (I − θ×) C_b^n M C_s^b,   ω_np,s^s = (M C_s^b)ᵀ ω_nb^b + ω_bs^s − C_np^s θ̇
         ω_is^s = C_np^s (ω_ie^np + ω_en^np) + ω_np,s^s
         f^np   = v̇ + (2 ω_ie^np + ω_en^np) × v − g^np       (the point's own v, L, h)
+
+    Parameters
+    ----------
+    motion : ShipMotion
+        The ship's true motion.
+    rotation : RotationScheme
+        The gimbal scheme.
+    offset_s : float
+        The system's start offset (s): its gimbals run at ``t_s - offset_s``.
+    mounting : (3, 3) float64
+        M_k = C_{s0}^b, the system's base relative to b.
+    lever_b : (3,) float64
+        The IMU's lever arm r^b from the reference point, body axes (m).
+    t_s : (T,) float64
+        Times since the start of navigation (s).
+
+    Returns
+    -------
+    w : (T, 3) float64
+        ω_is^s, IMU axes (rad/s).
+    f : (T, 3) float64
+        f^s = C_np^s f^np, IMU axes (m/s²).
     """
     c_sn, c_sb, p = lever_arm_attitude(motion, rotation, offset_s, mounting, lever_b, t_s)
     nav = p["nav"]
@@ -145,8 +279,26 @@ def lever_arm_rates_and_forces(motion, rotation, offset_s: float, mounting: torc
 
 
 def gauge_heights(motion, lever_b, t0_s: float, n_updates: int, update_s: float):
-    """True height (m) of the IMU at ``lever_b`` (or of the reference point, None) at the middle
-    of each update interval: what a depth gauge beside that IMU reads (n_updates,)."""
+    """True height of the IMU at ``lever_b`` (or of the reference point, None) at the middle
+    of each update interval: what a depth gauge beside that IMU reads.
+
+    Parameters
+    ----------
+    motion : ShipMotion
+        The ship's true motion.
+    lever_b : (3,) float or None
+        The IMU's lever arm r^b, body axes (m); None: the reference point.
+    t0_s : float
+        Start of the first update interval (s since the start of navigation).
+    n_updates : int
+        Number of intervals.
+    update_s : float
+        Length of an interval (s).
+
+    Returns
+    -------
+    (n_updates,) float64: heights at t0 + (j + ½) update_s (m).
+    """
     t = t0_s + update_s * (torch.arange(n_updates, dtype=torch.float64) + 0.5)
     if lever_b is None:
         return motion.sample(t)["h"]

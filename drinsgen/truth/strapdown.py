@@ -26,15 +26,46 @@ from .mechanisation import StrapdownSystem
 
 
 def lever_arm(scenario: Scenario, system: int):
-    """(3,) lever arm of ``system``'s IMU from the reference point (system 0's), or None."""
+    """Lever arm of ``system``'s IMU from the reference point (system 0's), or None.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``lever_arm_m`` is system 2's (body axes, m).
+    system : {0, 1}
+        0 for system 1, 1 for system 2.
+
+    Returns
+    -------
+    (3,) float64 (m, body axes), or None for system 1 or a zero lever arm.
+    """
     if system == 0 or not any(scenario.lever_arm_m):
         return None
     return torch.tensor(scenario.lever_arm_m, dtype=torch.float64)
 
 
 def truth_navigation(scenario: Scenario, system: int, t_s: torch.Tensor):
-    """(C_s^n (T, 3, 3), v (T, 3), [L, λ, h] (T, 3)) of system ``system`` (0 or 1), at its
-    own IMU's location and in its own ENU frame."""
+    """The true navigation of system ``system``, at its own IMU's location and in its own
+    ENU frame.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+    system : {0, 1}
+        0 for system 1, 1 for system 2.
+    t_s : (T,) float64
+        Times since the start of navigation (s).
+
+    Returns
+    -------
+    c_sn : (T, 3, 3) float64
+        C_s^n.
+    v : (T, 3) float64
+        Velocity, ENU (m/s).
+    pos : (T, 3) float64
+        [L, λ (rad), h (m)].
+    """
     sc = scenario
     mount = system_mounting(sc, system)
     lever = lever_arm(sc, system)
@@ -51,11 +82,28 @@ def strapdown_navigation_errors(scenario: Scenario, system: int, bias_si: torch.
                                 initial_errors: torch.Tensor | None = None,
                                 imu_rate_hz: float = 100.0, chunk_s: float = 3600.0,
                                 backend: str = "compiled"):
-    """Navigation errors (B, T, 9) at t_k = k·dt_s, k = 1 … T, of B strapdown solutions.
+    """Navigation errors at t_k = k·dt_s, k = 1 … T, of B strapdown solutions.
 
-    bias_si (B, 6): constant gyro drift (rad/s) and accelerometer bias (m/s²) in IMU axes;
-    initial_errors (B, 9): φ, δv, δL δλ δh at t = 0 (default zero); backend: the
-    mechanisation's (:class:`StrapdownSystem`).
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario (T = ``n_steps``).
+    system : {0, 1}
+        0 for system 1, 1 for system 2.
+    bias_si : (B, 6) float64
+        Constant gyro drift (rad/s) and accelerometer bias (m/s²) in IMU axes.
+    initial_errors : (B, 9) float64, optional
+        φ (rad), δv (m/s), δL, δλ (rad), δh (m) at t = 0 (default zero).
+    imu_rate_hz : float, default 100
+        IMU sample rate (Hz): must give an even number of samples per filter step.
+    chunk_s : float, default 3600
+        Span of the IMU samples made at once (s).
+    backend : str, default "compiled"
+        The mechanisation's (:class:`StrapdownSystem`).
+
+    Returns
+    -------
+    (B, T, 9) float64: [φ, δv, δL, δλ, δh], solution minus truth, SI.
     """
     sc = scenario
     B = bias_si.shape[0]
@@ -93,8 +141,24 @@ def strapdown_navigation_errors(scenario: Scenario, system: int, bias_si: torch.
 
 def error_state_navigation_errors(scenario: Scenario, system: int, bias_si: torch.Tensor,
                                   initial_errors: torch.Tensor | None = None):
-    """The same errors (B, T, 9) from the linear error model of :mod:`drinsgen.model.error_model`
-    (the transition matrices of :class:`drinsgen.truth.error_state.NominalModel`), no noise."""
+    """The same errors from the linear error model of :mod:`drinsgen.model.error_model`
+    (the transition matrices of :class:`drinsgen.truth.error_state.NominalModel`), no noise.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario (T = ``n_steps``).
+    system : {0, 1}
+        0 for system 1, 1 for system 2.
+    bias_si : (B, 6) float64
+        Constant gyro drift (rad/s) and accelerometer bias (m/s²) in IMU axes.
+    initial_errors : (B, 9) float64, optional
+        φ (rad), δv (m/s), δL, δλ (rad), δh (m) at t = 0 (default zero).
+
+    Returns
+    -------
+    (B, T, 9) float64: [φ, δv, δL, δλ, δh] at t_k = k·dt_s, k = 1 … T, SI.
+    """
     from ..model.nominal import NominalModel
     B = bias_si.shape[0]
     x = torch.zeros(B, 30, dtype=torch.float64)
@@ -113,7 +177,19 @@ def error_state_navigation_errors(scenario: Scenario, system: int, bias_si: torc
 
 
 def horizontal_position_m(errors: torch.Tensor, lat_rad: float) -> torch.Tensor:
-    """|δp_horizontal| (…,) in m from δL, δλ (errors (…, 9))."""
+    """|δp_horizontal| in m from δL, δλ.
+
+    Parameters
+    ----------
+    errors : (…, 9)
+        Navigation errors [φ, δv, δL, δλ, δh], SI.
+    lat_rad : float
+        Latitude (rad).
+
+    Returns
+    -------
+    (…): the horizontal position error (m), on a sphere of radius 6371 km.
+    """
     r = 6.371e6
     return torch.sqrt((errors[..., 6] * r) ** 2 + (errors[..., 7] * r * math.cos(lat_rad)) ** 2)
 
