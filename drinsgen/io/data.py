@@ -365,7 +365,8 @@ class TrajectoryDataset(torch.utils.data.Dataset):
 
     Item ``i``: ``{"residuals": (T, 9), "theta": (T, 12), "d": (T, 12), "fading": (T,),
     "fault_sensor": int (-1 none), "fault_time_s": float (NaN none), "fault_magnitude": float,
-    "time_s": (T,)}`` as float32 tensors.  Files are opened lazily in each worker.
+    "time_s": (T,)}``: the series as float32 tensors, the labels as Python numbers.  Files
+    are opened lazily in each worker.
     """
 
     def __init__(self, dataset: Dataset | str):

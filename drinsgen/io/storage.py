@@ -3,8 +3,9 @@
 Layout (schema ``drinsgen/1``; documented in ``datasets/README.md``)::
 
     /                       attrs: schema, drinsgen_version, created, config (YAML), config_hash,
-                            seed, shard, first_trajectory, n_trajectories, sensors, units,
-                            complete
+                            seed, shard, first_trajectory, n_trajectories, dt_s, duration_s,
+                            every_s, sensors, units, fidelity, filter_variant, backend,
+                            generation_seconds, filter_variance_resets, complete
     /time_s                 (T,)        stored sample times, s since navigation start
     /labels/...             (B,)        fault_sensor, fault_time_s, fault_magnitude,
                                         fault_class, trajectory_seed, trajectory_index
@@ -231,7 +232,8 @@ class ShardWriter:
 
 
 def shard_status(path: str, config_hash: str) -> str:
-    """'missing', 'complete' (same config) or 'foreign' (a complete file of another config).
+    """'missing', 'complete' (same config) or 'foreign' (anything else in the way: a complete
+    file of another config, an incomplete or unreadable file, another schema).
 
     Parameters
     ----------

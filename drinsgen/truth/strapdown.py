@@ -142,7 +142,7 @@ def strapdown_navigation_errors(scenario: Scenario, system: int, bias_si: torch.
 def error_state_navigation_errors(scenario: Scenario, system: int, bias_si: torch.Tensor,
                                   initial_errors: torch.Tensor | None = None):
     """The same errors from the linear error model of :mod:`drinsgen.model.error_model`
-    (the transition matrices of :class:`drinsgen.truth.error_state.NominalModel`), no noise.
+    (the transition matrices of :class:`drinsgen.model.nominal.NominalModel`), no noise.
 
     Parameters
     ----------
