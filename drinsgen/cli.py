@@ -13,7 +13,7 @@ import os
 import sys
 
 #: what the commands report as one line; anything else is a bug and keeps its traceback
-USER_ERRORS = (ValueError, FileNotFoundError)  # DatasetError is a ValueError
+USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError)  # DatasetError is a ValueError
 
 
 def full_error() -> bool:

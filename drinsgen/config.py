@@ -67,6 +67,11 @@ class RunConfig:
         """Hash of everything that defines the data (not the performance knobs, not the shard)."""
         from . import DATA_VERSION
         d = {k: v for k, v in self.resolved.items() if k not in PERFORMANCE_KEYS + ("shard",)}
+        # every dataset before the backend was a key was made by the compiled kernels, and
+        # they give the same bits now: the hash of a compiled run is the one it had then, so
+        # a 0.4.0 dataset can be resumed or extended; another backend is another dataset
+        if d.get("backend") == "compiled":
+            del d["backend"]
         d["_data_version"] = DATA_VERSION
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -164,7 +169,6 @@ def build_run_config(cfg) -> RunConfig:
     motion = _section(cfg, "trajectory", ShipMotion)
     duration_s = float(duration_h) * 3600.0
     motion.validate(duration_s)
-    _single_fault_keys(cfg)
     faults = _section(cfg, "faults", FaultScenario)
     faults.validate(duration_s)
     obs = _section(cfg, "observation", ObservationNoise, drop=("mounting_deg", "lever_arm_m"))

@@ -56,4 +56,12 @@ def design_differences(config: dict) -> list[str]:
             out.append(f"onset window {faults.get('onset_window_h')} h, not {list(ONSET_WINDOW_H)}")
         if faults.get("kind", "step") != "step":
             out.append(f"fault kind {faults.get('kind')!r}, not 'step'")
+    # the method as the paper ran it: the normalised STF and its Bayes test at threshold 100
+    variant = (config.get("filter") or {}).get("variant", "rnstf")
+    if variant != "rnstf":
+        out.append(f"filter {variant!r}, not the paper's 'rnstf'")
+    threshold = (config.get("diagnosis") or {}).get("threshold", 100.0)
+    if not same([threshold] if not isinstance(threshold, (list, tuple)) else threshold,
+                [100.0] * (len(threshold) if isinstance(threshold, (list, tuple)) else 1)):
+        out.append(f"diagnosis threshold {threshold}, not the paper's 100")
     return out

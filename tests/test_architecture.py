@@ -9,7 +9,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 #: every room may use: ``drinsgen.backend`` (the one door to the kernels, which imports
 #: nothing at module level), ``drinsgen.conf`` (the configuration tree) and ``drinsgen.cli``
 #: (the commands' one-line errors, shared by drinsgen and drinseval)
-SHARED = ("drinsgen", "drinsgen.backend", "drinsgen.conf", "drinsgen.cli")
+SHARED = ("drinsgen.backend", "drinsgen.conf", "drinsgen.cli")
 ORDER = ["model", "kernels", "io", "truth", "estimation", "evaluate", "top"]
 #: the rooms that may call a kernel (the stage that owns it)
 KERNEL_USERS = {"truth", "estimation", "kernels", "top"}
@@ -57,18 +57,25 @@ def test_rooms_import_only_from_the_rooms_below():
     for module, path, is_package in modules():
         room = room_of(module)
         for target, names in imports(module, path, is_package):
-            if target in SHARED or not target:
+            if not target:
                 continue
-            # "from drinsgen.model import earth" names a room's module: judge by the module
-            if target.count(".") == 1 and target.split(".")[1] in ORDER:
-                target = f"{target}.{names[0]}"
-            other = room_of(target)
-            if other is None or other == room:
-                continue
-            if ORDER.index(other) > ORDER.index(room):
-                wrong.append(f"{module} imports {target}")
-            if other == "kernels" and room not in KERNEL_USERS:
-                wrong.append(f"{module} calls the kernels ({target})")
+            if target == "drinsgen":  # "from drinsgen import pipeline": judge each module named
+                targets = [f"drinsgen.{n}" for n in names if n not in ("__version__", "DATA_VERSION")]
+            elif target.count(".") == 1 and target.split(".")[1] in ORDER:
+                # "from drinsgen.model import earth" names a room's module: judge by the module
+                targets = [f"{target}.{n}" for n in names]
+            else:
+                targets = [target]
+            for target in targets:
+                if target in SHARED:
+                    continue
+                other = room_of(target)
+                if other is None or other == room:
+                    continue
+                if ORDER.index(other) > ORDER.index(room):
+                    wrong.append(f"{module} imports {target}")
+                if other == "kernels" and room not in KERNEL_USERS:
+                    wrong.append(f"{module} calls the kernels ({target})")
     assert not wrong, "\n".join(wrong)
 
 

@@ -106,3 +106,12 @@ def test_evaluate_config_has_a_schema_too():
         with pytest.raises(ConfigCompositionException) as e:
             compose("evaluate", overrides=["dataset=/x", "traces=all"])
     assert re.search(r"expected one of \[summary, per_run\]\n\s*full_key: traces", _chain(e.value))
+
+
+def test_a_compiled_run_keeps_the_data_hash_of_0_4_0():
+    """Datasets made by 0.4.0 (all by the compiled kernels, whose bits 0.5.0 reproduces) can
+    be resumed and extended: the hashes below are 0.4.0's, computed by it for these configs.
+    Another backend computes other bits, so it is another dataset."""
+    assert run_config().data_hash() == "7547a774372d2f6c"
+    assert run_config("experiment=paper_table2").data_hash() == "93b2c9b7402bdc27"
+    assert run_config("backend=torch").data_hash() != run_config().data_hash()

@@ -211,7 +211,7 @@ def test_slurm_sweep_gives_the_local_shards(slurm_sweep):
 def test_drinseval_on_the_slurm_folder(slurm_sweep, slurm_cluster):
     from drinsgen.evaluate.metrics import compute_metrics
     out = slurm_sweep.base / "evaluation"
-    p = subprocess.run([sys.executable, "-m", "evaluate", f"dataset={slurm_sweep.slurm}",
+    p = subprocess.run([sys.executable, "-m", "drinsgen.evaluate", f"dataset={slurm_sweep.slurm}",
                         f"output_dir={out}", f"hydra.run.dir={slurm_sweep.base / 'outputs-eval'}"],
                        cwd=ROOT, env=slurm_cluster.env, capture_output=True, text=True, timeout=180)
     assert p.returncode == 0, p.stderr[-3000:]

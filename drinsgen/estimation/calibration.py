@@ -37,7 +37,7 @@ def calibrate_normalisation(nominal: NominalModel, truth, settings: FilterSettin
     total, count = torch.zeros(9, dtype=torch.float64, device=device), 0
     skip = settings.calibration_skip_h * 3600.0
     for chunk in nominal.chunks():
-        _, z = truth.step_chunk(chunk)
+        _, z = truth.step_chunk(chunk, keep_truth=False)
         out = filt.run(chunk.phi, z)
         keep = chunk.t_s > skip
         if bool(keep.any()):

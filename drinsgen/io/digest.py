@@ -43,12 +43,24 @@ def shard_digest(path: str) -> dict[str, str]:
 
 
 def digests(paths) -> dict[str, dict[str, str]]:
-    """{``folder/shard-…h5``: :func:`shard_digest`} for shard files or folders of them."""
-    files = []
+    """{``folder/…/shard-…h5``: :func:`shard_digest`} for shard files or folders searched
+    recursively; a key is the shard's path from its argument's own folder name on, so two
+    copies of a dataset compare key by key, and two shards may not share a key."""
+    out = {}
     for p in paths:
-        files += sorted(glob.glob(os.path.join(p, "shard-*.h5"))) if os.path.isdir(p) else [p]
-    return {os.path.join(os.path.basename(os.path.dirname(os.path.abspath(f))),
-                         os.path.basename(f)): shard_digest(f) for f in files}
+        p = os.path.abspath(p)
+        if os.path.isdir(p):
+            files = sorted(glob.glob(os.path.join(p, "**", "shard-*.h5"), recursive=True))
+            base = os.path.dirname(p)
+        else:
+            files, base = [p], os.path.dirname(os.path.dirname(p))
+        for f in files:
+            key = os.path.relpath(f, base)
+            if key in out:
+                raise ValueError(f"{f}: a second shard with the key {key!r}; digest the "
+                                 "folders separately")
+            out[key] = shard_digest(f)
+    return out
 
 
 def differences(a: dict, b: dict) -> list[str]:

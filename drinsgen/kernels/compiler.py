@@ -23,8 +23,9 @@ one float64 register per lane vector, but half a float32 one).
 A kernel defined with :func:`kernel` is compiled, and called, with the SLP vectoriser on
 (:func:`slp_vectorised`), whoever calls it and whenever it is first compiled: with the
 setting left to the caller, a kernel that happened to compile outside the context was
-cached as scalar code (the truth kernel's tile loop, once: 0 packed and 404 scalar
-double-precision instructions, against 82 packed inside).
+cached as scalar code (the truth kernel's tile loop in 0.4.0, compiled from a fresh cache:
+0 packed and 406 scalar double-precision arithmetic instructions; 39 packed and 6 scalar
+now, which ``tests/kernels/test_compiler.py`` checks).
 """
 
 from __future__ import annotations

@@ -115,6 +115,8 @@ def test_paper_design_is_read_from_the_config():
     assert design_differences(_config())  # the 3 h default
     diff = design_differences(_config(*PAPER, "faults=single"))
     assert any("fault mode" in d for d in diff)
+    assert any("filter 'kf'" in d for d in design_differences(_config(*PAPER, "filter=kf")))
+    assert any("threshold" in d for d in design_differences(_config(*PAPER, "diagnosis.threshold=50")))
 
 
 def test_report_compares_with_table2_only_for_the_paper_design(tmp_path):

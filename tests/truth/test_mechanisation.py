@@ -130,13 +130,14 @@ def test_stationary_imu_stays_put_and_a_bias_starts_the_schuler_loop():
     quat = dcm_to_quaternion(c_sn).expand(2, 4).clone()
     vel = torch.zeros(2, 3, **f64)
     pos = torch.tensor([[lat, 0.5, h0]] * 2, **f64)
+    start = pos.clone()  # the call advances pos in place
     q, v, p = mechanise_reference(dth, dv, bias, None, per, DT, torch.full((n // 2,), h0, **f64),
                                   k1, wv2 + earth.FREE_AIR_GRADIENT, quat, vel, pos)
     c = quaternion_to_dcm(q)
     # at rest
     assert float(v[0].abs().max()) < 1e-9
     assert float(attitude_error(c[0], c_sn).abs().max()) < 1e-12
-    assert float((p[0, :, :2] - pos[0, :2]).abs().max()) < 1e-13
+    assert float((p[0, :, :2] - start[0, :2]).abs().max()) < 1e-13
     assert float((p[0, :, 2] - h0).abs().max()) < 1e-8
     # biased: the Schuler loop's first minute
     t = torch.arange(1, n_out + 1, **f64)

@@ -22,6 +22,7 @@ template: |
   == Overrides users need most ==
     n_trajectories=N duration_h=H seed=S shard=K output_dir=DIR   size, length (h), randomness, shard, where
     device=cpu|cuda dtype=float64|float32 batch_size=N threads=N  where and how fast (batch_size never changes the data)
+    backend=auto|compiled|torch  the compiled CPU kernels or the eager PyTorch references (auto: compiled on the CPU)
     fidelity=error_state|strapdown sim.imu_rate_hz=HZ             linear error model, or two strapdown mechanisations
     rotation=sixteen|single_axis|none rotation.offset_s=S         the scheme and system 2's start offset
     trajectory=moored|cruise trajectory.latitude_deg=D trajectory.speed_mps=V
