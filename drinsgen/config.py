@@ -148,7 +148,8 @@ def build_run_config(cfg) -> RunConfig:
     if device.startswith("cuda") and not torch.cuda.is_available():
         raise ValueError(f"device: {device!r} was asked for but CUDA is not available here; "
                          "allowed: cpu")
-    # resolved here, once: the stages get compiled or torch, and the data hash the resolved name
+    # resolved here, once: the stages get compiled or torch (RunConfig.data_hash says how it
+    # enters the hash)
     backend = resolve_backend(cfg["backend"], device)
     cfg["backend"] = backend
     duration_h = cfg["duration_h"]

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from drinsgen.io.definitions import SENSOR_NAMES  # noqa: E402
+from drinsgen.io.definitions import SENSOR_NAMES, is_gyro  # noqa: E402
 
 
 def _save(fig, path, rect=(0, 0, 1, 1)):
@@ -109,8 +109,8 @@ def budget_figure(b: dict, path: str, threshold: float):
     return _save(fig, path)
 
 
-#: the units of ``labels/fault_magnitude`` by sensor type (gyros 0-5, accelerometers 6-11)
-MAGNITUDE_UNITS = ("°/h", "µg")
+#: the units of ``labels/fault_magnitude`` for a gyro and an accelerometer, as printed
+MAGNITUDE_UNITS = {True: "°/h", False: "µg"}
 D_LABEL = "diagnosis function d"
 D_CAPTION = ("d: the diagnosis function of each sensor (modified-Bayes statistic, dimensionless); "
              "an alarm is confirmed when d crosses the threshold (dotted). Fault runs are shown "
@@ -119,7 +119,7 @@ D_CAPTION = ("d: the diagnosis function of each sensor (modified-Bayes statistic
 
 def fault_title(sensor: int, magnitude: float) -> str:
     """``gyro1_y fault of 0.1 °/h``, ``acc2_x fault of 2000 µg``."""
-    return f"{SENSOR_NAMES[sensor]} fault of {magnitude:g} {MAGNITUDE_UNITS[int(sensor >= 6)]}"
+    return f"{SENSOR_NAMES[sensor]} fault of {magnitude:g} {MAGNITUDE_UNITS[is_gyro(sensor)]}"
 
 
 def trace_runs(r: dict, n_free: int = 1, per_kind: int = 3) -> list[int]:

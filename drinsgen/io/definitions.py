@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.sensors import N_SENSORS, NO_FAULT, SENSOR_NAMES, sensor_index
+from ..model.sensors import N_SENSORS, NO_FAULT, SENSOR_NAMES, is_gyro, sensor_index
 
 
 def correct_diagnosis(alarm, n_alarms_pre_onset, isolated, fault_sensor):
@@ -37,6 +37,6 @@ class Verdicts:
     score_post: np.ndarray
 
 
-__all__ = ["SENSOR_NAMES", "N_SENSORS", "NO_FAULT", "sensor_index", "Verdicts",
+__all__ = ["SENSOR_NAMES", "N_SENSORS", "NO_FAULT", "is_gyro", "sensor_index", "Verdicts",
            "correct_diagnosis"]
 
