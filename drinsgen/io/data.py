@@ -24,7 +24,8 @@ import numpy as np
 import torch
 import yaml
 
-from .storage import SCHEMA, shard_filename
+from .definitions import DetectorRecord, OperatingCurve, Verdicts
+from .storage import SCHEMA, read_detector, shard_filename
 
 SERIES = ("residuals", "estimates/theta", "diagnosis/d", "diagnosis/fading", "truth/x")
 PER_RUN = ("labels", "verdicts", "scores")
@@ -205,6 +206,44 @@ class Dataset:
     @property
     def scores(self) -> dict[str, np.ndarray]:
         return self._concat("scores")
+
+    @property
+    def detector_names(self) -> list[str]:
+        """Names of the detectors stored under ``/detectors`` (those of the first shard; every
+        shard of a configuration holds the same)."""
+        with h5py.File(self.paths[0], "r") as f:
+            return sorted(f["detectors"].keys()) if "detectors" in f else []
+
+    def detector(self, name: str) -> DetectorRecord:
+        """One stored detector's record over every run of the dataset (shards concatenated).
+
+        Parameters
+        ----------
+        name : str
+            One of :attr:`detector_names`.
+
+        Returns
+        -------
+        DetectorRecord: (B,) verdicts with normalised (B,) scores, and the (B, G) operating
+        curve if stored.
+        """
+        names = self.detector_names
+        if name not in names:
+            raise KeyError(f"detector {name!r}: not in {self.name}; stored: {', '.join(names) or 'none'}")
+        parts = []
+        for p in self.paths:
+            with h5py.File(p, "r") as f:
+                if f"detectors/{name}" not in f:
+                    raise DatasetError(f"{p}: no detectors/{name}, which the first shard has")
+                parts.append(read_detector(f[f"detectors/{name}"]))
+        v = Verdicts(*(np.concatenate([getattr(r.verdicts, k) for r in parts])
+                       for k in Verdicts.__dataclass_fields__))
+        curve = None
+        if all(r.curve is not None for r in parts):
+            curve = OperatingCurve(parts[0].curve.levels,
+                                   np.concatenate([r.curve.first_pre_s for r in parts]),
+                                   np.concatenate([r.curve.first_post_s for r in parts]))
+        return DetectorRecord(name, v, curve, parts[0].isolates, parts[0].description)
 
     @property
     def thresholds(self) -> np.ndarray:

@@ -37,6 +37,7 @@ from .. import __version__
 from ..model.error_model import STATE_NAMES
 from ..model.observation import COMPONENTS, UNITS
 from ..model.sensors import SENSOR_NAMES
+from .definitions import DetectorRecord, OperatingCurve, Verdicts
 
 SCHEMA = "drinsgen/1"
 UNITS_ATTR = {"theta": "deg/h (sensors 0-5), ug (sensors 6-11)", "time": "s",
@@ -187,7 +188,7 @@ class ShardWriter:
             v = np.asarray(value, dtype=np.float32)
             self.arrays[name][b0:b0 + v.shape[0], s0:s0 + v.shape[1]] = v
 
-    def finish(self, verdicts, thresholds, extra_attrs=None):
+    def finish(self, verdicts, thresholds, extra_attrs=None, detectors=()):
         """Write the verdicts and scores, set ``complete`` and rename the file into place.
 
         Parameters
@@ -198,8 +199,12 @@ class ShardWriter:
             The diagnosis thresholds.
         extra_attrs : dict, optional
             More root attributes.
+        detectors : sequence of DetectorRecord
+            Every detector run in the same pass, written under ``/detectors/<name>``.
         """
         f = self.f
+        for record in detectors:
+            write_detector(f, record)
         v = f.create_group("verdicts")
         v.create_dataset("alarm", data=verdicts.alarm.astype(bool))
         v.create_dataset("sensor", data=verdicts.sensor.astype(np.int8))
@@ -229,6 +234,47 @@ class ShardWriter:
         finally:
             if os.path.exists(self.partial):
                 os.remove(self.partial)
+
+
+def write_detector(f: h5py.Group, record: DetectorRecord) -> None:
+    """Write one detector's record under ``/detectors/<name>`` of an open file.
+
+    Layout: ``alarm``, ``sensor``, ``time_s``, ``post_onset_alarm``, ``post_onset_sensor``,
+    ``post_onset_time_s``, ``n_alarms``, ``n_alarms_pre_onset`` (B,), ``score_pre`` and
+    ``score_post`` (B,) normalised (alarm iff > 1), and, with an operating curve,
+    ``curve/levels`` (G,), ``curve/first_pre_s`` and ``curve/first_post_s`` (B, G); attrs
+    ``isolates``, ``description``.
+    """
+    g = f.require_group("detectors").create_group(record.name)
+    v = record.verdicts
+    g.attrs.update(isolates=bool(record.isolates), description=record.description)
+    for name, dtype in VERDICT_DTYPES.items():
+        g.create_dataset(name, data=np.asarray(getattr(v, name)).astype(dtype))
+    if record.curve is not None:
+        c = g.create_group("curve")
+        c.create_dataset("levels", data=np.asarray(record.curve.levels, dtype=np.float64))
+        for name in ("first_pre_s", "first_post_s"):
+            c.create_dataset(name, data=np.asarray(getattr(record.curve, name), dtype=np.float64),
+                             compression="gzip", shuffle=True)
+
+
+def read_detector(g: h5py.Group) -> DetectorRecord:
+    """The :class:`DetectorRecord` stored in group ``g`` (see :func:`write_detector`)."""
+    v = Verdicts(*(g[name][...] for name in VERDICT_DTYPES))
+    curve = None
+    if "curve" in g:
+        c = g["curve"]
+        curve = OperatingCurve(c["levels"][...], c["first_pre_s"][...], c["first_post_s"][...])
+    return DetectorRecord(g.name.rsplit("/", 1)[-1], v, curve, bool(g.attrs.get("isolates", True)),
+                          str(g.attrs.get("description", "")))
+
+
+#: the verdict arrays of a detector record and their stored types
+VERDICT_DTYPES = {"alarm": bool, "sensor": np.int8, "time_s": np.float64,
+                  "post_onset_alarm": bool, "post_onset_sensor": np.int8,
+                  "post_onset_time_s": np.float64, "n_alarms": np.int32,
+                  "n_alarms_pre_onset": np.int32, "score_pre": np.float64,
+                  "score_post": np.float64}
 
 
 def shard_status(path: str, config_hash: str) -> str:
