@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from ..model.sensors import N_SENSORS, NO_FAULT, SENSOR_NAMES, is_gyro, sensor_index
 
@@ -68,6 +69,51 @@ class OperatingCurve:
 PASSAGE_LEVELS = np.geomspace(0.1, 100.0, 61)
 
 
+def first_passages(statistic, time_s, onset_s, levels=PASSAGE_LEVELS):
+    """First times a normalised statistic exceeds each level, before and after the onset.
+
+    Parameters
+    ----------
+    statistic : (B, T) float
+        The detector's statistic s_k (alarm iff s_k > 1); NaN counts as no exceedance.
+    time_s : (T,) float
+        Sample times (s), ascending.
+    onset_s : (B,) float
+        Labelled onsets (s); NaN or +inf for fault-free runs.
+    levels : (G,) float
+        Ascending levels h.
+
+    Returns
+    -------
+    first_pre_s, first_post_s : (B, G) float64
+        ``time_s`` of the first k with s_k > h and t_k < onset (resp. t_k ≥ onset); NaN if
+        none.  Over consecutive chunks of one run, keep the first non-NaN value
+        (:func:`earliest`).
+    """
+    s = torch.as_tensor(np.asarray(statistic, dtype=np.float64))
+    t = np.asarray(time_s, dtype=np.float64)
+    onset = np.nan_to_num(np.asarray(onset_s, dtype=np.float64), nan=np.inf)
+    lv = torch.as_tensor(np.asarray(levels, dtype=np.float64))
+    pre = torch.as_tensor(t[None, :] < onset[:, None])
+    s = torch.nan_to_num(s, nan=-np.inf)
+    out = []
+    for mask in (pre, ~pre):
+        # the running maximum is ascending: the first k with max_{j≤k} s_j > h is where a
+        # sorted search puts h (right side)
+        cm = torch.cummax(torch.where(mask, s, torch.tensor(-np.inf, dtype=s.dtype)), 1).values
+        k = torch.searchsorted(cm.contiguous(), lv.expand(s.shape[0], -1).contiguous(), right=True)
+        first = np.full(k.shape, np.nan)
+        hit = (k < s.shape[1]).numpy()
+        first[hit] = t[k.numpy()[hit]]
+        out.append(first)
+    return out[0], out[1]
+
+
+def earliest(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Element-wise the earlier of two first-passage arrays (NaN: none yet)."""
+    return np.where(np.isnan(a), b, np.where(np.isnan(b), a, np.minimum(a, b)))
+
+
 @dataclass
 class DetectorRecord:
     """One detector's outcome on a set of runs, as stored under ``/detectors/<name>``.
@@ -86,5 +132,5 @@ class DetectorRecord:
 
 
 __all__ = ["SENSOR_NAMES", "N_SENSORS", "NO_FAULT", "is_gyro", "sensor_index", "Verdicts",
-           "OperatingCurve", "DetectorRecord", "PASSAGE_LEVELS", "correct_diagnosis"]
+           "OperatingCurve", "DetectorRecord", "PASSAGE_LEVELS", "correct_diagnosis", "first_passages", "earliest"]
 
