@@ -37,6 +37,20 @@ sim:
   vertical_damping_period_s: 100.0  # depth-gauge damping loop of the vertical channel
   imu_rate_hz: 100.0              # IMU samples per second (fidelity=strapdown)
 
+detectors: []            # more detectors in the same pass: rnstf_bayes, stf_bayes, kf_bayes, chi2, cusum
+
+detection:                # their settings (drinsgen/detection/settings.py)
+  chi2:
+    variant: kf             # the filter whose normalised innovation is tested
+    window_s: 120.0
+    false_alarm_per_h: 0.01 # nominal rate for independent windows of a consistent filter
+    isolation_lag_s: 300.0  # isolate the sensor whose estimate moved most over this lag
+  cusum:
+    variant: rnstf          # the filter whose bias estimates are tested
+    drift_sigma: 5.0        # κ, in σ_0 (diagnosis.sigma0_*)
+    threshold_sigma_s: 600.0 # h, in σ_0 · s
+    settle_s: 1800.0        # the sums start once the estimates have converged
+
 initial:                  # 1-σ navigation errors at the start of navigation
   level_arcsec: 5.0
   heading_arcsec: 60.0

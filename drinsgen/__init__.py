@@ -13,11 +13,12 @@ navigation computer runs), :mod:`drinsgen.io` (the format and its reader),
 :mod:`drinsgen.app` is the ``drinsgen`` command.
 """
 
-__version__ = "0.5.0"
+__version__ = "0.6.0"
 
 #: Numerical version of the generator, part of every dataset's config hash: bumped whenever
 #: the same configuration and seed would give different numbers (2: the compiled CPU
 #: kernels, 0.2.0; 3: the filter kernel's block-wise transition and fused multiply-adds,
-#: 0.3.0; 4: the per-step noise from counter-based Philox4x32-10 with Box-Muller, 0.4.0),
+#: 0.3.0; 4: the per-step noise from counter-based Philox4x32-10 with Box-Muller, 0.4.0; 5: every shard holds the observations, the
+#: innovation covariance and the records of its detectors, 0.6.0: the same verdicts),
 #: so a resumed run never completes a dataset with shards of another version.
-DATA_VERSION = 4
+DATA_VERSION = 5

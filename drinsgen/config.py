@@ -25,6 +25,7 @@ from .model.rotation import RotationScheme
 from .model.scenario import InitialErrors, Scenario
 from .model.sensors import sensor_index
 from .model.trajectory import ShipMotion
+from .detection.settings import DETECTORS, IN_PASS, Chi2Settings, CusumSettings, DetectionSettings
 from .schema import Config, RotationSettings, SimSettings, StoreSettings, unknown_key_message
 
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
@@ -41,6 +42,9 @@ class RunConfig:
     filter: FilterSettings
     diagnosis: DiagnosisSettings
     store: StoreSettings = field(default_factory=StoreSettings)
+    detection: DetectionSettings = field(default_factory=DetectionSettings)
+    #: every detector of the pass, the configured filter's Bayes test first (no repeats)
+    detectors: tuple = ("rnstf_bayes",)
     n_trajectories: int = 24
     shard: int = 0
     batch_size: int = 512
@@ -207,10 +211,28 @@ def build_run_config(cfg) -> RunConfig:
     diag = _section(cfg, "diagnosis", DiagnosisSettings)
     diag.validate(dt_s)
     store = _section(cfg, "store", StoreSettings)
-    if store.every_s < dt_s or abs(store.every_s / dt_s - round(store.every_s / dt_s)) > 1e-9:
-        raise ValueError(f"store.every_s: {store.every_s}; allowed: a whole multiple of "
-                         f"sim.dt_s ({dt_s:g} s)")
+    for key in ("every_s", "z_every_s"):
+        every = getattr(store, key)
+        if every is not None and (every < dt_s or abs(every / dt_s - round(every / dt_s)) > 1e-9):
+            raise ValueError(f"store.{key}: {every}; allowed: a whole multiple of "
+                             f"sim.dt_s ({dt_s:g} s)")
+    if store.reduce not in ("sample", "mean"):
+        raise ValueError(f"store.reduce: {store.reduce!r}; allowed: sample, mean")
+    det = cfg.get("detection") or {}
+    detection = DetectionSettings(chi2=Chi2Settings(**(det.get("chi2") or {})),
+                                  cusum=CusumSettings(**(det.get("cusum") or {})))
+    detection.chi2.validate(dt_s)
+    detection.cusum.validate(dt_s)
+    detectors = [f"{filt.variant}_bayes"]
+    for name in cfg.get("detectors") or []:
+        if name not in IN_PASS:
+            raise ValueError(f"detectors: {name!r}; allowed: {', '.join(IN_PASS)}"
+                             + (" (learned runs over a stored dataset: drinsgen-detect)"
+                                if name in DETECTORS else ""))
+        if name not in detectors:
+            detectors.append(name)
     return RunConfig(scenario=scenario, filter=filt, diagnosis=diag, store=store,
+                     detection=detection, detectors=tuple(detectors),
                      n_trajectories=cfg["n_trajectories"], shard=cfg["shard"],
                      batch_size=cfg["batch_size"], device=device, backend=backend, dtype=dtype,
                      fidelity=fidelity, output_dir=cfg["output_dir"], threads=cfg["threads"],

@@ -22,10 +22,13 @@ import torch
 
 from .backend import describe
 from .config import RunConfig
+from .detection import (AlarmTracker, DetectorInput, DetectorMeta, concatenate, make_detector,
+                        variant_needed)
 from .estimation.calibration import calibrate_normalisation
 from .estimation.diagnosis import Diagnoser
 from .estimation.filter import StrongTrackingFilter
-from .io.definitions import Verdicts, correct_diagnosis
+from .io.decimate import Decimator, chunk_multiple
+from .io.definitions import DetectorRecord, Verdicts, correct_diagnosis
 from .io.storage import ShardWriter, shard_filename, shard_status
 from .model.faults import FaultLabels, FaultScenario, draw_labels
 from .model.nominal import NominalModel
@@ -59,12 +62,13 @@ class ShardResult:
                 f"{self.n_alarms} confirmed alarms, {self.n_correct} correct diagnoses ({what})")
 
 
-def normalisation_for(rc: RunConfig) -> np.ndarray:
-    """Λ² for the rnstf variant: given in config, cached in the output folder, or learnt."""
+def normalisation_for(rc: RunConfig, variant: str | None = None) -> np.ndarray:
+    """Λ² of filter ``variant`` (default the configured one): for rnstf given in config,
+    cached in the output folder, or learnt; ones for the others."""
+    if (variant or rc.filter.variant) != "rnstf":
+        return np.ones(9)
     if rc.filter.normalisation != "auto":
         return np.asarray(rc.filter.normalisation, dtype=np.float64)
-    if rc.filter.variant != "rnstf":
-        return np.ones(9)
     cache = os.path.join(rc.output_dir, f".normalisation-{rc.data_hash()}.json")
     if os.path.exists(cache):
         with open(cache) as f:
@@ -101,33 +105,99 @@ def _progress(rc: RunConfig, total_h: float, desc: str | None = None):
                 "[{elapsed}<{remaining}, {rate_fmt}]")
 
 
-def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights, on_chunk=None):
-    """Simulate, filter and diagnose trajectories ``indices``; ``on_chunk(chunk, x, z, out, d)``
-    sees every chunk (the writer uses it).  Returns the verdicts and, per trajectory, the
-    number of filter steps that needed a variance reset (0 in float64)."""
+def filter_variants(rc: RunConfig) -> list[str]:
+    """The filter variants the pass runs: the configured one first, then those its other
+    detectors read."""
+    out = [rc.filter.variant]
+    for name in rc.detectors:
+        v = variant_needed(name, rc.detection)
+        if v not in out:
+            out.append(v)
+    return out
+
+
+def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chunk=None):
+    """Simulate, filter, diagnose and run every detector on trajectories ``indices``.
+
+    ``weights``: Λ² per filter variant; ``on_chunk(chunk, x, z, outputs, d)`` sees every chunk
+    (the writer uses it; ``outputs``: the :class:`FilterOutput` per variant).  Returns the
+    configured filter's verdicts (per-sensor scores), per trajectory the number of filter
+    steps that needed a variance reset (0 in float64), and a :class:`DetectorRecord` per
+    detector of ``rc.detectors``."""
     sc = rc.scenario
     nominal = NominalModel(sc, rc.device)
     truth = make_truth(sc, indices, device=rc.device, labels=labels, backend=rc.backend)
-    filt = StrongTrackingFilter(rc.filter, nominal, len(indices), rc.torch_dtype, rc.device,
-                                weights=weights, backend=rc.backend)
+    B = len(indices)
+    filters = {v: StrongTrackingFilter(replace(rc.filter, variant=v), nominal, B, rc.torch_dtype,
+                                       rc.device, weights=weights[v], backend=rc.backend)
+               for v in filter_variants(rc)}
+    primary = rc.filter.variant
     diag = Diagnoser(rc.diagnosis, sc.dt_s, labels.onset_s, rc.device, backend=rc.backend)
-    for chunk in nominal.chunks(max_steps=CHUNK_TRAJECTORY_STEPS // len(indices)):
+    # the detectors see the navigation computer's data only; the trackers hold the onsets
+    detectors = [make_detector(name, rc.detection, rc.diagnosis, rc.backend) for name in rc.detectors]
+    meta = DetectorMeta(B, sc.dt_s, rc.diagnosis.sigma0)
+    for det in detectors:
+        det.reset(meta)
+    trackers = [AlarmTracker(labels.onset_s) for _ in detectors]
+    multiple = chunk_multiple(store_strides(rc), rc.store.reduce)
+    for chunk in nominal.chunks(max_steps=CHUNK_TRAJECTORY_STEPS // B, multiple_of=multiple):
         x, z = truth.step_chunk(chunk, keep_truth=rc.store.truth)
-        out = filt.run(chunk.phi, z)
-        # one sum instead of a (B, n, 12) mask: NaN or ±inf anywhere makes it non-finite (the
-        # estimates, in SI, are far too small for a finite sum to overflow)
-        if not math.isfinite(float(out.theta.sum())):
-            raise FloatingPointError(f"non-finite filter estimate near t = {float(chunk.t_s[-1]):.0f} s")
-        d = diag.update(out.theta, chunk.t_s, unit=sensor_unit_si(out.theta))
+        outputs = {}
+        for variant, filt in filters.items():
+            out = filt.run(chunk.phi, z)
+            # one sum instead of a (B, n, 12) mask: NaN or ±inf anywhere makes it non-finite
+            # (the estimates, in SI, are far too small for a finite sum to overflow)
+            if not math.isfinite(float(out.theta.sum())):
+                raise FloatingPointError(f"non-finite {variant} estimate near t = "
+                                         f"{float(chunk.t_s[-1]):.0f} s")
+            outputs[variant] = out
+        unit = sensor_unit_si(outputs[primary].theta)
+        d = diag.update(outputs[primary].theta, chunk.t_s, unit=unit)
+        inputs = DetectorInput(chunk.t_s, z, {
+            v: {"residual": o.residual, "innovation_var": o.innovation_var, "nis": o.nis,
+                "theta": o.theta / unit, "fading": o.fading} for v, o in outputs.items()})
+        inputs.filters[primary]["d"] = d
+        for det, tracker in zip(detectors, trackers):
+            statistic, sensor, state = _decision(det.update(inputs))
+            tracker.update(statistic, sensor, chunk.t_s, state)
         if on_chunk is not None:
-            on_chunk(chunk, x, z, out, d)
-    return diag.verdicts(), filt.variance_resets.numpy()
+            on_chunk(chunk, x, z, outputs, d)
+    records = [DetectorRecord(det.name, tr.verdicts(), tr.curve(), det.isolates, det.description)
+               for det, tr in zip(detectors, trackers)]
+    return diag.verdicts(), filters[primary].variance_resets.numpy(), records
+
+
+def _decision(result):
+    """(statistic, sensor, alarm state or None) from a detector's answer."""
+    return (result[0], result[1], result[2] if len(result) > 2 else None)
+
+
+def store_strides(rc: RunConfig) -> tuple[int, int]:
+    """Filter steps per stored sample of the series and of the observations."""
+    dt = rc.scenario.dt_s
+    z_every = rc.store.z_every_s if rc.store.z_every_s is not None else rc.store.every_s
+    return int(round(rc.store.every_s / dt)), int(round(z_every / dt))
 
 
 def _subset(labels: FaultLabels, sl: slice) -> FaultLabels:
     return FaultLabels(labels.sensor[sl], labels.onset_s[sl], labels.magnitude[sl],
                        labels.magnitude_class[sl], labels.kind, labels.ramp_s,
                        labels.magnitude_si[sl])
+
+
+def side_information(sc, t_s: np.ndarray) -> dict[str, np.ndarray]:
+    """What else the navigation computer knows at the observation times ``t_s`` (T,): each
+    system's encoder angles (T, 2, 2) (deg; [system, outer/inner]) and the ship's nominal
+    motion, its position (T, 3) (latitude, longitude in deg, height in m), velocity (T, 3)
+    (ENU, m/s) and body rate (T, 3) (ω_nb^b, deg/s).  Shared by every trajectory."""
+    t = torch.as_tensor(t_s, dtype=torch.float64)
+    angles = [torch.stack(sc.rotation.encoder_angles(t - sc.offsets_s[k]), -1) for k in (0, 1)]
+    nav = sc.motion.sample(t)
+    deg = 180.0 / math.pi
+    return {"observations/encoder_angles_deg": (torch.stack(angles, 1) * deg).numpy(),
+            "observations/ship_position": torch.stack([nav["lat"] * deg, nav["lon"] * deg, nav["h"]], -1).numpy(),
+            "observations/ship_velocity_enu_mps": nav["v"].numpy(),
+            "observations/ship_rate_body_dps": (nav["w_nb_b"] * deg).numpy()}
 
 
 def run_shard(rc: RunConfig) -> ShardResult:
@@ -152,12 +222,17 @@ def run_shard(rc: RunConfig) -> ShardResult:
     sc = rc.scenario
     indices = list(rc.indices)
     labels = draw_labels(sc.faults, sc.seed, indices, sc.dt_s)
-    weights = normalisation_for(rc)
-    stride = int(round(rc.store.every_s / sc.dt_s))
-    n_store = sc.n_steps // stride
+    weights = {v: normalisation_for(rc, v) for v in filter_variants(rc)}
+    stride, z_stride = store_strides(rc)
+    n_store, n_z = sc.n_steps // stride, sc.n_steps // z_stride
     time_s = (np.arange(1, n_store + 1) * stride) * sc.dt_s
+    z_time_s = (np.arange(1, n_z + 1) * z_stride) * sc.dt_s
     seeds = [trajectory_seed(sc.seed, i) for i in indices]
-    writer = ShardWriter(path, rc, labels, seeds, time_s, weights)
+    writer = ShardWriter(path, rc, labels, seeds, time_s, weights[rc.filter.variant], z_time_s,
+                         side_information(sc, z_time_s))
+    series = Decimator(stride, rc.store.reduce, n_store)
+    observations = Decimator(z_stride, rc.store.reduce, n_z)
+    truth_samples = Decimator(stride, "sample", n_store)
     parts = []
     bar = _progress(rc, len(indices) * sc.duration_s / 3600.0)
     try:
@@ -165,31 +240,32 @@ def run_shard(rc: RunConfig) -> ShardResult:
             sl = slice(b0, min(b0 + rc.batch_size, len(indices)))
             nb = sl.stop - sl.start
 
-            def on_chunk(chunk, x, z, out, d, b0=b0, nb=nb):
-                k = chunk.k0 + 1 + np.arange(chunk.t_s.shape[0])  # global sample numbers
-                keep = np.nonzero(k % stride == 0)[0]
-                if len(keep):
-                    s0 = int(k[keep[0]] // stride) - 1
-                    sel = torch.as_tensor(keep, device=out.theta.device)
-                    arrays = dict(residuals=out.residual[:, sel].cpu(),
-                                  **{"estimates/theta": (out.theta[:, sel] / sensor_unit_si(sel)).cpu(),
-                                     "diagnosis/d": d[:, sel].cpu(),
-                                     "diagnosis/fading": out.fading[:, sel].cpu()})
-                    if rc.store.truth:
-                        arrays["truth/x"] = x[:, sel.to(x.device)].cpu()
-                    writer.write(b0, s0, **arrays)
+            def on_chunk(chunk, x, z, outputs, d, b0=b0, nb=nb):
+                out = outputs[rc.filter.variant]
+                for decimate, arrays in (
+                        (series, {"residuals": out.residual, "innovation/variance": out.innovation_var,
+                                  "innovation/nis": out.nis,
+                                  "estimates/theta": out.theta / sensor_unit_si(out.theta),
+                                  "diagnosis/d": d, "diagnosis/fading": out.fading}),
+                        (observations, {"observations/z": z}),
+                        (truth_samples, {"truth/x": x} if rc.store.truth else {})):
+                    kept = decimate(chunk.k0, arrays) if arrays else None
+                    if kept is not None:
+                        writer.write(b0, kept[0], **{k: v.cpu() for k, v in kept[1].items()})
                 bar.update(nb * chunk.t_s.shape[0] * sc.dt_s / 3600.0)
 
             parts.append(run_batch(rc, indices[sl], _subset(labels, sl), weights, on_chunk))
-        verdicts = Verdicts(*[np.concatenate([getattr(p, f) for p, _ in parts])
+        verdicts = Verdicts(*[np.concatenate([getattr(p[0], f) for p in parts])
                               for f in Verdicts.__dataclass_fields__])
-        resets = int(sum(r.sum() for _, r in parts))
+        records = [concatenate([p[2][j] for p in parts]) for j in range(len(rc.detectors))]
+        resets = int(sum(p[1].sum() for p in parts))
         if resets:
             log.warning("%s: the filter reset a lost variance at %d trajectory-steps (float32 "
                         "rounding in the unobservable common modes)", path, resets)
         seconds = time.perf_counter() - t0
         writer.finish(verdicts, rc.diagnosis.thresholds,
-                      {"generation_seconds": seconds, "filter_variance_resets": resets})
+                      {"generation_seconds": seconds, "filter_variance_resets": resets},
+                      detectors=records)
     except BaseException:
         writer.abort()
         raise

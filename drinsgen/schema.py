@@ -24,12 +24,13 @@ import dataclasses
 import enum
 import typing
 from dataclasses import dataclass, field
-from typing import Any, List, Tuple
+from typing import Any, List, Optional, Tuple
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 from .backend import BACKENDS
+from .detection.settings import IN_PASS, Chi2Settings, CusumSettings
 from .estimation.diagnosis import DiagnosisSettings
 from .estimation.filter import VARIANTS, FilterSettings
 from .model.faults import KINDS, MODES, FaultScenario
@@ -58,12 +59,20 @@ FaultAssignment = _choice("FaultAssignment", ("balanced", "random"))
 Compression = _choice("Compression", ("gzip", "lzf", "none"))
 TrajectoryKind = _choice("TrajectoryKind", ("moored", "cruise"))
 Axis = _choice("Axis", ("x", "y", "z"))
+Reduce = _choice("Reduce", ("sample", "mean"))
+DetectorName = _choice("DetectorName", IN_PASS)
 
 
 # ------------------------------------------------- sections without a domain class of their own
 @dataclass(frozen=True)
 class StoreSettings:
+    #: stored-sample interval of the (B, T, …) series (residuals, estimates, d, …)
     every_s: float = 60.0
+    #: interval of the observations /observations/z; None: the same as ``every_s``
+    z_every_s: Optional[float] = None
+    #: a stored sample is the value at the interval's end ("sample") or the mean over the
+    #: interval's steps ("mean"); the true states are always samples
+    reduce: str = "sample"
     truth: bool = False
     compression: str = "gzip"
     compression_level: int = 4
@@ -134,7 +143,17 @@ DiagnosisSchema = _node(DiagnosisSettings, "DiagnosisSchema")
 ObservationSchema = _node(ObservationNoise, "ObservationSchema",
                           extra={"mounting_deg": Tuple[float, float, float],
                                  "lever_arm_m": Tuple[float, float, float]})
-StoreSchema = _node(StoreSettings, "StoreSchema", compression=Compression)
+StoreSchema = _node(StoreSettings, "StoreSchema", compression=Compression, reduce=Reduce)
+Chi2Schema = _node(Chi2Settings, "Chi2Schema", variant=FilterVariant)
+CusumSchema = _node(CusumSettings, "CusumSchema", variant=FilterVariant)
+
+
+@dataclass
+class DetectionSchema:
+    """Schema of drinsgen.detection.settings.DetectionSettings (see drinsgen.schema)."""
+
+    chi2: Chi2Schema = field(default_factory=Chi2Schema)
+    cusum: CusumSchema = field(default_factory=CusumSchema)
 InitialSchema = _node(InitialErrors, "InitialSchema")
 SimSchema = _node(SimSettings, "SimSchema")
 
@@ -153,6 +172,9 @@ class Config:
     store: StoreSchema = field(default_factory=StoreSchema)
     initial: InitialSchema = field(default_factory=InitialSchema)
     sim: SimSchema = field(default_factory=SimSchema)
+    detection: DetectionSchema = field(default_factory=DetectionSchema)
+    #: detectors run in the same pass beside the configured filter's Bayes test
+    detectors: List[DetectorName] = field(default_factory=list)
     task: Task = MISSING
     dataset_name: str = MISSING
     n_trajectories: int = MISSING

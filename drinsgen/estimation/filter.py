@@ -227,6 +227,8 @@ class FilterOutput:
     residual: torch.Tensor  # (B, n, 9) innovation γ_k, SI
     fading: torch.Tensor  # (B, n) λ_k
     theta_var: torch.Tensor | None = None  # (B, n, 12) variance of θ̂ in SI, if asked
+    innovation_var: torch.Tensor | None = None  # (B, n, 9) diagonal of S_k, SI²
+    nis: torch.Tensor | None = None  # (B, n) normalised innovation squared γ_kᵀ S_k⁻¹ γ_k
 
 
 class StrongTrackingFilter:
@@ -353,8 +355,9 @@ class StrongTrackingFilter:
         V : (B, m) diagonal of the fading auxiliary matrix, None before the first step
         z : (B, m) scaled observation
 
-        Returns x, P, V after the update, the innovation γ (B, m) and the fading factor λ
-        (B,) (None for the plain Kalman filter).
+        Returns x, P, V after the update, the innovation γ (B, m), the fading factor λ
+        (B,) (None for the plain Kalman filter), the diagonal of S (B, m) and the normalised
+        innovation squared γᵀ S⁻¹ γ (B,).
         """
         # x⁻ = Φ x
         x = matvec(f, x)
@@ -380,13 +383,15 @@ class StrongTrackingFilter:
         L, info = torch.linalg.cholesky_ex(S)
         if bool(info.any()):
             raise FloatingPointError("innovation covariance S lost positive definiteness")
+        # ν = L⁻¹ γ, so that γᵀ S⁻¹ γ = νᵀ ν (the χ² statistic of the innovation)
+        nu = torch.linalg.solve_triangular(L, gamma.unsqueeze(-1), upper=False).squeeze(-1)
         # K = P⁻ Hᵀ S⁻¹, by two triangular solves with L (no inverse is formed)
         K = torch.cholesky_solve(pht.transpose(-1, -2), L).transpose(-1, -2)
         # x = x⁻ + K γ
         x = x + (K @ gamma.unsqueeze(-1)).squeeze(-1)
         # P = P⁻ − K H P⁻
         P = P_pred - K @ pht.transpose(-1, -2)
-        return x, P, V, gamma, lam
+        return x, P, V, gamma, lam, torch.diagonal(S, dim1=-2, dim2=-1), (nu * nu).sum(-1)
 
     def run(self, phi_si: torch.Tensor, z_si: torch.Tensor, keep_theta_var: bool = False) -> FilterOutput:
         """Filter one chunk of n steps for the whole batch (eqs. 13-18).
@@ -413,10 +418,12 @@ class StrongTrackingFilter:
         xs = torch.empty(B, n, 30, **opts)
         gammas = torch.empty(B, n, len(self.obs_rows), **opts)
         fading = torch.ones(B, n, **opts)
+        svar = torch.empty(B, n, len(self.obs_rows), **opts)
+        nis = torch.empty(B, n, **opts)
         pd = torch.empty(B, n, 12, **opts) if keep_theta_var else None
         x, P, V = self.x, self.P, self.V
         for j in range(n):
-            x, P, V, gamma, lam = self.reference_step(phi[j], x, P, V, z[:, j])
+            x, P, V, gamma, lam, svar[:, j], nis[:, j] = self.reference_step(phi[j], x, P, V, z[:, j])
             self.n_steps += 1
             diag = torch.diagonal(P, dim1=-2, dim2=-1)
             if bool((diag > self.ceiling).any()):
@@ -436,14 +443,15 @@ class StrongTrackingFilter:
             if keep_theta_var:
                 pd[:, j] = torch.diagonal(P, dim1=-2, dim2=-1)[:, self.theta_index]
         self.x, self.P, self.V = x, P, V
-        return self._output(xs[..., self.theta_index], gammas, fading, pd)
+        return self._output(xs[..., self.theta_index], gammas, fading, pd, svar, nis)
 
-    def _output(self, theta, gammas, fading, pvar) -> FilterOutput:
+    def _output(self, theta, gammas, fading, pvar, svar, nis) -> FilterOutput:
         """The outputs in float64 SI, in new tensors (the compiled kernel writes them so)."""
         theta = theta.double() * self.theta_scale
         residual = gammas.double() * self.dz
         theta_var = pvar.double() * self.theta_scale ** 2 if pvar is not None else None
-        return FilterOutput(theta, residual, fading.to(torch.float64, copy=True), theta_var)
+        return FilterOutput(theta, residual, fading.to(torch.float64, copy=True), theta_var,
+                            svar.double() * self.dz ** 2, nis.double())
 
     def _navigation_blocks(self, phi_si: torch.Tensor):
         """The blocks of Φ_y that the compiled kernel uses, formed from Φ's blocks directly
@@ -528,6 +536,7 @@ class StrongTrackingFilter:
         # written by the kernel in float64 SI (what :meth:`_output` makes of the other paths')
         pad = tiles * fk.LANES
         out = fk.FilterOutputs(theta=np.empty((pad, n, 12)), gamma=np.empty((pad, n, m)),
+                               svar=np.empty((pad, n, m)), nis=np.empty((pad, n)),
                                fading=np.empty((pad, n)),
                                pvar=np.empty((pad, n if keep_theta_var else 1, 12)),
                                keep_pvar=keep_theta_var, failed=np.zeros((tiles, fk.LANES), np.int8),
@@ -541,4 +550,4 @@ class StrongTrackingFilter:
         self.n_steps += n
         t = lambda arr: torch.from_numpy(arr[:B])  # noqa: E731
         return FilterOutput(t(out.theta), t(out.gamma), t(out.fading),
-                            t(out.pvar) if keep_theta_var else None)
+                            t(out.pvar) if keep_theta_var else None, t(out.svar), t(out.nis))

@@ -4,19 +4,30 @@ Layout (schema ``drinsgen/1``; documented in ``datasets/README.md``)::
 
     /                       attrs: schema, drinsgen_version, created, config (YAML), config_hash,
                             seed, shard, first_trajectory, n_trajectories, dt_s, duration_s,
-                            every_s, sensors, units, fidelity, filter_variant, backend,
-                            generation_seconds, filter_variance_resets, complete
+                            every_s, z_every_s, reduce, detectors, sensors, units, fidelity,
+                            filter_variant, backend, generation_seconds,
+                            filter_variance_resets, complete
     /time_s                 (T,)        stored sample times, s since navigation start
     /labels/...             (B,)        fault_sensor, fault_time_s, fault_magnitude,
                                         fault_class, trajectory_seed, trajectory_index
+    /observations/z         (B, Tz, 9)  the navigation computer's observation (SI)
+    /observations/time_s    (Tz,)       its times
+    /observations/...       (Tz, …)     encoder_angles_deg (Tz, 2, 2), ship_position,
+                                        ship_velocity_enu_mps, ship_rate_body_dps (Tz, 3)
     /residuals              (B, T, 9)   innovation γ_k (SI; attrs: components, units)
+    /innovation/variance    (B, T, 9)   diagonal of the innovation covariance S_k (SI²)
+    /innovation/nis         (B, T)      γ_kᵀ S_k⁻¹ γ_k
     /estimates/theta        (B, T, 12)  estimated biases (deg/h, µg)
     /diagnosis/d            (B, T, 12)  diagnosis function
     /diagnosis/fading       (B, T)      fading factor λ_k
     /verdicts/...           (B,)        alarm, sensor, time_s, post_onset_*, n_alarms, …
     /scores/pre, /scores/post (B, 12)   ROC scores (attrs: thresholds)
+    /detectors/<name>/...   (B,), (B, G) every detector of the pass (:func:`write_detector`)
     /filter/normalisation   (9,)        Λ² used by the rnstf variant
     /truth/x                (B, T, 30)  optional true error states (SI)
+
+The (B, T, …) series and the observations are samples at each interval's end or interval
+means (``reduce``; :mod:`drinsgen.io.decimate`); the truth is always sampled.
 
 The file is written as ``NAME.h5.partial`` and renamed to ``NAME.h5`` only after every
 array and the ``complete`` flag are on disk, so a killed run never leaves a file that
@@ -108,9 +119,15 @@ class ShardWriter:
         Stored sample times (s since the start of navigation).
     normalisation : (9,) float
         Λ² used by the rnstf variant.
+    z_time_s : (Tz,) float, optional
+        Times of the stored observations (default ``time_s``).
+    side : dict of (Tz, …) arrays, optional
+        Per-time information shared by the trajectories (encoder angles, nominal motion),
+        stored as given under its names.
     """
 
-    def __init__(self, path: str, run_config, labels, seeds, time_s, normalisation):
+    def __init__(self, path: str, run_config, labels, seeds, time_s, normalisation,
+                 z_time_s=None, side=None):
         self.path = path
         self.partial = path + ".partial"
         if os.path.exists(self.partial):
@@ -118,7 +135,11 @@ class ShardWriter:
         store = run_config.store
         self.store = store
         B, T = run_config.n_trajectories, len(time_s)
-        series = {"residuals": (B, T, 9), "estimates/theta": (B, T, 12), "diagnosis/d": (B, T, 12),
+        z_time_s = time_s if z_time_s is None else z_time_s
+        Tz = len(z_time_s)
+        series = {"observations/z": (B, Tz, 9), "residuals": (B, T, 9),
+                  "innovation/variance": (B, T, 9), "innovation/nis": (B, T),
+                  "estimates/theta": (B, T, 12), "diagnosis/d": (B, T, 12),
                   "diagnosis/fading": (B, T)}
         if store.truth:
             series["truth/x"] = (B, T, 30)
@@ -133,12 +154,17 @@ class ShardWriter:
             "shard": run_config.shard, "first_trajectory": run_config.indices.start,
             "n_trajectories": B, "dt_s": run_config.scenario.dt_s,
             "duration_s": run_config.scenario.duration_s, "every_s": store.every_s,
+            "z_every_s": store.z_every_s if store.z_every_s is not None else store.every_s, "reduce": store.reduce,
+            "detectors": list(run_config.detectors),
             "sensors": list(SENSOR_NAMES), "units": json.dumps(UNITS_ATTR),
             "fidelity": run_config.fidelity, "filter_variant": run_config.filter.variant,
             "backend": run_config.backend,
             "complete": False,
         })
         f.create_dataset("time_s", data=np.asarray(time_s, dtype=np.float64))
+        f.create_dataset("observations/time_s", data=np.asarray(z_time_s, dtype=np.float64))
+        for name, value in (side or {}).items():
+            f.create_dataset(name, data=np.asarray(value, dtype=np.float32), **self._compression())
         lab = f.create_group("labels")
         lab.create_dataset("fault_sensor", data=labels.sensor.astype(np.int8))
         lab.create_dataset("fault_time_s", data=labels.onset_s.astype(np.float64))
@@ -153,7 +179,13 @@ class ShardWriter:
         fg.create_dataset("normalisation", data=np.asarray(normalisation, dtype=np.float64))
         fg.attrs["variant"] = run_config.filter.variant
         self.arrays = {}
+        self._make("observations/z", series["observations/z"], components=list(COMPONENTS),
+                   units=list(UNITS), reduce=store.reduce)
         self._make("residuals", series["residuals"], components=list(COMPONENTS), units=list(UNITS))
+        self._make("innovation/variance", series["innovation/variance"], components=list(COMPONENTS),
+                   units=[f"({u})^2" for u in UNITS])
+        self._make("innovation/nis", series["innovation/nis"],
+                   definition="gamma^T S^-1 gamma, chi2(9) for a consistent filter")
         self._make("estimates/theta", series["estimates/theta"], components=list(SENSOR_NAMES),
                    units=UNITS_ATTR["theta"])
         self._make("diagnosis/d", series["diagnosis/d"], components=list(SENSOR_NAMES))
@@ -161,12 +193,15 @@ class ShardWriter:
         if store.truth:
             self._make("truth/x", series["truth/x"], components=list(STATE_NAMES), units="SI")
 
-    def _make(self, name, shape, **attrs):
-        kw = {}
+    def _compression(self) -> dict:
         if self.store.compression == "gzip":
-            kw = dict(compression="gzip", compression_opts=self.store.compression_level, shuffle=True)
-        elif self.store.compression == "lzf":
-            kw = dict(compression="lzf", shuffle=True)
+            return dict(compression="gzip", compression_opts=self.store.compression_level, shuffle=True)
+        if self.store.compression == "lzf":
+            return dict(compression="lzf", shuffle=True)
+        return {}
+
+    def _make(self, name, shape, **attrs):
+        kw = self._compression()
         ds = self.f.create_dataset(name, shape=shape, dtype=np.float32,
                                    chunks=_chunks(shape, self.store) if shape[1] else None, **kw)
         ds.attrs.update(attrs)

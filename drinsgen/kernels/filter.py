@@ -119,11 +119,15 @@ class FilterState(NamedTuple):
 
 class FilterOutputs(NamedTuple):
     """Written by the kernel, trajectory first (padding lanes included), float64 SI:
-    ``theta`` (tiles·L, n, 12), ``gamma`` (…, n, m), ``fading`` (…, n), ``pvar`` (…, n, 12)
-    if ``keep_pvar`` (else (…, 1, 12)); ``failed`` and ``resets`` (tiles, L) per lane."""
+    ``theta`` (tiles·L, n, 12), ``gamma`` (…, n, m), ``svar`` (…, n, m) the diagonal of the
+    innovation covariance S, ``nis`` (…, n) the normalised innovation squared γᵀ S⁻¹ γ,
+    ``fading`` (…, n), ``pvar`` (…, n, 12) if ``keep_pvar`` (else (…, 1, 12)); ``failed``
+    and ``resets`` (tiles, L) per lane."""
 
     theta: np.ndarray
     gamma: np.ndarray
+    svar: np.ndarray
+    nis: np.ndarray
     fading: np.ndarray
     pvar: np.ndarray
     keep_pvar: bool
@@ -135,7 +139,7 @@ class FilterOutputs(NamedTuple):
 @helper()
 def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
               ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
-              o_theta, o_gamma, o_fading, o_pvar, keep_pvar, failed, resets):
+              o_theta, o_gamma, o_svar, o_nis, o_fading, o_pvar, keep_pvar, failed, resets):
     """n steps for one tile.  A (n, 9, 9) and G (n, 9, 30): the blocks of Φ_y (module
     docstring; G's columns are the y states it multiplies, G₁ in 18-23 and G₂ in 24-29).
     The nonzero columns of row i (unions over the chunk, unsigned) are
@@ -145,7 +149,8 @@ def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_v
     rows ``rows`` (L,); x (30, L); P (30, 30, L); V (m, L), updated in place; outputs,
     trajectory first (the layout the caller stores) and in float64 SI, each of the filter's
     values times its scale (theta_scale (12,), gamma_scale (m,), theta_var_scale (12,)):
-    o_theta (L, n, 12), o_gamma (L, n, m), o_fading (L, n), o_pvar (L, n, 12); ``failed``
+    o_theta (L, n, 12), o_gamma (L, n, m), o_svar (L, n, m) (S's diagonal, gamma_scale²),
+    o_nis (L, n) (γᵀ S⁻¹ γ = νᵀν, unitless), o_fading (L, n), o_pvar (L, n, 12); ``failed``
     and ``resets`` (L,) count per lane."""
     L = LANES
     n, m = z.shape[1], z.shape[2]
@@ -163,6 +168,7 @@ def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_v
     W = HP
     gamma = np.empty((m, L), dt)
     nu = np.empty((m, L), dt)
+    sdiag = np.empty((m, L), dt)
     lam_tile = np.empty((1, L), dt)
     lam = lam_tile[0]
     scale = np.empty((30, L), dt)
@@ -337,6 +343,7 @@ def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_v
                                                          h_vb[cc], lanes.load(HP, rr, h_ib[cc])))
             for l in range(L):
                 Lc[rr, rr, l] += r[rr]
+            lanes.store1(sdiag, rr, lanes.load(Lc, rr, rr))  # before Cholesky overwrites it
         # Cholesky S = L Lᵀ in place (column by column)
         for jc in range(m):
             v = lanes.load(Lc, jc, jc)
@@ -483,8 +490,12 @@ def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_v
         for l in range(L):
             for k in range(theta_index.shape[0]):
                 o_theta[l, s, k] = np.float64(x[theta_index[k], l]) * theta_scale[k]
+            nis = 0.0
             for rr in range(m):
                 o_gamma[l, s, rr] = np.float64(gamma[rr, l]) * gamma_scale[rr]
+                o_svar[l, s, rr] = np.float64(sdiag[rr, l]) * gamma_scale[rr] * gamma_scale[rr]
+                nis += np.float64(nu[rr, l]) * np.float64(nu[rr, l])
+            o_nis[l, s] = nis
             o_fading[l, s] = np.float64(lam[l])
             if keep_pvar:
                 for k in range(theta_index.shape[0]):
@@ -494,7 +505,7 @@ def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_v
 @kernel(parallel=True, nogil=True)
 def _run_tiles(A, G, pat_ptr, pat_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
               ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
-              o_theta, o_gamma, o_fading, o_pvar, keep_pvar, failed, resets):
+              o_theta, o_gamma, o_svar, o_nis, o_fading, o_pvar, keep_pvar, failed, resets):
     """All tiles of the batch, in parallel.  Leading dimension of x, P, V, ``failed`` and
     ``resets``: the tile; of z (B, n, m) and of the outputs: the trajectory (the outputs
     tiles · L, padding included; a padding lane reads the last trajectory's z, as its state
@@ -504,7 +515,8 @@ def _run_tiles(A, G, pat_ptr, pat_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_
         lo, hi = t * L, (t + 1) * L
         _run_tile(A, G, pat_ptr, pat_col, z, lanes.tile_rows(t, z.shape[0]), x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
                   w, ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
-                  o_theta[lo:hi], o_gamma[lo:hi], o_fading[lo:hi], o_pvar[lo:hi], keep_pvar,
+                  o_theta[lo:hi], o_gamma[lo:hi], o_svar[lo:hi], o_nis[lo:hi], o_fading[lo:hi],
+                  o_pvar[lo:hi], keep_pvar,
                   failed[t], resets[t])
 
 
@@ -529,7 +541,7 @@ def run_tiles(tr: Transition, model: FilterModel, z, state: FilterState, first: 
                model.h_ia, model.h_ib, model.h_va, model.h_vb, model.r, model.q, model.hqh,
                model.w, model.ceiling, model.theta_index, model.variant, first,
                model.theta_scale, model.gamma_scale, model.theta_var_scale, out.theta,
-               out.gamma, out.fading, out.pvar, out.keep_pvar, out.failed, out.resets)
+               out.gamma, out.svar, out.nis, out.fading, out.pvar, out.keep_pvar, out.failed, out.resets)
 
 
 def to_tiles(a: np.ndarray, n_tiles: int) -> np.ndarray:

@@ -103,13 +103,16 @@ class NominalModel:
                                            error_model.system_transition(a, c_mean[1], dt))
         return NominalChunk(k0, t_start + dt, phi)
 
-    def chunks(self, max_steps: int | None = None):
+    def chunks(self, max_steps: int | None = None, multiple_of: int = 1):
         """The chunks of the run, of ``chunk_steps`` steps (or ``max_steps`` if fewer).
 
         Parameters
         ----------
         max_steps : int, optional
             Upper bound on the steps per chunk.
+        multiple_of : int, default 1
+            Every chunk but the last is a whole multiple of this many steps (rounded down,
+            and at least one multiple, even beyond ``max_steps``).
 
         Yields
         ------
@@ -117,6 +120,7 @@ class NominalModel:
         be shorter).
         """
         steps = self.s.chunk_steps if max_steps is None else max(1, min(self.s.chunk_steps, max_steps))
+        steps = max(multiple_of, steps // multiple_of * multiple_of)
         k0 = 0
         while k0 < self.s.n_steps:
             n = min(steps, self.s.n_steps - k0)

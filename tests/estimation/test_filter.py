@@ -41,6 +41,8 @@ def test_fast_steps_equal_the_dense_reference(variant, backend):
         column = b.theta.abs().amax((0, 1))
         assert float(((a.theta - b.theta).abs() / column).max()) < 1e-8
         assert torch.allclose(a.fading, b.fading, rtol=1e-7)
+        assert torch.allclose(a.innovation_var, b.innovation_var, rtol=1e-7)
+        assert torch.allclose(a.nis, b.nis, rtol=1e-6, atol=1e-9)
         max_fading = max(max_fading, float(a.fading.max()))
     sd = torch.diagonal(ref.P, dim1=-2, dim2=-1).sqrt()
     assert float(((fast.P - ref.P).abs() / (sd.unsqueeze(-1) * sd.unsqueeze(-2))).max()) < 1e-7
@@ -103,6 +105,27 @@ def test_bias_estimates_are_consistent_with_their_covariance():
     # and the estimates did converge: σ well below the initial 0.005 °/h, 20 µg
     from drinsgen.model.units import DPH, UG
     assert float(sigma[:, :6].max()) < 0.003 * DPH and float(sigma[:, 6:].max()) < 10 * UG
+
+
+@pytest.mark.parametrize("backend", ["compiled", "torch"])
+def test_normalised_innovation_is_chi2_with_nine_degrees_of_freedom(backend):
+    """With the filter's model equal to the truth's (the error-state fidelity, fault-free), the
+    KF's innovations are white with covariance S: γᵀS⁻¹γ ~ χ²(9), mean 9 and variance 18,
+    and each γ_i² / S_ii has mean 1 (a textbook consistency test, independent of the code)."""
+    rc = run_config("duration_h=1", "faults=none")
+    nominal = NominalModel(rc.scenario)
+    truth, filt = make(rc, 32, backend, variant="kf")
+    nis, ratio = [], []
+    for chunk in nominal.chunks():
+        _, z = truth.step_chunk(chunk)
+        out = filt.run(chunk.phi, z)
+        nis.append(out.nis)
+        ratio.append(out.residual ** 2 / out.innovation_var)
+    nis, ratio = torch.cat(nis, 1)[:, 600:], torch.cat(ratio, 1)[:, 600:]
+    # 32 × 3000 samples, correlated only through the filter's transient: the mean to ±2 %
+    assert abs(float(nis.mean()) - 9.0) < 0.2
+    assert abs(float(nis.var()) - 18.0) < 1.5
+    assert float((ratio.mean((0, 1)) - 1.0).abs().max()) < 0.05
 
 
 def test_truth_never_reaches_the_filter():

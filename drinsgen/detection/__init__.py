@@ -1,0 +1,43 @@
+"""Fault detectors behind one interface, and the bookkeeping that scores them alike.
+
+The detection room sits after estimation: a detector consumes what the navigation
+computer's filters make of the observations (never the truth or the labels) and answers
+with a normalised statistic and a blamed sensor per step (:mod:`.base`).  Built in:
+:mod:`.bayes` (the paper's modified-Bayes test behind each filter variant), :mod:`.chi2`
+(windowed χ² on the normalised innovation), :mod:`.cusum` (per-sensor CUSUM on the bias
+estimates) and :mod:`.learned` (a classifier fitted on a training split), all run either
+in the generating pass (``detectors=[...]``) or over a stored dataset (:mod:`.offline`).
+"""
+
+from __future__ import annotations
+
+from ..estimation.diagnosis import DiagnosisSettings
+from .base import AlarmTracker, Detector, DetectorInput, DetectorMeta, concatenate
+from .bayes import BayesDetector
+from .chi2 import Chi2Detector
+from .cusum import CusumDetector
+from .settings import DETECTORS, IN_PASS, OFFLINE_ONLY, VARIANT_OF, DetectionSettings
+
+
+def make_detector(name: str, detection: DetectionSettings, diagnosis: DiagnosisSettings,
+                  backend: str = "auto"):
+    """The built-in detector ``name`` (one of :data:`IN_PASS`) with its settings."""
+    if name in VARIANT_OF:
+        return BayesDetector(name, VARIANT_OF[name], diagnosis, backend)
+    if name == "chi2":
+        return Chi2Detector(detection.chi2)
+    if name == "cusum":
+        return CusumDetector(detection.cusum)
+    raise ValueError(f"detector: {name!r}; allowed: {', '.join(IN_PASS)}")
+
+
+def variant_needed(name: str, detection: DetectionSettings) -> str:
+    """The filter variant whose outputs detector ``name`` reads."""
+    if name in VARIANT_OF:
+        return VARIANT_OF[name]
+    return {"chi2": detection.chi2.variant, "cusum": detection.cusum.variant}[name]
+
+
+__all__ = ["AlarmTracker", "Detector", "DetectorInput", "DetectorMeta", "BayesDetector",
+           "Chi2Detector", "CusumDetector", "DETECTORS", "IN_PASS", "OFFLINE_ONLY",
+           "make_detector", "variant_needed", "concatenate"]

@@ -1,0 +1,196 @@
+"""The detector interface and the bookkeeping that turns a detector's output into verdicts.
+
+A detector sees, chunk by chunk, only what the integrated navigation computer has: the
+observations z and what its filters make of them (:class:`DetectorInput`).  It answers
+every step with a *normalised statistic* s_k (it alarms when s_k > 1) and the sensor it
+would blame (−1 if it does not isolate)::
+
+    class Detector(Protocol):
+        name: str
+        isolates: bool
+        def reset(self, meta: DetectorMeta) -> None: ...
+        def update(self, chunk: DetectorInput) -> tuple[Tensor, Tensor]:  # (B, n), (B, n)
+
+``update`` may add a third (B, n) bool series, the alarm state, when the detector decides
+on its own scale and ``s_k > 1`` could differ from its decision by a rounding.  It never
+sees the labels.  :class:`AlarmTracker`, on the scoring side, holds the onsets and
+turns the series into the per-run :class:`~drinsgen.io.definitions.Verdicts` every detector
+is scored by (alarms are the rising edges of ``s_k > 1``; the first one is the verdict, the
+first at or after the onset the detection; scores are the maxima of s before and after the
+onset) and the first passages over :data:`~drinsgen.io.definitions.PASSAGE_LEVELS` that the
+operating characteristic (mean time between false alarms against delay) is drawn from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from ..io.definitions import (PASSAGE_LEVELS, DetectorRecord, OperatingCurve, Verdicts,
+                              earliest, first_passages)
+
+
+@dataclass(frozen=True)
+class DetectorMeta:
+    """What a detector knows before the first chunk.
+
+    Attributes
+    ----------
+    n_trajectories : int
+        B, the trajectories of the batch.
+    dt_s : float
+        Time between consecutive inputs (s): the filter step in the generating pass, the
+        stored interval over a stored dataset.
+    sigma0 : (12,) float64
+        Bias stability of each sensor (deg/h, µg): the no-fault spread of the estimates.
+    steps_per_sample : int
+        Filter steps per input sample (1 in the generating pass).
+    sample_is_mean : bool
+        Whether an input sample is the mean over its steps (``store.reduce=mean``) rather
+        than the value at its last step.
+    """
+
+    n_trajectories: int
+    dt_s: float
+    sigma0: np.ndarray
+    steps_per_sample: int = 1
+    sample_is_mean: bool = False
+
+
+@dataclass
+class DetectorInput:
+    """One chunk of n steps of what a detector may use, for B trajectories (float64).
+
+    ``z`` (B, n, 9) the geometric-constraint observation, SI; per filter variant (a dict
+    keyed by ``kf``/``stf``/``rnstf``, only the variants that ran): ``residual`` (B, n, 9)
+    innovations γ (SI), ``innovation_var`` (B, n, 9) the diagonal of S, ``nis`` (B, n)
+    γᵀS⁻¹γ, ``theta`` (B, n, 12) bias estimates (deg/h, µg), ``fading`` (B, n) λ, and
+    ``d`` (B, n, 12) the Bayes diagnosis function where it was computed.  ``t_s`` (n,)."""
+
+    t_s: torch.Tensor
+    z: torch.Tensor | None
+    filters: dict
+
+
+class Detector(Protocol):
+    name: str
+    isolates: bool
+    description: str
+
+    def reset(self, meta: DetectorMeta) -> None: ...
+
+    def update(self, chunk: DetectorInput) -> tuple[torch.Tensor, torch.Tensor]: ...
+
+
+class AlarmTracker:
+    """Verdicts and first passages of one detector from its (B, n) statistic and sensor series.
+
+    Parameters
+    ----------
+    onset_s : (B,) float64
+        Labelled onsets (NaN or +inf: fault-free).
+    levels : (G,) float
+        Levels of the normalised statistic for the operating curve.
+    """
+
+    def __init__(self, onset_s: np.ndarray, levels=PASSAGE_LEVELS):
+        B = len(onset_s)
+        self.onset = torch.as_tensor(np.nan_to_num(np.asarray(onset_s, np.float64), nan=np.inf))
+        self.onset_np = self.onset.numpy()
+        self.levels = np.asarray(levels, np.float64)
+        self.state = torch.zeros(B, dtype=torch.bool)
+        self.alarm = torch.zeros(B, dtype=torch.bool)
+        self.sensor = torch.full((B,), -1, dtype=torch.long)
+        self.time = torch.full((B,), float("nan"), dtype=torch.float64)
+        self.p_alarm = torch.zeros(B, dtype=torch.bool)
+        self.p_sensor = torch.full((B,), -1, dtype=torch.long)
+        self.p_time = torch.full((B,), float("nan"), dtype=torch.float64)
+        self.n_alarms = torch.zeros(B, dtype=torch.long)
+        self.n_pre = torch.zeros(B, dtype=torch.long)
+        self.score_pre = torch.zeros(B, dtype=torch.float64)
+        self.score_post = torch.zeros(B, dtype=torch.float64)
+        self.first_pre = np.full((B, len(self.levels)), np.nan)
+        self.first_post = np.full((B, len(self.levels)), np.nan)
+
+    def update(self, statistic: torch.Tensor, sensor: torch.Tensor, t_s: torch.Tensor,
+               alarm_state: torch.Tensor | None = None) -> None:
+        """Consume one chunk: ``statistic`` (B, n) normalised, ``sensor`` (B, n) int (−1: none),
+        ``t_s`` (n,); ``alarm_state`` (B, n) bool overrides ``statistic > 1`` (equal to it
+        but for rounding, when the detector decides on its own scale)."""
+        s = torch.nan_to_num(statistic.to(torch.float64).cpu(), nan=0.0)
+        t = t_s.to(torch.float64).cpu()
+        sensor = sensor.cpu().long()
+        on = (s > 1.0) if alarm_state is None else alarm_state.cpu()
+        pre = t.view(1, -1) < self.onset.view(-1, 1)
+        rising = on & ~torch.cat([self.state.view(-1, 1), on[:, :-1]], 1)
+        self.n_alarms += rising.sum(1)
+        self.n_pre += (rising & pre).sum(1)
+        self.state = on[:, -1].clone()
+        self._latch(rising, sensor, t, self.alarm, self.sensor, self.time)
+        self._latch(on & ~pre, sensor, t, self.p_alarm, self.p_sensor, self.p_time)
+        zero = torch.zeros((), dtype=torch.float64)
+        self.score_pre = torch.maximum(self.score_pre, torch.where(pre, s, zero).amax(1))
+        self.score_post = torch.maximum(self.score_post, torch.where(~pre, s, zero).amax(1))
+        a, b = first_passages(s.numpy(), t.numpy(), self.onset_np, self.levels)
+        self.first_pre = earliest(self.first_pre, a)
+        self.first_post = earliest(self.first_post, b)
+
+    @staticmethod
+    def _latch(events, sensor, t, flag, who, when):
+        new = events.any(1) & ~flag
+        if not bool(new.any()):
+            return
+        rows = torch.nonzero(new).squeeze(1)
+        k = torch.argmax(events[rows].to(torch.int8), 1)
+        who[rows] = sensor[rows, k]
+        when[rows] = t[k]
+        flag[rows] = True
+
+    def verdicts(self) -> Verdicts:
+        c = lambda x: x.numpy().copy()  # noqa: E731
+        return Verdicts(c(self.alarm), c(self.sensor), c(self.time), c(self.p_alarm),
+                        c(self.p_sensor), c(self.p_time), c(self.n_alarms), c(self.n_pre),
+                        c(self.score_pre), c(self.score_post))
+
+    def curve(self) -> OperatingCurve:
+        return OperatingCurve(self.levels.copy(), self.first_pre.copy(), self.first_post.copy())
+
+
+def concatenate(records: list[DetectorRecord]) -> DetectorRecord:
+    """The records of consecutive batches of one detector as one record."""
+    r0 = records[0]
+    v = Verdicts(*(np.concatenate([getattr(r.verdicts, k) for r in records])
+                   for k in Verdicts.__dataclass_fields__))
+    curve = None
+    if all(r.curve is not None for r in records):
+        curve = OperatingCurve(r0.curve.levels, np.concatenate([r.curve.first_pre_s for r in records]),
+                               np.concatenate([r.curve.first_post_s for r in records]))
+    return DetectorRecord(r0.name, v, curve, r0.isolates, r0.description)
+
+
+class LagBuffer:
+    """x_{k−L} for every step k of consecutive chunks (zeros before the first sample).
+
+    Parameters
+    ----------
+    lag : int
+        L ≥ 1 steps.
+    """
+
+    def __init__(self, lag: int):
+        self.lag = lag
+        self.hist = None
+
+    def lagged(self, x: torch.Tensor) -> torch.Tensor:
+        """x (B, n, …) → (B, n, …) with entry k = x_{k−L}."""
+        if self.hist is None:
+            self.hist = torch.zeros((x.shape[0], self.lag) + tuple(x.shape[2:]), dtype=x.dtype)
+        cat = torch.cat([self.hist, x], 1)
+        self.hist = cat[:, -self.lag:]
+        return cat[:, :x.shape[1]]
+
+
+__all__ = ["Detector", "DetectorMeta", "DetectorInput", "AlarmTracker", "LagBuffer", "concatenate"]

@@ -1,0 +1,75 @@
+"""The paper's detector as a :class:`~drinsgen.detection.base.Detector`: the modified-Bayes
+test with its confirmation stage (:mod:`drinsgen.estimation.diagnosis`) on the bias
+estimates of one filter variant (``rnstf_bayes`` is the paper's, ``stf_bayes`` and
+``kf_bayes`` the same test behind the classical STF and the plain Kalman filter).
+
+Its normalised statistic is the confirmation statistic of the diagnosis module,
+s_k = max_i W_k(i) / h_i with W_k(i) the minimum of d(i) over the M+1 samples ending at
+k: an alarm is confirmed exactly when s_k > 1, and the sensor it isolates is
+argmax_i Σ_{j=k−M}^{k} d_j(i).  So the verdicts the :class:`AlarmTracker` forms from these
+series are the :class:`~drinsgen.estimation.diagnosis.Diagnoser`'s own (tested), and the
+first passages give the test's operating characteristic over its threshold.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..estimation.diagnosis import Diagnoser, DiagnosisSettings, sliding_min, sliding_sum
+from ..model.sensors import N_SENSORS
+from .base import DetectorInput, DetectorMeta
+
+
+class BayesDetector:
+    """Modified-Bayes test on the estimates of filter ``variant``.
+
+    Parameters
+    ----------
+    name : str
+        ``<variant>_bayes``.
+    variant : {"kf", "stf", "rnstf"}
+        The filter whose estimates θ̂ are tested.
+    settings : DiagnosisSettings
+        Window, confirmation time, thresholds h_i and σ_0.
+    backend : str
+        The diagnosis backend (:mod:`drinsgen.backend`), for d when no d comes with the input.
+    """
+
+    isolates = True
+
+    def __init__(self, name: str, variant: str, settings: DiagnosisSettings, backend: str = "auto"):
+        self.name, self.variant, self.settings, self.backend = name, variant, settings, backend
+        self.description = (f"modified-Bayes test with confirmation (window {settings.window_s:g} s, "
+                            f"confirmation {settings.confirm_s:g} s) on the {variant} estimates")
+
+    def reset(self, meta: DetectorMeta) -> None:
+        B = meta.n_trajectories
+        self.M = int(round(self.settings.confirm_s / meta.dt_s))
+        self.h = torch.as_tensor(self.settings.thresholds, dtype=torch.float64)
+        # its own d only when the input brings none; it is label-blind (no onsets: the
+        # Diagnoser's verdicts are not used here, its d is)
+        self.diagnoser = Diagnoser(self.settings, meta.dt_s, np.full(B, np.inf), backend=self.backend)
+        self.hist = torch.zeros(B, N_SENSORS, self.M, dtype=torch.float64)
+        self.n_seen = 0
+
+    def update(self, chunk: DetectorInput):
+        f = chunk.filters[self.variant]
+        d = f.get("d")
+        if d is None:
+            d = self.diagnoser.update(f["theta"], chunk.t_s)
+        d = d.transpose(1, 2).to(torch.float64)  # (B, 12, n): time last, as the windows run
+        n, M = d.shape[-1], self.M
+        dcat = torch.cat([self.hist, d], -1)
+        window_sum = sliding_sum(dcat, M + 1)
+        wmin = sliding_min(dcat, M + 1)[..., M:]
+        if self.n_seen < M:  # windows reaching before the first sample: no alarm (as the Diagnoser)
+            early = (self.n_seen + torch.arange(n)) < M
+            wmin = wmin.masked_fill(early, 0.0)
+        self.hist = dcat[..., -M:] if M > 0 else dcat[..., :0]
+        self.n_seen += n
+        h = self.h.view(1, -1, 1)
+        confirmed = (wmin > h).any(1)
+        statistic = (wmin / h).amax(1)
+        sensor = torch.argmax(window_sum, 1)
+        return statistic, sensor, confirmed

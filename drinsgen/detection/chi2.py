@@ -1,0 +1,76 @@
+"""Windowed χ² test on the normalised innovation squared: a detection baseline that needs
+no model of the faults.
+
+For a consistent filter the innovations γ_k are white with covariance S_k, so
+q_k = γ_kᵀ S_k⁻¹ γ_k ~ χ²(m) and the sum over a window of N steps ~ χ²(mN).  The test
+alarms when the window sum exceeds c = F⁻¹_{χ²(mN)}(1 − α), with α = r · N dt / 3600 so
+that independent windows give r false alarms per hour.  A fault shows as a burst of large
+innovations until the filter's bias estimate takes it up.  It detects; for isolation it
+names the sensor whose bias estimate moved most over the last ``isolation_lag_s``, in
+units of that sensor's bias stability σ_0.
+"""
+
+from __future__ import annotations
+
+
+import torch
+from scipy.stats import chi2
+
+from ..estimation.diagnosis import sliding_sum
+from .base import DetectorInput, DetectorMeta, LagBuffer
+from .settings import Chi2Settings
+
+
+class Chi2Detector:
+    """χ² test on the NIS of filter ``settings.variant``.
+
+    Parameters
+    ----------
+    settings : Chi2Settings
+        Filter variant, window (s), nominal false-alarm rate (1/h), isolation lag (s).
+    n_obs : int
+        m, the observation components (9).
+    """
+
+    name = "chi2"
+    isolates = True
+
+    def __init__(self, settings: Chi2Settings, n_obs: int = 9):
+        self.s, self.m = settings, n_obs
+        self.description = (f"windowed chi-square test on the {settings.variant} filter's normalised "
+                            f"innovation ({settings.window_s:g} s window, nominal "
+                            f"{settings.false_alarm_per_h:g} false alarms/h); isolation by the "
+                            f"largest {settings.isolation_lag_s:g} s change of a bias estimate")
+
+    def reset(self, meta: DetectorMeta) -> None:
+        s = self.s
+        #: steps of the filter per input sample: a stored interval mean of q over w steps
+        #: carries w steps' worth of χ² degrees of freedom
+        self.w = meta.steps_per_sample if meta.sample_is_mean else 1
+        self.N = max(1, int(round(s.window_s / meta.dt_s)))
+        alpha = s.false_alarm_per_h * s.window_s / 3600.0
+        self.critical = float(chi2.isf(alpha, self.m * self.N * self.w))
+        self.hist = torch.zeros(meta.n_trajectories, self.N - 1, dtype=torch.float64)
+        self.lag = LagBuffer(max(1, int(round(s.isolation_lag_s / meta.dt_s))))
+        self.sigma0 = torch.as_tensor(meta.sigma0, dtype=torch.float64)
+
+    def update(self, chunk: DetectorInput):
+        f = chunk.filters[self.s.variant]
+        q = f["nis"].to(torch.float64) * self.w
+        cat = torch.cat([self.hist, q], 1)
+        # the windows that reach before the first sample see zeros: fewer degrees of freedom,
+        # a conservative test in the first window
+        window = sliding_sum(cat, self.N)
+        self.hist = cat[:, cat.shape[1] - (self.N - 1):]
+        theta = f["theta"].to(torch.float64)
+        change = (theta - self.lag.lagged(theta)).abs() / self.sigma0
+        return window / self.critical, torch.argmax(change, -1)
+
+
+def nominal_threshold(settings: Chi2Settings, dt_s: float, n_obs: int = 9) -> float:
+    """c of the test at its nominal rate (for documentation and tests)."""
+    N = max(1, int(round(settings.window_s / dt_s)))
+    return float(chi2.isf(settings.false_alarm_per_h * settings.window_s / 3600.0, n_obs * N))
+
+
+__all__ = ["Chi2Detector", "nominal_threshold"]

@@ -1,0 +1,81 @@
+"""Settings of the built-in detectors (``detection`` in the config).
+
+Declared here once: the schema (:mod:`drinsgen.schema`) derives its nodes from these
+dataclasses, and :func:`drinsgen.config.build_run_config` builds and validates them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+#: every built-in detector that can run in the generating pass (``detectors=[...]``):
+#: the modified-Bayes test on the estimates of each filter variant, a windowed χ² test on
+#: the normalised innovation and a per-sensor CUSUM on the bias estimates
+IN_PASS = ("rnstf_bayes", "stf_bayes", "kf_bayes", "chi2", "cusum")
+#: detectors that run only over a stored dataset (``drinsgen-detect``): the learned one
+#: needs a model fitted on another dataset first
+OFFLINE_ONLY = ("learned",)
+DETECTORS = IN_PASS + OFFLINE_ONLY
+VARIANT_OF = {"rnstf_bayes": "rnstf", "stf_bayes": "stf", "kf_bayes": "kf"}
+
+
+@dataclass(frozen=True)
+class Chi2Settings:
+    """Windowed χ² test on the normalised innovation squared (NIS) γᵀS⁻¹γ of one filter.
+
+    Over a window of N = ``window_s``/dt steps the NIS sum of a consistent filter is
+    χ²(9N); the test alarms when it exceeds the quantile whose tail probability α makes
+    the expected false-alarm rate ``false_alarm_per_h`` for independent windows
+    (α = rate · window_s / 3600).  Isolation: the sensor whose bias estimate changed most,
+    in units of its bias stability σ_0, over the last ``isolation_lag_s``."""
+
+    variant: str = "kf"
+    window_s: float = 120.0
+    false_alarm_per_h: float = 0.01
+    isolation_lag_s: float = 300.0
+
+    def validate(self, dt_s: float) -> None:
+        from ..estimation.filter import VARIANTS
+        if self.variant not in VARIANTS:
+            raise ValueError(f"detection.chi2.variant: {self.variant!r}; allowed: {', '.join(VARIANTS)}")
+        if self.window_s < dt_s:
+            raise ValueError(f"detection.chi2.window_s: {self.window_s}; allowed: >= sim.dt_s ({dt_s:g} s)")
+        if not 0 < self.false_alarm_per_h * self.window_s / 3600.0 < 1:
+            raise ValueError(f"detection.chi2.false_alarm_per_h: {self.false_alarm_per_h}; allowed: "
+                             f"> 0 and < 3600 / window_s")
+        if self.isolation_lag_s < dt_s:
+            raise ValueError(f"detection.chi2.isolation_lag_s: {self.isolation_lag_s}; allowed: "
+                             f">= sim.dt_s ({dt_s:g} s)")
+
+
+@dataclass(frozen=True)
+class CusumSettings:
+    """Two-sided CUSUM per sensor on the bias estimates of one filter, in units of σ_0.
+
+    u_k = θ̂_k / σ_0;  g⁺_k = max(0, g⁺_{k-1} + (u_k − κ) Δt);  g⁻_k = max(0, g⁻_{k-1} − (u_k + κ) Δt);
+    alarm when max(g⁺, g⁻) > h (σ_0·s) for any sensor, which it isolates.  κ is the drift
+    allowance (about half the smallest shift to detect quickly, in σ_0); weighting each
+    increment by the time step Δt keeps h the same whatever the input rate."""
+
+    variant: str = "rnstf"
+    drift_sigma: float = 5.0
+    threshold_sigma_s: float = 600.0
+    #: the sums are held at 0 for this long after the start: the estimates converge first
+    settle_s: float = 1800.0
+
+    def validate(self, dt_s: float) -> None:
+        from ..estimation.filter import VARIANTS
+        if self.variant not in VARIANTS:
+            raise ValueError(f"detection.cusum.variant: {self.variant!r}; allowed: {', '.join(VARIANTS)}")
+        if not self.drift_sigma > 0:
+            raise ValueError(f"detection.cusum.drift_sigma: {self.drift_sigma}; allowed: > 0")
+        if self.settle_s < 0:
+            raise ValueError(f"detection.cusum.settle_s: {self.settle_s}; allowed: >= 0")
+        if not self.threshold_sigma_s > 0:
+            raise ValueError(f"detection.cusum.threshold_sigma_s: {self.threshold_sigma_s}; allowed: > 0")
+
+
+@dataclass(frozen=True)
+class DetectionSettings:
+    chi2: Chi2Settings = field(default_factory=Chi2Settings)
+    cusum: CusumSettings = field(default_factory=CusumSettings)
