@@ -10,7 +10,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 #: nothing at module level), ``drinsgen.conf`` (the configuration tree) and ``drinsgen.cli``
 #: (the commands' one-line errors, shared by drinsgen and drinseval)
 SHARED = ("drinsgen.backend", "drinsgen.conf", "drinsgen.cli")
-ORDER = ["model", "kernels", "io", "truth", "estimation", "evaluate", "top"]
+ORDER = ["model", "kernels", "io", "truth", "estimation", "detection", "evaluate", "top"]
 #: the rooms that may call a kernel (the stage that owns it)
 KERNEL_USERS = {"truth", "estimation", "kernels", "top"}
 

@@ -5,9 +5,12 @@ For a consistent filter the innovations γ_k are white with covariance S_k, so
 q_k = γ_kᵀ S_k⁻¹ γ_k ~ χ²(m) and the sum over a window of N steps ~ χ²(mN).  The test
 alarms when the window sum exceeds c = F⁻¹_{χ²(mN)}(1 − α), with α = r · N dt / 3600 so
 that independent windows give r false alarms per hour.  A fault shows as a burst of large
-innovations until the filter's bias estimate takes it up.  It detects; for isolation it
-names the sensor whose bias estimate moved most over the last ``isolation_lag_s``, in
-units of that sensor's bias stability σ_0.
+innovations until the filter's bias estimate takes it up.  It detects; to isolate, it
+waits ``isolation_lag_s`` = L after the window sum crosses c and names the sensor whose bias
+estimate moved most over those L seconds, in units of that sensor's bias stability σ_0
+(at the crossing itself the estimates have barely begun to move).  So its statistic at
+step k is the window statistic of step k − L and its sensor argmax_i |θ̂_k(i) − θ̂_{k−L}(i)|
+/ σ_0(i): every alarm is declared L after the crossing.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ class Chi2Detector:
         self.critical = float(chi2.isf(alpha, self.m * self.N * self.w))
         self.hist = torch.zeros(meta.n_trajectories, self.N - 1, dtype=torch.float64)
         self.lag = LagBuffer(max(1, int(round(s.isolation_lag_s / meta.dt_s))))
+        self.statistic_lag = LagBuffer(self.lag.lag)
         self.sigma0 = torch.as_tensor(meta.sigma0, dtype=torch.float64)
 
     def update(self, chunk: DetectorInput):
@@ -64,7 +68,8 @@ class Chi2Detector:
         self.hist = cat[:, cat.shape[1] - (self.N - 1):]
         theta = f["theta"].to(torch.float64)
         change = (theta - self.lag.lagged(theta)).abs() / self.sigma0
-        return window / self.critical, torch.argmax(change, -1)
+        statistic = self.statistic_lag.lagged((window / self.critical).unsqueeze(-1)).squeeze(-1)
+        return statistic, torch.argmax(change, -1)
 
 
 def nominal_threshold(settings: Chi2Settings, dt_s: float, n_obs: int = 9) -> float:

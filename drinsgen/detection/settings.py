@@ -27,12 +27,13 @@ class Chi2Settings:
     χ²(9N); the test alarms when it exceeds the quantile whose tail probability α makes
     the expected false-alarm rate ``false_alarm_per_h`` for independent windows
     (α = rate · window_s / 3600).  Isolation: the sensor whose bias estimate changed most,
-    in units of its bias stability σ_0, over the last ``isolation_lag_s``."""
+    in units of its bias stability σ_0, over the ``isolation_lag_s`` after the crossing
+    (the alarm is declared then)."""
 
     variant: str = "kf"
     window_s: float = 120.0
     false_alarm_per_h: float = 0.01
-    isolation_lag_s: float = 300.0
+    isolation_lag_s: float = 120.0
 
     def validate(self, dt_s: float) -> None:
         from ..estimation.filter import VARIANTS

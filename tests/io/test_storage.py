@@ -28,12 +28,25 @@ SMALL = ["faults=paper_mc",  # 0.3 h, onsets at 0.1-0.2 h, 30 % fault-free
 DATA_NAMES = ["time_s", "residuals", "estimates/theta", "diagnosis/d", "diagnosis/fading",
               "truth/x", "labels/fault_sensor", "labels/fault_time_s", "labels/fault_magnitude",
               "labels/trajectory_seed", "verdicts/alarm", "verdicts/sensor", "verdicts/time_s",
-              "verdicts/n_alarms", "scores/pre", "scores/post", "filter/normalisation"]
+              "verdicts/n_alarms", "scores/pre", "scores/post", "filter/normalisation",
+              "observations/z", "observations/time_s", "observations/encoder_angles_deg",
+              "innovation/variance", "innovation/nis"]
+#: what each detector of the pass stores
+DETECTOR_FIELDS = ["alarm", "sensor", "time_s", "post_onset_time_s", "n_alarms_pre_onset",
+                   "score_pre", "score_post", "curve/first_pre_s", "curve/first_post_s"]
+
+
+def detector_arrays(path):
+    with h5py.File(path, "r") as f:
+        return {f"detectors/{d}/{k}": f[f"detectors/{d}/{k}"][...]
+                for d in f["detectors"] for k in DETECTOR_FIELDS}
 
 
 def arrays(path):
     with h5py.File(path, "r") as f:
-        return {n: f[n][...] for n in DATA_NAMES}
+        out = {n: f[n][...] for n in DATA_NAMES}
+    out.update(detector_arrays(path))
+    return out
 
 
 def test_round_trip_of_every_field(make_run_config):
@@ -69,19 +82,23 @@ def test_round_trip_of_every_field(make_run_config):
     assert next(iter(loader))["residuals"].shape == (2, T, 9)
 
 
-def test_same_config_same_data_whatever_batch_size_or_shard_split(tmp_path):
+@pytest.mark.parametrize("more", [[], ["store.reduce=mean", "store.z_every_s=5",
+                                        "detectors=[chi2,cusum,kf_bayes]"]])
+def test_same_config_same_data_whatever_batch_size_or_shard_split(tmp_path, more):
     from conftest import run_config
-    one = run_shard(run_config(*SMALL, "n_trajectories=6", "batch_size=6", "store.truth=true",
+    one = run_shard(run_config(*SMALL, *more, "n_trajectories=6", "batch_size=6", "store.truth=true",
                                output_dir=str(tmp_path / "a")))
-    two = run_shard(run_config(*SMALL, "n_trajectories=6", "batch_size=4", "store.truth=true",
+    two = run_shard(run_config(*SMALL, *more, "n_trajectories=6", "batch_size=4", "store.truth=true",
                                output_dir=str(tmp_path / "b")))
-    halves = [run_shard(run_config(*SMALL, "n_trajectories=3", f"shard={s}", "batch_size=2",
+    halves = [run_shard(run_config(*SMALL, *more, "n_trajectories=3", f"shard={s}", "batch_size=2",
                                    "store.truth=true", output_dir=str(tmp_path / "c"))) for s in (0, 1)]
     a, b = arrays(one.path), arrays(two.path)
     h = [arrays(r.path) for r in halves]
-    for name in DATA_NAMES:
+    assert len(a) == len(DATA_NAMES) + len(DETECTOR_FIELDS) * (1 + 3 * bool(more))
+    for name in a:
         assert np.array_equal(a[name], b[name], equal_nan=True), name
-        if name in ("time_s", "filter/normalisation"):
+        if name in ("time_s", "filter/normalisation", "observations/time_s",
+                    "observations/encoder_angles_deg"):
             continue
         joined = np.concatenate([h[0][name], h[1][name]])
         assert np.array_equal(a[name], joined, equal_nan=True), name
@@ -100,12 +117,13 @@ def test_a_batch_too_large_for_whole_chunks_takes_shorter_ones_with_the_same_dat
     seen = []
     original = pipeline.NominalModel.chunks
     monkeypatch.setattr(pipeline.NominalModel, "chunks",
-                        lambda self, max_steps=None: (seen.append(max_steps) or original(self, max_steps)))
+                        lambda self, max_steps=None, multiple_of=1:
+                        (seen.append(max_steps) or original(self, max_steps, multiple_of)))
     short = run_shard(run_config(*SMALL, "n_trajectories=6", "batch_size=6", "store.truth=true",
                                  output_dir=str(tmp_path / "b")))
     assert seen == [37]
     a, b = arrays(whole.path), arrays(short.path)
-    for name in DATA_NAMES:
+    for name in a:
         assert np.array_equal(a[name], b[name], equal_nan=True), name
 
 

@@ -1,0 +1,136 @@
+"""The built-in detectors and the tracker that scores them, on cases whose answer is known."""
+
+import h5py
+import numpy as np
+import pytest
+import torch
+from scipy.stats import chi2 as chi2_dist
+
+from drinsgen.detection import AlarmTracker, DetectorInput, DetectorMeta
+from drinsgen.detection.chi2 import Chi2Detector
+from drinsgen.detection.cusum import CusumDetector
+from drinsgen.detection.settings import Chi2Settings, CusumSettings
+from drinsgen.io.definitions import first_passages
+from drinsgen.pipeline import run_shard
+
+SIGMA0 = np.array([0.006] * 6 + [80.0] * 6)
+
+
+def feed(detector, t_s, chunk=250, **filters):
+    """Run ``detector`` over per-step series (B, T, …) in chunks; the (B, T) outputs."""
+    B, T = next(iter(filters.values())).shape[:2]
+    detector.reset(DetectorMeta(B, float(t_s[1] - t_s[0]), SIGMA0))
+    stats, sensors = [], []
+    for k0 in range(0, T, chunk):
+        sl = slice(k0, min(T, k0 + chunk))
+        inp = DetectorInput(torch.as_tensor(t_s[sl]), None,
+                            {"kf": {k: torch.as_tensor(v[:, sl]) for k, v in filters.items()},
+                             "rnstf": {k: torch.as_tensor(v[:, sl]) for k, v in filters.items()}})
+        s, who = detector.update(inp)[:2]
+        stats.append(s)
+        sensors.append(who)
+    return torch.cat(stats, 1).numpy(), torch.cat(sensors, 1).numpy()
+
+
+def test_tracker_verdicts_and_first_passages_of_a_hand_built_series():
+    t = np.arange(1, 11) * 10.0
+    s = np.array([[0, 2, 0, 0, 0, 3, 3, 0, 0, 0],      # false alarm at 20 s, detection at 60 s
+                  [0, 0, 0, 0, 0, 0, 0, 0, 0.5, 0],    # quiet
+                  [0, 0, 0, 0, 0, 0, 0, 0, 0, 0]], float)
+    who = np.array([[1] * 10, [2] * 10, [3] * 10]).astype(np.int64)
+    who[0, 5:] = 4
+    onset = np.array([50.0, 40.0, np.nan])
+    tr = AlarmTracker(onset, levels=[0.4, 1.0, 2.5])
+    tr.update(torch.as_tensor(s[:, :4]), torch.as_tensor(who[:, :4]), torch.as_tensor(t[:4]))
+    tr.update(torch.as_tensor(s[:, 4:]), torch.as_tensor(who[:, 4:]), torch.as_tensor(t[4:]))
+    v = tr.verdicts()
+    assert list(v.alarm) == [True, False, False] and v.sensor[0] == 1 and v.time_s[0] == 20.0
+    assert v.post_onset_alarm[0] and v.post_onset_sensor[0] == 4 and v.post_onset_time_s[0] == 60.0
+    assert list(v.n_alarms) == [2, 0, 0] and list(v.n_alarms_pre_onset) == [1, 0, 0]
+    assert list(v.score_pre) == [2.0, 0.0, 0.0] and list(v.score_post) == [3.0, 0.5, 0.0]
+    c = tr.curve()
+    np.testing.assert_array_equal(c.first_pre_s[0], [20.0, 20.0, np.nan])
+    np.testing.assert_array_equal(c.first_post_s[0], [60.0, 60.0, 60.0])
+    np.testing.assert_array_equal(c.first_post_s[1], [90.0, np.nan, np.nan])
+    # the chunked passages are those of the whole series at once
+    a, b = first_passages(s, t, onset, [0.4, 1.0, 2.5])
+    np.testing.assert_array_equal(a, c.first_pre_s)
+    np.testing.assert_array_equal(b, c.first_post_s)
+
+
+def test_the_bayes_detector_reproduces_the_diagnoser(make_run_config):
+    """Through the tracker, the modified-Bayes detector's verdicts are the Diagnoser's own,
+    alarms, sensors, times and counts, and its scores are the per-sensor scores over h."""
+    rc = make_run_config("faults=paper_mc", "faults.onset_window_h=[0.1,0.3]", "duration_h=0.6",
+                         "n_trajectories=24", "detectors=[stf_bayes]")
+    path = run_shard(rc).path
+    with h5py.File(path, "r") as f:
+        v, d = f["verdicts"], f["detectors/rnstf_bayes"]
+        for k in ("alarm", "sensor", "time_s", "post_onset_alarm", "post_onset_sensor",
+                  "post_onset_time_s", "n_alarms", "n_alarms_pre_onset"):
+            np.testing.assert_array_equal(v[k][...], d[k][...], err_msg=k)
+        h = f["scores"].attrs["thresholds"]
+        np.testing.assert_allclose((f["scores/pre"][...] / h).max(1), d["score_pre"][...], rtol=1e-12)
+        np.testing.assert_allclose((f["scores/post"][...] / h).max(1), d["score_post"][...], rtol=1e-12)
+        assert d["alarm"][...].sum() > 5  # the case is not vacuous
+        # the same test behind another filter is another detector: close, not identical
+        s = f["detectors/stf_bayes"]
+        assert (s["post_onset_alarm"][...] == d["post_onset_alarm"][...]).mean() > 0.8
+
+
+def test_chi2_exceeds_its_threshold_with_probability_alpha_on_consistent_innovations():
+    """NIS of a consistent filter: iid χ²(9) per step.  At window ends k = N, 2N, … (disjoint
+    windows) the statistic exceeds 1 with probability α = rate · window / 3600."""
+    settings = Chi2Settings(window_s=20.0, false_alarm_per_h=36.0)  # α = 0.2: measurable
+    rng = np.random.default_rng(1)
+    B, T = 4000, 200
+    nis = rng.chisquare(9, size=(B, T))
+    theta = np.zeros((B, T, 12))
+    s, _ = feed(Chi2Detector(settings), np.arange(1, T + 1) * 1.0, nis=nis, theta=theta)
+    ends = s[:, 19 + 120::20]  # disjoint 20-step windows (the statistic is declared 120 s late)
+    alpha = 36.0 * 20.0 / 3600.0
+    assert abs((ends > 1).mean() - alpha) < 4 * np.sqrt(alpha * (1 - alpha) / ends.size)
+    # the threshold is the χ²(9N) quantile
+    assert Chi2Detector(settings).description and chi2_dist.sf(9 * 20 * 1.0, 180) > alpha
+
+
+def test_chi2_detects_a_burst_and_names_the_sensor_that_moved():
+    rng = np.random.default_rng(2)
+    B, T = 8, 1500
+    nis = rng.chisquare(9, size=(B, T))
+    nis[:, 600:700] *= 4.0  # the fault's innovation burst
+    theta = rng.normal(0, 0.3, size=(B, T, 12)) * SIGMA0
+    theta[:, 600:, 7] += 20 * SIGMA0[7] * np.minimum(1.0, (np.arange(T - 600) / 100.0))
+    s, who = feed(Chi2Detector(Chi2Settings()), np.arange(1, T + 1) * 1.0, nis=nis, theta=theta)
+    tr = AlarmTracker(np.full(B, 600.0))
+    tr.update(torch.as_tensor(s), torch.as_tensor(who), torch.arange(1, T + 1, dtype=torch.float64))
+    v = tr.verdicts()
+    assert v.alarm.all() and (v.n_alarms_pre_onset == 0).all()
+    # declared 120 s (the isolation lag) after a crossing within seconds of the burst
+    assert (v.sensor == 7).all() and (v.time_s > 720).all() and (v.time_s < 760).all()
+
+
+def test_cusum_delay_is_threshold_over_excess_shift():
+    """A step of δ = 10 σ_0 in sensor 3 against κ = 5: Page's statistic grows at (δ − κ) per
+    second, so it crosses h = 600 σ_0·s after 600 / 5 = 120 s; the noise-only sensors, with
+    |u| well below κ, never accumulate."""
+    B, T, onset = 4, 3600, 2400
+    rng = np.random.default_rng(3)
+    theta = rng.uniform(-1, 1, size=(B, T, 12)) * SIGMA0  # |u| ≤ 1 < κ
+    theta[:, onset:, 3] += 10 * SIGMA0[3]
+    t = np.arange(1, T + 1) * 1.0
+    s, who = feed(CusumDetector(CusumSettings(settle_s=0.0)), t, theta=theta)
+    first = np.argmax(s > 1, 1)
+    delay = t[first] - t[onset]
+    assert (np.abs(delay - 120.0) <= 2 * 1.0).all()  # δ varies by ±1 σ_0 with the noise
+    assert (who[np.arange(B), first] == 3).all()
+    assert (s[:, :onset] == 0).all()
+
+
+@pytest.mark.parametrize("name", ["detectors=[learned]", "detectors=[nonsense]"])
+def test_a_detector_the_pass_cannot_run_is_refused_by_name(name):
+    from conftest import run_config
+    from hydra.errors import ConfigCompositionException
+    with pytest.raises((ValueError, ConfigCompositionException)) as e:
+        run_config(name)
+    assert "detectors" in str(e.value) + str(e.value.__cause__)
