@@ -28,6 +28,12 @@ from .definitions import DetectorRecord, OperatingCurve, Verdicts
 from .storage import SCHEMA, read_detector, shard_filename
 
 SERIES = ("residuals", "estimates/theta", "diagnosis/d", "diagnosis/fading", "truth/x")
+#: what :meth:`Dataset.iter_chunks` streams: the series, the innovation statistics and the
+#: observations (on the series' time grid only when ``z_every_s`` equals ``every_s``)
+STREAMS = SERIES + ("innovation/variance", "innovation/nis", "observations/z")
+#: trajectories × stored samples per block that :meth:`Dataset.iter_chunks` reads by default
+#: (with the seven filter arrays, 53 float32 values per sample-row: about 110 MB a block)
+BLOCK_SAMPLE_ROWS = 1 << 19
 PER_RUN = ("labels", "verdicts", "scores")
 
 
@@ -165,6 +171,32 @@ def shard_paths(path: str) -> list[str]:
 
 
 @dataclass
+class Block:
+    """One block of :meth:`Dataset.iter_chunks`: b trajectories × t stored samples.
+
+    Attributes
+    ----------
+    runs : (b,) int64
+        Global run positions (rows of :attr:`Dataset.labels`).
+    start : int
+        Position of the block's first sample in ``Dataset.time_s``.
+    time_s : (t,) float64
+        The block's sample times (s since navigation start).
+    arrays : dict of str to (b, t, …) float32
+        The requested arrays, as stored.
+    first, last : bool
+        Whether this is the first (``start == 0``) or the last time block of these runs.
+    """
+
+    runs: np.ndarray
+    start: int
+    time_s: np.ndarray
+    arrays: dict
+    first: bool
+    last: bool
+
+
+@dataclass
 class Dataset:
     """The shards of one configuration, ordered by trajectory index."""
 
@@ -293,6 +325,92 @@ class Dataset:
         result = np.empty_like(out)
         result[order] = out
         return result
+
+    def iter_chunks(self, names, batch: int = 256, samples: int | None = None, runs=None):
+        """Stream stored arrays block by block: per block of ``batch`` trajectories, its
+        stored samples in blocks of ``samples``, each read from the files on its own.
+
+        Memory is bounded by the block (``batch`` × ``samples`` × the named arrays), not by
+        the dataset: a block reads only its hyperslab of each shard it spans (a block of
+        trajectories may straddle shards).  The time blocks of one trajectory block come
+        in order, so a causal detector can run over them with its state carried on.
+
+        Parameters
+        ----------
+        names : sequence of str
+            Arrays of :data:`STREAMS` (``residuals``, ``innovation/nis``, …), all on the
+            series' time grid ``time_s``.
+        batch : int
+            Trajectories per block (the last one may be smaller).
+        samples : int, optional
+            Stored samples per block (the last one may be smaller); default
+            :data:`BLOCK_SAMPLE_ROWS` // ``batch``.
+        runs : slice or (R,) int, optional
+            Global run positions to stream, ascending (default all); blocks are formed over
+            them in that order.
+
+        Yields
+        ------
+        Block
+            ``runs`` (b,) global run positions, ``start`` the first stored sample of the
+            block, ``time_s`` (t,) its times (s), ``arrays`` the named (b, t, …) float32
+            arrays as stored (units as in :meth:`series`), ``first``/``last`` whether it
+            is the first/last time block of its trajectories.
+        """
+        names = list(names)
+        for name in names:
+            if name not in STREAMS:
+                raise KeyError(f"{name!r}: allowed: {', '.join(STREAMS)}")
+        if not isinstance(batch, (int, np.integer)) or batch < 1:
+            raise ValueError(f"batch: {batch!r}; allowed: an integer >= 1")
+        if samples is None:
+            samples = max(1, BLOCK_SAMPLE_ROWS // batch)
+        if not isinstance(samples, (int, np.integer)) or samples < 1:
+            raise ValueError(f"samples: {samples!r}; allowed: an integer >= 1")
+        if runs is None or isinstance(runs, slice):
+            positions = np.arange(self.n_runs)[runs or slice(None)]
+        else:
+            positions = np.asarray(runs, dtype=np.int64).reshape(-1)
+        if positions.size and (positions.min() < 0 or positions.max() >= self.n_runs
+                               or np.any(np.diff(positions) <= 0)):
+            raise IndexError(f"runs must be ascending positions in [0, {self.n_runs})")
+        time_s = self.time_s
+        T = len(time_s)
+        starts = np.cumsum([0] + [s["n"] for s in self.shards])
+        files = {}
+        try:
+            for s in self.shards:
+                # a chunk cache of 16 MiB holds a block's time row of chunks of one array, so
+                # consecutive time blocks do not decompress a chunk twice
+                f = h5py.File(s["path"], "r", rdcc_nbytes=16 << 20)
+                files[s["path"]] = f
+                for name in names:
+                    if name not in f:
+                        raise KeyError(f"{s['path']}: no {name!r}"
+                                       + (" (store.truth=false?)" if name == "truth/x" else ""))
+                    if f[name].shape[1] != T:
+                        raise ValueError(f"{s['path']}: {name!r} holds {f[name].shape[1]} samples, "
+                                         f"not the {T} of time_s (z_every_s != every_s?)")
+            for b0 in range(0, len(positions), batch):
+                block_runs = positions[b0:b0 + batch]
+                shard_of = np.searchsorted(starts, block_runs, side="right") - 1
+                for t0 in range(0, T, samples):
+                    t1 = min(T, t0 + samples)
+                    arrays = {}
+                    for name in names:
+                        parts = []
+                        for k in np.unique(shard_of):
+                            local = block_runs[shard_of == k] - starts[k]
+                            ds = files[self.shards[k]["path"]][name]
+                            if local[-1] - local[0] + 1 == len(local):  # contiguous: one hyperslab
+                                parts.append(ds[int(local[0]):int(local[-1]) + 1, t0:t1])
+                            else:
+                                parts.append(ds[local, t0:t1])
+                        arrays[name] = np.concatenate(parts) if len(parts) > 1 else parts[0]
+                    yield Block(block_runs, t0, time_s[t0:t1], arrays, t0 == 0, t1 == T)
+        finally:
+            for f in files.values():
+                f.close()
 
     def trajectories(self):
         """Iterate over runs: dicts of the run's labels, verdict and series (numpy)."""

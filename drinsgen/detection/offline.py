@@ -1,0 +1,222 @@
+"""Detectors over a stored dataset: the same :class:`~drinsgen.detection.base.Detector`
+fed from the files instead of the generating pass.
+
+A shard stores the outputs of one filter, its ``filter_variant`` (the innovations, the
+diagonal of S, the NIS, the bias estimates, the fading factor and the Bayes diagnosis
+function d), every ``every_s`` seconds, as samples or interval means (``reduce``).  So a
+detector that reads only that filter's outputs can run offline: :func:`run_offline`
+streams the series block by block (:meth:`drinsgen.io.data.Dataset.iter_chunks`), hands
+them to the detector as :class:`DetectorInput` chunks with the stored interval as its
+step (:class:`DetectorMeta` ``dt_s = every_s``, ``steps_per_sample = every_s / dt_s``,
+``sample_is_mean`` from ``reduce``), and scores it with an :class:`AlarmTracker` per
+block of trajectories, which alone holds the labelled onsets.  At ``every_s = dt_s`` the
+record equals the one the pass stored (to the float32 rounding of the stored inputs:
+``tests/detection/test_offline.py``); at a coarser interval it is the detector run at
+that rate.
+
+A detector that reads another filter variant, or an array the dataset does not store,
+is refused before any work with one line that names what is missing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from ..estimation.diagnosis import DiagnosisSettings
+from ..io.data import Dataset
+from ..io.definitions import PASSAGE_LEVELS, DetectorRecord
+from . import make_detector, variant_needed
+from .base import AlarmTracker, DetectorInput, DetectorMeta, concatenate
+from .settings import IN_PASS, Chi2Settings, CusumSettings, DetectionSettings
+
+#: stored array → key of a filter's entry in :class:`DetectorInput`
+FILTER_ARRAYS = {"residuals": "residual", "innovation/variance": "innovation_var",
+                 "innovation/nis": "nis", "estimates/theta": "theta",
+                 "diagnosis/fading": "fading", "diagnosis/d": "d"}
+
+
+class MissingInput(ValueError):
+    """A detector asked for an input the stored dataset does not hold."""
+
+
+class _StoredFilter(dict):
+    """The stored outputs of one filter; a key the files lack is a one-line error."""
+
+    def __init__(self, arrays: dict, variant: str, source: str):
+        super().__init__(arrays)
+        self.variant, self.source = variant, source
+
+    def __missing__(self, key):
+        stored = {v: k for k, v in FILTER_ARRAYS.items()}
+        where = f" (/{stored[key]})" if key in stored else ""
+        raise MissingInput(f"{key}{where}: the detector reads it, and {self.source} does not "
+                           f"store it; stored for the {self.variant} filter: {', '.join(self)}")
+
+
+class _StoredFilters(dict):
+    def __init__(self, arrays: dict, variant: str, source: str):
+        super().__init__({variant: _StoredFilter(arrays, variant, source)})
+        self.variant, self.source = variant, source
+
+    def __missing__(self, key):
+        raise MissingInput(f"filter variant {key!r}: the detector reads its outputs, and "
+                           f"{self.source} stores only the {self.variant} filter's "
+                           f"(filter_variant); run it in the generating pass instead")
+
+
+def stored_variant(ds: Dataset) -> str:
+    """The filter variant whose outputs ``ds`` stores (root attr ``filter_variant``)."""
+    return str(ds.attrs["filter_variant"])
+
+
+def offline_meta(ds: Dataset, n_trajectories: int, sigma0) -> DetectorMeta:
+    """The :class:`DetectorMeta` of ``n_trajectories`` stored runs of ``ds``: one input per
+    stored sample.
+
+    Parameters
+    ----------
+    ds : Dataset
+        The stored dataset (root attrs ``dt_s``, ``every_s``, ``reduce``).
+    n_trajectories : int
+        B of the block.
+    sigma0 : (12,) float
+        Bias stability per sensor (deg/h, µg).
+    """
+    every, dt = float(ds.attrs["every_s"]), float(ds.attrs["dt_s"])
+    return DetectorMeta(n_trajectories, every, np.asarray(sigma0, dtype=np.float64),
+                        steps_per_sample=max(1, int(round(every / dt))),
+                        sample_is_mean=str(ds.attrs.get("reduce", "sample")) == "mean")
+
+
+def _with_overrides(cls, stored: dict, overrides: dict | None, prefix: str):
+    fields = {f.name for f in dataclasses.fields(cls)}
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in (stored or {}).items()
+              if k in fields}
+    for k, v in (overrides or {}).items():
+        if k not in fields:
+            raise ValueError(f"{prefix}.{k}: unknown key; allowed: {', '.join(sorted(fields))}")
+        if v is not None:
+            values[k] = tuple(v) if isinstance(v, list) else v
+    return cls(**values)
+
+
+def dataset_settings(ds: Dataset, detection: dict | None = None,
+                     diagnosis: dict | None = None) -> tuple[DetectionSettings, DiagnosisSettings]:
+    """The detection and diagnosis settings the dataset was generated with (its stored
+    config), with the non-None entries of ``detection`` (``{"chi2": {...}, "cusum": {...}}``)
+    and ``diagnosis`` put over them; validated at the stored interval."""
+    cfg = ds.config
+    det = cfg.get("detection") or {}
+    over = detection or {}
+    unknown = set(over) - {"chi2", "cusum"}
+    if unknown:
+        raise ValueError(f"detection.{sorted(unknown)[0]}: unknown key; allowed: chi2, cusum")
+    settings = DetectionSettings(
+        chi2=_with_overrides(Chi2Settings, det.get("chi2"), over.get("chi2"), "detection.chi2"),
+        cusum=_with_overrides(CusumSettings, det.get("cusum"), over.get("cusum"), "detection.cusum"))
+    diag = _with_overrides(DiagnosisSettings, cfg.get("diagnosis"), diagnosis, "diagnosis")
+    every = float(ds.attrs["every_s"])
+    settings.chi2.validate(every)
+    settings.cusum.validate(every)
+    diag.validate(every)
+    return settings, diag
+
+
+def make_offline_detector(name: str, ds: Dataset, detection: DetectionSettings,
+                          diagnosis: DiagnosisSettings):
+    """The built-in detector ``name`` (one of :data:`IN_PASS`) for ``ds``, refused with one
+    line when it reads a filter variant that ``ds`` does not store."""
+    if name not in IN_PASS:
+        raise ValueError(f"detector: {name!r}; allowed: {', '.join(IN_PASS)}")
+    needed, have = variant_needed(name, detection), stored_variant(ds)
+    if needed != have:
+        hint = {"chi2": f"detection.chi2.variant={have}", "cusum": f"detection.cusum.variant={have}"}
+        how = (f"set {hint[name]}, or run it in the generating pass" if name in hint
+               else f"use {have}_bayes, or run it in the generating pass (detectors=[{name}])")
+        raise ValueError(f"detector: {name} reads the {needed} filter's outputs and "
+                         f"{ds.name} stores only the {have} filter's (filter_variant); {how}")
+    return make_detector(name, detection, diagnosis, backend="torch")
+
+
+def stored_inputs(ds: Dataset) -> list[str]:
+    """The stored arrays a :class:`DetectorInput` is built from: the filter's outputs, and
+    ``observations/z`` when it is on the series' time grid."""
+    names = list(FILTER_ARRAYS)
+    if abs(float(ds.attrs.get("z_every_s", ds.attrs["every_s"])) - float(ds.attrs["every_s"])) < 1e-9:
+        names.append("observations/z")
+    import h5py
+    with h5py.File(ds.paths[0], "r") as f:
+        return [n for n in names if n in f]
+
+
+def detector_inputs(ds: Dataset, batch: int = 256, samples: int | None = None, runs=None):
+    """``(block, DetectorInput)`` per block of :meth:`Dataset.iter_chunks`: the stored
+    filter's outputs as float64 tensors (``theta`` in deg/h and µg, as the pass gives it),
+    ``z`` (SI) or None when the observations are stored on another grid."""
+    names = stored_inputs(ds)
+    variant, source = stored_variant(ds), ds.name
+    for block in ds.iter_chunks(names, batch=batch, samples=samples, runs=runs):
+        t64 = lambda a: torch.from_numpy(np.asarray(a, dtype=np.float64))  # noqa: E731
+        arrays = {FILTER_ARRAYS[n]: t64(block.arrays[n]) for n in names if n in FILTER_ARRAYS}
+        z = t64(block.arrays["observations/z"]) if "observations/z" in block.arrays else None
+        yield block, DetectorInput(t64(block.time_s), z, _StoredFilters(arrays, variant, source))
+
+
+def run_offline(detector, ds: Dataset, sigma0=None, batch: int = 256, samples: int | None = None,
+                levels=PASSAGE_LEVELS, runs=None) -> DetectorRecord:
+    """Run ``detector`` over the stored series of ``ds`` and score it.
+
+    Parameters
+    ----------
+    detector : Detector
+        Any detector (``reset``/``update``); it is reset for every block of trajectories
+        and fed that block's stored samples in order.
+    ds : Dataset
+        The stored dataset.
+    sigma0 : (12,) float, optional
+        Bias stability (deg/h, µg) for :class:`DetectorMeta`; default the dataset's
+        ``diagnosis.sigma0_*``.
+    batch, samples : int
+        Block size in trajectories and stored samples (memory, never the result).
+    levels : (G,) float
+        Levels of the operating curve.
+    runs : slice or (R,) int, optional
+        Ascending global run positions (default all).
+
+    Returns
+    -------
+    DetectorRecord
+        Verdicts (B,) and operating curve (B, G) over the runs, in run order.
+
+    Raises ``ValueError`` (:class:`MissingInput`) when the detector reads a filter variant
+    or an array that the dataset does not store.
+    """
+    if sigma0 is None:
+        sigma0 = dataset_settings(ds)[1].sigma0
+    onsets = ds.labels["fault_time_s"].astype(np.float64)
+    parts, tracker = [], None
+    for block, chunk in detector_inputs(ds, batch, samples, runs):
+        if block.first:
+            detector.reset(offline_meta(ds, len(block.runs), sigma0))
+            tracker = AlarmTracker(onsets[block.runs], levels)
+        result = detector.update(chunk)
+        state = result[2] if len(result) > 2 else None
+        tracker.update(result[0], result[1], chunk.t_s, state)
+        if block.last:
+            parts.append(DetectorRecord(detector.name, tracker.verdicts(), tracker.curve(),
+                                        detector.isolates, detector.description))
+    if not parts:
+        raise ValueError(f"runs: none selected of the {ds.n_runs} runs of {ds.name}")
+    record = concatenate(parts)
+    every, reduce = float(ds.attrs["every_s"]), str(ds.attrs.get("reduce", "sample"))
+    record.description = (f"{record.description}; run over the stored {stored_variant(ds)} "
+                          f"series (every {every:g} s, {reduce})")
+    return record
+
+
+__all__ = ["run_offline", "detector_inputs", "offline_meta", "dataset_settings",
+           "make_offline_detector", "stored_variant", "stored_inputs",
+           "MissingInput", "FILTER_ARRAYS"]
