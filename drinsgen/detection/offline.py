@@ -107,7 +107,7 @@ def dataset_settings(ds: Dataset, detection: dict | None = None,
                      diagnosis: dict | None = None) -> tuple[DetectionSettings, DiagnosisSettings]:
     """The detection and diagnosis settings the dataset was generated with (its stored
     config), with the non-None entries of ``detection`` (``{"chi2": {...}, "cusum": {...}}``)
-    and ``diagnosis`` put over them; validated at the stored interval."""
+    and ``diagnosis`` put over them; validated at the filter step ``dt_s``."""
     cfg = ds.config
     det = cfg.get("detection") or {}
     over = detection or {}
@@ -118,10 +118,12 @@ def dataset_settings(ds: Dataset, detection: dict | None = None,
         chi2=_with_overrides(Chi2Settings, det.get("chi2"), over.get("chi2"), "detection.chi2"),
         cusum=_with_overrides(CusumSettings, det.get("cusum"), over.get("cusum"), "detection.cusum"))
     diag = _with_overrides(DiagnosisSettings, cfg.get("diagnosis"), diagnosis, "diagnosis")
-    every = float(ds.attrs["every_s"])
-    settings.chi2.validate(every)
-    settings.cusum.validate(every)
-    diag.validate(every)
+    # validated as the generating pass did, at the filter step; the detector built over
+    # the stored interval checks its own settings against that (make_offline_detector)
+    dt = float(ds.attrs["dt_s"])
+    settings.chi2.validate(dt)
+    settings.cusum.validate(dt)
+    diag.validate(dt)
     return settings, diag
 
 
@@ -138,6 +140,15 @@ def make_offline_detector(name: str, ds: Dataset, detection: DetectionSettings,
                else f"use {have}_bayes, or run it in the generating pass (detectors=[{name}])")
         raise ValueError(f"detector: {name} reads the {needed} filter's outputs and "
                          f"{ds.name} stores only the {have} filter's (filter_variant); {how}")
+    every = float(ds.attrs["every_s"])
+    try:
+        if name == "chi2":
+            detection.chi2.validate(every)
+        elif name == "cusum":
+            detection.cusum.validate(every)
+    except ValueError as e:  # over the stored series the step is the stored interval
+        raise ValueError(str(e).replace("sim.dt_s", "the stored interval every_s")) from None
+    # the Bayes test's confirmation runs over whole stored samples; d comes stored
     return make_detector(name, detection, diagnosis, backend="torch")
 
 
@@ -217,6 +228,55 @@ def run_offline(detector, ds: Dataset, sigma0=None, batch: int = 256, samples: i
     return record
 
 
-__all__ = ["run_offline", "detector_inputs", "offline_meta", "dataset_settings",
+def write_predictions(path: str, ds: Dataset, record: DetectorRecord, attrs: dict | None = None) -> str:
+    """Write one detector's record over ``ds`` to a predictions file (atomically).
+
+    Layout: root attrs ``detector``, ``config_hash`` (the dataset's), ``dataset`` (its name),
+    ``drinsgen_version``, ``isolates``, ``description``, ``every_s``, ``reduce``,
+    ``filter_variant`` and ``attrs``; ``/trajectory_index`` (B,) the runs' global trajectory
+    indices, in the record's order; ``/detectors/<name>`` the record
+    (:func:`drinsgen.io.storage.write_detector`).
+
+    Parameters
+    ----------
+    path : str
+        The file to write (its folder is created; an existing file is replaced).
+    ds : Dataset
+        The dataset the record is over.
+    record : DetectorRecord
+        Over every run of ``ds``, in run order.
+    attrs : dict, optional
+        More root attributes (the learned detector's model file, …).
+    """
+    import os
+
+    import h5py
+
+    from .. import __version__
+    from ..io.storage import write_detector
+    if len(record.verdicts.alarm) != ds.n_runs:
+        raise ValueError(f"record: {len(record.verdicts.alarm)} runs; {ds.name} has {ds.n_runs}")
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    tmp = f"{path}.{os.getpid()}.partial"
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs.update({"detector": record.name, "config_hash": str(ds.attrs["config_hash"]),
+                            "dataset": ds.name, "drinsgen_version": __version__,
+                            "isolates": bool(record.isolates), "description": record.description,
+                            "every_s": float(ds.attrs["every_s"]),
+                            "reduce": str(ds.attrs.get("reduce", "sample")),
+                            "filter_variant": stored_variant(ds)})
+            f.attrs.update(attrs or {})
+            f.create_dataset("trajectory_index", data=ds.labels["trajectory_index"].astype(np.int64))
+            write_detector(f, record)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+
+__all__ = ["run_offline", "write_predictions", "detector_inputs", "offline_meta", "dataset_settings",
            "make_offline_detector", "stored_variant", "stored_inputs",
            "MissingInput", "FILTER_ARRAYS"]

@@ -1,0 +1,37 @@
+# drinsgen-detect / python -m drinsgen.detection: run a detector over a stored dataset.
+defaults:
+  - detect_schema           # types and choices (drinsgen/detection/app.py)
+  - override hydra/help: drinsgen-detect
+  - _self_
+
+dataset: ???                # a shard file or a dataset folder (one configuration)
+detector: ???               # rnstf_bayes, stf_bayes, kf_bayes, chi2, cusum, learned
+output: null                # predictions file; null: predictions/<dataset name>-<config hash>-<detector>.h5
+fit: false                  # true: fit the learned detector on dataset and save it to model
+model: null                 # the learned detector's joblib file
+batch: 256                  # trajectories read at once (memory only)
+samples: null               # stored samples read at once; null: about 5e5 / batch
+
+# null: the settings the dataset was generated with (its stored config)
+detection:
+  chi2: {variant: null, window_s: null, false_alarm_per_h: null, isolation_lag_s: null}
+  cusum: {variant: null, drift_sigma: null, threshold_sigma_s: null, settle_s: null}
+diagnosis: {window_s: null, confirm_s: null, threshold: null, sigma0_gyro_dph: null, sigma0_acc_ug: null}
+
+# the learned detector (drinsgen/detection/learned.py); null: its defaults when fitting,
+# the fitted model's when applying (then only threshold and confirm_s may be given)
+learned:
+  classifier: null          # logistic (default) | hgb
+  lag_s: null               # change of the estimates over this lag (600 s)
+  window_s: null            # trailing mean of the NIS and the fading factor (600 s)
+  settle_s: null            # no training or alarm before this (1800 s)
+  threshold: null           # alarm at P(fault) above this (0.5)
+  confirm_s: null           # the statistic is the minimum over this long (0 s)
+  max_rows: null            # at most this many training samples (500000)
+  seed: null
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: outputs/detect/${now:%Y-%m-%d}/${now:%H-%M-%S}

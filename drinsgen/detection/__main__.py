@@ -1,0 +1,5 @@
+"""``python -m drinsgen.detection``: the ``drinsgen-detect`` command."""
+
+from .app import main
+
+main()
