@@ -76,6 +76,11 @@ def test_wheel_install_runs_from_elsewhere(tmp_path):
              cwd=elsewhere, env=env)
     assert r.returncode == 0, r.stdout + r.stderr
     assert (ev / "metrics.json").exists() and (ev / "report.md").exists()
+    pred = tmp_path / "wq-bayes.h5"
+    r = _run([bindir / "drinsgen-detect", f"dataset={ds}", "detector=rnstf_bayes", f"output={pred}"],
+             cwd=elsewhere, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert pred.exists()
     r = _run([bindir / "drinsgen", "--help"], cwd=elsewhere, env=env)
     assert "experiment=paper_table2" in r.stdout, r.stdout + r.stderr
 

@@ -44,7 +44,7 @@ from .offline import dataset_settings, detector_inputs, stored_variant
 log = logging.getLogger("drinsgen")
 
 FORMAT = "drinsgen-learned/1"
-CLASSIFIERS = ("hgb", "logistic")
+CLASSIFIERS = ("logistic", "hgb")
 #: the dataset attributes a model's features depend on: it applies only where they are equal
 MATCHED_ATTRS = ("every_s", "reduce", "dt_s", "filter_variant")
 FEATURE_NAMES = ([f"u_{i}" for i in range(N_SENSORS)] + [f"du_{i}" for i in range(N_SENSORS)]

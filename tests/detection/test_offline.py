@@ -12,10 +12,13 @@ from drinsgen.io.data import STREAMS, open_dataset
 from drinsgen.io.storage import read_detector
 from drinsgen.pipeline import run_shard
 
+#: Λ² close to the one the calibration learns for the default rnstf filter, given so that
+#: the fixture skips the calibration run
+NORMALISATION = "filter.normalisation=[0.245,0.243,0.247,0.0376,0.0376,1.59,1.26,0.996,0.997]"
 #: one hour stored every filter step, two shards of four runs, faults after the CUSUM settles
 DESIGN = ("duration_h=1", "store.every_s=1", "faults.onset_window_h=[0.4,0.7]",
           "detectors=[cusum,chi2]", "detection.chi2.variant=rnstf", "detection.cusum.settle_s=600",
-          "n_trajectories=4")
+          "n_trajectories=4", NORMALISATION)
 
 
 @pytest.fixture(scope="module")
