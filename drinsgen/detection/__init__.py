@@ -6,7 +6,8 @@ with a normalised statistic and a blamed sensor per step (:mod:`.base`).  Built 
 :mod:`.bayes` (the paper's modified-Bayes test behind each filter variant), :mod:`.chi2`
 (windowed χ² on the normalised innovation), :mod:`.cusum` (per-sensor CUSUM on the bias
 estimates) and :mod:`.learned` (a classifier fitted on a training split), all run either
-in the generating pass (``detectors=[...]``) or over a stored dataset (:mod:`.offline`).
+in the generating pass (``detectors=[...]``) or over a stored dataset (:mod:`.offline`;
+the ``drinsgen-detect`` command, :mod:`.app`).  The learned one runs only offline.
 """
 
 from __future__ import annotations

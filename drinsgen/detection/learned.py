@@ -179,13 +179,18 @@ def class_weights(y: np.ndarray) -> np.ndarray:
 
 
 def training_rows(ds: Dataset, settings: LearnedSettings, sigma0, batch: int = 256):
-    """Features (N, F) float32 and classes (N,) int (0 none, 1 + sensor) of every stored
-    sample of ``ds`` at or after ``settle_s``."""
+    """Features (N, F) float32 and classes (N,) int (0 none, 1 + sensor) of the stored
+    samples of ``ds`` at or after ``settle_s``: all of them, or a random ``max_rows`` of
+    them (seeded by ``seed``), drawn block by block so that memory stays bounded."""
     every = float(ds.attrs["every_s"])
     lag, window = _samples(settings.lag_s, every), _samples(settings.window_s, every)
     labels = ds.labels
     sensor, onset = labels["fault_sensor"].astype(np.int64), labels["fault_time_s"].astype(np.float64)
     onset = np.where(sensor >= 0, np.nan_to_num(onset, nan=np.inf), np.inf)
+    total = ds.n_runs * int((ds.time_s >= settings.settle_s).sum())
+    # each row kept with the same probability: a uniform draw without holding every row
+    keep_p = min(1.0, 1.05 * settings.max_rows / max(1, total))
+    rng = np.random.default_rng(settings.seed)
     X, y = [], []
     feats = None
     for block, chunk in detector_inputs(ds, batch=batch):
@@ -193,12 +198,20 @@ def training_rows(ds: Dataset, settings: LearnedSettings, sigma0, batch: int = 2
             feats = Features(lag, window, sigma0)
         x = feats.update(chunk.filters[stored_variant(ds)])
         t = block.time_s
-        keep = t >= settings.settle_s
+        settled = t >= settings.settle_s
         after = t[None, :] >= onset[block.runs][:, None]
         cls = np.where(after, sensor[block.runs][:, None] + 1, 0)
-        X.append(x[:, keep].reshape(-1, x.shape[-1]))
-        y.append(cls[:, keep].reshape(-1))
-    return np.concatenate(X), np.concatenate(y)
+        x, cls = x[:, settled].reshape(-1, x.shape[-1]), cls[:, settled].reshape(-1)
+        if keep_p < 1.0:
+            kept = rng.random(len(cls)) < keep_p
+            x, cls = x[kept], cls[kept]
+        X.append(x)
+        y.append(cls)
+    X, y = np.concatenate(X), np.concatenate(y)
+    if len(y) > settings.max_rows:
+        keep = np.sort(rng.choice(len(y), settings.max_rows, replace=False))
+        X, y = X[keep], y[keep]
+    return X, y
 
 
 class LearnedDetector:
@@ -304,7 +317,7 @@ def fit_learned(ds: Dataset, settings: LearnedSettings = LearnedSettings(), batc
         The training dataset (its labels are the targets).
     settings : LearnedSettings
         Classifier, feature windows, decision; at most ``max_rows`` samples are used (a
-        random subset, seeded by ``seed``, when there are more).
+        random subset, seeded by ``seed``, when there are more; :func:`training_rows`).
     batch : int
         Trajectories read at once (memory only).
     sigma0 : (12,) float, optional
@@ -328,9 +341,6 @@ def fit_learned(ds: Dataset, settings: LearnedSettings = LearnedSettings(), batc
         raise ValueError(f"dataset: {ds.name} has no {what} samples after learned.settle_s "
                          f"({settings.settle_s:g} s) to learn from; allowed: a training dataset "
                          "with faults (faults=demo or paper_mc) and fault-free stretches")
-    if len(y) > settings.max_rows:
-        keep = np.sort(np.random.default_rng(settings.seed).choice(len(y), settings.max_rows, replace=False))
-        X, y = X[keep], y[keep]
     model = _classifier(settings.classifier, settings.seed)
     w = class_weights(y)
     if hasattr(model, "steps"):
