@@ -61,21 +61,22 @@ def step_flops(pattern=PAPER_PATTERN, m: int = 9) -> int:
 FLOPS_PER_STEP = step_flops()
 
 
-def _overrides(B, dtype, duration_s, tmp):
-    return [f"n_trajectories={B}", f"batch_size={B}", f"dtype={dtype}",
+def _overrides(B, dtype, duration_s, tmp, detectors=()):
+    return [f"detectors=[{','.join(detectors)}]", f"n_trajectories={B}", f"batch_size={B}", f"dtype={dtype}",
             f"duration_h={duration_s / 3600.0}", "faults=paper_mc",
             f"faults.onset_window_h=[{0.3 * duration_s / 3600.0},{0.5 * duration_s / 3600.0}]",
             "filter.normalisation=[1,1,1,1,1,1,1,1,1]", "progress=off", f"output_dir={tmp}",
             "sim.chunk_s=300"]
 
 
-def _config(B, dtype, duration_s, tmp):
+def _config(B, dtype, duration_s, tmp, detectors=()):
     from hydra import compose, initialize_config_dir
 
     from .conf import CONFIG_DIR
     from .config import build_run_config
     with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
-        return build_run_config(compose("config", overrides=_overrides(B, dtype, duration_s, tmp)))
+        return build_run_config(compose("config", overrides=_overrides(B, dtype, duration_s, tmp,
+                                                                       detectors)))
 
 
 def _peak_rss_mb() -> float:
@@ -85,8 +86,10 @@ def _peak_rss_mb() -> float:
 
 def worker(kind: str, B: int, dtype: str, duration_s: float) -> dict:
     import math
+    # "pipeline+chi2+cusum": the pipeline with those detectors in the same pass
+    kind, *detectors = kind.split("+")
     with tempfile.TemporaryDirectory() as tmp:
-        rc = _config(B, dtype, duration_s, tmp)
+        rc = _config(B, dtype, duration_s, tmp, detectors)
         sc = rc.scenario
         steps = sc.n_steps
         if kind == "pipeline":
@@ -193,6 +196,10 @@ def main(argv=None):
     ap.add_argument("--batches", default=None, help="comma-separated batch sizes")
     ap.add_argument("--dtypes", default="float64,float32")
     ap.add_argument("--json", default="bench-results.json", help="where to write the results")
+    ap.add_argument("--detectors", action="store_true",
+                    help="only the cost of each built-in detector in the pass (B = 1000 or "
+                         "--batches, float64 or --dtypes), against the pipeline without it, "
+                         "alternating twice")
     ap.add_argument("--worker", nargs=4, metavar=("KIND", "B", "DTYPE", "DURATION_S"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.worker:
@@ -200,6 +207,8 @@ def main(argv=None):
         print(json.dumps(worker(kind, int(B), dtype, float(dur))))
         return 0
     import torch
+    if a.detectors:
+        return detector_costs(a)
     batches = [int(b) for b in a.batches.split(",")] if a.batches else ([1, 100, 1000, 4000] if a.full else [1, 100, 1000])
     dtypes = a.dtypes.split(",")
     pipe_s = 3600.0 if a.full else 1800.0
@@ -266,6 +275,34 @@ def main(argv=None):
             f"{k}: {v.get('peak_rss_mb', 0):.0f} MB" for k, v in m.items()))
     with open(a.json, "w") as fh:
         json.dump(results, fh, indent=1)
+    print(f"results: {a.json}")
+    return 0
+
+
+def detector_costs(a) -> int:
+    """Pipeline rate with each built-in detector added, against none, run alternately twice;
+    the cost of a detector is the difference of the times per trajectory-step."""
+    from .detection.settings import IN_PASS
+    B = int(a.batches.split(",")[0]) if a.batches else 1000
+    duration_s = 1800.0
+    out = {"B": B, "duration_s": duration_s, "runs": []}
+    extra = [d for d in IN_PASS if d != "rnstf_bayes"]
+    for dtype in (a.dtypes.split(",") if a.dtypes != "float64,float32" else ["float64"]):
+        for repeat in range(2):
+            base = _spawn("pipeline", B, dtype, duration_s)
+            out["runs"].append({"detector": None, "dtype": dtype, **base})
+            for d in extra:
+                r = _spawn(f"pipeline+{d}", B, dtype, duration_s)
+                out["runs"].append({"detector": d, "dtype": dtype, "repeat": repeat, **r})
+                if "rate" in r and "rate" in base:
+                    cost_ns = (1.0 / r["rate"] - 1.0 / base["rate"]) * 1e9
+                    print(f"{dtype} B={B} run {repeat + 1}: pipeline {base['rate']:.0f} traj-steps/s; "
+                          f"+{d}: {r['rate']:.0f} ({r['rate'] / base['rate']:.2f}×, "
+                          f"{cost_ns:.0f} ns per trajectory-step)")
+                else:
+                    print(f"{d} failed: {r.get('error') or base.get('error')}")
+    with open(a.json, "w") as fh:
+        json.dump(out, fh, indent=1)
     print(f"results: {a.json}")
     return 0
 
