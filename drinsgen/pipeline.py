@@ -22,8 +22,9 @@ import torch
 
 from .backend import describe
 from .config import RunConfig
-from .detection import (AlarmTracker, DetectorInput, DetectorMeta, concatenate, make_detector,
-                        variant_needed)
+from .detection import (AlarmTracker, BayesDetector, DetectorInput, DetectorMeta, concatenate,
+                        make_detector, variant_needed)
+from .detection.settings import VARIANT_OF
 from .estimation.calibration import calibrate_normalisation
 from .estimation.diagnosis import Diagnoser
 from .estimation.filter import StrongTrackingFilter
@@ -132,13 +133,18 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
                                        rc.device, weights=weights[v], backend=rc.backend)
                for v in filter_variants(rc)}
     primary = rc.filter.variant
-    diag = Diagnoser(rc.diagnosis, sc.dt_s, labels.onset_s, rc.device, backend=rc.backend)
-    # the detectors see the navigation computer's data only; the trackers hold the onsets
-    detectors = [make_detector(name, rc.detection, rc.diagnosis, rc.backend) for name in rc.detectors]
+    # the modified-Bayes detectors are the Diagnoser of their filter (the configured filter's
+    # is the paper's): its verdicts, and its confirmation statistic for the operating curve
+    bayes = {name: VARIANT_OF[name] for name in rc.detectors if name in VARIANT_OF}
+    diagnosers = {v: Diagnoser(rc.diagnosis, sc.dt_s, labels.onset_s, rc.device, backend=rc.backend)
+                  for v in dict.fromkeys([primary, *bayes.values()])}
+    # the other detectors see the navigation computer's data only; the trackers hold the onsets
+    others = [make_detector(name, rc.detection, rc.diagnosis, rc.backend)
+              for name in rc.detectors if name not in bayes]
     meta = DetectorMeta(B, sc.dt_s, rc.diagnosis.sigma0)
-    for det in detectors:
+    for det in others:
         det.reset(meta)
-    trackers = [AlarmTracker(labels.onset_s) for _ in detectors]
+    trackers = {name: AlarmTracker(labels.onset_s) for name in rc.detectors}
     multiple = chunk_multiple(store_strides(rc), rc.store.reduce)
     for chunk in nominal.chunks(max_steps=CHUNK_TRAJECTORY_STEPS // B, multiple_of=multiple):
         x, z = truth.step_chunk(chunk, keep_truth=rc.store.truth)
@@ -152,19 +158,32 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
                                          f"{float(chunk.t_s[-1]):.0f} s")
             outputs[variant] = out
         unit = sensor_unit_si(outputs[primary].theta)
-        d = diag.update(outputs[primary].theta, chunk.t_s, unit=unit)
-        inputs = DetectorInput(chunk.t_s, z, {
-            v: {"residual": o.residual, "innovation_var": o.innovation_var, "nis": o.nis,
-                "theta": o.theta / unit, "fading": o.fading} for v, o in outputs.items()})
-        inputs.filters[primary]["d"] = d
-        for det, tracker in zip(detectors, trackers):
-            statistic, sensor, state = _decision(det.update(inputs))
-            tracker.update(statistic, sensor, chunk.t_s, state)
+        d = {v: diag.update(outputs[v].theta, chunk.t_s, unit=unit) for v, diag in diagnosers.items()}
+        for name, v in bayes.items():  # the curve only: the Diagnoser gives the verdicts
+            statistic = diagnosers[v].statistic
+            trackers[name].update(statistic, torch.zeros(statistic.shape, dtype=torch.long), chunk.t_s)
+        if others:
+            inputs = DetectorInput(chunk.t_s, z, {
+                v: {"residual": o.residual, "innovation_var": o.innovation_var, "nis": o.nis,
+                    "theta": o.theta / unit, "fading": o.fading, **({"d": d[v]} if v in d else {})}
+                for v, o in outputs.items()})
+            for det in others:
+                statistic, sensor, state = _decision(det.update(inputs))
+                trackers[det.name].update(statistic, sensor, chunk.t_s, state)
         if on_chunk is not None:
-            on_chunk(chunk, x, z, outputs, d)
-    records = [DetectorRecord(det.name, tr.verdicts(), tr.curve(), det.isolates, det.description)
-               for det, tr in zip(detectors, trackers)]
-    return diag.verdicts(), filters[primary].variance_resets.numpy(), records
+            on_chunk(chunk, x, z, outputs, d[primary])
+    records = []
+    for name in rc.detectors:
+        if name in bayes:
+            v = diagnosers[bayes[name]].verdicts()
+            h = rc.diagnosis.thresholds
+            v = replace(v, score_pre=(v.score_pre / h).max(1), score_post=(v.score_post / h).max(1))
+            det = BayesDetector(name, bayes[name], rc.diagnosis)
+        else:
+            det = next(o for o in others if o.name == name)
+            v = trackers[name].verdicts()
+        records.append(DetectorRecord(name, v, trackers[name].curve(), det.isolates, det.description))
+    return diagnosers[primary].verdicts(), filters[primary].variance_resets.numpy(), records
 
 
 def _decision(result):

@@ -195,6 +195,9 @@ class Diagnoser:
         self.n_alarms_pre = torch.zeros(B, dtype=torch.long, device=self.dev)
         self.score_pre = torch.zeros(B, N_SENSORS, **f64)
         self.score_post = torch.zeros(B, N_SENSORS, **f64)
+        #: (B, n) the last chunk's confirmation statistic max_i W_k(i) / h_i: an alarm is
+        #: confirmed at k iff it exceeds 1 (the operating curve is drawn from it)
+        self.statistic = None
 
     def update(self, theta: torch.Tensor, t_s: torch.Tensor, unit: torch.Tensor | None = None) -> torch.Tensor:
         """Consume one chunk of estimates; returns the diagnosis function d (B, n, 12).
@@ -242,6 +245,7 @@ class Diagnoser:
             wmin = wmin.masked_fill(early, 0.0)
         self.hist_d = dcat[..., -M:] if M > 0 else dcat[..., :0]
 
+        self.statistic = (wmin / self.h.view(1, -1, 1)).amax(1).clamp(min=0.0)
         pre = t_s.to(self.dev).view(1, n) < self.onset.view(B, 1)  # (B, n)
         self.score_pre = torch.maximum(self.score_pre, wmin.masked_fill(~pre.unsqueeze(1), 0.0).amax(-1))
         self.score_post = torch.maximum(self.score_post, wmin.masked_fill(pre.unsqueeze(1), 0.0).amax(-1))
@@ -266,6 +270,7 @@ class Diagnoser:
         B, n, _ = th.shape
         unit = np.ones(N_SENSORS) if unit is None else unit.cpu().numpy().astype(np.float64)
         d = torch.empty(B, n, N_SENSORS, dtype=torch.float64)
+        self.statistic = torch.empty(B, n, dtype=torch.float64)
         t = t_s.to(torch.float64).contiguous()
         pre = (t.view(1, n) < self.onset.view(B, 1)).contiguous()
         test = kernel.BayesTest(self.N, self.M, self.h.numpy(), self.sigma0.numpy())
@@ -274,7 +279,7 @@ class Diagnoser:
             "hist_u", "hist_d", "run", "alarm_state", "v_alarm", "v_sensor", "v_time", "p_alarm",
             "p_sensor", "p_time", "n_alarms", "n_alarms_pre", "score_pre", "score_post")))
         kernel.diagnose_chunk(th, unit, test, state, self.n_seen, pre.numpy(), t.numpy(),
-                              d.numpy())
+                              d.numpy(), self.statistic.numpy())
         self.n_seen += n
         return d
 

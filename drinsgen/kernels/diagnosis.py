@@ -165,12 +165,14 @@ class DiagnosisState(NamedTuple):
 @kernel(parallel=True, nogil=True)
 def _diagnose_chunk(theta, unit, hist_u, hist_d, N, M, threshold, sigma0, n_seen, pre, t,
                    run, alarm_state, v_alarm, v_sensor, v_time, p_alarm, p_sensor, p_time,
-                   n_alarms, n_alarms_pre, score_pre, score_post, d_out):
+                   n_alarms, n_alarms_pre, score_pre, score_post, d_out, stat_out):
     """One chunk of n samples for B trajectories.
 
     theta (B, n, 12): the estimates, θ̂ / unit in the test's units (deg/h, µg); hist_u
     (B, 12, N−1) and hist_d (B, 12, M): the previous N−1 estimates and M values of d, both
-    advanced in place; pre (B, n): t_k < onset; t (n,).  Writes d (B, n, 12); updates the
+    advanced in place; pre (B, n): t_k < onset; t (n,).  Writes d (B, n, 12) and the
+    confirmation statistic max_i W_k(i) / h_i (B, n) (W: the minimum of d over the
+    confirmation window; an alarm is confirmed iff it exceeds 1); updates the
     per-trajectory state in place (shapes as in :class:`drinsgen.estimation.diagnosis.Diagnoser`)."""
     B, n = theta.shape[0], theta.shape[1]
     Tu = N - 1 + n
@@ -237,10 +239,13 @@ def _diagnose_chunk(theta, unit, hist_u, hist_d, N, M, threshold, sigma0, n_seen
         state = alarm_state[b]
         for j in range(n):
             confirmed = False
+            top = 0.0
             for i in range(N_SENSORS):
                 if runs[i, j] >= M + 1:
                     confirmed = True
                 w = wmin[i, j]
+                if w / threshold[i] > top:
+                    top = w / threshold[i]
                 if pre[b, j]:
                     if w > score_pre[b, i]:
                         score_pre[b, i] = w
@@ -251,6 +256,7 @@ def _diagnose_chunk(theta, unit, hist_u, hist_d, N, M, threshold, sigma0, n_seen
                 if pre[b, j]:
                     n_alarms_pre[b] += 1
             state = confirmed
+            stat_out[b, j] = top
             if confirmed and not v_alarm[b]:
                 v_alarm[b], v_sensor[b], v_time[b] = True, _isolate(dcat, j, M + 1), t[j]
             if confirmed and not pre[b, j] and not p_alarm[b]:
@@ -259,7 +265,7 @@ def _diagnose_chunk(theta, unit, hist_u, hist_d, N, M, threshold, sigma0, n_seen
 
 
 def diagnose_chunk(theta, unit, test: BayesTest, carried: DiagnosisState, n_seen: int, pre, t,
-                   d_out):
+                   d_out, stat_out):
     """One chunk of n samples for B trajectories.
 
     Parameters
@@ -269,6 +275,7 @@ def diagnose_chunk(theta, unit, test: BayesTest, carried: DiagnosisState, n_seen
     test : :class:`BayesTest`; carried : :class:`DiagnosisState`, updated in place
     n_seen : samples before this chunk; pre : (B, n) t_k < onset; t : (n,) times (s)
     d_out : (B, n, 12) written: the diagnosis function d.
+    stat_out : (B, n) written: the confirmation statistic max_i W_k(i) / h_i.
 
     The named tuples are unpacked here, in Python (Numba's parallel loops lost writes through
     tuples)."""
@@ -276,4 +283,4 @@ def diagnose_chunk(theta, unit, test: BayesTest, carried: DiagnosisState, n_seen
     _diagnose_chunk(theta, unit, c.hist_u, c.hist_d, test.N, test.M, test.threshold,
                     test.sigma0, n_seen, pre, t, c.run, c.alarm_state, c.v_alarm, c.v_sensor,
                     c.v_time, c.p_alarm, c.p_sensor, c.p_time, c.n_alarms, c.n_alarms_pre,
-                    c.score_pre, c.score_post, d_out)
+                    c.score_pre, c.score_post, d_out, stat_out)

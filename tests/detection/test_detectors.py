@@ -58,21 +58,55 @@ def test_tracker_verdicts_and_first_passages_of_a_hand_built_series():
     np.testing.assert_array_equal(b, c.first_post_s)
 
 
-def test_the_bayes_detector_reproduces_the_diagnoser(make_run_config):
-    """Through the tracker, the modified-Bayes detector's verdicts are the Diagnoser's own,
-    alarms, sensors, times and counts, and its scores are the per-sensor scores over h."""
+def test_the_bayes_detector_reproduces_the_diagnoser():
+    """Through the tracker, the modified-Bayes detector (the protocol's implementation, which
+    the offline runner uses) gives the Diagnoser's own verdicts (alarms, sensors, times,
+    counts) and its statistic is the Diagnoser's confirmation statistic, whose maxima are the
+    per-sensor scores over h."""
+    from drinsgen.detection import BayesDetector
+    from drinsgen.estimation.diagnosis import Diagnoser, DiagnosisSettings
+    g = torch.Generator().manual_seed(5)
+    B, T = 24, 900
+    theta = torch.randn(B, T, 12, generator=g, dtype=torch.float64) * 0.004
+    theta[:, 400:, 2] += torch.linspace(0.0, 0.1, B, dtype=torch.float64).view(-1, 1)
+    theta[::4, 100:170, 9] += 1200.0  # pre-onset excursions: false alarms, then detections
+    settings = DiagnosisSettings(window_s=20.0, confirm_s=30.0, threshold=100.0)
+    onset = np.full(B, 401.0)
+    t = torch.arange(1, T + 1, dtype=torch.float64)
+    diag = Diagnoser(settings, 1.0, onset, backend="compiled")
+    det = BayesDetector("rnstf_bayes", "rnstf", settings, backend="compiled")
+    det.reset(DetectorMeta(B, 1.0, SIGMA0))
+    tracker = AlarmTracker(onset)
+    for k in range(0, T, 128):
+        sl = slice(k, k + 128)
+        diag.update(theta[:, sl], t[sl])
+        s, who, state = det.update(DetectorInput(t[sl], None, {"rnstf": {"theta": theta[:, sl]}}))
+        assert torch.allclose(s, diag.statistic, rtol=1e-12, atol=1e-12)
+        tracker.update(s, who, t[sl], state)
+    ref, got = diag.verdicts(), tracker.verdicts()
+    for k in ("alarm", "sensor", "time_s", "post_onset_alarm", "post_onset_sensor",
+              "post_onset_time_s", "n_alarms", "n_alarms_pre_onset"):
+        np.testing.assert_array_equal(getattr(ref, k), getattr(got, k), err_msg=k)
+    assert ref.n_alarms_pre_onset.sum() > 0 and ref.post_onset_alarm.sum() > 5
+    np.testing.assert_allclose((ref.score_pre / 100.0).max(1), got.score_pre, rtol=1e-12)
+    np.testing.assert_allclose((ref.score_post / 100.0).max(1), got.score_post, rtol=1e-12)
+
+
+def test_the_pass_stores_every_detector_beside_the_papers_verdicts(make_run_config):
     rc = make_run_config("faults=paper_mc", "faults.onset_window_h=[0.1,0.3]", "duration_h=0.6",
-                         "n_trajectories=24", "detectors=[stf_bayes]")
+                         "n_trajectories=24", "detectors=[stf_bayes,chi2]")
     path = run_shard(rc).path
     with h5py.File(path, "r") as f:
         v, d = f["verdicts"], f["detectors/rnstf_bayes"]
-        for k in ("alarm", "sensor", "time_s", "post_onset_alarm", "post_onset_sensor",
-                  "post_onset_time_s", "n_alarms", "n_alarms_pre_onset"):
+        assert sorted(f["detectors"]) == ["chi2", "rnstf_bayes", "stf_bayes"]
+        for k in ("alarm", "sensor", "time_s", "n_alarms_pre_onset"):
             np.testing.assert_array_equal(v[k][...], d[k][...], err_msg=k)
-        h = f["scores"].attrs["thresholds"]
-        np.testing.assert_allclose((f["scores/pre"][...] / h).max(1), d["score_pre"][...], rtol=1e-12)
-        np.testing.assert_allclose((f["scores/post"][...] / h).max(1), d["score_post"][...], rtol=1e-12)
         assert d["alarm"][...].sum() > 5  # the case is not vacuous
+        # the operating curve at level 1 is the verdict: the first post-onset passage of the
+        # statistic over 1 is the first post-onset confirmed alarm
+        levels = d["curve/levels"][...]
+        g = int(np.argmin(np.abs(levels - 1.0)))
+        np.testing.assert_array_equal(d["curve/first_post_s"][:, g], d["post_onset_time_s"][...])
         # the same test behind another filter is another detector: close, not identical
         s = f["detectors/stf_bayes"]
         assert (s["post_onset_alarm"][...] == d["post_onset_alarm"][...]).mean() > 0.8

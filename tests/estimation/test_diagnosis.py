@@ -20,7 +20,11 @@ def run(theta, onset=np.inf, settings=SETTINGS, chunk=None, backend="auto", unit
     d = Diagnoser(settings, 1.0, np.full(B, onset), backend=backend)
     t = torch.arange(1, T + 1, dtype=torch.float64)
     chunk = chunk or T
-    ds = [d.update(theta[:, k:k + chunk], t[k:k + chunk], unit) for k in range(0, T, chunk)]
+    ds, stats = [], []
+    for k in range(0, T, chunk):
+        ds.append(d.update(theta[:, k:k + chunk], t[k:k + chunk], unit))
+        stats.append(d.statistic)
+    run.statistic = torch.cat(stats, 1)
     return torch.cat(ds, 1), d.verdicts()
 
 
@@ -79,8 +83,14 @@ def test_compiled_kernel_reproduces_the_torch_update(confirm_s):
     theta[::5, 100:160, 8] += 900.0  # a pre-onset excursion: false alarms on some runs
     settings = DiagnosisSettings(window_s=20.0, confirm_s=confirm_s, threshold=100.0)
     d_ref, ref = run(theta, onset=351.0, settings=settings, chunk=100, backend="torch")
+    s_ref = run.statistic
     d_new, new = run(theta, onset=351.0, settings=settings, chunk=100, backend="compiled")
     assert torch.allclose(d_new, d_ref, rtol=1e-12, atol=1e-12)
+    assert torch.allclose(run.statistic, s_ref, rtol=1e-12, atol=1e-12)
+    # the confirmation statistic exceeds 1 exactly where the score says an alarm would be
+    # confirmed: its maximum over the run is the largest score over its threshold
+    assert torch.allclose(s_ref.amax(1), torch.as_tensor(np.maximum(ref.score_pre, ref.score_post)
+                                                         .max(1) / 100.0), rtol=1e-12)
     assert ref.n_alarms_pre_onset.sum() > 0 and ref.post_onset_alarm.sum() > 0
     for name in ref.__dataclass_fields__:
         a, b = getattr(ref, name), getattr(new, name)

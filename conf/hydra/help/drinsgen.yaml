@@ -32,6 +32,8 @@ template: |
     filter=rnstf|stf|kf filter.weakening=B filter.forgetting=RHO  the filter variant and its parameters
     diagnosis.threshold=T diagnosis.window_s=S diagnosis.confirm_s=S   the test
     store.every_s=S store.truth=true                              decimation of the stored series; also the true error states
+    store.z_every_s=S store.reduce=sample|mean                    the observations' interval; samples or interval means
+    detectors=[kf_bayes,stf_bayes,chi2,cusum] detection.chi2.window_s=S   more detectors in the same pass (/detectors/<name>)
 
   == Configuration groups (group=option) ==
   $APP_CONFIG_GROUPS
