@@ -144,7 +144,7 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
     meta = DetectorMeta(B, sc.dt_s, rc.diagnosis.sigma0)
     for det in others:
         det.reset(meta)
-    trackers = {name: AlarmTracker(labels.onset_s) for name in rc.detectors}
+    trackers = {name: AlarmTracker(labels.onset_s, verdicts=name not in bayes) for name in rc.detectors}
     multiple = chunk_multiple(store_strides(rc), rc.store.reduce)
     for chunk in nominal.chunks(max_steps=CHUNK_TRAJECTORY_STEPS // B, multiple_of=multiple):
         x, z = truth.step_chunk(chunk, keep_truth=rc.store.truth)

@@ -94,9 +94,13 @@ class AlarmTracker:
         Labelled onsets (NaN or +inf: fault-free).
     levels : (G,) float
         Levels of the normalised statistic for the operating curve.
+    verdicts : bool, default True
+        Whether to keep the verdicts too (False: the curve only, for a detector whose
+        verdicts come from elsewhere, the Diagnoser's).
     """
 
-    def __init__(self, onset_s: np.ndarray, levels=PASSAGE_LEVELS):
+    def __init__(self, onset_s: np.ndarray, levels=PASSAGE_LEVELS, verdicts: bool = True):
+        self.keep_verdicts = verdicts
         B = len(onset_s)
         self.onset = torch.as_tensor(np.nan_to_num(np.asarray(onset_s, np.float64), nan=np.inf))
         self.onset_np = self.onset.numpy()
@@ -122,6 +126,9 @@ class AlarmTracker:
         but for rounding, when the detector decides on its own scale)."""
         s = torch.nan_to_num(statistic.to(torch.float64).cpu(), nan=0.0)
         t = t_s.to(torch.float64).cpu()
+        self._passages(s, t)
+        if not self.keep_verdicts:
+            return
         sensor = sensor.cpu().long()
         on = (s > 1.0) if alarm_state is None else alarm_state.cpu()
         pre = t.view(1, -1) < self.onset.view(-1, 1)
@@ -134,9 +141,17 @@ class AlarmTracker:
         zero = torch.zeros((), dtype=torch.float64)
         self.score_pre = torch.maximum(self.score_pre, torch.where(pre, s, zero).amax(1))
         self.score_post = torch.maximum(self.score_post, torch.where(~pre, s, zero).amax(1))
-        a, b = first_passages(s.numpy(), t.numpy(), self.onset_np, self.levels)
-        self.first_pre = earliest(self.first_pre, a)
-        self.first_post = earliest(self.first_post, b)
+
+    def _passages(self, s: torch.Tensor, t: torch.Tensor) -> None:
+        """First passages of this chunk, for the runs that reach the lowest level and still
+        miss one (most of a run's chunks reach none: nothing to search)."""
+        open_ = np.isnan(self.first_pre[:, -1]) | np.isnan(self.first_post[:, -1])
+        rows = np.nonzero((s.amax(1).numpy() > self.levels[0]) & open_)[0]
+        if not len(rows):
+            return
+        a, b = first_passages(s[rows].numpy(), t.numpy(), self.onset_np[rows], self.levels)
+        self.first_pre[rows] = earliest(self.first_pre[rows], a)
+        self.first_post[rows] = earliest(self.first_post[rows], b)
 
     @staticmethod
     def _latch(events, sensor, t, flag, who, when):
