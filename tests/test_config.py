@@ -114,8 +114,8 @@ def test_the_data_hash_is_stable_and_ignores_a_compiled_backend():
     compiled run's hash leaves the backend out (0.4.0's datasets, made before it was a key,
     kept theirs until data version 5); another backend computes other bits, so it is
     another dataset."""
-    assert run_config().data_hash() == "PIN_DEFAULT"
-    assert run_config("experiment=paper_table2").data_hash() == "PIN_TABLE2"
+    assert run_config().data_hash() == "b421e7f02d079675"
+    assert run_config("experiment=paper_table2").data_hash() == "637197181be96c7c"
     assert run_config("backend=torch").data_hash() != run_config().data_hash()
 
 
