@@ -168,3 +168,19 @@ def test_a_detector_the_pass_cannot_run_is_refused_by_name(name):
     with pytest.raises((ValueError, ConfigCompositionException)) as e:
         run_config(name)
     assert "detectors" in str(e.value) + str(e.value.__cause__)
+
+
+def test_the_observations_do_not_depend_on_which_detectors_run(tmp_path):
+    """One truth, many detectors: trajectory i's stored observations and the paper's verdicts
+    are the same bits whether or not other detectors share the pass."""
+    from conftest import run_config
+    common = ["faults=paper_mc", "faults.onset_window_h=[0.1,0.2]", "duration_h=0.3",
+              "store.every_s=10", "store.z_every_s=1", "filter.normalisation=[1,1,1,1,1,1,1,1,1]"]
+    alone = run_shard(run_config(*common, "n_trajectories=4", output_dir=str(tmp_path / "a")))
+    shared = run_shard(run_config(*common, "n_trajectories=4", "detectors=[kf_bayes,chi2,cusum]",
+                                  output_dir=str(tmp_path / "b")))
+    with h5py.File(alone.path, "r") as a, h5py.File(shared.path, "r") as b:
+        assert a.attrs["config_hash"] != b.attrs["config_hash"]  # other detectors: another file
+        assert a["observations/z"].shape == (4, 1080, 9)
+        for name in ("observations/z", "residuals", "verdicts/time_s", "verdicts/sensor"):
+            np.testing.assert_array_equal(a[name][...], b[name][...], err_msg=name)
