@@ -8,6 +8,8 @@ dataset: ???                # a shard file, a dataset folder or a multirun folde
 output_dir: ${hydra:runtime.cwd}/evaluation/${now:%Y-%m-%d_%H-%M-%S}
 figures: true
 traces: summary           # summary (a few runs in one figure) | per_run (one PNG per fault run)
+predictions: null         # FILE or [A,B]: predictions files of your own detectors (.h5/.hdf5/.npz/.csv)
+fa_target_per_hour: 0.01  # false-alarm rate of the leaderboard's "detection rate at FA"
 
 hydra:
   job:

@@ -2,6 +2,10 @@
 
 PATH may hold several configurations (the jobs of a sweep): each is scored and one
 comparison table and ROC plot across them is added, labelled by how their configs differ.
+
+Every dataset also gets a leaderboard of its detectors: each ``/detectors/<name>`` group
+(the primary from ``/verdicts`` if there is none) and each predictions file given with
+``predictions=FILE`` or ``predictions=[A,B]`` (matched to its dataset by config hash).
 """
 
 from __future__ import annotations
@@ -13,14 +17,18 @@ from dataclasses import dataclass
 
 import hydra
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING, DictConfig, OmegaConf
+from typing import Any
+
+from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 
 from drinsgen.cli import run_hydra, user_errors
 from drinsgen.conf import CONFIG_DIR
 
 from drinsgen.io.data import open_datasets
 
-from .metrics import compute_metrics, run_table
+from .leaderboard import DEFAULT_FALSE_ALARMS_PER_HOUR, leaderboard
+from .metrics import compute_metrics, primary_name, run_table
+from .predictions import PredictionsError, load_predictions, read_raw
 from .report import headline, write_report
 
 
@@ -42,22 +50,121 @@ def _labels(datasets) -> list[str]:
     return [", ".join(f"{k}={f.get(k)}" for k in differ) or ds.name for f, ds in zip(flat, datasets)]
 
 
-def evaluate(dataset: str, output_dir: str, figures: bool = True, traces: str = "summary") -> dict:
+def _prediction_paths(predictions) -> list[str]:
+    if predictions is None:
+        return []
+    if isinstance(predictions, (str, os.PathLike)):
+        return [os.fspath(predictions)]
+    if isinstance(predictions, (list, tuple, ListConfig)):
+        return [os.fspath(p) for p in predictions]
+    raise ValueError(f"predictions: {predictions!r}; allowed: a file (.h5, .hdf5, .npz, .csv) or a list [A,B]")
+
+
+def _assign(datasets, paths: list[str], where: str) -> list[list[str]]:
+    """The predictions files of each dataset: by config hash when there are several."""
+    if len(datasets) == 1:
+        return [paths]  # a foreign hash is refused with the file's own message
+    hashes = [str(ds.attrs["config_hash"]) for ds in datasets]
+    out = [[] for _ in datasets]
+    for p in paths:
+        h = str(read_raw(p).get("config_hash", ""))
+        if h not in hashes:
+            raise PredictionsError(f"{p}: config_hash {h!r} is of none of the {len(datasets)} datasets "
+                                   f"under {where}")
+        out[hashes.index(h)].append(p)
+    return out
+
+
+def score_detectors(ds, prediction_paths=(), fa_target_per_hour=DEFAULT_FALSE_ALARMS_PER_HOUR,
+                    primary: dict | None = None) -> dict[str, dict]:
+    """Full metrics of every detector of a dataset, by name: each ``/detectors/<name>`` (or the
+    primary from ``/verdicts`` when the dataset has none; ``primary`` is its metrics, if
+    already computed) and each predictions file.
+
+    Parameters
+    ----------
+    ds : Dataset
+        The dataset.
+    prediction_paths : sequence of str
+        Predictions files made for it.
+    fa_target_per_hour : float
+        The false-alarm rate at which detection rates are read.
+    primary : dict, optional
+        :func:`compute_metrics` of the primary, reused when it stands for the stored detectors.
+
+    Returns
+    -------
+    dict: detector name → metrics.  Raises ``PredictionsError`` for two detectors of one name.
+    """
+    out, source = {}, {}
+    names = ds.detector_names
+    if names:
+        for name in names:
+            out[name] = compute_metrics(ds, ds.detector(name), 1.0, fa_target_per_hour)
+            source[name] = "/detectors"
+    else:
+        m = primary if primary is not None else compute_metrics(ds, target_false_alarms_per_hour=fa_target_per_hour)
+        out[primary_name(ds)] = dict(m)
+        source[primary_name(ds)] = "/verdicts"
+    for p in prediction_paths:
+        pred = load_predictions(p, ds)
+        name = pred.record.name
+        if name in out:
+            raise PredictionsError(f"{p}: detector: {name!r} is already taken by {source[name]}; "
+                                   "set another 'detector' name in the file")
+        out[name] = compute_metrics(ds, pred.record, pred.threshold, fa_target_per_hour)
+        out[name]["predictions_file"] = p
+        source[name] = p
+    return out
+
+
+def evaluate(dataset: str, output_dir: str, figures: bool = True, traces: str = "summary",
+             predictions=None, fa_target_per_hour: float = DEFAULT_FALSE_ALARMS_PER_HOUR) -> dict:
+    """Score every dataset under ``dataset`` and write metrics.json, report.md and figures.
+
+    Parameters
+    ----------
+    dataset : str
+        A shard file, a dataset folder or a multirun folder.
+    output_dir : str
+        Where the results go (one subfolder per configuration when there are several).
+    figures : bool
+        Write the PNG figures.
+    traces : str
+        ``summary`` or ``per_run`` diagnosis-function traces.
+    predictions : str or list of str, optional
+        Predictions files of external detectors (see :mod:`.predictions`).
+    fa_target_per_hour : float
+        False-alarm rate (per fault-free hour) of the leaderboard's "detection rate at FA".
+
+    Returns
+    -------
+    dict: the metrics of the one dataset (the primary detector's keys, plus ``detectors``
+    and ``leaderboard``), or ``{"datasets": [...]}``.
+    """
     if traces not in ("summary", "per_run"):
         raise ValueError(f"traces: {traces!r}; allowed: summary, per_run")
+    if not (isinstance(fa_target_per_hour, (int, float)) and fa_target_per_hour > 0):
+        raise ValueError(f"fa_target_per_hour: {fa_target_per_hour!r}; allowed: a positive rate per hour")
+    paths = _prediction_paths(predictions)
     datasets = open_datasets(dataset)
+    per_dataset = _assign(datasets, paths, dataset)
     os.makedirs(output_dir, exist_ok=True)
     labels = _labels(datasets) if len(datasets) > 1 else [datasets[0].name]
     all_metrics = []
-    for ds, label in zip(datasets, labels):
+    for ds, label, preds in zip(datasets, labels, per_dataset):
         folder = output_dir if len(datasets) == 1 else os.path.join(output_dir, ds.attrs["config_hash"])
         os.makedirs(folder, exist_ok=True)
-        m = compute_metrics(ds)
+        m = compute_metrics(ds, target_false_alarms_per_hour=fa_target_per_hour)
         m["label"] = label
+        detectors = score_detectors(ds, preds, fa_target_per_hour, primary=m)
+        m["detectors"] = detectors
+        m["leaderboard"] = leaderboard(detectors)
         figs = []
         if figures:
-            from .plots import all_figures
+            from .plots import all_figures, detector_figures
             figs = all_figures(ds, run_table(ds), m, os.path.join(folder, "figures"), traces)
+            figs += detector_figures(detectors, os.path.join(folder, "figures"))
         with open(os.path.join(folder, "metrics.json"), "w") as f:
             json.dump(m, f, indent=1)
         write_report(m, figs, folder)
@@ -90,6 +197,9 @@ class EvaluateConfig:
     output_dir: str = MISSING
     figures: bool = MISSING
     traces: Traces = MISSING
+    #: a predictions file or a list of them (str or list: typed Any, checked by evaluate)
+    predictions: Any = None
+    fa_target_per_hour: float = MISSING
 
 
 ConfigStore.instance().store(name="evaluate_schema", node=EvaluateConfig)
@@ -101,7 +211,10 @@ def _hydra_main(cfg: DictConfig):
     if OmegaConf.is_missing(cfg, "dataset"):
         raise ValueError("dataset: missing; allowed: dataset=PATH, a shard file, a dataset "
                          "folder or a multirun folder")
-    evaluate(cfg.dataset, cfg.output_dir, cfg.figures, cfg.traces.name)
+    preds = cfg.predictions
+    if isinstance(preds, ListConfig):
+        preds = list(preds)
+    evaluate(cfg.dataset, cfg.output_dir, cfg.figures, cfg.traces.name, preds, cfg.fa_target_per_hour)
 
 
 def main():

@@ -63,7 +63,7 @@ def confusion_figure(conf: dict, path: str):
     mat = np.asarray(conf["matrix"])
     fig, ax = plt.subplots(figsize=(6.5, 5.5))
     im = ax.imshow(mat, cmap="Blues")
-    ax.set_xticks(range(len(conf["labels"])), conf["labels"], rotation=70, fontsize=7)
+    ax.set_xticks(range(mat.shape[1]), conf.get("column_labels", conf["labels"]), rotation=70, fontsize=7)
     ax.set_yticks(range(len(conf["labels"])), conf["labels"], fontsize=7)
     for i in range(mat.shape[0]):
         for j in range(mat.shape[1]):
@@ -179,6 +179,60 @@ def traces_figure(ds, r: dict, path: str, threshold=100.0, runs=None):
                loc="upper center", ncol=min(3, len(handles)), fontsize=8, frameon=False)
     fig.text(0.5, 0.005, D_CAPTION, ha="center", va="bottom", fontsize=7.5, wrap=True)
     return _save(fig, path, rect=(0, 0.6 / fig.get_figheight(), 1, 1 - 0.55 / fig.get_figheight()))
+
+
+def arl_delay_figure(detectors: dict[str, dict], path: str):
+    """Operating characteristic of every detector with an operating curve: mean time to a
+    false alarm (ARL, h, log) against the mean detection delay, over the levels."""
+    fig, ax = plt.subplots(figsize=(6.0, 4.6))
+    drawn = 0
+    for name, m in detectors.items():
+        oc = m.get("operating_characteristic")
+        if not oc:
+            continue
+        pts = [(d, a) for d, a in zip(oc["mean_delay_s"], oc["arl_false_alarm_h"]) if d is not None and a is not None]
+        if not pts:
+            continue
+        d, a = np.array(pts).T
+        ax.semilogy(d, a, ".-", ms=3, label=name)
+        drawn += 1
+    ax.set_xlabel("mean detection delay (s; first exceedance − onset, detected fault runs)")
+    ax.set_ylabel("ARL to false alarm (h; censored exponential MLE)")
+    ax.set_title("operating characteristic over the detector's threshold\n"
+                 "(levels where no run alarms before its onset, ARL = ∞, are not drawn)", fontsize=8)
+    if drawn:
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no detector with an operating curve", ha="center", va="center",
+                transform=ax.transAxes)
+    return _save(fig, path)
+
+
+def delay_by_magnitude_figure(detectors: dict[str, dict], path: str):
+    """Mean detection delay per magnitude bin (geometric bin centre), one line per detector."""
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
+    for ax, (kind, unit) in zip(axes, (("gyro", "°/h"), ("acc", "µg"))):
+        for name, m in detectors.items():
+            rows = [b for b in m.get("per_magnitude_bin", {}).get(kind, []) if b["delay_s"]["mean"] is not None]
+            if rows:
+                ax.semilogx([np.sqrt(b["lo"] * b["hi"]) for b in rows], [b["delay_s"]["mean"] for b in rows],
+                            "o-", label=name)
+        ax.set_xlabel(f"|fault magnitude| ({unit}), bin centre")
+        ax.set_ylabel("mean detection delay (s)")
+        ax.set_title("gyro" if kind == "gyro" else "accelerometer")
+        if ax.lines:
+            ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def detector_figures(detectors: dict[str, dict], folder: str) -> list[str]:
+    """The leaderboard's figures: ROC, operating characteristic and delay per magnitude of
+    every detector, each on one figure."""
+    os.makedirs(folder, exist_ok=True)
+    return [roc_figure({name: m["roc"]["overall"] for name, m in detectors.items()},
+                       os.path.join(folder, "roc_detectors.png"), title="ROC of every detector"),
+            arl_delay_figure(detectors, os.path.join(folder, "arl_delay.png")),
+            delay_by_magnitude_figure(detectors, os.path.join(folder, "delay_by_magnitude_detectors.png"))]
 
 
 def all_figures(ds, r, m, folder, traces="summary") -> list[str]:

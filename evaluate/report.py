@@ -22,6 +22,15 @@ def _num(x, fmt="{:.1f}"):
     return "–" if x is None else fmt.format(x)
 
 
+#: what an isolation figure of a detector that names no sensor reads
+NOT_ISOLATING = "n/a (detection only)"
+
+
+def _iso(m: dict, x, fmt=_pct):
+    """An isolation figure, or :data:`NOT_ISOLATING` for a detection-only detector."""
+    return NOT_ISOLATING if not m.get("isolates", True) else fmt(x)
+
+
 def follows_paper(m: dict) -> bool:
     """The dataset follows the paper's Table 2 design (decided from its stored config)."""
     return not m.get("paper_design_differences", ["unknown design"])
@@ -29,13 +38,15 @@ def follows_paper(m: dict) -> bool:
 
 def headline(m: dict) -> list[str]:
     paper_ref = " (paper: 357/360 = 99.17 %)" if follows_paper(m) else ""
+    correct = (f"correct diagnosis {m['n_correct']}/{m['n_fault_runs']} = {_pct(m['correct_diagnosis_rate'])}"
+               f"{_ci(m['ci95']['correct_diagnosis_rate'])}{paper_ref}") if m.get("isolates", True) \
+        else f"correct diagnosis {NOT_ISOLATING}"
     return [
         f"{m['dataset']}: {m['n_runs']} runs ({m['n_fault_runs']} with a fault, "
         f"{m['n_fault_free_runs']} fault-free), {m['hours_fault_free']:.0f} fault-free hours",
-        f"correct diagnosis {m['n_correct']}/{m['n_fault_runs']} = {_pct(m['correct_diagnosis_rate'])}"
-        f"{_ci(m['ci95']['correct_diagnosis_rate'])}{paper_ref}",
+        correct,
         f"detection rate {_pct(m['detection_rate'])}{_ci(m['ci95']['detection_rate'])}, "
-        f"isolation accuracy {_pct(m['isolation_accuracy'])}, "
+        f"isolation accuracy {_iso(m, m['isolation_accuracy'])}, "
         f"false alarms {m['n_false_alarms']} ({_num(m['false_alarms_per_hour'], '{:.2e}')} per hour), "
         f"AUC {_num(m['auc'], '{:.4f}')}",
         f"delay: mean {_num(m['delay_s']['mean'])} s, median {_num(m['delay_s']['median'])} s, "
@@ -66,6 +77,58 @@ def table2_markdown(m: dict) -> list[str]:
     return rows
 
 
+def _rate_ci(x, ci, isolates=True):
+    return NOT_ISOLATING if not isolates else f"{_pct(x)}{_ci(ci)}"
+
+
+def leaderboard_markdown(m: dict) -> list[str]:
+    """The leaderboard section: one row per detector, then per fault kind and magnitude bin."""
+    rows = m["leaderboard"]
+    target = rows[0]["fa_target_per_hour"] if rows else None
+    lines = ["", "## Leaderboard", "",
+             "Every detector of this dataset (its `/detectors/<name>` groups, or the primary from "
+             "`/verdicts`) and every predictions file. Rank: isolating detectors by correct-diagnosis "
+             "rate, then ROC AUC, then detection rate; detection-only detectors (no rank) follow by "
+             "detection rank, which orders every detector by ROC AUC, then detection rate at "
+             f"{_num(target, '{:g}')} false alarms per fault-free hour (DR@FA, read from the operating "
+             "curve; – without one), then detection rate. pAUC: partial AUC up to that FPR, "
+             "standardised (McClish; 0.5 chance, 1 perfect). Brackets: 95 % Wilson intervals.", "",
+             "| rank | detection rank | detector | AUC | pAUC ≤ 0.01 | pAUC ≤ 0.1 | DR@FA | detection rate "
+             "| false alarms/h (≤ 95 % bound) | delay mean / median / p90 (s) | isolation accuracy "
+             "| correct diagnosis |",
+             "|---" * 12 + "|"]
+    for w in rows:
+        lines.append(
+            f"| {_num(w['rank'], '{:d}')} | {w['detection_rank']} | `{w['detector']}` | {_num(w['auc'], '{:.4f}')} | "
+            f"{_num(w['partial_auc_fpr_0_01'], '{:.4f}')} | {_num(w['partial_auc_fpr_0_1'], '{:.4f}')} | "
+            f"{_rate_ci(w['detection_rate_at_fa'], w['detection_rate_at_fa_ci95']) if w['detection_rate_at_fa'] is not None else '–'} | "
+            f"{_rate_ci(w['detection_rate'], w['detection_rate_ci95'])} | "
+            f"{_num(w['false_alarms_per_hour'], '{:.2e}')} (≤ {_num(w['false_alarms_per_hour_ub95'], '{:.2e}')}) | "
+            f"{_num(w['delay_s_mean'])} / {_num(w['delay_s_median'])} / {_num(w['delay_s_p90'])} | "
+            f"{_rate_ci(w['isolation_accuracy'], w['isolation_accuracy_ci95'], w['isolates'])} | "
+            f"{_rate_ci(w['correct_diagnosis_rate'], w['correct_diagnosis_rate_ci95'], w['isolates'])} |")
+    detectors = m.get("detectors", {})
+    lines += ["", "Per fault kind and |magnitude| bin (log-spaced per sensor type):", "",
+              "| detector | group | runs | detection rate | correct diagnosis | mean delay (s) |",
+              "|---|---|---|---|---|---|"]
+    for w in rows:
+        d = detectors.get(w["detector"], {})
+        groups = [(f"kind {k}", g) for k, g in d.get("per_fault_kind", {}).items()]
+        for kind, bins in d.get("per_magnitude_bin", {}).items():
+            groups += [(f"{kind} {b['lo']:.3g}–{b['hi']:.3g} {b['unit']}", b) for b in bins]
+        for label, g in groups:
+            lines.append(f"| `{w['detector']}` | {label} | {g['runs']} | "
+                         f"{_rate_ci(g['detection_rate'], g['detection_rate_ci95'])} | "
+                         f"{_rate_ci(g['correct_diagnosis_rate'], g['correct_diagnosis_rate_ci95'], w['isolates'])} | "
+                         f"{_num(g['delay_s']['mean'])} |")
+    lines += ["", "Operating characteristic (figure `arl_delay.png`): at each level h of a detector's "
+              "normalised statistic, ARL to false alarm = Σ_runs min(τ_pre(h), pre-onset exposure) / "
+              "#(runs with τ_pre(h)) (∞ when none alarms), against the mean of τ_post(h) − onset over "
+              "the detected fault runs; `metrics.json` holds the curves (`detectors.<name>."
+              "operating_characteristic`)."]
+    return lines
+
+
 def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict] | None = None) -> str:
     lines = [f"# Evaluation of `{m['dataset']}`", ""]
     lines += [f"- {h}" for h in headline(m)]
@@ -74,8 +137,8 @@ def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict
               "| metric | value | 95 % CI (Wilson) or bound |", "|---|---|---|",
               f"| detection rate | {_pct(m['detection_rate'])} | {_ci(m['ci95']['detection_rate'])} |",
               f"| missed detection rate | {_pct(m['missed_detection_rate'])} | |",
-              f"| correct diagnosis rate | {_pct(m['correct_diagnosis_rate'])} | {_ci(m['ci95']['correct_diagnosis_rate'])} |",
-              f"| isolation accuracy (detected runs) | {_pct(m['isolation_accuracy'])} | {_ci(m['ci95']['isolation_accuracy'])} |",
+              f"| correct diagnosis rate | {_iso(m, m['correct_diagnosis_rate'])} | {_ci(m['ci95']['correct_diagnosis_rate'])} |",
+              f"| isolation accuracy (detected runs) | {_iso(m, m['isolation_accuracy'])} | {_ci(m['ci95']['isolation_accuracy'])} |",
               f"| runs with a false alarm | {m['runs_with_false_alarm']} / {m['n_runs']} | {_ci(m['ci95']['false_alarm_run_rate'])} |",
               f"| false alarms per hour | {_num(m['false_alarms_per_hour'], '{:.2e}')} "
               f"({m['n_false_alarms']} in {m['hours_fault_free']:.1f} fault-free h) | "
@@ -99,7 +162,8 @@ def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict
               f"{m['n_undetected']} fault runs were never detected and are not in these figures.", "",
               "| sensor | runs | detected | correct | mean delay (s) |", "|---|---|---|---|---|"]
     for name, row in m["per_sensor"].items():
-        lines.append(f"| {name} | {row['runs']} | {row['detected']} | {row['correct']} | {_num(row['delay_s_mean'])} |")
+        correct = row["correct"] if row["correct"] is not None else NOT_ISOLATING
+        lines.append(f"| {name} | {row['runs']} | {row['detected']} | {correct} | {_num(row['delay_s_mean'])} |")
     if m["table2"] and follows_paper(m):
         lines += ["", "## The paper's Table 2", "",
                   "Mean diagnosis time of the correct diagnoses per magnitude class, ours beside the "
@@ -113,11 +177,15 @@ def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict
         lines += ["", "No comparison with the paper's Table 2: this dataset does not follow its "
                   "design (" + "; ".join(m.get("paper_design_differences", ["design unknown"])) +
                   "). Generate with `experiment=paper_table2` for that comparison."]
-    lines += ["", "## Isolation", "", "Which system was blamed (rows: truth, columns: first alarm):", "",
-              "| | " + " | ".join(m["system_confusion"]["labels"]) + " |",
-              "|---" * (len(m["system_confusion"]["labels"]) + 1) + "|"]
+    columns = m["system_confusion"].get("column_labels", m["system_confusion"]["labels"])
+    lines += ["", "## Isolation", "", "Which system was blamed (rows: truth, columns: first alarm; "
+              "an alarm that names no sensor blames no system):", "",
+              "| | " + " | ".join(columns) + " |",
+              "|---" * (len(columns) + 1) + "|"]
     for lab, row in zip(m["system_confusion"]["labels"], m["system_confusion"]["matrix"]):
         lines.append(f"| {lab} | " + " | ".join(str(v) for v in row) + " |")
+    if m.get("leaderboard"):
+        lines += leaderboard_markdown(m)
     if comparison:
         lines += ["", "## Comparison across datasets", "",
                   "| dataset | runs | correct | detection | false alarms/h | AUC | mean delay (s) |",
