@@ -180,7 +180,9 @@ def evaluate(dataset: str, output_dir: str, figures: bool = True, traces: str = 
                                os.path.join(output_dir, "figures", "roc_comparison.png"))]
         with open(os.path.join(output_dir, "metrics.json"), "w") as f:
             json.dump({"datasets": all_metrics}, f, indent=1)
-        write_report(all_metrics[0], figs, output_dir, comparison=all_metrics)
+        # the comparison's report: the first dataset's figures, not its leaderboard
+        first = {k: v for k, v in all_metrics[0].items() if k not in ("leaderboard", "detectors")}
+        write_report(first, figs, output_dir, comparison=all_metrics)
     print(f"report: {os.path.join(output_dir, 'report.md')}")
     return all_metrics[0] if len(all_metrics) == 1 else {"datasets": all_metrics}
 

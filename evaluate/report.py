@@ -132,8 +132,12 @@ def leaderboard_markdown(m: dict) -> list[str]:
 def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict] | None = None) -> str:
     lines = [f"# Evaluation of `{m['dataset']}`", ""]
     lines += [f"- {h}" for h in headline(m)]
-    lines += ["", f"Shards: {len(m['paths'])}; config hash `{m['config_hash']}`.", "",
-              "## Detection", "",
+    lines += ["", f"Shards: {len(m['paths'])}; config hash `{m['config_hash']}`."]
+    if m.get("leaderboard"):
+        lines += leaderboard_markdown(m)
+        lines += ["", f"The sections below score the dataset's primary detector, `{m.get('detector')}` "
+                  "(`/verdicts`, `/scores`).", ""]
+    lines += ["", "## Detection", "",
               "| metric | value | 95 % CI (Wilson) or bound |", "|---|---|---|",
               f"| detection rate | {_pct(m['detection_rate'])} | {_ci(m['ci95']['detection_rate'])} |",
               f"| missed detection rate | {_pct(m['missed_detection_rate'])} | |",
@@ -184,8 +188,6 @@ def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict
               "|---" * (len(columns) + 1) + "|"]
     for lab, row in zip(m["system_confusion"]["labels"], m["system_confusion"]["matrix"]):
         lines.append(f"| {lab} | " + " | ".join(str(v) for v in row) + " |")
-    if m.get("leaderboard"):
-        lines += leaderboard_markdown(m)
     if comparison:
         lines += ["", "## Comparison across datasets", "",
                   "| dataset | runs | correct | detection | false alarms/h | AUC | mean delay (s) |",

@@ -5,6 +5,7 @@ the README's other overrides and shrinks the run; the lines listed in SKIP are n
 the reason given.
 """
 
+import json
 import os
 import re
 import shlex
@@ -64,12 +65,14 @@ def test_readme_blocks_run(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
     env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
     found = blocks()
-    assert [lang for lang, _ in found].count("python") >= 1
+    assert [lang for lang, _ in found].count("python") >= 2
     skipped, ran, matched = [], [], set()
     # the Python block reads what the bash blocks wrote: run them in README order
     for lang, body in found:
         if lang == "python":
-            code = body + "\nassert len(next(iter(loader))['d']) > 0\n"
+            code = body
+            if "loader" in body:  # the Data block: its loader yields batches
+                code += "\nassert len(next(iter(loader))['d']) > 0\n"
             r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
                                capture_output=True, text=True, timeout=120)
             assert r.returncode == 0, f"README python block failed:\n{body}\n{r.stderr}"
@@ -90,6 +93,9 @@ def test_readme_blocks_run(tmp_path):
     assert matched == set(SKIP), set(SKIP) - matched  # every listed skip still matches a line
     assert (tmp_path / "datasets" / "default" / "shard-00000.h5").exists()
     assert (tmp_path / "evaluation" / "default" / "report.md").exists()
+    # "Score your own detector": the predictions file is in the leaderboard
+    mine = json.loads((tmp_path / "evaluation" / "mine" / "metrics.json").read_text())
+    assert {"rnstf_bayes", "mean_square_residual"} <= {w["detector"] for w in mine["leaderboard"]}
     # the sweep recipe: one folder per threshold, named by the swept key, not nested
     sweep = sorted(p.name for p in (tmp_path / "datasets" / "sweep").iterdir())
     assert len(sweep) == 2 and all(n.startswith("diagnosis.threshold=") for n in sweep), sweep

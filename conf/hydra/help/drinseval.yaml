@@ -4,7 +4,7 @@ app_name: drinseval
 header: |
   drinseval: score a drinsgen dataset (detection, false alarms, isolation, delay, ROC, Table 2).
 
-  Usage: drinseval dataset=PATH [output_dir=DIR] [figures=false] [traces=summary|per_run]
+  Usage: drinseval dataset=PATH [predictions=FILE|[A,B]] [output_dir=DIR] [figures=false] [traces=summary|per_run]
 footer: |
   A bad value or a missing dataset stops with one line (HYDRA_FULL_ERROR=1: traceback).
   Hydra's own flags: drinseval --hydra-help
@@ -18,10 +18,16 @@ template: |
                         (default: evaluation/<date_time> under the current directory)
     figures=true|false  write the PNG figures
     traces=summary|per_run   diagnosis-function traces: a few runs in one figure, or one PNG per fault run
+    predictions=FILE    a predictions file of your own detector (.h5, .hdf5, .npz, .csv;
+                        schema in datasets/README.md), or a list [A,B]: ranked in the
+                        leaderboard beside the dataset's detectors
+    fa_target_per_hour=R   false alarms per fault-free hour at which the leaderboard reads
+                        detection rates (default 0.01)
 
   == Examples ==
     drinseval dataset=datasets/default output_dir=evaluation/default
     drinseval dataset=datasets/paper_table2 output_dir=evaluation/paper_table2
     drinseval dataset=datasets/paper_fig5 traces=per_run
+    drinseval dataset=datasets/default predictions=my_detector.h5
 
   ${hydra.help.footer}

@@ -1,0 +1,211 @@
+"""Scoring hand-built detector records: detection-only methods blame no system, the
+leaderboard orders detectors by its documented rule, and the operating characteristic of a
+hand-built curve is what the formula gives."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+from test_evaluate import RUNS, write_dataset
+
+from drinsgen.evaluate.app import evaluate
+from drinsgen.evaluate.leaderboard import leaderboard
+from drinsgen.evaluate.metrics import compute_metrics, primary_record
+from drinsgen.evaluate.predictions import write_predictions
+from drinsgen.io.data import open_dataset
+from drinsgen.io.definitions import DetectorRecord, OperatingCurve, Verdicts
+from drinsgen.io.storage import write_detector
+
+NAN = np.nan
+B = len(RUNS)
+#: RUNS' onsets and, per run, the pre-onset exposure (s): the onset, or the 3600 s run
+ONSET = np.array([r[1] for r in RUNS])
+EXPOSURE_S = np.array([1000.0, 2000.0, 1000.0, 3000.0, 3600.0, 3600.0])
+
+
+@pytest.fixture
+def ds(tmp_path):
+    write_dataset(tmp_path / "ds")
+    return open_dataset(str(tmp_path / "ds"))
+
+
+def record(name, *, sensor=None, post_sensor=None, score_pre=None, score_post=None, isolates=True, curve=None,
+           detect_all=False):
+    """RUNS' verdicts as a record, with the sensors, scores and detections replaced as asked."""
+    col = lambda k, t: np.array([r[k] for r in RUNS], dtype=t)  # noqa: E731
+    alarm, first, first_t = col(4, bool), col(5, np.int64), col(6, float)
+    post, post_s, post_t = col(7, bool), col(8, np.int64), col(9, float)
+    n, n_pre = col(10, np.int64), col(11, np.int64)
+    if detect_all:  # every fault run detected at onset + 100 s on its own sensor, no false alarm
+        fault = col(0, np.int64) >= 0
+        alarm, post = fault.copy(), fault.copy()
+        first = post_s = np.where(fault, col(0, np.int64), -1)
+        first_t = post_t = np.where(fault, ONSET + 100.0, NAN)
+        n, n_pre = fault.astype(np.int64), np.zeros(B, np.int64)
+    if sensor is not None:
+        first = np.where(alarm, sensor, -1)
+    if post_sensor is not None:
+        post_s = np.where(post, post_sensor, -1)
+    v = Verdicts(alarm, first, first_t, post, post_s, post_t, n, n_pre,
+                 np.full(B, 0.5) if score_pre is None else np.asarray(score_pre, float),
+                 np.full(B, 2.0) if score_post is None else np.asarray(score_post, float))
+    return DetectorRecord(name, v, curve, isolates, f"hand-built {name}")
+
+
+# --- detection and isolation scored separately ---------------------------------------
+
+def test_a_detection_only_detector_is_detected_not_isolated_and_blames_no_system(ds, tmp_path):
+    rec = record("anomaly", sensor=np.full(B, -1), post_sensor=np.full(B, -1), isolates=False)
+    m = compute_metrics(ds, rec)
+    assert m["detection_rate"] == 0.75 and m["n_false_alarms"] == 2  # as the built-in: same alarms
+    assert m["isolation_accuracy"] is None and m["correct_diagnosis_rate"] is None and m["n_correct"] is None
+    assert m["ci95"]["isolation_accuracy"] is None and m["table2"] == {}
+    assert m["per_sensor"]["gyro1_x"]["correct"] is None
+    sc = m["system_confusion"]
+    assert sc["column_labels"] == ["none", "system 1", "system 2", "alarm, no sensor"]
+    # truth none: quiet, false alarm; system 1: runs 0 and 3 alarm; system 2: run 2 missed, run 1 alarms
+    assert sc["matrix"] == [[1, 0, 0, 1], [0, 0, 0, 2], [1, 0, 0, 1]]
+    conf = np.array(m["confusion"]["matrix"])
+    assert conf.shape == (13, 14) and conf[:, 13].sum() == 4 and conf[:, :12].sum() == 0
+    assert m["isolates"] is False
+    from drinsgen.evaluate.report import headline, leaderboard_markdown
+    m["leaderboard"], m["detectors"] = leaderboard({"anomaly": m}), {"anomaly": m}
+    text = "\n".join(headline(m) + leaderboard_markdown(m))
+    assert "correct diagnosis n/a (detection only)" in text and "isolation accuracy n/a (detection only)" in text
+    assert "| – | 1 | `anomaly` |" in text  # no rank; first (and only) by detection
+
+
+def test_an_unisolated_alarm_of_an_isolating_detector_is_not_blamed_on_system_1(ds):
+    sensor = np.array([run[5] for run in RUNS])
+    sensor[5] = -1  # the fault-free run's false alarm names no sensor
+    m = compute_metrics(ds, record("partly", sensor=sensor))
+    assert m["system_confusion"]["matrix"] == [[1, 0, 0, 1], [0, 2, 0, 0], [1, 0, 1, 0]]
+    assert m["isolation_accuracy"] == pytest.approx(2 / 3)  # isolation still scored
+
+
+def test_the_primary_keeps_its_matrices(ds):
+    m = compute_metrics(ds)
+    assert m["system_confusion"]["column_labels"] == ["none", "system 1", "system 2"]
+    assert np.array(m["confusion"]["matrix"]).shape == (13, 13)
+    assert primary_record(ds).name == "rnstf_bayes"
+
+
+# --- the leaderboard's order --------------------------------------------------------
+
+def test_the_leaderboard_orders_by_correct_diagnosis_then_auc(ds):
+    # "exact" diagnoses every fault run; "sharp" separates the scores perfectly (AUC 1) but
+    # diagnoses like the built-in (1 of 4); "blunt" diagnoses like the built-in with AUC 0.5;
+    # "alarm_only" does not isolate and has the highest detection (AUC 1, every run)
+    fault = np.array([r[0] >= 0 for r in RUNS])
+    perfect = dict(score_pre=np.full(B, 0.5), score_post=np.where(fault, 2.0, 0.0))
+    dets = {
+        "blunt": compute_metrics(ds, record("blunt", score_pre=np.ones(B), score_post=np.ones(B))),
+        "sharp": compute_metrics(ds, record("sharp", **perfect)),
+        "alarm_only": compute_metrics(ds, record("alarm_only", detect_all=True, isolates=False,
+                                                 sensor=np.full(B, -1), post_sensor=np.full(B, -1), **perfect)),
+        "exact": compute_metrics(ds, record("exact", detect_all=True, score_pre=np.full(B, 0.5),
+                                            score_post=np.where(fault, 1.5, 0.0))),
+    }
+    assert dets["exact"]["correct_diagnosis_rate"] == 1.0 and dets["sharp"]["correct_diagnosis_rate"] == 0.25
+    assert dets["sharp"]["auc"] == 1.0 and dets["blunt"]["auc"] == 0.5
+    rows = leaderboard(dets)
+    assert [w["detector"] for w in rows] == ["exact", "sharp", "blunt", "alarm_only"]
+    assert [w["rank"] for w in rows] == [1, 2, 3, None]
+    # by detection alone: AUC, then detection rate ("alarm_only" detects 4/4, "sharp" 3/4)
+    assert {w["detector"]: w["detection_rank"] for w in rows} == {"alarm_only": 1, "exact": 2, "sharp": 3, "blunt": 4}
+    w = rows[0]
+    assert w["correct_diagnosis_rate_ci95"] == pytest.approx([0.5101, 1.0], abs=1e-4)
+    assert w["partial_auc_fpr_0_01"] == 1.0 and w["delay_s_mean"] == 100.0
+    json.dumps(rows)
+
+
+# --- the operating characteristic of a hand-built curve ----------------------------
+
+LEVELS = np.array([0.5, 1.0, 2.0])
+#: first passages (s): before the onset, at level 0.5 runs 3, 4, 5 alarm, at 1 runs 3 and 5, at 2 none
+PRE = np.array([[NAN] * 3, [NAN] * 3, [NAN] * 3, [500.0, 500.0, NAN], [100.0, NAN, NAN], [2000.0, 2000.0, NAN]])
+POST = np.array([[1100.0, 1500.0, 1800.0], [2100.0, 2300.0, NAN], [1500.0, NAN, NAN], [3100.0, 3400.0, NAN],
+                 [NAN] * 3, [NAN] * 3])
+
+
+def test_arl_and_delay_of_a_hand_built_curve(ds):
+    m = compute_metrics(ds, record("curved", curve=OperatingCurve(LEVELS, PRE, POST)))
+    oc = m["operating_characteristic"]
+    hours = EXPOSURE_S.sum() / 3600.0
+    assert oc["exposure_h"] == pytest.approx(hours)
+    assert oc["runs_with_pre_onset_alarm"] == [3, 2, 0]
+    # Σ min(τ_pre, exposure) / #alarms: (1000 + 2000 + 1000 + 500 + 100 + 2000) / 3, then with
+    # run 4 censored at 3600 s: (1000 + 2000 + 1000 + 500 + 3600 + 2000) / 2; none alarms at 2
+    assert oc["arl_false_alarm_h"][0] == pytest.approx(6600.0 / 3 / 3600.0)
+    assert oc["arl_false_alarm_h"][1] == pytest.approx(10100.0 / 2 / 3600.0)
+    assert oc["arl_false_alarm_h"][2] is None
+    # delays τ_post − onset: (100, 100, 500, 100), (500, 300, 400), (800)
+    assert oc["mean_delay_s"] == pytest.approx([200.0, 400.0, 800.0])
+    assert oc["detection_fraction"] == [1.0, 0.75, 0.25]
+    assert oc["pre_onset_alarms_per_hour"] == pytest.approx([3 / hours, 2 / hours, 0.0])
+    # the lowest level with at most 0.01 false alarms per hour is 2: 1 of 4 detected there
+    fa = m["detection_at_false_alarm_rate"]
+    assert (fa["level"], fa["detection_rate"], fa["false_alarms_per_hour"]) == (2.0, 0.25, 0.0)
+    # at 0.6 per hour level 1 qualifies (2 / 3.94 h = 0.51 per hour)
+    fa = compute_metrics(ds, record("curved", curve=OperatingCurve(LEVELS, PRE, POST)),
+                         target_false_alarms_per_hour=0.6)["detection_at_false_alarm_rate"]
+    assert (fa["level"], fa["detection_rate"]) == (1.0, 0.75)
+    assert fa["detection_rate_ci95"] == pytest.approx([0.3006, 0.9544], abs=1e-4)
+    assert compute_metrics(ds, record("flat"))["detection_at_false_alarm_rate"]["detection_rate"] is None
+
+
+def test_per_fault_kind_and_magnitude_bin(ds, tmp_path):
+    m = compute_metrics(ds)
+    assert list(m["per_fault_kind"]) == ["step"] and m["per_fault_kind"]["step"]["runs"] == 4
+    gyro, acc = m["per_magnitude_bin"]["gyro"], m["per_magnitude_bin"]["acc"]
+    # 0.1 and 0.2 °/h, 1000 and 2000 µg: two log-spaced bins each, split at the geometric mean
+    mid = (0.1 * 0.2) ** 0.5
+    assert [b["lo"] for b in gyro] == pytest.approx([0.1, mid]) and [b["hi"] for b in gyro] == pytest.approx([mid, 0.2])
+    assert [b["detection_rate"] for b in gyro] == [1.0, 0.0] and [b["runs"] for b in acc] == [1, 1]
+    assert acc[1]["unit"] == "ug" and acc[1]["delay_s"]["mean"] == 400.0
+    # a dataset with /labels/fault_kind (B,) uses it
+    with h5py.File(ds.paths[0], "a") as f:
+        f["labels"].create_dataset("fault_kind", data=np.array([b"step", b"ramp", b"ramp", b"step", b"", b""]))
+    kinds = compute_metrics(open_dataset(ds.paths[0]))["per_fault_kind"]
+    assert {k: v["runs"] for k, v in kinds.items()} == {"ramp": 2, "step": 2}
+    assert kinds["ramp"]["detection_rate"] == 0.5 and kinds["step"]["correct_diagnosis_rate"] == 0.5
+
+
+# --- end to end: stored detectors, a predictions file, one leaderboard ---------------
+
+def test_drinseval_ranks_stored_detectors_and_predictions(ds, tmp_path):
+    fault = np.array([r[0] >= 0 for r in RUNS])
+    with h5py.File(ds.paths[0], "a") as f:
+        write_detector(f, record("rnstf_bayes", curve=OperatingCurve(LEVELS, PRE, POST)))
+        write_detector(f, record("residual_chi2", isolates=False, sensor=np.full(B, -1),
+                                 post_sensor=np.full(B, -1)))
+    ds = open_dataset(ds.paths[0])
+    assert ds.detector_names == ["residual_chi2", "rnstf_bayes"]
+    exact = write_predictions(str(tmp_path / "exact.npz"), ds, fault, np.array([r[0] for r in RUNS]),
+                              np.where(fault, ONSET + 100.0, NAN), detector="exact",
+                              score=np.where(fault[:, None], [0.0, 3.0], [0.0, 0.0]), score_time_s=[0.0, 3600.0])
+    out = tmp_path / "eval"
+    res = evaluate(str(tmp_path / "ds"), str(out), predictions=exact)
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["detection_rate"] == 0.75 and m["system_confusion"]["matrix"] == [[1, 1, 0], [0, 2, 0], [1, 0, 1]]
+    assert [w["detector"] for w in m["leaderboard"]] == ["exact", "rnstf_bayes", "residual_chi2"]
+    assert set(m["detectors"]) == {"exact", "rnstf_bayes", "residual_chi2"}
+    assert m["detectors"]["rnstf_bayes"]["operating_characteristic"]["mean_delay_s"] == pytest.approx([200, 400, 800])
+    assert m["detectors"]["exact"]["predictions_file"] == exact and res["leaderboard"] == m["leaderboard"]
+    report = (out / "report.md").read_text()
+    assert "## Leaderboard" in report and "| 1 | 1 | `exact` |" in report
+    assert "n/a (detection only)" in report
+    import matplotlib.image as mpimg
+    for name in ("roc_detectors", "arl_delay", "delay_by_magnitude_detectors"):
+        assert mpimg.imread(out / "figures" / f"{name}.png").shape[0] > 100
+
+
+def test_predictions_find_their_dataset_in_a_sweep(tmp_path):
+    write_dataset(tmp_path / "sweep" / "a")
+    write_dataset(tmp_path / "sweep" / "b", RUNS[:3])
+    b = open_dataset(str(tmp_path / "sweep" / "b"))
+    p = write_predictions(str(tmp_path / "b.h5"), b, np.zeros(3, bool), np.full(3, -1), np.full(3, NAN))
+    res = evaluate(str(tmp_path / "sweep"), str(tmp_path / "eval"), figures=False, predictions=[p])
+    boards = {m["n_runs"]: [w["detector"] for w in m["leaderboard"]] for m in res["datasets"]}
+    assert boards == {6: ["rnstf_bayes"], 3: ["rnstf_bayes", "b"]}
