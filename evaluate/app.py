@@ -15,10 +15,10 @@ import json
 import os
 from dataclasses import dataclass
 
-import hydra
-from hydra.core.config_store import ConfigStore
 from typing import Any
 
+import hydra
+from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 
 from drinsgen.cli import run_hydra, user_errors
@@ -28,7 +28,7 @@ from drinsgen.io.data import open_datasets
 
 from .leaderboard import DEFAULT_FALSE_ALARMS_PER_HOUR, leaderboard
 from .metrics import compute_metrics, primary_name, run_table
-from .predictions import PredictionsError, load_predictions, read_raw
+from .predictions import Predictions, PredictionsError, load_predictions, read_raw
 from .report import headline, write_report
 
 
@@ -51,7 +51,7 @@ def _labels(datasets) -> list[str]:
 
 
 def _prediction_paths(predictions) -> list[str]:
-    if predictions is None:
+    if predictions is None or predictions == "":
         return []
     if isinstance(predictions, (str, os.PathLike)):
         return [os.fspath(predictions)]
@@ -85,8 +85,8 @@ def score_detectors(ds, prediction_paths=(), fa_target_per_hour=DEFAULT_FALSE_AL
     ----------
     ds : Dataset
         The dataset.
-    prediction_paths : sequence of str
-        Predictions files made for it.
+    prediction_paths : sequence of str or Predictions
+        Predictions files made for it (or already loaded with :func:`load_predictions`).
     fa_target_per_hour : float
         The false-alarm rate at which detection rates are read.
     primary : dict, optional
@@ -107,7 +107,8 @@ def score_detectors(ds, prediction_paths=(), fa_target_per_hour=DEFAULT_FALSE_AL
         out[primary_name(ds)] = dict(m)
         source[primary_name(ds)] = "/verdicts"
     for p in prediction_paths:
-        pred = load_predictions(p, ds)
+        pred = p if isinstance(p, Predictions) else load_predictions(p, ds)
+        p = pred.path
         name = pred.record.name
         if name in out:
             raise PredictionsError(f"{p}: detector: {name!r} is already taken by {source[name]}; "
@@ -148,7 +149,8 @@ def evaluate(dataset: str, output_dir: str, figures: bool = True, traces: str = 
         raise ValueError(f"fa_target_per_hour: {fa_target_per_hour!r}; allowed: a positive rate per hour")
     paths = _prediction_paths(predictions)
     datasets = open_datasets(dataset)
-    per_dataset = _assign(datasets, paths, dataset)
+    # every predictions file is checked before any scoring
+    per_dataset = [[load_predictions(p, ds) for p in ps] for ds, ps in zip(datasets, _assign(datasets, paths, dataset))]
     os.makedirs(output_dir, exist_ok=True)
     labels = _labels(datasets) if len(datasets) > 1 else [datasets[0].name]
     all_metrics = []

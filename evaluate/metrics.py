@@ -32,10 +32,9 @@ from __future__ import annotations
 
 import math
 
+import h5py
 import numpy as np
 from sklearn.metrics import auc, confusion_matrix, roc_auc_score, roc_curve
-
-import h5py
 
 from drinsgen.io.definitions import SENSOR_NAMES, DetectorRecord, Verdicts, correct_diagnosis
 
@@ -208,7 +207,7 @@ def roc(r, positives=None) -> dict:
         return out
     if np.isnan(s).any():
         # a run with no sample of the statistic on its side of the onset: below every score
-        s = np.where(np.isnan(s), np.nanmin(s) - 1.0, s)
+        s = np.where(np.isnan(s), np.nanmin(s) - 1.0 if np.isfinite(s).any() else 0.0, s)
     fpr, tpr, thr = roc_curve(y, s)
     out.update(auc=float(auc(fpr, tpr)), fpr=fpr.tolist(), tpr=tpr.tolist(),
                thresholds=[float(t) if np.isfinite(t) else None for t in thr])

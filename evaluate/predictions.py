@@ -437,6 +437,9 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
         if not np.isfinite(t).all() or (np.diff(t) <= 0).any():
             raise PredictionsError(f"{path}: score_time_s: must be finite and strictly ascending")
         _times(t, "score_time_s", path, duration_s, np.ones(len(t), bool), np.arange(len(t)), "sample")
+        if np.isinf(score).any():
+            raise PredictionsError(f"{path}: score: infinite values; allowed: finite numbers, NaN where "
+                                   "the statistic has no value")
         s = score[pos] / threshold
         pre_mask = t[None, :] < onset[:, None]
         # max before / from the onset; NaN where a run has no sample on that side

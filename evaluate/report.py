@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+
 from drinsgen.io.definitions import SENSOR_NAMES
 
 from . import paper
@@ -81,6 +83,12 @@ def _rate_ci(x, ci, isolates=True):
     return NOT_ISOLATING if not isolates else f"{_pct(x)}{_ci(ci)}"
 
 
+def _bin(b: dict) -> str:
+    """``0.1–0.2 deg/h``; one value where the bin is a single magnitude."""
+    span = f"{b['lo']:.4g}" if b["lo"] == b["hi"] else f"{b['lo']:.4g}–{b['hi']:.4g}"
+    return f"{span} {b['unit']}"
+
+
 def leaderboard_markdown(m: dict) -> list[str]:
     """The leaderboard section: one row per detector, then per fault kind and magnitude bin."""
     rows = m["leaderboard"]
@@ -115,18 +123,35 @@ def leaderboard_markdown(m: dict) -> list[str]:
         d = detectors.get(w["detector"], {})
         groups = [(f"kind {k}", g) for k, g in d.get("per_fault_kind", {}).items()]
         for kind, bins in d.get("per_magnitude_bin", {}).items():
-            groups += [(f"{kind} {b['lo']:.3g}–{b['hi']:.3g} {b['unit']}", b) for b in bins]
+            groups += [(f"{kind} {_bin(b)}", b) for b in bins]
         for label, g in groups:
             lines.append(f"| `{w['detector']}` | {label} | {g['runs']} | "
                          f"{_rate_ci(g['detection_rate'], g['detection_rate_ci95'])} | "
                          f"{_rate_ci(g['correct_diagnosis_rate'], g['correct_diagnosis_rate_ci95'], w['isolates'])} | "
                          f"{_num(g['delay_s']['mean'])} |")
     lines += ["", "Operating characteristic (figure `arl_delay.png`): at each level h of a detector's "
-              "normalised statistic, ARL to false alarm = Σ_runs min(τ_pre(h), pre-onset exposure) / "
-              "#(runs with τ_pre(h)) (∞ when none alarms), against the mean of τ_post(h) − onset over "
-              "the detected fault runs; `metrics.json` holds the curves (`detectors.<name>."
-              "operating_characteristic`)."]
+              "normalised statistic (h = 1: its own threshold), ARL to false alarm = Σ_runs "
+              "min(τ_pre(h), pre-onset exposure) / #(runs with τ_pre(h)) (∞ when none alarms), against "
+              "the mean of τ_post(h) − onset over the detected fault runs; `metrics.json` holds the "
+              "curves (`detectors.<name>.operating_characteristic`). Detectors without an operating "
+              "curve (the verdicts of `/verdicts`, a predictions file without `score`) are not shown.", ""]
+    curves = [(w["detector"], detectors.get(w["detector"], {}).get("operating_characteristic")) for w in rows]
+    curves = [(name, oc) for name, oc in curves if oc]
+    if curves:
+        lines += ["| detector | level h | ARL to false alarm (h) | mean delay (s) | detection fraction |",
+                  "|---|---|---|---|---|"]
+    for name, oc in curves:
+        levels = np.asarray(oc["levels"])
+        for g in sorted({int(np.argmin(np.abs(np.log(levels / h)))) for h in OC_LEVELS}):
+            arl = oc["arl_false_alarm_h"][g]
+            lines.append(f"| `{name}` | {levels[g]:.3g} | "
+                         f"{'∞' if arl is None and oc['exposure_h'] else _num(arl, '{:.3g}')} | "
+                         f"{_num(oc['mean_delay_s'][g])} | {_pct(oc['detection_fraction'][g])} |")
     return lines
+
+
+#: the levels (× a detector's own threshold) at which the report tabulates its operating characteristic
+OC_LEVELS = (1.0, 2.0, 5.0, 10.0)
 
 
 def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict] | None = None) -> str:
@@ -136,7 +161,7 @@ def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict
     if m.get("leaderboard"):
         lines += leaderboard_markdown(m)
         lines += ["", f"The sections below score the dataset's primary detector, `{m.get('detector')}` "
-                  "(`/verdicts`, `/scores`).", ""]
+                  "(`/verdicts`, `/scores`)."]
     lines += ["", "## Detection", "",
               "| metric | value | 95 % CI (Wilson) or bound |", "|---|---|---|",
               f"| detection rate | {_pct(m['detection_rate'])} | {_ci(m['ci95']['detection_rate'])} |",

@@ -196,6 +196,9 @@ def test_drinseval_ranks_stored_detectors_and_predictions(ds, tmp_path):
     report = (out / "report.md").read_text()
     assert "## Leaderboard" in report and "| 1 | 1 | `exact` |" in report
     assert "n/a (detection only)" in report
+    # the hand-built curve tabulated at its levels nearest 1, 2, 5, 10: ARL 10100 s / 2 = 1.40 h, then ∞
+    assert "| `rnstf_bayes` | 1 | 1.4 | 400.0 | 75.00 % |" in report
+    assert "| `rnstf_bayes` | 2 | ∞ | 800.0 | 25.00 % |" in report
     import matplotlib.image as mpimg
     for name in ("roc_detectors", "arl_delay", "delay_by_magnitude_detectors"):
         assert mpimg.imread(out / "figures" / f"{name}.png").shape[0] > 100

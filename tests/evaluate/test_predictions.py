@@ -152,6 +152,7 @@ BAD = {
                            "trajectory_index: 99 is not in"),
     "another dataset": (_set("config_hash", "deadbeef"), "config_hash 'deadbeef' is of another dataset"),
     "score shape": (_set("score", np.ones((6, 2))), r"score: shape \(6, 2\); expected \(6, 3\)"),
+    "infinite score": (_set("score", np.full((6, 3), np.inf)), "score: infinite values"),
     "score without times": (_drop("score_time_s"), "score_time_s: missing"),
     "score times descending": (_set("score_time_s", np.array([0.0, 2000.0, 1000.0])),
                                "score_time_s: must be finite and strictly ascending"),
