@@ -29,7 +29,7 @@ from drinsgen.io.data import open_datasets
 from .leaderboard import DEFAULT_FALSE_ALARMS_PER_HOUR, leaderboard
 from .metrics import compute_metrics, primary_name, run_table
 from .predictions import Predictions, PredictionsError, load_predictions, read_raw
-from .report import headline, write_report
+from .report import headline, leaderboard_line, write_report
 
 
 def _flatten(d, prefix=""):
@@ -173,6 +173,8 @@ def evaluate(dataset: str, output_dir: str, figures: bool = True, traces: str = 
         all_metrics.append(m)
         for line in headline(m):
             print(line)
+        if len(m["leaderboard"]) > 1:
+            print(leaderboard_line(m["leaderboard"]))
     if len(datasets) > 1:
         figs = []
         if figures:

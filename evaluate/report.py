@@ -83,6 +83,15 @@ def _rate_ci(x, ci, isolates=True):
     return NOT_ISOLATING if not isolates else f"{_pct(x)}{_ci(ci)}"
 
 
+def leaderboard_line(rows: list[dict]) -> str:
+    """The leaderboard in one line: ``leaderboard: 1 a (correct 97.50 %), – b (AUC 0.9312)``."""
+    def one(w):
+        key = (f"correct {_pct(w['correct_diagnosis_rate'])}" if w["isolates"]
+               else f"AUC {_num(w['auc'], '{:.4f}')}, detection only")
+        return f"{_num(w['rank'], '{:d}')} {w['detector']} ({key})"
+    return "leaderboard: " + ", ".join(one(w) for w in rows)
+
+
 def _bin(b: dict) -> str:
     """``0.1–0.2 deg/h``; one value where the bin is a single magnitude."""
     span = f"{b['lo']:.4g}" if b["lo"] == b["hi"] else f"{b['lo']:.4g}–{b['hi']:.4g}"

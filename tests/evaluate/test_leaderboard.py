@@ -174,7 +174,7 @@ def test_per_fault_kind_and_magnitude_bin(ds, tmp_path):
 
 # --- end to end: stored detectors, a predictions file, one leaderboard ---------------
 
-def test_drinseval_ranks_stored_detectors_and_predictions(ds, tmp_path):
+def test_drinseval_ranks_stored_detectors_and_predictions(ds, tmp_path, capsys):
     fault = np.array([r[0] >= 0 for r in RUNS])
     with h5py.File(ds.paths[0], "a") as f:
         write_detector(f, record("rnstf_bayes", curve=OperatingCurve(LEVELS, PRE, POST)))
@@ -193,6 +193,8 @@ def test_drinseval_ranks_stored_detectors_and_predictions(ds, tmp_path):
     assert set(m["detectors"]) == {"exact", "rnstf_bayes", "residual_chi2"}
     assert m["detectors"]["rnstf_bayes"]["operating_characteristic"]["mean_delay_s"] == pytest.approx([200, 400, 800])
     assert m["detectors"]["exact"]["predictions_file"] == exact and res["leaderboard"] == m["leaderboard"]
+    assert ("leaderboard: 1 exact (correct 100.00 %), 2 rnstf_bayes (correct 25.00 %), "
+            "– residual_chi2 (AUC 1.0000, detection only)") in capsys.readouterr().out
     report = (out / "report.md").read_text()
     assert "## Leaderboard" in report and "| 1 | 1 | `exact` |" in report
     assert "n/a (detection only)" in report
