@@ -209,6 +209,8 @@ def test_slurm_sweep_gives_the_local_shards(slurm_sweep):
 
 
 def test_drinseval_on_the_slurm_folder(slurm_sweep, slurm_cluster):
+    from drinsgen.evaluate.app import score_detectors
+    from drinsgen.evaluate.leaderboard import leaderboard
     from drinsgen.evaluate.metrics import compute_metrics
     out = slurm_sweep.base / "evaluation"
     p = subprocess.run([sys.executable, "-m", "drinsgen.evaluate", f"dataset={slurm_sweep.slurm}",
@@ -219,8 +221,12 @@ def test_drinseval_on_the_slurm_folder(slurm_sweep, slurm_cluster):
     assert (out / "report.md").exists() and list((out / "figures").glob("*.png"))
     assert m["n_runs"] == 6 * N_SHARDS and len(m["paths"]) == N_SHARDS
     # the same scores as the locally generated shards give
-    local = json.loads(json.dumps(compute_metrics(open_dataset(str(slurm_sweep.local))), default=float))
-    for key in ("dataset", "paths", "label"):
+    local_ds = open_dataset(str(slurm_sweep.local))
+    local = json.loads(json.dumps(compute_metrics(local_ds), default=float))
+    # the leaderboard too (its detectors' full metrics name their shards: not compared)
+    board = json.loads(json.dumps(leaderboard(score_detectors(local_ds)), default=float))
+    assert json.dumps(m.pop("leaderboard"), sort_keys=True) == json.dumps(board, sort_keys=True)
+    for key in ("dataset", "paths", "label", "detectors"):
         m.pop(key, None)
         local.pop(key, None)
     assert json.dumps(m, sort_keys=True) == json.dumps(local, sort_keys=True)
