@@ -33,6 +33,7 @@ import h5py
 import numpy as np
 
 from drinsgen.io.data import DatasetError, open_dataset
+from drinsgen.io.storage import read_detector
 from drinsgen.io.definitions import (N_SENSORS, PASSAGE_LEVELS, SENSOR_NAMES, DetectorRecord,
                                      OperatingCurve, Verdicts, first_passages)
 
@@ -316,6 +317,8 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
     Predictions, in the dataset's run order.  Raises :class:`PredictionsError` naming the
     file and the field for anything it cannot score.
     """
+    if _format(path) == "hdf5" and _is_record_file(path):
+        return _load_record_file(path, ds, name)
     raw = read_raw(path)
     want = str(ds.attrs["config_hash"])
     if "config_hash" not in raw:
@@ -465,6 +468,43 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
                  n_pre.astype(np.int64), score_pre, score_post)
     record = DetectorRecord(name, v, curve, isolates, str(raw.get("description", "")))
     return Predictions(record, threshold, path)
+
+
+def _is_record_file(path: str) -> bool:
+    """Whether ``path`` is a record file of ``drinsgen-detect`` (a ``/detectors/<name>`` group
+    beside ``trajectory_index``) rather than a user's predictions file."""
+    try:
+        with h5py.File(path, "r") as f:
+            return "detectors" in f and "alarm" not in f
+    except OSError:
+        return False
+
+
+def _load_record_file(path: str, ds, name: str | None) -> Predictions:
+    """A ``drinsgen-detect`` record file: the full record its tracker formed over ``ds``
+    (verdicts, normalised scores, operating curve), checked and put in the dataset's order."""
+    with h5py.File(path, "r") as f:
+        names = list(f["detectors"])
+        if len(names) != 1:
+            raise PredictionsError(f"{path}: detectors: {len(names)} records; a record file holds one")
+        want, got = str(ds.attrs["config_hash"]), _scalar(f.attrs.get("config_hash", ""))
+        if str(got) != want:
+            raise PredictionsError(f"{path}: config_hash {got!r} is of another dataset; "
+                                   f"{ds.name}'s is {want!r}")
+        if "trajectory_index" not in f:
+            raise PredictionsError(f"{path}: trajectory_index: missing")
+        index = f["trajectory_index"][...].astype(np.int64)
+        record = read_detector(f[f"detectors/{names[0]}"])
+    ds_index = np.asarray(ds.labels["trajectory_index"], dtype=np.int64)
+    if len(index) != len(ds_index) or set(index.tolist()) != set(ds_index.tolist()):
+        raise PredictionsError(f"{path}: trajectory_index: not the {len(ds_index)} trajectories of {ds.name}")
+    pos = np.argsort(index)[np.searchsorted(np.sort(index), ds_index)]
+    v = Verdicts(*(np.asarray(getattr(record.verdicts, k))[pos] for k in Verdicts.__dataclass_fields__))
+    curve = record.curve
+    if curve is not None:
+        curve = OperatingCurve(curve.levels, curve.first_pre_s[pos], curve.first_post_s[pos])
+    return Predictions(DetectorRecord(name or record.name, v, curve, record.isolates,
+                                      record.description), 1.0, path)
 
 
 # --- writing ---------------------------------------------------------------------------

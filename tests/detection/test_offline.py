@@ -119,3 +119,17 @@ def test_predictions_file_holds_the_record(stored, tmp_path):
         back = read_detector(f["detectors/cusum"])
     np.testing.assert_array_equal(back.verdicts.alarm, record.verdicts.alarm)
     np.testing.assert_array_equal(back.curve.first_post_s, record.curve.first_post_s)
+
+
+def test_drinseval_scores_a_record_file_as_the_record_itself(stored, tmp_path):
+    """A drinsgen-detect record file scored by drinseval gives the metrics of the record."""
+    from drinsgen.evaluate.metrics import compute_metrics
+    from drinsgen.evaluate.predictions import load_predictions
+    ds = stored
+    record = run_offline(make_offline_detector("cusum", ds, *dataset_settings(ds)), ds)
+    path = write_predictions(str(tmp_path / "cusum.h5"), ds, record)
+    loaded = load_predictions(path, ds).record
+    assert loaded.name == "cusum" and loaded.curve is not None
+    a, b = compute_metrics(ds, record), compute_metrics(ds, loaded)
+    for key in ("detection_rate", "correct_diagnosis_rate", "delay_s", "n_false_alarms", "auc"):
+        assert a[key] == b[key], key
