@@ -43,7 +43,7 @@ detection:                # their settings (drinsgen/detection/settings.py)
   chi2:
     variant: kf             # the filter whose normalised innovation is tested
     window_s: 120.0
-    false_alarm_per_h: 0.01 # nominal rate for independent windows of a consistent filter
+    false_alarm_per_h: 0.01 # nominal rate of a consistent filter (decided on disjoint windows)
     isolation_lag_s: 120.0  # declare this long after the crossing, isolating the estimate that moved most
   cusum:
     variant: rnstf          # the filter whose bias estimates are tested

@@ -2,15 +2,18 @@
 no model of the faults.
 
 For a consistent filter the innovations γ_k are white with covariance S_k, so
-q_k = γ_kᵀ S_k⁻¹ γ_k ~ χ²(m) and the sum over a window of N steps ~ χ²(mN).  The test
-alarms when the window sum exceeds c = F⁻¹_{χ²(mN)}(1 − α), with α = r · N dt / 3600 so
-that independent windows give r false alarms per hour.  A fault shows as a burst of large
+q_k = γ_kᵀ S_k⁻¹ γ_k ~ χ²(m) and the sum over a window of N steps ~ χ²(mN).  The test is
+decided on consecutive, disjoint windows (at steps k = N, 2N, …): it alarms when a window
+sum exceeds c = F⁻¹_{χ²(mN)}(1 − α), with α = r · N dt / 3600, so that a consistent
+filter gives r false alarms per hour.  (Deciding at every step on the sliding window would
+raise the rate many times over: on ``paper_table2`` the KF's sliding test at a nominal
+0.01/h alarmed 0.22 times per fault-free hour.)  Between decisions the statistic is 0.  A fault shows as a burst of large
 innovations until the filter's bias estimate takes it up.  It detects; to isolate, it
-waits ``isolation_lag_s`` = L after the window sum crosses c and names the sensor whose bias
-estimate moved most over those L seconds, in units of that sensor's bias stability σ_0
-(at the crossing itself the estimates have barely begun to move).  So its statistic at
-step k is the window statistic of step k − L and its sensor argmax_i |θ̂_k(i) − θ̂_{k−L}(i)|
-/ σ_0(i): every alarm is declared L after the crossing.
+waits ``isolation_lag_s`` = L after the window that exceeds c and names the sensor whose
+bias estimate moved most from that window's start, in units of that sensor's bias
+stability σ_0 (at the window's end the estimates have barely begun to move).  So its
+statistic at step k is the window statistic of step k − L and its sensor
+argmax_i |θ̂_k(i) − θ̂_{k−L−N}(i)| / σ_0(i): every alarm is declared L after its window.
 """
 
 from __future__ import annotations
@@ -54,9 +57,11 @@ class Chi2Detector:
         alpha = s.false_alarm_per_h * s.window_s / 3600.0
         self.critical = float(chi2.isf(alpha, self.m * self.N * self.w))
         self.hist = torch.zeros(meta.n_trajectories, self.N - 1, dtype=torch.float64)
-        self.lag = LagBuffer(max(1, int(round(s.isolation_lag_s / meta.dt_s))))
-        self.statistic_lag = LagBuffer(self.lag.lag)
+        lag = max(1, int(round(s.isolation_lag_s / meta.dt_s)))
+        self.statistic_lag = LagBuffer(lag)
+        self.lag = LagBuffer(lag + self.N)  # from the start of the window that alarms
         self.sigma0 = torch.as_tensor(meta.sigma0, dtype=torch.float64)
+        self.n_seen = 0
 
     def update(self, chunk: DetectorInput):
         f = chunk.filters[self.s.variant]
@@ -66,6 +71,10 @@ class Chi2Detector:
         # a conservative test in the first window
         window = sliding_sum(cat, self.N)
         self.hist = cat[:, cat.shape[1] - (self.N - 1):]
+        n = q.shape[1]
+        decided = (self.n_seen + torch.arange(1, n + 1)) % self.N == 0  # the disjoint windows' ends
+        window = torch.where(decided, window, torch.zeros((), dtype=window.dtype))
+        self.n_seen += n
         theta = f["theta"].to(torch.float64)
         change = (theta - self.lag.lagged(theta)).abs() / self.sigma0
         statistic = self.statistic_lag.lagged((window / self.critical).unsqueeze(-1)).squeeze(-1)

@@ -24,11 +24,11 @@ class Chi2Settings:
     """Windowed χ² test on the normalised innovation squared (NIS) γᵀS⁻¹γ of one filter.
 
     Over a window of N = ``window_s``/dt steps the NIS sum of a consistent filter is
-    χ²(9N); the test alarms when it exceeds the quantile whose tail probability α makes
-    the expected false-alarm rate ``false_alarm_per_h`` for independent windows
-    (α = rate · window_s / 3600).  Isolation: the sensor whose bias estimate changed most,
-    in units of its bias stability σ_0, over the ``isolation_lag_s`` after the crossing
-    (the alarm is declared then)."""
+    χ²(9N); decided on consecutive disjoint windows, the test alarms when it exceeds the
+    quantile whose tail probability α makes the expected false-alarm rate
+    ``false_alarm_per_h`` (α = rate · window_s / 3600).  Isolation: the sensor whose bias estimate changed most,
+    in units of its bias stability σ_0, from the start of the window that exceeds the
+    threshold to ``isolation_lag_s`` after its end (the alarm is declared then)."""
 
     variant: str = "kf"
     window_s: float = 120.0

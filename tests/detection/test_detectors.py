@@ -121,7 +121,8 @@ def test_chi2_exceeds_its_threshold_with_probability_alpha_on_consistent_innovat
     nis = rng.chisquare(9, size=(B, T))
     theta = np.zeros((B, T, 12))
     s, _ = feed(Chi2Detector(settings), np.arange(1, T + 1) * 1.0, nis=nis, theta=theta)
-    ends = s[:, 19 + 120::20]  # disjoint 20-step windows (the statistic is declared 120 s late)
+    ends = s[:, 19 + 120::20]  # the disjoint 20-step windows' ends, declared 120 s late
+    assert (s[:, 120:][:, (np.arange(T - 120) + 1) % 20 != 0] == 0).all()  # decided there only
     alpha = 36.0 * 20.0 / 3600.0
     assert abs((ends > 1).mean() - alpha) < 4 * np.sqrt(alpha * (1 - alpha) / ends.size)
     # the threshold is the χ²(9N) quantile
@@ -141,7 +142,8 @@ def test_chi2_detects_a_burst_and_names_the_sensor_that_moved():
     v = tr.verdicts()
     assert v.alarm.all() and (v.n_alarms_pre_onset == 0).all()
     # declared 120 s (the isolation lag) after a crossing within seconds of the burst
-    assert (v.sensor == 7).all() and (v.time_s > 720).all() and (v.time_s < 760).all()
+    # (the first window end, at a multiple of 120 s, after the burst's start)
+    assert (v.sensor == 7).all() and (v.time_s > 720).all() and (v.time_s <= 840).all()
 
 
 def test_cusum_delay_is_threshold_over_excess_shift():
