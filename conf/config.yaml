@@ -44,7 +44,7 @@ detection:                # their settings (drinsgen/detection/settings.py)
     variant: kf             # the filter whose normalised innovation is tested
     window_s: 120.0
     false_alarm_per_h: 0.01 # nominal rate of a consistent filter (decided on disjoint windows)
-    isolation_lag_s: 120.0  # declare this long after the crossing, isolating the estimate that moved most
+    isolation_lag_s: 120.0  # declare this long after an alarming window, isolating the estimate that moved most since its start
   cusum:
     variant: rnstf          # the filter whose bias estimates are tested
     drift_sigma: 5.0        # κ, in σ_0 (diagnosis.sigma0_*)

@@ -76,6 +76,10 @@ class RunConfig:
         # a 0.4.0 dataset can be resumed or extended; another backend is another dataset
         if d.get("backend") == "compiled":
             del d["backend"]
+        # the detectors of a pass and their settings, not the order they are listed in, nor
+        # the settings of detectors that do not run, make the data
+        d["detectors"] = sorted(set(d.get("detectors") or []))
+        d["detection"] = {k: v for k, v in (d.get("detection") or {}).items() if k in d["detectors"]}
         d["_data_version"] = DATA_VERSION
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 

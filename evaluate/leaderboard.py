@@ -10,12 +10,14 @@ duration for a fault-free one; T = the summed exposure in hours, "fault-free hou
   when runs that never alarm before the onset are censored at their exposure (None, i.e.
   ∞, when no run alarms); the mean detection delay, mean over the fault runs with a
   τ_post(h) of τ_post(h) − onset; and the detection fraction, #(fault runs with
-  τ_post(h)) / #fault runs.  τ are first exceedances of the statistic (no confirmation or
-  declaration offset), so these delays can be shorter than the verdicts' delays;
+  τ_post(h)) / #fault runs.  τ are first exceedances of the statistic: for the built-in
+  detectors it already carries their confirmation (Bayes) or declaration lag (χ²), so at
+  their own level 1 the delays are the verdicts'; a predictions file's score has whatever
+  its author put in it;
 * detection rate at a false-alarm rate r* (default 0.01 per hour): at the lowest level h
-  whose runs with a pre-onset alarm per fault-free hour, #(runs with τ_pre(h)) / T, is at
-  most r*, the detection fraction there (None without a curve, or when no level of the
-  curve is that quiet);
+  whose false-alarm rate 1 / ARL_FA(h) (the same censored estimate: pre-onset alarms over
+  the time on test before them) is at most r*, the detection fraction there (None without
+  a curve, or when no level of the curve is that quiet);
 * ranking (``rank``, isolating detectors only): by correct-diagnosis rate, then ROC AUC,
   then detection rate, descending; ``detection_rank`` (every detector, detection-only ones
   included): by ROC AUC, then detection rate at r*, then detection rate, descending.
@@ -43,7 +45,8 @@ def operating_characteristic(r: dict) -> dict | None:
     -------
     dict of lists over the G levels, or None without a curve: ``levels``;
     ``arl_false_alarm_h`` (h; None where no run alarms before its onset: infinite);
-    ``runs_with_pre_onset_alarm``; ``pre_onset_alarms_per_hour`` (those runs / T);
+    ``runs_with_pre_onset_alarm``; ``false_alarms_per_hour`` (1 / ARL_FA, 0 where no run
+    alarms);
     ``mean_delay_s`` (None where no fault run is detected); ``detection_fraction``
     (None without fault runs); ``exposure_h`` (T).
     """
@@ -67,7 +70,7 @@ def operating_characteristic(r: dict) -> dict | None:
         "levels": [float(h) for h in curve.levels],
         "arl_false_alarm_h": [float(t / 3600.0 / n) if n else None for t, n in zip(on_test_s, k)],
         "runs_with_pre_onset_alarm": [int(n) for n in k],
-        "pre_onset_alarms_per_hour": [float(n / hours) if hours > 0 else None for n in k],
+        "false_alarms_per_hour": [float(n * 3600.0 / t) if t > 0 else None for t, n in zip(on_test_s, k)],
         "mean_delay_s": [float(d / n) if n else None for d, n in zip(delay.sum(0), n_hit)],
         "detection_fraction": [float(n / n_fault) if n_fault else None for n in n_hit],
         "exposure_h": hours,
@@ -82,7 +85,7 @@ def detection_at_false_alarm_rate(r: dict, target_per_hour: float = DEFAULT_FALS
     r : dict
         A run table with an operating ``curve`` (else the value is None).
     target_per_hour : float
-        The false-alarm rate r* (runs with a pre-onset alarm per fault-free hour).
+        The false-alarm rate r* (1 / ARL_FA, per hour).
 
     Returns
     -------
@@ -100,8 +103,8 @@ def detection_at_false_alarm_rate(r: dict, target_per_hour: float = DEFAULT_FALS
     if not oc["exposure_h"]:
         return out | {"note": "no pre-onset time"}
     n_fault = int(r["fault"].sum())
-    for g, rate in enumerate(oc["pre_onset_alarms_per_hour"]):
-        if rate <= target_per_hour:
+    for g, rate in enumerate(oc["false_alarms_per_hour"]):
+        if rate is not None and rate <= target_per_hour:
             frac = oc["detection_fraction"][g]
             hits = 0 if frac is None else round(frac * n_fault)
             return out | {"level": oc["levels"][g], "false_alarms_per_hour": rate, "detection_rate": frac,

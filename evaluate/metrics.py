@@ -232,7 +232,7 @@ def compute_metrics(ds, record: DetectorRecord | None = None, h_ref: float | Non
     h_ref : float, optional
         Scale of its scores (see :func:`run_table`).
     target_false_alarms_per_hour : float
-        The false-alarm rate (runs with a pre-onset alarm per fault-free hour) at which the
+        The false-alarm rate (1 / ARL_FA, per hour; :mod:`.leaderboard`) at which the
         detection rate of the operating curve is read.
 
     Returns

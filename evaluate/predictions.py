@@ -495,6 +495,7 @@ def _load_record_file(path: str, ds, name: str | None) -> Predictions:
             raise PredictionsError(f"{path}: trajectory_index: missing")
         index = f["trajectory_index"][...].astype(np.int64)
         record = read_detector(f[f"detectors/{names[0]}"])
+        attr_name = str(_scalar(f.attrs["detector"])) if "detector" in f.attrs else None
     ds_index = np.asarray(ds.labels["trajectory_index"], dtype=np.int64)
     if len(index) != len(ds_index) or set(index.tolist()) != set(ds_index.tolist()):
         raise PredictionsError(f"{path}: trajectory_index: not the {len(ds_index)} trajectories of {ds.name}")
@@ -503,7 +504,7 @@ def _load_record_file(path: str, ds, name: str | None) -> Predictions:
     curve = record.curve
     if curve is not None:
         curve = OperatingCurve(curve.levels, curve.first_pre_s[pos], curve.first_post_s[pos])
-    return Predictions(DetectorRecord(name or record.name, v, curve, record.isolates,
+    return Predictions(DetectorRecord(name or attr_name or record.name, v, curve, record.isolates,
                                       record.description), 1.0, path)
 
 

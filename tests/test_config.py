@@ -114,8 +114,14 @@ def test_the_data_hash_is_stable_and_ignores_a_compiled_backend():
     compiled run's hash leaves the backend out (0.4.0's datasets, made before it was a key,
     kept theirs until data version 5); another backend computes other bits, so it is
     another dataset."""
-    assert run_config().data_hash() == "b421e7f02d079675"
-    assert run_config("experiment=paper_table2").data_hash() == "637197181be96c7c"
+    assert run_config().data_hash() == "e5ea94635d2c995e"
+    assert run_config("experiment=paper_table2").data_hash() == "876926bff72d2d3f"
     assert run_config("backend=torch").data_hash() != run_config().data_hash()
+    # the detectors that run, not their order, and only the settings of those that run
+    assert (run_config("detectors=[chi2,cusum]").data_hash()
+            == run_config("detectors=[cusum,chi2]").data_hash() != run_config().data_hash())
+    assert run_config("detection.chi2.window_s=60").data_hash() == run_config().data_hash()
+    assert (run_config("detectors=[chi2]", "detection.chi2.window_s=60").data_hash()
+            != run_config("detectors=[chi2]").data_hash())
 
 

@@ -16,7 +16,7 @@ import dataclasses
 import enum
 import os
 import typing
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Optional
 
 import hydra
@@ -105,11 +105,15 @@ def detect(dataset: str, detector: str, output: str | None = None, fit: bool = F
         extra = {"model": os.path.abspath(model),
                  "model_training_config_hash": det.metadata["training"]["config_hash"]}
     else:
-        det = make_offline_detector(detector, ds, *dataset_settings(ds, detection, diagnosis))
+        settings = dataset_settings(ds, detection, diagnosis)
+        det = make_offline_detector(detector, ds, *settings)
         extra = {}
     output = output or os.path.join(
         "predictions", f"{ds.name}-{ds.attrs['config_hash']}-{detector}.h5")
-    record = run_offline(det, ds, batch=batch, samples=samples)
+    sigma0 = None if detector == "learned" else settings[1].sigma0
+    record = run_offline(det, ds, sigma0=sigma0, batch=batch, samples=samples)
+    if record.name in ds.detector_names:  # the pass's own record keeps the name
+        record = replace(record, name=f"{record.name}_offline")
     write_predictions(output, ds, record, extra)
     v = record.verdicts
     faulty = ds.labels["fault_sensor"] >= 0

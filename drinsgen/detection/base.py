@@ -76,13 +76,49 @@ class DetectorInput:
 
 
 class Detector(Protocol):
+    """What every detector implements (see the module docstring).
+
+    Attributes
+    ----------
+    name : str
+        Its name in ``/detectors/<name>`` and on the leaderboard.
+    isolates : bool
+        Whether it names a sensor with its alarms (False: detection only, sensor −1).
+    description : str
+        One line: the method and its settings.
+    """
+
     name: str
     isolates: bool
     description: str
 
-    def reset(self, meta: DetectorMeta) -> None: ...
+    def reset(self, meta: DetectorMeta) -> None:
+        """Start over for a batch of ``meta.n_trajectories`` runs.
 
-    def update(self, chunk: DetectorInput) -> tuple[torch.Tensor, torch.Tensor]: ...
+        Parameters
+        ----------
+        meta : DetectorMeta
+            B, the input step (s), σ_0 (12,) and how the inputs were stored.
+        """
+
+    def update(self, chunk: DetectorInput) -> tuple[torch.Tensor, torch.Tensor]:
+        """Consume the next n steps.
+
+        Parameters
+        ----------
+        chunk : DetectorInput
+            The chunk's observations and filter outputs, (B, n, …).
+
+        Returns
+        -------
+        statistic : (B, n) float64
+            Normalised: the detector alarms where it exceeds 1.
+        sensor : (B, n) int64
+            The sensor it blames at each step (−1: none).
+        alarm_state : (B, n) bool, optional
+            A third element, its own decision where ``statistic > 1`` could differ from
+            it by a rounding.
+        """
 
 
 class AlarmTracker:
@@ -121,9 +157,20 @@ class AlarmTracker:
 
     def update(self, statistic: torch.Tensor, sensor: torch.Tensor, t_s: torch.Tensor,
                alarm_state: torch.Tensor | None = None) -> None:
-        """Consume one chunk: ``statistic`` (B, n) normalised, ``sensor`` (B, n) int (−1: none),
-        ``t_s`` (n,); ``alarm_state`` (B, n) bool overrides ``statistic > 1`` (equal to it
-        but for rounding, when the detector decides on its own scale)."""
+        """Consume one chunk of a detector's answers.
+
+        Parameters
+        ----------
+        statistic : (B, n) float
+            Normalised statistic (alarm iff > 1); NaN counts as 0.
+        sensor : (B, n) int
+            Blamed sensor per step (−1: none).
+        t_s : (n,) float64
+            The steps' times (s).
+        alarm_state : (B, n) bool, optional
+            Overrides ``statistic > 1`` (equal to it but for rounding, when the detector
+            decides on its own scale).
+        """
         s = torch.nan_to_num(statistic.to(torch.float64).cpu(), nan=0.0)
         t = t_s.to(torch.float64).cpu()
         self._passages(s, t)
@@ -202,7 +249,8 @@ class LagBuffer:
     def lagged(self, x: torch.Tensor) -> torch.Tensor:
         """x (B, n, …) → (B, n, …) with entry k = x_{k−L}."""
         if self.hist is None:
-            self.hist = torch.zeros((x.shape[0], self.lag) + tuple(x.shape[2:]), dtype=x.dtype)
+            self.hist = torch.zeros((x.shape[0], self.lag) + tuple(x.shape[2:]), dtype=x.dtype,
+                                    device=x.device)
         cat = torch.cat([self.hist, x], 1)
         self.hist = cat[:, -self.lag:]
         return cat[:, :x.shape[1]]

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 
 import torch
-from scipy.stats import chi2
 
 from ..estimation.diagnosis import sliding_sum
 from .base import DetectorInput, DetectorMeta, LagBuffer
@@ -55,6 +54,7 @@ class Chi2Detector:
         self.w = meta.steps_per_sample if meta.sample_is_mean else 1
         self.N = max(1, int(round(s.window_s / meta.dt_s)))
         alpha = s.false_alarm_per_h * s.window_s / 3600.0
+        from scipy.stats import chi2  # here: the commands need not import scipy to start
         self.critical = float(chi2.isf(alpha, self.m * self.N * self.w))
         self.hist = torch.zeros(meta.n_trajectories, self.N - 1, dtype=torch.float64)
         lag = max(1, int(round(s.isolation_lag_s / meta.dt_s)))
@@ -66,13 +66,13 @@ class Chi2Detector:
     def update(self, chunk: DetectorInput):
         f = chunk.filters[self.s.variant]
         q = f["nis"].to(torch.float64) * self.w
+        if self.hist.device != q.device:  # the state follows the filter's device
+            self.hist, self.sigma0 = self.hist.to(q.device), self.sigma0.to(q.device)
         cat = torch.cat([self.hist, q], 1)
-        # the windows that reach before the first sample see zeros: fewer degrees of freedom,
-        # a conservative test in the first window
         window = sliding_sum(cat, self.N)
         self.hist = cat[:, cat.shape[1] - (self.N - 1):]
         n = q.shape[1]
-        decided = (self.n_seen + torch.arange(1, n + 1)) % self.N == 0  # the disjoint windows' ends
+        decided = (self.n_seen + torch.arange(1, n + 1, device=q.device)) % self.N == 0  # the windows' ends
         window = torch.where(decided, window, torch.zeros((), dtype=window.dtype))
         self.n_seen += n
         theta = f["theta"].to(torch.float64)
@@ -81,10 +81,4 @@ class Chi2Detector:
         return statistic, torch.argmax(change, -1)
 
 
-def nominal_threshold(settings: Chi2Settings, dt_s: float, n_obs: int = 9) -> float:
-    """c of the test at its nominal rate (for documentation and tests)."""
-    N = max(1, int(round(settings.window_s / dt_s)))
-    return float(chi2.isf(settings.false_alarm_per_h * settings.window_s / 3600.0, n_obs * N))
-
-
-__all__ = ["Chi2Detector", "nominal_threshold"]
+__all__ = ["Chi2Detector"]

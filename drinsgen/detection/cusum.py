@@ -21,7 +21,13 @@ from .settings import CusumSettings
 
 
 class CusumDetector:
-    """CUSUM on the estimates of filter ``settings.variant``."""
+    """CUSUM on the estimates of filter ``settings.variant``.
+
+    Parameters
+    ----------
+    settings : CusumSettings
+        The filter variant, κ (σ_0), h (σ_0·s) and the settling time (s).
+    """
 
     name = "cusum"
     isolates = True
@@ -40,15 +46,19 @@ class CusumDetector:
         self.g_neg = torch.zeros(B, 12, dtype=torch.float64)
 
     def update(self, chunk: DetectorInput):
-        u = chunk.filters[self.s.variant]["theta"].to(torch.float64) / self.sigma0
+        theta = chunk.filters[self.s.variant]["theta"].to(torch.float64)
+        if self.g_pos.device != theta.device:  # the state follows the filter's device
+            self.sigma0, self.g_pos, self.g_neg = (a.to(theta.device) for a in
+                                                   (self.sigma0, self.g_pos, self.g_neg))
+        u = theta / self.sigma0
         k, dt = self.s.drift_sigma, self.dt
         B, n, _ = u.shape
-        g = torch.empty(B, n, 12, dtype=torch.float64)
+        g = torch.empty(B, n, 12, dtype=torch.float64, device=u.device)
         gp, gn = self.g_pos, self.g_neg
         # Page's recursion is sequential in time; each step is one vector operation over the batch
         inc_pos, inc_neg = (u - k) * dt, (-u - k) * dt
         # before the estimates settle (the filter's first half hour) the sums stay at zero
-        settling = (chunk.t_s.to(torch.float64) < self.s.settle_s).view(1, -1, 1)
+        settling = (chunk.t_s.to(u.device, torch.float64) < self.s.settle_s).view(1, -1, 1)
         inc_pos = inc_pos.masked_fill(settling, -float("inf"))
         inc_neg = inc_neg.masked_fill(settling, -float("inf"))
         for j in range(n):

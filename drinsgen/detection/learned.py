@@ -188,10 +188,12 @@ def training_rows(ds: Dataset, settings: LearnedSettings, sigma0, batch: int = 2
     sensor, onset = labels["fault_sensor"].astype(np.int64), labels["fault_time_s"].astype(np.float64)
     onset = np.where(sensor >= 0, np.nan_to_num(onset, nan=np.inf), np.inf)
     total = ds.n_runs * int((ds.time_s >= settings.settle_s).sum())
-    # each row kept with the same probability: a uniform draw without holding every row
+    # each row kept with the same probability: a uniform draw without holding every row,
+    # drawn per (run, sample) from a generator of its own run, so that the rows kept do not
+    # depend on how the runs are cut into blocks
     keep_p = min(1.0, 1.05 * settings.max_rows / max(1, total))
-    rng = np.random.default_rng(settings.seed)
-    X, y = [], []
+    T = len(ds.time_s)
+    X, y, keys = [], [], []
     feats = None
     for block, chunk in detector_inputs(ds, batch=batch):
         if block.first:
@@ -201,15 +203,22 @@ def training_rows(ds: Dataset, settings: LearnedSettings, sigma0, batch: int = 2
         settled = t >= settings.settle_s
         after = t[None, :] >= onset[block.runs][:, None]
         cls = np.where(after, sensor[block.runs][:, None] + 1, 0)
-        x, cls = x[:, settled].reshape(-1, x.shape[-1]), cls[:, settled].reshape(-1)
+        key = block.runs[:, None].astype(np.int64) * T + (block.start + np.arange(len(t)))[None, :]
+        x, cls, key = (x[:, settled].reshape(-1, x.shape[-1]), cls[:, settled].reshape(-1),
+                       key[:, settled].reshape(-1))
         if keep_p < 1.0:
-            kept = rng.random(len(cls)) < keep_p
-            x, cls = x[kept], cls[kept]
+            u = np.stack([np.random.default_rng([settings.seed, int(r)]).random(T)
+                          [block.start:block.start + len(t)][settled] for r in block.runs])
+            kept = u.reshape(-1) < keep_p
+            x, cls, key = x[kept], cls[kept], key[kept]
         X.append(x)
         y.append(cls)
-    X, y = np.concatenate(X), np.concatenate(y)
+        keys.append(key)
+    order = np.argsort(np.concatenate(keys), kind="stable")  # run, then sample: block-free
+    X, y = np.concatenate(X)[order], np.concatenate(y)[order]
     if len(y) > settings.max_rows:
-        keep = np.sort(rng.choice(len(y), settings.max_rows, replace=False))
+        keep = np.sort(np.random.default_rng(settings.seed).choice(len(y), settings.max_rows,
+                                                                  replace=False))
         X, y = X[keep], y[keep]
     return X, y
 

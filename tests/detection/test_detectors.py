@@ -125,8 +125,41 @@ def test_chi2_exceeds_its_threshold_with_probability_alpha_on_consistent_innovat
     assert (s[:, 120:][:, (np.arange(T - 120) + 1) % 20 != 0] == 0).all()  # decided there only
     alpha = 36.0 * 20.0 / 3600.0
     assert abs((ends > 1).mean() - alpha) < 4 * np.sqrt(alpha * (1 - alpha) / ends.size)
-    # the threshold is the χ²(9N) quantile
-    assert Chi2Detector(settings).description and chi2_dist.sf(9 * 20 * 1.0, 180) > alpha
+    # the threshold is the χ²(9N) quantile at α
+    det = Chi2Detector(settings)
+    det.reset(DetectorMeta(1, 1.0, SIGMA0))
+    assert det.critical == pytest.approx(chi2_dist.isf(alpha, 9 * 20))
+
+
+def test_chi2_on_interval_means_keeps_its_nominal_rate():
+    """Stored with store.reduce=mean, a sample is the mean of w steps' NIS: w times it is
+    χ²(9w), and the window over N stored samples is χ²(9wN) at the same nominal rate."""
+    settings = Chi2Settings(window_s=120.0, false_alarm_per_h=6.0, isolation_lag_s=60.0)
+    rng = np.random.default_rng(4)
+    B, T, w = 20000, 12, 60  # 12 one-minute means: six disjoint 2-min windows per run
+    nis = rng.chisquare(9 * w, size=(B, T)) / w
+    det = Chi2Detector(settings)
+    det.reset(DetectorMeta(B, 60.0, SIGMA0, steps_per_sample=w, sample_is_mean=True))
+    s, _ = det.update(DetectorInput(torch.arange(1, T + 1) * 60.0, None,
+                                    {"kf": {"nis": torch.as_tensor(nis),
+                                            "theta": torch.zeros(B, T, 12, dtype=torch.float64)}}))
+    ends = s.numpy()[:, 2::2]  # window ends at samples 2, 4, …, declared one sample late
+    alpha = 6.0 * 120.0 / 3600.0
+    assert abs((ends > 1).mean() - alpha) < 4 * np.sqrt(alpha * (1 - alpha) / ends.size)
+
+
+def test_detector_state_follows_the_inputs_device():
+    """The detectors keep their state where their inputs are (a filter on CUDA): here on the
+    'meta' device, which has shapes and no values, so any CPU tensor in the way fails."""
+    B, T = 3, 40
+    for det, rows in ((Chi2Detector(Chi2Settings(window_s=10.0, isolation_lag_s=5.0)), "nis"),
+                      (CusumDetector(CusumSettings(settle_s=0.0)), "theta")):
+        det.reset(DetectorMeta(B, 1.0, SIGMA0))
+        inp = {"nis": torch.empty(B, T, dtype=torch.float64, device="meta"),
+               "theta": torch.empty(B, T, 12, dtype=torch.float64, device="meta")}
+        s, who = det.update(DetectorInput(torch.arange(1, T + 1, dtype=torch.float64, device="meta"),
+                                          None, {"kf": inp, "rnstf": inp}))
+        assert s.device.type == "meta" and who.shape == (B, T), rows
 
 
 def test_chi2_detects_a_burst_and_names_the_sensor_that_moved():

@@ -143,13 +143,14 @@ def test_arl_and_delay_of_a_hand_built_curve(ds):
     # delays τ_post − onset: (100, 100, 500, 100), (500, 300, 400), (800)
     assert oc["mean_delay_s"] == pytest.approx([200.0, 400.0, 800.0])
     assert oc["detection_fraction"] == [1.0, 0.75, 0.25]
-    assert oc["pre_onset_alarms_per_hour"] == pytest.approx([3 / hours, 2 / hours, 0.0])
+    # the false-alarm rate 1 / ARL: alarms over the time on test before them
+    assert oc["false_alarms_per_hour"] == pytest.approx([3 / (6600.0 / 3600), 2 / (10100.0 / 3600), 0.0])
     # the lowest level with at most 0.01 false alarms per hour is 2: 1 of 4 detected there
     fa = m["detection_at_false_alarm_rate"]
     assert (fa["level"], fa["detection_rate"], fa["false_alarms_per_hour"]) == (2.0, 0.25, 0.0)
-    # at 0.6 per hour level 1 qualifies (2 / 3.94 h = 0.51 per hour)
+    # at 0.75 per hour level 1 qualifies (2 alarms in 2.81 h on test = 0.71 per hour)
     fa = compute_metrics(ds, record("curved", curve=OperatingCurve(LEVELS, PRE, POST)),
-                         target_false_alarms_per_hour=0.6)["detection_at_false_alarm_rate"]
+                         target_false_alarms_per_hour=0.75)["detection_at_false_alarm_rate"]
     assert (fa["level"], fa["detection_rate"]) == (1.0, 0.75)
     assert fa["detection_rate_ci95"] == pytest.approx([0.3006, 0.9544], abs=1e-4)
     assert compute_metrics(ds, record("flat"))["detection_at_false_alarm_rate"]["detection_rate"] is None
