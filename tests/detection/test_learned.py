@@ -94,3 +94,15 @@ def test_classes_are_balanced_none_against_the_faults():
     w = class_weights(y)
     assert np.isclose(w[y == 0].sum(), w[y > 0].sum())
     assert np.isclose(w[y == 3].sum(), w[y == 7].sum())
+
+
+def test_the_training_rows_do_not_depend_on_the_block_size(train):
+    """Subsampled rows are drawn per (run, sample): any batch gives the same training set."""
+    from drinsgen.detection.learned import training_rows
+    from drinsgen.detection.offline import dataset_settings
+    settings = LearnedSettings(max_rows=2000)
+    sigma0 = dataset_settings(train)[1].sigma0
+    (xa, ya), (xb, yb) = (training_rows(train, settings, sigma0, batch=b) for b in (3, 16))
+    assert len(ya) == 2000
+    np.testing.assert_array_equal(ya, yb)
+    np.testing.assert_array_equal(xa, xb)
