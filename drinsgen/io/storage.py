@@ -26,8 +26,9 @@ Layout (schema ``drinsgen/1``; documented in ``datasets/README.md``)::
     /filter/normalisation   (9,)        Λ² used by the rnstf variant
     /truth/x                (B, T, 30)  optional true error states (SI)
 
-The (B, T, …) series and the observations are samples at each interval's end or interval
-means (``reduce``; :mod:`drinsgen.io.decimate`); the truth is always sampled.
+The (B, T, …) series and ``/observations/z`` are samples at each interval's end or interval
+means (``reduce``; :mod:`drinsgen.io.decimate`); the truth, the encoder angles and the ship's
+motion are always the values at the interval's end.
 
 The file is written as ``NAME.h5.partial`` and renamed to ``NAME.h5`` only after every
 array and the ``complete`` flag are on disk, so a killed run never leaves a file that
