@@ -36,6 +36,7 @@ import numpy as np
 import torch
 
 from .. import __version__
+from ..estimation.diagnosis import sliding_sum
 from ..io.data import Dataset
 from ..model.sensors import N_SENSORS
 from .base import DetectorInput, DetectorMeta, LagBuffer
@@ -103,8 +104,7 @@ class Trailing:
         if self.hist is None:
             self.hist = torch.zeros(x.shape[0], W - 1, dtype=x.dtype)
         cat = torch.cat([self.hist, x], 1)
-        c = torch.nn.functional.pad(torch.cumsum(cat, 1), (1, 0))
-        sums = c[:, W:] - c[:, :-W]
+        sums = sliding_sum(cat, W)  # the same sums whatever the blocks (a cumsum's are not)
         count = torch.clamp(self.n_seen + torch.arange(1, x.shape[1] + 1), max=W)
         self.hist = cat[:, cat.shape[1] - (W - 1):]
         self.n_seen += x.shape[1]
