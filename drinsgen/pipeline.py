@@ -22,14 +22,14 @@ import torch
 
 from .backend import describe
 from .config import RunConfig
-from .detection import (AlarmTracker, BayesDetector, DetectorInput, DetectorMeta, concatenate,
-                        make_detector, variant_needed)
+from .detection import (AlarmTracker, BayesDetector, DetectorInput, DetectorMeta, make_detector,
+                        variant_needed)
 from .detection.settings import VARIANT_OF
 from .estimation.calibration import calibrate_normalisation
 from .estimation.diagnosis import Diagnoser
 from .estimation.filter import StrongTrackingFilter
 from .io.decimate import Decimator, chunk_multiple
-from .io.definitions import DetectorRecord, Verdicts, correct_diagnosis
+from .io.definitions import DetectorRecord, Verdicts, concatenate_records, correct_diagnosis
 from .io.storage import ShardWriter, shard_filename, shard_status
 from .model.faults import FaultLabels, FaultScenario, draw_labels
 from .model.nominal import NominalModel
@@ -276,7 +276,7 @@ def run_shard(rc: RunConfig) -> ShardResult:
             parts.append(run_batch(rc, indices[sl], _subset(labels, sl), weights, on_chunk))
         verdicts = Verdicts(*[np.concatenate([getattr(p[0], f) for p in parts])
                               for f in Verdicts.__dataclass_fields__])
-        records = [concatenate([p[2][j] for p in parts]) for j in range(len(rc.detectors))]
+        records = [concatenate_records([p[2][j] for p in parts]) for j in range(len(rc.detectors))]
         resets = int(sum(p[1].sum() for p in parts))
         if resets:
             log.warning("%s: the filter reset a lost variance at %d trajectory-steps (float32 "

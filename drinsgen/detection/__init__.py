@@ -13,7 +13,7 @@ the ``drinsgen-detect`` command, :mod:`.app`).  The learned one runs only offlin
 from __future__ import annotations
 
 from ..estimation.diagnosis import DiagnosisSettings
-from .base import AlarmTracker, Detector, DetectorInput, DetectorMeta, concatenate
+from .base import AlarmTracker, Detector, DetectorInput, DetectorMeta
 from .bayes import BayesDetector
 from .chi2 import Chi2Detector
 from .cusum import CusumDetector
@@ -41,4 +41,4 @@ def variant_needed(name: str, detection: DetectionSettings) -> str:
 
 __all__ = ["AlarmTracker", "Detector", "DetectorInput", "DetectorMeta", "BayesDetector",
            "Chi2Detector", "CusumDetector", "DETECTORS", "IN_PASS", "OFFLINE_ONLY",
-           "make_detector", "variant_needed", "concatenate"]
+           "make_detector", "variant_needed"]

@@ -29,8 +29,8 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from ..io.definitions import (PASSAGE_LEVELS, DetectorRecord, OperatingCurve, Verdicts,
-                              earliest, first_passages)
+from ..io.definitions import (PASSAGE_LEVELS, OperatingCurve, Verdicts, earliest,
+                              first_passages)
 
 
 @dataclass(frozen=True)
@@ -221,18 +221,6 @@ class AlarmTracker:
         return OperatingCurve(self.levels.copy(), self.first_pre.copy(), self.first_post.copy())
 
 
-def concatenate(records: list[DetectorRecord]) -> DetectorRecord:
-    """The records of consecutive batches of one detector as one record."""
-    r0 = records[0]
-    v = Verdicts(*(np.concatenate([getattr(r.verdicts, k) for r in records])
-                   for k in Verdicts.__dataclass_fields__))
-    curve = None
-    if all(r.curve is not None for r in records):
-        curve = OperatingCurve(r0.curve.levels, np.concatenate([r.curve.first_pre_s for r in records]),
-                               np.concatenate([r.curve.first_post_s for r in records]))
-    return DetectorRecord(r0.name, v, curve, r0.isolates, r0.description)
-
-
 class LagBuffer:
     """x_{k−L} for every step k of consecutive chunks (zeros before the first sample).
 
@@ -256,4 +244,4 @@ class LagBuffer:
         return cat[:, :x.shape[1]]
 
 
-__all__ = ["Detector", "DetectorMeta", "DetectorInput", "AlarmTracker", "LagBuffer", "concatenate"]
+__all__ = ["Detector", "DetectorMeta", "DetectorInput", "AlarmTracker", "LagBuffer"]

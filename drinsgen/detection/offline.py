@@ -27,9 +27,9 @@ import torch
 
 from ..estimation.diagnosis import DiagnosisSettings
 from ..io.data import Dataset
-from ..io.definitions import PASSAGE_LEVELS, DetectorRecord
+from ..io.definitions import PASSAGE_LEVELS, DetectorRecord, concatenate_records
 from . import make_detector, variant_needed
-from .base import AlarmTracker, DetectorInput, DetectorMeta, concatenate
+from .base import AlarmTracker, DetectorInput, DetectorMeta
 from .settings import IN_PASS, Chi2Settings, CusumSettings, DetectionSettings
 
 #: stored array → key of a filter's entry in :class:`DetectorInput`
@@ -221,7 +221,7 @@ def run_offline(detector, ds: Dataset, sigma0=None, batch: int = 256, samples: i
                                         detector.isolates, detector.description))
     if not parts:
         raise ValueError(f"runs: none selected of the {ds.n_runs} runs of {ds.name}")
-    record = concatenate(parts)
+    record = concatenate_records(parts)
     every, reduce = float(ds.attrs["every_s"]), str(ds.attrs.get("reduce", "sample"))
     record.description = (f"{record.description}; run over the stored {stored_variant(ds)} "
                           f"series (every {every:g} s, {reduce})")

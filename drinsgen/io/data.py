@@ -24,7 +24,7 @@ import numpy as np
 import torch
 import yaml
 
-from .definitions import DetectorRecord, OperatingCurve, Verdicts
+from .definitions import DetectorRecord, concatenate_records
 from .storage import SCHEMA, read_detector, shard_filename
 
 SERIES = ("residuals", "estimates/theta", "diagnosis/d", "diagnosis/fading", "truth/x")
@@ -268,14 +268,7 @@ class Dataset:
                 if f"detectors/{name}" not in f:
                     raise DatasetError(f"{p}: no detectors/{name}, which the first shard has")
                 parts.append(read_detector(f[f"detectors/{name}"]))
-        v = Verdicts(*(np.concatenate([getattr(r.verdicts, k) for r in parts])
-                       for k in Verdicts.__dataclass_fields__))
-        curve = None
-        if all(r.curve is not None for r in parts):
-            curve = OperatingCurve(parts[0].curve.levels,
-                                   np.concatenate([r.curve.first_pre_s for r in parts]),
-                                   np.concatenate([r.curve.first_post_s for r in parts]))
-        return DetectorRecord(name, v, curve, parts[0].isolates, parts[0].description)
+        return concatenate_records(parts)
 
     @property
     def thresholds(self) -> np.ndarray:

@@ -131,6 +131,19 @@ class DetectorRecord:
     description: str = ""
 
 
+def concatenate_records(records: list[DetectorRecord]) -> DetectorRecord:
+    """Records of one detector over consecutive sets of runs (batches, shards) as one record:
+    the verdicts and first passages concatenated, the curve kept only if every part has one."""
+    r0 = records[0]
+    v = Verdicts(*(np.concatenate([getattr(r.verdicts, k) for r in records])
+                   for k in Verdicts.__dataclass_fields__))
+    curve = None
+    if all(r.curve is not None for r in records):
+        curve = OperatingCurve(r0.curve.levels, np.concatenate([r.curve.first_pre_s for r in records]),
+                               np.concatenate([r.curve.first_post_s for r in records]))
+    return DetectorRecord(r0.name, v, curve, r0.isolates, r0.description)
+
+
 __all__ = ["SENSOR_NAMES", "N_SENSORS", "NO_FAULT", "is_gyro", "sensor_index", "Verdicts",
-           "OperatingCurve", "DetectorRecord", "PASSAGE_LEVELS", "correct_diagnosis", "first_passages", "earliest"]
+           "OperatingCurve", "DetectorRecord", "PASSAGE_LEVELS", "correct_diagnosis", "first_passages", "earliest", "concatenate_records"]
 

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from test_evaluate import RUNS, write_dataset
 
-from drinsgen.evaluate.app import evaluate
 from drinsgen.evaluate.metrics import compute_metrics, run_table
 from drinsgen.evaluate.predictions import PredictionsError, load_predictions, write_predictions
 from drinsgen.io.data import open_dataset
