@@ -22,8 +22,8 @@ import torch
 
 from .backend import describe
 from .config import RunConfig
-from .detection import (AlarmTracker, BayesDetector, DetectorInput, DetectorMeta, make_detector,
-                        variant_needed)
+from .detection import (AlarmTracker, BayesDetector, DetectorInput, DetectorMeta, decision,
+                        make_detector, variant_needed)
 from .detection.settings import VARIANT_OF
 from .estimation.calibration import calibrate_normalisation
 from .estimation.diagnosis import Diagnoser
@@ -160,15 +160,14 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
         unit = sensor_unit_si(outputs[primary].theta)
         d = {v: diag.update(outputs[v].theta, chunk.t_s, unit=unit) for v, diag in diagnosers.items()}
         for name, v in bayes.items():  # the curve only: the Diagnoser gives the verdicts
-            statistic = diagnosers[v].statistic
-            trackers[name].update(statistic, torch.zeros(statistic.shape, dtype=torch.long), chunk.t_s)
+            trackers[name].update(diagnosers[v].statistic, None, chunk.t_s)
         if others:
             inputs = DetectorInput(chunk.t_s, z, {
                 v: {"residual": o.residual, "innovation_var": o.innovation_var, "nis": o.nis,
                     "theta": o.theta / unit, "fading": o.fading, **({"d": d[v]} if v in d else {})}
                 for v, o in outputs.items()})
             for det in others:
-                statistic, sensor, state = _decision(det.update(inputs))
+                statistic, sensor, state = decision(det.update(inputs))
                 trackers[det.name].update(statistic, sensor, chunk.t_s, state)
         if on_chunk is not None:
             on_chunk(chunk, x, z, outputs, d[primary])
@@ -184,11 +183,6 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
             v = trackers[name].verdicts()
         records.append(DetectorRecord(name, v, trackers[name].curve(), det.isolates, det.description))
     return diagnosers[primary].verdicts(), filters[primary].variance_resets.numpy(), records
-
-
-def _decision(result):
-    """(statistic, sensor, alarm state or None) from a detector's answer."""
-    return (result[0], result[1], result[2] if len(result) > 2 else None)
 
 
 def store_strides(rc: RunConfig) -> tuple[int, int]:

@@ -360,7 +360,7 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
     _times(time_s, "time_s", path, duration_s, alarm, index)
 
     # into the dataset's order; runs without an alarm have no sensor and no time
-    pos = np.argsort(index)[np.searchsorted(np.sort(index), ds_index)]
+    pos = _dataset_order(index, ds_index)
     alarm, sensor, time_s = alarm[pos], np.where(alarm, sensor, -1)[pos], np.where(alarm, time_s, np.nan)[pos]
     onset = np.nan_to_num(np.asarray(ds.labels["fault_time_s"], dtype=np.float64), nan=np.inf)
     B = len(ds_index)
@@ -470,6 +470,12 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
     return Predictions(record, threshold, path)
 
 
+def _dataset_order(index: np.ndarray, ds_index: np.ndarray) -> np.ndarray:
+    """Positions in a file's rows (trajectory indices ``index``, the same set as the
+    dataset's) of the dataset's runs ``ds_index``, in the dataset's order."""
+    return np.argsort(index)[np.searchsorted(np.sort(index), ds_index)]
+
+
 def _is_record_file(path: str) -> bool:
     """Whether ``path`` is a record file of ``drinsgen-detect`` (a ``/detectors/<name>`` group
     beside ``trajectory_index``) rather than a user's predictions file."""
@@ -499,7 +505,7 @@ def _load_record_file(path: str, ds, name: str | None) -> Predictions:
     ds_index = np.asarray(ds.labels["trajectory_index"], dtype=np.int64)
     if len(index) != len(ds_index) or set(index.tolist()) != set(ds_index.tolist()):
         raise PredictionsError(f"{path}: trajectory_index: not the {len(ds_index)} trajectories of {ds.name}")
-    pos = np.argsort(index)[np.searchsorted(np.sort(index), ds_index)]
+    pos = _dataset_order(index, ds_index)
     v = Verdicts(*(np.asarray(getattr(record.verdicts, k))[pos] for k in Verdicts.__dataclass_fields__))
     curve = record.curve
     if curve is not None:

@@ -13,7 +13,7 @@ the ``drinsgen-detect`` command, :mod:`.app`).  The learned one runs only offlin
 from __future__ import annotations
 
 from ..estimation.diagnosis import DiagnosisSettings
-from .base import AlarmTracker, Detector, DetectorInput, DetectorMeta
+from .base import AlarmTracker, Detector, DetectorInput, DetectorMeta, decision
 from .bayes import BayesDetector
 from .chi2 import Chi2Detector
 from .cusum import CusumDetector
@@ -41,4 +41,4 @@ def variant_needed(name: str, detection: DetectionSettings) -> str:
 
 __all__ = ["AlarmTracker", "Detector", "DetectorInput", "DetectorMeta", "BayesDetector",
            "Chi2Detector", "CusumDetector", "DETECTORS", "IN_PASS", "OFFLINE_ONLY",
-           "make_detector", "variant_needed"]
+           "make_detector", "variant_needed", "decision"]

@@ -121,6 +121,11 @@ class Detector(Protocol):
         """
 
 
+def decision(result) -> tuple:
+    """(statistic, sensor, alarm state or None) from a detector's answer to ``update``."""
+    return result[0], result[1], (result[2] if len(result) > 2 else None)
+
+
 class AlarmTracker:
     """Verdicts and first passages of one detector from its (B, n) statistic and sensor series.
 
@@ -163,7 +168,7 @@ class AlarmTracker:
         ----------
         statistic : (B, n) float
             Normalised statistic (alarm iff > 1); NaN counts as 0.
-        sensor : (B, n) int
+        sensor : (B, n) int, or None for a curve-only tracker
             Blamed sensor per step (−1: none).
         t_s : (n,) float64
             The steps' times (s).
@@ -244,4 +249,4 @@ class LagBuffer:
         return cat[:, :x.shape[1]]
 
 
-__all__ = ["Detector", "DetectorMeta", "DetectorInput", "AlarmTracker", "LagBuffer"]
+__all__ = ["Detector", "DetectorMeta", "DetectorInput", "AlarmTracker", "LagBuffer", "decision"]

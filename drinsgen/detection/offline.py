@@ -29,7 +29,7 @@ from ..estimation.diagnosis import DiagnosisSettings
 from ..io.data import Dataset
 from ..io.definitions import PASSAGE_LEVELS, DetectorRecord, concatenate_records
 from . import make_detector, variant_needed
-from .base import AlarmTracker, DetectorInput, DetectorMeta
+from .base import AlarmTracker, DetectorInput, DetectorMeta, decision
 from .settings import IN_PASS, Chi2Settings, CusumSettings, DetectionSettings
 
 #: stored array → key of a filter's entry in :class:`DetectorInput`
@@ -213,9 +213,8 @@ def run_offline(detector, ds: Dataset, sigma0=None, batch: int = 256, samples: i
         if block.first:
             detector.reset(offline_meta(ds, len(block.runs), sigma0))
             tracker = AlarmTracker(onsets[block.runs], levels)
-        result = detector.update(chunk)
-        state = result[2] if len(result) > 2 else None
-        tracker.update(result[0], result[1], chunk.t_s, state)
+        statistic, sensor, state = decision(detector.update(chunk))
+        tracker.update(statistic, sensor, chunk.t_s, state)
         if block.last:
             parts.append(DetectorRecord(detector.name, tracker.verdicts(), tracker.curve(),
                                         detector.isolates, detector.description))
