@@ -210,13 +210,22 @@ def arl_delay_figure(detectors: dict[str, dict], path: str):
 
 def delay_by_magnitude_figure(detectors: dict[str, dict], path: str):
     """Mean detection delay per magnitude bin (geometric bin centre), one line per detector."""
+    from matplotlib.ticker import NullFormatter
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
     for ax, (kind, unit) in zip(axes, (("gyro", "°/h"), ("acc", "µg"))):
+        centres = set()
         for name, m in detectors.items():
             rows = [b for b in m.get("per_magnitude_bin", {}).get(kind, []) if b["delay_s"]["mean"] is not None]
             if rows:
-                ax.semilogx([np.sqrt(b["lo"] * b["hi"]) for b in rows], [b["delay_s"]["mean"] for b in rows],
-                            "o-", label=name)
+                x = [np.sqrt(b["lo"] * b["hi"]) for b in rows]
+                centres.update(x)
+                # log-log: delays of detectors an order of magnitude apart stay readable
+                ax.loglog(x, [b["delay_s"]["mean"] for b in rows], "o-", label=name)
+        if centres:
+            # the bins often span less than a decade: label the bin centres, not log minor ticks
+            ticks = sorted(centres)
+            ax.set_xticks(ticks, [f"{c:.4g}" for c in ticks])
+            ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel(f"|fault magnitude| ({unit}), bin centre")
         ax.set_ylabel("mean detection delay (s)")
         ax.set_title("gyro" if kind == "gyro" else "accelerometer")
