@@ -62,6 +62,9 @@ from ..model.sensors import STATE_INDEX
 from ..model.units import ARCSEC, DPH, UG
 
 VARIANTS = ("kf", "stf", "rnstf")
+#: how P is carried: ``covariance`` (P itself), ``square_root`` (its upper-triangular factor
+#: U, P = U Uᵀ), ``auto`` (square_root in float32, covariance in float64)
+FORMS = ("auto", "covariance", "square_root")
 N_NAV2 = 18  # navigation states of both systems (the y basis puts them first)
 
 _SYSTEM_SCALE = [ARCSEC] * 3 + [1e-3] * 3 + [1e-7, 1e-7, 0.1] + [1e-3 * DPH] * 3 + [UG] * 3
@@ -107,6 +110,46 @@ def sum_difference_basis() -> torch.Tensor:
     return t
 
 
+def resolve_form(form: str, dtype) -> str:
+    """``covariance`` or ``square_root`` for ``form`` (one of :data:`FORMS`) in ``dtype``:
+    ``auto`` takes the square-root form in float32, whose 7 digits cannot hold the
+    covariance's range (the common modes near their ceiling, the observed differences far
+    below), and the covariance form in float64, where that range fits and which is faster."""
+    if form not in FORMS:
+        raise ValueError(f"filter.form: {form!r}; allowed: {', '.join(FORMS)}")
+    if form == "auto":
+        return "square_root" if dtype == torch.float32 else "covariance"
+    return form
+
+
+def upper_triangular_factor(a: torch.Tensor) -> torch.Tensor:
+    """The upper-triangular U with a non-negative diagonal and U Uᵀ = A Aᵀ.
+
+    An orthogonal triangularisation of the pre-array A from the right (A Θ = [U 0]), done as
+    the QR decomposition of (J A)ᵀ with J the exchange matrix: (J A)ᵀ = Q R gives
+    A Aᵀ = J Rᵀ R J, so U = J Rᵀ J.  U is unique (the Cholesky factor of A Aᵀ in reversed
+    order), so any orthogonal triangularisation, the compiled kernel's Householder sweep
+    included, gives the same U to rounding.
+
+    Parameters
+    ----------
+    a : (B, n, k) with k ≥ n
+
+    Returns
+    -------
+    (B, n, n): U, upper triangular, diagonal ≥ 0.
+    """
+    r = torch.linalg.qr(a.flip(-2).transpose(-1, -2), mode="r").R
+    u = r.transpose(-1, -2).flip(-2, -1)
+    sign = torch.where(torch.diagonal(u, dim1=-2, dim2=-1) < 0, -1.0, 1.0).to(u.dtype)
+    return u * sign.unsqueeze(-2)
+
+
+def upper_cholesky(p: torch.Tensor) -> torch.Tensor:
+    """U upper triangular with U Uᵀ = P (P (…, n, n) symmetric positive definite)."""
+    return torch.linalg.cholesky(p.flip(-2, -1)).flip(-2, -1)
+
+
 class _TiledState:
     """An attribute of the filter's state (x, P or V) that the compiled kernel may be holding
     in lane tiles: reading or setting it converts the tiles back first."""
@@ -128,6 +171,7 @@ class _TiledState:
 @dataclass(frozen=True)
 class FilterSettings:
     variant: str = "rnstf"
+    form: str = "auto"  # FORMS
     forgetting: float = 0.95  # ρ
     weakening: float = 3.0  # β
     bias_walk_scale: float = 1.0  # multiplies the bias random-walk density of the IMU grade
@@ -148,6 +192,8 @@ class FilterSettings:
     def validate(self):
         if self.variant not in VARIANTS:
             raise ValueError(f"filter.variant: {self.variant!r}; allowed: {', '.join(VARIANTS)}")
+        if self.form not in FORMS:
+            raise ValueError(f"filter.form: {self.form!r}; allowed: {', '.join(FORMS)}")
         if not 0.0 < self.forgetting < 1.0:
             raise ValueError(f"filter.forgetting: {self.forgetting}; allowed: 0 < ρ < 1 "
                              "(the paper: 0.95-0.995)")
@@ -270,14 +316,21 @@ class StrongTrackingFilter:
                              dtype=torch.float64, device=self.device) / self.d ** 2
         self._tiles = None  # the compiled kernel's (x, P, V) in lane tiles, between chunks
         self._model = None  # the compiled kernel's constants (made on its first call)
+        self.form = resolve_form(settings.form, dtype)
         self.x = torch.zeros(batch, 30, **opts)
-        self.P = (self.t @ torch.diag(p0) @ self.t.T).to(dtype).expand(batch, 30, 30).clone()
+        p0_y = self.t @ torch.diag(p0) @ self.t.T
+        if self.form == "square_root":
+            p0_y = upper_cholesky(p0_y)
+        self.C = p0_y.to(dtype).expand(batch, 30, 30).clone()
         self.ceiling = (torch.as_tensor(STATE_CEILING, dtype=torch.float64) ** 2).to(**opts)
         self.q_diag = torch.diagonal(self.q_mat).contiguous()
         off = self.q_mat - torch.diag(self.q_diag)
         assert float(off.abs().max()) <= 1e-12 * float(self.q_diag.abs().max()), \
             "Q must stay diagonal in the y basis"
         self.q_mat = torch.diag(self.q_diag)
+        # Q^½ as the columns of the states Q drives (the square-root form's pre-array)
+        driven = torch.nonzero(self.q_diag > 0).flatten()
+        self.q_sqrt = torch.diag(self.q_diag.sqrt())[:, driven].contiguous()
         # sparse form of H for the kernel: row r = va[r]·y[ia[r]] + vb[r]·y[ib[r]]
         ia, ib, va, vb = [], [], [], []
         for row in self.h.double().cpu():
@@ -310,18 +363,35 @@ class StrongTrackingFilter:
                                         device=self.device)
         self.theta_scale = self.d[torch.tensor(STATE_INDEX, device=self.device)]
 
-    # The state: x (B, 30), P (B, 30, 30) and the fading auxiliaries V (B, m) (None before the
-    # first step).  The compiled kernel keeps them in its lane tiles from chunk to chunk;
-    # reading or setting them here converts them back first.
+    # The state: x (B, 30), C (B, 30, 30) (P itself, or its upper-triangular factor U in the
+    # square-root form) and the fading auxiliaries V (B, m) (None before the first step).  The
+    # compiled kernel keeps them in its lane tiles from chunk to chunk; reading or setting
+    # them here converts them back first.
     x = _TiledState()
-    P = _TiledState()
+    C = _TiledState()
     V = _TiledState()
+
+    @property
+    def P(self) -> torch.Tensor:
+        """(B, 30, 30) the covariance in the scaled y basis (U Uᵀ in the square-root form)."""
+        c = self.C
+        if self.form == "covariance":
+            return c
+        p = c @ c.transpose(-1, -2)
+        return 0.5 * (p + p.transpose(-1, -2))
+
+    @property
+    def U(self) -> torch.Tensor:
+        """(B, 30, 30) the upper-triangular factor of P (square-root form only)."""
+        if self.form != "square_root":
+            raise AttributeError("U: the filter carries P itself (filter.form=covariance)")
+        return self.C
 
     def _untile(self):
         if self._tiles is not None:
             from ..kernels.filter import from_tiles
             B = self.variance_resets.shape[0]
-            self._x, self._P, self._V = (torch.from_numpy(from_tiles(a, B).copy()) for a in self._tiles)
+            self._x, self._C, self._V = (torch.from_numpy(from_tiles(a, B).copy()) for a in self._tiles)
             self._tiles = None
 
     def scaled_transition(self, phi_si: torch.Tensor, dtype=None) -> torch.Tensor:
@@ -393,6 +463,53 @@ class StrongTrackingFilter:
         P = P_pred - K @ pht.transpose(-1, -2)
         return x, P, V, gamma, lam, torch.diagonal(S, dim1=-2, dim2=-1), (nu * nu).sum(-1)
 
+    def reference_sqrt_step(self, f, x, U, V, z):
+        """One step of the square-root form for the whole batch: the same filter as
+        :meth:`reference_step`, with P carried as its upper-triangular factor U (P = U Uᵀ),
+        so that P stays symmetric positive semi-definite by construction and S = H P⁻ Hᵀ + R
+        ≥ R in any precision.  Both products are orthogonal triangularisations of a
+        pre-array (the array algorithms of Kailath, Sayed and Hassibi, *Linear Estimation*,
+        § 12.3), so every number stays within the range of U, half the decades of P.
+
+        Parameters
+        ----------
+        f : (30, 30) Φ_y;  x : (B, 30);  U : (B, 30, 30) upper triangular
+        V : (B, m) or None;  z : (B, m), as in :meth:`reference_step`
+
+        Returns x, U, V, γ, λ, diag S and γᵀ S⁻¹ γ, as :meth:`reference_step` returns.
+        """
+        B, m = x.shape[0], z.shape[-1]
+        # x⁻ = Φ x
+        x = matvec(f, x)
+        # Φ U, a factor of Φ P Φᵀ
+        FU = f @ U
+        # γ = z − H x⁻
+        gamma = z - matvec(self.h, x)
+        lam = None
+        if self.settings.variant != "kf":
+            # M = H Φ P Φᵀ Hᵀ: its diagonal is the squared row norms of H Φ U
+            HFU = self.h @ FU
+            m_diag = (HFU * HFU).sum(-1)
+            # V_k = (ρ V_{k-1} + γγᵀ) / (1 + ρ),  λ = max(1, tr N / tr M)   (eq. 14)
+            lam, V = self._fading(V, gamma, m_diag)
+            # √λ Φ U, a factor of λ Φ P Φᵀ                                    (eq. 13)
+            FU = lam.sqrt().view(-1, 1, 1) * FU
+        # U⁻ U⁻ᵀ = P⁻ = λ Φ P Φᵀ + Q:  [√λ Φ U, Q^½] Θ = [U⁻, 0]
+        U_pred = upper_triangular_factor(torch.cat([FU, self.q_sqrt.expand(B, -1, -1)], -1))
+        # [[U⁻, 0], [H U⁻, R^½]] Θ = [[U, K̄], [0, S^½]]:  S = S^½ S^½ᵀ, K̄ = P⁻ Hᵀ S^-½ᵀ,
+        # U Uᵀ = P⁻ − K̄ K̄ᵀ = P⁻ − P⁻ Hᵀ S⁻¹ H P⁻
+        pre = torch.zeros(B, 30 + m, 30 + m, dtype=x.dtype, device=x.device)
+        pre[:, :30, :30] = U_pred
+        pre[:, 30:, :30] = self.h @ U_pred
+        pre[:, 30:, 30:] = torch.diag(self.r.sqrt())
+        post = upper_triangular_factor(pre)
+        U, k_bar, s_half = post[:, :30, :30], post[:, :30, 30:], post[:, 30:, 30:]
+        # ν = S^-½ γ, so that γᵀ S⁻¹ γ = νᵀ ν
+        nu = torch.linalg.solve_triangular(s_half, gamma.unsqueeze(-1), upper=True).squeeze(-1)
+        # x = x⁻ + K γ = x⁻ + K̄ ν
+        x = x + (k_bar @ nu.unsqueeze(-1)).squeeze(-1)
+        return x, U.contiguous(), V, gamma, lam, (s_half * s_half).sum(-1), (nu * nu).sum(-1)
+
     def run(self, phi_si: torch.Tensor, z_si: torch.Tensor, keep_theta_var: bool = False) -> FilterOutput:
         """Filter one chunk of n steps for the whole batch (eqs. 13-18).
 
@@ -421,29 +538,46 @@ class StrongTrackingFilter:
         svar = torch.empty(B, n, len(self.obs_rows), **opts)
         nis = torch.empty(B, n, **opts)
         pd = torch.empty(B, n, 12, **opts) if keep_theta_var else None
-        x, P, V = self.x, self.P, self.V
+        x, C, V = self.x, self.C, self.V
         for j in range(n):
-            x, P, V, gamma, lam, svar[:, j], nis[:, j] = self.reference_step(phi[j], x, P, V, z[:, j])
+            if self.form == "square_root":
+                x, C, V, gamma, lam, svar[:, j], nis[:, j] = self.reference_sqrt_step(
+                    phi[j], x, C, V, z[:, j])
+                # the variance ceiling, P ← diag(c) P diag(c), is a scaling of U's rows
+                diag = (C * C).sum(-1)
+                if bool((diag > self.ceiling).any()):
+                    C = C * torch.sqrt(torch.clamp(self.ceiling / diag, max=1.0)).unsqueeze(-1)
+                    diag = (C * C).sum(-1)
+            else:
+                x, C, V, gamma, lam, svar[:, j], nis[:, j] = self.reference_step(
+                    phi[j], x, C, V, z[:, j])
+                C, diag = self._bounded(C)
             self.n_steps += 1
-            diag = torch.diagonal(P, dim1=-2, dim2=-1)
-            if bool((diag > self.ceiling).any()):
-                c = torch.sqrt(torch.clamp(self.ceiling / diag, max=1.0))
-                P = P * c.unsqueeze(-1) * c.unsqueeze(-2)
-            lost = ~(torch.diagonal(P, dim1=-2, dim2=-1) > 0)  # see filter_kernel: variance reset
-            if bool(lost.any()):
-                self.variance_resets += lost.any(-1).cpu().long()
-                P = torch.where(lost.unsqueeze(-1) | lost.unsqueeze(-2), torch.zeros_like(P), P)
-                P = P + torch.diag_embed(torch.where(lost, self.ceiling, torch.zeros_like(self.ceiling)))
-            # without this, float32 loses positive definiteness within seconds of the start
-            P = 0.5 * (P + P.transpose(-1, -2))
             xs[:, j] = x
             gammas[:, j] = gamma
             if lam is not None:
                 fading[:, j] = lam
             if keep_theta_var:
-                pd[:, j] = torch.diagonal(P, dim1=-2, dim2=-1)[:, self.theta_index]
-        self.x, self.P, self.V = x, P, V
+                pd[:, j] = diag[:, self.theta_index]
+        self.x, self.C, self.V = x, C, V
         return self._output(xs[..., self.theta_index], gammas, fading, pd, svar, nis)
+
+    def _bounded(self, P):
+        """The covariance form's repairs after an update: the variance ceiling, a variance
+        reset where rounding has lost a variance, and symmetrisation.  Returns P and its
+        diagonal."""
+        diag = torch.diagonal(P, dim1=-2, dim2=-1)
+        if bool((diag > self.ceiling).any()):
+            c = torch.sqrt(torch.clamp(self.ceiling / diag, max=1.0))
+            P = P * c.unsqueeze(-1) * c.unsqueeze(-2)
+        lost = ~(torch.diagonal(P, dim1=-2, dim2=-1) > 0)  # see filter_kernel: variance reset
+        if bool(lost.any()):
+            self.variance_resets += lost.any(-1).cpu().long()
+            P = torch.where(lost.unsqueeze(-1) | lost.unsqueeze(-2), torch.zeros_like(P), P)
+            P = P + torch.diag_embed(torch.where(lost, self.ceiling, torch.zeros_like(self.ceiling)))
+        # without this, float32 loses positive definiteness within seconds of the start
+        P = 0.5 * (P + P.transpose(-1, -2))
+        return P, torch.diagonal(P, dim1=-2, dim2=-1)
 
     def _output(self, theta, gammas, fading, pvar, svar, nis) -> FilterOutput:
         """The outputs in float64 SI, in new tensors (the compiled kernel writes them so)."""
@@ -500,6 +634,29 @@ class StrongTrackingFilter:
         np_dtype = np.float64 if self.dtype == torch.float64 else np.float32
         return a_s.astype(np_dtype), g.astype(np_dtype), ptr, col
 
+    def _sqrt_blocks(self, phi_si: torch.Tensor):
+        """Φ_y for the square-root kernel: its navigation rows (n, 18, 30), formed from the
+        blocks of :meth:`_navigation_blocks` (so both forms filter with the same numbers),
+        their nonzero columns (unions over the chunk) and the Householder sweep's lists for
+        that pattern (:func:`drinsgen.kernels.filter.householder_lists`, found once per
+        pattern).  Returns a :class:`~drinsgen.kernels.filter.SqrtTransition`."""
+        from ..kernels import filter as fk
+        a, g, _, _ = self._navigation_blocks(phi_si)
+        n = a.shape[0]
+        f = np.zeros((n, N_NAV2, 30), a.dtype)
+        f[:, :9, :9] = f[:, 9:, 9:18] = a
+        f[:, :, N_NAV2:N_NAV2 + 6] = np.concatenate([g[..., N_NAV2:N_NAV2 + 6]] * 2, 1)
+        f[:, :9, N_NAV2 + 6:] = -g[..., N_NAV2 + 6:]
+        f[:, 9:, N_NAV2 + 6:] = g[..., N_NAV2 + 6:]
+        nonzero = (f != 0).any(0)
+        key = nonzero.tobytes()
+        if getattr(self, "_sweep_key", None) != key:
+            driven = np.nonzero(self.q_diag.cpu().numpy() > 0)[0]
+            self._sweep_key, self._sweep = key, fk.householder_lists(nonzero, driven)
+        f_ptr = np.cumsum([0] + list(nonzero.sum(1))).astype(np.uint64)
+        f_col = np.nonzero(nonzero)[1].astype(np.uint64)
+        return fk.SqrtTransition(np.ascontiguousarray(f), f_ptr, f_col, *self._sweep)
+
     def _kernel_model(self, np_dtype):
         """The kernel's :class:`~drinsgen.kernels.filter.FilterModel` (made once)."""
         if self._model is None:
@@ -522,15 +679,19 @@ class StrongTrackingFilter:
         import numba
 
         from ..kernels import filter as fk
-        a, g, pat_ptr, pat_col = self._navigation_blocks(phi_si)
+        if self.form == "square_root":
+            tr = self._sqrt_blocks(phi_si)
+            np_dtype = tr.F.dtype.type
+        else:
+            tr = fk.Transition(*self._navigation_blocks(phi_si))
+            np_dtype = tr.A.dtype.type
         B, n, m = z.shape
         tiles = -(-B // fk.LANES)
-        np_dtype = a.dtype.type
         first = self._tiles is None and self._V is None
         if self._tiles is None:
             V = np.zeros((B, m), np_dtype) if self._V is None else self._V.numpy()
             self._tiles = fk.FilterState(*(fk.to_tiles(a, tiles)
-                                           for a in (self._x.numpy(), self._P.numpy(), V)))
+                                           for a in (self._x.numpy(), self._C.numpy(), V)))
         zt = np.ascontiguousarray(z.numpy())  # read trajectory first, as the outputs are written
         # the outputs, trajectory first, padding lanes included (sliced off below: no copy),
         # written by the kernel in float64 SI (what :meth:`_output` makes of the other paths')
@@ -542,8 +703,13 @@ class StrongTrackingFilter:
                                keep_pvar=keep_theta_var, failed=np.zeros((tiles, fk.LANES), np.int8),
                                resets=np.zeros((tiles, fk.LANES), np.int64))
         numba.set_num_threads(max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
-        fk.run_tiles(fk.Transition(a, g, pat_ptr, pat_col), self._kernel_model(np_dtype), zt,
-                     self._tiles, first, out)
+        if self.form == "square_root":
+            driven = torch.nonzero(self.q_diag > 0).flatten()
+            fk.run_tiles_sqrt(tr, self._kernel_model(np_dtype), driven.numpy().astype(np.uint64),
+                              self.q_diag.sqrt().numpy().astype(np_dtype), zt, self._tiles,
+                              first, out)
+        else:
+            fk.run_tiles(tr, self._kernel_model(np_dtype), zt, self._tiles, first, out)
         self.variance_resets += torch.from_numpy(fk.from_tiles(out.resets, B).copy())
         if bool(fk.from_tiles(out.failed, B).any()):
             raise FloatingPointError("innovation covariance S lost positive definiteness")

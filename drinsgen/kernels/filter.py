@@ -559,3 +559,305 @@ def from_tiles(a: np.ndarray, B: int) -> np.ndarray:
     """(tiles, …, L) → (B, …)."""
     a = np.moveaxis(a, -1, 1)
     return a.reshape((-1,) + a.shape[2:])[:B]
+
+
+# --------------------------------------------------------------------------- square-root form
+
+
+class SqrtTransition(NamedTuple):
+    """One chunk's Φ_y for the square-root kernel (:meth:`StrongTrackingFilter._sqrt_blocks`):
+    ``F`` (n, 18, 30) its navigation rows (the bias rows are the identity), the nonzero
+    columns of each row, ascending (unions over the chunk), ``f_col[f_ptr[i]:f_ptr[i + 1]]``,
+    and the Householder sweep's lists (:func:`householder_lists`): for row i the columns it
+    folds into its diagonal, ``hh_col[hh_ptr[i]:hh_ptr[i + 1]]`` (i first; column 30 + k is
+    the Q^½ column of state k), and the rows above it that the reflection reaches,
+    ``hr_row[hr_ptr[i]:hr_ptr[i + 1]]``; all indices unsigned."""
+
+    F: np.ndarray
+    f_ptr: np.ndarray
+    f_col: np.ndarray
+    hh_ptr: np.ndarray
+    hh_col: np.ndarray
+    hr_ptr: np.ndarray
+    hr_row: np.ndarray
+
+
+def householder_lists(f_nonzero: np.ndarray, driven: np.ndarray):
+    """The sparsity of the square-root time update's sweep, found once by running it on
+    the pattern of nonzeros instead of on numbers.
+
+    The pre-array is W = [Φ U, Q^½] (30 × 60, the Q^½ column of state k at 30 + k).  Rows
+    are made triangular from the bottom: row i's Householder reflection folds its entries
+    left of the diagonal and in the Q^½ columns into W[i, i] and is applied to the rows
+    above that have a nonzero in those columns, which fills them there.  Since U is upper
+    triangular and Φ_y's bias rows are the identity, the bias rows start triangular and the
+    navigation rows start at their first nonzero of Φ_y.
+
+    Parameters
+    ----------
+    f_nonzero : (18, 30) bool, the nonzeros of Φ_y's navigation rows
+    driven : the states with Q > 0
+
+    Returns (hh_ptr (31,), hh_col, hr_ptr (31,), hr_row), unsigned (see :class:`SqrtTransition`).
+    """
+    pat = np.zeros((30, 60), bool)
+    for i in range(N_NAV2):
+        pat[i, np.nonzero(f_nonzero[i])[0][0]:30] = True
+    for i in range(N_NAV2, 30):
+        pat[i, i:30] = True
+    pat[list(driven), [30 + k for k in driven]] = True
+    cols, rows = [None] * 30, [None] * 30
+    for i in range(29, -1, -1):
+        nz = np.nonzero(pat[i])[0]
+        fold = [int(c) for c in nz if c < i or c >= 30]
+        reach = [rw for rw in range(i) if pat[rw, [i] + fold].any()]
+        for rw in reach:
+            pat[rw, [i] + fold] = True
+        pat[i, fold] = False
+        cols[i], rows[i] = [i] + fold, reach
+    hh_ptr = np.cumsum([0] + [len(c) for c in cols]).astype(np.uint64)
+    hr_ptr = np.cumsum([0] + [len(r) for r in rows]).astype(np.uint64)
+    flat = lambda lists: np.array([v for li in lists for v in li], np.uint64)  # noqa: E731
+    return hh_ptr, flat(cols), hr_ptr, flat(rows)
+
+
+@helper()
+def _run_tile_sqrt(F, f_ptr, f_col, hh_ptr, hh_col, hr_ptr, hr_row, q_cols, q_sqrt, z, rows,
+                   x, U, V, scalars, h_ia, h_ib, h_va, h_vb, r, hqh, w, ceiling, theta_index,
+                   variant, first, theta_scale, gamma_scale, theta_var_scale, o_theta, o_gamma,
+                   o_svar, o_nis, o_fading, o_pvar, keep_pvar):
+    """n steps of the square-root form for one tile: U (30, 30, L) upper triangular with
+    P = U Uᵀ, advanced in place with x (30, L) and V (m, L); the other arguments as
+    :func:`_run_tile`'s, Φ_y given as :class:`SqrtTransition`'s arrays, ``q_cols`` the
+    states Q drives and ``q_sqrt`` (30,) Q^½'s diagonal.
+
+    Time update: W = [√λ Φ U, Q^½] is made upper triangular by Householder reflections
+    from the right, row by row from the bottom (the lists say which columns each row folds
+    in and which rows above it reaches), W Θ = [U⁻, 0].  Measurement update: the nine
+    observations one at a time (R is diagonal), each by Carlson's triangular square-root
+    update (Carlson 1973; Grewal & Andrews, *Kalman Filtering*, § 6.5), which keeps U
+    upper triangular; the sequential innovations δ_r and their variances α_r give
+    γᵀ S⁻¹ γ = Σ δ_r² / α_r."""
+    L = LANES
+    n, m = z.shape[1], z.shape[2]
+    dt = U.dtype
+    rho, beta, one, zero = scalars[0], scalars[1], scalars[2], scalars[3]
+    two = one + one
+    W = np.zeros((30, 60, L), dt)
+    xm = np.empty((30, L), dt)
+    gamma = np.empty((m, L), dt)
+    sdiag = np.empty((m, L), dt)
+    gain = np.empty((30, L), dt)
+    pdiag = np.empty((30, L), dt)
+    refl = np.empty((2, L), dt)
+    lam_tile = np.empty((1, L), dt)
+    lam = lam_tile[0]
+    nis_tile = np.empty((1, L), dt)
+    first_step = first
+    for s in range(n):
+        f_s = F[s]
+        # x⁻ = Φ x (the bias states are constant)
+        for i in range(N_NAV2):
+            v = lanes.splat(zero)
+            for kk in range(f_ptr[i], f_ptr[i + 1]):
+                k = f_col[kk]
+                v = lanes.fused_add_scaled(v, f_s[i, k], lanes.load1(x, k))
+            lanes.store1(xm, i, v)
+        for c in range(N_NAV2, 30):
+            lanes.store1(xm, c, lanes.load1(x, c))
+        # W = [Φ U, Q^½]: the navigation rows of Φ U (U upper triangular: U[k, c] = 0 for
+        # k > c, so a row's sum stops there), the bias rows U's own; every other entry of
+        # W was left exactly 0 by the previous sweep
+        for i in range(N_NAV2):
+            lo, hi = f_ptr[i], f_ptr[i + 1]
+            for c in range(f_col[lo], 30):
+                v = lanes.splat(zero)
+                for kk in range(lo, hi):
+                    k = f_col[kk]
+                    if k > c:
+                        break
+                    v = lanes.fused_add_scaled(v, f_s[i, k], lanes.load(U, k, c))
+                lanes.store(W, i, c, v)
+        for i in range(N_NAV2, 30):
+            for c in range(i, 30):
+                lanes.store(W, i, c, lanes.load(U, i, c))
+        # innovation and fading factor (eq. 14)
+        for rr in range(m):
+            hx = lanes.fused_scaled_sum(h_va[rr], lanes.load1(xm, h_ia[rr]), h_vb[rr], lanes.load1(xm, h_ib[rr]))
+            lanes.store1(gamma, rr, lanes.sub(lanes.load_rows(z, rows, s, rr), hx))
+        if variant == 0:
+            for l in range(L):
+                lam[l] = one
+        else:
+            tn = lanes.splat(zero)
+            tm = lanes.splat(zero)
+            for rr in range(m):
+                ia, ib, va, vb = h_ia[rr], h_ib[rr], h_va[rr], h_vb[rr]
+                g = lanes.load1(gamma, rr)
+                g2 = lanes.mul(g, g)
+                if first_step:
+                    vr = g2
+                else:
+                    vr = lanes.div(lanes.add(lanes.scale(rho, lanes.load1(V, rr)), g2),
+                                   lanes.splat(one + rho))
+                lanes.store1(V, rr, vr)
+                tn = lanes.add(tn, lanes.scale(w[rr], lanes.sub(vr, lanes.splat(hqh[rr] + beta * r[rr]))))
+                # (H Φ P Φᵀ Hᵀ)_rr: the squared norm of row rr of H Φ U (Φ U is not
+                # triangular: every column)
+                m_r = lanes.splat(zero)
+                for c in range(30):
+                    hv = lanes.fused_scaled_sum(va, lanes.load(W, ia, c), vb, lanes.load(W, ib, c))
+                    m_r = lanes.fused_add_mul(m_r, hv, hv)
+                tm = lanes.add(tm, lanes.scale(w[rr], m_r))
+            lanes.store1(lam_tile, 0, lanes.at_least(lanes.div(tn, tm), one))
+            faded = False
+            for l in range(L):
+                if lam[l] != one:
+                    faded = True
+            if faded:  # √λ Φ U (eq. 13); λ = 1 is exact and skips the pass
+                sl = lanes.sqrt(lanes.load0(lam))
+                for i in range(30):
+                    for c in range(30):
+                        lanes.store(W, i, c, lanes.mul(lanes.load(W, i, c), sl))
+        first_step = False
+        for kq in range(q_cols.shape[0]):
+            k = q_cols[kq]
+            for l in range(L):
+                W[k, 30 + k, l] = q_sqrt[k]
+        # the sweep: [√λ Φ U, Q^½] Θ = [U⁻, 0]; row i's reflection maps it onto α eᵢ with
+        # α = ‖row‖ > 0, v = row − α eᵢ (its diagonal entry formed without cancellation)
+        for i in range(29, -1, -1):
+            c0, c1 = hh_ptr[i], hh_ptr[i + 1]
+            off = lanes.splat(zero)
+            for cc in range(c0 + 1, c1):
+                wv = lanes.load(W, i, hh_col[cc])
+                off = lanes.fused_add_mul(off, wv, wv)
+            wii = lanes.load(W, i, i)
+            alpha = lanes.sqrt(lanes.fused_add_mul(off, wii, wii))
+            for l in range(L):
+                d, o = wii[l], off[l]
+                vi = d - alpha[l] if d <= zero else -o / (d + alpha[l])
+                vv = vi * vi + o
+                refl[0, l] = vi
+                refl[1, l] = two / vv if vv > zero else zero
+            vi = lanes.load1(refl, 0)
+            tau = lanes.load1(refl, 1)
+            for rk in range(hr_ptr[i], hr_ptr[i + 1]):
+                rw = hr_row[rk]
+                d = lanes.mul(lanes.load(W, rw, i), vi)
+                for cc in range(c0 + 1, c1):
+                    col = hh_col[cc]
+                    d = lanes.fused_add_mul(d, lanes.load(W, rw, col), lanes.load(W, i, col))
+                t = lanes.mul(tau, d)
+                lanes.store(W, rw, i, lanes.fused_sub_mul(lanes.load(W, rw, i), t, vi))
+                for cc in range(c0 + 1, c1):
+                    col = hh_col[cc]
+                    lanes.store(W, rw, col, lanes.fused_sub_mul(lanes.load(W, rw, col), t, lanes.load(W, i, col)))
+            lanes.store(W, i, i, alpha)
+            for cc in range(c0 + 1, c1):
+                lanes.store(W, i, hh_col[cc], lanes.splat(zero))
+        for i in range(30):
+            for c in range(i, 30):
+                lanes.store(U, i, c, lanes.load(W, i, c))
+        # S's diagonal, (H P⁻ Hᵀ)_rr + R_rr = ‖row rr of H U⁻‖² + R_rr
+        for rr in range(m):
+            ia, ib, va, vb = h_ia[rr], h_ib[rr], h_va[rr], h_vb[rr]
+            acc = lanes.splat(r[rr])
+            for c in range(ia, 30):
+                hv = lanes.fused_scaled_sum(va, lanes.load(U, ia, c), vb, lanes.load(U, ib, c))
+                acc = lanes.fused_add_mul(acc, hv, hv)
+            lanes.store1(sdiag, rr, acc)
+        # the update, one observation at a time (Carlson): U ← U⁺ column by column, K = k/α
+        for i in range(30):
+            lanes.store1(x, i, lanes.load1(xm, i))
+        nis = lanes.splat(zero)
+        for rr in range(m):
+            ia, ib, va, vb = h_ia[rr], h_ib[rr], h_va[rr], h_vb[rr]
+            # δ = z_r − h_r x, with x already updated by the observations before this one
+            delta = lanes.sub(lanes.load_rows(z, rows, s, rr),
+                              lanes.fused_scaled_sum(va, lanes.load1(x, ia), vb, lanes.load1(x, ib)))
+            for i in range(30):
+                lanes.store1(gain, i, lanes.splat(zero))
+            a = lanes.splat(r[rr])
+            # columns left of the first state the row selects have σ = 0 and stay as they are
+            for j in range(ia, 30):
+                # σ_j = (Uᵀ hᵀ)_j;  α_j = α_{j−1} + σ_j²
+                sg = lanes.fused_scaled_sum(va, lanes.load(U, ia, j), vb, lanes.load(U, ib, j))
+                bt = a
+                a = lanes.fused_add_mul(a, sg, sg)
+                ig = lanes.div(lanes.splat(one), lanes.sqrt(lanes.mul(a, bt)))
+                # U_ij ← (α_{j−1} U_ij − σ_j k_i) / √(α_j α_{j−1});  k_i ← k_i + σ_j U_ij
+                eta = lanes.mul(bt, ig)
+                zeta = lanes.mul(sg, ig)
+                for i in range(j + 1):
+                    u = lanes.load(U, i, j)
+                    k = lanes.load1(gain, i)
+                    lanes.store(U, i, j, lanes.fused_sub_mul(lanes.mul(eta, u), zeta, k))
+                    lanes.store1(gain, i, lanes.fused_add_mul(k, u, sg))
+            # x = x + k δ / α;  γᵀ S⁻¹ γ = Σ δ² / α
+            e = lanes.div(delta, a)
+            for i in range(30):
+                lanes.store1(x, i, lanes.fused_add_mul(lanes.load1(x, i), lanes.load1(gain, i), e))
+            nis = lanes.fused_add_mul(nis, delta, e)
+        lanes.store1(nis_tile, 0, nis)
+        # the variance ceiling: P ← C P C, C = diag(c), is U ← C U (rows scaled)
+        over = False
+        for i in range(30):
+            acc = lanes.splat(zero)
+            for c in range(i, 30):
+                u = lanes.load(U, i, c)
+                acc = lanes.fused_add_mul(acc, u, u)
+            lanes.store1(pdiag, i, acc)
+            for l in range(L):
+                over |= acc[l] > ceiling[i]
+        if over:
+            for i in range(30):
+                for l in range(L):
+                    p = pdiag[i, l]
+                    if p > ceiling[i]:
+                        sc = np.sqrt(ceiling[i] / p)
+                        for c in range(i, 30):
+                            U[i, c, l] *= sc
+                        pdiag[i, l] = p * sc * sc
+        for l in range(L):
+            for k in range(theta_index.shape[0]):
+                o_theta[l, s, k] = np.float64(x[theta_index[k], l]) * theta_scale[k]
+            for rr in range(m):
+                o_gamma[l, s, rr] = np.float64(gamma[rr, l]) * gamma_scale[rr]
+                o_svar[l, s, rr] = np.float64(sdiag[rr, l]) * gamma_scale[rr] * gamma_scale[rr]
+            o_nis[l, s] = np.float64(nis_tile[0, l])
+            o_fading[l, s] = np.float64(lam[l])
+            if keep_pvar:
+                for k in range(theta_index.shape[0]):
+                    o_pvar[l, s, k] = np.float64(pdiag[theta_index[k], l]) * theta_var_scale[k]
+
+
+@kernel(parallel=True, nogil=True)
+def _run_tiles_sqrt(F, f_ptr, f_col, hh_ptr, hh_col, hr_ptr, hr_row, q_cols, q_sqrt, z, x, U, V,
+                    scalars, h_ia, h_ib, h_va, h_vb, r, hqh, w, ceiling, theta_index, variant,
+                    first, theta_scale, gamma_scale, theta_var_scale, o_theta, o_gamma, o_svar,
+                    o_nis, o_fading, o_pvar, keep_pvar):
+    """All tiles of the batch in parallel (as :func:`_run_tiles`), square-root form."""
+    L = LANES
+    for t in prange(x.shape[0]):
+        lo, hi = t * L, (t + 1) * L
+        _run_tile_sqrt(F, f_ptr, f_col, hh_ptr, hh_col, hr_ptr, hr_row, q_cols, q_sqrt, z,
+                       lanes.tile_rows(t, z.shape[0]), x[t], U[t], V[t], scalars, h_ia, h_ib,
+                       h_va, h_vb, r, hqh, w, ceiling, theta_index, variant, first, theta_scale,
+                       gamma_scale, theta_var_scale, o_theta[lo:hi], o_gamma[lo:hi],
+                       o_svar[lo:hi], o_nis[lo:hi], o_fading[lo:hi], o_pvar[lo:hi], keep_pvar)
+
+
+def run_tiles_sqrt(tr: SqrtTransition, model: FilterModel, q_cols, q_sqrt, z, state: FilterState,
+                   first: bool, out: FilterOutputs):
+    """One chunk of the square-root form for all tiles (``state.P`` holds U's tiles); the
+    arguments as :func:`run_tiles`'s, with ``q_cols`` (unsigned) the states Q drives and
+    ``q_sqrt`` (30,) Q^½'s diagonal in the filter's dtype."""
+    scalars = np.array([model.forgetting, model.weakening, model.one, model.zero],
+                       dtype=type(model.one))
+    _run_tiles_sqrt(tr.F, tr.f_ptr, tr.f_col, tr.hh_ptr, tr.hh_col, tr.hr_ptr, tr.hr_row, q_cols,
+                    q_sqrt, z, state.x, state.P, state.V, scalars, model.h_ia, model.h_ib,
+                    model.h_va, model.h_vb, model.r, model.hqh, model.w, model.ceiling,
+                    model.theta_index, model.variant, first, model.theta_scale,
+                    model.gamma_scale, model.theta_var_scale, out.theta, out.gamma, out.svar,
+                    out.nis, out.fading, out.pvar, out.keep_pvar)
