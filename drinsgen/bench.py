@@ -62,15 +62,19 @@ FLOPS_PER_STEP = step_flops()
 
 
 #: benchmark variants (``KIND@VARIANT``): the unmodelled error sources on, with the paper's
-#: faults (``marine``) or with the sweep of fault kinds (``realistic``)
+#: faults (``marine``) or with the sweep of fault kinds (``realistic``); the filter's
+#: covariance carried as P (``covariance``) or as its square-root factor (``square_root``)
 VARIANTS = {"marine": ("realism=marine", "faults=paper_mc"),
-            "realistic": ("realism=marine", "faults=sweep")}
+            "realistic": ("realism=marine", "faults=sweep"),
+            "covariance": ("realism=none", "faults=paper_mc", "filter.form=covariance"),
+            "square_root": ("realism=none", "faults=paper_mc", "filter.form=square_root")}
+REALISM_VARIANTS = ("marine", "realistic")
 
 
 def _overrides(B, dtype, duration_s, tmp, detectors=(), variant=None):
-    realism, faults = VARIANTS[variant] if variant else ("realism=none", "faults=paper_mc")
+    chosen = VARIANTS[variant] if variant else ("realism=none", "faults=paper_mc")
     return [f"detectors=[{','.join(detectors)}]", f"n_trajectories={B}", f"batch_size={B}", f"dtype={dtype}",
-            f"duration_h={duration_s / 3600.0}", faults, realism,
+            f"duration_h={duration_s / 3600.0}", *chosen,
             f"faults.onset_window_h=[{0.3 * duration_s / 3600.0},{0.5 * duration_s / 3600.0}]",
             "filter.normalisation=[1,1,1,1,1,1,1,1,1]", "progress=off", f"output_dir={tmp}",
             "sim.chunk_s=300"]
@@ -213,6 +217,10 @@ def main(argv=None):
                     help="only the pipeline and the truth with every unmodelled error source on "
                          "(realism=marine, with the paper's faults and with faults=sweep), against "
                          "them off (B = 1000 or --batches, float64 or --dtypes), alternating twice")
+    ap.add_argument("--forms", action="store_true",
+                    help="only the filter alone and the pipeline with the covariance carried as "
+                         "its square-root factor (filter.form=square_root) against as P itself "
+                         "(B = 1000 or --batches, both dtypes or --dtypes), alternating twice")
     ap.add_argument("--worker", nargs=4, metavar=("KIND", "B", "DTYPE", "DURATION_S"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.worker:
@@ -224,6 +232,8 @@ def main(argv=None):
         return detector_costs(a)
     if a.realism:
         return realism_costs(a)
+    if a.forms:
+        return form_costs(a)
     batches = [int(b) for b in a.batches.split(",")] if a.batches else ([1, 100, 1000, 4000] if a.full else [1, 100, 1000])
     dtypes = a.dtypes.split(",")
     pipe_s = 3600.0 if a.full else 1800.0
@@ -305,11 +315,29 @@ def realism_costs(a) -> int:
             for kind in ("pipeline", "truth"):
                 base = _spawn(kind, B, dtype, duration_s)
                 out["runs"].append({"kind": kind, "variant": None, "dtype": dtype, "repeat": repeat, **base})
-                for variant in (VARIANTS if kind == "pipeline" else ["marine"]):
+                for variant in (REALISM_VARIANTS if kind == "pipeline" else ["marine"]):
                     r = _spawn(f"{kind}@{variant}", B, dtype, duration_s)
                     out["runs"].append({"kind": kind, "variant": variant, "dtype": dtype,
                                         "repeat": repeat, **r})
                     _compared(f"{dtype} B={B} run {repeat + 1}: {kind}", base, f"@{variant}", r)
+    return _written(a.json, out)
+
+
+def form_costs(a) -> int:
+    """The filter alone and the pipeline in the square-root form against the covariance
+    form, per dtype, run alternately twice in one invocation."""
+    B = int(a.batches.split(",")[0]) if a.batches else 1000
+    out = {"B": B, "runs": []}
+    for repeat in range(2):
+        for dtype in a.dtypes.split(","):
+            for kind, duration_s in (("filter", 300.0), ("pipeline", 1800.0)):
+                base = _spawn(f"{kind}@covariance", B, dtype, duration_s)
+                r = _spawn(f"{kind}@square_root", B, dtype, duration_s)
+                for form, res in (("covariance", base), ("square_root", r)):
+                    out["runs"].append({"kind": kind, "form": form, "dtype": dtype,
+                                        "repeat": repeat, "duration_s": duration_s, **res})
+                _compared(f"{dtype} B={B} run {repeat + 1}: {kind} covariance", base,
+                          "square_root", r, cost=True)
     return _written(a.json, out)
 
 

@@ -11,13 +11,13 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import torch
 
 from .backend import resolve_backend
 from .estimation.diagnosis import DiagnosisSettings
-from .estimation.filter import FilterSettings
+from .estimation.filter import FilterSettings, resolve_form
 from .model.faults import FaultScenario
 from .model.imu import ImuGrade
 from .model.observation import ObservationNoise
@@ -77,6 +77,9 @@ class RunConfig:
         # a 0.4.0 dataset can be resumed or extended; another backend is another dataset
         if d.get("backend") == "compiled":
             del d["backend"]
+        # likewise the filter's form: every dataset before it was a key carried P itself
+        if (d.get("filter") or {}).get("form") == "covariance":
+            d["filter"] = {k: v for k, v in d["filter"].items() if k != "form"}
         # the detectors of a pass and their settings, not the order they are listed in, nor
         # the settings of detectors that do not run, make the data
         d["detectors"] = sorted(set(d.get("detectors") or []))
@@ -244,6 +247,9 @@ def build_run_config(cfg) -> RunConfig:
                         imu_rate_hz=sim.imu_rate_hz)
     filt = _section(cfg, "filter", FilterSettings)
     filt.validate()
+    # resolved here, once, like the backend: the filters get covariance or square_root
+    filt = replace(filt, form=resolve_form(filt.form, DTYPES[dtype]))
+    cfg.setdefault("filter", {})["form"] = filt.form
     diag = _section(cfg, "diagnosis", DiagnosisSettings)
     diag.validate(dt_s)
     store = _section(cfg, "store", StoreSettings)

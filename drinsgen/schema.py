@@ -32,7 +32,7 @@ from omegaconf import MISSING
 from .backend import BACKENDS
 from .detection.settings import IN_PASS, Chi2Settings, CusumSettings
 from .estimation.diagnosis import DiagnosisSettings
-from .estimation.filter import VARIANTS, FilterSettings
+from .estimation.filter import FORMS, VARIANTS, FilterSettings
 from .model.faults import KINDS, MODES, FaultScenario
 from .model.imu import ImuGrade
 from .model.observation import ObservationNoise
@@ -53,6 +53,7 @@ Dtype = _choice("Dtype", ("float64", "float32"))
 Backend = _choice("Backend", BACKENDS)
 Progress = _choice("Progress", ("auto", "on", "off"))
 FilterVariant = _choice("FilterVariant", VARIANTS)
+FilterForm = _choice("FilterForm", FORMS)
 FaultMode = _choice("FaultMode", MODES)
 FaultKind = _choice("FaultKind", KINDS)
 FaultSign = _choice("FaultSign", ("positive", "random"))
@@ -146,7 +147,7 @@ FaultsSchema = _node(FaultScenario, "FaultsSchema", mode=FaultMode, kind=FaultKi
                      cases=List[FaultCaseSchema], sign=FaultSign, assignment=FaultAssignment,
                      kinds=List[FaultKind])
 RealismSchema = _node(ErrorSources, "RealismSchema", sources=List[RealismSource])
-FilterSchema = _node(FilterSettings, "FilterSchema", variant=FilterVariant)
+FilterSchema = _node(FilterSettings, "FilterSchema", variant=FilterVariant, form=FilterForm)
 DiagnosisSchema = _node(DiagnosisSettings, "DiagnosisSchema")
 ObservationSchema = _node(ObservationNoise, "ObservationSchema",
                           extra={"mounting_deg": Tuple[float, float, float],

@@ -1,5 +1,6 @@
 # The paper's residual-normalised strong tracking filter. Reasoning: docs/filter_choices.md
 variant: rnstf        # kf | stf | rnstf
+form: auto            # auto (square_root in float32, covariance in float64) | covariance | square_root
 forgetting: 0.95      # ρ, the paper's range 0.95-0.995
 weakening: 3.0        # β ≥ 1: fading only when the residuals exceed β R clearly
 bias_walk_scale: 1.0  # × the IMU grade's bias random-walk density

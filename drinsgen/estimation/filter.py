@@ -373,10 +373,13 @@ class StrongTrackingFilter:
 
     @property
     def P(self) -> torch.Tensor:
-        """(B, 30, 30) the covariance in the scaled y basis (U Uᵀ in the square-root form)."""
+        """(B, 30, 30) the covariance in the scaled y basis: the filter's own in the
+        covariance form; U Uᵀ formed in float64 in the square-root form (the product in
+        float32 would round the smallest variances away, 13 decades below the largest)."""
         c = self.C
         if self.form == "covariance":
             return c
+        c = c.double()
         p = c @ c.transpose(-1, -2)
         return 0.5 * (p + p.transpose(-1, -2))
 

@@ -137,24 +137,24 @@ def test_truth_never_reaches_the_filter():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
 def test_covariance_stays_symmetric_positive_definite_over_72h(dtype):
-    """72 h with a fault at 24 h.  float64: the whole P is SPD.  float32: the observable block
-    is SPD; the unobservable common-mode block spans ~12 decades below its ceiling, beyond
-    float32's resolution, and never enters an estimate (documented in filter.py)."""
+    """72 h with a fault at 24 h, each dtype in its default form (float64: P itself;
+    float32: its square-root factor, P = U Uᵀ): the whole P, the unobservable common modes
+    near their ceiling included, stays symmetric positive definite, with no variance reset."""
     rc = run_config("duration_h=72", "faults=single", "faults.onset_s=86400", "faults.sensor=gyro2_y",
-                    "faults.magnitude=0.3", "sim.chunk_s=3600")
+                    "faults.magnitude=0.3", "sim.chunk_s=3600", f"dtype={dtype}")
     nominal = NominalModel(rc.scenario)
-    truth, filt = make(rc, 2, dtype=dtype)
-    block = list(OBSERVABLE_STATES) if dtype == torch.float32 else list(range(30))
+    truth, filt = make(rc, 2, dtype=rc.torch_dtype)
+    assert filt.form == ("covariance" if dtype == "float64" else "square_root")
     for k, chunk in enumerate(nominal.chunks()):
         _, z = truth.step_chunk(chunk)
         out = filt.run(chunk.phi, z)
         assert bool(torch.isfinite(out.theta).all()) and bool(torch.isfinite(filt.P).all())
         if k % 6 == 5:
             assert torch.equal(filt.P, filt.P.transpose(-1, -2))
-            P = filt.P.double()[:, block][:, :, block]
-            assert float(torch.linalg.eigvalsh(P).min()) > 0.0, f"not SPD after {k + 1} h"
+            assert float(torch.linalg.eigvalsh(filt.P.double()).min()) > 0.0, f"not SPD after {k + 1} h"
+    assert int(filt.variance_resets.sum()) == 0
     # the fault was tracked to the end in either precision
     assert abs(float(out.theta[0, -1, 4]) / 0.3 / 4.8481368e-6 - 1.0) < 0.1
 
