@@ -6,7 +6,7 @@ import pytest
 import torch
 from conftest import run_config
 
-from drinsgen.estimation.filter import OBSERVABLE_STATES, StrongTrackingFilter
+from drinsgen.estimation.filter import StrongTrackingFilter
 from drinsgen.model.nominal import NominalModel
 from drinsgen.truth.error_state import TruthSimulator
 
