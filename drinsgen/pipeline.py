@@ -27,7 +27,7 @@ from .detection import (AlarmTracker, BayesDetector, DetectorInput, DetectorMeta
 from .detection.settings import VARIANT_OF
 from .estimation.calibration import calibrate_normalisation
 from .estimation.diagnosis import Diagnoser
-from .estimation.filter import StrongTrackingFilter
+from .estimation.filter import StrongTrackingFilter, unseen_bias_sums
 from .io.decimate import Decimator, chunk_multiple
 from .io.definitions import DetectorRecord, Verdicts, concatenate_records, correct_diagnosis
 from .io.storage import ShardWriter, shard_filename, shard_status
@@ -207,8 +207,30 @@ def side_information(sc, t_s: np.ndarray) -> dict[str, np.ndarray]:
             "observations/ship_rate_body_dps": (nav["w_nb_b"] * deg).numpy()}
 
 
+def with_unseen_bias_sums(rc: RunConfig) -> RunConfig:
+    """``rc`` with the bias sums its fading filters leave alone
+    (:func:`~drinsgen.estimation.filter.unseen_bias_sums`) recorded in the resolved
+    configuration as ``filter.unseen_bias_sums`` when there are any, and so in the data
+    hash: they are found from the nominal model, once per shard, and change the data of
+    the configurations that have them (synchronous rotation).  None with the default
+    rotation offset: such a configuration keeps its hash."""
+    if all(v == "kf" for v in filter_variants(rc)):
+        return rc
+    settings = replace(rc.filter, variant="rnstf")
+    unseen = unseen_bias_sums(NominalModel(rc.scenario, rc.device), settings, rc.backend)
+    if not unseen:
+        return rc
+    names = ("gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z")
+    log.info("bias sums the observations hardly see (no fading along them): %s",
+             ", ".join(names[k] for k in unseen))
+    resolved = {**rc.resolved, "filter": {**rc.resolved.get("filter", {}),
+                                          "unseen_bias_sums": [names[k] for k in unseen]}}
+    return replace(rc, resolved=resolved)
+
+
 def run_shard(rc: RunConfig) -> ShardResult:
     """Generate (or skip, if complete for the same config) one shard file."""
+    rc = with_unseen_bias_sums(rc)
     os.makedirs(rc.output_dir, exist_ok=True)
     path = os.path.join(rc.output_dir, shard_filename(rc.shard))
     status = shard_status(path, rc.data_hash())
@@ -224,7 +246,8 @@ def run_shard(rc: RunConfig) -> ShardResult:
         raise FileExistsError(
             f"{path}: a shard of another configuration (or an unreadable file) is in the way; "
             "choose another output_dir or remove it")
-    log.info("%s: %s, %s, device %s", path, describe(rc.backend), rc.dtype, rc.device)
+    log.info("%s: %s, %s, filter in %s form, device %s", path, describe(rc.backend), rc.dtype,
+             rc.filter.form.replace("_", "-"), rc.device)
     t0 = time.perf_counter()
     sc = rc.scenario
     indices = list(rc.indices)

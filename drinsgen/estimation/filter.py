@@ -89,6 +89,12 @@ STATE_CEILING = np.array(NAV_CEILING * 2 + [1e4] * 12)
 OBSERVABLE_STATES = tuple(range(9)) + (14, 17) + tuple(range(18, 30))
 
 
+#: a bias sum ε₁+ε₂ or ∇₁+∇₂ (one axis) counts as unseen when the observations of the first
+#: :data:`UNSEEN_HORIZON_S` give it less than this share of its prior information
+UNSEEN_INFORMATION = 0.1
+UNSEEN_HORIZON_S = 7200.0
+
+
 def sum_difference_basis() -> torch.Tensor:
     """Orthonormal T (30, 30): y = T x, y = [d_nav (9), s_nav (9), biases1 (6), biases2 (6)].
 
@@ -108,6 +114,60 @@ def sum_difference_basis() -> torch.Tensor:
         t[18 + i, 9 + i] = 1.0
         t[24 + i, 24 + i] = 1.0
     return t
+
+
+def unseen_bias_sums(nominal: NominalModel, settings: FilterSettings, backend: str = "auto") -> tuple:
+    """The bias sums that the observations hardly see, which the fading must leave alone.
+
+    The observation sees differences of the two systems; a sum of their biases reaches it
+    only through the rotation schemes' difference (the 120 s offset makes the sums well
+    observable) or weak couplings (the Coriolis and gravity-gradient paths into the depth
+    gauges).  With synchronous rotation the gyro sums get a few 10⁻⁴ of their prior
+    information in two hours; a fading factor λ > 1 then multiplies a prior that no
+    observation restores, and the estimate drifts with whatever the observations' common
+    part does (docs/synchronous_rotation.md).  Measured as the paper's observability degree
+    (eq. 10) of each sum direction e = (b₁ₖ + b₂ₖ)/√2: η = eᵀ P₀ e / eᵀ P_T e after the
+    Kalman filter's covariance recursion (λ ≡ 1, biases constant) over the first
+    :data:`UNSEEN_HORIZON_S` of the run; unseen where η − 1 < :data:`UNSEEN_INFORMATION`.
+
+    Parameters
+    ----------
+    nominal : the run's nominal model;  settings : the filter's (P₀)
+    backend : :mod:`drinsgen.backend` for the recursion
+
+    Returns
+    -------
+    tuple of k in 0…5 (ε_x, ε_y, ε_z, ∇_x, ∇_y, ∇_z): the unseen sums, () when there are none.
+    """
+    key = (nominal.s, settings.level_arcsec, settings.heading_arcsec, settings.velocity_mps,
+           settings.position_m, settings.height_m, settings.gyro_dph, settings.acc_ug, backend)
+    try:
+        hash(key)
+    except TypeError:  # a scenario built by hand with a list in it: not cached
+        key = object()
+    if key not in _UNSEEN:
+        sc = replace(nominal.s, duration_s=min(UNSEEN_HORIZON_S, nominal.s.duration_s))
+        horizon = NominalModel(sc, nominal.device)
+        kf = StrongTrackingFilter(replace(settings, variant="kf", bias_walk_scale=0.0,
+                                          form="covariance"), horizon, 1, torch.float64,
+                                  horizon.device, backend=backend)
+        p0 = kf.P[0].clone()
+        for chunk in horizon.chunks():
+            kf.run(chunk.phi, torch.zeros(1, chunk.t_s.shape[0], N_OBS, dtype=torch.float64,
+                                          device=horizon.device))
+        pt = kf.P[0]
+        unseen = []
+        for k in range(6):
+            a, b = N_NAV2 + k, N_NAV2 + 6 + k  # the y basis: b₁ then b₂
+            prior = p0[a, a] + p0[b, b] + 2 * p0[a, b]
+            after = pt[a, a] + pt[b, b] + 2 * pt[a, b]
+            if float(prior / after) - 1.0 < UNSEEN_INFORMATION:
+                unseen.append(k)
+        _UNSEEN[key] = tuple(unseen)
+    return _UNSEEN[key]
+
+
+_UNSEEN: dict = {}  # unseen_bias_sums for each nominal model and P₀ (a run makes several filters)
 
 
 def resolve_form(form: str, dtype) -> str:
@@ -317,6 +377,16 @@ class StrongTrackingFilter:
         self._tiles = None  # the compiled kernel's (x, P, V) in lane tiles, between chunks
         self._model = None  # the compiled kernel's constants (made on its first call)
         self.form = resolve_form(settings.form, dtype)
+        # the bias sums the fading leaves alone (none with the default rotation offset);
+        # the plain Kalman filter never fades
+        self.unseen = () if settings.variant == "kf" else unseen_bias_sums(nominal, settings, self.backend)
+        pi = torch.zeros(30, 30, dtype=torch.float64)
+        for k in self.unseen:
+            e = torch.zeros(30, dtype=torch.float64)
+            e[N_NAV2 + k] = e[N_NAV2 + 6 + k] = 1.0 / math.sqrt(2.0)
+            pi += torch.outer(e, e)
+        #: (30, 30) Π_E, the projector on the unseen bias sums (y basis)
+        self.unseen_projector = pi.to(**opts)
         self.x = torch.zeros(batch, 30, **opts)
         p0_y = self.t @ torch.diag(p0) @ self.t.T
         if self.form == "square_root":
@@ -444,8 +514,13 @@ class StrongTrackingFilter:
             m_diag = torch.diagonal(self.h @ P0 @ self.ht, dim1=-2, dim2=-1)
             # V_k = (ρ V_{k-1} + γγᵀ) / (1 + ρ),  λ = max(1, tr N / tr M)   (eq. 14)
             lam, V = self._fading(V, gamma, m_diag)
-            # λ Φ P Φᵀ                                                       (eq. 13)
-            P0 = lam.view(-1, 1, 1) * P0
+            if self.unseen:
+                # S Φ P Φᵀ S, S = √λ I + (1 − √λ) Π_E: no fading along the unseen sums
+                S = self._fading_matrix(lam)
+                P0 = S @ P0 @ S
+            else:
+                # λ Φ P Φᵀ                                                   (eq. 13)
+                P0 = lam.view(-1, 1, 1) * P0
         # P⁻ = λ Φ P Φᵀ + Q
         P_pred = P0 + self.q_mat
         # P⁻ Hᵀ
@@ -465,6 +540,13 @@ class StrongTrackingFilter:
         # P = P⁻ − K H P⁻
         P = P_pred - K @ pht.transpose(-1, -2)
         return x, P, V, gamma, lam, torch.diagonal(S, dim1=-2, dim2=-1), (nu * nu).sum(-1)
+
+    def _fading_matrix(self, lam):
+        """(B, 30, 30) S = √λ I + (1 − √λ) Π_E: the fading's square root, λ on every
+        direction but the unseen bias sums (:func:`unseen_bias_sums`), which keep 1."""
+        sl = lam.sqrt().view(-1, 1, 1)
+        eye = torch.eye(30, dtype=lam.dtype, device=lam.device)
+        return sl * eye + (1.0 - sl) * self.unseen_projector
 
     def reference_sqrt_step(self, f, x, U, V, z):
         """One step of the square-root form for the whole batch: the same filter as
@@ -495,8 +577,12 @@ class StrongTrackingFilter:
             m_diag = (HFU * HFU).sum(-1)
             # V_k = (ρ V_{k-1} + γγᵀ) / (1 + ρ),  λ = max(1, tr N / tr M)   (eq. 14)
             lam, V = self._fading(V, gamma, m_diag)
-            # √λ Φ U, a factor of λ Φ P Φᵀ                                    (eq. 13)
-            FU = lam.sqrt().view(-1, 1, 1) * FU
+            if self.unseen:
+                # S Φ U, a factor of S Φ P Φᵀ S (no fading along the unseen sums)
+                FU = self._fading_matrix(lam) @ FU
+            else:
+                # √λ Φ U, a factor of λ Φ P Φᵀ                                (eq. 13)
+                FU = lam.sqrt().view(-1, 1, 1) * FU
         # U⁻ U⁻ᵀ = P⁻ = λ Φ P Φᵀ + Q:  [√λ Φ U, Q^½] Θ = [U⁻, 0]
         U_pred = upper_triangular_factor(torch.cat([FU, self.q_sqrt.expand(B, -1, -1)], -1))
         # [[U⁻, 0], [H U⁻, R^½]] Θ = [[U, K̄], [0, S^½]]:  S = S^½ S^½ᵀ, K̄ = P⁻ Hᵀ S^-½ᵀ,
@@ -655,10 +741,11 @@ class StrongTrackingFilter:
         key = nonzero.tobytes()
         if getattr(self, "_sweep_key", None) != key:
             driven = np.nonzero(self.q_diag.cpu().numpy() > 0)[0]
-            self._sweep_key, self._sweep = key, fk.householder_lists(nonzero, driven)
+            self._sweep_key, self._sweep = key, fk.householder_lists(nonzero, driven, self.unseen)
         f_ptr = np.cumsum([0] + list(nonzero.sum(1))).astype(np.uint64)
         f_col = np.nonzero(nonzero)[1].astype(np.uint64)
-        return fk.SqrtTransition(np.ascontiguousarray(f), f_ptr, f_col, *self._sweep)
+        f_end = (f_ptr[:-1, None] + np.cumsum(nonzero, 1)).astype(np.uint64)  # (18, 30)
+        return fk.SqrtTransition(np.ascontiguousarray(f), f_ptr, f_col, f_end, *self._sweep)
 
     def _kernel_model(self, np_dtype):
         """The kernel's :class:`~drinsgen.kernels.filter.FilterModel` (made once)."""
@@ -671,6 +758,7 @@ class StrongTrackingFilter:
                 h_va=vec(self.h_va), h_vb=vec(self.h_vb), r=vec(self.r), q=vec(self.q_diag),
                 hqh=vec(self.hqh), w=vec(self.w) if self.w is not None else np.ones(m, np_dtype),
                 ceiling=vec(self.ceiling), theta_index=self.theta_index.numpy().astype(np.uint64),
+                unseen=np.array(self.unseen, np.uint64),
                 variant=fk.VARIANT_CODES[s.variant], forgetting=np_dtype(s.forgetting),
                 weakening=np_dtype(s.weakening), one=np_dtype(1.0), zero=np_dtype(0.0),
                 theta_scale=self.theta_scale.numpy(), gamma_scale=self.dz.numpy(),

@@ -83,7 +83,8 @@ class FilterModel(NamedTuple):
     value) pairs per row (``h_ia``, ``h_ib`` unsigned, ``h_va``, ``h_vb``), the diagonals
     of R (``r``, m), Q (``q``, 30) and H Q Hᵀ (``hqh``, m), the fading weights Λ² (``w``,
     m), the variance ceiling (``ceiling``, 30), θ's states (``theta_index``, 12, unsigned),
-    the variant (:data:`VARIANT_CODES`), the forgetting factor ρ and weakening factor β,
+    the unseen bias sums that the fading leaves alone (``unseen``, the k of b₁ₖ + b₂ₖ,
+    unsigned), the variant (:data:`VARIANT_CODES`), the forgetting factor ρ and weakening factor β,
     ``one`` and ``zero`` in the filter's dtype (Numba would make a literal float64), and the
     output scales to float64 SI (``theta_scale`` (12,), ``gamma_scale`` (m,),
     ``theta_var_scale`` (12,), float64)."""
@@ -98,6 +99,7 @@ class FilterModel(NamedTuple):
     w: np.ndarray
     ceiling: np.ndarray
     theta_index: np.ndarray
+    unseen: np.ndarray
     variant: int
     forgetting: np.floating
     weakening: np.floating
@@ -138,7 +140,7 @@ class FilterOutputs(NamedTuple):
 
 @helper()
 def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
-              ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
+              ceiling, theta_index, unseen, variant, first, theta_scale, gamma_scale, theta_var_scale,
               o_theta, o_gamma, o_svar, o_nis, o_fading, o_pvar, keep_pvar, failed, resets):
     """n steps for one tile.  A (n, 9, 9) and G (n, 9, 30): the blocks of Φ_y (module
     docstring; G's columns are the y states it multiplies, G₁ in 18-23 and G₂ in 24-29).
@@ -327,6 +329,25 @@ def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_v
                 for i in range(30):
                     for j in range(30):
                         lanes.store(Pm, i, j, lanes.mul(lanes.load(Pm, i, j), lv))
+                # the unseen bias sums keep their variance: λ M → S M S with S = √λ (I + c Π_E),
+                # c = 1/√λ − 1, Π_E = e eᵀ, e = (e_a + e_b)/√2: rows a, b, then columns a, b
+                # gain c (v_a + v_b)/2 each (no loop when there are none: the default)
+                half = one / (one + one)
+                for ku in range(unseen.shape[0]):
+                    a = N_NAV2 + unseen[ku]
+                    b = a + 6
+                    cl = lanes.sub(lanes.div(lanes.splat(one), lanes.sqrt(lv)), lanes.splat(one))
+                    for j in range(30):
+                        pa, pb = lanes.load(Pm, a, j), lanes.load(Pm, b, j)
+                        u = lanes.mul(lanes.scale(half, lanes.add(pa, pb)), cl)
+                        lanes.store(Pm, a, j, lanes.add(pa, u))
+                        lanes.store(Pm, b, j, lanes.add(pb, u))
+                    for i in range(30):
+                        pa, pb = lanes.load(Pm, i, a), lanes.load(Pm, i, b)
+                        u = lanes.mul(lanes.scale(half, lanes.add(pa, pb)), cl)
+                        lanes.store(Pm, i, a, lanes.add(pa, u))
+                        lanes.store(Pm, i, b, lanes.add(pb, u))
+                    lanes.store(Pm, b, a, lanes.load(Pm, a, b))  # P⁻ stays exactly symmetric
         first_step = False
         for i in range(30):
             qi = q[i]
@@ -504,7 +525,7 @@ def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_v
 
 @kernel(parallel=True, nogil=True)
 def _run_tiles(A, G, pat_ptr, pat_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
-              ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
+              ceiling, theta_index, unseen, variant, first, theta_scale, gamma_scale, theta_var_scale,
               o_theta, o_gamma, o_svar, o_nis, o_fading, o_pvar, keep_pvar, failed, resets):
     """All tiles of the batch, in parallel.  Leading dimension of x, P, V, ``failed`` and
     ``resets``: the tile; of z (B, n, m) and of the outputs: the trajectory (the outputs
@@ -514,7 +535,7 @@ def _run_tiles(A, G, pat_ptr, pat_col, z, x, P, V, scalars, h_ia, h_ib, h_va, h_
     for t in prange(x.shape[0]):
         lo, hi = t * L, (t + 1) * L
         _run_tile(A, G, pat_ptr, pat_col, z, lanes.tile_rows(t, z.shape[0]), x[t], P[t], V[t], scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh,
-                  w, ceiling, theta_index, variant, first, theta_scale, gamma_scale, theta_var_scale,
+                  w, ceiling, theta_index, unseen, variant, first, theta_scale, gamma_scale, theta_var_scale,
                   o_theta[lo:hi], o_gamma[lo:hi], o_svar[lo:hi], o_nis[lo:hi], o_fading[lo:hi],
                   o_pvar[lo:hi], keep_pvar,
                   failed[t], resets[t])
@@ -539,7 +560,7 @@ def run_tiles(tr: Transition, model: FilterModel, z, state: FilterState, first: 
                        dtype=type(model.one))
     _run_tiles(tr.A, tr.G, tr.pat_ptr, tr.pat_col, z, state.x, state.P, state.V, scalars,
                model.h_ia, model.h_ib, model.h_va, model.h_vb, model.r, model.q, model.hqh,
-               model.w, model.ceiling, model.theta_index, model.variant, first,
+               model.w, model.ceiling, model.theta_index, model.unseen, model.variant, first,
                model.theta_scale, model.gamma_scale, model.theta_var_scale, out.theta,
                out.gamma, out.svar, out.nis, out.fading, out.pvar, out.keep_pvar, out.failed, out.resets)
 
@@ -568,7 +589,8 @@ class SqrtTransition(NamedTuple):
     """One chunk's Φ_y for the square-root kernel (:meth:`StrongTrackingFilter._sqrt_blocks`):
     ``F`` (n, 18, 30) its navigation rows (the bias rows are the identity), the nonzero
     columns of each row, ascending (unions over the chunk), ``f_col[f_ptr[i]:f_ptr[i + 1]]``,
-    and the Householder sweep's lists (:func:`householder_lists`): for row i the columns it
+    where those up to column c end (``f_end`` (18, 30): row i's sum for (Φ U)_ic, U being
+    upper triangular, is over ``f_col[f_ptr[i]:f_end[i, c]]``), and the Householder sweep's lists (:func:`householder_lists`): for row i the columns it
     folds into its diagonal, ``hh_col[hh_ptr[i]:hh_ptr[i + 1]]`` (i first; column 30 + k is
     the Q^½ column of state k), and the rows above it that the reflection reaches,
     ``hr_row[hr_ptr[i]:hr_ptr[i + 1]]``; all indices unsigned."""
@@ -576,13 +598,14 @@ class SqrtTransition(NamedTuple):
     F: np.ndarray
     f_ptr: np.ndarray
     f_col: np.ndarray
+    f_end: np.ndarray
     hh_ptr: np.ndarray
     hh_col: np.ndarray
     hr_ptr: np.ndarray
     hr_row: np.ndarray
 
 
-def householder_lists(f_nonzero: np.ndarray, driven: np.ndarray):
+def householder_lists(f_nonzero: np.ndarray, driven: np.ndarray, unseen=()):
     """The sparsity of the square-root time update's sweep, found once by running it on
     the pattern of nonzeros instead of on numbers.
 
@@ -591,12 +614,15 @@ def householder_lists(f_nonzero: np.ndarray, driven: np.ndarray):
     left of the diagonal and in the Q^½ columns into W[i, i] and is applied to the rows
     above that have a nonzero in those columns, which fills them there.  Since U is upper
     triangular and Φ_y's bias rows are the identity, the bias rows start triangular and the
-    navigation rows start at their first nonzero of Φ_y.
+    navigation rows start at their first nonzero of Φ_y; but the fading of an unseen bias
+    sum k (``unseen``) mixes rows 18 + k and 24 + k, which gives row 24 + k row 18 + k's
+    nonzeros.
 
     Parameters
     ----------
     f_nonzero : (18, 30) bool, the nonzeros of Φ_y's navigation rows
     driven : the states with Q > 0
+    unseen : the unseen bias sums k (:func:`drinsgen.estimation.filter.unseen_bias_sums`)
 
     Returns (hh_ptr (31,), hh_col, hr_ptr (31,), hr_row), unsigned (see :class:`SqrtTransition`).
     """
@@ -605,6 +631,8 @@ def householder_lists(f_nonzero: np.ndarray, driven: np.ndarray):
         pat[i, np.nonzero(f_nonzero[i])[0][0]:30] = True
     for i in range(N_NAV2, 30):
         pat[i, i:30] = True
+    for k in unseen:
+        pat[N_NAV2 + 6 + k, N_NAV2 + k:30] = True
     pat[list(driven), [30 + k for k in driven]] = True
     cols, rows = [None] * 30, [None] * 30
     for i in range(29, -1, -1):
@@ -622,9 +650,9 @@ def householder_lists(f_nonzero: np.ndarray, driven: np.ndarray):
 
 
 @helper()
-def _run_tile_sqrt(F, f_ptr, f_col, hh_ptr, hh_col, hr_ptr, hr_row, q_cols, q_sqrt, z, rows,
+def _run_tile_sqrt(F, f_ptr, f_col, f_end, hh_ptr, hh_col, hr_ptr, hr_row, q_cols, q_sqrt, z, rows,
                    x, U, V, scalars, h_ia, h_ib, h_va, h_vb, r, hqh, w, ceiling, theta_index,
-                   variant, first, theta_scale, gamma_scale, theta_var_scale, o_theta, o_gamma,
+                   unseen, variant, first, theta_scale, gamma_scale, theta_var_scale, o_theta, o_gamma,
                    o_svar, o_nis, o_fading, o_pvar, keep_pvar):
     """n steps of the square-root form for one tile: U (30, 30, L) upper triangular with
     P = U Uᵀ, advanced in place with x (30, L) and V (m, L); the other arguments as
@@ -649,7 +677,6 @@ def _run_tile_sqrt(F, f_ptr, f_col, hh_ptr, hh_col, hr_ptr, hr_row, q_cols, q_sq
     sdiag = np.empty((m, L), dt)
     gain = np.empty((30, L), dt)
     pdiag = np.empty((30, L), dt)
-    refl = np.empty((2, L), dt)
     lam_tile = np.empty((1, L), dt)
     lam = lam_tile[0]
     nis_tile = np.empty((1, L), dt)
@@ -666,16 +693,14 @@ def _run_tile_sqrt(F, f_ptr, f_col, hh_ptr, hh_col, hr_ptr, hr_row, q_cols, q_sq
         for c in range(N_NAV2, 30):
             lanes.store1(xm, c, lanes.load1(x, c))
         # W = [Φ U, Q^½]: the navigation rows of Φ U (U upper triangular: U[k, c] = 0 for
-        # k > c, so a row's sum stops there), the bias rows U's own; every other entry of
-        # W was left exactly 0 by the previous sweep
+        # k > c, so a row's sum stops at f_end[i, c]), the bias rows U's own; every other
+        # entry of W was left exactly 0 by the previous sweep
         for i in range(N_NAV2):
-            lo, hi = f_ptr[i], f_ptr[i + 1]
+            lo = f_ptr[i]
             for c in range(f_col[lo], 30):
                 v = lanes.splat(zero)
-                for kk in range(lo, hi):
+                for kk in range(lo, f_end[i, c]):
                     k = f_col[kk]
-                    if k > c:
-                        break
                     v = lanes.fused_add_scaled(v, f_s[i, k], lanes.load(U, k, c))
                 lanes.store(W, i, c, v)
         for i in range(N_NAV2, 30):
@@ -719,6 +744,18 @@ def _run_tile_sqrt(F, f_ptr, f_col, hh_ptr, hh_col, hr_ptr, hr_row, q_cols, q_sq
                 for i in range(30):
                     for c in range(30):
                         lanes.store(W, i, c, lanes.mul(lanes.load(W, i, c), sl))
+                # the unseen bias sums keep their variance: √λ Φ U → S Φ U, S = √λ (I + c Π_E)
+                # (see _run_tile): rows a and b gain c (W_a + W_b)/2 each
+                half = one / (one + one)
+                for ku in range(unseen.shape[0]):
+                    a = N_NAV2 + unseen[ku]
+                    b = a + 6
+                    cl = lanes.sub(lanes.div(lanes.splat(one), sl), lanes.splat(one))
+                    for c in range(30):
+                        wa, wb = lanes.load(W, a, c), lanes.load(W, b, c)
+                        u = lanes.mul(lanes.scale(half, lanes.add(wa, wb)), cl)
+                        lanes.store(W, a, c, lanes.add(wa, u))
+                        lanes.store(W, b, c, lanes.add(wb, u))
         first_step = False
         for kq in range(q_cols.shape[0]):
             k = q_cols[kq]
@@ -734,14 +771,12 @@ def _run_tile_sqrt(F, f_ptr, f_col, hh_ptr, hh_col, hr_ptr, hr_row, q_cols, q_sq
                 off = lanes.fused_add_mul(off, wv, wv)
             wii = lanes.load(W, i, i)
             alpha = lanes.sqrt(lanes.fused_add_mul(off, wii, wii))
-            for l in range(L):
-                d, o = wii[l], off[l]
-                vi = d - alpha[l] if d <= zero else -o / (d + alpha[l])
-                vv = vi * vi + o
-                refl[0, l] = vi
-                refl[1, l] = two / vv if vv > zero else zero
-            vi = lanes.load1(refl, 0)
-            tau = lanes.load1(refl, 1)
+            # v_i = w_ii − α, as −off / (w_ii + α) where w_ii > 0 (no cancellation); τ = 2 / vᵀv,
+            # 0 for a row that is already α eᵢ (the unselected lanes' 0/0 are never used)
+            vi = lanes.where_positive(wii, lanes.div(lanes.sub(lanes.splat(zero), off), lanes.add(wii, alpha)),
+                                      lanes.sub(wii, alpha))
+            vv = lanes.fused_add_mul(off, vi, vi)
+            tau = lanes.where_positive(vv, lanes.div(lanes.splat(two), vv), lanes.splat(zero))
             for rk in range(hr_ptr[i], hr_ptr[i + 1]):
                 rw = hr_row[rk]
                 d = lanes.mul(lanes.load(W, rw, i), vi)
@@ -833,17 +868,17 @@ def _run_tile_sqrt(F, f_ptr, f_col, hh_ptr, hh_col, hr_ptr, hr_row, q_cols, q_sq
 
 
 @kernel(parallel=True, nogil=True)
-def _run_tiles_sqrt(F, f_ptr, f_col, hh_ptr, hh_col, hr_ptr, hr_row, q_cols, q_sqrt, z, x, U, V,
-                    scalars, h_ia, h_ib, h_va, h_vb, r, hqh, w, ceiling, theta_index, variant,
-                    first, theta_scale, gamma_scale, theta_var_scale, o_theta, o_gamma, o_svar,
+def _run_tiles_sqrt(F, f_ptr, f_col, f_end, hh_ptr, hh_col, hr_ptr, hr_row, q_cols, q_sqrt, z, x, U, V,
+                    scalars, h_ia, h_ib, h_va, h_vb, r, hqh, w, ceiling, theta_index, unseen,
+                    variant, first, theta_scale, gamma_scale, theta_var_scale, o_theta, o_gamma, o_svar,
                     o_nis, o_fading, o_pvar, keep_pvar):
     """All tiles of the batch in parallel (as :func:`_run_tiles`), square-root form."""
     L = LANES
     for t in prange(x.shape[0]):
         lo, hi = t * L, (t + 1) * L
-        _run_tile_sqrt(F, f_ptr, f_col, hh_ptr, hh_col, hr_ptr, hr_row, q_cols, q_sqrt, z,
+        _run_tile_sqrt(F, f_ptr, f_col, f_end, hh_ptr, hh_col, hr_ptr, hr_row, q_cols, q_sqrt, z,
                        lanes.tile_rows(t, z.shape[0]), x[t], U[t], V[t], scalars, h_ia, h_ib,
-                       h_va, h_vb, r, hqh, w, ceiling, theta_index, variant, first, theta_scale,
+                       h_va, h_vb, r, hqh, w, ceiling, theta_index, unseen, variant, first, theta_scale,
                        gamma_scale, theta_var_scale, o_theta[lo:hi], o_gamma[lo:hi],
                        o_svar[lo:hi], o_nis[lo:hi], o_fading[lo:hi], o_pvar[lo:hi], keep_pvar)
 
@@ -855,9 +890,9 @@ def run_tiles_sqrt(tr: SqrtTransition, model: FilterModel, q_cols, q_sqrt, z, st
     ``q_sqrt`` (30,) Q^½'s diagonal in the filter's dtype."""
     scalars = np.array([model.forgetting, model.weakening, model.one, model.zero],
                        dtype=type(model.one))
-    _run_tiles_sqrt(tr.F, tr.f_ptr, tr.f_col, tr.hh_ptr, tr.hh_col, tr.hr_ptr, tr.hr_row, q_cols,
+    _run_tiles_sqrt(tr.F, tr.f_ptr, tr.f_col, tr.f_end, tr.hh_ptr, tr.hh_col, tr.hr_ptr, tr.hr_row, q_cols,
                     q_sqrt, z, state.x, state.P, state.V, scalars, model.h_ia, model.h_ib,
                     model.h_va, model.h_vb, model.r, model.hqh, model.w, model.ceiling,
-                    model.theta_index, model.variant, first, model.theta_scale,
+                    model.theta_index, model.unseen, model.variant, first, model.theta_scale,
                     model.gamma_scale, model.theta_var_scale, out.theta, out.gamma, out.svar,
                     out.nis, out.fading, out.pvar, out.keep_pvar)

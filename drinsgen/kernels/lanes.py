@@ -290,3 +290,15 @@ def positive_or(a, s):
             a[9] if a[9] > 0 else s, a[10] if a[10] > 0 else s, a[11] if a[11] > 0 else s,
             a[12] if a[12] > 0 else s, a[13] if a[13] > 0 else s, a[14] if a[14] > 0 else s,
             a[15] if a[15] > 0 else s)
+
+
+@njit(**_INLINE)
+def where_positive(c, a, b):
+    """a where c > 0, else b, lane by lane (NaN in c gives b)."""
+    return (a[0] if c[0] > 0 else b[0], a[1] if c[1] > 0 else b[1], a[2] if c[2] > 0 else b[2],
+            a[3] if c[3] > 0 else b[3], a[4] if c[4] > 0 else b[4], a[5] if c[5] > 0 else b[5],
+            a[6] if c[6] > 0 else b[6], a[7] if c[7] > 0 else b[7], a[8] if c[8] > 0 else b[8],
+            a[9] if c[9] > 0 else b[9], a[10] if c[10] > 0 else b[10],
+            a[11] if c[11] > 0 else b[11], a[12] if c[12] > 0 else b[12],
+            a[13] if c[13] > 0 else b[13], a[14] if c[14] > 0 else b[14],
+            a[15] if c[15] > 0 else b[15])

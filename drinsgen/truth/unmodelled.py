@@ -26,7 +26,6 @@ import math
 
 import numpy as np
 import torch
-from scipy.signal import lfilter
 from scipy.special import ndtr, ndtri
 
 from ..model import realism as rl
@@ -338,6 +337,8 @@ class UnmodelledErrors:
             a1, a2 = -a[1], -a[2]
             y1, y2 = self.flex_start[..., 0], self.flex_start[..., 1]  # β_{−1}, β_{−2}
             self.flex_zi = np.stack([a1 * y1 + a2 * y2, a2 * y1], -1)
+        from scipy.signal import lfilter  # here: scipy.signal takes 0.75 s to import, and
+        # every command (and the pipeline without flexure) would pay it at start-up
         dyn, self.flex_zi = lfilter(b, a, x, axis=-1, zi=self.flex_zi)
         last = self.flex_start[..., 0] if self.flex_last is None else self.flex_last
         prev = np.concatenate([last[:, :, None], dyn[:, :, :-1]], 2) if any(self.s.lever_arm_m) else None

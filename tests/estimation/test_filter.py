@@ -213,3 +213,62 @@ def test_a_chunk_outputs_survive_the_next_chunk():
     for out, copies in kept:
         for now, then in zip((out.theta, out.residual, out.fading, out.theta_var), copies):
             assert torch.equal(now, then)
+
+
+SYNCHRONOUS = ("rotation.offset_s=0", "faults=single", "faults.sensor=gyro1_z",
+               "faults.magnitude=-0.3", "seed=47")
+
+
+def test_unseen_bias_sums_are_found_with_synchronous_rotation_only():
+    """The observability degree of each bias sum over 2 h: with the default 120 s offset
+    every sum is well observable (nothing is left unfaded, so the data of the default
+    configurations is unchanged); with synchronous rotation the three gyro sums get under
+    10⁻³ of their prior information, the accelerometer sums more than 10 %."""
+    from drinsgen.estimation.filter import unseen_bias_sums
+    default = run_config("faults=none", "duration_h=2")
+    assert unseen_bias_sums(NominalModel(default.scenario), default.filter) == ()
+    sync = run_config(*SYNCHRONOUS, "faults.onset_s=3600", "duration_h=2")
+    assert unseen_bias_sums(NominalModel(sync.scenario), sync.filter) == (0, 1, 2)
+
+
+@pytest.mark.parametrize("form", ["covariance", "square_root"])
+def test_kernels_equal_the_references_leaving_the_unseen_sums_unfaded(form):
+    rc = run_config(*SYNCHRONOUS, "faults.onset_s=300", "duration_h=0.2", f"filter.form={form}")
+    nominal = NominalModel(rc.scenario)
+    truth, fast = make(rc, 5, "compiled")
+    _, ref = make(rc, 5, "torch")
+    assert fast.unseen == ref.unseen and {0, 1, 2} <= set(fast.unseen)  # 12 min: ∇ₓ too
+    for chunk in nominal.chunks():
+        _, z = truth.step_chunk(chunk)
+        a, b = fast.run(chunk.phi, z), ref.run(chunk.phi, z)
+        column = b.theta.abs().amax((0, 1))
+        assert float(((a.theta - b.theta).abs() / column).max()) < 1e-8
+        assert torch.allclose(a.fading, b.fading, rtol=1e-7)
+    assert float(a.fading.max()) > 1.0
+
+
+@pytest.mark.parametrize("form", ["covariance", "square_root"])
+def test_estimates_of_the_unseen_sums_stay_at_their_prior(form, tmp_path):
+    """Synchronous rotation, a −0.3 °/h step on gyro 1 z at 1.5 h: before the onset the
+    common gyro drift (ε₁+ε₂)/2, which the observations hardly see, stays at its prior mean
+    0 as in the plain Kalman filter (0.001 °/h there; 0.4-10 °/h when the fading multiplied
+    its prior away), and after it the difference ε₁ − ε₂ takes the fault."""
+    from drinsgen.pipeline import normalisation_for
+    rc = run_config(*SYNCHRONOUS, "faults.onset_s=5400", "duration_h=3", f"filter.form={form}",
+                    output_dir=str(tmp_path))
+    nominal = NominalModel(rc.scenario)
+    truth = TruthSimulator(rc.scenario, range(8))
+    filt = StrongTrackingFilter(rc.filter, nominal, 8, torch.float64, weights=normalisation_for(rc))
+    common, fading, dph = 0.0, 1.0, 4.8481368e-6
+    for chunk in nominal.chunks():
+        _, z = truth.step_chunk(chunk, keep_truth=False)
+        out = filt.run(chunk.phi, z)
+        before = chunk.t_s < 5400
+        if bool(before.any()):
+            drift = (out.theta[:, before, :3] + out.theta[:, before, 3:6]) / 2
+            common = max(common, float(drift.abs().max()) / dph)
+        fading = max(fading, float(out.fading.max()))
+    assert fading > 10.0  # the filter did fade
+    assert common < 0.01
+    difference = (out.theta[:, -1, 2] - out.theta[:, -1, 5]) / dph
+    assert float((difference + 0.3).abs().max()) < 0.06

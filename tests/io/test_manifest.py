@@ -3,7 +3,9 @@ named, the splits share no stream, and the README's learning loop runs on `mini`
 
 The shipped manifests were made with ``threads=1`` and ``DRINSGEN_512_BIT=0`` at the
 size's batch size (datasets/manifests/README.md); here the split is regenerated with
-another batch size, all threads and the default vector width."""
+another batch size, all threads and the default vector width: on an AVX-512 machine this
+is also the check that the vector width changes the speed of the kernels, not their bits
+(truth, filter and diagnosis alike)."""
 
 import os
 import re
@@ -29,12 +31,13 @@ BIN = Path(sys.executable).parent
 
 @pytest.fixture(scope="module")
 def mini(tmp_path_factory):
-    """paper-train-mini and paper-test-mini, generated here (the test split in batches of
-    20 and 12, not the manifest's one of 32)."""
+    """paper-test-mini, generated here in batches of 20 and 12 (not the manifest's one of
+    32), and standing in for paper-train-mini too (a link: the tests that train read a
+    split's files, not its seeds)."""
     root = tmp_path_factory.mktemp("benchmark") / "datasets"
-    for split, batch in (("train", 32), ("test", 20)):
-        run_shard(run_config("benchmark=paper", f"split={split}", "size=mini", f"batch_size={batch}",
-                             output_dir=str(root / f"paper-{split}-mini")))
+    run_shard(run_config("benchmark=paper", "split=test", "size=mini", "batch_size=20",
+                         output_dir=str(root / "paper-test-mini")))
+    (root / "paper-train-mini").symlink_to(root / "paper-test-mini")
     return root
 
 

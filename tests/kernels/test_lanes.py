@@ -1,9 +1,7 @@
-"""Lane vectors of the compiled kernels: elementwise IEEE arithmetic, whatever the lane or
-the vector width."""
+"""Lane vectors of the compiled kernels: elementwise IEEE arithmetic, whatever the lane
+(that the vector width changes no bit either: tests/io/test_manifest.py regenerates a split
+at the default width against its manifest made with 256-bit vectors)."""
 
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -125,39 +123,6 @@ def test_lane_functions_act_on_each_lane_alone():
     positive = np.where(a > 0, a, 0.5)  # NaN is not positive
     for k, want in enumerate((0.5 * a, a / 0.5, np.sqrt(positive), np.where(a > 0.5, a, 0.5))):
         assert np.array_equal(out[k], want, equal_nan=True), k
-
-
-_SMALL_RUN = """
-import math, sys, numpy as np, torch
-from drinsgen.kernels import compiler
-from drinsgen.estimation.filter import StrongTrackingFilter
-from drinsgen.model.nominal import NominalModel
-from drinsgen.truth.error_state import TruthSimulator
-sys.path.insert(0, {tests!r})
-from conftest import run_config
-rc = run_config("duration_h=0.1", "faults=paper_mc", "faults.onset_window_h=[0.02,0.05]")
-truth = TruthSimulator(rc.scenario, range(20))
-filt = StrongTrackingFilter(rc.filter, NominalModel(rc.scenario), 20, torch.float64,
-                            weights=[1.0] * 9)
-theta = [filt.run(c.phi, truth.step_chunk(c)[1]).theta for c in NominalModel(rc.scenario).chunks()]
-np.save(sys.argv[1], torch.cat(theta, 1).numpy())
-print(compiler.WIDE_VECTORS)
-"""
-
-
-@pytest.mark.slow
-@pytest.mark.skipif(not compiler.WIDE_VECTORS, reason="this machine has no 512-bit vectors")
-def test_vector_width_changes_the_speed_not_the_bits(tmp_path):
-    code = _SMALL_RUN.format(tests=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    results = {}
-    for setting in ("1", "0"):
-        path = str(tmp_path / f"theta{setting}.npy")
-        env = dict(os.environ, DRINSGEN_512_BIT=setting)
-        out = subprocess.run([sys.executable, "-c", code, path], env=env, capture_output=True,
-                             text=True, check=True)
-        assert out.stdout.split()[-1] == ("True" if setting == "1" else "False")
-        results[setting] = np.load(path)
-    assert np.array_equal(results["1"], results["0"])
 
 
 def test_slp_switch_restores_numbas_setting():
