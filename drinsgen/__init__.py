@@ -13,7 +13,7 @@ navigation computer runs), :mod:`drinsgen.io` (the format and its reader),
 :mod:`drinsgen.app` is the ``drinsgen`` command.
 """
 
-__version__ = "0.7.0"
+__version__ = "0.8.0"
 
 #: Numerical version of the generator, part of every dataset's config hash: bumped whenever
 #: the same configuration and seed would give different numbers (2: the compiled CPU
@@ -22,5 +22,8 @@ __version__ = "0.7.0"
 #: innovation covariance and the records of its detectors, 0.6.0: the same verdicts; 6:
 #: each run's fault kind in ``/labels/fault_kind``, and the unmodelled error sources, 0.7.0:
 #: with none on, the same arrays),
-#: so a resumed run never completes a dataset with shards of another version.
+#: so a resumed run never completes a dataset with shards of another version.  0.8.0 keeps
+#: 6: its new numbers come with keys of their own in the hash (``filter.form=square_root``,
+#: the float32 default, and ``filter.unseen_bias_sums``, synchronous rotation); without
+#: them, the same arrays.
 DATA_VERSION = 6

@@ -15,16 +15,27 @@ One step, for every trajectory of the batch at once (shapes: x (B, 30), P (B, 30
     P⁻ = λ Φ P Φᵀ + Q                                          (eq. 13)
     S = H P⁻ Hᵀ + R;  K = P⁻ Hᵀ S⁻¹ (Cholesky solve);  x = x⁻ + K γ;  P = P⁻ − K S Kᵀ
 
+with one departure from eq. 13: the bias sums that the observations hardly see
+(:func:`unseen_bias_sums`; none with the default 120 s rotation offset, the three gyro sums
+and the x accelerometer sum with synchronous rotation) are not faded, P⁻ = S Φ P Φᵀ S + Q, S = √λ I + (1 − √λ) Π_E
+(a fading that multiplies a prior no observation restores only lets the estimate drift).
+
 Only traces enter λ, so only the diagonals of V, N and M are kept.  Λ is diagonal:
 ``rnstf`` uses Λ_i² = 1 / E[γ_i²] learnt from a fault-free calibration run (the paper's
 eq. 18: each normalised residual component then has unit mean square); ``stf`` uses the
 SI units as they are (Λ = I in SI), so the largest-valued components dominate the trace,
 which is what the normalisation fixes.
 
-Two implementations of the step, one choice per run (``backend``, :mod:`drinsgen.backend`):
-:meth:`StrongTrackingFilter.reference_step`, the equations above in eager PyTorch (the
-specification, the test oracle and the GPU path), and the compiled CPU kernel
-:mod:`drinsgen.kernels.filter`, tested against it.
+Two forms of P (``filter.form``, :func:`resolve_form`): ``covariance`` carries P itself,
+``square_root`` its upper-triangular factor U (P = U Uᵀ), propagated and updated by
+orthogonal triangularisations (:meth:`StrongTrackingFilter.reference_sqrt_step`), so that P
+is positive semi-definite by construction and S ≥ R in any precision; ``auto`` takes the
+square-root form in float32 and the covariance form, twice as fast, in float64.  Two
+implementations of each step, one choice per run (``backend``, :mod:`drinsgen.backend`):
+:meth:`StrongTrackingFilter.reference_step` and :meth:`StrongTrackingFilter.
+reference_sqrt_step`, the equations in eager PyTorch (the specification, the test oracle and
+the GPU path), and the compiled CPU kernels of :mod:`drinsgen.kernels.filter`, tested against
+them.
 
 Numerics.  The observation sees only *differences* of the two systems' navigation errors,
 so the common mode (φ_1 + φ_2, δv_1 + δv_2, …) is unobservable.  In the x_1, x_2
@@ -34,14 +45,18 @@ again.  The filter therefore runs in an exactly equivalent, orthonormal basis
 ``y = T x = [(x1_nav - x2_nav)/√2, (x1_nav + x2_nav)/√2, ε1, ∇1, ε2, ∇2]``, scaled by
 D (arcsec, mm/s, 1e-7 rad, 0.1 m, 0.001 °/h, µg) so that every state is O(1).  A ceiling
 (:data:`STATE_CEILING`, far above any real error or fault) bounds every variance by a
-congruence scaling that keeps P symmetric positive definite; without fading it never
-binds for the observable states.  In float32 the unobservable common-mode block spans
-more decades than the format resolves, and after long fading its variances can round to
-≤ 0; such a state is restarted uncorrelated at its ceiling (a *variance reset*: P stays
-positive semi-definite, the estimates are untouched; counted in ``variance_resets`` and in
-every shard; it never happens in float64).  P is symmetrised after each update; S is
-factored with a Cholesky decomposition and no matrix is ever inverted explicitly.  The
-filter is open loop: it estimates, and feeds nothing back into the two systems.
+congruence scaling (in the square-root form, a scaling of U's rows) that keeps P symmetric
+positive definite; without fading it never binds for the observable states.  Even so P
+spans 13 decades (common modes at their ceiling, observed differences far below): float64
+holds that, float32 does not, and the covariance form in float32 loses positive
+definiteness after strong fading before convergence (``tests/estimation/
+test_filter_stress.py``).  There, and only there, a state whose variance rounding has
+driven to ≤ 0 is restarted uncorrelated at its ceiling (a *variance reset*: counted in
+``variance_resets`` and in every shard); the square-root form has no such path and needs
+none, and in float64 the covariance form never takes it (the stress suite checks both).
+In the covariance form P is symmetrised after each update; S is factored with a Cholesky
+decomposition and no matrix is ever inverted explicitly.  The filter is open loop: it
+estimates, and feeds nothing back into the two systems.
 """
 
 from __future__ import annotations
@@ -90,8 +105,9 @@ OBSERVABLE_STATES = tuple(range(9)) + (14, 17) + tuple(range(18, 30))
 
 
 #: a bias sum ε₁+ε₂ or ∇₁+∇₂ (one axis) counts as unseen when the observations of the first
-#: :data:`UNSEEN_HORIZON_S` give it less than this share of its prior information
-UNSEEN_INFORMATION = 0.1
+#: :data:`UNSEEN_HORIZON_S` give it less information than its prior had (its variance not
+#: even halved), so that its estimate is still the prior's
+UNSEEN_INFORMATION = 1.0
 UNSEEN_HORIZON_S = 7200.0
 
 
@@ -123,7 +139,8 @@ def unseen_bias_sums(nominal: NominalModel, settings: FilterSettings, backend: s
     only through the rotation schemes' difference (the 120 s offset makes the sums well
     observable) or weak couplings (the Coriolis and gravity-gradient paths into the depth
     gauges).  With synchronous rotation the gyro sums get a few 10⁻⁴ of their prior
-    information in two hours; a fading factor λ > 1 then multiplies a prior that no
+    information in two hours and the x accelerometer sum 0.11 of it; a fading factor
+    λ > 1 then multiplies a prior that no
     observation restores, and the estimate drifts with whatever the observations' common
     part does (docs/synchronous_rotation.md).  Measured as the paper's observability degree
     (eq. 10) of each sum direction e = (b₁ₖ + b₂ₖ)/√2: η = eᵀ P₀ e / eᵀ P_T e after the

@@ -1,4 +1,5 @@
-"""Compiled CPU kernel of the strong tracking filter: a whole chunk of steps per call.
+"""Compiled CPU kernels of the strong tracking filter, one per form of P: a whole chunk of
+steps per call.
 
 The eager PyTorch step (:meth:`StrongTrackingFilter.reference_step`, the specification this
 kernel is tested against) makes a dozen batched passes over the (B, 30, 30) covariances per
@@ -34,6 +35,19 @@ are gathers.  The update uses the Cholesky factor of S (S = L Lᵀ, W = L⁻¹ H
 ν = L⁻¹ γ, x = x⁻ + Wᵀν, P = P⁻ − Wᵀ W, only the upper triangle computed, in 3 × 3
 blocks); no matrix is inverted, only the 9 pivots of L are.  P stays exactly symmetric
 because each entry is computed once and mirrored.
+
+The square-root form (:func:`_run_tile_sqrt`, tested against :meth:`StrongTrackingFilter.
+reference_sqrt_step`) keeps the same tiles with U, upper triangular, in P's place.  Its
+time update forms W = [√λ Φ U, Q^½] (the navigation rows of Φ U from Φ_y's sparse rows,
+the bias rows U's own) and makes it triangular by Householder reflections from the right,
+row by row from the bottom; which columns each row folds in and which rows above it a
+reflection reaches is found once per sparsity pattern by running the sweep on booleans
+(:func:`householder_lists`): the bias rows start triangular, so the sweep costs about
+10⁴ multiply-adds per step where a dense one would cost 4·10⁴.  Its measurement update
+takes the nine observations one at a time (R is diagonal) by Carlson's triangular update,
+a square root and a division per column.  Measured: half the speed of the covariance
+kernel (``python -m drinsgen.bench --forms``, docs/performance.md), the price of a P that
+cannot lose positive definiteness.
 
 Arithmetic and reproducibility.  The multiply-adds of the products are fused (one
 rounding for a·b + c, :func:`drinsgen.kernels.lanes.fma`): the inner loops then issue one

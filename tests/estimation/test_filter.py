@@ -223,12 +223,13 @@ def test_unseen_bias_sums_are_found_with_synchronous_rotation_only():
     """The observability degree of each bias sum over 2 h: with the default 120 s offset
     every sum is well observable (nothing is left unfaded, so the data of the default
     configurations is unchanged); with synchronous rotation the three gyro sums get under
-    10⁻³ of their prior information, the accelerometer sums more than 10 %."""
+    10⁻³ of their prior information and the x accelerometer sum 0.11 of it (less than the
+    prior had: unseen), the y and z accelerometer sums 31 and 1400 times it (seen)."""
     from drinsgen.estimation.filter import unseen_bias_sums
     default = run_config("faults=none", "duration_h=2")
     assert unseen_bias_sums(NominalModel(default.scenario), default.filter) == ()
     sync = run_config(*SYNCHRONOUS, "faults.onset_s=3600", "duration_h=2")
-    assert unseen_bias_sums(NominalModel(sync.scenario), sync.filter) == (0, 1, 2)
+    assert unseen_bias_sums(NominalModel(sync.scenario), sync.filter) == (0, 1, 2, 3)
 
 
 @pytest.mark.parametrize("form", ["covariance", "square_root"])
@@ -237,7 +238,7 @@ def test_kernels_equal_the_references_leaving_the_unseen_sums_unfaded(form):
     nominal = NominalModel(rc.scenario)
     truth, fast = make(rc, 5, "compiled")
     _, ref = make(rc, 5, "torch")
-    assert fast.unseen == ref.unseen and {0, 1, 2} <= set(fast.unseen)  # 12 min: ∇ₓ too
+    assert fast.unseen == ref.unseen and {0, 1, 2, 3} <= set(fast.unseen)
     for chunk in nominal.chunks():
         _, z = truth.step_chunk(chunk)
         a, b = fast.run(chunk.phi, z), ref.run(chunk.phi, z)
