@@ -132,7 +132,7 @@ def sum_difference_basis() -> torch.Tensor:
     return t
 
 
-def unseen_bias_sums(nominal: NominalModel, settings: FilterSettings, backend: str = "auto") -> tuple:
+def unseen_bias_sums(nominal: NominalModel, settings: FilterSettings) -> tuple:
     """The bias sums that the observations hardly see, which the fading must leave alone.
 
     The observation sees differences of the two systems; a sum of their biases reaches it
@@ -150,14 +150,17 @@ def unseen_bias_sums(nominal: NominalModel, settings: FilterSettings, backend: s
     Parameters
     ----------
     nominal : the run's nominal model;  settings : the filter's (P₀)
-    backend : :mod:`drinsgen.backend` for the recursion
+
+    The recursion runs on the compiled kernel on the CPU, the reference on a GPU (a choice
+    between results equal to 10⁻¹², which cannot move a threshold of 1 by much), once per
+    nominal model and P₀ in a process.
 
     Returns
     -------
     tuple of k in 0…5 (ε_x, ε_y, ε_z, ∇_x, ∇_y, ∇_z): the unseen sums, () when there are none.
     """
     key = (nominal.s, settings.level_arcsec, settings.heading_arcsec, settings.velocity_mps,
-           settings.position_m, settings.height_m, settings.gyro_dph, settings.acc_ug, backend)
+           settings.position_m, settings.height_m, settings.gyro_dph, settings.acc_ug)
     try:
         hash(key)
     except TypeError:  # a scenario built by hand with a list in it: not cached
@@ -167,7 +170,7 @@ def unseen_bias_sums(nominal: NominalModel, settings: FilterSettings, backend: s
         horizon = NominalModel(sc, nominal.device)
         kf = StrongTrackingFilter(replace(settings, variant="kf", bias_walk_scale=0.0,
                                           form="covariance"), horizon, 1, torch.float64,
-                                  horizon.device, backend=backend)
+                                  horizon.device, backend="auto")
         p0 = kf.P[0].clone()
         for chunk in horizon.chunks():
             kf.run(chunk.phi, torch.zeros(1, chunk.t_s.shape[0], N_OBS, dtype=torch.float64,
@@ -396,7 +399,7 @@ class StrongTrackingFilter:
         self.form = resolve_form(settings.form, dtype)
         # the bias sums the fading leaves alone (none with the default rotation offset);
         # the plain Kalman filter never fades
-        self.unseen = () if settings.variant == "kf" else unseen_bias_sums(nominal, settings, self.backend)
+        self.unseen = () if settings.variant == "kf" else unseen_bias_sums(nominal, settings)
         pi = torch.zeros(30, 30, dtype=torch.float64)
         for k in self.unseen:
             e = torch.zeros(30, dtype=torch.float64)
