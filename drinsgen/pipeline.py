@@ -217,7 +217,7 @@ def with_unseen_bias_sums(rc: RunConfig) -> RunConfig:
     if all(v == "kf" for v in filter_variants(rc)):
         return rc
     settings = replace(rc.filter, variant="rnstf")
-    unseen = unseen_bias_sums(NominalModel(rc.scenario, rc.device), settings)
+    unseen = unseen_bias_sums(NominalModel(rc.scenario, rc.device), settings, rc.backend)
     if not unseen:
         return rc
     names = ("gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z")

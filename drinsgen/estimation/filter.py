@@ -132,7 +132,7 @@ def sum_difference_basis() -> torch.Tensor:
     return t
 
 
-def unseen_bias_sums(nominal: NominalModel, settings: FilterSettings) -> tuple:
+def unseen_bias_sums(nominal: NominalModel, settings: FilterSettings, backend: str = "auto") -> tuple:
     """The bias sums that the observations hardly see, which the fading must leave alone.
 
     The observation sees differences of the two systems; a sum of their biases reaches it
@@ -150,10 +150,8 @@ def unseen_bias_sums(nominal: NominalModel, settings: FilterSettings) -> tuple:
     Parameters
     ----------
     nominal : the run's nominal model;  settings : the filter's (P₀)
-
-    The recursion runs on the compiled kernel on the CPU, the reference on a GPU (a choice
-    between results equal to 10⁻¹², which cannot move a threshold of 1 by much), once per
-    nominal model and P₀ in a process.
+    backend : :mod:`drinsgen.backend` of the recursion (the run's: the two agree to 10⁻¹²,
+        so the answer is the same; it is found once per nominal model and P₀ in a process)
 
     Returns
     -------
@@ -170,7 +168,7 @@ def unseen_bias_sums(nominal: NominalModel, settings: FilterSettings) -> tuple:
         horizon = NominalModel(sc, nominal.device)
         kf = StrongTrackingFilter(replace(settings, variant="kf", bias_walk_scale=0.0,
                                           form="covariance"), horizon, 1, torch.float64,
-                                  horizon.device, backend="auto")
+                                  horizon.device, backend=backend)
         p0 = kf.P[0].clone()
         for chunk in horizon.chunks():
             kf.run(chunk.phi, torch.zeros(1, chunk.t_s.shape[0], N_OBS, dtype=torch.float64,
@@ -399,7 +397,7 @@ class StrongTrackingFilter:
         self.form = resolve_form(settings.form, dtype)
         # the bias sums the fading leaves alone (none with the default rotation offset);
         # the plain Kalman filter never fades
-        self.unseen = () if settings.variant == "kf" else unseen_bias_sums(nominal, settings)
+        self.unseen = () if settings.variant == "kf" else unseen_bias_sums(nominal, settings, self.backend)
         pi = torch.zeros(30, 30, dtype=torch.float64)
         for k in self.unseen:
             e = torch.zeros(30, dtype=torch.float64)

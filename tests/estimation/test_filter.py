@@ -167,8 +167,11 @@ def test_filter_is_bit_identical_across_batch_sizes(backend, dtype):
     kernel puts it in lane 0, 13 and 1 of a 16-lane tile (in float64, lane 13 lies in the
     second SIMD register of a lane vector), in other trajectories' company, with the tile
     padded or not (its SIMD code must treat every lane alike: fused multiply-adds are asked
-    for lane by lane, never left to the compiler, which fused some lanes and not others)."""
-    rc = run_config("duration_h=0.2", "faults=paper_mc", "faults.onset_window_h=[0.05,0.1]")
+    for lane by lane, never left to the compiler, which fused some lanes and not others).
+    Each dtype in its default form (float32: the square-root kernel)."""
+    name = "float32" if dtype == torch.float32 else "float64"
+    rc = run_config("duration_h=0.2", "faults=paper_mc", "faults.onset_window_h=[0.05,0.1]",
+                    f"dtype={name}")
     nominal = NominalModel(rc.scenario)
     sets = ([13], range(20), range(12, 31))
     runs = [make(rc, 0, backend, dtype=dtype, indices=s) for s in sets]
