@@ -216,8 +216,7 @@ def with_unseen_bias_sums(rc: RunConfig) -> RunConfig:
     rotation offset: such a configuration keeps its hash."""
     if all(v == "kf" for v in filter_variants(rc)):
         return rc
-    settings = replace(rc.filter, variant="rnstf")
-    unseen = unseen_bias_sums(NominalModel(rc.scenario, rc.device), settings, rc.backend)
+    unseen = unseen_bias_sums(NominalModel(rc.scenario, rc.device), rc.filter, rc.backend)
     if not unseen:
         return rc
     names = ("gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z")

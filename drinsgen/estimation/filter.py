@@ -17,7 +17,10 @@ One step, for every trajectory of the batch at once (shapes: x (B, 30), P (B, 30
 
 with one departure from eq. 13: the bias sums that the observations hardly see
 (:func:`unseen_bias_sums`; none with the default 120 s rotation offset, the three gyro sums
-and the x accelerometer sum with synchronous rotation) are not faded, P⁻ = S Φ P Φᵀ S + Q, S = √λ I + (1 − √λ) Π_E
+and the x accelerometer sum with synchronous rotation) are not faded,
+
+    P⁻ = S Φ P Φᵀ S + Q,   S = √λ I + (1 − √λ) Π_E               (Π_E: their projector)
+
 (a fading that multiplies a prior no observation restores only lets the estimate drift).
 
 Only traces enter λ, so only the diagonals of V, N and M are kept.  Λ is diagonal:
@@ -140,9 +143,8 @@ def unseen_bias_sums(nominal: NominalModel, settings: FilterSettings, backend: s
     observable) or weak couplings (the Coriolis and gravity-gradient paths into the depth
     gauges).  With synchronous rotation the gyro sums get a few 10⁻⁴ of their prior
     information in two hours and the x accelerometer sum 0.11 of it; a fading factor
-    λ > 1 then multiplies a prior that no
-    observation restores, and the estimate drifts with whatever the observations' common
-    part does (docs/synchronous_rotation.md).  Measured as the paper's observability degree
+    λ > 1 then multiplies a prior that no observation restores, and the estimate drifts
+    with whatever the observations' common part does (docs/synchronous_rotation.md).  Measured as the paper's observability degree
     (eq. 10) of each sum direction e = (b₁ₖ + b₂ₖ)/√2: η = eᵀ P₀ e / eᵀ P_T e after the
     Kalman filter's covariance recursion (λ ≡ 1, biases constant) over the first
     :data:`UNSEEN_HORIZON_S` of the run; unseen where η − 1 < :data:`UNSEEN_INFORMATION`.
