@@ -33,7 +33,7 @@ Two forms of P (``filter.form``, :func:`resolve_form`): ``covariance`` carries P
 ``square_root`` its upper-triangular factor U (P = U Uᵀ), propagated and updated by
 orthogonal triangularisations (:meth:`StrongTrackingFilter.reference_sqrt_step`), so that P
 is positive semi-definite by construction and S ≥ R in any precision; ``auto`` takes the
-square-root form in float32 and the covariance form, twice as fast, in float64.  Two
+square-root form in float32 and the covariance form, up to twice as fast, in float64.  Two
 implementations of each step, one choice per run (``backend``, :mod:`drinsgen.backend`):
 :meth:`StrongTrackingFilter.reference_step` and :meth:`StrongTrackingFilter.
 reference_sqrt_step`, the equations in eager PyTorch (the specification, the test oracle and

@@ -45,7 +45,7 @@ reflection reaches is found once per sparsity pattern by running the sweep on bo
 (:func:`householder_lists`): the bias rows start triangular, so the sweep costs about
 10⁴ multiply-adds per step where a dense one would cost 4·10⁴.  Its measurement update
 takes the nine observations one at a time (R is diagonal) by Carlson's triangular update,
-a square root and a division per column.  Measured: half the speed of the covariance
+a square root and a division per column.  Measured: 0.46-0.72× the speed of the covariance
 kernel (``python -m drinsgen.bench --forms``, docs/performance.md), the price of a P that
 cannot lose positive definiteness.
 
