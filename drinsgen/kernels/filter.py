@@ -153,6 +153,70 @@ class FilterOutputs(NamedTuple):
 
 
 @helper()
+def _innovation(z, rows, s, xm, h_ia, h_ib, h_va, h_vb, gamma):
+    """γ = z − H x⁻ into gamma (m, L): z (B, n, m) the batch's observations, of which the
+    tile's lanes are rows ``rows``, at step s; xm (30, L) the predicted state; H as two
+    (index, value) pairs per row."""
+    for rr in range(gamma.shape[0]):
+        hx = lanes.fused_scaled_sum(h_va[rr], lanes.load1(xm, h_ia[rr]), h_vb[rr], lanes.load1(xm, h_ib[rr]))
+        lanes.store1(gamma, rr, lanes.sub(lanes.load_rows(z, rows, s, rr), hx))
+
+
+@helper()
+def _fading_factor(gamma, m_diag, V, first_step, rho, beta, one, zero, w, hqh, r, lam):
+    """The fading factor of eq. 14 into lam (L,): V_k = (ρ V_{k−1} + γγᵀ)/(1 + ρ) (V_1 = γγᵀ;
+    V (m, L) updated in place), N = Λ (V − H Q Hᵀ − β R) Λ, λ = max(1, tr N / tr M), from
+    the innovation gamma (m, L) and M = H Φ P Φᵀ Hᵀ's diagonal m_diag (m, L) (only
+    diagonals enter the traces; Λ² = w).  Returns whether any lane has λ ≠ 1."""
+    tn = lanes.splat(zero)
+    tm = lanes.splat(zero)
+    for rr in range(gamma.shape[0]):
+        g = lanes.load1(gamma, rr)
+        g2 = lanes.mul(g, g)
+        if first_step:
+            vr = g2
+        else:
+            vr = lanes.div(lanes.add(lanes.scale(rho, lanes.load1(V, rr)), g2),
+                           lanes.splat(one + rho))
+        lanes.store1(V, rr, vr)
+        tn = lanes.add(tn, lanes.scale(w[rr], lanes.sub(vr, lanes.splat(hqh[rr] + beta * r[rr]))))
+        tm = lanes.add(tm, lanes.scale(w[rr], lanes.load1(m_diag, rr)))
+    v = lanes.at_least(lanes.div(tn, tm), one)
+    faded = False
+    for l in range(LANES):
+        lam[l] = v[l]
+        if v[l] != one:
+            faded = True
+    return faded
+
+
+@helper()
+def _keep_unseen_sums(M, unseen, lam, one, columns):
+    """After the fading pass has multiplied M (30, ≥ 30, L) by λ (covariance form: M = λ Φ P Φᵀ,
+    ``columns``) or by √λ (square-root form: M = √λ Φ U), give the unseen bias sums their
+    unfaded share back: S = √λ (I + c Π_E), c = 1/√λ − 1, Π_E = e eᵀ with
+    e = (e_a + e_b)/√2 (a = 18 + k, b = 24 + k), so rows a and b (and, for P, then columns a
+    and b) each gain c (v_a + v_b)/2.  No loop when there are none (the default)."""
+    half = one / (one + one)
+    cl = lanes.sub(lanes.div(lanes.splat(one), lanes.sqrt(lanes.load0(lam))), lanes.splat(one))
+    for ku in range(unseen.shape[0]):
+        a = N_NAV2 + unseen[ku]
+        b = a + 6
+        for j in range(30):
+            pa, pb = lanes.load(M, a, j), lanes.load(M, b, j)
+            u = lanes.mul(lanes.scale(half, lanes.add(pa, pb)), cl)
+            lanes.store(M, a, j, lanes.add(pa, u))
+            lanes.store(M, b, j, lanes.add(pb, u))
+        if columns:
+            for i in range(30):
+                pa, pb = lanes.load(M, i, a), lanes.load(M, i, b)
+                u = lanes.mul(lanes.scale(half, lanes.add(pa, pb)), cl)
+                lanes.store(M, i, a, lanes.add(pa, u))
+                lanes.store(M, i, b, lanes.add(pb, u))
+            lanes.store(M, b, a, lanes.load(M, a, b))  # P⁻ stays exactly symmetric
+
+
+@helper()
 def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_va, h_vb, r, q, hqh, w,
               ceiling, theta_index, unseen, variant, first, theta_scale, gamma_scale, theta_var_scale,
               o_theta, o_gamma, o_svar, o_nis, o_fading, o_pvar, keep_pvar, failed, resets):
@@ -185,8 +249,8 @@ def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_v
     gamma = np.empty((m, L), dt)
     nu = np.empty((m, L), dt)
     sdiag = np.empty((m, L), dt)
-    lam_tile = np.empty((1, L), dt)
-    lam = lam_tile[0]
+    lam = np.empty(L, dt)
+    mdiag = np.empty((m, L), dt)
     scale = np.empty((30, L), dt)
     Pm2 = Pm.reshape((30, 30 * L))
     HP2 = HP.reshape((m, 30 * L))
@@ -304,64 +368,30 @@ def _run_tile(A, G, pat_ptr, pat_col, z, rows, x, P, V, scalars, h_ia, h_ib, h_v
                     b0 = lanes.add(b0, c0)
                     lanes.store(Pm, i2, j, b0)
                     lanes.store(Pm, j, i2, b0)
-        # innovation and fading factor (eq. 14); only the diagonals enter the traces
-        for rr in range(m):
-            hx = lanes.fused_scaled_sum(h_va[rr], lanes.load1(xm, h_ia[rr]), h_vb[rr], lanes.load1(xm, h_ib[rr]))
-            lanes.store1(gamma, rr, lanes.sub(lanes.load_rows(z, rows, s, rr), hx))
+        # innovation and fading factor (eq. 14)
+        _innovation(z, rows, s, xm, h_ia, h_ib, h_va, h_vb, gamma)
+        faded = False
         if variant == 0:
             for l in range(L):
                 lam[l] = one
         else:
-            tn = lanes.splat(zero)
-            tm = lanes.splat(zero)
             for rr in range(m):
                 ia, ib, va, vb = h_ia[rr], h_ib[rr], h_va[rr], h_vb[rr]
-                g = lanes.load1(gamma, rr)
-                g2 = lanes.mul(g, g)
-                if first_step:
-                    vr = g2
-                else:
-                    vr = lanes.div(lanes.add(lanes.scale(rho, lanes.load1(V, rr)), g2),
-                                   lanes.splat(one + rho))
-                lanes.store1(V, rr, vr)
-                tn = lanes.add(tn, lanes.scale(w[rr], lanes.sub(vr, lanes.splat(hqh[rr] + beta * r[rr]))))
                 # (H P⁻ Hᵀ)_rr before the fading, from the two states row rr selects
-                m_r = lanes.add(lanes.scale(va, lanes.add(lanes.scale(va, lanes.load(Pm, ia, ia)),
-                                                          lanes.scale(vb, lanes.load(Pm, ia, ib)))),
-                                lanes.scale(vb, lanes.add(lanes.scale(va, lanes.load(Pm, ib, ia)),
-                                                          lanes.scale(vb, lanes.load(Pm, ib, ib)))))
-                tm = lanes.add(tm, lanes.scale(w[rr], m_r))
-            lanes.store1(lam_tile, 0, lanes.at_least(lanes.div(tn, tm), one))
-            # P⁻ = λ Φ P Φᵀ (Q is added below); most steps have λ = 1 in every lane, and
-            # multiplying by 1 is exact, so those skip the pass
-            faded = False
-            for l in range(L):
-                if lam[l] != one:
-                    faded = True
-            if faded:
-                lv = lanes.load0(lam)
-                for i in range(30):
-                    for j in range(30):
-                        lanes.store(Pm, i, j, lanes.mul(lanes.load(Pm, i, j), lv))
-                # the unseen bias sums keep their variance: λ M → S M S with S = √λ (I + c Π_E),
-                # c = 1/√λ − 1, Π_E = e eᵀ, e = (e_a + e_b)/√2: rows a, b, then columns a, b
-                # gain c (v_a + v_b)/2 each (no loop when there are none: the default)
-                half = one / (one + one)
-                for ku in range(unseen.shape[0]):
-                    a = N_NAV2 + unseen[ku]
-                    b = a + 6
-                    cl = lanes.sub(lanes.div(lanes.splat(one), lanes.sqrt(lv)), lanes.splat(one))
-                    for j in range(30):
-                        pa, pb = lanes.load(Pm, a, j), lanes.load(Pm, b, j)
-                        u = lanes.mul(lanes.scale(half, lanes.add(pa, pb)), cl)
-                        lanes.store(Pm, a, j, lanes.add(pa, u))
-                        lanes.store(Pm, b, j, lanes.add(pb, u))
-                    for i in range(30):
-                        pa, pb = lanes.load(Pm, i, a), lanes.load(Pm, i, b)
-                        u = lanes.mul(lanes.scale(half, lanes.add(pa, pb)), cl)
-                        lanes.store(Pm, i, a, lanes.add(pa, u))
-                        lanes.store(Pm, i, b, lanes.add(pb, u))
-                    lanes.store(Pm, b, a, lanes.load(Pm, a, b))  # P⁻ stays exactly symmetric
+                lanes.store1(mdiag, rr, lanes.add(
+                    lanes.scale(va, lanes.add(lanes.scale(va, lanes.load(Pm, ia, ia)),
+                                              lanes.scale(vb, lanes.load(Pm, ia, ib)))),
+                    lanes.scale(vb, lanes.add(lanes.scale(va, lanes.load(Pm, ib, ia)),
+                                              lanes.scale(vb, lanes.load(Pm, ib, ib))))))
+            faded = _fading_factor(gamma, mdiag, V, first_step, rho, beta, one, zero, w, hqh, r, lam)
+        # P⁻ = λ Φ P Φᵀ (Q is added below); most steps have λ = 1 in every lane, and
+        # multiplying by 1 is exact, so those skip the pass
+        if faded:
+            lv = lanes.load0(lam)
+            for i in range(30):
+                for j in range(30):
+                    lanes.store(Pm, i, j, lanes.mul(lanes.load(Pm, i, j), lv))
+            _keep_unseen_sums(Pm, unseen, lam, one, True)
         first_step = False
         for i in range(30):
             qi = q[i]
@@ -691,8 +721,8 @@ def _run_tile_sqrt(F, f_ptr, f_col, f_end, hh_ptr, hh_col, hr_ptr, hr_row, q_col
     sdiag = np.empty((m, L), dt)
     gain = np.empty((30, L), dt)
     pdiag = np.empty((30, L), dt)
-    lam_tile = np.empty((1, L), dt)
-    lam = lam_tile[0]
+    lam = np.empty(L, dt)
+    mdiag = np.empty((m, L), dt)
     nis_tile = np.empty((1, L), dt)
     first_step = first
     for s in range(n):
@@ -721,55 +751,28 @@ def _run_tile_sqrt(F, f_ptr, f_col, f_end, hh_ptr, hh_col, hr_ptr, hr_row, q_col
             for c in range(i, 30):
                 lanes.store(W, i, c, lanes.load(U, i, c))
         # innovation and fading factor (eq. 14)
-        for rr in range(m):
-            hx = lanes.fused_scaled_sum(h_va[rr], lanes.load1(xm, h_ia[rr]), h_vb[rr], lanes.load1(xm, h_ib[rr]))
-            lanes.store1(gamma, rr, lanes.sub(lanes.load_rows(z, rows, s, rr), hx))
+        _innovation(z, rows, s, xm, h_ia, h_ib, h_va, h_vb, gamma)
+        faded = False
         if variant == 0:
             for l in range(L):
                 lam[l] = one
         else:
-            tn = lanes.splat(zero)
-            tm = lanes.splat(zero)
             for rr in range(m):
                 ia, ib, va, vb = h_ia[rr], h_ib[rr], h_va[rr], h_vb[rr]
-                g = lanes.load1(gamma, rr)
-                g2 = lanes.mul(g, g)
-                if first_step:
-                    vr = g2
-                else:
-                    vr = lanes.div(lanes.add(lanes.scale(rho, lanes.load1(V, rr)), g2),
-                                   lanes.splat(one + rho))
-                lanes.store1(V, rr, vr)
-                tn = lanes.add(tn, lanes.scale(w[rr], lanes.sub(vr, lanes.splat(hqh[rr] + beta * r[rr]))))
                 # (H Φ P Φᵀ Hᵀ)_rr: the squared norm of row rr of H Φ U (Φ U is not
                 # triangular: every column)
                 m_r = lanes.splat(zero)
                 for c in range(30):
                     hv = lanes.fused_scaled_sum(va, lanes.load(W, ia, c), vb, lanes.load(W, ib, c))
                     m_r = lanes.fused_add_mul(m_r, hv, hv)
-                tm = lanes.add(tm, lanes.scale(w[rr], m_r))
-            lanes.store1(lam_tile, 0, lanes.at_least(lanes.div(tn, tm), one))
-            faded = False
-            for l in range(L):
-                if lam[l] != one:
-                    faded = True
-            if faded:  # √λ Φ U (eq. 13); λ = 1 is exact and skips the pass
-                sl = lanes.sqrt(lanes.load0(lam))
-                for i in range(30):
-                    for c in range(30):
-                        lanes.store(W, i, c, lanes.mul(lanes.load(W, i, c), sl))
-                # the unseen bias sums keep their variance: √λ Φ U → S Φ U, S = √λ (I + c Π_E)
-                # (see _run_tile): rows a and b gain c (W_a + W_b)/2 each
-                half = one / (one + one)
-                for ku in range(unseen.shape[0]):
-                    a = N_NAV2 + unseen[ku]
-                    b = a + 6
-                    cl = lanes.sub(lanes.div(lanes.splat(one), sl), lanes.splat(one))
-                    for c in range(30):
-                        wa, wb = lanes.load(W, a, c), lanes.load(W, b, c)
-                        u = lanes.mul(lanes.scale(half, lanes.add(wa, wb)), cl)
-                        lanes.store(W, a, c, lanes.add(wa, u))
-                        lanes.store(W, b, c, lanes.add(wb, u))
+                lanes.store1(mdiag, rr, m_r)
+            faded = _fading_factor(gamma, mdiag, V, first_step, rho, beta, one, zero, w, hqh, r, lam)
+        if faded:  # √λ Φ U (eq. 13); λ = 1 is exact and skips the pass
+            sl = lanes.sqrt(lanes.load0(lam))
+            for i in range(30):
+                for c in range(30):
+                    lanes.store(W, i, c, lanes.mul(lanes.load(W, i, c), sl))
+            _keep_unseen_sums(W, unseen, lam, one, False)
         first_step = False
         for kq in range(q_cols.shape[0]):
             k = q_cols[kq]

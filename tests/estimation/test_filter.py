@@ -24,14 +24,13 @@ def make(rc, B, backend="auto", dtype=torch.float64, variant=None, indices=None)
     return truth, filt
 
 
-@pytest.mark.parametrize("backend", ["compiled"])
-@pytest.mark.parametrize("variant", ["kf", "stf", "rnstf"])
-def test_fast_steps_equal_the_dense_reference(variant, backend):
-    rc = run_config("duration_h=0.3", "faults=single", "faults.onset_s=300", "faults.sensor=acc2_x",
-                    "faults.magnitude=2000")
+def _kernel_against_reference(rc, B, variant=None):
+    """The compiled kernel and the eager reference on the same observations, chunk by chunk:
+    estimates, fading factors, S's diagonal, NIS and the final P.  Returns both filters and
+    the largest fading factor."""
     nominal = NominalModel(rc.scenario)
-    truth, fast = make(rc, 11, backend, variant=variant)
-    _, ref = make(rc, 11, "torch", variant=variant)
+    truth, fast = make(rc, B, "compiled", variant=variant)
+    _, ref = make(rc, B, "torch", variant=variant)
     max_fading = 1.0
     for chunk in nominal.chunks():
         _, z = truth.step_chunk(chunk)
@@ -46,6 +45,15 @@ def test_fast_steps_equal_the_dense_reference(variant, backend):
         max_fading = max(max_fading, float(a.fading.max()))
     sd = torch.diagonal(ref.P, dim1=-2, dim2=-1).sqrt()
     assert float(((fast.P - ref.P).abs() / (sd.unsqueeze(-1) * sd.unsqueeze(-2))).max()) < 1e-7
+    return fast, ref, max_fading
+
+
+@pytest.mark.parametrize("form", ["covariance", "square_root"])
+@pytest.mark.parametrize("variant", ["kf", "stf", "rnstf"])
+def test_fast_steps_equal_the_dense_reference(variant, form):
+    rc = run_config("duration_h=0.3", "faults=single", "faults.onset_s=300", "faults.sensor=acc2_x",
+                    "faults.magnitude=2000", f"filter.form={form}")
+    _, _, max_fading = _kernel_against_reference(rc, 11, variant)
     if variant == "rnstf":
         assert max_fading > 1.0  # the fault made the normalised filter fade
 
@@ -238,17 +246,9 @@ def test_unseen_bias_sums_are_found_with_synchronous_rotation_only():
 @pytest.mark.parametrize("form", ["covariance", "square_root"])
 def test_kernels_equal_the_references_leaving_the_unseen_sums_unfaded(form):
     rc = run_config(*SYNCHRONOUS, "faults.onset_s=300", "duration_h=0.2", f"filter.form={form}")
-    nominal = NominalModel(rc.scenario)
-    truth, fast = make(rc, 5, "compiled")
-    _, ref = make(rc, 5, "torch")
+    fast, ref, max_fading = _kernel_against_reference(rc, 5)
     assert fast.unseen == ref.unseen and {0, 1, 2, 3} <= set(fast.unseen)
-    for chunk in nominal.chunks():
-        _, z = truth.step_chunk(chunk)
-        a, b = fast.run(chunk.phi, z), ref.run(chunk.phi, z)
-        column = b.theta.abs().amax((0, 1))
-        assert float(((a.theta - b.theta).abs() / column).max()) < 1e-8
-        assert torch.allclose(a.fading, b.fading, rtol=1e-7)
-    assert float(a.fading.max()) > 1.0
+    assert max_fading > 1.0
 
 
 @pytest.mark.parametrize("form", ["covariance", "square_root"])
