@@ -48,11 +48,12 @@ def _kernel_against_reference(rc, B, variant=None):
     return fast, ref, max_fading
 
 
-@pytest.mark.parametrize("form", ["covariance", "square_root"])
 @pytest.mark.parametrize("variant", ["kf", "stf", "rnstf"])
-def test_fast_steps_equal_the_dense_reference(variant, form):
+def test_fast_steps_equal_the_dense_reference(variant):
+    """The covariance kernel (the square-root kernel: the unseen-sum test below, in both
+    forms; its eager reference costs 20 s a run here)."""
     rc = run_config("duration_h=0.3", "faults=single", "faults.onset_s=300", "faults.sensor=acc2_x",
-                    "faults.magnitude=2000", f"filter.form={form}")
+                    "faults.magnitude=2000")
     _, _, max_fading = _kernel_against_reference(rc, 11, variant)
     if variant == "rnstf":
         assert max_fading > 1.0  # the fault made the normalised filter fade
