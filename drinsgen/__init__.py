@@ -13,7 +13,7 @@ navigation computer runs), :mod:`drinsgen.io` (the format and its reader),
 :mod:`drinsgen.app` is the ``drinsgen`` command.
 """
 
-__version__ = "0.8.0"
+__version__ = "0.8.1"
 
 #: Numerical version of the generator, part of every dataset's config hash: bumped whenever
 #: the same configuration and seed would give different numbers (2: the compiled CPU
@@ -22,8 +22,9 @@ __version__ = "0.8.0"
 #: innovation covariance and the records of its detectors, 0.6.0: the same verdicts; 6:
 #: each run's fault kind in ``/labels/fault_kind``, and the unmodelled error sources, 0.7.0:
 #: with none on, the same arrays),
-#: so a resumed run never completes a dataset with shards of another version.  0.8.0 keeps
-#: 6: its new numbers come with keys of their own in the hash (``filter.form=square_root``,
-#: the float32 default, and ``filter.unseen_bias_sums``, synchronous rotation); without
-#: them, the same arrays.
-DATA_VERSION = 6
+#: so a resumed run never completes a dataset with shards of another version.  0.8.0 kept
+#: 6: its new numbers came with keys of their own in the hash (``filter.form=square_root``,
+#: the float32 default, and ``filter.unseen_bias_sums``, synchronous rotation).  7 (0.8.1):
+#: the model's small matrix products in a fixed order (:mod:`drinsgen.model.batched`), the
+#: same bits on every CPU, where MKL's had rounded differently on an AMD and an Intel one.
+DATA_VERSION = 7

@@ -15,7 +15,10 @@ resolved name (a stage constructed on its own, in a script or a test, resolves `
 with the same function for its device).  The two backends agree to rounding (≈ 10⁻¹²,
 tested per stage), not bit for bit, so the backend is part of what defines a dataset; a
 compiled run keeps the config hash it had before the key existed (0.4.0 made every dataset
-with the kernels), another backend gets its own.
+with the kernels), another backend gets its own.  Only the compiled kernels give a
+trajectory the same bits in any batch or shard: the eager filter's batched products go to
+MKL on the CPU, whose rounding of one matrix depends on where it lies in memory (seen on an
+AMD EPYC; ``tests/estimation/test_filter.py`` holds that path to 1e-12 across batch sizes).
 """
 
 from __future__ import annotations

@@ -15,6 +15,7 @@ shard and batch size of a dataset; it is stored in every shard and can be passed
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -34,7 +35,9 @@ def calibrate_normalisation(nominal: NominalModel, truth, settings: FilterSettin
     filt = StrongTrackingFilter(replace(settings, variant="kf"), nominal, len(truth.indices),
                                 dtype, device, backend=backend)
     dz = torch.as_tensor(OBS_SCALE, dtype=torch.float64, device=device)
-    total, count = torch.zeros(9, dtype=torch.float64, device=device), 0
+    # Σ γ² per component as an exactly rounded sum of each chunk (math.fsum): a tensor
+    # reduction adds in an order that depends on the CPU's vector width
+    total, count = np.zeros(9), 0
     skip = settings.calibration_skip_h * 3600.0
     for chunk in nominal.chunks():
         _, z = truth.step_chunk(chunk, keep_truth=False)
@@ -42,8 +45,9 @@ def calibrate_normalisation(nominal: NominalModel, truth, settings: FilterSettin
         keep = chunk.t_s > skip
         if bool(keep.any()):
             g = out.residual[:, keep.to(out.residual.device)] / dz
-            total += (g * g).sum((0, 1))
+            g2 = (g * g).reshape(-1, g.shape[-1]).cpu().numpy()
+            total += np.array([math.fsum(g2[:, i]) for i in range(g2.shape[1])])
             count += g.shape[0] * g.shape[1]
         if on_chunk is not None:
             on_chunk(chunk.t_s.shape[0])
-    return (count / total).cpu().numpy()
+    return count / total

@@ -72,7 +72,7 @@ import torch
 
 from ..backend import resolve_backend
 from ..model import earth
-from ..model.batched import matvec, rowdot
+from ..model.batched import matmul, matvec, rowdot
 from ..model.imu import ImuGrade, random_walk_variance_si
 from ..model.nominal import NominalModel
 from ..model.observation import MINUS, N_OBS, PLUS, selection_matrix
@@ -383,15 +383,15 @@ class StrongTrackingFilter:
             torch.as_tensor(list(rows), device=self.device)
         self.dz = torch.as_tensor(OBS_SCALE, dtype=torch.float64, device=self.device)[self.obs_rows]
         self.t = sum_difference_basis().to(self.device)
-        self.h = (selection_matrix(dtype=torch.float64, device=self.device)[self.obs_rows]
-                  @ self.t.T).to(dtype)
+        self.h = matmul(selection_matrix(dtype=torch.float64, device=self.device)[self.obs_rows],
+                        self.t.T).to(dtype)
         self.ht = self.h.T.contiguous()
         self.r = ((obs_sigma_si.to(self.device)[self.obs_rows] / self.dz) ** 2).to(dtype)
         q = torch.as_tensor(process_noise_diag(settings, grade, dt_s), dtype=torch.float64,
                             device=self.device) / self.d ** 2
         # both systems share the same Q and P0, so T keeps them diagonal
-        self.q_mat = (self.t @ torch.diag(q) @ self.t.T).to(dtype)
-        self.hqh = torch.diagonal(self.h @ self.q_mat @ self.ht)
+        self.q_mat = matmul(matmul(self.t, torch.diag(q)), self.t.T).to(dtype)
+        self.hqh = torch.diagonal(matmul(matmul(self.h, self.q_mat), self.ht))
         p0 = torch.as_tensor(initial_covariance_diag(settings, latitude_rad),
                              dtype=torch.float64, device=self.device) / self.d ** 2
         self._tiles = None  # the compiled kernel's (x, P, V) in lane tiles, between chunks
@@ -408,7 +408,7 @@ class StrongTrackingFilter:
         #: (30, 30) Π_E, the projector on the unseen bias sums (y basis)
         self.unseen_projector = pi.to(**opts)
         self.x = torch.zeros(batch, 30, **opts)
-        p0_y = self.t @ torch.diag(p0) @ self.t.T
+        p0_y = matmul(matmul(self.t, torch.diag(p0)), self.t.T)
         if self.form == "square_root":
             p0_y = upper_cholesky(p0_y)
         self.C = p0_y.to(dtype).expand(batch, 30, 30).clone()

@@ -3,6 +3,8 @@ the small-angle attitude error between two direction-cosine matrices."""
 
 import torch
 
+from .batched import matmul
+
 
 def skew(v: torch.Tensor) -> torch.Tensor:
     """(…, 3) → (…, 3, 3) with ``skew(a) @ b == a × b``."""
@@ -40,7 +42,7 @@ def body_to_nav(roll: torch.Tensor, pitch: torch.Tensor, heading: torch.Tensor) 
     ``Rz(-heading) Rx(pitch) Ry(roll)``, so at zero roll and pitch the forward axis
     (body y) points to ``[sin ψ, cos ψ, 0]`` in ENU.
     """
-    return axis_rotation(2, -heading) @ axis_rotation(0, pitch) @ axis_rotation(1, roll)
+    return matmul(matmul(axis_rotation(2, -heading), axis_rotation(0, pitch)), axis_rotation(1, roll))
 
 
 def attitude_error(c_computed: torch.Tensor, c_true: torch.Tensor) -> torch.Tensor:

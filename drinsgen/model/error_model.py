@@ -32,6 +32,7 @@ import torch
 
 from . import earth
 from .attitude import skew
+from .batched import matmul
 
 N_NAV = 9
 N_SYS = 15
@@ -116,8 +117,8 @@ def navigation_matrix(nav: dict, vertical_period_s: float = 100.0) -> torch.Tens
     mav = mat([[z, -1 / r_mh, z], [1 / r_nh, z, z], [tl / r_nh, z, z]])
     map_ = mp1 + mp2
     mva = skew(f)
-    mvv = a_vn @ mav - skew(2 * w_ie + w_en)
-    mvp = a_vn @ (mp1 + map_)
+    mvv = matmul(a_vn, mav) - skew(2 * w_ie + w_en)
+    mvp = matmul(a_vn, mp1 + map_)
     k1, wv2 = vertical_damping_gains(vertical_period_s)
     mvp = mvp.clone()
     mvp[..., 2, 0] -= gravity_latitude_derivative(lat)
@@ -157,8 +158,8 @@ def system_transition(a: torch.Tensor, c_sn_mean: torch.Tensor, dt_s: float) -> 
     b[..., 0:3, 0:3] = -c_sn_mean
     b[..., 3:6, 3:6] = c_sn_mean
     a_dt = a * dt_s
-    phi_aa = eye9 + a_dt + 0.5 * a_dt @ a_dt
-    phi_ab = b * dt_s + 0.5 * dt_s * (a_dt @ b)
+    phi_aa = eye9 + a_dt + 0.5 * matmul(a_dt, a_dt)
+    phi_ab = b * dt_s + 0.5 * dt_s * matmul(a_dt, b)
     phi = torch.zeros(*shape, N_SYS, N_SYS, dtype=a.dtype, device=a.device)
     phi[..., :N_NAV, :N_NAV] = phi_aa
     phi[..., :N_NAV, N_NAV:] = phi_ab

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import torch
 
 from . import error_model
+from .batched import matmul
 from .scenario import Scenario, system_mounting
 
 
@@ -69,7 +70,7 @@ class NominalModel:
         if nav is None:
             nav = self.s.motion.sample(t_s)
         c_sb = self.s.rotation.imu_to_body(t_s - self.s.offsets_s[system])
-        return nav["C_bn"] @ self.mount[system].to(t_s.device) @ c_sb
+        return matmul(matmul(nav["C_bn"], self.mount[system].to(t_s.device)), c_sb)
 
     def chunk(self, k0: int, n: int) -> NominalChunk:
         """Steps k0 … k0 + n − 1, with C_s^n averaged over each step by the midpoint rule

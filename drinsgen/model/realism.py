@@ -40,6 +40,7 @@ import numpy as np
 import torch
 
 from .attitude import axis_rotation
+from .batched import matvec
 
 #: the groups of error sources, in the order ``realism.sources`` lists them
 SOURCES = ("scale_factor", "misalignment", "gimbal", "thermal", "flicker", "flexure", "data")
@@ -188,7 +189,7 @@ def gimbal_attitude_error(alpha, beta, e_alpha, e_beta, nonorth, outer_axis: int
     u_o[..., outer_axis] = 1.0
     u_i = torch.zeros_like(u_o)
     u_i[..., inner_axis] = 1.0
-    inner = (r_o @ (e_beta.unsqueeze(-1) * u_i - nonorth).unsqueeze(-1)).squeeze(-1)
+    inner = matvec(r_o, e_beta.unsqueeze(-1) * u_i - nonorth)
     return e_alpha.unsqueeze(-1) * u_o + inner
 
 

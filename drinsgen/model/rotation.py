@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import torch
 
 from .attitude import axis_rotation
+from .batched import matmul, matvec
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -197,7 +198,7 @@ class RotationScheme:
         d_outer, d_inner = self.encoder_rates(t_s)
         e_o = torch.zeros(t_s.shape + (3,), dtype=t_s.dtype, device=t_s.device)
         e_o[..., self.outer_axis] = d_outer
-        w = (axis_rotation(self.inner_axis, inner).transpose(-1, -2) @ e_o.unsqueeze(-1)).squeeze(-1)
+        w = matvec(axis_rotation(self.inner_axis, inner).transpose(-1, -2), e_o)
         w[..., self.inner_axis] += d_inner
         return w
 
@@ -214,4 +215,4 @@ class RotationScheme:
         (…, 3, 3) float64: C_s^b, IMU frame to base (body) frame.
         """
         outer, inner = self.encoder_angles(t_s)
-        return axis_rotation(self.outer_axis, outer) @ axis_rotation(self.inner_axis, inner)
+        return matmul(axis_rotation(self.outer_axis, outer), axis_rotation(self.inner_axis, inner))

@@ -18,6 +18,7 @@ from . import earth
 from .attitude import axis_rotation
 from .faults import FaultScenario
 from .imu import ImuGrade
+from .batched import matmul
 from .observation import ObservationNoise
 from .realism import ErrorSources
 from .rotation import RotationScheme
@@ -106,7 +107,7 @@ def mounting_matrix(angles_deg) -> torch.Tensor:
     """
     r = [math.radians(a) for a in angles_deg]
     t = lambda a: torch.tensor(a, dtype=torch.float64)  # noqa: E731
-    return axis_rotation(2, t(r[2])) @ axis_rotation(1, t(r[1])) @ axis_rotation(0, t(r[0]))
+    return matmul(matmul(axis_rotation(2, t(r[2])), axis_rotation(1, t(r[1]))), axis_rotation(0, t(r[0])))
 
 
 def system_mounting(scenario: Scenario, system: int) -> torch.Tensor:

@@ -22,6 +22,7 @@ import torch
 
 from . import earth
 from .attitude import axis_rotation, body_to_nav, skew
+from .batched import matvec
 
 _GL_NODES, _GL_WEIGHTS = (torch.from_numpy(a) for a in np.polynomial.legendre.leggauss(16))
 
@@ -156,7 +157,7 @@ class ShipMotion:
         g = earth.gravity(lat, h)
         w_ie = earth.earth_rate_enu(lat)
         w_en = earth.transport_rate_enu(lat, h, v)
-        f = (skew(2 * w_ie + w_en) @ v.unsqueeze(-1)).squeeze(-1)
+        f = matvec(skew(2 * w_ie + w_en), v)
         f = f + torch.stack([torch.zeros_like(g), torch.zeros_like(g), g], -1)
 
         def sway(amp_deg, period_s, phase):
@@ -176,6 +177,5 @@ class ShipMotion:
         e_x = torch.stack([dpitch, torch.zeros_like(t_s), torch.zeros_like(t_s)], -1)
         e_y = torch.stack([torch.zeros_like(t_s), droll, torch.zeros_like(t_s)], -1)
         e_z = torch.stack([torch.zeros_like(t_s), torch.zeros_like(t_s), -dyaw], -1)
-        w_nb_b = ((ry_t @ e_x.unsqueeze(-1)).squeeze(-1) + e_y
-                  + (c_bn.transpose(-1, -2) @ e_z.unsqueeze(-1)).squeeze(-1))
+        w_nb_b = matvec(ry_t, e_x) + e_y + matvec(c_bn.transpose(-1, -2), e_z)
         return {"lat": lat, "lon": lon, "h": h, "v": v, "f": f, "C_bn": c_bn, "w_nb_b": w_nb_b}

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from ..model import earth
+from ..model.batched import matmul, matvec
 
 _NODES, _WEIGHTS = np.polynomial.legendre.leggauss(3)
 
@@ -79,12 +80,12 @@ def rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
         f^s, IMU axes (m/s²).
     """
     nav = motion.sample(t_s)
-    c_sb = mounting.to(t_s) @ rotation.imu_to_body(t_s - offset_s)
-    c_ns = (nav["C_bn"] @ c_sb).transpose(-1, -2)
+    c_sb = matmul(mounting.to(t_s), rotation.imu_to_body(t_s - offset_s))
+    c_ns = matmul(nav["C_bn"], c_sb).transpose(-1, -2)
     w_in = earth.earth_rate_enu(nav["lat"]) + earth.transport_rate_enu(nav["lat"], nav["h"], nav["v"])
-    w = (c_ns @ w_in.unsqueeze(-1) + c_sb.transpose(-1, -2) @ nav["w_nb_b"].unsqueeze(-1)).squeeze(-1)
+    w = matvec(c_ns, w_in) + matvec(c_sb.transpose(-1, -2), nav["w_nb_b"])
     w = w + rotation.rate_in_imu(t_s - offset_s)
-    f = (c_ns @ nav["f"].unsqueeze(-1)).squeeze(-1)
+    f = matvec(c_ns, nav["f"])
     return w, f
 
 
@@ -227,7 +228,7 @@ def lever_arm_attitude(motion, rotation, offset_s: float, mounting: torch.Tensor
     """
     from ..model.attitude import skew
     p = point_truth(motion, lever_b, t_s)
-    c_sb = mounting.to(t_s) @ rotation.imu_to_body(t_s - offset_s)
+    c_sb = matmul(mounting.to(t_s), rotation.imu_to_body(t_s - offset_s))
     c_np_nr = torch.eye(3, dtype=torch.float64) - skew(p["theta"])
     return c_np_nr @ p["nav"]["C_bn"] @ c_sb, c_sb, p
 

@@ -29,6 +29,7 @@ import torch
 from scipy.special import ndtr, ndtri
 
 from ..model import realism as rl
+from ..model.batched import matmul, matvec
 from ..model.faults import FaultLabels, KINDS
 from ..model.nominal import NominalModel
 from ..model.scenario import Scenario
@@ -283,8 +284,8 @@ class UnmodelledErrors:
                 for dest, (ea, eb) in ((m_uo, (one, zero)), (m_ui, (zero, one))):
                     d = rl.gimbal_attitude_error(alpha, beta, ea, eb, none, sc.rotation.outer_axis,
                                                  sc.rotation.inner_axis)
-                    dest[s] = (mount @ d.unsqueeze(-1)).squeeze(-1).numpy().T
-                r_o[s] = (mount @ rl.axis_rotation(sc.rotation.outer_axis, alpha)).numpy()
+                    dest[s] = matvec(mount, d).numpy().T
+                r_o[s] = matmul(mount, rl.axis_rotation(sc.rotation.outer_axis, alpha)).numpy()
         beta = beta_dot = None
         if src.on("flexure"):
             beta, beta_dot = self._flexure(t_s.numpy(), self._step_noise[..., FLEX:FLEX + 3])

@@ -177,7 +177,14 @@ def test_filter_is_bit_identical_across_batch_sizes(backend, dtype):
     second SIMD register of a lane vector), in other trajectories' company, with the tile
     padded or not (its SIMD code must treat every lane alike: fused multiply-adds are asked
     for lane by lane, never left to the compiler, which fused some lanes and not others).
-    Each dtype in its default form (float32: the square-root kernel)."""
+    Each dtype in its default form (float32: the square-root kernel).
+
+    The eager PyTorch path is held to rounding only (1e-12 of each value's scale): its
+    batched products go to MKL, whose result for one matrix depends on where that matrix
+    lies in memory and on whether the batch has one member (on an AMD EPYC, f @ P @ fᵀ
+    for the same P differs in its last bits between the batches [13] and [13, 0], whose
+    copies of P are 64-byte aligned differently; MKL_CBWR does not remove it).  Datasets
+    are bit for bit across batch sizes with the compiled backend, the CPU default."""
     name = "float32" if dtype == torch.float32 else "float64"
     rc = run_config("duration_h=0.2", "faults=paper_mc", "faults.onset_window_h=[0.05,0.1]",
                     f"dtype={name}")
@@ -191,7 +198,12 @@ def test_filter_is_bit_identical_across_batch_sizes(backend, dtype):
             o = filt.run(chunk.phi, z)
             outs.append((o.theta[list(s).index(13)], o.fading[list(s).index(13)], o.fading))
         for theta, fading, _ in outs[1:]:
-            assert torch.equal(outs[0][0], theta) and torch.equal(outs[0][1], fading)
+            if backend == "compiled":
+                assert torch.equal(outs[0][0], theta) and torch.equal(outs[0][1], fading)
+            else:
+                scale = outs[0][0].abs().amax(0) + 1e-30
+                assert float(((theta - outs[0][0]).abs() / scale).max()) <= 1e-12
+                assert float((fading - outs[0][1]).abs().max()) <= 1e-12 * float(fading.max())
     assert bool((outs[2][2] > 1).any())  # the faults made some of them fade
 
 

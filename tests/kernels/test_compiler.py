@@ -38,5 +38,6 @@ def test_the_truth_kernel_is_vectorised_over_its_lanes(tmp_path):
                          capture_output=True, text=True, check=True)
     packed, scalar = map(int, out.stdout.split()[-2:])
     # compiled without the SLP vectoriser the tile loop was 0 packed and 406 scalar
-    # instructions; with it, 39 packed and 6 scalar (drinsgen 0.4.0 against 0.5.0)
-    assert packed > 4 * scalar, (packed, scalar)
+    # instructions; with it, 39 packed and 6 scalar on an AVX-512 machine (drinsgen 0.4.0
+    # against 0.5.0), 38 and 10 with AVX2 (an AMD EPYC, 0.8.1)
+    assert packed > 2 * scalar, (packed, scalar)
