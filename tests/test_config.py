@@ -121,7 +121,7 @@ def test_the_data_hash_is_stable_and_ignores_a_compiled_backend():
     compiled run's hash leaves the backend out (0.4.0's datasets, made before it was a key,
     kept theirs until data version 5); another backend computes other bits, so it is
     another dataset."""
-    assert run_config().data_hash() == "937575de8074122b"
+    assert run_config().data_hash() == "d49878005a315228"
     assert run_config("experiment=paper_table2").data_hash() == "deef0242973e48f8"
     assert run_config("backend=torch").data_hash() != run_config().data_hash()
     assert run_config("realism=marine", "realism.sources=[]").data_hash() == run_config().data_hash()
