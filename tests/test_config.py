@@ -116,13 +116,13 @@ def test_evaluate_config_has_a_schema_too():
 
 def test_the_data_hash_is_stable_and_ignores_a_compiled_backend():
     """A dataset can be resumed or extended by a later release of the same data version: the
-    hashes below were computed by drinsgen 0.7.0 (data version 6: /labels/fault_kind) for
-    these configs; the realism settings enter only when a source is on.  A
+    hashes below were computed by drinsgen 0.8.1 (data version 7: the model's products in a
+    fixed order) for these configs; the realism settings enter only when a source is on.  A
     compiled run's hash leaves the backend out (0.4.0's datasets, made before it was a key,
     kept theirs until data version 5); another backend computes other bits, so it is
     another dataset."""
     assert run_config().data_hash() == "d49878005a315228"
-    assert run_config("experiment=paper_table2").data_hash() == "deef0242973e48f8"
+    assert run_config("experiment=paper_table2").data_hash() == "25c05be924af226f"
     assert run_config("backend=torch").data_hash() != run_config().data_hash()
     assert run_config("realism=marine", "realism.sources=[]").data_hash() == run_config().data_hash()
     assert run_config("realism=marine").data_hash() != run_config().data_hash()
