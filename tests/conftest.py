@@ -1,14 +1,21 @@
 import os
 
+import numba
 import pytest
 import torch
 from drinsgen.conf import CONFIG_DIR
 from hydra import compose, initialize_config_dir
 
+import drinsgen.kernels.compiler  # noqa: F401  (first: the code generator's settings)
 import drinsgen.schema  # noqa: F401  (registers config_schema before Hydra composes)
 from drinsgen.config import build_run_config
 
-torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+# pyproject's addopts run one pytest-xdist worker per core: each worker's PyTorch and Numba
+# thread pools get its share of the cores (two pools of two on two cores ran slower)
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+THREADS = max(1, min(2, (os.cpu_count() or 1) // _WORKERS))
+torch.set_num_threads(THREADS)
+numba.set_num_threads(min(THREADS, numba.config.NUMBA_NUM_THREADS))
 
 
 def compose_config(*overrides):

@@ -33,14 +33,18 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
+import tempfile
 
 import numba.core.config
 from numba.core.codegen import get_host_cpu_features
 from numba.core.registry import cpu_target
 
-#: every kernel and helper: cached on disk next to its module (``__pycache__``), NumPy's
+#: every kernel entry point: cached on disk next to its module (``__pycache__``), NumPy's
 #: error model (no exception machinery in the loops), no bounds checks
 FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
+#: helpers: the same, but not cached on their own (a kernel's cache entry holds the helpers'
+#: code it was linked with; see :func:`serialised_compilation` for why they have none)
+HELPER_FLAGS = dict(FLAGS, cache=False)
 #: small helpers that must disappear into their caller (lane vectors, elementary functions)
 INLINE = dict(inline="always", error_model="numpy", boundscheck=False)
 
@@ -89,17 +93,48 @@ def slp_vectorised():
 def helper(**options):
     """``@helper()``: a Numba function called from kernels (compiled as part of them)."""
     from numba import njit
-    return njit(**FLAGS, **options)
+    return njit(**HELPER_FLAGS, **options)
+
+
+def serialised_compilation(dispatcher):
+    """Let one process at a time compile (or load) a signature of ``dispatcher``: the others
+    wait, then load it from the cache.  Returns the dispatcher.
+
+    Numba's on-disk cache is not safe for processes that compile one function at once (a
+    joblib multirun, SLURM jobs on a shared file system, test workers, all starting with an
+    empty cache): each reads the function's index, numbers its new entry after the entries
+    it read and writes index and entry back, so two processes compiling two signatures can
+    both write entry 1, and the index can then name the other signature's machine code
+    (numba issues #4807 and #10128, open).  A file lock per kernel, next to its cache
+    entries, is taken around :meth:`Dispatcher.compile`, which Numba calls only for a
+    signature the process does not have yet; calls with a known signature never touch it.
+    Helpers have no cache entries of their own, so that the one index a compilation writes
+    is its kernel's, under that kernel's lock (a helper shared by two kernels would
+    otherwise be written by two processes holding different locks)."""
+    from filelock import FileLock
+    cache_dir = getattr(getattr(dispatcher, "_cache", None), "_cache_path", None) \
+        or tempfile.gettempdir()
+    func = dispatcher.py_func
+    lock = FileLock(os.path.join(cache_dir, f"{func.__module__}.{func.__qualname__}.lock"))
+    compile_signature = dispatcher.compile
+
+    def compile(sig):
+        os.makedirs(cache_dir, exist_ok=True)
+        with lock:
+            return compile_signature(sig)
+    dispatcher.compile = compile
+    return dispatcher
 
 
 def kernel(**options):
     """``@kernel(parallel=True, …)``: a kernel entry point, called from Python.  Compiled
-    with :data:`FLAGS` and run under :func:`slp_vectorised`; ``.dispatcher`` is the Numba
-    dispatcher (for ``inspect_asm`` and the like)."""
+    with :data:`FLAGS`, one process at a time (:func:`serialised_compilation`), and run
+    under :func:`slp_vectorised`; ``.dispatcher`` is the Numba dispatcher (for
+    ``inspect_asm`` and the like)."""
     from numba import njit
 
     def wrap(py_func):
-        dispatcher = njit(**FLAGS, **options)(py_func)
+        dispatcher = serialised_compilation(njit(**FLAGS, **options)(py_func))
 
         @functools.wraps(py_func)
         def call(*args):
