@@ -34,3 +34,23 @@ def make_run_config(tmp_path):
     def make(*overrides):
         return run_config(*overrides, output_dir=str(tmp_path / "ds"))
     return make
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_sessionstart(session):
+    """Before a parallel session's workers start (the controller; workers have
+    ``workerinput``): the kernels compiled side by side (``tests/compile_kernels.py``)."""
+    config = session.config
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    from compile_kernels import compile_all
+    compile_all()
+
+
+def pytest_collection_modifyitems(items):
+    """The files with long checks (``slow``, ``slurm``) first, in their order: pytest-xdist
+    hands whole files to the workers in this order (pyproject's ``--dist loadfile``), so
+    the short files fill in around the long ones instead of a long one ending the run."""
+    long = {item.path for item in items
+            if item.get_closest_marker("slow") or item.get_closest_marker("slurm")}
+    items.sort(key=lambda item: item.path not in long)

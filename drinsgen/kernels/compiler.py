@@ -108,6 +108,7 @@ def serialised_compilation(dispatcher):
     (numba issues #4807 and #10128, open).  A file lock per kernel, next to its cache
     entries, is taken around :meth:`Dispatcher.compile`, which Numba calls only for a
     signature the process does not have yet; calls with a known signature never touch it.
+    The lock file's path is ``dispatcher.compile_lock``.
     Helpers have no cache entries of their own, so that the one index a compilation writes
     is its kernel's, under that kernel's lock (a helper shared by two kernels would
     otherwise be written by two processes holding different locks)."""
@@ -123,6 +124,7 @@ def serialised_compilation(dispatcher):
         with lock:
             return compile_signature(sig)
     dispatcher.compile = compile
+    dispatcher.compile_lock = lock.lock_file
     return dispatcher
 
 

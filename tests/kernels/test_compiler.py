@@ -4,6 +4,7 @@ import os
 import platform
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from numba.core.codegen import get_host_cpu_features
@@ -41,3 +42,65 @@ def test_the_truth_kernel_is_vectorised_over_its_lanes(tmp_path):
     # instructions; with it, 39 packed and 6 scalar on an AVX-512 machine (drinsgen 0.4.0
     # against 0.5.0), 38 and 10 with AVX2 (an AMD EPYC, 0.8.1)
     assert packed > 2 * scalar, (packed, scalar)
+
+
+#: a module with a kernel and the helper it calls, compiled into the cache next to it
+_MODULE = '''
+import numpy as np
+from drinsgen.kernels.compiler import helper, kernel
+
+@helper()
+def _halve(x):
+    return 0.5 * x
+
+@kernel()
+def scaled_sum(a):
+    s = a[0] - a[0]
+    for i in range(a.shape[0]):
+        s += _halve(a[i])
+    return s
+'''
+_CALL = """
+import sys
+import numpy as np
+sys.path.insert(0, {folder!r})
+from with_a_kernel import scaled_sum
+sums = [scaled_sum(np.arange(4, dtype=d)) for d in {dtypes!r}]
+print(*sums, sum(scaled_sum.dispatcher.stats.cache_hits.values()))
+"""
+
+
+def test_a_kernel_compiles_in_one_process_at_a_time(tmp_path):
+    """Numba's cache is not safe for two processes compiling one function at once (each
+    numbers its new entry after those it read: both can write entry 1).  While another
+    process holds a kernel's compile lock, a process that needs a new signature of it
+    waits; once the lock is free it compiles, and a third process loads both signatures
+    from the cache (no compilation), each with its own result.  Helpers leave no cache
+    entries of their own (two kernels sharing one would write its index under two
+    different locks)."""
+    from filelock import FileLock
+    (tmp_path / "with_a_kernel.py").write_text(_MODULE)
+    sys.path.insert(0, str(tmp_path))
+    try:
+        import with_a_kernel
+    finally:
+        sys.path.remove(str(tmp_path))
+    lock_path = Path(with_a_kernel.scaled_sum.dispatcher.compile_lock)
+    lock = FileLock(lock_path)
+
+    def call(*dtypes):
+        return subprocess.Popen([sys.executable, "-c", _CALL.format(folder=str(tmp_path),
+                                                                    dtypes=dtypes)],
+                                stdout=subprocess.PIPE, text=True)
+    with lock:
+        waiting = call("float64")
+        with pytest.raises(subprocess.TimeoutExpired):
+            waiting.wait(timeout=15)  # unlocked, it imports and compiles in a few seconds
+    assert waiting.wait(timeout=120) == 0 and waiting.stdout.read().split() == ["3.0", "0"]
+    second = call("float32")
+    assert second.wait(timeout=120) == 0 and second.stdout.read().split() == ["3.0", "0"]
+    cache = lock_path.parent  # next to the module, or under NUMBA_CACHE_DIR
+    assert [p.name.split("-")[0] for p in cache.glob("*.nbi")] == ["with_a_kernel.scaled_sum"]
+    assert len(list(cache.glob("*.nbc"))) == 2
+    third = call("float64", "float32")
+    assert third.wait(timeout=120) == 0 and third.stdout.read().split() == ["3.0", "3.0", "2"]

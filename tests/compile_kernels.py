@@ -1,0 +1,72 @@
+"""Compile the kernels the suite uses into Numba's cache, in two processes side by side.
+
+``tests/conftest.py`` runs this before a parallel session (pytest-xdist) starts its workers:
+compiled from an empty cache the kernels take about four minutes of one core, and a worker
+that needs a kernel another worker is compiling waits for it
+(:func:`drinsgen.kernels.compiler.serialised_compilation`); compiled here first, two groups
+with no kernel in common keep both cores busy, and the workers then only load them.  A group
+is the smallest runs that call its kernels as the package calls them (the signatures are
+those the tests then ask for); with the kernels cached it takes a few seconds.
+
+``python tests/compile_kernels.py GROUP`` compiles one group.
+"""
+
+import os
+import subprocess
+import sys
+import tempfile
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+SHORT = ["n_trajectories=2", "duration_h=0.2", "faults=none", "filter.calibration_h=0.3",
+         "filter.calibration_skip_h=0.1", "filter.calibration_trajectories=2"]
+
+
+def _pipelines():
+    """The covariance filter (float64), the truth, diagnosis, strapdown and unmodelled-error
+    kernels: through the pipeline."""
+    from conftest import run_config
+
+    from drinsgen.pipeline import run_shard
+    for extra in ([], ["fidelity=strapdown"], ["realism=marine", "trajectory=cruise"]):
+        with tempfile.TemporaryDirectory() as out:
+            run_shard(run_config(*SHORT, *extra, output_dir=out))
+
+
+def _square_root_filters():
+    """The square-root filter in float32 and float64, on zero observations: no truth, no
+    calibration, and the unseen bias sums (a covariance-form run the filter makes first)
+    found by the eager path, so that this group needs none of the other group's kernels."""
+    import numpy as np
+    import torch
+    from conftest import run_config
+
+    from drinsgen.estimation.filter import StrongTrackingFilter, unseen_bias_sums
+    from drinsgen.model.nominal import NominalModel
+    rc = run_config(*SHORT, "filter.form=square_root")
+    nominal = NominalModel(rc.scenario)
+    unseen_bias_sums(nominal, rc.filter, backend="torch")  # cached for the filters below
+    chunk = next(iter(nominal.chunks()))
+    for dtype in (torch.float32, torch.float64):
+        filt = StrongTrackingFilter(rc.filter, nominal, 2, dtype, weights=np.ones(9))
+        filt.run(chunk.phi, torch.zeros(2, chunk.phi.shape[0], 9, dtype=torch.float64))
+
+
+GROUPS = {"pipelines": _pipelines, "square_root_filters": _square_root_filters}
+
+
+def compile_all(timeout_s: float = 900.0) -> None:
+    """Every group in its own process, side by side; returns when all have finished (a
+    failure here is left for the tests to report)."""
+    procs = [subprocess.Popen([sys.executable, __file__, name], cwd=HERE,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for name in GROUPS]
+    for p in procs:
+        try:
+            p.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, HERE)
+    GROUPS[sys.argv[1]]()
