@@ -1,12 +1,13 @@
 """Compile the kernels the suite uses into Numba's cache, in two processes side by side.
 
-``tests/conftest.py`` runs this before a parallel session (pytest-xdist) starts its workers:
-compiled from an empty cache the kernels take about four minutes of one core, and a worker
-that needs a kernel another worker is compiling waits for it
-(:func:`drinsgen.kernels.compiler.serialised_compilation`); compiled here first, two groups
-with no kernel in common keep both cores busy, and the workers then only load them.  A group
-is the smallest runs that call its kernels as the package calls them (the signatures are
-those the tests then ask for); with the kernels cached it takes a few seconds.
+``tests/conftest.py`` starts this as a parallel session (pytest-xdist) starts its workers.
+From an empty cache the kernels take about five minutes of one core; the two groups here
+have no kernel in common, so both compile at once, and a worker that needs a kernel one of
+them is compiling waits for it and then loads it
+(:func:`drinsgen.kernels.compiler.serialised_compilation`), while workers whose tests need
+no kernel go on.  A group is the smallest runs that call its kernels as the package calls
+them (so the signatures are those the tests ask for); with the kernels cached it takes a
+few seconds.
 
 ``python tests/compile_kernels.py GROUP`` compiles one group.
 """
@@ -54,17 +55,11 @@ def _square_root_filters():
 GROUPS = {"pipelines": _pipelines, "square_root_filters": _square_root_filters}
 
 
-def compile_all(timeout_s: float = 900.0) -> None:
-    """Every group in its own process, side by side; returns when all have finished (a
-    failure here is left for the tests to report)."""
-    procs = [subprocess.Popen([sys.executable, __file__, name], cwd=HERE,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-             for name in GROUPS]
-    for p in procs:
-        try:
-            p.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            p.kill()
+def start() -> list:
+    """Every group in its own process, started side by side; returns the processes."""
+    return [subprocess.Popen([sys.executable, __file__, name], cwd=HERE,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            for name in GROUPS]
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
 import os
+import subprocess
 
 import numba
 import pytest
@@ -38,13 +39,25 @@ def make_run_config(tmp_path):
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_sessionstart(session):
-    """Before a parallel session's workers start (the controller; workers have
-    ``workerinput``): the kernels compiled side by side (``tests/compile_kernels.py``)."""
+    """As a parallel session's workers start (here, in the controller; workers have
+    ``workerinput``): the kernels compiled side by side (``tests/compile_kernels.py``).  A
+    failure there is left for the tests to report: they then compile what they need."""
     config = session.config
     if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
         return
-    from compile_kernels import compile_all
-    compile_all()
+    from compile_kernels import start
+    config.stash[_COMPILING] = start()
+
+
+def pytest_sessionfinish(session):
+    for p in session.config.stash.get(_COMPILING, []):
+        try:
+            p.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+_COMPILING = pytest.StashKey[list]()
 
 
 def pytest_collection_modifyitems(items):
