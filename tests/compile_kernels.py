@@ -1,11 +1,10 @@
 """Compile the kernels the suite uses into Numba's cache, in two processes side by side.
 
-``tests/conftest.py`` starts this as a parallel session (pytest-xdist) starts its workers.
-From an empty cache the kernels take about five minutes of one core; the two groups here
-have no kernel in common, so both compile at once, and a worker that needs a kernel one of
-them is compiling waits for it and then loads it
-(:func:`drinsgen.kernels.compiler.serialised_compilation`), while workers whose tests need
-no kernel go on.  A group is the smallest runs that call its kernels as the package calls
+``tests/conftest.py`` runs this before a parallel session (pytest-xdist) starts its
+workers.  From an empty cache the kernels take about five minutes of one core, and a worker
+that needs a kernel another is compiling waits for it
+(:func:`drinsgen.kernels.compiler.serialised_compilation`); the two groups here have no
+kernel in common, so both compile at once, and the workers then only load them.  A group is the smallest runs that call its kernels as the package calls
 them (so the signatures are those the tests ask for); with the kernels cached it takes a
 few seconds.
 

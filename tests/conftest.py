@@ -39,31 +39,34 @@ def make_run_config(tmp_path):
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_sessionstart(session):
-    """As a parallel session's workers start (here, in the controller; workers have
-    ``workerinput``): the kernels compiled side by side (``tests/compile_kernels.py``).  A
-    failure there is left for the tests to report: they then compile what they need."""
+    """Before a parallel session's workers start (here, in the controller; workers have
+    ``workerinput``): the kernels compiled side by side (``tests/compile_kernels.py``), both
+    cores busy.  (Started beside the workers instead, four processes shared the two cores
+    and the suite ran 1.5 min longer.)  A failure there is left for the tests to report:
+    they then compile what they need."""
     config = session.config
     if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
         return
     from compile_kernels import start
-    config.stash[_COMPILING] = start()
-
-
-def pytest_sessionfinish(session):
-    for p in session.config.stash.get(_COMPILING, []):
+    for p in start():
         try:
-            p.wait(timeout=60)
+            p.wait(timeout=900)
         except subprocess.TimeoutExpired:
             p.kill()
 
 
-_COMPILING = pytest.StashKey[list]()
+#: the longest files, longest first (their times on the 2-core development machine with
+#: the kernels cached, 2026-12-20: about 190, 140, 135, 110, 60, 50, 50, 40, 30 s)
+LONGEST = ["truth/test_strapdown.py", "test_readme.py", "test_slurm.py",
+           "estimation/test_filter.py", "estimation/test_filter_stress.py",
+           "io/test_storage.py", "io/test_manifest.py", "detection/test_detect_cli.py",
+           "test_install.py"]
 
 
-def pytest_collection_modifyitems(items):
-    """The files with long checks (``slow``, ``slurm``) first, in their order: pytest-xdist
-    hands whole files to the workers in this order (pyproject's ``--dist loadfile``), so
-    the short files fill in around the long ones instead of a long one ending the run."""
-    long = {item.path for item in items
-            if item.get_closest_marker("slow") or item.get_closest_marker("slurm")}
-    items.sort(key=lambda item: item.path not in long)
+def pytest_collection_modifyitems(config, items):
+    """The longest files first: pytest-xdist hands whole files to the workers in this order
+    (pyproject's ``--dist loadfile``), so the short files fill in around the long ones
+    instead of a long one ending the run."""
+    tests = config.rootpath / "tests"
+    rank = {tests / name: k for k, name in enumerate(LONGEST)}
+    items.sort(key=lambda item: rank.get(item.path, len(LONGEST)))
