@@ -4,9 +4,9 @@
 workers.  From an empty cache the kernels take about five minutes of one core, and a worker
 that needs a kernel another is compiling waits for it
 (:func:`drinsgen.kernels.compiler.serialised_compilation`); the two groups here have no
-kernel in common, so both compile at once, and the workers then only load them.  A group is the smallest runs that call its kernels as the package calls
-them (so the signatures are those the tests ask for); with the kernels cached it takes a
-few seconds.
+kernel in common, so both compile at once, and the workers then only load them.  A group
+is the smallest runs that call its kernels as the package calls them (so the signatures are
+those the tests ask for); with the kernels cached it takes a few seconds.
 
 ``python tests/compile_kernels.py GROUP`` compiles one group.
 """

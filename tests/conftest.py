@@ -42,7 +42,7 @@ def pytest_sessionstart(session):
     """Before a parallel session's workers start (here, in the controller; workers have
     ``workerinput``): the kernels compiled side by side (``tests/compile_kernels.py``), both
     cores busy.  (Started beside the workers instead, four processes shared the two cores
-    and the suite ran 1.5 min longer.)  A failure there is left for the tests to report:
+    and the cold suite ran about 1.5 min longer, one run each.)  A failure there is left for the tests to report:
     they then compile what they need."""
     config = session.config
     if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
@@ -55,8 +55,8 @@ def pytest_sessionstart(session):
             p.kill()
 
 
-#: the longest files, longest first (their times on the 2-core development machine with
-#: the kernels cached, 2026-12-20: about 190, 140, 135, 110, 60, 50, 50, 40, 30 s)
+#: the longest files, longest first (on the 2-core development machine, one process, the
+#: kernels cached, 2026-12-20: about 190, 140, 135, 90, 50, 50, 50, 40 and 32 s)
 LONGEST = ["truth/test_strapdown.py", "test_readme.py", "test_slurm.py",
            "estimation/test_filter.py", "estimation/test_filter_stress.py",
            "io/test_storage.py", "io/test_manifest.py", "detection/test_detect_cli.py",
