@@ -1,0 +1,22 @@
+"""The nominal ship motion: sampling in blocks is exact."""
+
+import torch
+
+from drinsgen.model.trajectory import SAMPLE_BLOCK, ShipMotion
+
+CRUISE = ShipMotion(kind="cruise", heading_deg=30.0, speed_mps=10.0, roll_amplitude_deg=5.0,
+                    pitch_amplitude_deg=2.0, yaw_amplitude_deg=1.0)
+
+
+def test_a_long_grid_is_sampled_in_blocks_with_the_bits_of_each_sample_alone():
+    """``sample`` splits a long grid into blocks of SAMPLE_BLOCK (for the cache); every
+    quantity depends on its own time only, so a sample's bits are those it has when asked
+    for alone, wherever it falls (first, last, either side of a block's edge)."""
+    t = torch.arange(3 * SAMPLE_BLOCK + 17, dtype=torch.float64) * 0.02 + 3600.0
+    whole = CRUISE.sample(t)
+    for k in (0, SAMPLE_BLOCK - 1, SAMPLE_BLOCK, 2 * SAMPLE_BLOCK + 5, t.shape[0] - 1):
+        alone = CRUISE.sample(t[k:k + 1])
+        for name, v in whole.items():
+            assert torch.equal(v[k:k + 1], alone[name]), (name, k)
+    assert whole["lat"].shape == t.shape and whole["C_bn"].shape == (t.shape[0], 3, 3)
+    assert bool((whole["lat"].diff() > 0).all())  # the course heads north-east: L grows
