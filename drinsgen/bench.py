@@ -63,11 +63,13 @@ FLOPS_PER_STEP = step_flops()
 
 #: benchmark variants (``KIND@VARIANT``): the unmodelled error sources on, with the paper's
 #: faults (``marine``) or with the sweep of fault kinds (``realistic``); the filter's
-#: covariance carried as P (``covariance``) or as its square-root factor (``square_root``)
+#: covariance carried as P (``covariance``) or as its square-root factor (``square_root``);
+#: the cruising ship's motion (``cruise``: a rhumb line with sway, for the strapdown truth)
 VARIANTS = {"marine": ("realism=marine", "faults=paper_mc"),
             "realistic": ("realism=marine", "faults=sweep"),
             "covariance": ("realism=none", "faults=paper_mc", "filter.form=covariance"),
-            "square_root": ("realism=none", "faults=paper_mc", "filter.form=square_root")}
+            "square_root": ("realism=none", "faults=paper_mc", "filter.form=square_root"),
+            "cruise": ("realism=none", "faults=paper_mc", "trajectory=cruise")}
 REALISM_VARIANTS = ("marine", "realistic")
 
 
