@@ -24,8 +24,16 @@ from . import earth
 from .attitude import axis_rotation, body_to_nav, skew
 from .batched import matvec
 
-#: samples per block of :meth:`ShipMotion.sample` (its temporaries then fit a level-2 cache)
-SAMPLE_BLOCK = 4096
+#: samples per thread in a block of :meth:`ShipMotion.sample` (a block's temporaries, 16
+#: Gauss-Legendre nodes per sample in the rhumb line, then fit each core's level-2 cache)
+SAMPLES_PER_THREAD = 16384
+
+
+def sample_blocks(n: int) -> list[slice]:
+    """The blocks in which a grid of ``n`` sample times is evaluated: SAMPLES_PER_THREAD per
+    PyTorch thread each (the threads share a block's elementwise operations)."""
+    size = SAMPLES_PER_THREAD * max(1, torch.get_num_threads())
+    return [slice(i, i + size) for i in range(0, n, size)]
 
 _GL_NODES, _GL_WEIGHTS = (torch.from_numpy(a) for a in np.polynomial.legendre.leggauss(16))
 
@@ -151,12 +159,12 @@ class ShipMotion:
             ``C_bn`` : (T, 3, 3) C_b^n, body to nav;
             ``w_nb_b`` : (T, 3) ω_nb^b, body rate w.r.t. n in body axes (rad/s).
         """
-        if t_s.shape[0] > SAMPLE_BLOCK:
+        blocks = sample_blocks(t_s.shape[0])
+        if len(blocks) > 1:
             # every quantity is a function of its own sample time alone, so blocks give the
-            # same bits; a block's temporaries (16 Gauss-Legendre nodes per sample in the
-            # rhumb line) stay in the core's cache, where a whole chunk's did not (a 1 h
-            # profile at 50 Hz: 5× faster)
-            parts = [self.sample(t_s[i:i + SAMPLE_BLOCK]) for i in range(0, t_s.shape[0], SAMPLE_BLOCK)]
+            # same bits; a block's temporaries stay in the cores' caches, where a whole
+            # chunk's did not (:func:`sample_blocks`)
+            parts = [self.sample(t_s[b]) for b in blocks]
             return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
         dt, dev = t_s.dtype, t_s.device
         lat0 = torch.tensor(math.radians(self.latitude_deg), dtype=dt, device=dev)

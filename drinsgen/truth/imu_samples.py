@@ -24,7 +24,7 @@ import torch
 
 from ..model import earth
 from ..model.batched import matmul, matvec
-from ..model.trajectory import SAMPLE_BLOCK
+from ..model.trajectory import sample_blocks
 
 _NODES, _WEIGHTS = np.polynomial.legendre.leggauss(3)
 
@@ -80,11 +80,11 @@ def rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
     f : (T, 3) float64
         f^s, IMU axes (m/s²).
     """
-    if t_s.shape[0] > SAMPLE_BLOCK:
+    blocks = sample_blocks(t_s.shape[0])
+    if len(blocks) > 1:
         # a function of each sample time alone: in blocks, the same bits with the
-        # temporaries in the core's cache (as :meth:`ShipMotion.sample`)
-        parts = [rates_and_forces(motion, rotation, offset_s, mounting, t_s[i:i + SAMPLE_BLOCK])
-                 for i in range(0, t_s.shape[0], SAMPLE_BLOCK)]
+        # temporaries in the cores' caches (as :meth:`ShipMotion.sample`)
+        parts = [rates_and_forces(motion, rotation, offset_s, mounting, t_s[b]) for b in blocks]
         return torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])
     nav = motion.sample(t_s)
     c_sb = matmul(mounting.to(t_s), rotation.imu_to_body(t_s - offset_s))
