@@ -1,7 +1,8 @@
 """Compile the kernels the suite uses into Numba's cache, in two processes side by side.
 
 ``tests/conftest.py`` runs this before a parallel session (pytest-xdist) starts its
-workers.  From an empty cache the kernels take about five minutes of one core, and a worker
+workers.  From an empty cache the two groups take about a minute side by side on the
+2-core development machine (0.8.3; 0.8.2's kernels took three times as long), and a worker
 that needs a kernel another is compiling waits for it
 (:func:`drinsgen.kernels.compiler.serialised_compilation`); the two groups here have no
 kernel in common, so both compile at once, and the workers then only load them.  A group

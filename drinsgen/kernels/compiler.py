@@ -42,11 +42,15 @@ from numba.core.registry import cpu_target
 #: every kernel entry point: cached on disk next to its module (``__pycache__``), NumPy's
 #: error model (no exception machinery in the loops), no bounds checks
 FLAGS = dict(cache=True, error_model="numpy", boundscheck=False)
-#: helpers: the same, but not cached on their own (a kernel's cache entry holds the helpers'
-#: code it was linked with; see :func:`serialised_compilation` for why they have none)
+#: helpers, the lane vectors' and elementary functions' included: the same, but not cached
+#: on their own (a kernel's cache entry holds the helpers' code it was linked with; see
+#: :func:`serialised_compilation` for why they have none).  Each is compiled once per
+#: signature as a function of its own, and LLVM inlines the small ones into the kernels
+#: that call them when it optimises the linked module; Numba's own inlining
+#: (``inline="always"``, until 0.8.3) copied and re-analysed their IR at every call site,
+#: which gave the same machine code (the same bits and speed) in three times the compile
+#: time: the float32 square-root filter 63-74 s against 21 s on the development machine
 HELPER_FLAGS = dict(FLAGS, cache=False)
-#: small helpers that must disappear into their caller (lane vectors, elementary functions)
-INLINE = dict(inline="always", error_model="numpy", boundscheck=False)
 
 
 def prefer_512_bit_vectors() -> bool:

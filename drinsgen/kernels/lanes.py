@@ -9,10 +9,11 @@ lane vector is a 16-tuple held in registers: ``load`` reads the lanes of one ent
 arithmetic helpers combine tuples element by element, ``store`` writes them back.  The
 superword-level-parallelism (SLP) vectoriser then maps each helper onto SIMD instructions
 (one 512-bit register holds 16 float32 or 8 float64 lanes), and accumulators stay in
-registers instead of making a round trip through memory per multiply-add.
+registers instead of making a round trip through memory per multiply-add.  The helpers
+are small functions that LLVM inlines where a kernel calls them, before it vectorises.
 
-The compiler settings these rely on (the SLP vectoriser, 512-bit vectors) are applied by
-:mod:`drinsgen.kernels.compiler`, the one place that sets them.
+The compiler settings these rely on (the SLP vectoriser, 512-bit vectors, the helpers'
+flags) are applied by :mod:`drinsgen.kernels.compiler`, the one place that sets them.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from numba import njit
 from numba.core import types as _types
 from numba.extending import intrinsic
 
-from .compiler import INLINE as _INLINE
+from .compiler import HELPER_FLAGS as _FLAGS
 
 #: trajectories per tile (the length of a lane vector)
 LANES = 16
@@ -46,13 +47,13 @@ def fma(typingctx, a, b, c):
         return builder.call(f, args)
     return a(a, b, c), codegen
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def splat(s):
     """(s, …, s): one scalar in every lane."""
     return (s, s, s, s, s, s, s, s, s, s, s, s, s, s, s, s)
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def load(a, i, j):
     """The lanes of a[i, j] (a: (…, …, LANES))."""
     return (a[i, j, 0], a[i, j, 1], a[i, j, 2], a[i, j, 3], a[i, j, 4], a[i, j, 5], a[i, j, 6],
@@ -60,7 +61,7 @@ def load(a, i, j):
             a[i, j, 13], a[i, j, 14], a[i, j, 15])
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def store(a, i, j, v):
     """a[i, j] = v, lane by lane."""
     a[i, j, 0] = v[0]
@@ -81,14 +82,14 @@ def store(a, i, j, v):
     a[i, j, 15] = v[15]
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def load1(a, i):
     """The lanes of a[i] (a: (…, LANES))."""
     return (a[i, 0], a[i, 1], a[i, 2], a[i, 3], a[i, 4], a[i, 5], a[i, 6], a[i, 7], a[i, 8],
             a[i, 9], a[i, 10], a[i, 11], a[i, 12], a[i, 13], a[i, 14], a[i, 15])
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def store1(a, i, v):
     """a[i] = v, lane by lane."""
     a[i, 0] = v[0]
@@ -109,14 +110,14 @@ def store1(a, i, v):
     a[i, 15] = v[15]
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def load0(a):
     """The lanes of a (a: (LANES,))."""
     return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11], a[12],
             a[13], a[14], a[15])
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def tile_rows(tile, batch):
     """(LANES,) the trajectories whose lanes tile ``tile`` of a batch of ``batch`` holds, the
     lanes past the batch's end repeating its last trajectory (the padding of
@@ -128,7 +129,7 @@ def tile_rows(tile, batch):
     return rows
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def load_rows(a, rows, i, j):
     """(a[rows[0], i, j], …, a[rows[15], i, j]): one entry of LANES trajectories stored
     trajectory first (a: (B, …, …), rows: (LANES,) their indices)."""
@@ -138,7 +139,7 @@ def load_rows(a, rows, i, j):
             a[rows[12], i, j], a[rows[13], i, j], a[rows[14], i, j], a[rows[15], i, j])
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def add_scaled(c, s, b):
     """c + s·b for a scalar s (multiply, then add: no fused multiply-add)."""
     return (c[0] + s * b[0], c[1] + s * b[1], c[2] + s * b[2], c[3] + s * b[3], c[4] + s * b[4],
@@ -147,7 +148,7 @@ def add_scaled(c, s, b):
             c[14] + s * b[14], c[15] + s * b[15])
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def scaled_sum(sa, a, sb, b):
     """sa·a + sb·b for scalars sa, sb."""
     return (sa * a[0] + sb * b[0], sa * a[1] + sb * b[1], sa * a[2] + sb * b[2],
@@ -158,7 +159,7 @@ def scaled_sum(sa, a, sb, b):
             sa * a[15] + sb * b[15])
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def add_mul(c, a, b):
     """c + a·b, lane by lane."""
     return (c[0] + a[0] * b[0], c[1] + a[1] * b[1], c[2] + a[2] * b[2], c[3] + a[3] * b[3],
@@ -168,7 +169,7 @@ def add_mul(c, a, b):
             c[14] + a[14] * b[14], c[15] + a[15] * b[15])
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def sub_mul(c, a, b):
     """c − a·b, lane by lane."""
     return (c[0] - a[0] * b[0], c[1] - a[1] * b[1], c[2] - a[2] * b[2], c[3] - a[3] * b[3],
@@ -178,7 +179,7 @@ def sub_mul(c, a, b):
             c[14] - a[14] * b[14], c[15] - a[15] * b[15])
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def mul(a, b):
     """a·b, lane by lane."""
     return (a[0] * b[0], a[1] * b[1], a[2] * b[2], a[3] * b[3], a[4] * b[4], a[5] * b[5],
@@ -186,7 +187,7 @@ def mul(a, b):
             a[12] * b[12], a[13] * b[13], a[14] * b[14], a[15] * b[15])
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def add(a, b):
     """a + b, lane by lane."""
     return (a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3], a[4] + b[4], a[5] + b[5],
@@ -194,7 +195,7 @@ def add(a, b):
             a[11] + b[11], a[12] + b[12], a[13] + b[13], a[14] + b[14], a[15] + b[15])
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def sub(a, b):
     """a − b, lane by lane."""
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2], a[3] - b[3], a[4] - b[4], a[5] - b[5],
@@ -202,7 +203,7 @@ def sub(a, b):
             a[12] - b[12], a[13] - b[13], a[14] - b[14], a[15] - b[15])
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def fused_add_scaled(c, s, b):
     """c + s·b for a scalar s, fused (one rounding per lane)."""
     return (fma(s, b[0], c[0]), fma(s, b[1], c[1]), fma(s, b[2], c[2]), fma(s, b[3], c[3]),
@@ -212,7 +213,7 @@ def fused_add_scaled(c, s, b):
             fma(s, b[15], c[15]))
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def fused_add_mul(c, a, b):
     """c + a·b, fused, lane by lane."""
     return (fma(a[0], b[0], c[0]), fma(a[1], b[1], c[1]), fma(a[2], b[2], c[2]),
@@ -223,7 +224,7 @@ def fused_add_mul(c, a, b):
             fma(a[15], b[15], c[15]))
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def fused_sub_mul(c, a, b):
     """c − a·b, fused, lane by lane."""
     return (fma(-a[0], b[0], c[0]), fma(-a[1], b[1], c[1]), fma(-a[2], b[2], c[2]),
@@ -234,7 +235,7 @@ def fused_sub_mul(c, a, b):
             fma(-a[15], b[15], c[15]))
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def fused_scaled_sum(sa, a, sb, b):
     """sa·a + sb·b for scalars sa, sb: sb·b rounded, then fused with sa·a."""
     return (fma(sa, a[0], sb * b[0]), fma(sa, a[1], sb * b[1]), fma(sa, a[2], sb * b[2]),
@@ -245,7 +246,7 @@ def fused_scaled_sum(sa, a, sb, b):
             fma(sa, a[15], sb * b[15]))
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def scale(s, a):
     """s·a for a scalar s."""
     return (s * a[0], s * a[1], s * a[2], s * a[3], s * a[4], s * a[5], s * a[6], s * a[7],
@@ -253,7 +254,7 @@ def scale(s, a):
             s * a[15])
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def div(a, b):
     """a / b, lane by lane."""
     return (a[0] / b[0], a[1] / b[1], a[2] / b[2], a[3] / b[3], a[4] / b[4], a[5] / b[5],
@@ -261,7 +262,7 @@ def div(a, b):
             a[12] / b[12], a[13] / b[13], a[14] / b[14], a[15] / b[15])
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def sqrt(a):
     """√a, lane by lane (correctly rounded, as the scalar square root)."""
     return (np.sqrt(a[0]), np.sqrt(a[1]), np.sqrt(a[2]), np.sqrt(a[3]), np.sqrt(a[4]),
@@ -270,7 +271,7 @@ def sqrt(a):
             np.sqrt(a[15]))
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def at_least(a, s):
     """a where a > s, else the scalar s (NaN gives s)."""
     return (a[0] if a[0] > s else s, a[1] if a[1] > s else s, a[2] if a[2] > s else s,
@@ -281,7 +282,7 @@ def at_least(a, s):
             a[15] if a[15] > s else s)
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def positive_or(a, s):
     """a where a > 0, else the scalar s (NaN gives s)."""
     return (a[0] if a[0] > 0 else s, a[1] if a[1] > 0 else s, a[2] if a[2] > 0 else s,
@@ -292,7 +293,7 @@ def positive_or(a, s):
             a[15] if a[15] > 0 else s)
 
 
-@njit(**_INLINE)
+@njit(**_FLAGS)
 def where_positive(c, a, b):
     """a where c > 0, else b, lane by lane (NaN in c gives b)."""
     return (a[0] if c[0] > 0 else b[0], a[1] if c[1] > 0 else b[1], a[2] if c[2] > 0 else b[2],
