@@ -38,6 +38,17 @@ def make_run_config(tmp_path):
 
 
 @pytest.hookimpl(tryfirst=True)
+@pytest.fixture
+def one_thread():
+    """One PyTorch thread, the manifests' setting (with more, ATen splits an elementwise
+    pass between threads at a point that depends on the array's length, and its vector
+    loops' remainders then fall elsewhere)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 def pytest_sessionstart(session):
     """Before a parallel session's workers start (here, in the controller; workers have
     ``workerinput``): the kernels compiled side by side (``tests/compile_kernels.py``), both
