@@ -37,7 +37,6 @@ def make_run_config(tmp_path):
     return make
 
 
-@pytest.hookimpl(tryfirst=True)
 @pytest.fixture
 def one_thread():
     """One PyTorch thread, the manifests' setting (with more, ATen splits an elementwise
@@ -49,6 +48,7 @@ def one_thread():
     torch.set_num_threads(threads)
 
 
+@pytest.hookimpl(tryfirst=True)
 def pytest_sessionstart(session):
     """Before a parallel session's workers start (here, in the controller; workers have
     ``workerinput``): the kernels compiled side by side (``tests/compile_kernels.py``), both
