@@ -19,11 +19,10 @@ so a loop over them compiles to SIMD instructions and gives the same bits on eve
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 from numba.core import types as _types
 from numba.extending import intrinsic
 
-from .compiler import HELPER_FLAGS as _FLAGS  # first: the code generator's settings
+from .compiler import helper  # first: the code generator's settings
 
 _LN2_HI = 6.93147180369123816490e-01  # ln 2 to 32 bits: e·_LN2_HI is exact (|e| ≤ 1074)
 _LN2_LO = 1.90821492927058770002e-10  # ln 2 − _LN2_HI
@@ -55,7 +54,7 @@ float_bits = _reinterpretation(_types.float64, _types.uint64)
 bits_float = _reinterpretation(_types.uint64, _types.float64)
 
 
-@njit(**_FLAGS)
+@helper()
 def ln(x):
     """Natural logarithm of a float64 x in the normal range [2⁻¹⁰²², 2¹⁰²⁴); NaN outside it
     (0, subnormals, negatives, ±inf, NaN), where a caller has a bug to find."""
@@ -81,7 +80,7 @@ def ln(x):
     return y if (x >= _TINY and x <= _HUGE) else np.nan
 
 
-@njit(**_FLAGS)
+@helper()
 def cos_sin_turn(u):
     """(cos 2πu, sin 2πu) for a float64 u ∈ [0, 1] (an angle in turns)."""
     w = 4.0 * u

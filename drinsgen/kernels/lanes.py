@@ -19,11 +19,10 @@ flags) are applied by :mod:`drinsgen.kernels.compiler`, the one place that sets 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 from numba.core import types as _types
 from numba.extending import intrinsic
 
-from .compiler import HELPER_FLAGS as _FLAGS
+from .compiler import helper
 
 #: trajectories per tile (the length of a lane vector)
 LANES = 16
@@ -47,13 +46,13 @@ def fma(typingctx, a, b, c):
         return builder.call(f, args)
     return a(a, b, c), codegen
 
-@njit(**_FLAGS)
+@helper()
 def splat(s):
     """(s, …, s): one scalar in every lane."""
     return (s, s, s, s, s, s, s, s, s, s, s, s, s, s, s, s)
 
 
-@njit(**_FLAGS)
+@helper()
 def load(a, i, j):
     """The lanes of a[i, j] (a: (…, …, LANES))."""
     return (a[i, j, 0], a[i, j, 1], a[i, j, 2], a[i, j, 3], a[i, j, 4], a[i, j, 5], a[i, j, 6],
@@ -61,7 +60,7 @@ def load(a, i, j):
             a[i, j, 13], a[i, j, 14], a[i, j, 15])
 
 
-@njit(**_FLAGS)
+@helper()
 def store(a, i, j, v):
     """a[i, j] = v, lane by lane."""
     a[i, j, 0] = v[0]
@@ -82,14 +81,14 @@ def store(a, i, j, v):
     a[i, j, 15] = v[15]
 
 
-@njit(**_FLAGS)
+@helper()
 def load1(a, i):
     """The lanes of a[i] (a: (…, LANES))."""
     return (a[i, 0], a[i, 1], a[i, 2], a[i, 3], a[i, 4], a[i, 5], a[i, 6], a[i, 7], a[i, 8],
             a[i, 9], a[i, 10], a[i, 11], a[i, 12], a[i, 13], a[i, 14], a[i, 15])
 
 
-@njit(**_FLAGS)
+@helper()
 def store1(a, i, v):
     """a[i] = v, lane by lane."""
     a[i, 0] = v[0]
@@ -110,14 +109,14 @@ def store1(a, i, v):
     a[i, 15] = v[15]
 
 
-@njit(**_FLAGS)
+@helper()
 def load0(a):
     """The lanes of a (a: (LANES,))."""
     return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10], a[11], a[12],
             a[13], a[14], a[15])
 
 
-@njit(**_FLAGS)
+@helper()
 def tile_rows(tile, batch):
     """(LANES,) the trajectories whose lanes tile ``tile`` of a batch of ``batch`` holds, the
     lanes past the batch's end repeating its last trajectory (the padding of
@@ -129,7 +128,7 @@ def tile_rows(tile, batch):
     return rows
 
 
-@njit(**_FLAGS)
+@helper()
 def load_rows(a, rows, i, j):
     """(a[rows[0], i, j], …, a[rows[15], i, j]): one entry of LANES trajectories stored
     trajectory first (a: (B, …, …), rows: (LANES,) their indices)."""
@@ -139,7 +138,7 @@ def load_rows(a, rows, i, j):
             a[rows[12], i, j], a[rows[13], i, j], a[rows[14], i, j], a[rows[15], i, j])
 
 
-@njit(**_FLAGS)
+@helper()
 def add_scaled(c, s, b):
     """c + s·b for a scalar s (multiply, then add: no fused multiply-add)."""
     return (c[0] + s * b[0], c[1] + s * b[1], c[2] + s * b[2], c[3] + s * b[3], c[4] + s * b[4],
@@ -148,7 +147,7 @@ def add_scaled(c, s, b):
             c[14] + s * b[14], c[15] + s * b[15])
 
 
-@njit(**_FLAGS)
+@helper()
 def scaled_sum(sa, a, sb, b):
     """sa·a + sb·b for scalars sa, sb."""
     return (sa * a[0] + sb * b[0], sa * a[1] + sb * b[1], sa * a[2] + sb * b[2],
@@ -159,7 +158,7 @@ def scaled_sum(sa, a, sb, b):
             sa * a[15] + sb * b[15])
 
 
-@njit(**_FLAGS)
+@helper()
 def add_mul(c, a, b):
     """c + a·b, lane by lane."""
     return (c[0] + a[0] * b[0], c[1] + a[1] * b[1], c[2] + a[2] * b[2], c[3] + a[3] * b[3],
@@ -169,7 +168,7 @@ def add_mul(c, a, b):
             c[14] + a[14] * b[14], c[15] + a[15] * b[15])
 
 
-@njit(**_FLAGS)
+@helper()
 def sub_mul(c, a, b):
     """c − a·b, lane by lane."""
     return (c[0] - a[0] * b[0], c[1] - a[1] * b[1], c[2] - a[2] * b[2], c[3] - a[3] * b[3],
@@ -179,7 +178,7 @@ def sub_mul(c, a, b):
             c[14] - a[14] * b[14], c[15] - a[15] * b[15])
 
 
-@njit(**_FLAGS)
+@helper()
 def mul(a, b):
     """a·b, lane by lane."""
     return (a[0] * b[0], a[1] * b[1], a[2] * b[2], a[3] * b[3], a[4] * b[4], a[5] * b[5],
@@ -187,7 +186,7 @@ def mul(a, b):
             a[12] * b[12], a[13] * b[13], a[14] * b[14], a[15] * b[15])
 
 
-@njit(**_FLAGS)
+@helper()
 def add(a, b):
     """a + b, lane by lane."""
     return (a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3], a[4] + b[4], a[5] + b[5],
@@ -195,7 +194,7 @@ def add(a, b):
             a[11] + b[11], a[12] + b[12], a[13] + b[13], a[14] + b[14], a[15] + b[15])
 
 
-@njit(**_FLAGS)
+@helper()
 def sub(a, b):
     """a − b, lane by lane."""
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2], a[3] - b[3], a[4] - b[4], a[5] - b[5],
@@ -203,7 +202,7 @@ def sub(a, b):
             a[12] - b[12], a[13] - b[13], a[14] - b[14], a[15] - b[15])
 
 
-@njit(**_FLAGS)
+@helper()
 def fused_add_scaled(c, s, b):
     """c + s·b for a scalar s, fused (one rounding per lane)."""
     return (fma(s, b[0], c[0]), fma(s, b[1], c[1]), fma(s, b[2], c[2]), fma(s, b[3], c[3]),
@@ -213,7 +212,7 @@ def fused_add_scaled(c, s, b):
             fma(s, b[15], c[15]))
 
 
-@njit(**_FLAGS)
+@helper()
 def fused_add_mul(c, a, b):
     """c + a·b, fused, lane by lane."""
     return (fma(a[0], b[0], c[0]), fma(a[1], b[1], c[1]), fma(a[2], b[2], c[2]),
@@ -224,7 +223,7 @@ def fused_add_mul(c, a, b):
             fma(a[15], b[15], c[15]))
 
 
-@njit(**_FLAGS)
+@helper()
 def fused_sub_mul(c, a, b):
     """c − a·b, fused, lane by lane."""
     return (fma(-a[0], b[0], c[0]), fma(-a[1], b[1], c[1]), fma(-a[2], b[2], c[2]),
@@ -235,7 +234,7 @@ def fused_sub_mul(c, a, b):
             fma(-a[15], b[15], c[15]))
 
 
-@njit(**_FLAGS)
+@helper()
 def fused_scaled_sum(sa, a, sb, b):
     """sa·a + sb·b for scalars sa, sb: sb·b rounded, then fused with sa·a."""
     return (fma(sa, a[0], sb * b[0]), fma(sa, a[1], sb * b[1]), fma(sa, a[2], sb * b[2]),
@@ -246,7 +245,7 @@ def fused_scaled_sum(sa, a, sb, b):
             fma(sa, a[15], sb * b[15]))
 
 
-@njit(**_FLAGS)
+@helper()
 def scale(s, a):
     """s·a for a scalar s."""
     return (s * a[0], s * a[1], s * a[2], s * a[3], s * a[4], s * a[5], s * a[6], s * a[7],
@@ -254,7 +253,7 @@ def scale(s, a):
             s * a[15])
 
 
-@njit(**_FLAGS)
+@helper()
 def div(a, b):
     """a / b, lane by lane."""
     return (a[0] / b[0], a[1] / b[1], a[2] / b[2], a[3] / b[3], a[4] / b[4], a[5] / b[5],
@@ -262,7 +261,7 @@ def div(a, b):
             a[12] / b[12], a[13] / b[13], a[14] / b[14], a[15] / b[15])
 
 
-@njit(**_FLAGS)
+@helper()
 def sqrt(a):
     """√a, lane by lane (correctly rounded, as the scalar square root)."""
     return (np.sqrt(a[0]), np.sqrt(a[1]), np.sqrt(a[2]), np.sqrt(a[3]), np.sqrt(a[4]),
@@ -271,7 +270,7 @@ def sqrt(a):
             np.sqrt(a[15]))
 
 
-@njit(**_FLAGS)
+@helper()
 def at_least(a, s):
     """a where a > s, else the scalar s (NaN gives s)."""
     return (a[0] if a[0] > s else s, a[1] if a[1] > s else s, a[2] if a[2] > s else s,
@@ -282,7 +281,7 @@ def at_least(a, s):
             a[15] if a[15] > s else s)
 
 
-@njit(**_FLAGS)
+@helper()
 def positive_or(a, s):
     """a where a > 0, else the scalar s (NaN gives s)."""
     return (a[0] if a[0] > 0 else s, a[1] if a[1] > 0 else s, a[2] if a[2] > 0 else s,
@@ -293,7 +292,7 @@ def positive_or(a, s):
             a[15] if a[15] > 0 else s)
 
 
-@njit(**_FLAGS)
+@helper()
 def where_positive(c, a, b):
     """a where c > 0, else b, lane by lane (NaN in c gives b)."""
     return (a[0] if c[0] > 0 else b[0], a[1] if c[1] > 0 else b[1], a[2] if c[2] > 0 else b[2],
