@@ -53,8 +53,8 @@ def pytest_sessionstart(session):
     """Before a parallel session's workers start (here, in the controller; workers have
     ``workerinput``): the kernels compiled side by side (``tests/compile_kernels.py``), both
     cores busy.  (Started beside the workers instead, four processes shared the two cores
-    and the cold suite ran about 1.5 min longer, one run each.)  A failure there is left for the tests to report:
-    they then compile what they need."""
+    and the cold suite ran about 1.5 min longer, one run each.)  A failure there is left
+    for the tests to report: they then compile what they need."""
     config = session.config
     if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
         return
@@ -67,9 +67,10 @@ def pytest_sessionstart(session):
 
 
 #: the longest files, longest first (on the 2-core development machine, one process, the
-#: kernels cached, 2026-12-20: about 190, 140, 135, 90, 50, 50, 50, 40 and 32 s)
-LONGEST = ["truth/test_strapdown.py", "test_readme.py", "test_slurm.py",
-           "estimation/test_filter.py", "estimation/test_filter_stress.py",
+#: kernels cached, 2026-12-20: about 140, 135, 90, 85, 50, 50, 50, 40 and 32 s; the
+#: strapdown file took 190 s before 0.8.3 sampled the IMU in blocks)
+LONGEST = ["test_readme.py", "test_slurm.py", "estimation/test_filter.py",
+           "truth/test_strapdown.py", "estimation/test_filter_stress.py",
            "io/test_storage.py", "io/test_manifest.py", "detection/test_detect_cli.py",
            "test_install.py"]
 
