@@ -26,7 +26,8 @@ timeout_min: 30
 # Threads per job: drinsgen uses SLURM_CPUS_PER_TASK (threads=0) rather than the node's cores.
 cpus_per_task: 2
 # Peak RSS: 0.4 GB at start + 0.26 MB per trajectory of the batch (docs/performance.md:
-# 655 MB at B = 1000 in float64); 1.44 GB measured in a job that compiled the kernels first.
+# 655 MB at B = 1000 in float64); 0.92 GB measured in a job that compiled the kernels first
+# (docs/cluster.md).
 mem_gb: 2
 tasks_per_node: 1
 nodes: 1
