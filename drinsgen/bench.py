@@ -4,9 +4,12 @@ would otherwise pick, and against the machine's own GEMM roofline.
     python -m drinsgen.bench            # quick: B = 1, 100, 1000; a few minutes
     python -m drinsgen.bench --full     # adds B = 4000, longer runs, memory at 6 h vs 72 h
     python -m drinsgen.bench --json results.json
+    python -m drinsgen.bench --forms --repeats 7 --threads 1   # steadier ratios, busy machine
 
 One trajectory-step = one filter step of one trajectory.  Every measurement runs in a fresh
-subprocess, so the peak resident memory it reports is its own.  Measured in one run:
+subprocess, so the peak resident memory it reports is its own; with ``--repeats N`` it is
+timed N times there and the least time kept (a neighbour only ever adds time), and
+``--threads T`` runs it on T threads.  Measured in one run:
 
 * ``pipeline``: simulate + filter + diagnose + write HDF5 (``run_shard``), after a short
   run that loads the compiled kernels (its time is reported as ``warmup_seconds``);
@@ -97,8 +100,30 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def worker(kind: str, B: int, dtype: str, duration_s: float) -> dict:
+def _timed(prepare, repeats: int) -> dict:
+    """Time ``prepare()()`` ``repeats`` times: ``prepare`` builds a fresh run outside the
+    timing and returns it.  The least wall time is the measurement (a busy machine only ever
+    adds time); ``seconds_all`` keeps every one, ``cpu_seconds`` the least process time."""
+    walls, cpus = [], []
+    for _ in range(repeats):
+        run = prepare()
+        c0, t0 = time.process_time(), time.perf_counter()
+        run()
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return {"seconds": min(walls), "seconds_all": walls, "cpu_seconds": min(cpus)}
+
+
+def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, threads: int = 0) -> dict:
+    """One measurement, in this process: ``kind`` (see the module docstring, with
+    ``+detector`` and ``@variant`` suffixes) at batch ``B`` over ``duration_s`` of
+    navigation, timed ``repeats`` times (:func:`_timed`) on ``threads`` threads (0: PyTorch's
+    default, every core; the compiled kernels follow PyTorch's setting)."""
     import math
+
+    import torch
+    if threads > 0:
+        torch.set_num_threads(threads)
     # "pipeline+chi2+cusum": the pipeline with those detectors in the same pass;
     # "pipeline@realistic": with a variant of :data:`VARIANTS`
     kind, _, variant = kind.partition("@")
@@ -116,35 +141,38 @@ def worker(kind: str, B: int, dtype: str, duration_s: float) -> dict:
                 t0 = time.perf_counter()
                 run_shard(_config(min(B, 16), dtype, 600.0, warm, variant=variant or None))
                 warmup = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            run_shard(rc)
-            el = time.perf_counter() - t0
-            return {"rate": B * steps / el, "seconds": el, "warmup_seconds": warmup,
+            runs = iter(range(repeats))
+
+            def prepare():  # a fresh folder each time: a complete shard would be skipped
+                out = os.path.join(tmp, f"run-{next(runs)}")
+                cfg = _config(B, dtype, duration_s, out, detectors, variant or None)
+                return lambda: run_shard(cfg)
+            t = _timed(prepare, repeats)
+            return {"rate": B * steps / t["seconds"], **t, "warmup_seconds": warmup,
                     "peak_rss_mb": _peak_rss_mb()}
         from .model.nominal import NominalModel
         from .truth.error_state import TruthSimulator
         nominal = NominalModel(sc)
         if kind == "strapdown":
             from .truth.strapdown import StrapdownTruthSimulator
-            truth = StrapdownTruthSimulator(sc, range(B))
             chunks = list(nominal.chunks())
-            truth.step_chunk(nominal.chunk(0, 2))  # compile / load the kernel
-            truth = StrapdownTruthSimulator(sc, range(B))
-            t0 = time.perf_counter()
-            for c in chunks:
-                truth.step_chunk(c)
-            el = time.perf_counter() - t0
-            return {"rate": B * steps / el, "seconds": el, "peak_rss_mb": _peak_rss_mb(),
-                    "trajectory_hours_per_minute": B * sc.duration_s / 3600.0 / el * 60.0}
+            StrapdownTruthSimulator(sc, range(B)).step_chunk(nominal.chunk(0, 2))  # compile / load
+
+            def prepare():
+                truth = StrapdownTruthSimulator(sc, range(B))
+                return lambda: [truth.step_chunk(c) for c in chunks]
+            t = _timed(prepare, repeats)
+            return {"rate": B * steps / t["seconds"], **t, "peak_rss_mb": _peak_rss_mb(),
+                    "trajectory_hours_per_minute": B * sc.duration_s / 3600.0 / t["seconds"] * 60.0}
         if kind == "truth":
             chunks = list(nominal.chunks())
             TruthSimulator(sc, range(B)).step_chunk(nominal.chunk(0, 2))  # compile / load
-            truth = TruthSimulator(sc, range(B))
-            t0 = time.perf_counter()
-            for c in chunks:
-                truth.step_chunk(c, keep_truth=False)
-            el = time.perf_counter() - t0
-            return {"rate": B * steps / el, "seconds": el, "peak_rss_mb": _peak_rss_mb()}
+
+            def prepare():
+                truth = TruthSimulator(sc, range(B))
+                return lambda: [truth.step_chunk(c, keep_truth=False) for c in chunks]
+            t = _timed(prepare, repeats)
+            return {"rate": B * steps / t["seconds"], **t, "peak_rss_mb": _peak_rss_mb()}
         truth = TruthSimulator(sc, range(B))
         chunks = [(c.phi, truth.step_chunk(c)[1]) for c in nominal.chunks()]
         if kind in ("filter", "dense"):
@@ -156,12 +184,12 @@ def worker(kind: str, B: int, dtype: str, duration_s: float) -> dict:
                                             backend="compiled" if kind == "filter" else "torch")
             phi, z = chunks[0]
             make().run(phi[:2], z[:, :2])  # compile / load the kernel outside the timing
-            filt = make()  # and filter the run from its start, as the pipeline does
-            t0 = time.perf_counter()
-            for phi, z in chunks:
-                filt.run(phi, z)
-            el = time.perf_counter() - t0
-            return {"rate": B * steps / el, "seconds": el, "peak_rss_mb": _peak_rss_mb()}
+
+            def prepare():  # and filter the run from its start, as the pipeline does
+                filt = make()
+                return lambda: [filt.run(phi, z) for phi, z in chunks]
+            t = _timed(prepare, repeats)
+            return {"rate": B * steps / t["seconds"], **t, "peak_rss_mb": _peak_rss_mb()}
         if kind == "filterpy":
             import numpy as np
             from filterpy.kalman import KalmanFilter
@@ -174,15 +202,19 @@ def worker(kind: str, B: int, dtype: str, duration_s: float) -> dict:
             P0 = np.diag(initial_covariance_diag(rc.filter, math.radians(sc.motion.latitude_deg)))
             phis = [p.numpy() for p, _ in chunks]
             zs = [z[0].numpy() for _, z in chunks]
-            kf = KalmanFilter(dim_x=30, dim_z=9)
-            kf.P, kf.Q, kf.R, kf.H = P0.copy(), Q, R, H
-            t0 = time.perf_counter()
-            for phi, z in zip(phis, zs):
-                for k in range(phi.shape[0]):
-                    kf.predict(F=phi[k])
-                    kf.update(z[k])
-            el = time.perf_counter() - t0
-            return {"rate": steps / el, "seconds": el, "peak_rss_mb": _peak_rss_mb()}
+
+            def prepare():
+                kf = KalmanFilter(dim_x=30, dim_z=9)
+                kf.P, kf.Q, kf.R, kf.H = P0.copy(), Q, R, H
+
+                def run():
+                    for phi, z in zip(phis, zs):
+                        for k in range(phi.shape[0]):
+                            kf.predict(F=phi[k])
+                            kf.update(z[k])
+                return run
+            t = _timed(prepare, repeats)
+            return {"rate": steps / t["seconds"], **t, "peak_rss_mb": _peak_rss_mb()}
     raise ValueError(f"unknown benchmark kind {kind!r}")
 
 
@@ -197,9 +229,13 @@ def gemm_gflops(dtype: str, n: int = 1024, repeats: int = 10) -> float:
     return 2 * n ** 3 * repeats / (time.perf_counter() - t0) / 1e9
 
 
+#: ``--repeats`` and ``--threads`` as given to :func:`main`, passed on to every worker
+WORKER_OPTIONS: list[str] = []
+
+
 def _spawn(kind, B, dtype, duration_s) -> dict:
     out = subprocess.run([sys.executable, "-m", "drinsgen.bench", "--worker", kind, str(B), dtype,
-                          str(duration_s)], capture_output=True, text=True, check=False)
+                          str(duration_s), *WORKER_OPTIONS], capture_output=True, text=True, check=False)
     if out.returncode != 0:
         return {"error": out.stderr.strip().splitlines()[-1] if out.stderr else "failed"}
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -223,12 +259,21 @@ def main(argv=None):
                     help="only the filter alone and the pipeline with the covariance carried as "
                          "its square-root factor (filter.form=square_root) against as P itself "
                          "(B = 1000 or --batches, both dtypes or --dtypes), alternating twice")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="time each measurement this many times in its process and report the "
+                         "least time (on a busy machine, 5-9 make ratios steadier)")
+    ap.add_argument("--threads", type=int, default=0,
+                    help="threads per measurement (0: every core; 1 takes the other core's "
+                         "neighbours out of the ratios)")
     ap.add_argument("--worker", nargs=4, metavar=("KIND", "B", "DTYPE", "DURATION_S"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.repeats < 1 or a.threads < 0:
+        ap.error(f"--repeats must be >= 1 (got {a.repeats}) and --threads >= 0 (got {a.threads})")
     if a.worker:
         kind, B, dtype, dur = a.worker
-        print(json.dumps(worker(kind, int(B), dtype, float(dur))))
+        print(json.dumps(worker(kind, int(B), dtype, float(dur), a.repeats, a.threads)))
         return 0
+    WORKER_OPTIONS[:] = ["--repeats", str(a.repeats), "--threads", str(a.threads)]
     import torch
     if a.detectors:
         return detector_costs(a)
@@ -248,7 +293,7 @@ def main(argv=None):
                            "torch_threads": torch.get_num_threads(),
                            "vectors_512_bit": compiler.WIDE_VECTORS},
                "drinsgen": __version__, "lanes": LANES,
-               "flops_per_step": FLOPS_PER_STEP, "runs": []}
+               "flops_per_step": FLOPS_PER_STEP, "worker_options": list(WORKER_OPTIONS), "runs": []}
     kinds = (("pipeline", pipe_s), ("filter", filt_s), ("truth", filt_s), ("dense", filt_s))
     rows = []
     for dtype in dtypes:
@@ -355,6 +400,7 @@ def _compared(what: str, base: dict, name: str, r: dict, cost: bool = False) -> 
 
 
 def _written(path: str, out: dict) -> int:
+    out.setdefault("worker_options", list(WORKER_OPTIONS))
     with open(path, "w") as fh:
         json.dump(out, fh, indent=1)
     print(f"results: {path}")
