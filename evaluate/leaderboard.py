@@ -20,8 +20,9 @@ duration for a fault-free one; T = the summed exposure in hours, "fault-free hou
   a curve, or when no level of the curve is that quiet);
 * ranking (``rank``, isolating detectors only): by correct-diagnosis rate, then ROC AUC,
   then detection rate, descending; ``detection_rank`` (every detector, detection-only ones
-  included): by ROC AUC, then detection rate at r*, then detection rate, descending.
-  A metric that is None sorts last.
+  included): by ROC AUC, then detection rate at r*, then detection rate, descending; in
+  both, then by the shorter mean delay.  A metric that is None sorts last; detectors equal
+  in every key share a rank (1, 1, 3: the next rank counts the detectors above).
 """
 
 from __future__ import annotations
@@ -112,9 +113,18 @@ def detection_at_false_alarm_rate(r: dict, target_per_hour: float = DEFAULT_FALS
     return out | {"note": f"no level of the curve has at most {target_per_hour:g} false alarms per hour"}
 
 
-def _key(*values):
-    """Descending sort key, None last."""
-    return tuple((v is None, -(v or 0.0)) for v in values)
+def _key(*values, delay_s=None):
+    """Sort key: ``values`` descending, then ``delay_s`` ascending; None last in each."""
+    return tuple((v is None, -(v or 0.0)) for v in values) + ((delay_s is None, delay_s or 0.0),)
+
+
+def _ranked(rows: list[dict], key, field: str) -> list[dict]:
+    """``rows`` sorted by ``key``, each given its rank in ``field``: 1 + the number of rows
+    with a strictly better key, so that rows with equal keys share a rank."""
+    rows = sorted(rows, key=key)
+    for i, w in enumerate(rows):
+        w[field] = rows[i - 1][field] if i and key(w) == key(rows[i - 1]) else i + 1
+    return rows
 
 
 def leaderboard(detectors: dict[str, dict]) -> list[dict]:
@@ -150,13 +160,11 @@ def leaderboard(detectors: dict[str, dict]) -> list[dict]:
             "correct_diagnosis_rate": m["correct_diagnosis_rate"],
             "correct_diagnosis_rate_ci95": m["ci95"]["correct_diagnosis_rate"],
         })
-    by_detection = sorted(rows, key=lambda w: _key(w["auc"], w["detection_rate_at_fa"], w["detection_rate"]))
-    for i, w in enumerate(by_detection):
-        w["detection_rank"] = i + 1
-    isolating = sorted((w for w in rows if w["isolates"]),
-                       key=lambda w: _key(w["correct_diagnosis_rate"], w["auc"], w["detection_rate"]))
-    for i, w in enumerate(isolating):
-        w["rank"] = i + 1
+    by_detection = _ranked(rows, lambda w: _key(w["auc"], w["detection_rate_at_fa"], w["detection_rate"],
+                                                delay_s=w["delay_s_mean"]), "detection_rank")
+    isolating = _ranked([w for w in rows if w["isolates"]],
+                        lambda w: _key(w["correct_diagnosis_rate"], w["auc"], w["detection_rate"],
+                                       delay_s=w["delay_s_mean"]), "rank")
     rest = [w for w in by_detection if not w["isolates"]]
     for w in rest:
         w["rank"] = None

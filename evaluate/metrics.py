@@ -2,7 +2,8 @@
 
 Definitions (per run; "onset" is the labelled fault time, +∞ for a fault-free run):
 
-* detected: a confirmed alarm at or after the onset (``verdicts/post_onset_alarm``);
+* detected: the alarm on at a sample at or after the onset (``verdicts/post_onset_alarm``;
+  one raised before the onset and still on is a detection at the onset's first sample);
 * false alarm: a confirmed alarm before the onset (``n_alarms_pre_onset > 0``);
 * correct diagnosis (the paper's sense): the first confirmed alarm is after the onset and
   isolates the faulty sensor, i.e. detected, right sensor, no earlier false alarm;

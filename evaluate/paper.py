@@ -29,8 +29,8 @@ ACC_CLASSES_UG = (1000.0, 2000.0, 3000.0)
 
 def design_differences(config: dict) -> list[str]:
     """How a dataset's stored config (the shard's ``config`` attribute, parsed) departs from
-    the paper's Table 2 design: 72 h runs, step faults on all 12 sensors in the three
-    magnitude classes, onsets in [24 h, 48 h].  Empty: the Table 2 comparison is meaningful
+    the paper's Table 2 design: 72 h runs, positive step faults on all 12 sensors in the
+    three magnitude classes, onsets in [24 h, 48 h].  Empty: the Table 2 comparison is meaningful
     (the number of runs may differ; the report shows it)."""
     faults = config.get("faults") or {}
     out = []
@@ -56,6 +56,8 @@ def design_differences(config: dict) -> list[str]:
             out.append(f"onset window {faults.get('onset_window_h')} h, not {list(ONSET_WINDOW_H)}")
         if faults.get("kind", "step") != "step":
             out.append(f"fault kind {faults.get('kind')!r}, not 'step'")
+        if faults.get("sign", "positive") != "positive":
+            out.append(f"fault sign {faults.get('sign')!r}, not 'positive'")
     # the method as the paper ran it: the normalised STF and its Bayes test at threshold 100
     variant = (config.get("filter") or {}).get("variant", "rnstf")
     if variant != "rnstf":

@@ -171,9 +171,13 @@ def _read_csv(path: str) -> dict:
             if body in ("events", "score"):
                 current = body
                 sections[current] = []
-            elif ":" in body and current == "runs" and not sections["runs"]:
+            elif ":" in body:
                 key, value = (p.strip() for p in body.split(":", 1))
-                raw[key] = value
+                if current == "runs" and not sections["runs"]:
+                    raw[key] = value
+                elif key in META:  # read nowhere else: refused rather than silently dropped
+                    raise PredictionsError(f"{path}: {key}: '# {key}: …' at line {no}, after the table "
+                                           "started; the '# key: value' lines go before the header")
             continue
         sections[current].append((no, next(csv.reader([text]))))
     for name, rows in sections.items():
@@ -275,7 +279,7 @@ def _sensors(raw, key, path, n):
             raise PredictionsError(f"{path}: {key}: unknown sensor {bad[0]!r}; allowed: -1 … 11 or "
                                    f"{', '.join(SENSOR_NAMES)}")
         a = np.array([SENSOR_NAMES.index(s) if s in SENSOR_NAMES else -1 for s in names], dtype=np.int64)
-    a = _array({key: a}, key, path, 1, "iub", "integer sensor indices -1 … 11")
+    a = _array({key: a}, key, path, 1, "iu", "integer sensor indices -1 … 11")
     if a.shape != (n,):
         raise PredictionsError(f"{path}: {key}: shape {a.shape}; expected ({n},), one per row")
     return a.astype(np.int64)
@@ -433,6 +437,9 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
         if "score_time_s" not in raw:
             raise PredictionsError(f"{path}: score_time_s: missing; a score (B, T) needs its (T,) sample times")
         t = _array(raw, "score_time_s", path, 1, "fiu", "float (s)").astype(np.float64)
+        if not len(t):
+            raise PredictionsError(f"{path}: score_time_s: no sample times; a score needs at least one "
+                                   "(or leave score out)")
         score = _array(raw, "score", path, 2, "fiu", "float").astype(np.float64)
         if score.shape != (n, len(t)):
             raise PredictionsError(f"{path}: score: shape {score.shape}; expected ({n}, {len(t)}): one row per "
@@ -454,6 +461,19 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
         score_post[np.isneginf(score_post)] = np.nan
         first_pre, first_post = first_passages(s, t, onset, PASSAGE_LEVELS)
         curve = OperatingCurve(PASSAGE_LEVELS.copy(), first_pre, first_post)
+        # the built-in records' detection is the first sample at or after the onset with the
+        # alarm on, so an alarm raised before the onset and still on is a detection there;
+        # the score (alarm iff above the threshold) says whether it was still on, which the
+        # alarms' times alone do not
+        on = alarm[:, None] & ~pre_mask & (s > 1.0)  # NaN compares false
+        t_on = np.where(on.any(1), t[on.argmax(1)], np.nan)
+        for b in np.nonzero(np.isfinite(t_on) & ~(post_time <= t_on))[0]:
+            # blamed: the sensor of the latest alarm raised at or before that sample
+            raised = sensor[b]
+            if present:
+                mine = (ev_pos == b) & (ev_time <= t_on[b])
+                raised = ev_sensor[mine][-1] if mine.any() else sensor[b]
+            post_alarm[b], post_time[b], post_sensor[b] = True, t_on[b], raised
 
     isolates = bool((sensor[alarm] >= 0).any())
     if "isolates" in raw:
@@ -462,6 +482,10 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
             if value.strip().lower() not in ("true", "false", "1", "0"):
                 raise PredictionsError(f"{path}: isolates: {value!r}; allowed: true, false")
             value = value.strip().lower() in ("true", "1")
+        else:
+            v = np.asarray(value)
+            if v.shape != () or v.dtype.kind not in "biu" or (v.dtype.kind != "b" and int(v) not in (0, 1)):
+                raise PredictionsError(f"{path}: isolates: {v.tolist()!r}; allowed: true, false (or 1, 0)")
         isolates = bool(value)
     name = name or str(raw.get("detector") or os.path.splitext(os.path.basename(path))[0])
     v = Verdicts(alarm, sensor, time_s, post_alarm, post_sensor, post_time, n_alarms.astype(np.int64),

@@ -62,9 +62,14 @@ def table2_markdown(m: dict) -> list[str]:
     for name in SENSOR_NAMES:
         if name not in m["table2"]:
             continue
-        cells = sorted(m["table2"][name].values(), key=lambda r: r["class"])
-        by_class = {r["class"]: r for r in cells}
-        times = [_num(by_class[c]["delay_s_mean"]) if c in by_class else "–" for c in (1, 2, 3)]
+        cells = list(m["table2"][name].values())
+        # a class's mean over its correct runs, whatever the magnitudes in it (both signs
+        # of a class are two magnitudes when the faults' sign is random)
+        times = []
+        for c in (1, 2, 3):
+            rows_c = [r for r in cells if r["class"] == c and r["delay_s_mean"] is not None]
+            n_c = sum(r["correct"] for r in rows_c)
+            times.append(_num(sum(r["delay_s_mean"] * r["correct"] for r in rows_c) / n_c) if n_c else "–")
         corr = sum(r["correct"] for r in cells)
         runs = sum(r["runs"] for r in cells)
         p_t, (p_c, p_n) = paper.TABLE2[name]
@@ -108,7 +113,8 @@ def leaderboard_markdown(m: dict) -> list[str]:
              "rate, then ROC AUC, then detection rate; detection-only detectors (no rank) follow by "
              "detection rank, which orders every detector by ROC AUC, then detection rate at "
              f"{_num(target, '{:g}')} false alarms per fault-free hour (DR@FA, read from the operating "
-             "curve; – without one), then detection rate. pAUC: partial AUC up to that FPR, "
+             "curve; – without one), then detection rate; both then by the shorter mean delay, and "
+             "detectors equal in every key share a rank. pAUC: partial AUC up to that FPR, "
              "standardised (McClish; 0.5 chance, 1 perfect). Brackets: 95 % Wilson intervals.", "",
              "| rank | detection rank | detector | AUC | pAUC ≤ 0.01 | pAUC ≤ 0.1 | DR@FA | detection rate "
              "| false alarms/h (≤ 95 % bound) | delay mean / median / p90 (s) | isolation accuracy "

@@ -112,12 +112,25 @@ def test_the_leaderboard_orders_by_correct_diagnosis_then_auc(ds):
     rows = leaderboard(dets)
     assert [w["detector"] for w in rows] == ["exact", "sharp", "blunt", "alarm_only"]
     assert [w["rank"] for w in rows] == [1, 2, 3, None]
-    # by detection alone: AUC, then detection rate ("alarm_only" detects 4/4, "sharp" 3/4)
-    assert {w["detector"]: w["detection_rank"] for w in rows} == {"alarm_only": 1, "exact": 2, "sharp": 3, "blunt": 4}
+    # by detection alone: AUC, then detection rate ("alarm_only" detects 4/4, "sharp" 3/4);
+    # "alarm_only" and "exact" tie in every key, the delay too (100 s): they share rank 1
+    assert {w["detector"]: w["detection_rank"] for w in rows} == {"alarm_only": 1, "exact": 1, "sharp": 3, "blunt": 4}
     w = rows[0]
     assert w["correct_diagnosis_rate_ci95"] == pytest.approx([0.5101, 1.0], abs=1e-4)
     assert w["partial_auc_fpr_0_01"] == 1.0 and w["delay_s_mean"] == 100.0
     json.dumps(rows)
+
+
+def test_ties_are_broken_by_the_delay_then_shared(ds):
+    """Equal in correct diagnosis, AUC and detection rate: the shorter mean delay ranks
+    first, whatever the order the detectors came in; equal in that too, a shared rank."""
+    import copy
+    base = compute_metrics(ds, record("base", detect_all=True))
+    slow, fast, twin = (copy.deepcopy(base) for _ in range(3))
+    slow["delay_s"]["mean"], fast["delay_s"]["mean"], twin["delay_s"]["mean"] = 300.0, 50.0, 300.0
+    rows = leaderboard({"a_slow": slow, "b_fast": fast, "c_twin": twin})
+    assert [(w["detector"], w["rank"], w["detection_rank"]) for w in rows] == \
+        [("b_fast", 1, 1), ("a_slow", 2, 2), ("c_twin", 2, 2)]
 
 
 # --- the operating characteristic of a hand-built curve ----------------------------

@@ -76,6 +76,46 @@ def test_without_events_a_false_alarm_hides_the_later_detection(ds, tmp_path):
     assert m["false_alarm_budget"] is None and m["operating_characteristic"] is None
 
 
+def test_an_alarm_still_on_at_the_onset_is_scored_as_the_builtin_tracker_scores_it(ds, tmp_path):
+    """The built-in records' detection is the first sample at or after the onset with the
+    alarm on, so an alarm raised before the onset and still on is a detection there.  The
+    same alarms as a file (their rising edges as events, the statistic as the score) give the
+    same post-onset verdicts: the score tells the scorer the alarm was still on."""
+    import torch
+
+    from drinsgen.detection import AlarmTracker
+    t = np.arange(1, 61) * 60.0  # the hand-built dataset's samples; onsets 1000, 2000, 1000, 3000 s
+    on = np.zeros((len(RUNS), len(t)), bool)
+    blamed = np.full(on.shape, -1)
+    for b, lo, hi, sensor in [(0, 600, 3600, 0),     # raised before the onset, on across it
+                              (1, 2400, 3000, 10),   # raised after the onset
+                              (3, 500, 800, 2), (3, 2700, 3600, 6),  # a false alarm; then on across
+                              (5, 1200, 1500, 7)]:   # fault-free, a false alarm
+        k = (t >= lo) & (t <= hi)
+        on[b, k], blamed[b, k] = True, sensor
+    tracker = AlarmTracker(ds.labels["fault_time_s"])
+    stat = np.where(on, 2.0, 0.5)
+    tracker.update(torch.from_numpy(stat), torch.from_numpy(blamed), torch.from_numpy(t))
+    builtin = tracker.verdicts()
+    assert builtin.post_onset_alarm[0] and builtin.post_onset_time_s[0] == 1020.0  # at once
+    assert builtin.post_onset_time_s[3] == 3000.0 and builtin.post_onset_sensor[3] == 6
+
+    rising = on & ~np.concatenate([np.zeros((len(RUNS), 1), bool), on[:, :-1]], 1)
+    b, k = np.nonzero(rising)
+    path = str(tmp_path / "latched.h5")
+    write_predictions(path, ds, builtin.alarm, builtin.sensor, builtin.time_s, score=stat,
+                      score_time_s=t, events=(b, t[k], blamed[b, k]))
+    mine = load_predictions(path, ds).record.verdicts
+    for name in ("post_onset_alarm", "post_onset_sensor", "post_onset_time_s", "n_alarms",
+                 "n_alarms_pre_onset"):
+        np.testing.assert_array_equal(getattr(mine, name), getattr(builtin, name), err_msg=name)
+    # without the score only the rises are known: the latched runs 0 and 3 count as missed
+    plain = str(tmp_path / "rises_only.h5")
+    write_predictions(plain, ds, builtin.alarm, builtin.sensor, builtin.time_s, events=(b, t[k], blamed[b, k]))
+    assert load_predictions(plain, ds).record.verdicts.post_onset_alarm.tolist() == \
+        [False, True, False, False, False, False]
+
+
 def test_a_detection_only_file_is_recognised(ds, tmp_path):
     r, _, _ = builtin_as_predictions(ds)
     path = str(tmp_path / "anomaly.npz")
@@ -157,6 +197,11 @@ BAD = {
                                "score_time_s: must be finite and strictly ascending"),
     "score time outside": (_set("score_time_s", np.array([0.0, 1800.0, 7200.0])), "score_time_s: 7200 s"),
     "bad threshold": (_set("threshold", -1.0), "threshold: -1.0; must be a positive number"),
+    "score without samples": (lambda f, a: f.update({"score": np.ones((6, 0)), "score_time_s": np.zeros(0)}),
+                              "score_time_s: no sample times"),
+    "sensor as bools": (_set("sensor", np.zeros(6, bool)), "sensor: dtype bool"),
+    "isolates not a bool": (lambda f, a: a.update({"isolates": 5}),
+                            r"isolates: 5; allowed: true, false \(or 1, 0\)"),
     "first event disagrees": (_events(1400.0), "events: the first event of trajectory_index 0"),
     "event list incomplete": (lambda f, a: f.update({"events/time_s": np.array([1500.0])}),
                               "events/trajectory_index: missing"),
@@ -190,6 +235,8 @@ def test_a_bad_file_is_refused_naming_the_field(ds, tmp_path, case):
      "sensor: 'gyro3_x' at line 3"),
     ("p.csv", b"# config_hash: HASH\ntrajectory_index,alarm,sensor,time_s\n0,true,acc1_x,soon\n",
      "time_s: 'soon' at line 3; must be a number"),
+    ("p.csv", b"# config_hash: HASH\ntrajectory_index,alarm,sensor,time_s\n# threshold: 50\n0,true,acc1_x,1.0\n",
+     "threshold: '# threshold: …' at line 3, after the table started"),
 ])
 def test_unreadable_files_are_refused(ds, tmp_path, name, content, message):
     path = tmp_path / name
@@ -225,7 +272,8 @@ def test_the_command_takes_a_list_of_files_and_refuses_a_bad_one_in_one_line(ds,
     assert ok.returncode == 0, ok.stderr
     board = json.loads((tmp_path / "ev" / "metrics.json").read_text())["leaderboard"]
     assert [w["detector"] for w in board] == ["rnstf_bayes", "a", "b"]
-    assert [w["rank"] for w in board] == [1, 2, None] and board[2]["isolates"] is False
+    # "a" is the built-in detector written as a file: equal in every key, it shares rank 1
+    assert [w["rank"] for w in board] == [1, 1, None] and board[2]["isolates"] is False
     bad = tmp_path / "c.h5"
     _write_h5(bad, {"trajectory_index": np.arange(6)}, {"config_hash": str(ds.attrs["config_hash"])})
     err = run(f"predictions={bad}")

@@ -117,6 +117,19 @@ def test_paper_design_is_read_from_the_config():
     assert any("fault mode" in d for d in diff)
     assert any("filter 'kf'" in d for d in design_differences(_config(*PAPER, "filter=kf")))
     assert any("threshold" in d for d in design_differences(_config(*PAPER, "diagnosis.threshold=50")))
+    assert design_differences(_config(*PAPER, "faults.sign=random")) == ["fault sign 'random', not 'positive'"]
+
+
+def test_table2_gives_a_class_the_mean_over_its_magnitudes():
+    """Both signs of a class are two magnitudes: the class's cell is the mean over the
+    correct runs of both (the column means agree with it), not the last magnitude's."""
+    from drinsgen.evaluate.report import table2_markdown
+    m = {"table2": {"gyro1_x": {"0.1": {"runs": 1, "correct": 1, "delay_s_mean": 500.0, "class": 1},
+                                "-0.1": {"runs": 3, "correct": 3, "delay_s_mean": 1500.0, "class": 1},
+                                "0.3": {"runs": 2, "correct": 0, "delay_s_mean": None, "class": 3}}}}
+    row = next(line for line in table2_markdown(m) if line.startswith("| gyro1_x"))
+    assert row.startswith("| gyro1_x | 1250.0 | – | – | 4/6 |")
+    assert any(line.startswith("| **mean, gyros** | 1250.0 | – | – |") for line in table2_markdown(m))
 
 
 def test_report_compares_with_table2_only_for_the_paper_design(tmp_path):
