@@ -62,7 +62,6 @@ def generate(cfg: DictConfig):
         print(f"observability: {out['csv']}, {out['png']}")
         return out
     result = run_shard(rc)
-    log.info(result.summary())
     print(f"dataset: {result.path}")
     print(result.summary())
     return result
@@ -77,7 +76,8 @@ def _hydra_main(cfg: DictConfig):
 def main():
     """The ``drinsgen`` command: a bad value stops with one line on stderr (the field, the
     value, what is allowed); ``HYDRA_FULL_ERROR=1`` gives the traceback instead."""
-    run_hydra("drinsgen", _hydra_main)
+    from .schema import Config
+    run_hydra("drinsgen", _hydra_main, schema=Config)
 
 
 if __name__ == "__main__":  # pragma: no cover

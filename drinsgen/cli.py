@@ -8,9 +8,13 @@ everything to Hydra: the full traceback.
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
 import functools
 import os
+import re
 import sys
+import typing
 
 #: what the commands report as one line; anything else is a bug and keeps its traceback
 USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError)  # DatasetError is a ValueError
@@ -94,8 +98,32 @@ def one_line(text: str) -> str:
     return out
 
 
-def run_hydra(prog: str, hydra_main) -> None:
-    """Run a ``@hydra.main`` function; a composition error is printed as one line."""
+def unknown_override(text: str, schema) -> str | None:
+    """For Hydra's "Could not override 'k'. … Key '…' not in '…'" (a misspelt key on the
+    command line): the key, the closest allowed one and every key allowed there, from the
+    structured config ``schema``; None for any other error, or a key the schema cannot place."""
+    m = re.search(r"Could not override '([\w.]+)'", text)
+    if schema is None or not m or "not in" not in text:
+        return None
+    key = m.group(1)
+    *path, leaf = key.split(".")
+    node = schema
+    for part in path:
+        try:
+            node = typing.get_type_hints(node).get(part)
+        except Exception:  # a type the hints cannot resolve: leave the message to Hydra
+            return None
+        if not dataclasses.is_dataclass(node):
+            return None
+    names = sorted(f.name for f in dataclasses.fields(node))
+    close = difflib.get_close_matches(leaf, names, n=1)
+    hint = f"did you mean {'.'.join([*path, close[0]])}? " if close else ""
+    return f"{key}: unknown key; {hint}allowed: {', '.join(names)}"
+
+
+def run_hydra(prog: str, hydra_main, schema=None) -> None:
+    """Run a ``@hydra.main`` function; a composition error is printed as one line (an
+    unknown key with the allowed ones, from the structured config ``schema``)."""
     global _held
     if full_error() or {"-m", "--multirun"} & set(sys.argv[1:]):
         # a sweep's jobs may run in other processes: nothing would release stderr here
@@ -113,7 +141,7 @@ def run_hydra(prog: str, hydra_main) -> None:
             if "Traceback" in text:  # not a composition error: keep what Hydra printed
                 real.write(text)
             else:
-                print(f"{prog}: {one_line(text)}", file=real, flush=True)
+                print(f"{prog}: {unknown_override(text, schema) or one_line(text)}", file=real, flush=True)
             raise
         raise
     finally:

@@ -196,7 +196,7 @@ def build_run_config(cfg) -> RunConfig:
     _positive(duration_h, "duration_h")
     for key in ("n_trajectories", "batch_size"):
         _positive(cfg[key], key)
-    for key in ("shard", "seed"):
+    for key in ("shard", "seed", "threads"):  # threads=0: every core (or SLURM's CPUs)
         if cfg[key] < 0:
             raise ValueError(f"{key}: must be an integer >= 0, got {cfg[key]!r}")
 

@@ -21,7 +21,10 @@ def _last_line(text):
 @pytest.mark.parametrize("args, module, names", [
     (["n_trajectories=-3"], "drinsgen", "n_trajectories"),
     (["faults.sensor=gyro3_x"], "drinsgen", "faults.sensor: unknown sensor 'gyro3_x'; allowed: gyro1_x"),
-    (["foo=1"], "drinsgen", "'foo'"),
+    (["foo=1"], "drinsgen", "foo: unknown key; allowed: backend, batch_size,"),
+    (["n_trajectorys=10"], "drinsgen", "n_trajectorys: unknown key; did you mean n_trajectories? allowed:"),
+    (["faults.magnitud=3"], "drinsgen", "faults.magnitud: unknown key; did you mean faults.magnitude?"),
+    (["threads=-3"], "drinsgen", "threads: must be an integer >= 0, got -3"),
     (["experiment=nope"], "drinsgen", "experiment/nope"),
     (["dataset=/nonexistent"], "drinsgen.evaluate", "/nonexistent"),
     ([], "drinsgen.evaluate", "dataset: missing"),

@@ -25,6 +25,7 @@ SMALL = ["n_trajectories=4", "duration_h=0.5", "faults.onset_window_h=[0.1,0.2]"
 _SLURM_DEMO = "the real-SLURM demo: tests/test_slurm.py runs it on a local cluster"
 #: a line's start → why it is not run here
 SKIP = {
+    "python3 -m venv": "makes the environment the tests already run in",
     "pip install": "installs packages: tests/test_install.py covers the install",
     "python -m pytest": "the test suite itself",
     "drinsgen -m shard='range(0,64)' hydra/launcher=slurm": "needs a SLURM cluster",

@@ -30,11 +30,12 @@ template: |
     rotation=sixteen|single_axis|none rotation.offset_s=S         the scheme and system 2's start offset
     trajectory=moored|cruise trajectory.latitude_deg=D trajectory.speed_mps=V
     imu=paper|marine_fog imu.noise=false                          IMU grade; noise=false: deterministic errors only
-    faults=none | faults=paper_mc faults.fault_fraction=0.5       no faults; the paper's design with half the runs fault-free
+    faults=none | faults=paper_mc faults.fault_fraction=0.5 duration_h=72   no faults; the paper's design (onsets 24-48 h) with half the runs fault-free
     faults=single faults.sensor=acc1_y faults.onset_s=S faults.magnitude=M   one fault in every run (deg/h or ug); faults.kind=ramp faults.ramp_s=S
     faults=sweep faults.kinds=[step,noise] faults.gyro_range_dph=[LO,HI]   random kind, log-uniform magnitude, random sign
     realism=marine realism.sources=[flexure,gimbal]               error sources the filter does not model (truth only)
     filter=rnstf|stf|kf filter.weakening=B filter.forgetting=RHO  the filter variant and its parameters
+    filter.form=auto|covariance|square_root                       P itself or its square-root factor (auto: square root in float32)
     diagnosis.threshold=T diagnosis.window_s=S diagnosis.confirm_s=S   the test
     store.every_s=S store.truth=true                              decimation of the stored series; also the true error states
     store.z_every_s=S store.reduce=sample|mean                    the observations' interval; samples or interval means
