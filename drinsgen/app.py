@@ -1,26 +1,23 @@
 """The ``drinsgen`` Hydra application: one job generates one shard.
 
-    drinsgen                                   # the default dataset (4 s once compiled)
+    drinsgen                                   # the default dataset (its shard 3-5 s once compiled)
     drinsgen experiment=paper_table2           # the paper's Monte Carlo
     drinsgen -m shard='range(0,8)' hydra/launcher=joblib   # 8 shards in parallel
 """
 
 from __future__ import annotations
 
-import logging
 import os
 
 import hydra
 import torch
 from omegaconf import DictConfig
 
-from . import schema  # noqa: F401  (registers config_schema before Hydra composes)
+from . import schema  # registers config_schema before Hydra composes; its Config names unknown keys
 from .cli import run_hydra, user_errors
 from .conf import CONFIG_DIR
 from .config import build_run_config
 from .pipeline import run_shard
-
-log = logging.getLogger("drinsgen")
 
 
 def _threads(requested: int) -> int:
@@ -76,8 +73,7 @@ def _hydra_main(cfg: DictConfig):
 def main():
     """The ``drinsgen`` command: a bad value stops with one line on stderr (the field, the
     value, what is allowed); ``HYDRA_FULL_ERROR=1`` gives the traceback instead."""
-    from .schema import Config
-    run_hydra("drinsgen", _hydra_main, schema=Config)
+    run_hydra("drinsgen", _hydra_main, schema=schema.Config)
 
 
 if __name__ == "__main__":  # pragma: no cover
