@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 
 import hydra
@@ -18,6 +19,8 @@ from .cli import run_hydra, user_errors
 from .conf import CONFIG_DIR
 from .config import build_run_config
 from .pipeline import run_shard
+
+log = logging.getLogger("drinsgen")
 
 
 def _threads(requested: int) -> int:
@@ -59,8 +62,10 @@ def generate(cfg: DictConfig):
         print(f"observability: {out['csv']}, {out['png']}")
         return out
     result = run_shard(rc)
+    # the summary once, as a log line: on the console and in the job's log file (a SLURM
+    # task's app.log), where a sweep's summaries are looked for
+    log.info(result.summary())
     print(f"dataset: {result.path}")
-    print(result.summary())
     return result
 
 
