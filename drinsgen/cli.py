@@ -9,7 +9,6 @@ everything to Hydra: the full traceback.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import functools
 import os
 import re
@@ -105,20 +104,17 @@ def unknown_override(text: str, schema) -> str | None:
     m = re.search(r"Could not override '([\w.]+)'", text)
     if schema is None or not m or "not in" not in text:
         return None
+    from .schema import unknown_key
     key = m.group(1)
-    *path, leaf = key.split(".")
     node = schema
-    for part in path:
+    for part in key.split(".")[:-1]:
         try:
             node = typing.get_type_hints(node).get(part)
         except Exception:  # a type the hints cannot resolve: leave the message to Hydra
             return None
         if not dataclasses.is_dataclass(node):
             return None
-    names = sorted(f.name for f in dataclasses.fields(node))
-    close = difflib.get_close_matches(leaf, names, n=1)
-    hint = f"did you mean {'.'.join([*path, close[0]])}? " if close else ""
-    return f"{key}: unknown key; {hint}allowed: {', '.join(names)}"
+    return unknown_key(key, node)
 
 
 def run_hydra(prog: str, hydra_main, schema=None) -> None:

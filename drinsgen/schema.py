@@ -21,6 +21,7 @@ more, as before the schema.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import enum
 import typing
 from dataclasses import dataclass, field
@@ -215,6 +216,16 @@ class Config:
     output_dir: str = MISSING
 
 
+def unknown_key(key: str, node) -> str:
+    """``key: unknown key; [did you mean …? ]allowed: …`` for a dotted ``key`` whose last
+    part is not a field of the structured config class ``node``."""
+    *path, leaf = key.split(".")
+    names = sorted(f.name for f in dataclasses.fields(node))
+    close = difflib.get_close_matches(leaf, names, n=1)
+    hint = f"did you mean {'.'.join([*path, close[0]])}? " if close else ""
+    return f"{key}: unknown key; {hint}allowed: {', '.join(names)}"
+
+
 def unknown_key_message(ex) -> str | None:
     """For OmegaConf's "Key 'k' not in 'ImuSchema'": the field and the keys allowed there."""
     from omegaconf.errors import ConfigAttributeError, ConfigKeyError
@@ -222,8 +233,7 @@ def unknown_key_message(ex) -> str | None:
     if not (isinstance(ex, (ConfigKeyError, ConfigAttributeError))
             and dataclasses.is_dataclass(node)):
         return None
-    allowed = ", ".join(sorted(f.name for f in dataclasses.fields(node)))
-    return f"{ex.full_key}: unknown key; allowed: {allowed}"
+    return unknown_key(ex.full_key, node)
 
 
 def register() -> None:
