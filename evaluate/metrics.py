@@ -500,15 +500,27 @@ def false_alarm_budget(r: dict, hours_ff: float) -> dict:
         "detection_rate": [_rate(int((r["score_post"][fault] > h).sum()), n_fault) for h in grid]}
 
 
+def class_delay_sums(rows, sums: dict | None = None) -> dict:
+    """Per magnitude class, [Σ delay · correct, Σ correct] over Table 2 rows (one per
+    magnitude: a class holds several when the sign is random), added into ``sums``."""
+    sums = {} if sums is None else sums
+    for row in rows:
+        if row["delay_s_mean"] is None:
+            continue
+        acc = sums.setdefault(row["class"], [0.0, 0])
+        acc[0] += row["delay_s_mean"] * row["correct"]
+        acc[1] += row["correct"]
+    return sums
+
+
+def class_delay_means(sums: dict) -> dict:
+    """Class → mean delay over its correct runs (None without one), from :func:`class_delay_sums`."""
+    return {c: (s / n if n else None) for c, (s, n) in sorted(sums.items())}
+
+
 def class_means(m: dict) -> dict:
     """Mean diagnosis time per sensor type and magnitude class, over correct runs."""
     out = {"gyro": {}, "acc": {}}
     for name, rows in m["table2"].items():
-        kind = "gyro" if name.startswith("gyro") else "acc"
-        for mag, row in rows.items():
-            if row["delay_s_mean"] is None:
-                continue
-            acc = out[kind].setdefault(row["class"], [0.0, 0])
-            acc[0] += row["delay_s_mean"] * row["correct"]
-            acc[1] += row["correct"]
-    return {k: {c: (s / n if n else None) for c, (s, n) in sorted(v.items())} for k, v in out.items()}
+        class_delay_sums(rows.values(), out["gyro" if name.startswith("gyro") else "acc"])
+    return {k: class_delay_means(v) for k, v in out.items()}

@@ -9,7 +9,7 @@ import numpy as np
 from drinsgen.io.definitions import SENSOR_NAMES
 
 from . import paper
-from .metrics import class_means
+from .metrics import class_delay_means, class_delay_sums, class_means
 
 
 def _pct(x):
@@ -65,11 +65,8 @@ def table2_markdown(m: dict) -> list[str]:
         cells = list(m["table2"][name].values())
         # a class's mean over its correct runs, whatever the magnitudes in it (both signs
         # of a class are two magnitudes when the faults' sign is random)
-        times = []
-        for c in (1, 2, 3):
-            rows_c = [r for r in cells if r["class"] == c and r["delay_s_mean"] is not None]
-            n_c = sum(r["correct"] for r in rows_c)
-            times.append(_num(sum(r["delay_s_mean"] * r["correct"] for r in rows_c) / n_c) if n_c else "–")
+        means = class_delay_means(class_delay_sums(cells))
+        times = [_num(means.get(c)) for c in (1, 2, 3)]
         corr = sum(r["correct"] for r in cells)
         runs = sum(r["runs"] for r in cells)
         p_t, (p_c, p_n) = paper.TABLE2[name]
