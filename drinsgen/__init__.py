@@ -13,7 +13,7 @@ navigation computer runs), :mod:`drinsgen.io` (the format and its reader),
 :mod:`drinsgen.app` is the ``drinsgen`` command.
 """
 
-__version__ = "0.8.4"
+__version__ = "0.9.0"
 
 #: Numerical version of the generator, part of every dataset's config hash: bumped whenever
 #: the same configuration and seed would give different numbers (2: the compiled CPU
@@ -27,4 +27,9 @@ __version__ = "0.8.4"
 #: the float32 default, and ``filter.unseen_bias_sums``, synchronous rotation).  7 (0.8.1):
 #: the model's small matrix products in a fixed order (:mod:`drinsgen.model.batched`), the
 #: same bits on every CPU, where MKL's had rounded differently on an AMD and an Intel one.
-DATA_VERSION = 7
+#: 8 (0.9.0): every detector's record holds its statistic's maximum per stored interval
+#: (``statistic_max``, what the scorer's time-matched windows and restart protocol read),
+#: the configured filter's modified-Bayes test always has a record, and the CUSUM restarts
+#: after each alarm (Page's repeated test); the filters and verdicts of the Bayes tests
+#: are unchanged.
+DATA_VERSION = 8

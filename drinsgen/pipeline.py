@@ -124,7 +124,7 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
     (the writer uses it; ``outputs``: the :class:`FilterOutput` per variant).  Returns the
     configured filter's verdicts (per-sensor scores), per trajectory the number of filter
     steps that needed a variance reset (0 in float64), and a :class:`DetectorRecord` per
-    detector of ``rc.detectors``."""
+    detector of :func:`recorded_detectors`."""
     sc = rc.scenario
     nominal = NominalModel(sc, rc.device)
     truth = make_truth(sc, indices, device=rc.device, labels=labels, backend=rc.backend)
@@ -135,7 +135,7 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
     primary = rc.filter.variant
     # the modified-Bayes detectors are the Diagnoser of their filter (the configured filter's
     # is the paper's): its verdicts, and its confirmation statistic for the operating curve
-    bayes = {name: VARIANT_OF[name] for name in rc.detectors if name in VARIANT_OF}
+    bayes = {name: VARIANT_OF[name] for name in recorded_detectors(rc) if name in VARIANT_OF}
     diagnosers = {v: Diagnoser(rc.diagnosis, sc.dt_s, labels.onset_s, rc.device, backend=rc.backend)
                   for v in dict.fromkeys([primary, *bayes.values()])}
     # the other detectors see the navigation computer's data only; the trackers hold the onsets
@@ -144,7 +144,9 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
     meta = DetectorMeta(B, sc.dt_s, rc.diagnosis.sigma0)
     for det in others:
         det.reset(meta)
-    trackers = {name: AlarmTracker(labels.onset_s, verdicts=name not in bayes) for name in rc.detectors}
+    grid_s = stored_times(rc)
+    trackers = {name: AlarmTracker(labels.onset_s, verdicts=name not in bayes, grid_s=grid_s)
+                for name in recorded_detectors(rc)}
     multiple = chunk_multiple(store_strides(rc), rc.store.reduce)
     for chunk in nominal.chunks(max_steps=CHUNK_TRAJECTORY_STEPS // B, multiple_of=multiple):
         x, z = truth.step_chunk(chunk, keep_truth=rc.store.truth)
@@ -172,7 +174,7 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
         if on_chunk is not None:
             on_chunk(chunk, x, z, outputs, d[primary])
     records = []
-    for name in rc.detectors:
+    for name in recorded_detectors(rc):
         if name in bayes:
             v = diagnosers[bayes[name]].verdicts()
             h = rc.diagnosis.thresholds
@@ -181,8 +183,23 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
         else:
             det = next(o for o in others if o.name == name)
             v = trackers[name].verdicts()
-        records.append(DetectorRecord(name, v, trackers[name].curve(), det.isolates, det.description))
+        records.append(DetectorRecord(name, v, trackers[name].curve(), det.isolates, det.description,
+                                      trackers[name].statistic_max()))
     return diagnosers[primary].verdicts(), filters[primary].variance_resets.numpy(), records
+
+
+def recorded_detectors(rc: RunConfig) -> list[str]:
+    """The detectors whose records a shard stores under ``/detectors``: ``rc.detectors``, and
+    the configured filter's modified-Bayes test first when they do not name it (the paper's
+    detector always has its record, with the per-interval maxima the scorer reads)."""
+    primary = f"{rc.filter.variant}_bayes"
+    return list(rc.detectors) if primary in rc.detectors else [primary, *rc.detectors]
+
+
+def stored_times(rc: RunConfig) -> np.ndarray:
+    """(T,) the stored sample times (s): every ``store.every_s``, each its interval's end."""
+    stride = store_strides(rc)[0]
+    return (np.arange(1, rc.scenario.n_steps // stride + 1) * stride) * rc.scenario.dt_s
 
 
 def store_strides(rc: RunConfig) -> tuple[int, int]:
@@ -254,7 +271,7 @@ def run_shard(rc: RunConfig) -> ShardResult:
     weights = {v: normalisation_for(rc, v) for v in filter_variants(rc)}
     stride, z_stride = store_strides(rc)
     n_store, n_z = sc.n_steps // stride, sc.n_steps // z_stride
-    time_s = (np.arange(1, n_store + 1) * stride) * sc.dt_s
+    time_s = stored_times(rc)
     z_time_s = (np.arange(1, n_z + 1) * z_stride) * sc.dt_s
     seeds = [trajectory_seed(sc.seed, i) for i in indices]
     writer = ShardWriter(path, rc, labels, seeds, time_s, weights[rc.filter.variant], z_time_s,
@@ -286,7 +303,7 @@ def run_shard(rc: RunConfig) -> ShardResult:
             parts.append(run_batch(rc, indices[sl], labels.subset(sl), weights, on_chunk))
         verdicts = Verdicts(*[np.concatenate([getattr(p[0], f) for p in parts])
                               for f in Verdicts.__dataclass_fields__])
-        records = [concatenate_records([p[2][j] for p in parts]) for j in range(len(rc.detectors))]
+        records = [concatenate_records([p[2][j] for p in parts]) for j in range(len(parts[0][2]))]
         resets = int(sum(p[1].sum() for p in parts))
         if resets:
             log.warning("%s: the filter reset a lost variance at %d trajectory-steps (float32 "

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from ..io.definitions import (PASSAGE_LEVELS, OperatingCurve, Verdicts, earliest,
-                              first_passages)
+                              first_passages, interval_max)
 
 
 @dataclass(frozen=True)
@@ -138,10 +138,17 @@ class AlarmTracker:
     verdicts : bool, default True
         Whether to keep the verdicts too (False: the curve only, for a detector whose
         verdicts come from elsewhere, the Diagnoser's).
+    grid_s : (T,) float, optional
+        The stored sample times (s): with them the tracker also keeps the statistic's
+        maximum over each stored interval (:func:`~drinsgen.io.definitions.interval_max`),
+        which the scorer's time-matched windows and restart protocol read.
     """
 
-    def __init__(self, onset_s: np.ndarray, levels=PASSAGE_LEVELS, verdicts: bool = True):
+    def __init__(self, onset_s: np.ndarray, levels=PASSAGE_LEVELS, verdicts: bool = True,
+                 grid_s: np.ndarray | None = None):
         self.keep_verdicts = verdicts
+        self.grid = None if grid_s is None else np.asarray(grid_s, np.float64)
+        self.interval_max = None if grid_s is None else np.full((len(onset_s), len(self.grid)), np.nan)
         B = len(onset_s)
         self.onset = torch.as_tensor(np.nan_to_num(np.asarray(onset_s, np.float64), nan=np.inf))
         self.onset_np = self.onset.numpy()
@@ -179,6 +186,9 @@ class AlarmTracker:
         s = torch.nan_to_num(statistic.to(torch.float64).cpu(), nan=0.0)
         t = t_s.to(torch.float64).cpu()
         self._passages(s, t)
+        if self.grid is not None:
+            # an interval may straddle two chunks: the maximum of both parts
+            self.interval_max = np.fmax(self.interval_max, interval_max(s.numpy(), t.numpy(), self.grid))
         if not self.keep_verdicts:
             return
         sensor = sensor.cpu().long()
@@ -224,6 +234,10 @@ class AlarmTracker:
 
     def curve(self) -> OperatingCurve:
         return OperatingCurve(self.levels.copy(), self.first_pre.copy(), self.first_post.copy())
+
+    def statistic_max(self) -> np.ndarray | None:
+        """(B, T) the statistic's maximum per stored interval (None without ``grid_s``)."""
+        return None if self.interval_max is None else self.interval_max.copy()
 
 
 class LagBuffer:

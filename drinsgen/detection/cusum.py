@@ -6,7 +6,10 @@ and Δt the input step (Page's recursion, time-weighted)::
     g⁺_k = max(0, g⁺_{k−1} + (u_k − κ) Δt)
     g⁻_k = max(0, g⁻_{k−1} − (u_k + κ) Δt)
 
-it alarms when max(g⁺, g⁻) > h for some sensor, which it isolates.  The sums start after
+it alarms when max(g⁺, g⁻) > h for some sensor, which it isolates, and then restarts:
+every sum of that run is set to zero after the alarming step (Page's repeated test;
+Basseville & Nikiforov 1993, §2.2), so that each alarm is one crossing and the test is
+armed again for the next change.  The sums start after
 ``settle_s``: the estimates' convergence from their prior is no change to detect.  The filter's estimate
 of a constant bias settles at the bias (within its uncertainty), so a step of size δ in
 σ_0 units (δ > κ) crosses h after about h / (δ − κ) seconds once the estimate has moved.
@@ -36,7 +39,7 @@ class CusumDetector:
         self.s = settings
         self.description = (f"two-sided CUSUM per sensor on the {settings.variant} bias estimates "
                             f"(drift {settings.drift_sigma:g} sigma0, threshold "
-                            f"{settings.threshold_sigma_s:g} sigma0 s)")
+                            f"{settings.threshold_sigma_s:g} sigma0 s), restarted after each alarm")
 
     def reset(self, meta: DetectorMeta) -> None:
         B = meta.n_trajectories
@@ -61,10 +64,15 @@ class CusumDetector:
         settling = (chunk.t_s.to(u.device, torch.float64) < self.s.settle_s).view(1, -1, 1)
         inc_pos = inc_pos.masked_fill(settling, -float("inf"))
         inc_neg = inc_neg.masked_fill(settling, -float("inf"))
+        h = self.s.threshold_sigma_s
         for j in range(n):
             gp = torch.clamp_min(gp + inc_pos[:, j], 0.0)
             gn = torch.clamp_min(gn + inc_neg[:, j], 0.0)
             g[:, j] = torch.maximum(gp, gn)
+            # restart after an alarm (statistic > 1, decided as the tracker decides it): the
+            # sums of an alarming run start again from zero
+            keep = (g[:, j].amax(-1) / h <= 1.0).to(torch.float64).unsqueeze(-1)
+            gp, gn = gp * keep, gn * keep
         self.g_pos, self.g_neg = gp, gn
         statistic, sensor = g.max(-1)
         return statistic / self.s.threshold_sigma_s, sensor

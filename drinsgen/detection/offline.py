@@ -208,16 +208,18 @@ def run_offline(detector, ds: Dataset, sigma0=None, batch: int = 256, samples: i
     if sigma0 is None:
         sigma0 = dataset_settings(ds)[1].sigma0
     onsets = ds.labels["fault_time_s"].astype(np.float64)
+    grid_s = ds.time_s  # each stored sample is its own interval
     parts, tracker = [], None
     for block, chunk in detector_inputs(ds, batch, samples, runs):
         if block.first:
             detector.reset(offline_meta(ds, len(block.runs), sigma0))
-            tracker = AlarmTracker(onsets[block.runs], levels)
+            tracker = AlarmTracker(onsets[block.runs], levels, grid_s=grid_s)
         statistic, sensor, state = decision(detector.update(chunk))
         tracker.update(statistic, sensor, chunk.t_s, state)
         if block.last:
             parts.append(DetectorRecord(detector.name, tracker.verdicts(), tracker.curve(),
-                                        detector.isolates, detector.description))
+                                        detector.isolates, detector.description,
+                                        tracker.statistic_max()))
     if not parts:
         raise ValueError(f"runs: none selected of the {ds.n_runs} runs of {ds.name}")
     record = concatenate_records(parts)

@@ -130,6 +130,11 @@ class DetectorRecord:
     curve: OperatingCurve | None = None
     isolates: bool = True
     description: str = ""
+    #: (B, T) float64: the maximum of the normalised statistic over each stored interval
+    #: (the filter steps after ``/time_s[k-1]`` up to ``/time_s[k]``; NaN: no step), what the
+    #: time-matched windows of the ROC and the restart protocol are scored on (data version
+    #: ≥ 8; None in older files and in predictions files, which bring their own series)
+    statistic_max: np.ndarray | None = None
 
 
 def concatenate_records(records: list[DetectorRecord]) -> DetectorRecord:
@@ -142,10 +147,61 @@ def concatenate_records(records: list[DetectorRecord]) -> DetectorRecord:
     if all(r.curve is not None for r in records):
         curve = OperatingCurve(r0.curve.levels, np.concatenate([r.curve.first_pre_s for r in records]),
                                np.concatenate([r.curve.first_post_s for r in records]))
-    return DetectorRecord(r0.name, v, curve, r0.isolates, r0.description)
+    series = None
+    if all(r.statistic_max is not None for r in records):
+        series = np.concatenate([r.statistic_max for r in records])
+    return DetectorRecord(r0.name, v, curve, r0.isolates, r0.description, series)
+
+
+def interval_index(grid_s: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    """The stored interval of each time: k such that ``grid_s[k-1] < t ≤ grid_s[k]``
+    (``grid_s[-1]`` read as −∞), ``len(grid_s)`` past the last stored sample.
+
+    Parameters
+    ----------
+    grid_s : (T,) float
+        Stored sample times (s), ascending: ``/time_s``, each the end of its interval.
+    t_s : (n,) float
+        Times (s) to place.
+
+    Returns
+    -------
+    (n,) int64 in [0, T].
+    """
+    return np.searchsorted(np.asarray(grid_s, np.float64), np.asarray(t_s, np.float64), side="left")
+
+
+def interval_max(values: np.ndarray, t_s: np.ndarray, grid_s: np.ndarray) -> np.ndarray:
+    """The maximum of a series over each stored interval (:func:`interval_index`).
+
+    Parameters
+    ----------
+    values : (B, n) float
+        The series at times ``t_s``; NaN: no value.
+    t_s : (n,) float
+        Its sample times (s), ascending.
+    grid_s : (T,) float
+        The stored sample times (s), each the end of its interval.
+
+    Returns
+    -------
+    (B, T) float64: per interval the largest value of the samples in it, NaN where it holds
+    none (samples after the last stored time are left out).
+    """
+    v = torch.as_tensor(np.asarray(values, dtype=np.float64))
+    T = len(grid_s)
+    k = torch.as_tensor(interval_index(grid_s, t_s))
+    keep = k < T
+    out = torch.full((v.shape[0], T + 1), -np.inf, dtype=torch.float64)
+    out.scatter_reduce_(1, torch.where(keep, k, T).expand(v.shape[0], -1),
+                        torch.nan_to_num(v, nan=-np.inf), "amax", include_self=True)
+    out = out[:, :T].numpy()
+    out[np.isneginf(out)] = np.nan
+    return out
 
 
 __all__ = ["SENSOR_NAMES", "N_SENSORS", "NO_FAULT", "is_gyro", "sensor_index", "KINDS",
            "BIAS_UNIT_KINDS", "MAGNITUDE_UNITS", "Verdicts",
-           "OperatingCurve", "DetectorRecord", "PASSAGE_LEVELS", "correct_diagnosis", "first_passages", "earliest", "concatenate_records"]
+           "OperatingCurve", "DetectorRecord", "PASSAGE_LEVELS", "correct_diagnosis", "first_passages", "earliest", "concatenate_records",
+           "interval_index", "interval_max"]
 

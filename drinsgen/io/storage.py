@@ -286,8 +286,9 @@ def write_detector(f: h5py.Group, record: DetectorRecord) -> None:
     Layout: ``alarm``, ``sensor``, ``time_s``, ``post_onset_alarm``, ``post_onset_sensor``,
     ``post_onset_time_s``, ``n_alarms``, ``n_alarms_pre_onset`` (B,), ``score_pre`` and
     ``score_post`` (B,) normalised (alarm iff > 1), and, with an operating curve,
-    ``curve/levels`` (G,), ``curve/first_pre_s`` and ``curve/first_post_s`` (B, G); attrs
-    ``isolates``, ``description``.
+    ``curve/levels`` (G,), ``curve/first_pre_s`` and ``curve/first_post_s`` (B, G); with
+    the statistic's maxima per stored interval, ``statistic_max`` (B, T) float64 on
+    ``/time_s``; attrs ``isolates``, ``description``.
     """
     g = f.require_group("detectors").create_group(record.name)
     v = record.verdicts
@@ -300,6 +301,10 @@ def write_detector(f: h5py.Group, record: DetectorRecord) -> None:
         for name in ("first_pre_s", "first_post_s"):
             c.create_dataset(name, data=np.asarray(getattr(record.curve, name), dtype=np.float64),
                              compression="gzip", shuffle=True)
+    if record.statistic_max is not None:
+        # float64: a float32 copy could round a maximum just above the threshold onto it
+        g.create_dataset("statistic_max", data=np.asarray(record.statistic_max, dtype=np.float64),
+                         compression="gzip", shuffle=True)
 
 
 def read_detector(g: h5py.Group) -> DetectorRecord:
@@ -309,8 +314,9 @@ def read_detector(g: h5py.Group) -> DetectorRecord:
     if "curve" in g:
         c = g["curve"]
         curve = OperatingCurve(c["levels"][...], c["first_pre_s"][...], c["first_post_s"][...])
+    series = g["statistic_max"][...] if "statistic_max" in g else None
     return DetectorRecord(g.name.rsplit("/", 1)[-1], v, curve, bool(g.attrs.get("isolates", True)),
-                          str(g.attrs.get("description", "")))
+                          str(g.attrs.get("description", "")), series)
 
 
 #: the verdict arrays of a detector record and their stored types

@@ -107,6 +107,18 @@ def test_the_pass_stores_every_detector_beside_the_papers_verdicts(make_run_conf
         levels = d["curve/levels"][...]
         g = int(np.argmin(np.abs(levels - 1.0)))
         np.testing.assert_array_equal(d["curve/first_post_s"][:, g], d["post_onset_time_s"][...])
+        # the per-interval maxima of the statistic: above 1 in an interval exactly where the
+        # statistic passed 1 in it, so the first such interval after the onset holds the
+        # first post-onset alarm
+        m, grid, onset = d["statistic_max"][...], f["time_s"][...], f["labels/fault_time_s"][...]
+        assert m.shape == (24, len(grid))
+        np.testing.assert_allclose(np.nanmax(m, 1), np.fmax(d["score_pre"][...], d["score_post"][...]))
+        hit = d["post_onset_alarm"][...]
+        after = (m > 1) & (grid[None, :] >= onset[:, None])
+        k = np.argmax(after, 1)
+        assert (after.any(1) == hit).all()
+        post = d["post_onset_time_s"][...]
+        assert ((grid[k] - 60.0 < post) & (post <= grid[k]))[hit].all()
         # the same test behind another filter is another detector: close, not identical
         s = f["detectors/stf_bayes"]
         assert (s["post_onset_alarm"][...] == d["post_onset_alarm"][...]).mean() > 0.8
@@ -194,6 +206,37 @@ def test_cusum_delay_is_threshold_over_excess_shift():
     assert (np.abs(delay - 120.0) <= 2 * 1.0).all()  # δ varies by ±1 σ_0 with the noise
     assert (who[np.arange(B), first] == 3).all()
     assert (s[:, :onset] == 0).all()
+
+
+def test_cusum_restarts_after_each_alarm():
+    """Page's repeated test: after an alarm the sums restart from zero, so a persistent step of
+    δ − κ = 5 σ_0 alarms again every h / (δ − κ) = 120 s (one step each, the statistic then
+    back under 1), instead of one alarm that never clears."""
+    B, T, onset = 2, 3600, 1200
+    theta = np.zeros((B, T, 12))
+    theta[:, onset:, 7] = 10 * SIGMA0[7]
+    t = np.arange(1, T + 1) * 1.0
+    s, _ = feed(CusumDetector(CusumSettings(settle_s=0.0)), t, theta=theta)
+    on = s > 1
+    rising = np.flatnonzero(on[0] & ~np.concatenate([[False], on[0, :-1]]))
+    assert on[0].sum() == len(rising) > 15  # every alarm lasts one step
+    np.testing.assert_allclose(np.diff(rising), 121.0, atol=1.0)  # h/(δ−κ) s, then the alarming step
+    assert rising[0] - onset == pytest.approx(120.0, abs=1.0)
+
+
+def test_tracker_keeps_the_statistics_maximum_per_stored_interval():
+    """Against a brute-force maximum over each interval (t_{k-1}, t_k] of the stored grid,
+    whatever the chunks (an interval straddling two chunks, steps past the last stored time)."""
+    rng = np.random.default_rng(11)
+    B, n = 5, 95
+    t = np.arange(1, n + 1) * 1.0
+    s = rng.normal(size=(B, n))
+    grid = np.arange(1, 10) * 10.0  # 9 intervals of 10 steps; the last 5 steps are not stored
+    tr = AlarmTracker(np.full(B, 50.0), grid_s=grid)
+    for a, b in ((0, 13), (13, 47), (47, 95)):
+        tr.update(torch.as_tensor(s[:, a:b]), torch.zeros(B, b - a, dtype=torch.long), torch.as_tensor(t[a:b]))
+    want = np.stack([s[:, (t > g - 10) & (t <= g)].max(1) for g in grid], 1)
+    np.testing.assert_array_equal(tr.statistic_max(), want)
 
 
 @pytest.mark.parametrize("name", ["detectors=[learned]", "detectors=[nonsense]"])
