@@ -69,7 +69,10 @@ hydra:
       override_dirname:   # ${hydra:job.override_dirname} names a sweep job's data, not its run
         exclude_keys: [output_dir, shard, batch_size, threads, progress]
   run:
-    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    # inside the dataset, never the current folder: a run leaves there its .hydra/ (config,
+    # overrides; the last run's) and app.log (every run's, appended); drinseval passes over
+    # this record (drinsgen.io.data.shard_paths), the shards carry their own config
+    dir: ${output_dir}
   sweep:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${hydra.job.num}

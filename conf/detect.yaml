@@ -1,6 +1,7 @@
 # drinsgen-detect / python -m drinsgen.detection: run a detector over a stored dataset.
 defaults:
   - detect_schema           # types and choices (drinsgen/detection/app.py)
+  - override hydra/job_logging: console   # no log file (conf/hydra/job_logging)
   - override hydra/help: drinsgen-detect
   - _self_
 
@@ -33,5 +34,8 @@ learned:
 hydra:
   job:
     chdir: false
+  # no record of its own (no .hydra/, no app.log) and no run folder: a run writes only what
+  # it is asked for, nothing in the current folder ("." exists, so Hydra creates nothing)
+  output_subdir: null
   run:
-    dir: outputs/detect/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: .

@@ -1,6 +1,7 @@
 # drinseval / python -m drinsgen.evaluate: score a drinsgen dataset.
 defaults:
   - evaluate_schema         # types and choices (drinsgen/evaluate/app.py)
+  - override hydra/job_logging: console   # no log file (conf/hydra/job_logging)
   - override hydra/help: drinseval
   - _self_
 
@@ -14,5 +15,8 @@ fa_target_per_hour: 0.01  # false-alarm rate of the leaderboard's "detection rat
 hydra:
   job:
     chdir: false
+  # no record of its own (no .hydra/, no app.log) and no run folder: a run writes only what
+  # it is asked for, nothing in the current folder ("." exists, so Hydra creates nothing)
+  output_subdir: null
   run:
-    dir: outputs/evaluate/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: .

@@ -69,8 +69,24 @@ def generate(cfg: DictConfig):
     return result
 
 
+def _left_behind(cfg: DictConfig) -> str:
+    """After Ctrl-C: whether the shard's ``.partial`` file is still there (the shard writer
+    removes it when a run is aborted, so it should not be)."""
+    from .io.storage import shard_filename
+    task = cfg.get("task", "generate")
+    if getattr(task, "name", task) != "generate":  # an Enum member under the schema
+        return "nothing was written"
+    path = os.path.join(str(cfg.output_dir), shard_filename(int(cfg.shard)))
+    if os.path.exists(path + ".partial"):
+        return f"{path}.partial was left behind (incomplete: the next run replaces it)"
+    if os.path.exists(path):
+        return f"{path} is complete"
+    return (f"{path} was not written and no {os.path.basename(path)}.partial is left (the shard "
+            "writer removes it when a run is aborted); run the command again to generate it")
+
+
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")
-@user_errors("drinsgen")
+@user_errors("drinsgen", on_interrupt=_left_behind)
 def _hydra_main(cfg: DictConfig):
     generate(cfg)
 

@@ -1,9 +1,12 @@
-"""One-line errors for the ``drinsgen`` and ``drinseval`` commands.
+"""One error style for the commands ``drinsgen``, ``drinseval``, ``drinsgen-detect`` and
+``drinsgen-verify``.
 
-A bad value stops with one line on stderr, ``<prog>: <field>: <what is wrong>; allowed: …``,
-and exit status 2; Hydra's own composition errors (an unknown key, an unknown preset) are
-folded into one line too (exit status 1, as Hydra gives). ``HYDRA_FULL_ERROR=1`` leaves
-everything to Hydra: the full traceback.
+A user error stops with one line on stderr, ``<prog>: <field or file>: <what is wrong>;
+allowed: …``, and exit status 2: a bad value, a missing or unreadable file, and Hydra's own
+composition errors (a misspelt key, with the closest allowed one; a value of the wrong type;
+a name outside a choice; an unknown preset), folded into that form here.  Ctrl-C (SIGINT)
+stops with one line saying what was left behind, and exit status 130 (128 + SIGINT, the
+shell's convention).  ``HYDRA_FULL_ERROR=1`` leaves everything to Hydra: the full traceback.
 """
 
 from __future__ import annotations
@@ -17,14 +20,47 @@ import typing
 
 #: what the commands report as one line; anything else is a bug and keeps its traceback
 USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError)  # DatasetError is a ValueError
+#: the exit status of a user error (argparse's, and the commands' documented one)
+USER_ERROR_STATUS = 2
+#: the exit status after Ctrl-C: 128 + SIGINT, what a shell reports for a job it interrupted
+INTERRUPTED_STATUS = 130
 
 
 def full_error() -> bool:
     return os.environ.get("HYDRA_FULL_ERROR", "") not in ("", "0")
 
 
-def user_errors(prog: str):
-    """Decorate a Hydra task function: a user error becomes ``prog: message`` and exit 2."""
+def fail(prog: str, message: str) -> typing.NoReturn:
+    """Print ``prog: message`` as one line on stderr and exit with status 2."""
+    message = " ".join(str(message).split())
+    print(f"{prog}: {message}", file=sys.stderr, flush=True)
+    sys.exit(USER_ERROR_STATUS)
+
+
+def interrupted(prog: str, what: str = "") -> typing.NoReturn:
+    """Print ``prog: interrupted (Ctrl-C)[; what]`` as one line on stderr and exit 130."""
+    print(f"{prog}: interrupted (Ctrl-C){'; ' + what if what else ''}", file=sys.stderr, flush=True)
+    sys.exit(INTERRUPTED_STATUS)
+
+
+def is_user_error(ex: BaseException) -> bool:
+    """A mistake in the command line or its files, not a bug: one of :data:`USER_ERRORS`, or an
+    ``OSError`` that names its file (a permission, a full disk)."""
+    return isinstance(ex, USER_ERRORS) or (isinstance(ex, OSError) and bool(ex.filename))
+
+
+def user_errors(prog: str, on_interrupt=None):
+    """Decorate a Hydra task function: a user error becomes ``prog: message`` and exit 2,
+    Ctrl-C one line and exit 130.
+
+    Parameters
+    ----------
+    prog : str
+        The command's name, the first word of each message.
+    on_interrupt : callable, optional
+        ``on_interrupt(cfg) -> str``: what the interrupted run left behind, said after
+        "interrupted (Ctrl-C)"; called once the task has unwound (its cleanup has run).
+    """
     def wrap(task):
         @functools.wraps(task)
         def run(cfg):
@@ -33,12 +69,48 @@ def user_errors(prog: str):
                 return task(cfg)
             try:
                 return task(cfg)
-            except USER_ERRORS as ex:
-                message = str(ex).strip() or type(ex).__name__
-                print(f"{prog}: {' '.join(message.split())}", file=sys.stderr, flush=True)
-                sys.exit(2)
+            except KeyboardInterrupt:
+                what = ""
+                if on_interrupt is not None:
+                    try:
+                        what = on_interrupt(cfg)
+                    except Exception:  # the note is a courtesy: never a traceback instead
+                        what = ""
+                interrupted(prog, what)
+            except Exception as ex:
+                if not is_user_error(ex):
+                    raise
+                fail(prog, str(ex).strip() or type(ex).__name__)
         return run
     return wrap
+
+
+def check_keys(cfg, schema, prefix: str = "") -> None:
+    """Refuse a key that the structured config ``schema`` does not declare (``+datset=x``
+    appends past Hydra's schema check): ``ValueError`` with the closest allowed key.
+
+    Parameters
+    ----------
+    cfg : DictConfig or dict
+        The composed config (the task's, without the ``hydra`` node).
+    schema : dataclass type
+        Its structured config.
+    prefix : str
+        The dotted path of ``cfg`` in the whole config ("" at the top).
+    """
+    from omegaconf import DictConfig, OmegaConf
+
+    from .schema import unknown_key
+    if isinstance(cfg, DictConfig):
+        cfg = OmegaConf.to_container(cfg, resolve=False, throw_on_missing=False)
+    names = {f.name for f in dataclasses.fields(schema)}
+    hints = typing.get_type_hints(schema)
+    for key, value in cfg.items():
+        dotted = f"{prefix}{key}"
+        if key not in names:
+            raise ValueError(unknown_key(dotted, schema))
+        if dataclasses.is_dataclass(hints.get(key)) and isinstance(value, dict):
+            check_keys(value, hints[key], dotted + ".")
 
 
 class _HeldStderr:
@@ -83,8 +155,8 @@ def one_line(text: str) -> str:
     for line in text.splitlines():
         if line.startswith("Config search path"):
             break  # where Hydra looked: not needed to fix the command line
-        if not line.strip() or "HYDRA_FULL_ERROR" in line:
-            continue
+        if not line.strip() or "HYDRA_FULL_ERROR" in line or line.startswith("To append to your config"):
+            continue  # the '+key' advice is wrong for a misspelt key
         if line.startswith("\t"):  # 'Available options in ...:' are tab-indented
             options.append(line.strip())
         elif line.startswith(" ") and ("full_key:" in line or "object_type=" in line):
@@ -117,18 +189,73 @@ def unknown_override(text: str, schema) -> str | None:
     return unknown_key(key, node)
 
 
+_KINDS = {"Integer": "an integer", "Float": "a number", "Boolean": "true or false",
+          "String": "a string"}
+
+
+def wrong_value(text: str) -> str | None:
+    """Hydra's "Error merging override k=v" (a value of the wrong type, or a name outside a
+    choice) as ``k: 'v' is not …; allowed: …``; None for any other error."""
+    m = re.search(r"Error merging override ([^=\s]+)=(.*)", text)
+    if not m:
+        return None
+    key, value = m.group(1).lstrip("+~"), m.group(2).strip()
+    conv = re.search(r"Value '(.*)' of type '\w+' could not be converted to (\w+)", text)
+    if conv:
+        kind = _KINDS.get(conv.group(2), conv.group(2))
+        return f"{key}: {conv.group(1)!r} is not {kind}; allowed: {kind}"
+    choice = re.search(r"Invalid value '(.*)', expected one of \[(.*)\]", text)
+    if choice:
+        return f"{key}: {choice.group(1)!r} is not one of the choices; allowed: {choice.group(2)}"
+    return None
+
+
+def unknown_preset(text: str) -> str | None:
+    """Hydra's "Could not find 'group/name'" (an unknown preset) as ``group: unknown preset
+    'name' (no conf/group/name.yaml); allowed: …``; None for any other error."""
+    m = re.search(r"Could not find '([\w/]+)/([^'/]+)'", text)
+    if not m:
+        return None
+    group, name = m.groups()
+    options = []
+    if f"Available options in '{group}':" in text:
+        listed = text.split(f"Available options in '{group}':", 1)[1].split("Config search path", 1)[0]
+        options = [line.strip() for line in listed.splitlines() if line.startswith("\t")]
+    import difflib
+    close = difflib.get_close_matches(name, options, n=1)
+    hint = f"did you mean {group}={close[0]}? " if close else ""
+    return (f"{group}: unknown preset {name!r} (no conf/{group}/{name}.yaml); {hint}"
+            f"allowed: {', '.join(options) or 'none'}")
+
+
+def composition_error(text: str, schema=None) -> str:
+    """What Hydra printed for a failed composition, as the commands' one line."""
+    return (unknown_override(text, schema) or wrong_value(text) or unknown_preset(text)
+            or one_line(text))
+
+
 def run_hydra(prog: str, hydra_main, schema=None) -> None:
     """Run a ``@hydra.main`` function; a composition error is printed as one line (an
-    unknown key with the allowed ones, from the structured config ``schema``)."""
+    unknown key with the closest and all allowed ones, from the structured config
+    ``schema``) and exits with status 2; Ctrl-C before the task starts exits 130."""
     global _held
-    if full_error() or {"-m", "--multirun"} & set(sys.argv[1:]):
-        # a sweep's jobs may run in other processes: nothing would release stderr here
+    if full_error():
         return hydra_main()
+    if {"-m", "--multirun"} & set(sys.argv[1:]):
+        # a sweep's jobs may run in other processes: nothing would release stderr here
+        try:
+            return hydra_main()
+        except KeyboardInterrupt:
+            interrupted(prog, "the shards completed before it are kept; re-run the sweep to make the rest")
     real = sys.stderr
     _held = _HeldStderr(real)
     sys.stderr = _held
     try:
         hydra_main()
+    except KeyboardInterrupt:  # while Hydra composed, or before the task caught it
+        _release()
+        sys.stderr = real
+        interrupted(prog)
     except SystemExit as ex:
         if not _held.released and ex.code not in (0, None):
             sys.stderr = real
@@ -136,9 +263,9 @@ def run_hydra(prog: str, hydra_main, schema=None) -> None:
             text = "".join(_held.held)
             if "Traceback" in text:  # not a composition error: keep what Hydra printed
                 real.write(text)
-            else:
-                print(f"{prog}: {unknown_override(text, schema) or one_line(text)}", file=real, flush=True)
-            raise
+                raise
+            print(f"{prog}: {composition_error(text, schema)}", file=real, flush=True)
+            raise SystemExit(USER_ERROR_STATUS) from None
         raise
     finally:
         _release()

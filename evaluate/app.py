@@ -21,7 +21,7 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
 
-from drinsgen.cli import run_hydra, user_errors
+from drinsgen.cli import check_keys, run_hydra, user_errors
 from drinsgen.conf import CONFIG_DIR
 
 from drinsgen.io.data import open_datasets
@@ -212,8 +212,9 @@ ConfigStore.instance().store(name="evaluate_schema", node=EvaluateConfig)
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="evaluate")
-@user_errors("drinseval")
+@user_errors("drinseval", on_interrupt=lambda cfg: f"what {cfg.output_dir} holds may be incomplete")
 def _hydra_main(cfg: DictConfig):
+    check_keys(cfg, EvaluateConfig)
     if OmegaConf.is_missing(cfg, "dataset"):
         raise ValueError("dataset: missing; allowed: dataset=PATH, a shard file, a dataset "
                          "folder or a multirun folder")
@@ -225,7 +226,7 @@ def _hydra_main(cfg: DictConfig):
 
 def main():
     """The ``drinseval`` command: a bad value or path stops with one line on stderr."""
-    run_hydra("drinseval", _hydra_main)
+    run_hydra("drinseval", _hydra_main, schema=EvaluateConfig)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -23,7 +23,7 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from ..cli import run_hydra, user_errors
+from ..cli import check_keys, run_hydra, user_errors
 from ..conf import CONFIG_DIR
 from ..estimation.diagnosis import DiagnosisSettings
 from ..io.data import open_dataset
@@ -175,8 +175,10 @@ ConfigStore.instance().store(name="detect_schema", node=DetectConfig)
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="detect")
-@user_errors("drinsgen-detect")
+@user_errors("drinsgen-detect", on_interrupt=lambda cfg: "no new predictions file or model was written "
+             "(each is written whole, at the end)")
 def _hydra_main(cfg: DictConfig):
+    check_keys(cfg, DetectConfig)
     for key, what in (("dataset", "dataset=PATH, a shard file or a dataset folder"),
                       ("detector", f"detector=NAME, one of {', '.join(DETECTORS)}")):
         if OmegaConf.is_missing(cfg, key):
@@ -188,7 +190,7 @@ def _hydra_main(cfg: DictConfig):
 
 def main():
     """The ``drinsgen-detect`` command: a bad value or path stops with one line on stderr."""
-    run_hydra("drinsgen-detect", _hydra_main)
+    run_hydra("drinsgen-detect", _hydra_main, schema=DetectConfig)
 
 
 if __name__ == "__main__":  # pragma: no cover

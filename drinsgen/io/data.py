@@ -129,7 +129,9 @@ def _job_shards(path: str) -> list[str]:
     for cfg_path in sorted(glob.glob(os.path.join(path, "**", ".hydra", "config.yaml"), recursive=True)):
         job_dir = os.path.dirname(os.path.dirname(cfg_path))
         out = job_output_dir(job_dir)
-        if out is None:
+        if out is None or os.path.realpath(out) == os.path.realpath(job_dir):
+            # a run's own record inside its dataset folder (hydra.run.dir is output_dir):
+            # the folder's shards are found as files, and a run that failed names none
             continue
         with open(cfg_path) as f:
             shard = int((yaml.safe_load(f) or {}).get("shard", 0))
@@ -161,13 +163,34 @@ def shard_paths(path: str) -> list[str]:
     if os.path.isfile(path):
         return [path]
     if not os.path.isdir(path):
-        raise FileNotFoundError(f"{path}: no such file or folder")
+        raise FileNotFoundError(f"{path}: no such file or folder; allowed: a shard file, a dataset "
+                                "folder or a multirun folder")
     found = glob.glob(os.path.join(path, "**", "shard-*.h5"), recursive=True) + _job_shards(path)
     unique = {os.path.realpath(p): p for p in found}
     if not unique:
-        raise FileNotFoundError(f"{path}: no drinsgen shard files (shard-*.h5) in this folder, "
-                                "and no drinsgen job folder (.hydra/config.yaml) that names one")
+        raise no_shards_error(path)
     return sorted(unique.values())
+
+
+def no_shards_error(path: str) -> FileNotFoundError:
+    """The error for a folder without a complete shard: naming the incomplete ones
+    (``shard-*.h5.partial``, a job still writing or one that was killed) if that is all
+    there is.
+
+    Parameters
+    ----------
+    path : str
+        The folder searched (recursively).
+    """
+    partial = sorted(glob.glob(os.path.join(path, "**", "shard-*.h5.partial"), recursive=True))
+    if partial:
+        more = f" and {len(partial) - 1} more" if len(partial) > 1 else ""
+        return FileNotFoundError(
+            f"{path}: found only an incomplete shard, {partial[0]}{more} (its writer has not "
+            "finished: a job still running, or one that was stopped); allowed: a complete "
+            "shard-*.h5, made by running the job again")
+    return FileNotFoundError(f"{path}: no drinsgen shard files (shard-*.h5) in this folder, "
+                             "and no drinsgen job folder (.hydra/config.yaml) that names one")
 
 
 @dataclass

@@ -19,10 +19,12 @@ shard and names what differs::
 from __future__ import annotations
 
 import argparse
+import difflib
 import glob
 import hashlib
 import json
 import os
+import re
 import sys
 
 from .digest import shard_digest
@@ -57,10 +59,61 @@ def find_manifest(benchmark: dict) -> str:
 def _shards(path: str) -> list[str]:
     if os.path.isfile(path):
         return [path]
+    if not os.path.isdir(path):
+        raise FileNotFoundError(f"{path}: no such file or folder; allowed: a dataset folder "
+                                "(shard-*.h5) or one shard")
     files = sorted(glob.glob(os.path.join(path, "shard-*.h5")))
     if not files:
-        raise FileNotFoundError(f"{path}: no shard-*.h5 files")
+        from .data import no_shards_error  # torch with it: only on this error's path
+        raise no_shards_error(path)
     return files
+
+
+def _open(path: str):
+    """``h5py.File(path)``, or a ``ValueError`` naming the file (h5py's own message for a
+    truncated file does not)."""
+    import h5py
+    try:
+        return h5py.File(path, "r")
+    except OSError as ex:
+        raise ValueError(f"{path}: not a readable HDF5 file (truncated or foreign): "
+                         f"{' '.join(str(ex).split())}") from None
+
+
+def _digest(path: str) -> dict:
+    """:func:`shard_digest` of a file that opens (:func:`_open`), naming it if reading fails."""
+    with _open(path):
+        pass
+    try:
+        return shard_digest(path)
+    except (OSError, KeyError) as ex:  # a corrupt chunk inside a file whose header reads
+        raise ValueError(f"{path}: unreadable array (corrupt file): {' '.join(str(ex).split())}") from None
+
+
+def read_manifest(path: str) -> dict:
+    """The manifest in JSON file ``path``; ``ValueError`` naming it when it is not one.
+
+    Parameters
+    ----------
+    path : str
+        A manifest, as written by ``drinsgen-verify --write``.
+    """
+    try:
+        with open(path) as fh:
+            manifest = json.load(fh)
+    except IsADirectoryError:
+        raise ValueError(f"{path}: a folder; allowed: a manifest file (JSON)") from None
+    except UnicodeDecodeError as ex:
+        raise ValueError(f"{path}: not a manifest (not text: {ex.reason}); allowed: a JSON file "
+                         "written by drinsgen-verify --write") from None
+    except json.JSONDecodeError as ex:
+        raise ValueError(f"{path}: not a manifest (not JSON: {ex.msg} at line {ex.lineno}); allowed: "
+                         "a JSON file written by drinsgen-verify --write") from None
+    missing = [k for k in ("shards", "config_hash") if not isinstance(manifest, dict) or k not in manifest]
+    if missing:
+        raise ValueError(f"{path}: not a manifest (no {missing[0]!r}); allowed: a JSON file written by "
+                         "drinsgen-verify --write")
+    return manifest
 
 
 def _combined(shards: dict) -> str:
@@ -70,19 +123,18 @@ def _combined(shards: dict) -> str:
 
 def make_manifest(path: str) -> dict:
     """The manifest of the dataset at ``path`` (a folder of shards, or one shard)."""
-    import h5py
     import yaml
     files = _shards(path)
-    with h5py.File(files[0], "r") as f:
+    with _open(files[0]) as f:
         attrs = dict(f.attrs)
     config = yaml.safe_load(attrs["config"])
     bench = config.get("benchmark") or {}
     from .. import DATA_VERSION
     shards = {}
     for p in files:
-        with h5py.File(p, "r") as f:
+        with _open(p) as f:
             n = int(f.attrs["n_trajectories"])
-        shards[os.path.basename(p)] = {"n_runs": n, "bytes": os.path.getsize(p), "arrays": shard_digest(p)}
+        shards[os.path.basename(p)] = {"n_runs": n, "bytes": os.path.getsize(p), "arrays": _digest(p)}
     return {"name": bench.get("name"), "version": bench.get("version"), "split": bench.get("split"),
             "size": bench.get("size"), "drinsgen_version": str(attrs["drinsgen_version"]),
             "data_version": DATA_VERSION, "config_hash": str(attrs["config_hash"]),
@@ -93,7 +145,6 @@ def make_manifest(path: str) -> dict:
 def verify(path: str, manifest: dict) -> list[str]:
     """What differs between the dataset at ``path`` and ``manifest``: one line per
     differing shard, array or config hash (empty: the copy is the manifest's)."""
-    import h5py
     out = []
     files = {os.path.basename(p): p for p in _shards(path)}
     want = manifest["shards"]
@@ -102,12 +153,13 @@ def verify(path: str, manifest: dict) -> list[str]:
     for name in sorted(set(want) - set(files)):
         out.append(f"{name}: missing")
     for name in sorted(set(files) & set(want)):
-        with h5py.File(files[name], "r") as f:
-            if str(f.attrs["config_hash"]) != manifest["config_hash"]:
-                out.append(f"{name}: config hash {f.attrs['config_hash']} (manifest: {manifest['config_hash']})")
+        with _open(files[name]) as f:
+            have_hash = str(f.attrs.get("config_hash", "none"))
+            if have_hash != manifest["config_hash"]:
+                out.append(f"{name}: config hash {have_hash} (manifest: {manifest['config_hash']})")
             if not f.attrs.get("complete", False):
                 out.append(f"{name}: not complete")
-        have = shard_digest(files[name])
+        have = _digest(files[name])
         for array in sorted(set(have) | set(want[name]["arrays"])):
             if array not in have:
                 out.append(f"{name}: {array}: missing")
@@ -119,9 +171,11 @@ def verify(path: str, manifest: dict) -> list[str]:
 
 
 def _benchmark_of(path: str) -> dict:
-    import h5py
     import yaml
-    with h5py.File(_shards(path)[0], "r") as f:
+    first = _shards(path)[0]
+    with _open(first) as f:
+        if "config" not in f.attrs:
+            raise ValueError(f"{first}: not a drinsgen shard (no 'config' attribute)")
         bench = (yaml.safe_load(f.attrs["config"]) or {}).get("benchmark") or {}
     if not bench:
         raise ValueError(f"{path}: not a benchmark dataset (its config has no benchmark section); "
@@ -129,8 +183,30 @@ def _benchmark_of(path: str) -> dict:
     return bench
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the commands' one-line errors: ``drinsgen-verify: --manfest: unknown
+    option; did you mean --manifest? allowed: …`` and exit status 2 (argparse's own status),
+    without the usage lines."""
+
+    def error(self, message):
+        options = sorted(o for a in self._actions for o in a.option_strings if o.startswith("--"))
+        m = re.match(r"unrecognized arguments: (.*)", message)
+        if m:
+            arg = m.group(1).split()[0]
+            if arg.startswith("-"):
+                close = difflib.get_close_matches(arg.split("=", 1)[0], options, n=1)
+                hint = f"did you mean {close[0]}? " if close else ""
+                message = f"{arg}: unknown option; {hint}allowed: {', '.join(options)}"
+            else:
+                message = f"{arg}: one path only; allowed: PATH [{' | '.join(options)}]"
+        elif "required" in message:
+            message = f"{message}; allowed: drinsgen-verify PATH [--manifest FILE] [--write]"
+        print(f"{self.prog}: {message}", file=sys.stderr, flush=True)
+        sys.exit(2)
+
+
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="drinsgen-verify", description=__doc__.split("\n\n")[0],
+    ap = _Parser(prog="drinsgen-verify", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="Exit status: 0 the copy matches, 1 it differs, 2 bad input.")
     ap.add_argument("path", help="a dataset folder (shard-*.h5) or one shard")
@@ -150,12 +226,16 @@ def main(argv=None) -> int:
             print(f"{target}: {len(m['shards'])} shard(s), {m['n_runs']} runs, content {m['content_digest'][:16]}")
             return 0
         target = a.manifest or find_manifest(_benchmark_of(a.path))
-        with open(target) as fh:
-            manifest = json.load(fh)
+        if not os.path.exists(target):
+            raise FileNotFoundError(f"{target}: no such manifest file")
+        manifest = read_manifest(target)
         diff = verify(a.path, manifest)
     except (FileNotFoundError, ValueError, OSError) as ex:
-        print(f"drinsgen-verify: {ex}", file=sys.stderr)
+        print(f"drinsgen-verify: {' '.join(str(ex).split())}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("drinsgen-verify: interrupted (Ctrl-C); nothing was written", file=sys.stderr)
+        return 130
     label = f"{manifest.get('name')}-v{manifest.get('version')}-{manifest.get('split')}-{manifest.get('size')}"
     if diff:
         print(f"{a.path}: differs from {label} ({target}):")
