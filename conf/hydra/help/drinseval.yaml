@@ -28,6 +28,6 @@ template: |
     drinseval dataset=datasets/default output_dir=evaluation/default
     drinseval dataset=datasets/paper_table2 output_dir=evaluation/paper_table2
     drinseval dataset=datasets/paper_fig5 traces=per_run
-    drinseval dataset=datasets/default predictions=my_detector.h5
+    drinseval dataset=datasets/default predictions=evaluation/my_detector.h5
 
   ${hydra.help.footer}

@@ -29,7 +29,7 @@ template: |
 
   == Examples ==
     drinsgen-detect dataset=datasets/default detector=cusum
-    drinsgen-detect fit=true dataset=datasets/train detector=learned model=models/learned.joblib
-    drinsgen-detect dataset=datasets/test detector=learned model=models/learned.joblib
+    drinsgen-detect fit=true dataset=datasets/train detector=learned model=evaluation/models/learned.joblib
+    drinsgen-detect dataset=datasets/test detector=learned model=evaluation/models/learned.joblib
 
   ${hydra.help.footer}
