@@ -3,6 +3,8 @@
 
     >>> ds = open_dataset("datasets/paper_table2")       # doctest: +SKIP
     >>> ds.n_runs, ds.labels["fault_sensor"][:5]
+    >>> z = ds.series("observations/z")                   # (B, Tz, 9) on ds.times("observations/z")
+    >>> z / ds.observation_sigma                          # in units of its noise σ
     >>> for run in ds.trajectories(): ...                 # one dict per trajectory
     >>> torch_ds = TrajectoryDataset(ds)                  # for learning detectors
 
@@ -27,10 +29,15 @@ import yaml
 from .definitions import DetectorRecord, concatenate_records
 from .storage import SCHEMA, read_detector, shard_filename
 
-SERIES = ("residuals", "estimates/theta", "diagnosis/d", "diagnosis/fading", "truth/x")
-#: what :meth:`Dataset.iter_chunks` streams: the series, the innovation statistics and the
-#: observations (on the series' time grid only when ``z_every_s`` equals ``every_s``)
-STREAMS = SERIES + ("innovation/variance", "innovation/nis", "observations/z")
+#: every stored (B, T, …) series, each on its own time axis (the path of its (T,) times):
+#: the filter's outputs every ``store.every_s`` on ``/time_s``, the raw observations z every
+#: ``store.z_every_s`` on ``/observations/time_s`` (the same times only when the two are equal)
+TIME_AXES = {"residuals": "time_s", "innovation/variance": "time_s", "innovation/nis": "time_s",
+             "estimates/theta": "time_s", "diagnosis/d": "time_s", "diagnosis/fading": "time_s",
+             "truth/x": "time_s", "observations/z": "observations/time_s"}
+#: what :meth:`Dataset.series`, :meth:`Dataset.iter_chunks` and :meth:`Dataset.trajectories` serve
+SERIES = tuple(TIME_AXES)
+STREAMS = SERIES  # the name iter_chunks' callers knew
 #: trajectories × stored samples per block that :meth:`Dataset.iter_chunks` reads by default
 #: (with the seven filter arrays, 53 float32 values per sample-row: about 110 MB a block)
 BLOCK_SAMPLE_ROWS = 1 << 19
@@ -202,13 +209,16 @@ class Block:
     runs : (b,) int64
         Global run positions (rows of :attr:`Dataset.labels`).
     start : int
-        Position of the block's first sample in ``Dataset.time_s``.
+        Position of the block's first sample on its time axis (``time_axis``).
     time_s : (t,) float64
-        The block's sample times (s since navigation start).
+        The block's sample times (s since navigation start), from that axis.
     arrays : dict of str to (b, t, …) float32
         The requested arrays, as stored.
     first, last : bool
         Whether this is the first (``start == 0``) or the last time block of these runs.
+    time_axis : str
+        The stored times the block's samples are on: ``"time_s"`` (the filter's series) or
+        ``"observations/time_s"`` (``observations/z``); see :data:`TIME_AXES`.
     """
 
     runs: np.ndarray
@@ -217,6 +227,7 @@ class Block:
     arrays: dict
     first: bool
     last: bool
+    time_axis: str = "time_s"
 
 
 @dataclass
@@ -300,12 +311,40 @@ class Dataset:
 
     @property
     def time_s(self) -> np.ndarray:
+        """(T,) float64: the sample times (s) of the filter's series (``/time_s``)."""
+        return self.times("residuals")
+
+    def times(self, name: str) -> np.ndarray:
+        """The sample times of series ``name``: ``/observations/time_s`` (every
+        ``store.z_every_s``) for ``observations/z``, ``/time_s`` (every ``store.every_s``)
+        for the others.
+
+        Parameters
+        ----------
+        name : str
+            One of :data:`SERIES`.
+
+        Returns
+        -------
+        (T,) float64: s since the start of navigation.
+        """
+        axis = _axis(name)
         with h5py.File(self.paths[0], "r") as f:
-            return f["time_s"][...]
+            if axis not in f:
+                raise KeyError(f"{self.paths[0]}: no {axis!r} (a shard older than the observations?)")
+            return f[axis][...]
+
+    @property
+    def observation_sigma(self) -> np.ndarray:
+        """(9,) float64: the white-noise σ of each component of ``observations/z`` (rad, m/s,
+        rad, m; the order of its ``components`` attribute), from the dataset's config: what
+        the filter's R assumes (:func:`observation_sigma`)."""
+        return observation_sigma(self.config)
 
     def series(self, name: str, runs=None) -> np.ndarray:
-        """A (B, T, …) array (``residuals``, ``estimates/theta``, ``diagnosis/d``, …) for the
-        global run positions ``runs`` (all if None).
+        """A (B, T, …) array (``residuals``, ``observations/z``, ``estimates/theta``, …) for
+        the global run positions ``runs`` (all if None), on its own time axis
+        (:meth:`times`).
 
         Parameters
         ----------
@@ -316,12 +355,13 @@ class Dataset:
 
         Returns
         -------
-        (B, T, …) as stored (float32), in the order of ``runs``: ``residuals`` (B, T, 9) SI,
+        (B, T, …) as stored (float32), in the order of ``runs``: ``residuals`` and
+        ``innovation/variance`` (B, T, 9) SI (SI²), ``innovation/nis`` (B, T),
         ``estimates/theta`` and ``diagnosis/d`` (B, T, 12) (deg/h, µg), ``diagnosis/fading``
-        (B, T), ``truth/x`` (B, T, 30) SI.
+        (B, T), ``truth/x`` (B, T, 30) SI, all on :attr:`time_s`; ``observations/z``
+        (B, Tz, 9) SI (rad, m/s, rad, m) on ``times("observations/z")``.
         """
-        if name not in SERIES:
-            raise KeyError(f"{name!r}: allowed: {', '.join(SERIES)}")
+        _axis(name)
         runs = np.arange(self.n_runs) if runs is None else np.asarray(runs, dtype=np.int64)
         if runs.size and (runs.min() < 0 or runs.max() >= self.n_runs):
             raise IndexError(f"runs must lie in [0, {self.n_runs})")
@@ -354,8 +394,11 @@ class Dataset:
         Parameters
         ----------
         names : sequence of str
-            Arrays of :data:`STREAMS` (``residuals``, ``innovation/nis``, …), all on the
-            series' time grid ``time_s``.
+            Arrays of :data:`SERIES` (``residuals``, ``innovation/nis``, ``observations/z``,
+            …), all on one time axis (:data:`TIME_AXES`): ``observations/z`` is on
+            ``/observations/time_s``, which differs from the others' ``/time_s`` when
+            ``store.z_every_s != store.every_s``; a call with names on both is refused
+            unless the two axes hold the same times.
         batch : int
             Trajectories per block (the last one may be smaller).
         samples : int, optional
@@ -369,14 +412,25 @@ class Dataset:
         ------
         Block
             ``runs`` (b,) global run positions, ``start`` the first stored sample of the
-            block, ``time_s`` (t,) its times (s), ``arrays`` the named (b, t, …) float32
-            arrays as stored (units as in :meth:`series`), ``first``/``last`` whether it
-            is the first/last time block of its trajectories.
+            block on its axis, ``time_s`` (t,) its times (s), ``time_axis`` which axis
+            that is, ``arrays`` the named (b, t, …) float32 arrays as stored (units as in
+            :meth:`series`), ``first``/``last`` whether it is the first/last time block
+            of its trajectories.
         """
         names = list(names)
+        axes = {}
         for name in names:
-            if name not in STREAMS:
-                raise KeyError(f"{name!r}: allowed: {', '.join(STREAMS)}")
+            axes.setdefault(_axis(name), []).append(name)
+        axis = next(iter(axes), "time_s")
+        time_s = self.times(axes[axis][0]) if names else self.time_s
+        for other in list(axes)[1:]:
+            t_other = self.times(axes[other][0])
+            if not np.array_equal(t_other, time_s):
+                raise ValueError(
+                    f"names: {', '.join(axes[axis])} on /{axis} ({len(time_s)} samples) and "
+                    f"{', '.join(axes[other])} on /{other} ({len(t_other)} samples): different "
+                    "time axes (store.z_every_s != store.every_s); allowed: names of one axis "
+                    "per call (one iter_chunks for observations/z, another for the rest)")
         if not isinstance(batch, (int, np.integer)) or batch < 1:
             raise ValueError(f"batch: {batch!r}; allowed: an integer >= 1")
         if samples is None:
@@ -390,7 +444,6 @@ class Dataset:
         if positions.size and (positions.min() < 0 or positions.max() >= self.n_runs
                                or np.any(np.diff(positions) <= 0)):
             raise IndexError(f"runs must be ascending positions in [0, {self.n_runs})")
-        time_s = self.time_s
         T = len(time_s)
         starts = np.cumsum([0] + [s["n"] for s in self.shards])
         files = {}
@@ -405,8 +458,8 @@ class Dataset:
                         raise KeyError(f"{s['path']}: no {name!r}"
                                        + (" (store.truth=false?)" if name == "truth/x" else ""))
                     if f[name].shape[1] != T:
-                        raise ValueError(f"{s['path']}: {name!r} holds {f[name].shape[1]} samples, "
-                                         f"not the {T} of time_s (z_every_s != every_s?)")
+                        raise DatasetError(f"{s['path']}: {name!r} holds {f[name].shape[1]} samples, "
+                                           f"not the {T} of /{axis} (a shard of another layout?)")
             for b0 in range(0, len(positions), batch):
                 block_runs = positions[b0:b0 + batch]
                 shard_of = np.searchsorted(starts, block_runs, side="right") - 1
@@ -423,24 +476,68 @@ class Dataset:
                             else:
                                 parts.append(ds[local, t0:t1])
                         arrays[name] = np.concatenate(parts) if len(parts) > 1 else parts[0]
-                    yield Block(block_runs, t0, time_s[t0:t1], arrays, t0 == 0, t1 == T)
+                    yield Block(block_runs, t0, time_s[t0:t1], arrays, t0 == 0, t1 == T, axis)
         finally:
             for f in files.values():
                 f.close()
 
     def trajectories(self):
-        """Iterate over runs: dicts of the run's labels, verdict and series (numpy)."""
+        """Iterate over runs: one dict per run, of numpy values.
+
+        Yields
+        ------
+        dict
+            ``labels/<k>`` and ``verdicts/<k>`` (scalars), every stored series of
+            :data:`SERIES` as (T, …) (``observations/z`` (Tz, 9)), ``time_s`` (T,) and
+            ``observations/time_s`` (Tz,) their times (s; shared by every run), and ``run``
+            (the run's position in the dataset).
+        """
         offset = 0
         for s in self.shards:
             with h5py.File(s["path"], "r") as f:
                 names = [n for n in SERIES if n in f]
+                axes = {a: f[a][...] for a in set(TIME_AXES.values()) if a in f}
                 for b in range(s["n"]):
                     run = {f"labels/{k}": v[b] for k, v in f["labels"].items()}
                     run.update({f"verdicts/{k}": v[b] for k, v in f["verdicts"].items()})
                     run.update({n: f[n][b] for n in names})
+                    run.update(axes)
                     run["run"] = offset + b
                     yield run
             offset += s["n"]
+
+
+def _axis(name: str) -> str:
+    """The time axis of series ``name`` (:data:`TIME_AXES`); ``KeyError`` naming the allowed."""
+    if name not in TIME_AXES:
+        raise KeyError(f"{name!r}: not a stored series; allowed: {', '.join(SERIES)}")
+    return TIME_AXES[name]
+
+
+def observation_sigma(config: dict) -> np.ndarray:
+    """The white-noise σ of each component of the observations z that a dataset's filter
+    assumes (the square root of R's diagonal, as the generator's nominal model forms it).
+
+    Parameters
+    ----------
+    config : dict
+        A dataset's stored config (:attr:`Dataset.config`): its ``observation`` section
+        (keys left out take :class:`~drinsgen.model.observation.ObservationNoise`'s
+        defaults) and ``trajectory.latitude_deg``, at which the horizontal position σ (m)
+        becomes the latitude and longitude differences' (rad).
+
+    Returns
+    -------
+    (9,) float64: σ in SI, in the order of ``/observations/z``'s ``components`` (attitude
+    differences rad, velocity m/s, latitude and longitude rad, the two heights m).
+    """
+    from ..model.observation import ObservationNoise
+    from ..model.trajectory import ShipMotion
+    obs = {k: v for k, v in (config.get("observation") or {}).items()
+           if k in ObservationNoise.__dataclass_fields__}
+    lat = (config.get("trajectory") or {}).get("latitude_deg",
+                                              ShipMotion.__dataclass_fields__["latitude_deg"].default)
+    return ObservationNoise(**obs).sigma_si(np.radians(float(lat))).numpy()
 
 
 def open_datasets(path: str) -> list[Dataset]:
@@ -515,6 +612,9 @@ def write_virtual_index(ds: Dataset, out_path: str) -> str:
         out.attrs["n_trajectories"] = ds.n_runs
         out.attrs["shards"] = [os.path.relpath(p, base) for p in ds.paths]
         out.create_dataset("time_s", data=ds.time_s)
+        with h5py.File(ds.paths[0], "r") as f0:
+            if "observations/time_s" in f0:  # observations/z's own axis
+                out.create_dataset("observations/time_s", data=f0["observations/time_s"][...])
         for group in PER_RUN:
             g = out.create_group(group)
             for k, v in ds._concat(group).items():
@@ -605,7 +705,7 @@ class WindowDataset(torch.utils.data.Dataset):
                  stride_s: float | None = None):
         self.ds = open_dataset(dataset) if isinstance(dataset, str) else dataset
         self.inputs = tuple(inputs)
-        grids = {("observations/time_s" if name.startswith("observations/") else "time_s") for name in self.inputs}
+        grids = {TIME_AXES.get(name, "time_s") for name in self.inputs}
         if len(grids) != 1:
             raise ValueError(f"inputs: {', '.join(self.inputs)} are on different time grids; allowed: "
                              "observations/z alone, or series stored every store.every_s")
@@ -622,11 +722,7 @@ class WindowDataset(torch.utils.data.Dataset):
                              f"{self.time_s[-1]:g} s; allowed: one sample up to the whole run")
         self.scale = {}
         if "observations/z" in self.inputs:
-            from ..model.observation import ObservationNoise
-            obs = {k: v for k, v in (self.ds.config.get("observation") or {}).items()
-                   if k in ObservationNoise.__dataclass_fields__}
-            lat = (self.ds.config.get("trajectory") or {}).get("latitude_deg", 28.222)
-            self.scale["observations/z"] = ObservationNoise(**obs).sigma_si(np.radians(lat)).numpy()
+            self.scale["observations/z"] = self.ds.observation_sigma
         starts = np.arange(0, len(self.time_s) - self.length + 1, self.stride)
         self._index = [(s["path"], b, run0 + b, k) for run0, s in zip(
             np.cumsum([0] + [s["n"] for s in self.ds.shards])[:-1], self.ds.shards)
