@@ -51,3 +51,6 @@ def calibrate_normalisation(nominal: NominalModel, truth, settings: FilterSettin
         if on_chunk is not None:
             on_chunk(chunk.t_s.shape[0])
     return count / total
+
+
+__all__ = ["calibrate_normalisation"]

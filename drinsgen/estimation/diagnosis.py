@@ -301,3 +301,6 @@ class Diagnoser:
         return Verdicts(c(self.v_alarm), c(self.v_sensor), c(self.v_time), c(self.p_alarm),
                         c(self.p_sensor), c(self.p_time), c(self.n_alarms), c(self.n_alarms_pre),
                         c(self.score_pre), c(self.score_post))
+
+
+__all__ = ["DiagnosisSettings", "diagnosis_function", "sliding_sum", "sliding_min", "Diagnoser"]

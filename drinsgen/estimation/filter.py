@@ -828,3 +828,7 @@ class StrongTrackingFilter:
         t = lambda arr: torch.from_numpy(arr[:B])  # noqa: E731
         return FilterOutput(t(out.theta), t(out.gamma), t(out.fading),
                             t(out.pvar) if keep_theta_var else None, t(out.svar), t(out.nis))
+
+
+__all__ = ["VARIANTS", "FORMS", "OBS_SCALE", "unseen_bias_sums", "resolve_form", "FilterSettings",
+           "initial_covariance_diag", "process_noise_diag", "StrongTrackingFilter"]

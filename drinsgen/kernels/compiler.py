@@ -149,3 +149,6 @@ def kernel(**options):
         call.dispatcher = dispatcher
         return call
     return wrap
+
+
+__all__ = ["WIDE_VECTORS", "slp_vectorised", "helper", "kernel"]

@@ -284,3 +284,6 @@ def diagnose_chunk(theta, unit, test: BayesTest, carried: DiagnosisState, n_seen
                     test.sigma0, n_seen, pre, t, c.run, c.alarm_state, c.v_alarm, c.v_sensor,
                     c.v_time, c.p_alarm, c.p_sensor, c.p_time, c.n_alarms, c.n_alarms_pre,
                     c.score_pre, c.score_post, d_out, stat_out)
+
+
+__all__ = ["BayesTest", "DiagnosisState", "diagnose_chunk"]

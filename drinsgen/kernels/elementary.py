@@ -112,3 +112,6 @@ def cos_sin_turn(u):
     x = -x if (quadrant == 1 or quadrant == 2) else x
     y = -y if quadrant >= 2 else y
     return x, y
+
+
+__all__ = ["ln", "cos_sin_turn"]

@@ -1065,3 +1065,9 @@ def run_tiles_sqrt(tr: SqrtTransition, model: FilterModel, q_cols, q_sqrt, z, st
                     model.theta_index, model.unseen, model.variant, first, model.theta_scale,
                     model.gamma_scale, model.theta_var_scale, out.theta, out.gamma, out.svar,
                     out.nis, out.fading, out.pvar, out.keep_pvar)
+
+
+#: ``LANES`` is the tile width its callers pad a batch to (:mod:`.lanes`'s)
+__all__ = ["LANES", "VARIANT_CODES", "Transition", "FilterModel", "FilterState", "FilterOutputs",
+           "run_tiles", "to_tiles", "from_tiles", "SqrtTransition", "householder_lists",
+           "run_tiles_sqrt"]

@@ -302,3 +302,9 @@ def where_positive(c, a, b):
             a[11] if c[11] > 0 else b[11], a[12] if c[12] > 0 else b[12],
             a[13] if c[13] > 0 else b[13], a[14] if c[14] > 0 else b[14],
             a[15] if c[15] > 0 else b[15])
+
+
+__all__ = ["LANES", "fma", "splat", "load", "store", "load1", "store1", "load0", "tile_rows",
+           "load_rows", "add_scaled", "scaled_sum", "add_mul", "sub_mul", "mul", "add", "sub",
+           "fused_add_scaled", "fused_add_mul", "fused_sub_mul", "fused_scaled_sum", "scale", "div",
+           "sqrt", "at_least", "positive_or", "where_positive"]

@@ -119,3 +119,6 @@ def standard_normals(keys, first, out):
     for b in prange(out.shape[0]):
         fill_normals(np.uint64(keys[b, 0]), np.uint64(keys[b, 1]), np.uint64(keys[b, 2]),
                   np.uint64(keys[b, 3]), first, out[b])
+
+
+__all__ = ["fill_normals", "standard_normals"]

@@ -153,3 +153,6 @@ def mechanise(dtheta, dv, bias, noise, steps_per_out, dt, h_ref, k1, k2,
         quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3] = q0, q1, q2, q3
         vel[b, 0], vel[b, 1], vel[b, 2] = ve, vn, vu
         pos[b, 0], pos[b, 1], pos[b, 2] = lat, lon, h
+
+
+__all__ = ["mechanise"]

@@ -245,3 +245,6 @@ def truth_chunk(errors: SensorErrors, faults: Faults, first_normal: int, t, phi_
                  errors.gm_a, errors.residual, faults.sensor, faults.onset_s, faults.magnitude,
                  faults.kind, faults.ramp_s, faults.extra, t, phi_aa, phi_ab, errors.plus, errors.minus,
                  state.gm, state.bias, state.nav, out.keep_x, out.x, out.z)
+
+
+__all__ = ["FAULT_KINDS", "SensorErrors", "Faults", "TruthState", "TruthOutputs", "truth_chunk"]

@@ -88,3 +88,6 @@ def attitude_errors(use_gimbal, angles, bias, resolution, m_uo, m_ui, r_o, nonor
                 for c in range(3):
                     acc = acc + c_bn[k, r, c] * body[c]
                 out[b, k, r] = acc
+
+
+__all__ = ["sensor_errors", "attitude_errors"]

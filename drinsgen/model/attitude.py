@@ -51,3 +51,6 @@ def attitude_error(c_computed: torch.Tensor, c_true: torch.Tensor) -> torch.Tens
     a = -(c_computed @ c_true.transpose(-1, -2))
     return 0.5 * torch.stack([a[..., 2, 1] - a[..., 1, 2], a[..., 0, 2] - a[..., 2, 0],
                               a[..., 1, 0] - a[..., 0, 1]], -1)
+
+
+__all__ = ["skew", "axis_rotation", "body_to_nav", "attitude_error"]

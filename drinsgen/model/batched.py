@@ -49,3 +49,6 @@ def rowdot(v: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     """Σ_i w_i v[..., i] for every row of v, added for i = 0, 1, … in turn (a plain
     ``.sum(-1)`` reduces a single row in a different order than many rows)."""
     return matvec(w.reshape(1, -1), v).squeeze(-1)
+
+
+__all__ = ["matmul", "matvec", "rowdot"]

@@ -120,3 +120,7 @@ def schuler_period_s(lat: float, h: float = 0.0) -> float:
     lat_t = torch.tensor(lat, dtype=torch.float64)
     r_m, r_n = radii(lat_t, h)
     return float(2.0 * math.pi * torch.sqrt(torch.sqrt(r_m * r_n) / gravity(lat_t, h)))
+
+
+__all__ = ["A", "E2", "OMEGA_IE", "GRAVITY_EQUATOR", "SOMIGLIANA_K", "FREE_AIR_GRADIENT", "radii",
+           "gravity", "earth_rate_enu", "transport_rate_enu", "schuler_period_s"]

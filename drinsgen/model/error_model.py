@@ -217,3 +217,7 @@ def joint_state(nav: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
     (…, 30): [nav_1, bias_1, nav_2, bias_2], in the order of :data:`STATE_NAMES`.
     """
     return torch.cat([nav, bias], -1).flatten(-2)
+
+
+__all__ = ["STATE_NAMES", "vertical_damping_gains", "navigation_matrix", "system_transition",
+           "joint_transition", "per_system", "joint_state"]

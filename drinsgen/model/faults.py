@@ -326,3 +326,7 @@ def fault_bias(labels: FaultLabels, t_s: torch.Tensor) -> torch.Tensor:
     faulty = torch.nonzero(sensor >= 0).flatten()
     out[faulty, :, sensor[faulty]] = value[faulty]  # (faulty, T): each its own sensor
     return out
+
+
+__all__ = ["KINDS", "BIAS_UNIT_KINDS", "MAGNITUDE_UNITS", "MODES", "FaultScenario", "FaultLabels",
+           "draw_labels", "fault_bias"]

@@ -70,7 +70,7 @@ class NominalModel:
         if nav is None:
             nav = self.s.motion.sample(t_s)
         c_sb = self.s.rotation.imu_to_body(t_s - self.s.offsets_s[system])
-        return matmul(matmul(nav["C_bn"], self.mount[system].to(t_s.device)), c_sb)
+        return matmul(matmul(nav["c_bn"], self.mount[system].to(t_s.device)), c_sb)
 
     def chunk(self, k0: int, n: int) -> NominalChunk:
         """Steps k0 … k0 + n − 1, with C_s^n averaged over each step by the midpoint rule
@@ -127,3 +127,6 @@ class NominalModel:
             n = min(steps, self.s.n_steps - k0)
             yield self.chunk(k0, n)
             k0 += n
+
+
+__all__ = ["NominalChunk", "NominalModel"]

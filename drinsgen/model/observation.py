@@ -128,3 +128,7 @@ class ObservationNoise:
                              self.position_m / float(r_m),
                              self.position_m / (float(r_n) * float(torch.cos(lat))),
                              self.height_m, self.height_m], dtype=torch.float64)
+
+
+__all__ = ["COMPONENTS", "UNITS", "PLUS", "MINUS", "MINUS_OR_ZERO", "N_OBS", "observe",
+           "observe_solutions", "selection_matrix", "ObservationNoise"]

@@ -233,7 +233,7 @@ def flexure_autocorrelation(lag_s, period_s: float, damping: float):
 
 DIURNAL_PERIOD_S = 86400.0
 
-__all__ = ["ErrorSources", "SOURCES", "scale_factor_error", "misalignment_matrix",
-           "flicker_components", "allan_variance_gauss_markov", "gimbal_attitude_error",
-           "quantise", "flexure_ar2", "flexure_autocorrelation", "FLICKER_TAUS_S",
-           "FLICKER_STEP_S", "DIURNAL_PERIOD_S"]
+__all__ = ["SOURCES", "FLICKER_TAUS_S", "FLICKER_BAND_S", "FLICKER_STEP_S", "ErrorSources",
+           "scale_factor_error", "misalignment_matrix", "flicker_components",
+           "allan_variance_gauss_markov", "gimbal_attitude_error", "quantise", "flexure_ar2",
+           "flexure_autocorrelation", "DIURNAL_PERIOD_S"]

@@ -216,3 +216,6 @@ class RotationScheme:
         """
         outer, inner = self.encoder_angles(t_s)
         return matmul(axis_rotation(self.outer_axis, outer), axis_rotation(self.inner_axis, inner))
+
+
+__all__ = ["RotationScheme"]

@@ -126,3 +126,6 @@ def system_mounting(scenario: Scenario, system: int) -> torch.Tensor:
     (3, 3) float64: C_{s0}^b.
     """
     return torch.eye(3, dtype=torch.float64) if system == 0 else mounting_matrix(scenario.mounting_deg)
+
+
+__all__ = ["InitialErrors", "Scenario", "system_mounting"]

@@ -27,18 +27,18 @@ STATE_INDEX = (9, 10, 11, 24, 25, 26, 12, 13, 14, 27, 28, 29)
 
 
 def is_gyro(index: int) -> bool:
+    """Whether sensor ``index`` is a gyro.
+
+    Parameters
+    ----------
+    index : int
+        A sensor index (0-11), or :data:`NO_FAULT`.
+
+    Returns
+    -------
+    bool: True for the six gyros (0-5), False for the accelerometers and for NO_FAULT.
+    """
     return 0 <= index < 6
-
-
-def system_of(index: int) -> int:
-    """1 or 2: which DRINS a sensor belongs to."""
-    if index < 0:
-        return 0
-    return 1 + (index % 6) // 3
-
-
-def unit_of(index: int) -> str:
-    return "deg/h" if is_gyro(index) else "ug"
 
 
 def sensor_index(name: str, field: str = "sensor") -> int:
@@ -49,3 +49,6 @@ def sensor_index(name: str, field: str = "sensor") -> int:
         raise ValueError(
             f"{field}: unknown sensor {name!r}; allowed: {', '.join(SENSOR_NAMES)}"
         ) from None
+
+
+__all__ = ["SENSOR_NAMES", "N_SENSORS", "NO_FAULT", "STATE_INDEX", "is_gyro", "sensor_index"]

@@ -79,3 +79,7 @@ def standard_normals_reference(key, first: int, n: int) -> np.ndarray:
     z = z.reshape(z.shape[:-2] + (-1,))
     lo = first - 2 * (first // 2)
     return z[..., lo:lo + n]
+
+
+__all__ = ["DATASET", "CALIBRATION", "trajectory_seed", "generator", "noise_key", "philox4x32_10",
+           "standard_normals_reference"]

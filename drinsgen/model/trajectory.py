@@ -156,7 +156,7 @@ class ShipMotion:
             ``h`` : (T,) height (m);
             ``v`` : (T, 3) velocity, ENU (m/s);
             ``f`` : (T, 3) specific force f^n = (2 ω_ie^n + ω_en^n) × v^n − g^n, ENU (m/s²);
-            ``C_bn`` : (T, 3, 3) C_b^n, body to nav;
+            ``c_bn`` : (T, 3, 3) C_b^n, body to nav;
             ``w_nb_b`` : (T, 3) ω_nb^b, body rate w.r.t. n in body axes (rad/s).
         """
         blocks = sample_blocks(t_s.shape[0])
@@ -200,4 +200,7 @@ class ShipMotion:
         e_y = torch.stack([torch.zeros_like(t_s), droll, torch.zeros_like(t_s)], -1)
         e_z = torch.stack([torch.zeros_like(t_s), torch.zeros_like(t_s), -dyaw], -1)
         w_nb_b = matvec(ry_t, e_x) + e_y + matvec(c_bn.transpose(-1, -2), e_z)
-        return {"lat": lat, "lon": lon, "h": h, "v": v, "f": f, "C_bn": c_bn, "w_nb_b": w_nb_b}
+        return {"lat": lat, "lon": lon, "h": h, "v": v, "f": f, "c_bn": c_bn, "w_nb_b": w_nb_b}
+
+
+__all__ = ["SAMPLES_PER_THREAD", "sample_blocks", "ShipMotion"]

@@ -21,22 +21,6 @@ UG = 1e-6 * G0  # 1 µg in m/s²
 UG_PER_SQRT_HZ = UG  # 1 µg/√Hz in (m/s²)/√Hz = m/s/√s
 
 
-def dph_to_radps(x):
-    return x * DPH
-
-
-def radps_to_dph(x):
-    return x / DPH
-
-
-def ug_to_mps2(x):
-    return x * UG
-
-
-def mps2_to_ug(x):
-    return x / UG
-
-
 #: (12,) the SI value of one user unit of each sensor's bias, in the sensor order of
 #: :mod:`drinsgen.model.sensors` (gyro1 x y z, gyro2 x y z, acc1 x y z, acc2 x y z):
 #: 1 °/h for the gyros, 1 µg for the accelerometers.  The filter works and outputs in SI;
@@ -46,6 +30,20 @@ SENSOR_UNIT_SI = (DPH,) * 6 + (UG,) * 6
 
 
 def sensor_unit_si(like):
-    """:data:`SENSOR_UNIT_SI` as a float64 tensor on ``like``'s device (12,)."""
+    """:data:`SENSOR_UNIT_SI` as a tensor.
+
+    Parameters
+    ----------
+    like : torch.Tensor
+        Any tensor on the device the result should live on.
+
+    Returns
+    -------
+    (12,) float64 tensor on ``like``'s device: rad/s per °/h for the gyros, m/s² per µg for
+    the accelerometers.
+    """
     import torch
     return torch.tensor(SENSOR_UNIT_SI, dtype=torch.float64, device=like.device)
+
+
+__all__ = ["ARCSEC", "DPH", "DPSH", "UG", "UG_PER_SQRT_HZ", "SENSOR_UNIT_SI", "sensor_unit_si"]

@@ -165,3 +165,6 @@ class TruthSimulator:
                            nominal.t_s.to(torch.float64).contiguous().numpy(), phi_aa.numpy(),
                            phi_ab.numpy(), state, out)
         return (torch.from_numpy(out.x) if keep_truth else None), torch.from_numpy(out.z)
+
+
+__all__ = ["N_NOISE_CHANNELS", "TruthSimulator"]

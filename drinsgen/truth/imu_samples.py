@@ -53,7 +53,7 @@ def imu_to_nav(motion, rotation, offset_s: float, mounting: torch.Tensor, t_s: t
     (T, 3, 3) float64: C_s^n.
     """
     nav = motion.sample(t_s) if nav is None else nav
-    return nav["C_bn"] @ mounting.to(t_s) @ rotation.imu_to_body(t_s - offset_s)
+    return nav["c_bn"] @ mounting.to(t_s) @ rotation.imu_to_body(t_s - offset_s)
 
 
 def rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
@@ -88,7 +88,7 @@ def rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
         return torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])
     nav = motion.sample(t_s)
     c_sb = matmul(mounting.to(t_s), rotation.imu_to_body(t_s - offset_s))
-    c_ns = matmul(nav["C_bn"], c_sb).transpose(-1, -2)
+    c_ns = matmul(nav["c_bn"], c_sb).transpose(-1, -2)
     w_in = earth.earth_rate_enu(nav["lat"]) + earth.transport_rate_enu(nav["lat"], nav["h"], nav["v"])
     w = matvec(c_ns, w_in) + matvec(c_sb.transpose(-1, -2), nav["w_nb_b"])
     w = w + rotation.rate_in_imu(t_s - offset_s)
@@ -155,7 +155,7 @@ def _point_position(motion, lever_b: torch.Tensor, t_s: torch.Tensor):
     """Geodetic position of the point at ``lever_b`` (body axes, m) from the reference point,
     to first order in |r|/R (this defines the point's truth): (L, λ, h, nav of the reference)."""
     nav = motion.sample(t_s)
-    d = (nav["C_bn"] @ lever_b.to(t_s).unsqueeze(-1)).squeeze(-1)
+    d = (nav["c_bn"] @ lever_b.to(t_s).unsqueeze(-1)).squeeze(-1)
     r_mh, r_nh = earth.radii(nav["lat"], nav["h"])
     lat = nav["lat"] + d[..., 1] / r_mh
     lon = nav["lon"] + d[..., 0] / (r_nh * torch.cos(nav["lat"]))
@@ -236,8 +236,8 @@ def lever_arm_attitude(motion, rotation, offset_s: float, mounting: torch.Tensor
     from ..model.attitude import skew
     p = point_truth(motion, lever_b, t_s)
     c_sb = matmul(mounting.to(t_s), rotation.imu_to_body(t_s - offset_s))
-    c_np_nr = torch.eye(3, dtype=torch.float64) - skew(p["theta"])
-    return c_np_nr @ p["nav"]["C_bn"] @ c_sb, c_sb, p
+    c_nr_np = torch.eye(3, dtype=torch.float64) - skew(p["theta"])
+    return c_nr_np @ p["nav"]["c_bn"] @ c_sb, c_sb, p
 
 
 def lever_arm_rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
@@ -311,3 +311,6 @@ def gauge_heights(motion, lever_b, t0_s: float, n_updates: int, update_s: float)
     if lever_b is None:
         return motion.sample(t)["h"]
     return _point_position(motion, torch.as_tensor(lever_b, dtype=torch.float64), t)[2]
+
+
+__all__ = ["imu_to_nav", "rates_and_forces", "increments", "lever_arm_attitude", "gauge_heights"]

@@ -273,3 +273,6 @@ class StrapdownSystem:
                   self.pos.numpy(), out_q, out_v, out_p)
         q = torch.from_numpy(out_q)
         return quaternion_to_dcm(q), torch.from_numpy(out_v), torch.from_numpy(out_p)
+
+
+__all__ = ["dcm_to_quaternion", "quaternion_to_dcm", "mechanise_reference", "StrapdownSystem"]

@@ -68,3 +68,6 @@ class NoiseStreams:
             flat[:] = standard_normals_reference(self._keys, first, flat.shape[1])
         self._last = out
         return out
+
+
+__all__ = ["NoiseStreams"]

@@ -29,6 +29,7 @@ import torch
 from scipy.special import ndtr, ndtri
 
 from ..model import realism as rl
+from ..model.attitude import axis_rotation
 from ..model.batched import matmul, matvec
 from ..model.faults import FaultLabels, KINDS
 from ..model.nominal import NominalModel
@@ -268,7 +269,7 @@ class UnmodelledErrors:
         out = np.zeros((B, n, 9))
         if not (src.on("gimbal") or src.on("flexure")):
             return out
-        c_bn = sc.motion.sample(t_s)["C_bn"].numpy()  # (n, 3, 3)
+        c_bn = sc.motion.sample(t_s)["c_bn"].numpy()  # (n, 3, 3)
         res = src.encoder_resolution_arcsec * ARCSEC
         angles = np.empty((2, 2, n))
         m_uo, m_ui, r_o = np.zeros((2, 3, n)), np.zeros((2, 3, n)), np.zeros((2, n, 3, 3))
@@ -285,7 +286,7 @@ class UnmodelledErrors:
                     d = rl.gimbal_attitude_error(alpha, beta, ea, eb, none, sc.rotation.outer_axis,
                                                  sc.rotation.inner_axis)
                     dest[s] = matvec(mount, d).numpy().T
-                r_o[s] = matmul(mount, rl.axis_rotation(sc.rotation.outer_axis, alpha)).numpy()
+                r_o[s] = matmul(mount, axis_rotation(sc.rotation.outer_axis, alpha)).numpy()
         beta = beta_dot = None
         if src.on("flexure"):
             beta, beta_dot = self._flexure(t_s.numpy(), self._step_noise[..., FLEX:FLEX + 3])

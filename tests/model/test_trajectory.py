@@ -22,5 +22,5 @@ def test_a_long_grid_is_sampled_in_blocks_with_the_bits_of_one_pass(one_thread, 
     whole = CRUISE.sample(t)
     for name, v in whole.items():
         assert torch.equal(blocked[name], v), name
-    assert whole["lat"].shape == t.shape and whole["C_bn"].shape == (t.shape[0], 3, 3)
+    assert whole["lat"].shape == t.shape and whole["c_bn"].shape == (t.shape[0], 3, 3)
     assert bool((whole["lat"].diff() > 0).all())  # the course heads north-east: L grows

@@ -147,9 +147,9 @@ def test_cruise_motion_moves_the_ship_and_sways_it():
     r_m, _ = earth.radii(torch.tensor(math.radians(28.222), dtype=torch.float64))
     north = float(nav["lat"][1] - nav["lat"][0]) * float(r_m)
     assert abs(north - 8.0 * math.cos(math.radians(45)) * 3600) < 1.0
-    # specific force is gravity up plus a small Coriolis term; C_bn stays orthonormal
+    # specific force is gravity up plus a small Coriolis term; C_b^n stays orthonormal
     assert abs(float(nav["f"][0, 2]) - 9.79) < 0.01
-    c = nav["C_bn"]
+    c = nav["c_bn"]
     assert torch.allclose(c @ c.transpose(-1, -2), torch.eye(3, dtype=torch.float64).expand(2, 3, 3), atol=1e-12)
 
 

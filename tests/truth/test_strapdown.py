@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 import torch
 from conftest import run_config
+from strapdown_helpers import (
+    error_state_navigation_errors,
+    horizontal_position_m,
+    strapdown_navigation_errors,
+)
 
 from drinsgen.model import earth
 from drinsgen.model.attitude import attitude_error
 from drinsgen.model.units import ARCSEC, DPH, UG
 from drinsgen.truth.mechanisation import dcm_to_quaternion, quaternion_to_dcm
-from drinsgen.truth.strapdown import (
-    error_state_navigation_errors,
-    horizontal_position_m,
-    strapdown_navigation_errors,
-)
 
 
 

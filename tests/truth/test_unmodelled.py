@@ -133,7 +133,7 @@ def test_misalignment_cross_axis_rate_is_the_input_turned_by_the_angles():
 
 # ---------------------------------------------------------------- gimbal and flexure
 def _ship_attitude(sc, t):
-    return sc.motion.sample(t)["C_bn"]
+    return sc.motion.sample(t)["c_bn"]
 
 
 def test_flexure_enters_the_attitude_difference_one_to_one():
