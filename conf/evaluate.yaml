@@ -10,7 +10,8 @@ output_dir: ${hydra:runtime.cwd}/evaluation/${now:%Y-%m-%d_%H-%M-%S}
 figures: true
 traces: summary           # summary (a few runs in one figure) | per_run (one PNG per fault run)
 predictions: null         # FILE or [A,B]: predictions files of your own detectors (.h5/.hdf5/.npz/.csv)
-fa_target_per_hour: 0.01  # false-alarm rate of the leaderboard's "detection rate at FA"
+fa_target_per_hour: 0.01  # r*: the false-alarm rate (per hour) at which the leaderboard reads detection
+horizon_h: 4.0            # H: detections within H after the onset; the time-matched windows' length
 
 hydra:
   job:

@@ -26,8 +26,10 @@ from drinsgen.conf import CONFIG_DIR
 
 from drinsgen.io.data import open_datasets
 
-from .leaderboard import DEFAULT_FALSE_ALARMS_PER_HOUR, leaderboard
-from .metrics import compute_metrics, primary_name, run_table
+from .leaderboard import leaderboard
+from .metrics import dataset_runs, primary_name, primary_record, run_table, score
+from .pairwise import compare
+from .protocol import DEFAULT_FALSE_ALARMS_PER_HOUR, DEFAULT_HORIZON_S, false_share_target, matched_windows
 from .predictions import Predictions, PredictionsError, load_predictions, read_raw
 from .report import headline, leaderboard_line, write_report
 
@@ -76,10 +78,10 @@ def _assign(datasets, paths: list[str], where: str) -> list[list[str]]:
 
 
 def score_detectors(ds, prediction_paths=(), fa_target_per_hour=DEFAULT_FALSE_ALARMS_PER_HOUR,
-                    primary: dict | None = None) -> dict[str, dict]:
-    """Full metrics of every detector of a dataset, by name: each ``/detectors/<name>`` (or the
-    primary from ``/verdicts`` when the dataset has none; ``primary`` is its metrics, if
-    already computed) and each predictions file.
+                    horizon_s: float = DEFAULT_HORIZON_S, paired: dict | None = None) -> dict[str, dict]:
+    """Full metrics of every detector of a dataset, by name: each ``/detectors/<name>`` (the
+    primary from ``/verdicts`` when the dataset has none) and each predictions file, all on
+    the same time-matched windows.
 
     Parameters
     ----------
@@ -88,39 +90,40 @@ def score_detectors(ds, prediction_paths=(), fa_target_per_hour=DEFAULT_FALSE_AL
     prediction_paths : sequence of str or Predictions
         Predictions files made for it (or already loaded with :func:`load_predictions`).
     fa_target_per_hour : float
-        The false-alarm rate at which detection rates are read.
-    primary : dict, optional
-        :func:`compute_metrics` of the primary, reused when it stands for the stored detectors.
+        r*, the false-alarm rate at which detection probabilities are read.
+    horizon_s : float
+        H (s), the detection horizon and the windows' length.
+    paired : dict, optional
+        Filled with each detector's per-run outcomes and the windows (``"_windows"``), for
+        :func:`~drinsgen.evaluate.pairwise.compare`.
 
     Returns
     -------
     dict: detector name → metrics.  Raises ``PredictionsError`` for two detectors of one name.
     """
     out, source = {}, {}
-    names = ds.detector_names
-    if names:
-        for name in names:
-            out[name] = compute_metrics(ds, ds.detector(name), 1.0, fa_target_per_hour)
-            source[name] = "/detectors"
-    else:
-        m = primary if primary is not None else compute_metrics(ds, target_false_alarms_per_hour=fa_target_per_hour)
-        out[primary_name(ds)] = dict(m)
-        source[primary_name(ds)] = "/verdicts"
+    paired = {} if paired is None else paired
+    windows = matched_windows(dataset_runs(ds), horizon_s)
+    paired["_windows"] = windows
+    records = [(name, ds.detector(name), 1.0, "/detectors") for name in ds.detector_names] or \
+        [(primary_name(ds), primary_record(ds), None, "/verdicts")]
     for p in prediction_paths:
         pred = p if isinstance(p, Predictions) else load_predictions(p, ds)
-        p = pred.path
-        name = pred.record.name
+        records.append((pred.record.name, pred.record, pred.threshold, pred.path))
+    for name, record, h_ref, where in records:
         if name in out:
-            raise PredictionsError(f"{p}: detector: {name!r} is already taken by {source[name]}; "
+            raise PredictionsError(f"{where}: detector: {name!r} is already taken by {source[name]}; "
                                    "set another 'detector' name in the file")
-        out[name] = compute_metrics(ds, pred.record, pred.threshold, fa_target_per_hour)
-        out[name]["predictions_file"] = p
-        source[name] = p
+        out[name], paired[name] = score(ds, record, h_ref, fa_target_per_hour, horizon_s, windows)
+        if where not in ("/detectors", "/verdicts"):
+            out[name]["predictions_file"] = where
+        source[name] = where
     return out
 
 
 def evaluate(dataset: str, output_dir: str, figures: bool = True, traces: str = "summary",
-             predictions=None, fa_target_per_hour: float = DEFAULT_FALSE_ALARMS_PER_HOUR) -> dict:
+             predictions=None, fa_target_per_hour: float = DEFAULT_FALSE_ALARMS_PER_HOUR,
+             horizon_h: float = DEFAULT_HORIZON_S / 3600.0) -> dict:
     """Score every dataset under ``dataset`` and write metrics.json, report.md and figures.
 
     Parameters
@@ -136,7 +139,9 @@ def evaluate(dataset: str, output_dir: str, figures: bool = True, traces: str = 
     predictions : str or list of str, optional
         Predictions files of external detectors (see :mod:`.predictions`).
     fa_target_per_hour : float
-        False-alarm rate (per fault-free hour) of the leaderboard's "detection rate at FA".
+        r*, the false-alarm rate (per hour) at which the leaderboard reads detection.
+    horizon_h : float
+        H (h): detections within it after the onset, and the time-matched windows' length.
 
     Returns
     -------
@@ -147,6 +152,9 @@ def evaluate(dataset: str, output_dir: str, figures: bool = True, traces: str = 
         raise ValueError(f"traces: {traces!r}; allowed: summary, per_run")
     if not (isinstance(fa_target_per_hour, (int, float)) and fa_target_per_hour > 0):
         raise ValueError(f"fa_target_per_hour: {fa_target_per_hour!r}; allowed: a positive rate per hour")
+    if not (isinstance(horizon_h, (int, float)) and horizon_h > 0):
+        raise ValueError(f"horizon_h: {horizon_h!r}; allowed: a positive number of hours")
+    horizon_s = float(horizon_h) * 3600.0
     paths = _prediction_paths(predictions)
     datasets = open_datasets(dataset)
     # every predictions file is checked before any scoring
@@ -157,16 +165,21 @@ def evaluate(dataset: str, output_dir: str, figures: bool = True, traces: str = 
     for ds, label, preds in zip(datasets, labels, per_dataset):
         folder = output_dir if len(datasets) == 1 else os.path.join(output_dir, ds.attrs["config_hash"])
         os.makedirs(folder, exist_ok=True)
-        m = compute_metrics(ds, target_false_alarms_per_hour=fa_target_per_hour)
+        paired = {}
+        detectors = score_detectors(ds, preds, fa_target_per_hour, horizon_s, paired)
+        primary = primary_name(ds)
+        m = dict(detectors[primary]) if primary in detectors else \
+            score(ds, None, None, fa_target_per_hour, horizon_s, paired["_windows"])[0]
         m["label"] = label
-        detectors = score_detectors(ds, preds, fa_target_per_hour, primary=m)
         m["detectors"] = detectors
-        m["leaderboard"] = leaderboard(detectors)
+        comparisons = compare(paired, false_share_target(fa_target_per_hour, horizon_s))
+        m["comparisons"] = comparisons
+        m["leaderboard"] = leaderboard(detectors, comparisons)
         figs = []
         if figures:
             from .plots import all_figures, detector_figures
-            figs = all_figures(ds, run_table(ds), m, os.path.join(folder, "figures"), traces)
-            figs += detector_figures(detectors, os.path.join(folder, "figures"))
+            figs = all_figures(ds, run_table(ds, horizon_s=horizon_s), m, os.path.join(folder, "figures"), traces)
+            figs += detector_figures(detectors, os.path.join(folder, "figures"), comparisons, ds.name)
         with open(os.path.join(folder, "metrics.json"), "w") as f:
             json.dump(m, f, indent=1)
         write_report(m, figs, folder)
@@ -206,6 +219,7 @@ class EvaluateConfig:
     #: a predictions file or a list of them (str or list: typed Any, checked by evaluate)
     predictions: Any = None
     fa_target_per_hour: float = MISSING
+    horizon_h: float = MISSING
 
 
 ConfigStore.instance().store(name="evaluate_schema", node=EvaluateConfig)
@@ -221,7 +235,8 @@ def _hydra_main(cfg: DictConfig):
     preds = cfg.predictions
     if isinstance(preds, ListConfig):
         preds = list(preds)
-    evaluate(cfg.dataset, cfg.output_dir, cfg.figures, cfg.traces.name, preds, cfg.fa_target_per_hour)
+    evaluate(cfg.dataset, cfg.output_dir, cfg.figures, cfg.traces.name, preds, cfg.fa_target_per_hour,
+             cfg.horizon_h)
 
 
 def main():

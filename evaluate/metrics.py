@@ -1,47 +1,44 @@
-"""Detection, isolation and delay metrics of a drinsgen dataset (no re-simulation).
+"""Detection, isolation and delay metrics of one detector on a drinsgen dataset.
 
-Definitions (per run; "onset" is the labelled fault time, +∞ for a fault-free run):
+The protocols are :mod:`.protocol`'s (the first-alarm and restart protocols of quickest
+change detection, the time-matched windows of the ROC and the ranking); per run, "onset"
+is the labelled fault time (+∞ for a fault-free run), the exposure the pre-onset time,
+H the horizon (``horizon_s``):
 
-* detected: the alarm on at a sample at or after the onset (``verdicts/post_onset_alarm``;
-  one raised before the onset and still on is a detection at the onset's first sample);
-* false alarm: a confirmed alarm before the onset (``n_alarms_pre_onset > 0``);
-* correct diagnosis (the paper's sense): the first confirmed alarm is after the onset and
-  isolates the faulty sensor, i.e. detected, right sensor, no earlier false alarm;
-* delay: declared time of the first confirmed alarm at or after the onset − onset, over the
-  detected runs (a run with an earlier false alarm counts with its first post-onset alarm;
-  missed and fault-free runs have no delay).  Table 2's delays are narrower: the first
-  confirmed alarm of the run, over the correct diagnoses only;
-* false-alarm rate: with k alarms in T fault-free hours, the point estimate k/T and the
-  one-sided 95 % Poisson upper bound χ²₀.₉₅(2k+2)/(2T) (= −ln 0.05 / T ≈ 3.0/T for k = 0),
-  the rate that T hours can rule out;
-* ROC: each fault run gives a positive sample with its post-onset score, each run with
-  pre-onset time gives a negative sample with its pre-onset score.  A run's score is
-  ``h_ref · max_i score_i / h_i``, so that at the dataset's thresholds (``h_ref`` = the
-  first threshold) "score > h_ref" is exactly the stored verdict.  Any other detector
-  (a :class:`~drinsgen.io.definitions.DetectorRecord`: ``/detectors/<name>`` or a
-  predictions file) carries normalised scores, alarm iff score > 1, so ``h_ref`` = 1 (or
-  the ``threshold`` its predictions file names, in the units of its own statistic);
-* detection-only detectors (``isolates`` false) report their alarms with sensor −1: such
-  an alarm is detected but not isolated and blames no system (the confusion matrices get a
-  column "alarm, no sensor"), and isolation accuracy and correct diagnosis are None.
+* top level, the **first-alarm protocol** (the paper's): *detected*, the run's first alarm
+  in [onset, onset + H]; *false alarm*, a first alarm before the onset (such a run is never
+  detected); *delay*, the first alarm's time − onset over the detected runs; the
+  false-alarm rate, the runs with a false alarm over the time on test before their first
+  alarm, with the one-sided 95 % Poisson bound χ²₀.₉₅(2k+2)/(2T); *correct diagnosis*
+  (the paper's), a fault run whose first alarm comes after the onset and names the faulty
+  sensor; *isolation accuracy*, the detected runs whose alarm names the faulty sensor;
+* ``restart``: the restart protocol at the detector's threshold, on its statistic per
+  stored interval (alarms raised, the ARL to false alarm over the time not in alarm,
+  detection within H, delay at the interval's resolution);
+* ``roc`` / ``auc`` and ``detection_at_false_alarm_rate``: the time-matched windows (the
+  ROC of the window maxima, and the detection probability within H at the false-alarm rate
+  r*, with its conditional mean delay);
+* detection-only detectors (``isolates`` false) report their alarms with sensor −1: their
+  isolation figures and correct diagnosis are None.
 
-The leaderboard's columns and the operating characteristic (ARL to false alarm against
-mean detection delay) are in :mod:`.leaderboard`.
+Datasets of data version < 8 (and the primary of a dataset without ``/detectors``) have no
+statistic per interval: their restart and window figures are None.  The leaderboard and
+the paired comparisons are in :mod:`.leaderboard` and :mod:`.pairwise`.
 """
 
 from __future__ import annotations
 
-import math
-
 import h5py
 import numpy as np
-from sklearn.metrics import auc, confusion_matrix, roc_auc_score, roc_curve
+from sklearn.metrics import confusion_matrix
 
 from drinsgen.io.definitions import BIAS_UNIT_KINDS, SENSOR_NAMES, DetectorRecord, Verdicts, correct_diagnosis
 
-from .leaderboard import (DEFAULT_FALSE_ALARMS_PER_HOUR, detection_at_false_alarm_rate,
-                          operating_characteristic)
 from .paper import design_differences
+from .protocol import (DEFAULT_FALSE_ALARMS_PER_HOUR, DEFAULT_HORIZON_S, Runs, Windows, at_false_alarm_rate,
+                       false_share_target, first_alarm, matched_windows, rates_at, restart,
+                       window_outcomes, window_roc)
+from .stats import poisson_upper_bound, wilson_interval
 
 LABELS = list(SENSOR_NAMES) + ["none"]
 #: the extra column of the confusion matrices: an alarm that names no sensor
@@ -49,55 +46,13 @@ NO_SENSOR = "alarm, no sensor"
 SYSTEM_LABELS = ["none", "system 1", "system 2"]
 
 
-def wilson_interval(successes: int, n: int, z: float = 1.959964) -> list[float] | None:
-    """95 % Wilson score interval for a binomial proportion (None when n = 0)."""
-    if n == 0:
-        return None
-    p = successes / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return [max(0.0, centre - half), min(1.0, centre + half)]
-
-
-def poisson_upper_bound(k: int, hours: float, confidence: float = 0.95) -> float | None:
-    """One-sided upper confidence bound of a Poisson rate (per hour) with ``k`` events seen
-    in ``hours``: ``chi2.ppf(confidence, 2k+2) / (2 hours)``, i.e. the rate λ at which
-    P(N ≤ k | λ·hours) = 1 − confidence (None when ``hours`` is 0).
-
-    Solved here without scipy: P(N ≤ k | μ) falls monotonically in μ, so bisection on μ
-    (k = 0 is closed-form: −ln(1 − confidence))."""
-    if not hours or hours <= 0:
-        return None
-    k = int(k)
-    if k < 0:
-        raise ValueError(f"k = {k}: a count of events is never negative")
-    alpha = 1.0 - confidence
-    if k == 0:
-        return -math.log(alpha) / hours
-    i = np.arange(k + 1)
-    log_fact = np.array([math.lgamma(j + 1.0) for j in i])
-
-    def cdf(mu):
-        return float(np.exp(-mu + i * math.log(mu) - log_fact).sum())
-
-    lo, hi = float(k), k + 10.0 * math.sqrt(k + 1.0) + 10.0
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if cdf(mid) > alpha:
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo <= 1e-12 * hi:
-            break
-    return 0.5 * (lo + hi) / hours
-
-
 def _rate(k, n):
     return float(k / n) if n else None
 
 
 def _stats(x: np.ndarray) -> dict:
+    x = np.asarray(x, np.float64)
+    x = x[np.isfinite(x)]
     if len(x) == 0:
         return {"mean": None, "median": None, "p90": None, "n": 0}
     return {"mean": float(np.mean(x)), "median": float(np.median(x)),
@@ -111,145 +66,183 @@ def primary_name(ds) -> str:
 
 
 def primary_record(ds) -> DetectorRecord:
-    """The primary detector as a :class:`DetectorRecord`, from ``/verdicts`` and ``/scores``.
-
-    Returns
-    -------
-    DetectorRecord
-        (B,) verdicts; ``score_pre`` / ``score_post`` (B,) normalised,
-        ``max_i score_i / h_i`` over the 12 sensors (alarm iff > 1); no operating curve
-        (``/scores`` holds the maxima only, not the first passages).
-    """
+    """The primary detector as a :class:`DetectorRecord`: its ``/detectors`` record where the
+    dataset has one (data version ≥ 8), else from ``/verdicts`` and ``/scores`` (normalised
+    scores ``max_i score_i / h_i``, no curve and no statistic per interval)."""
+    name = primary_name(ds)
+    if name in ds.detector_names:
+        return ds.detector(name)
     ver, sc = ds.verdicts, ds.scores
     thresholds = ds.thresholds
     v = Verdicts(ver["alarm"], ver["sensor"], ver["time_s"], ver["post_onset_alarm"],
                  ver["post_onset_sensor"], ver["post_onset_time_s"], ver["n_alarms"],
                  ver["n_alarms_pre_onset"], (sc["pre"] / thresholds).max(1),
                  (sc["post"] / thresholds).max(1))
-    return DetectorRecord(primary_name(ds), v, None, True,
-                          "the dataset's modified-Bayes test (/verdicts, /scores)")
+    return DetectorRecord(name, v, None, True, "the dataset's modified-Bayes test (/verdicts, /scores)")
 
 
-def run_table(ds, record: DetectorRecord | None = None, h_ref: float | None = None) -> dict[str, np.ndarray]:
-    """Per-run arrays used by every metric, for one detector.
+def dataset_runs(ds) -> Runs:
+    """The dataset's :class:`~.protocol.Runs` (labels and time axis)."""
+    lab = ds.labels
+    fault = lab["fault_sensor"].astype(int) >= 0
+    onset = np.where(fault, np.nan_to_num(lab["fault_time_s"].astype(np.float64), nan=np.inf), np.inf)
+    return Runs(onset, fault, np.asarray(ds.time_s, np.float64), float(ds.attrs["duration_s"]),
+                lab["trajectory_index"].astype(np.int64))
+
+
+def run_table(ds, record: DetectorRecord | None = None, h_ref: float | None = None,
+              horizon_s: float = DEFAULT_HORIZON_S) -> dict:
+    """Per-run arrays of one detector under the first-alarm protocol, with its labels.
 
     Parameters
     ----------
     ds : Dataset
-        The dataset (labels, duration).
+        The dataset (labels, time axis, duration).
     record : DetectorRecord, optional
-        The detector to score; default the primary (:func:`primary_record`), whose scores
-        are scaled by the dataset's first threshold so that every number is as before.
+        The detector; default the primary (:func:`primary_record`).
     h_ref : float, optional
-        Scale of the scores (score = ``h_ref`` × normalised score, alarm iff > ``h_ref``):
-        default the first threshold for the primary, 1 for a record.
+        The detector's threshold in the units of its own statistic (reported only: every
+        score here is normalised, alarm iff > 1); default 1.
+    horizon_s : float
+        H (s).
 
     Returns
     -------
-    dict of (B,) arrays (and a few scalars: ``h_ref``, ``name``, ``isolates``, ``curve``,
-    ``has_score``, ``budget_grid``, ``duration_s``).
+    dict of (B,) arrays: ``sensor``, ``fault``, ``onset``, ``magnitude``, ``klass``,
+    ``pre_hours`` (exposure, h), ``alarm``, ``first_sensor``, ``first_time``, ``n_false``
+    (alarms before the onset), ``false_alarm``, ``detected``, ``post_time`` (the detection's
+    time, NaN where not detected), ``time_on_test_h``; and ``record``, ``runs``, ``name``,
+    ``isolates``, ``description``, ``curve``, ``h_ref``, ``horizon_s``, ``duration_s``.
     """
+    record = primary_record(ds) if record is None else record
+    runs = dataset_runs(ds)
     lab = ds.labels
-    primary = record is None
-    if primary:
-        record = primary_record(ds)
-        h_ref = float(ds.thresholds[0]) if h_ref is None else h_ref
-    h_ref = 1.0 if h_ref is None else float(h_ref)
     ver = record.verdicts
-    onset = lab["fault_time_s"]
-    sensor = lab["fault_sensor"].astype(int)
-    duration_s = float(ds.attrs["duration_s"])
-    fault = sensor >= 0
-    pre_hours = np.where(fault, onset, duration_s) / 3600.0
-    score_pre = np.asarray(ver.score_pre, dtype=np.float64)
-    score_post = np.asarray(ver.score_post, dtype=np.float64)
-    # the primary's budget grid is kept as it always was (thresholds 1 … 1e5 on d)
-    grid = np.geomspace(1, 1e5, 60) if primary else np.geomspace(h_ref / 100, h_ref * 1000, 60)
+    fa = first_alarm(ver, runs, horizon_s)
     return {
-        "sensor": sensor, "fault": fault, "onset": onset, "magnitude": lab["fault_magnitude"],
-        "klass": lab.get("fault_class", np.zeros_like(sensor)).astype(int),
-        "pre_hours": pre_hours,
-        "alarm": np.asarray(ver.alarm).astype(bool), "first_sensor": np.asarray(ver.sensor).astype(int),
-        "first_time": np.asarray(ver.time_s, dtype=np.float64),
-        "detected": np.asarray(ver.post_onset_alarm).astype(bool) & fault,
-        "post_sensor": np.asarray(ver.post_onset_sensor).astype(int),
-        "post_time": np.asarray(ver.post_onset_time_s, dtype=np.float64),
+        "sensor": lab["fault_sensor"].astype(int), "fault": runs.fault,
+        "onset": lab["fault_time_s"].astype(np.float64), "magnitude": lab["fault_magnitude"],
+        "klass": lab.get("fault_class", np.zeros(len(runs.fault))).astype(int),
+        "pre_hours": runs.exposure_s / 3600.0,
+        "alarm": fa["alarm"], "first_sensor": fa["sensor"], "first_time": fa["time_s"],
         "n_false": np.asarray(ver.n_alarms_pre_onset).astype(int),
-        "score_pre": h_ref * score_pre,
-        "score_post": h_ref * score_post,
-        "h_ref": np.array(h_ref),
-        "name": record.name, "isolates": bool(record.isolates), "curve": record.curve,
-        "description": record.description,
-        # a detector without a statistic (a predictions file with no score) has NaN scores
-        "has_score": bool(np.isfinite(score_pre).any() or np.isfinite(score_post).any()),
-        "budget_grid": grid, "duration_s": duration_s,
+        "false_alarm": fa["false_alarm"], "detected": fa["detected"], "late": fa["late"],
+        "post_time": np.where(fa["detected"], fa["time_s"], np.nan),
+        "time_on_test_h": fa["time_on_test_s"] / 3600.0,
+        "record": record, "runs": runs, "name": record.name, "isolates": bool(record.isolates),
+        "description": record.description, "curve": record.curve,
+        "h_ref": np.array(1.0 if h_ref is None else float(h_ref)),
+        "horizon_s": float(horizon_s), "duration_s": runs.duration_s,
     }
 
 
 def correct_mask(r) -> np.ndarray:
-    return correct_diagnosis(r["alarm"], r["n_false"], r["first_sensor"], r["sensor"])
+    """(B,) the paper's correct diagnosis: first alarm after the onset, on the faulty sensor."""
+    return correct_diagnosis(r["alarm"], r["false_alarm"].astype(int), r["first_sensor"], r["sensor"])
 
 
-def roc(r, positives=None) -> dict:
-    """ROC from the stored scores; positives restricted by a mask over runs (fault runs)."""
-    pos_mask = r["fault"] if positives is None else (r["fault"] & positives)
-    neg_mask = r["pre_hours"] > 0
-    y = np.concatenate([np.ones(pos_mask.sum()), np.zeros(neg_mask.sum())])
-    s = np.concatenate([r["score_post"][pos_mask], r["score_pre"][neg_mask]])
-    h = float(r["h_ref"])
-    op = {"threshold": h,
-          "tpr": _rate(int((r["score_post"][pos_mask] > h).sum()), int(pos_mask.sum())),
-          "fpr": _rate(int((r["score_pre"][neg_mask] > h).sum()), int(neg_mask.sum()))}
-    out = {"n_positive": int(pos_mask.sum()), "n_negative": int(neg_mask.sum()), "operating_point": op}
-    if pos_mask.sum() == 0 or neg_mask.sum() == 0 or not r.get("has_score", True):
-        out.update(auc=None, partial_auc_fpr_0_1=None, partial_auc_fpr_0_01=None, fpr=[], tpr=[],
-                   thresholds=[], note="ROC needs both fault runs and fault-free time"
-                   if r.get("has_score", True) else "no statistic: the detector gave verdicts only")
-        return out
-    if np.isnan(s).any():
-        # a run with no sample of the statistic on its side of the onset: below every score
-        s = np.where(np.isnan(s), np.nanmin(s) - 1.0 if np.isfinite(s).any() else 0.0, s)
-    fpr, tpr, thr = roc_curve(y, s)
-    out.update(auc=float(auc(fpr, tpr)), fpr=fpr.tolist(), tpr=tpr.tolist(),
-               thresholds=[float(t) if np.isfinite(t) else None for t in thr])
-    for key, max_fpr in (("partial_auc_fpr_0_1", 0.1), ("partial_auc_fpr_0_01", 0.01)):
-        try:  # McClish-standardised, as sklearn gives it: 0.5 at chance, 1 perfect
-            out[key] = float(roc_auc_score(y, s, max_fpr=max_fpr))
-        except ValueError:
-            out[key] = None
-    return out
+def restart_metrics(S: np.ndarray, r: dict) -> dict:
+    """The restart protocol's figures over the dataset (:func:`~.protocol.restart`)."""
+    rs = restart(S, r["runs"], r["horizon_s"])
+    fault = r["fault"]
+    n_fault = int(fault.sum())
+    k = int(rs["n_false"].sum())
+    quiet_h = float(rs["quiet_s"].sum()) / 3600.0
+    det = rs["detected"]
+    return {"n_false_alarms": k, "quiet_hours": quiet_h,
+            "false_alarms_per_hour": k / quiet_h if quiet_h > 0 else None,
+            "false_alarms_per_hour_ub95": poisson_upper_bound(k, quiet_h),
+            "arl_false_alarm_h": quiet_h / k if k else None,
+            "runs_with_false_alarm": int((rs["n_false"] > 0).sum()),
+            "alarm_at_onset": int(rs["alarm_at_onset"].sum()),
+            "detection_rate": _rate(int(det.sum()), n_fault),
+            "detection_rate_ci95": wilson_interval(int(det.sum()), n_fault),
+            "delay_s": _stats(rs["delay_s"][det]),
+            "resolution_s": float(np.median(r["runs"].interval_s)) if len(r["runs"].interval_s) else None}
 
 
-def compute_metrics(ds, record: DetectorRecord | None = None, h_ref: float | None = None,
-                    target_false_alarms_per_hour: float = DEFAULT_FALSE_ALARMS_PER_HOUR) -> dict:
-    """Every metric of one detector on a dataset (the keys of ``metrics.json``).
+def window_metrics(S: np.ndarray, r: dict, windows: Windows, target_per_hour: float) -> tuple[dict, dict]:
+    """The time-matched windows' headline, and what the paired comparisons need.
+
+    Returns
+    -------
+    (metrics, paired): ``metrics`` JSON-serialisable (``detection_at_false_alarm_rate``,
+    ``roc``, ``window_curve``); ``paired`` the window outcomes and the per-positive
+    detections at the matched level (numpy).
+    """
+    o = window_outcomes(S, r["runs"], windows)
+    share = false_share_target(target_per_hour, windows.horizon_s)
+    tpr, fpr, delay = rates_at(o)
+    g, t, f, d = (x[0] for x in at_false_alarm_rate(tpr, fpr, delay, share))
+    P = len(windows.positives)
+    hits = o["detected"][:, g]
+    lv = o["levels"]
+    fa = {"target_per_hour": float(target_per_hour), "target_share": share, "horizon_s": windows.horizon_s,
+          "level": float(lv[g]), "detection_rate": float(t), "detection_rate_ci95": wilson_interval(int(hits.sum()), P),
+          "false_share": float(f), "delay_s_mean": None if not np.isfinite(d) else float(d),
+          "n_positive": P, "negatives_per_positive": float(windows.n_negatives.mean()) if P else None}
+    one = int(np.searchsorted(lv, 1.0))
+    curve = {"levels": lv.tolist(), "tpr": tpr[0].tolist(), "fpr": fpr[0].tolist(),
+             "mean_delay_s": [None if not np.isfinite(x) else float(x) for x in delay[0]],
+             "own_threshold": {"tpr": float(tpr[0, one]), "fpr": float(fpr[0, one])}}
+    sensor = r["sensor"][windows.positives]
+    roc = {"overall": window_roc(o, windows), "gyro": window_roc(o, windows, sensor < 6),
+           "acc": window_roc(o, windows, sensor >= 6)}
+    klass = r["klass"][windows.positives]
+    for k in sorted(set(klass.tolist()) - {0}):
+        roc[f"class_{k}"] = window_roc(o, windows, klass == k)
+    paired = {"windows": o, "detected_at_fa": hits,
+              "point": {"detection": float(t), "delay_s": fa["delay_s_mean"], "auc": roc["overall"]["auc"]}}
+    return {"detection_at_false_alarm_rate": fa, "roc": roc, "window_curve": curve}, paired
+
+
+def _no_windows(note: str) -> dict:
+    empty = {"auc": None, "partial_auc_fpr_0_1": None, "partial_auc_fpr_0_01": None, "fpr": [], "tpr": [],
+             "thresholds": [], "n_positive": 0, "n_negative": 0, "note": note}
+    return {"detection_at_false_alarm_rate": {"detection_rate": None, "detection_rate_ci95": None,
+                                              "level": None, "note": note},
+            "roc": {"overall": empty, "gyro": empty, "acc": empty}, "window_curve": None}
+
+
+def score(ds, record: DetectorRecord | None = None, h_ref: float | None = None,
+          target_false_alarms_per_hour: float = DEFAULT_FALSE_ALARMS_PER_HOUR,
+          horizon_s: float = DEFAULT_HORIZON_S, windows: Windows | None = None) -> tuple[dict, dict]:
+    """Every metric of one detector on a dataset, and its per-run outcomes for the paired
+    comparisons.
 
     Parameters
     ----------
     ds : Dataset
         The dataset.
     record : DetectorRecord, optional
-        The detector; default the primary (``/verdicts``, ``/scores``).
+        The detector; default the primary.
     h_ref : float, optional
-        Scale of its scores (see :func:`run_table`).
+        Its threshold in its own units (reported).
     target_false_alarms_per_hour : float
-        The false-alarm rate (1 / ARL_FA, per hour; :mod:`.leaderboard`) at which the
-        detection rate of the operating curve is read.
+        r*, the false-alarm rate at which the detection probability is read.
+    horizon_s : float
+        H (s).
+    windows : Windows, optional
+        The dataset's time-matched windows (made here when not given; pass them to score
+        several detectors on the same windows).
 
     Returns
     -------
-    dict, JSON-serialisable.  Rates are None where undefined (no runs to divide by, and
-    isolation for a detection-only detector).
+    (metrics, paired): ``metrics`` the keys of ``metrics.json`` (None where undefined);
+    ``paired`` the (F,) correct diagnoses, the window outcomes and the (P,) detections at
+    the matched level (:func:`~.pairwise.compare`).
     """
-    r = run_table(ds, record, h_ref)
+    r = run_table(ds, record, h_ref, horizon_s)
     isolates = r["isolates"]
     fault, n = r["fault"], len(r["fault"])
     n_fault = int(fault.sum())
     detected = r["detected"]
     correct = correct_mask(r)
     delays = (r["post_time"] - r["onset"])[detected]
-    hours_ff = float(r["pre_hours"].sum())
-    isolated = detected & (r["post_sensor"] == r["sensor"])
+    hours = float(r["pre_hours"].sum())
+    on_test = float(r["time_on_test_h"].sum())
+    n_fa = int(r["false_alarm"].sum())
+    isolated = detected & (r["first_sensor"] == r["sensor"])
 
     def iso(value):  # isolation figures do not apply to a detector that names no sensor
         return value if isolates else None
@@ -257,33 +250,46 @@ def compute_metrics(ds, record: DetectorRecord | None = None, h_ref: float | Non
     m = {
         "dataset": ds.name, "paths": ds.paths, "config_hash": str(ds.attrs["config_hash"]),
         "paper_design_differences": design_differences(ds.config),
-        "n_detected_after_false_alarm": int((detected & (r["n_false"] > 0)).sum()),
+        "detector": r["name"], "isolates": isolates, "description": r["description"],
+        "h_ref": float(r["h_ref"]), "horizon_s": float(horizon_s),
         "n_runs": n, "n_fault_runs": n_fault, "n_fault_free_runs": int(n - n_fault),
-        "hours_fault_free": hours_ff,
+        "hours_fault_free": hours, "hours_on_test": on_test,
+        "protocol": "first alarm",
         "detection_rate": _rate(int(detected.sum()), n_fault),
         "missed_detection_rate": _rate(int(n_fault - detected.sum()), n_fault),
-        "false_alarms_per_hour": (float(r["n_false"].sum()) / hours_ff) if hours_ff > 0 else None,
-        "false_alarms_per_hour_ub95": poisson_upper_bound(int(r["n_false"].sum()), hours_ff),
-        "n_false_alarms": int(r["n_false"].sum()),
-        "runs_with_false_alarm": int((r["n_false"] > 0).sum()),
+        "n_undetected": int(n_fault - detected.sum()),
+        "n_late": int(r["late"].sum()),
+        "n_false_alarms": n_fa, "runs_with_false_alarm": n_fa,
+        "n_fault_runs_with_false_alarm": int((r["false_alarm"] & fault).sum()),
+        "false_alarms_per_hour": n_fa / on_test if on_test > 0 else None,
+        "false_alarms_per_hour_ub95": poisson_upper_bound(n_fa, on_test),
         "correct_diagnosis_rate": iso(_rate(int(correct.sum()), n_fault)),
         "n_correct": iso(int(correct.sum())),
         "isolation_accuracy": iso(_rate(int(isolated.sum()), int(detected.sum()))),
-        "n_undetected": int(n_fault - detected.sum()),
         "delay_s": _stats(delays),
         "ci95": {"detection_rate": wilson_interval(int(detected.sum()), n_fault),
                  "correct_diagnosis_rate": iso(wilson_interval(int(correct.sum()), n_fault)),
                  "isolation_accuracy": iso(wilson_interval(int(isolated.sum()), int(detected.sum()))),
-                 "false_alarm_run_rate": wilson_interval(int((r["n_false"] > 0).sum()), n)},
-        "detector": r["name"], "isolates": isolates, "description": r["description"],
-        "h_ref": float(r["h_ref"]),
+                 "false_alarm_run_rate": wilson_interval(n_fa, n)},
     }
-    rc = roc(r)
-    m["auc"] = rc["auc"]
-    m["roc"] = {"overall": rc,
-                "gyro": roc(r, r["sensor"] < 6), "acc": roc(r, r["sensor"] >= 6)}
-    for k in sorted(set(r["klass"][fault].tolist()) - {0}):
-        m["roc"][f"class_{k}"] = roc(r, r["klass"] == k)
+    S = r["record"].statistic_max
+    paired = {"isolates": isolates, "correct": correct[fault] if isolates else None,
+              "windows": None, "detected_at_fa": None,
+              "point": {"detection": None, "delay_s": None, "auc": None}}
+    if S is None:
+        note = "no statistic per stored interval (data version < 8, or /verdicts only)"
+        m["restart"] = None
+        m.update(_no_windows(note))
+    else:
+        m["restart"] = restart_metrics(S, r)
+        windows = matched_windows(r["runs"], horizon_s) if windows is None else windows
+        if len(windows.positives):
+            wm, pw = window_metrics(S, r, windows, target_false_alarms_per_hour)
+            m.update(wm)
+            paired.update(pw)
+        else:
+            m.update(_no_windows("no fault run has another run fault-free over its window"))
+    m["auc"] = m["roc"]["overall"]["auc"]
     per_sensor = {}
     table2 = {}
     for i, name in enumerate(SENSOR_NAMES):
@@ -308,15 +314,66 @@ def compute_metrics(ds, record: DetectorRecord | None = None, h_ref: float | Non
     m["per_sensor"] = per_sensor
     m["table2"] = table2
     m["confusion"], m["system_confusion"] = confusions(r)
-    m["false_alarm_budget"] = false_alarm_budget(r, hours_ff) if r["has_score"] else None
     m["operating_characteristic"] = operating_characteristic(r)
-    m["detection_at_false_alarm_rate"] = detection_at_false_alarm_rate(r, target_false_alarms_per_hour)
     kinds = fault_kinds(ds)
-    m["per_fault_kind"] = per_fault_kind(r, kinds)
+    auc_of = None
+    if paired["windows"] is not None:
+        def auc_of(sel, o=paired["windows"], w=windows):
+            return window_roc(o, w, sel[w.positives])["auc"]
+    m["per_fault_kind"] = per_fault_kind(r, kinds, auc_of)
     bias_unit = np.isin(kinds, BIAS_UNIT_KINDS)
     m["per_magnitude_bin"] = per_magnitude_bin(r, bias_unit)
     m["detectability"] = detectability(r, bias_unit, kinds)
-    return m
+    return m, paired
+
+
+def compute_metrics(ds, record: DetectorRecord | None = None, h_ref: float | None = None,
+                    target_false_alarms_per_hour: float = DEFAULT_FALSE_ALARMS_PER_HOUR,
+                    horizon_s: float = DEFAULT_HORIZON_S) -> dict:
+    """The metrics of one detector (:func:`score` without its paired outcomes)."""
+    return score(ds, record, h_ref, target_false_alarms_per_hour, horizon_s)[0]
+
+
+def operating_characteristic(r: dict) -> dict | None:
+    """The first-alarm protocol over the levels of the detector's operating curve.
+
+    At each level h of its normalised statistic, from the (B, G) first passages τ_pre(h)
+    (before the onset) and τ_post(h) (at or after it): the ARL to false alarm, Σ_runs
+    min(τ_pre(h), exposure) / #(runs with τ_pre(h)), the maximum-likelihood mean of an
+    exponential time to false alarm with the quiet runs censored (None, i.e. ∞, when no
+    run alarms); the detection fraction, the fault runs with no τ_pre(h) and a τ_post(h)
+    within H of the onset; the mean delay τ_post(h) − onset over them.
+
+    Returns
+    -------
+    dict of lists over the G levels, or None without a curve: ``levels``,
+    ``arl_false_alarm_h``, ``runs_with_pre_onset_alarm``, ``false_alarms_per_hour``,
+    ``mean_delay_s``, ``detection_fraction``, ``exposure_h``, ``horizon_s``.
+    """
+    curve = r.get("curve")
+    if curve is None:
+        return None
+    pre = np.asarray(curve.first_pre_s, dtype=np.float64)
+    post = np.asarray(curve.first_post_s, dtype=np.float64)
+    exposure_s = (r["pre_hours"] * 3600.0)[:, None]
+    alarmed = np.isfinite(pre)
+    k = alarmed.sum(0)
+    on_test_s = np.where(alarmed, np.minimum(pre, exposure_s), exposure_s).sum(0)
+    fault = r["fault"]
+    n_fault = int(fault.sum())
+    onset = np.where(fault, r["onset"], 0.0)[:, None]
+    hit = np.isfinite(post) & fault[:, None] & ~alarmed & (post - onset <= r["horizon_s"])
+    delay = np.where(hit, post - onset, 0.0)
+    n_hit = hit.sum(0)
+    return {
+        "levels": [float(h) for h in curve.levels],
+        "arl_false_alarm_h": [float(t / 3600.0 / n) if n else None for t, n in zip(on_test_s, k)],
+        "runs_with_pre_onset_alarm": [int(n) for n in k],
+        "false_alarms_per_hour": [float(n * 3600.0 / t) if t > 0 else None for t, n in zip(on_test_s, k)],
+        "mean_delay_s": [float(d / n) if n else None for d, n in zip(delay.sum(0), n_hit)],
+        "detection_fraction": [float(n / n_fault) if n_fault else None for n in n_hit],
+        "exposure_h": float(r["pre_hours"].sum()), "horizon_s": r["horizon_s"],
+    }
 
 
 def confusions(r: dict) -> tuple[dict, dict]:
@@ -380,12 +437,13 @@ def _group_rates(r: dict, sel: np.ndarray) -> dict:
             "delay_s": _stats(d)}
 
 
-def per_fault_kind(r: dict, kinds: np.ndarray) -> dict:
-    """:func:`_group_rates` and the ROC AUC per fault kind (step, ramp, …) of the fault runs."""
+def per_fault_kind(r: dict, kinds: np.ndarray, auc_of=None) -> dict:
+    """:func:`_group_rates` and the windows' ROC AUC (``auc_of(mask over runs)``, None without
+    windows) per fault kind (step, ramp, …) of the fault runs."""
     out = {}
     for kind in sorted(set(kinds[r["fault"]].tolist())):
         sel = r["fault"] & (kinds == kind)
-        out[kind] = _group_rates(r, sel) | {"auc": roc(r, sel)["auc"]}
+        out[kind] = _group_rates(r, sel) | {"auc": auc_of(sel) if auc_of is not None else None}
     return out
 
 
@@ -409,7 +467,7 @@ def per_magnitude_bin(r: dict, comparable=None) -> dict:
     """
     out = {}
     comparable = np.ones(len(r["sensor"]), bool) if comparable is None else comparable
-    for kind, sel, unit in (("gyro", r["sensor"] < 6, "deg/h"), ("acc", r["sensor"] >= 6, "ug")):
+    for kind, sel, unit in (("gyro", r["sensor"] < 6, "°/h"), ("acc", r["sensor"] >= 6, "µg")):
         sel = sel & r["fault"] & comparable
         mags = np.abs(r["magnitude"][sel])
         mags = mags[np.isfinite(mags) & (mags > 0)]
@@ -449,7 +507,7 @@ def detectability(r: dict, comparable: np.ndarray, kinds: np.ndarray) -> dict:
     from sklearn.linear_model import LogisticRegression
     success = correct_mask(r) if r["isolates"] else r["detected"]
     out = {}
-    for stype, sel, unit in (("gyro", r["sensor"] < 6, "deg/h"), ("acc", r["sensor"] >= 6, "ug")):
+    for stype, sel, unit in (("gyro", r["sensor"] < 6, "°/h"), ("acc", r["sensor"] >= 6, "µg")):
         base = sel & r["fault"] & comparable & np.isfinite(r["magnitude"]) & (r["magnitude"] != 0)
         rows = []
         for kind in ["all"] + sorted(set(kinds[base].tolist())):
@@ -478,26 +536,6 @@ def detectability(r: dict, comparable: np.ndarray, kinds: np.ndarray) -> dict:
         if rows:
             out[stype] = rows
     return out
-
-
-def false_alarm_budget(r: dict, hours_ff: float) -> dict:
-    """False-alarm rate and detection rate versus the threshold on d.
-
-    At each threshold h, k(h) = runs whose pre-onset score exceeds h (a run alarms at most
-    once in this count); the rate is k/T over the T fault-free hours, with its one-sided
-    95 % Poisson upper bound (see :func:`poisson_upper_bound`): with k = 0 the data say only
-    "below 3.0/T", never zero."""
-    fault = r["fault"]
-    n_fault = int(fault.sum())
-    grid = np.unique(np.concatenate([r["budget_grid"], [float(r["h_ref"])]]))
-    k = [int((r["score_pre"] > h).sum()) for h in grid]
-    return {
-        "threshold": grid.tolist(),
-        "hours_fault_free": hours_ff,
-        "runs_with_alarm": k,
-        "runs_with_alarm_per_hour": [float(n / hours_ff) if hours_ff else None for n in k],
-        "runs_with_alarm_per_hour_ub95": [poisson_upper_bound(n, hours_ff) for n in k],
-        "detection_rate": [_rate(int((r["score_post"][fault] > h).sum()), n_fault) for h in grid]}
 
 
 def class_delay_sums(rows, sums: dict | None = None) -> dict:

@@ -20,29 +20,36 @@ def _save(fig, path, rect=(0, 0, 1, 1)):
     return path
 
 
-def roc_figure(curves: dict[str, dict], path: str, title="ROC over the diagnosis threshold"):
-    """``curves``: label → roc dict (fpr, tpr, auc, operating_point)."""
-    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+def roc_figure(curves: dict[str, dict], path: str, title="ROC on time-matched windows"):
+    """``curves``: label → a window ROC (:func:`~drinsgen.evaluate.protocol.window_roc`: fpr,
+    tpr, auc, operating_point).  A label without a curve is listed, not dropped."""
+    fig, ax = plt.subplots(figsize=(5.8, 4.8))
+    missing = []
     for label, c in curves.items():
         if not c.get("fpr"):
+            missing.append(label)
             continue
         ax.plot(c["fpr"], c["tpr"], label=f"{label} (AUC {c['auc']:.3f})")
-        op = c["operating_point"]
-        if op["fpr"] is not None and op["tpr"] is not None:
+        op = c.get("operating_point") or {}
+        if op.get("fpr") is not None and op.get("tpr") is not None:
             ax.plot(op["fpr"], op["tpr"], "o", color=ax.lines[-1].get_color())
-    ax.plot([0, 1], [0, 1], ":", color="grey", lw=0.8)
-    ax.set_xlabel("false-alarm probability (runs with an alarm before onset)")
-    ax.set_ylabel("detection probability (fault runs)")
-    ax.set_title(title + "\n(dot: the dataset's own threshold)", fontsize=9)
+    ax.plot([0, 1], [0, 1], ":", color="grey", lw=0.8, label="chance (a clock)")
+    ax.set_xlabel("false-alarm probability\n(windows of H of runs fault-free there, same times)", fontsize=8)
+    ax.set_ylabel("detection probability (windows of H after the onset)", fontsize=8)
+    note = f"\nno statistic per interval: {', '.join(missing)}" if missing else ""
+    ax.set_title(f"{title}\n(threshold on the window maximum; dot: the detector's own threshold){note}",
+                 fontsize=8)
     ax.set_xlim(-0.01, 1.01)
     ax.set_ylim(-0.01, 1.01)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=7, loc="lower right")
     return _save(fig, path)
 
 
-def delay_figure(r: dict, path: str):
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
-    for ax, (kind, sel, unit) in zip(axes, [("gyro", r["sensor"] < 6, "deg/h"),
+def delay_figure(r: dict, path: str, title: str):
+    """Detection delays (first-alarm protocol) per fault magnitude, per sensor type, with the
+    missed runs counted above each box."""
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4.0))
+    for ax, (kind, sel, unit) in zip(axes, [("gyro", r["sensor"] < 6, "°/h"),
                                              ("accelerometer", r["sensor"] >= 6, "µg")]):
         m = sel & r["fault"] & r["detected"]
         mags = sorted(set(r["magnitude"][sel & r["fault"]].tolist()))
@@ -55,13 +62,15 @@ def delay_figure(r: dict, path: str):
                     ax.annotate(f"{mi} missed", (k + 1, ax.get_ylim()[1]), ha="center", va="top", fontsize=7)
         ax.set_xlabel(f"fault magnitude ({unit})")
         ax.set_ylabel("detection delay (s)")
-        ax.set_title(kind)
+        ax.set_title(kind, fontsize=9)
+    fig.suptitle(title, fontsize=9)
     return _save(fig, path)
 
 
-def confusion_figure(conf: dict, path: str):
+def confusion_figure(conf: dict, path: str, title: str):
     mat = np.asarray(conf["matrix"])
-    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    fig, ax = plt.subplots(figsize=(6.5, 5.8))
+    ax.set_title(title, fontsize=9)
     im = ax.imshow(mat, cmap="Blues")
     ax.set_xticks(range(mat.shape[1]), conf.get("column_labels", conf["labels"]), rotation=70, fontsize=7)
     ax.set_yticks(range(len(conf["labels"])), conf["labels"], fontsize=7)
@@ -73,39 +82,6 @@ def confusion_figure(conf: dict, path: str):
     ax.set_xlabel("isolated sensor (first confirmed alarm)")
     ax.set_ylabel("true faulty sensor")
     fig.colorbar(im, ax=ax, shrink=0.7)
-    return _save(fig, path)
-
-
-def budget_figure(b: dict, path: str, threshold: float):
-    """False-alarm rate versus the threshold: the one-sided 95 % Poisson upper bound (what
-    the fault-free hours can rule out; never zero), with the observed rate k/T where k > 0."""
-    fig, ax = plt.subplots(figsize=(6.2, 5.0))
-    th = np.asarray(b["threshold"])
-    ub = np.array([np.nan if v is None else v for v in b["runs_with_alarm_per_hour_ub95"]], dtype=float)
-    fa = np.array([np.nan if v is None else v for v in b["runs_with_alarm_per_hour"]], dtype=float)
-    hours = b["hours_fault_free"]
-    ax.loglog(th, ub, label="false-alarm rate, 95 % upper bound (Poisson)")
-    observed = np.where(fa > 0, fa, np.nan)
-    if np.isfinite(observed).any():
-        ax.loglog(th, observed, ls="--", lw=0.9, color="tab:blue", label="false-alarm rate, observed k/T (k > 0)")
-    ax.axvline(threshold, ls="--", color="k", lw=0.8, label=f"dataset threshold {threshold:g}")
-    ax.set_xlabel("threshold on the diagnosis function d")
-    ax.set_ylabel("false-alarm rate (runs alarming before onset\nper fault-free hour)")
-    det = [np.nan if v is None else v for v in b["detection_rate"]]
-    ax2 = ax.twinx()
-    ax2.semilogx(th, det, color="tab:green", label="detection rate")
-    ax2.set_ylabel("detection rate (fault runs)", color="tab:green")
-    ax2.set_ylim(0, 1.05)
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2,
-              frameon=False)
-    low = np.nanmin(np.concatenate([ub, observed, [np.inf]]))
-    if np.isfinite(low):
-        ax.set_ylim(bottom=low / 2)
-    floor = f"; with no alarm the bound is 3.0/T = {3.0 / hours:.2g} /h" if hours else ""
-    ax.set_title(f"false-alarm budget over T = {hours:.0f} fault-free hours\n"
-                 f"k runs alarming before onset: bound χ²₀.₉₅(2k+2)/(2T){floor}", fontsize=8)
     return _save(fig, path)
 
 
@@ -181,37 +157,70 @@ def traces_figure(ds, r: dict, path: str, threshold=100.0, runs=None):
     return _save(fig, path, rect=(0, 0.6 / fig.get_figheight(), 1, 1 - 0.55 / fig.get_figheight()))
 
 
-def arl_delay_figure(detectors: dict[str, dict], path: str):
-    """Operating characteristic of every detector with an operating curve: mean time to a
-    false alarm (ARL, h, log) against the mean detection delay, over the levels."""
-    fig, ax = plt.subplots(figsize=(6.0, 4.6))
-    drawn = 0
+def arl_delay_figure(detectors: dict[str, dict], path: str, title: str):
+    """Operating characteristic (first-alarm protocol) of every detector with an operating
+    curve: ARL to false alarm (h, log) against the mean delay of the detections within H,
+    over the levels; the detectors without a curve are named on the figure.  None (no
+    figure) when no detector has a curve."""
+    drawn, missing = [], []
     for name, m in detectors.items():
         oc = m.get("operating_characteristic")
-        if not oc:
-            continue
-        pts = [(d, a) for d, a in zip(oc["mean_delay_s"], oc["arl_false_alarm_h"]) if d is not None and a is not None]
-        if not pts:
-            continue
+        pts = [(d, a) for d, a in zip(oc["mean_delay_s"], oc["arl_false_alarm_h"])
+               if d is not None and a is not None] if oc else []
+        (drawn if pts else missing).append((name, pts))
+    if not drawn:
+        return None
+    fig, ax = plt.subplots(figsize=(6.0, 4.8))
+    for name, pts in drawn:
         d, a = np.array(pts).T
         ax.semilogy(d, a, ".-", ms=3, label=name)
-        drawn += 1
-    ax.set_xlabel("mean detection delay (s; first exceedance − onset, detected fault runs)")
+    ax.set_xlabel("mean detection delay (s; detections within H, first alarm)")
     ax.set_ylabel("ARL to false alarm (h; censored exponential MLE)")
-    ax.set_title("operating characteristic over the detector's threshold\n"
-                 "(levels where no run alarms before its onset, ARL = ∞, are not drawn)", fontsize=8)
-    if drawn:
-        ax.legend(fontsize=8)
-    else:
-        ax.text(0.5, 0.5, "no detector with an operating curve", ha="center", va="center",
-                transform=ax.transAxes)
+    note = ("\nnot drawn (no operating curve or no finite point): " + ", ".join(n for n, _ in missing)) \
+        if missing else ""
+    ax.set_title(f"{title}\noperating characteristic over the threshold (first-alarm protocol; levels "
+                 f"with no false alarm, ARL = ∞, are off the axis){note}", fontsize=7.5)
+    ax.legend(fontsize=7)
     return _save(fig, path)
 
 
-def delay_by_magnitude_figure(detectors: dict[str, dict], path: str):
-    """Mean detection delay per magnitude bin (geometric bin centre), one line per detector."""
+def matched_fa_figure(detectors: dict[str, dict], path: str, title: str):
+    """The ranking quantity's curve: over the levels of each detector's statistic, the
+    detection probability within H against the false-alarm probability of the time-matched
+    windows (alarms raised in the window), with p* (the matched rate) and each detector's
+    chosen level marked; a clock lies on the diagonal.  None when no detector has windows."""
+    drawn = [(n, m) for n, m in detectors.items() if m.get("window_curve")]
+    if not drawn:
+        return None
+    fig, ax = plt.subplots(figsize=(6.0, 4.8))
+    target = None
+    for name, m in drawn:
+        c, fa = m["window_curve"], m["detection_at_false_alarm_rate"]
+        order = np.argsort(c["fpr"])
+        ax.plot(np.asarray(c["fpr"])[order], np.asarray(c["tpr"])[order], ".-", ms=2, lw=0.8,
+                label=f"{name}: {100 * fa['detection_rate']:.1f} % at p*")
+        ax.plot(fa["false_share"], fa["detection_rate"], "o", color=ax.lines[-1].get_color())
+        target = fa["target_share"]
+    ax.plot([0, 1], [0, 1], ":", color="grey", lw=0.8, label="chance (a clock)")
+    if target is not None:
+        ax.axvline(target, color="k", lw=0.8, ls="--", label=f"p* = {target:.3g}")
+    ax.set_xscale("symlog", linthresh=1e-3)
+    ax.set_xlim(0, 1.05)
+    ax.set_ylim(-0.01, 1.01)
+    ax.set_xlabel("false-alarm probability: an alarm raised in a time-matched fault-free window", fontsize=8)
+    ax.set_ylabel("detection probability: an alarm raised within H after the onset", fontsize=8)
+    ax.set_title(f"{title}\ndetection within H at a matched false-alarm rate (dot: the level the "
+                 "leaderboard reads)", fontsize=8)
+    ax.legend(fontsize=6.5, loc="lower right")
+    return _save(fig, path)
+
+
+def delay_by_magnitude_figure(detectors: dict[str, dict], path: str, title: str):
+    """Mean detection delay (first-alarm protocol) per magnitude bin (geometric bin centre),
+    one line per detector, its false-alarm rate in the legend; a delay of 0 s stays on the
+    (symmetric-log) axis."""
     from matplotlib.ticker import NullFormatter
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 4.2))
     for ax, (kind, unit) in zip(axes, (("gyro", "°/h"), ("acc", "µg"))):
         centres = set()
         for name, m in detectors.items():
@@ -219,15 +228,51 @@ def delay_by_magnitude_figure(detectors: dict[str, dict], path: str):
             if rows:
                 x = [np.sqrt(b["lo"] * b["hi"]) for b in rows]
                 centres.update(x)
-                # log-log: delays of detectors an order of magnitude apart stay readable
-                ax.loglog(x, [b["delay_s"]["mean"] for b in rows], "o-", label=name)
+                fa = m.get("false_alarms_per_hour")
+                rate = "–" if fa is None else f"{fa:.2g}"
+                ax.plot(x, [b["delay_s"]["mean"] for b in rows], "o-", label=f"{name} ({rate} false alarms/h)")
+        ax.set_xscale("log")
+        ax.set_yscale("symlog", linthresh=10.0)
         if centres:
-            # the bins often span less than a decade: label the bin centres, not log minor ticks
             ticks = sorted(centres)
             ax.set_xticks(ticks, [f"{c:.4g}" for c in ticks])
             ax.xaxis.set_minor_formatter(NullFormatter())
         _label(ax, kind, f"|fault magnitude| ({unit}), bin centre", "mean detection delay (s)")
+    fig.suptitle(f"{title}: delays of the detections within H (first alarm)", fontsize=9)
     return _save(fig, path)
+
+
+def pairwise_figure(comparisons: dict, names: list[str], path: str, title: str):
+    """Holm-adjusted p-values of the exact McNemar tests between every pair of detectors:
+    detection within H at the matched false-alarm rate (left) and correct diagnosis (right,
+    isolating detectors); a cell below α is a significant difference.  None without pairs."""
+    if not comparisons.get("pairs"):
+        return None
+    tests = [("detection_at_fa", "detection within H at the matched rate"),
+             ("correct_diagnosis", "correct diagnosis")]
+    tests = [t for t in tests if any(t[0] in row for row in comparisons["pairs"])]
+    n = len(names)
+    fig, axes = plt.subplots(1, len(tests), figsize=(4.2 * len(tests) + 0.8, 0.45 * n + 2.6), squeeze=False)
+    for ax, (key, label) in zip(axes[0], tests):
+        mat = np.full((n, n), np.nan)
+        for row in comparisons["pairs"]:
+            if key in row and row[key].get("p_holm") is not None:
+                i, j = names.index(row["a"]), names.index(row["b"])
+                mat[i, j] = mat[j, i] = row[key]["p_holm"]
+        im = ax.imshow(mat, cmap="RdYlGn", vmin=0, vmax=1)
+        for i in range(n):
+            for j in range(n):
+                if np.isfinite(mat[i, j]):
+                    ax.text(j, i, f"{mat[i, j]:.2g}" + ("*" if mat[i, j] < comparisons["alpha"] else ""),
+                            ha="center", va="center", fontsize=6.5)
+        ax.set_xticks(range(n), names, rotation=60, fontsize=7)
+        ax.set_yticks(range(n), names, fontsize=7)
+        ax.set_title(f"{label}\n(* Holm-adjusted p < {comparisons['alpha']:g})", fontsize=8)
+    fig.colorbar(im, ax=list(axes[0]), shrink=0.7, label="p (Holm)")
+    fig.suptitle(f"{title}: paired comparisons on the same runs (exact McNemar)", fontsize=9)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
 
 
 def _label(ax, sensor_type: str, xlabel: str, ylabel: str) -> None:
@@ -239,7 +284,7 @@ def _label(ax, sensor_type: str, xlabel: str, ylabel: str) -> None:
         ax.legend(fontsize=7)
 
 
-def detectability_figure(detectors: dict[str, dict], path: str):
+def detectability_figure(detectors: dict[str, dict], path: str, title: str = ""):
     """P(correct diagnosis) (P(detected) for a detection-only detector) against |magnitude|:
     per magnitude bin (markers) and the logistic fit over all bias kinds (line), one colour
     per detector, per sensor type."""
@@ -265,32 +310,41 @@ def detectability_figure(detectors: dict[str, dict], path: str):
                 ax.plot([], [], "o", color=colour, label=name)
         ax.set_ylim(-0.03, 1.03)
         _label(ax, stype, f"|fault magnitude| ({unit})", "P(correct diagnosis)")
+    fig.suptitle(f"{title}: detectability (P(detected) for a detection-only detector)", fontsize=9)
     return _save(fig, path)
 
 
-def detector_figures(detectors: dict[str, dict], folder: str) -> list[str]:
-    """The leaderboard's figures: ROC, operating characteristic and delay per magnitude of
-    every detector, each on one figure."""
+def detector_figures(detectors: dict[str, dict], folder: str, comparisons: dict | None = None,
+                     dataset: str = "") -> list[str]:
+    """The leaderboard's figures, every detector on each: ROC, detection at the matched
+    false-alarm rate, operating characteristic, delay per magnitude, detectability and the
+    paired comparisons (a figure with nothing to show is not written)."""
     os.makedirs(folder, exist_ok=True)
-    return [roc_figure({name: m["roc"]["overall"] for name, m in detectors.items()},
-                       os.path.join(folder, "roc_detectors.png"), title="ROC of every detector"),
-            arl_delay_figure(detectors, os.path.join(folder, "arl_delay.png")),
-            delay_by_magnitude_figure(detectors, os.path.join(folder, "delay_by_magnitude_detectors.png")),
-            detectability_figure(detectors, os.path.join(folder, "detectability.png"))]
+    out = [roc_figure({name: m["roc"]["overall"] for name, m in detectors.items()},
+                      os.path.join(folder, "roc_detectors.png"), title=f"{dataset}: ROC on time-matched windows"),
+           matched_fa_figure(detectors, os.path.join(folder, "detection_at_fa.png"), dataset),
+           arl_delay_figure(detectors, os.path.join(folder, "arl_delay.png"), dataset),
+           delay_by_magnitude_figure(detectors, os.path.join(folder, "delay_by_magnitude_detectors.png"), dataset),
+           detectability_figure(detectors, os.path.join(folder, "detectability.png"), dataset)]
+    if comparisons:
+        out.append(pairwise_figure(comparisons, list(detectors), os.path.join(folder, "pairwise.png"), dataset))
+    return [p for p in out if p]
 
 
 def all_figures(ds, r, m, folder, traces="summary") -> list[str]:
+    """The primary detector's figures (ROC per sensor type, delays, confusion, traces)."""
     os.makedirs(folder, exist_ok=True)
-    h = float(r["h_ref"])
+    who = f"{m['detector']} on {ds.name}"
+    threshold = float(ds.thresholds[0])
     out = [roc_figure({"all faults": m["roc"]["overall"], "gyro": m["roc"]["gyro"],
-                       "accelerometer": m["roc"]["acc"]}, os.path.join(folder, "roc.png")),
-           delay_figure(r, os.path.join(folder, "delay_vs_magnitude.png")),
-           confusion_figure(m["confusion"], os.path.join(folder, "confusion.png")),
-           budget_figure(m["false_alarm_budget"], os.path.join(folder, "false_alarm_budget.png"), h),
-           traces_figure(ds, r, os.path.join(folder, "traces.png"), threshold=h)]
+                       "accelerometer": m["roc"]["acc"]}, os.path.join(folder, "roc.png"),
+                      title=f"{who}: ROC on time-matched windows"),
+           delay_figure(r, os.path.join(folder, "delay_vs_magnitude.png"), who),
+           confusion_figure(m["confusion"], os.path.join(folder, "confusion.png"), f"{who}: first alarm"),
+           traces_figure(ds, r, os.path.join(folder, "traces.png"), threshold=threshold)]
     if traces == "per_run":
         for run in np.nonzero(r["fault"])[0]:
             name = SENSOR_NAMES[r["sensor"][run]]
             out.append(traces_figure(ds, r, os.path.join(folder, f"trace_run{run:04d}_{name}.png"),
-                                     threshold=h, runs=[run]))
+                                     threshold=threshold, runs=[run]))
     return [p for p in out if p]

@@ -18,8 +18,15 @@ trajectory (B rows, any order, each of the dataset's ``/labels/trajectory_index`
   ``score > 1``, or iff ``score > threshold`` with a scalar ``threshold`` (CSV: a section
   ``# score`` whose header after ``trajectory_index`` holds the times).
 
-Without events a run's only alarm is the first: one before the onset is a false alarm and
-the run is not detected.  The scorer, not the detector, splits at the labelled onset.
+Which field decides (``datasets/README.md``): the first-alarm protocol (correct diagnosis,
+Table 2) is scored on ``alarm`` / ``time_s`` / ``sensor``; the restart protocol and the
+time-matched windows on the score where one is given (its maximum over each stored
+interval, alarm iff > threshold), else on the events (an alarm raised in the interval of
+each), else on the first alarms alone.  A file whose fields contradict one another (an alarm
+with its score never over the threshold, a score over it with no alarm or before the first
+alarm, an event where the score is under it, a first event that is not ``time_s``) is
+refused.  The scorer, not the detector, splits at the labelled onset: an alarm before it is
+a false alarm, never a detection.
 """
 
 from __future__ import annotations
@@ -35,7 +42,8 @@ import numpy as np
 from drinsgen.io.data import DatasetError, open_dataset
 from drinsgen.io.storage import read_detector
 from drinsgen.io.definitions import (N_SENSORS, PASSAGE_LEVELS, SENSOR_NAMES, DetectorRecord,
-                                     OperatingCurve, Verdicts, first_passages)
+                                     OperatingCurve, Verdicts, first_passages, interval_index,
+                                     interval_max)
 
 #: file extension → format
 FORMATS = {".h5": "hdf5", ".hdf5": "hdf5", ".npz": "npz", ".csv": "csv"}
@@ -407,21 +415,18 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
             raise PredictionsError(f"{path}: events: the first event of trajectory_index {ds_index[b]} "
                                    f"({f_time[b]:g} s, sensor {f_sensor[b]}) is not its time_s/sensor "
                                    f"({time_s[b]:g} s, sensor {sensor[b]})")
-        pre = ev_time < onset[ev_pos]
-        n_pre = np.bincount(ev_pos[pre], minlength=B)
-        post_alarm, post_sensor, post_time = np.zeros(B, bool), np.full(B, -1), np.full(B, np.nan)
-        p = ev_pos[~pre]
-        if len(p):
-            k = np.unique(p, return_index=True)[1]
-            post_alarm[p[k]] = True
-            post_sensor[p[k]], post_time[p[k]] = ev_sensor[~pre][k], ev_time[~pre][k]
-    else:  # the first alarm is the only one known
+    else:  # without a list, a file declares one alarm per alarming run: its first
+        ev_pos = np.flatnonzero(alarm)
+        ev_time, ev_sensor = time_s[ev_pos], sensor[ev_pos]
         n_alarms = alarm.astype(np.int64)
-        before = alarm & (time_s < onset)
-        n_pre = before.astype(np.int64)
-        post_alarm = alarm & ~before
-        post_sensor = np.where(post_alarm, sensor, -1)
-        post_time = np.where(post_alarm, time_s, np.nan)
+    pre = ev_time < onset[ev_pos]
+    n_pre = np.bincount(ev_pos[pre], minlength=B)
+    post_alarm, post_sensor, post_time = np.zeros(B, bool), np.full(B, -1), np.full(B, np.nan)
+    p = ev_pos[~pre]
+    if len(p):  # the first alarm raised at or after the onset
+        k = np.unique(p, return_index=True)[1]
+        post_alarm[p[k]] = True
+        post_sensor[p[k]], post_time[p[k]] = ev_sensor[~pre][k], ev_time[~pre][k]
 
     threshold = 1.0
     if "threshold" in raw:
@@ -431,6 +436,7 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
             threshold = math.nan
         if not (math.isfinite(threshold) and threshold > 0):
             raise PredictionsError(f"{path}: threshold: {raw['threshold']!r}; must be a positive number")
+    grid = np.asarray(ds.time_s, dtype=np.float64)
     score_pre = score_post = np.full(B, np.nan)
     curve = None
     if "score" in raw:
@@ -451,6 +457,9 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
             raise PredictionsError(f"{path}: score: infinite values; allowed: finite numbers, NaN where "
                                    "the statistic has no value")
         s = score[pos] / threshold
+        _check_score_against_alarms(s, t, alarm, time_s, ds_index, path)
+        if present:
+            _check_events_against_score(s, t, ev_pos, ev_time, ds_index, path)
         pre_mask = t[None, :] < onset[:, None]
         # max before / from the onset; NaN where a run has no sample on that side
         with np.errstate(invalid="ignore"):
@@ -461,19 +470,14 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
         score_post[np.isneginf(score_post)] = np.nan
         first_pre, first_post = first_passages(s, t, onset, PASSAGE_LEVELS)
         curve = OperatingCurve(PASSAGE_LEVELS.copy(), first_pre, first_post)
-        # the built-in records' detection is the first sample at or after the onset with the
-        # alarm on, so an alarm raised before the onset and still on is a detection there;
-        # the score (alarm iff above the threshold) says whether it was still on, which the
-        # alarms' times alone do not
-        on = alarm[:, None] & ~pre_mask & (s > 1.0)  # NaN compares false
-        t_on = np.where(on.any(1), t[on.argmax(1)], np.nan)
-        for b in np.nonzero(np.isfinite(t_on) & ~(post_time <= t_on))[0]:
-            # blamed: the sensor of the latest alarm raised at or before that sample
-            raised = sensor[b]
-            if present:
-                mine = (ev_pos == b) & (ev_time <= t_on[b])
-                raised = ev_sensor[mine][-1] if mine.any() else sensor[b]
-            post_alarm[b], post_time[b], post_sensor[b] = True, t_on[b], raised
+        series = interval_max(s, t, grid)
+    else:
+        # no statistic: the alarms themselves, 2 (over the threshold 1) in every interval
+        # that holds one, 0 elsewhere
+        series = np.zeros((B, len(grid)))
+        k = interval_index(grid, ev_time)
+        inside = k < len(grid)
+        series[ev_pos[inside], k[inside]] = 2.0
 
     isolates = bool((sensor[alarm] >= 0).any())
     if "isolates" in raw:
@@ -490,8 +494,41 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
     name = name or str(raw.get("detector") or os.path.splitext(os.path.basename(path))[0])
     v = Verdicts(alarm, sensor, time_s, post_alarm, post_sensor, post_time, n_alarms.astype(np.int64),
                  n_pre.astype(np.int64), score_pre, score_post)
-    record = DetectorRecord(name, v, curve, isolates, str(raw.get("description", "")))
+    record = DetectorRecord(name, v, curve, isolates, str(raw.get("description", "")), series)
     return Predictions(record, threshold, path)
+
+
+def _check_score_against_alarms(s, t, alarm, time_s, ds_index, path) -> None:
+    """Refuse a file whose score contradicts its alarms (alarm iff score > threshold): a run
+    with its score over the threshold but no alarm, an alarm with the score never over it,
+    or a first alarm later than the first sample over it (the score raised one earlier)."""
+    over = np.nan_to_num(s, nan=-np.inf) > 1.0
+    any_over = over.any(1)
+    first_over = np.where(any_over, t[np.argmax(over, 1)], np.nan)
+    for bad, why in ((any_over & ~alarm, "its score exceeds the threshold but alarm is false"),
+                     (alarm & ~any_over, "alarm is true but its score never exceeds the threshold"),
+                     (alarm & any_over & (first_over < time_s),
+                      "its score exceeds the threshold before its first alarm's time_s")):
+        if bad.any():
+            b = int(np.flatnonzero(bad)[0])
+            raise PredictionsError(f"{path}: score: trajectory_index {ds_index[b]}: {why} (alarm iff "
+                                   "score > threshold: the score, alarm and time_s must agree)")
+
+
+
+def _check_events_against_score(s, t, ev_pos, ev_time, ds_index, path) -> None:
+    """Refuse events where the score says there is no alarm: the first score sample at or
+    after each event must be over the threshold (the score decides the restart protocol and
+    the windows, so it must show every alarm the events declare)."""
+    k = np.searchsorted(t, ev_time, side="left")
+    inside = k < len(t)
+    over = np.ones(len(ev_time), bool)
+    over[inside] = np.nan_to_num(s[ev_pos[inside], k[inside]], nan=-np.inf) > 1.0
+    if not over.all():
+        e = int(np.flatnonzero(~over)[0])
+        raise PredictionsError(f"{path}: events: trajectory_index {ds_index[ev_pos[e]]}: an event at "
+                               f"{ev_time[e]:g} s where the score is not over the threshold (at "
+                               f"{t[k[e]]:g} s, the first sample after it); alarm iff score > threshold")
 
 
 def _dataset_order(index: np.ndarray, ds_index: np.ndarray) -> np.ndarray:
@@ -534,8 +571,9 @@ def _load_record_file(path: str, ds, name: str | None) -> Predictions:
     curve = record.curve
     if curve is not None:
         curve = OperatingCurve(curve.levels, curve.first_pre_s[pos], curve.first_post_s[pos])
+    series = None if record.statistic_max is None else record.statistic_max[pos]
     return Predictions(DetectorRecord(name or attr_name or record.name, v, curve, record.isolates,
-                                      record.description), 1.0, path)
+                                      record.description, series), 1.0, path)
 
 
 # --- writing ---------------------------------------------------------------------------

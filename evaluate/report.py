@@ -43,16 +43,23 @@ def headline(m: dict) -> list[str]:
     correct = (f"correct diagnosis {m['n_correct']}/{m['n_fault_runs']} = {_pct(m['correct_diagnosis_rate'])}"
                f"{_ci(m['ci95']['correct_diagnosis_rate'])}{paper_ref}") if m.get("isolates", True) \
         else f"correct diagnosis {NOT_ISOLATING}"
+    fa = m.get("detection_at_false_alarm_rate") or {}
+    h = _num((m.get("horizon_s") or 0) / 3600.0, "{:g}")
+    at_fa = (f"detection within {h} h at {fa['target_per_hour']:g} false alarms/h (time-matched windows) "
+             f"{_pct(fa['detection_rate'])}{_ci(fa['detection_rate_ci95'])}, "
+             f"mean delay {_num(fa['delay_s_mean'])} s, AUC {_num(m['auc'], '{:.4f}')}"
+             if fa.get("detection_rate") is not None else "no statistic per interval: no time-matched windows")
     return [
-        f"{m['dataset']}: {m['n_runs']} runs ({m['n_fault_runs']} with a fault, "
-        f"{m['n_fault_free_runs']} fault-free), {m['hours_fault_free']:.0f} fault-free hours",
+        f"{m['dataset']} ({m.get('detector')}): {m['n_runs']} runs ({m['n_fault_runs']} with a fault, "
+        f"{m['n_fault_free_runs']} fault-free), {m['hours_fault_free']:.0f} pre-onset hours",
         correct,
-        f"detection rate {_pct(m['detection_rate'])}{_ci(m['ci95']['detection_rate'])}, "
+        f"first alarm: detection within {h} h {_pct(m['detection_rate'])}{_ci(m['ci95']['detection_rate'])}, "
         f"isolation accuracy {_iso(m, m['isolation_accuracy'])}, "
-        f"false alarms {m['n_false_alarms']} ({_num(m['false_alarms_per_hour'], '{:.2e}')} per hour), "
-        f"AUC {_num(m['auc'], '{:.4f}')}",
+        f"{m['n_false_alarms']} runs with a false alarm first "
+        f"({_num(m['false_alarms_per_hour'], '{:.2e}')} per hour on test)",
         f"delay: mean {_num(m['delay_s']['mean'])} s, median {_num(m['delay_s']['median'])} s, "
-        f"p90 {_num(m['delay_s']['p90'])} s; {m['n_undetected']} fault runs never detected",
+        f"p90 {_num(m['delay_s']['p90'])} s; {m['n_undetected']} fault runs not detected within {h} h",
+        at_fa,
     ]
 
 
@@ -86,12 +93,46 @@ def _rate_ci(x, ci, isolates=True):
 
 
 def leaderboard_line(rows: list[dict]) -> str:
-    """The leaderboard in one line: ``leaderboard: 1 a (correct 97.50 %), – b (AUC 0.9312)``."""
+    """The leaderboard in one line: ``leaderboard: 1 a (detection at FA 97.5 %), 2 b (…)``."""
     def one(w):
-        key = (f"correct {_pct(w['correct_diagnosis_rate'])}" if w["isolates"]
-               else f"AUC {_num(w['auc'], '{:.4f}')}, detection only")
-        return f"{_num(w['rank'], '{:d}')} {w['detector']} ({key})"
+        return (f"{_num(w['detection_rank'], '{:d}')} {w['detector']} "
+                f"(detection at FA {_pct(w['detection_rate_at_fa'])})")
     return "leaderboard: " + ", ".join(one(w) for w in rows)
+
+
+def _p(x) -> str:
+    return "–" if x is None else f"{x:.3g}"
+
+
+def pairwise_markdown(c: dict | None) -> list[str]:
+    """The paired comparisons: per pair, the McNemar tests (Holm-adjusted p) and the
+    bootstrap differences with their 95 % intervals."""
+    if not c or not c.get("pairs"):
+        return []
+    sig = c["n_significant"]
+    lines = ["", f"Paired comparisons on the same runs ({c['n_pairs']} pairs; exact McNemar tests, "
+             f"{c['bootstrap_resamples']} paired bootstrap resamples of the positive windows; p: "
+             f"Holm-adjusted over the pairs; significant at α = {c['alpha']:g}: "
+             f"{sig.get('detection_at_fa', 0)} pairs in DR@FA, {sig.get('correct_diagnosis', 0)} in "
+             "correct diagnosis):", "",
+             "| A | B | DR@FA: A only / B only, p | correct diagnosis: A only / B only, p | "
+             "Δ DR@FA [95 %], p | Δ AUC [95 %] | Δ delay at FA (s) [95 %] |", "|---" * 7 + "|"]
+
+    def mc(t):
+        return "–" if t is None else f"{t['a_only']} / {t['b_only']}, {_p(t.get('p_holm'))}"
+
+    def bs(t, fmt="{:+.3f}", with_p=False):
+        if not t or t.get("difference") is None:
+            return "–"
+        lo, hi = t["ci95"]
+        p = f", {_p(t.get('p_holm'))}" if with_p else ""
+        return f"{fmt.format(t['difference'])} [{fmt.format(lo)}, {fmt.format(hi)}]{p}"
+
+    for row in c["pairs"]:
+        lines.append(f"| `{row['a']}` | `{row['b']}` | {mc(row.get('detection_at_fa'))} | "
+                     f"{mc(row.get('correct_diagnosis'))} | {bs(row.get('bootstrap_detection'), with_p=True)} | "
+                     f"{bs(row.get('bootstrap_auc'))} | {bs(row.get('bootstrap_delay_s'), '{:+.0f}')} |")
+    return lines
 
 
 def _bin(b: dict) -> str:
@@ -101,32 +142,42 @@ def _bin(b: dict) -> str:
 
 
 def leaderboard_markdown(m: dict) -> list[str]:
-    """The leaderboard section: one row per detector, then per fault kind and magnitude bin."""
+    """The leaderboard section: one row per detector, the paired comparisons, then per fault
+    kind and magnitude bin."""
     rows = m["leaderboard"]
     target = rows[0]["fa_target_per_hour"] if rows else None
+    h = _num((m.get("horizon_s") or 0) / 3600.0, "{:g}")
     lines = ["", "## Leaderboard", "",
              "Every detector of this dataset (its `/detectors/<name>` groups, or the primary from "
-             "`/verdicts`) and every predictions file. Rank: isolating detectors by correct-diagnosis "
-             "rate, then ROC AUC, then detection rate; detection-only detectors (no rank) follow by "
-             "detection rank, which orders every detector by ROC AUC, then detection rate at "
-             f"{_num(target, '{:g}')} false alarms per fault-free hour (DR@FA, read from the operating "
-             "curve; – without one), then detection rate; both then by the shorter mean delay, and "
-             "detectors equal in every key share a rank. pAUC: partial AUC up to that FPR, "
-             "standardised (McClish; 0.5 chance, 1 perfect). Brackets: 95 % Wilson intervals.", "",
-             "| rank | detection rank | detector | AUC | pAUC ≤ 0.01 | pAUC ≤ 0.1 | DR@FA | detection rate "
-             "| false alarms/h (≤ 95 % bound) | delay mean / median / p90 (s) | isolation accuracy "
-             "| correct diagnosis |",
-             "|---" * 12 + "|"]
+             f"`/verdicts`) and every predictions file. **Detection rank** (the order of the table): by the "
+             f"detection probability within H = {h} h at {_num(target, '{:g}')} false alarms per hour "
+             "(DR@FA), on time-matched windows (each fault run's H after its onset against the same span "
+             "of runs fault-free there: a statistic of time alone scores its false-alarm share); a "
+             "detector's rank is 1 + the number of detectors significantly better (exact McNemar on the "
+             "same windows, Holm-corrected, α = 0.05), so detectors that do not differ share a rank. "
+             "**Rank** (isolating detectors): the same by correct diagnosis (the paper's, first-alarm "
+             "protocol). First alarm: a run's first alarm decides it (before the onset: a false alarm, "
+             f"never a detection; within {h} h after it: a detection). Restart: the test re-armed after "
+             "each alarm, at the stored interval's resolution; ARL: pre-onset time not in alarm per "
+             "false alarm. Brackets: 95 % Wilson intervals.", "",
+             "| detection rank | rank | detector | DR@FA | delay at FA (s) | AUC | first alarm: detection "
+             "| false alarms/h (≤ 95 % bound) | delay mean / median / p90 (s) | restart: detection | "
+             "restart: ARL (h) | isolation accuracy | correct diagnosis |",
+             "|---" * 13 + "|"]
     for w in rows:
+        arl = w["restart_arl_h"]
+        arl = "∞" if arl is None and w["restart_detection_rate"] is not None else _num(arl, "{:.3g}")
         lines.append(
-            f"| {_num(w['rank'], '{:d}')} | {w['detection_rank']} | `{w['detector']}` | {_num(w['auc'], '{:.4f}')} | "
-            f"{_num(w['partial_auc_fpr_0_01'], '{:.4f}')} | {_num(w['partial_auc_fpr_0_1'], '{:.4f}')} | "
+            f"| {_num(w['detection_rank'], '{:d}')} | {_num(w['rank'], '{:d}')} | `{w['detector']}` | "
             f"{_rate_ci(w['detection_rate_at_fa'], w['detection_rate_at_fa_ci95']) if w['detection_rate_at_fa'] is not None else '–'} | "
+            f"{_num(w['delay_s_at_fa'])} | {_num(w['auc'], '{:.4f}')} | "
             f"{_rate_ci(w['detection_rate'], w['detection_rate_ci95'])} | "
             f"{_num(w['false_alarms_per_hour'], '{:.2e}')} (≤ {_num(w['false_alarms_per_hour_ub95'], '{:.2e}')}) | "
             f"{_num(w['delay_s_mean'])} / {_num(w['delay_s_median'])} / {_num(w['delay_s_p90'])} | "
+            f"{_pct(w['restart_detection_rate'])} | {arl} | "
             f"{_rate_ci(w['isolation_accuracy'], w['isolation_accuracy_ci95'], w['isolates'])} | "
             f"{_rate_ci(w['correct_diagnosis_rate'], w['correct_diagnosis_rate_ci95'], w['isolates'])} |")
+    lines += pairwise_markdown(m.get("comparisons"))
     detectors = m.get("detectors", {})
     lines += ["", "Per fault kind and |magnitude| bin (log-spaced per sensor type):", "",
               "| detector | group | runs | detection rate | correct diagnosis | mean delay (s) |",
@@ -157,9 +208,10 @@ def leaderboard_markdown(m: dict) -> list[str]:
     lines += ["", "Operating characteristic (figure `arl_delay.png`): at each level h of a detector's "
               "normalised statistic (h = 1: its own threshold), ARL to false alarm = Σ_runs "
               "min(τ_pre(h), pre-onset exposure) / #(runs with τ_pre(h)) (∞ when none alarms), against "
-              "the mean of τ_post(h) − onset over the detected fault runs; `metrics.json` holds the "
-              "curves (`detectors.<name>.operating_characteristic`). Detectors without an operating "
-              "curve (the verdicts of `/verdicts`, a predictions file without `score`) are not shown.", ""]
+              "the mean of τ_post(h) − onset over the fault runs with no earlier passage and one within H "
+              "(first-alarm protocol); `metrics.json` holds the curves "
+              "(`detectors.<name>.operating_characteristic`). Detectors without an operating curve "
+              "(a predictions file without `score`) have no rows here and are named on the figure.", ""]
     curves = [(w["detector"], detectors.get(w["detector"], {}).get("operating_characteristic")) for w in rows]
     curves = [(name, oc) for name, oc in curves if oc]
     if curves:
@@ -187,33 +239,48 @@ def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict
         lines += leaderboard_markdown(m)
         lines += ["", f"The sections below score the dataset's primary detector, `{m.get('detector')}` "
                   "(`/verdicts`, `/scores`)."]
+    h = _num((m.get("horizon_s") or 0) / 3600.0, "{:g}")
     lines += ["", "## Detection", "",
+              f"First-alarm protocol (the paper's): each run's first alarm decides it; before the onset "
+              f"it is a false alarm and the run is never detected, within H = {h} h after it a detection.", "",
               "| metric | value | 95 % CI (Wilson) or bound |", "|---|---|---|",
-              f"| detection rate | {_pct(m['detection_rate'])} | {_ci(m['ci95']['detection_rate'])} |",
-              f"| missed detection rate | {_pct(m['missed_detection_rate'])} | |",
+              f"| detection rate (within H) | {_pct(m['detection_rate'])} | {_ci(m['ci95']['detection_rate'])} |",
+              f"| missed (no first alarm within H; {m.get('n_late', 0)} later) | {_pct(m['missed_detection_rate'])} | |",
               f"| correct diagnosis rate | {_iso(m, m['correct_diagnosis_rate'])} | {_ci(m['ci95']['correct_diagnosis_rate'])} |",
               f"| isolation accuracy (detected runs) | {_iso(m, m['isolation_accuracy'])} | {_ci(m['ci95']['isolation_accuracy'])} |",
-              f"| runs with a false alarm | {m['runs_with_false_alarm']} / {m['n_runs']} | {_ci(m['ci95']['false_alarm_run_rate'])} |",
-              f"| false alarms per hour | {_num(m['false_alarms_per_hour'], '{:.2e}')} "
-              f"({m['n_false_alarms']} in {m['hours_fault_free']:.1f} fault-free h) | "
-              f"≤ {_num(m.get('false_alarms_per_hour_ub95'), '{:.2e}')} (one-sided, Poisson) |",
-              f"| ROC AUC (all / gyro / accelerometer) | {_num(m['roc']['overall']['auc'], '{:.4f}')} / "
+              f"| runs whose first alarm is false | {m['runs_with_false_alarm']} / {m['n_runs']} "
+              f"({m.get('n_fault_runs_with_false_alarm', 0)} fault runs) | {_ci(m['ci95']['false_alarm_run_rate'])} |",
+              f"| false alarms per hour on test | {_num(m['false_alarms_per_hour'], '{:.2e}')} "
+              f"({m['n_false_alarms']} in {m.get('hours_on_test', 0):.1f} h before the first alarms) | "
+              f"≤ {_num(m.get('false_alarms_per_hour_ub95'), '{:.2e}')} (one-sided, Poisson) |"]
+    rs = m.get("restart")
+    if rs:
+        arl = "∞" if rs["arl_false_alarm_h"] is None else _num(rs["arl_false_alarm_h"], "{:.3g}")
+        lines += [f"| restart: detection rate (an alarm raised within H) | {_pct(rs['detection_rate'])} | "
+                  f"{_ci(rs['detection_rate_ci95'])} |",
+                  f"| restart: false alarms per hour not in alarm | {_num(rs['false_alarms_per_hour'], '{:.2e}')} "
+                  f"({rs['n_false_alarms']} in {rs['quiet_hours']:.1f} h; ARL {arl} h) | "
+                  f"≤ {_num(rs['false_alarms_per_hour_ub95'], '{:.2e}')} |",
+                  f"| restart: fault runs with the alarm on at the onset | {rs['alarm_at_onset']} | |"]
+    fa = m.get("detection_at_false_alarm_rate") or {}
+    if fa.get("detection_rate") is not None:
+        lines += [f"| detection within H at {fa['target_per_hour']:g} false alarms/h (time-matched windows) | "
+                  f"{_pct(fa['detection_rate'])} (level {fa['level']:.3g}, window false-alarm share "
+                  f"{fa['false_share']:.3g} ≤ p* = {fa['target_share']:.3g}) | {_ci(fa['detection_rate_ci95'])} |"]
+    lines += [f"| ROC AUC on time-matched windows (all / gyro / accelerometer) | "
+              f"{_num(m['roc']['overall']['auc'], '{:.4f}')} / "
               f"{_num(m['roc']['gyro']['auc'], '{:.4f}')} / {_num(m['roc']['acc']['auc'], '{:.4f}')} | |",
               f"| partial AUC, FPR ≤ 0.1 (McClish) | {_num(m['roc']['overall'].get('partial_auc_fpr_0_1'), '{:.4f}')} | |",
               "",
-              "The false-alarm rate is bounded, not just counted: with k alarms in T fault-free "
-              "hours the one-sided 95 % Poisson upper bound is χ²₀.₉₅(2k+2)/(2T), 3.0/T when k = 0, "
-              "so a dataset with no false alarm shows only that the rate is below that bound "
-              "(the false-alarm budget figure plots this bound against the threshold).",
+              "A false-alarm rate is bounded, not just counted: with k false alarms in T hours the "
+              "one-sided 95 % Poisson upper bound is χ²₀.₉₅(2k+2)/(2T), 3.0/T when k = 0.",
               "", "## Detection delay", "",
-              "Delay = declared time of the first confirmed alarm at or after the onset − the "
-              "labelled onset, over the detected fault runs. Excluded: fault-free runs, and fault "
-              "runs with no confirmed alarm after the onset (missed). A run with a false alarm "
-              "before the onset is kept, with its first post-onset alarm "
-              f"({m.get('n_detected_after_false_alarm', 0)} such runs here).", "",
+              f"Delay = the first alarm's time − the labelled onset, over the fault runs detected within "
+              f"H (first-alarm protocol). Excluded: fault-free runs, fault runs whose first alarm came "
+              f"before the onset (false alarms) and fault runs with no first alarm within H (missed).", "",
               f"Mean {_num(m['delay_s']['mean'])} s, median {_num(m['delay_s']['median'])} s, "
               f"90th percentile {_num(m['delay_s']['p90'])} s over {m['delay_s']['n']} detected runs; "
-              f"{m['n_undetected']} fault runs were never detected and are not in these figures.", "",
+              f"{m['n_undetected']} fault runs were not detected and are not in these figures.", "",
               "| sensor | runs | detected | correct | mean delay (s) |", "|---|---|---|---|---|"]
     for name, row in m["per_sensor"].items():
         correct = row["correct"] if row["correct"] is not None else NOT_ISOLATING

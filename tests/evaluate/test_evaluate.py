@@ -1,71 +1,34 @@
 """Scoring on hand-built datasets whose right answers are known by construction."""
 
 import json
-import os
 
 import numpy as np
 import pytest
-from conftest import run_config
+from hand_built import RUNS, write_dataset
+
 from drinsgen.evaluate.app import evaluate
-from drinsgen.evaluate.metrics import compute_metrics, wilson_interval
-
+from drinsgen.evaluate.metrics import compute_metrics
+from drinsgen.evaluate.stats import wilson_interval
 from drinsgen.io.data import DatasetError, open_dataset
-from drinsgen.io.definitions import Verdicts
-from drinsgen.io.storage import ShardWriter
-from drinsgen.model.faults import FaultLabels
-
-NAN = np.nan
-# run: (true sensor, onset, magnitude, class) and verdicts
-RUNS = [
-    # sensor onset   mag   cls alarm first first_t post post_s post_t  n  n_pre
-    (0,  1000.0, 0.1, 1, True, 0, 1500.0, True, 0, 1500.0, 1, 0),      # correct, 500 s
-    (11, 2000.0, 1000.0, 1, True, 10, 2300.0, True, 10, 2300.0, 1, 0),  # detected, wrong sensor
-    (4,  1000.0, 0.2, 2, False, -1, NAN, False, -1, NAN, 0, 0),       # missed
-    (6,  3000.0, 2000.0, 2, True, 2, 500.0, True, 6, 3400.0, 2, 1),    # false alarm first, then right
-    (-1, NAN, NAN, 0, False, -1, NAN, False, -1, NAN, 0, 0),          # fault-free, quiet
-    (-1, NAN, NAN, 0, True, 7, 2000.0, False, -1, NAN, 1, 1),         # fault-free, a false alarm
-]
-
-
-def write_dataset(folder, runs=RUNS, shard=0, design=("duration_h=1", "faults=none")):
-    rc = run_config(*design, f"n_trajectories={len(runs)}", f"shard={shard}",
-                    output_dir=str(folder))
-    col = lambda k, t: np.array([r[k] for r in runs], dtype=t)  # noqa: E731
-    labels = FaultLabels(col(0, np.int64), col(1, float), col(2, float), col(3, np.int64))
-    post = col(7, bool)
-    score_post = np.zeros((len(runs), 12))
-    score_pre = np.zeros((len(runs), 12))
-    for b, r in enumerate(runs):
-        if r[7]:
-            score_post[b, r[8]] = 150.0 + b
-        elif r[0] >= 0:
-            score_post[b, r[0]] = 50.0
-        score_pre[b, 3] = 300.0 if r[11] else 20.0 + b
-    v = Verdicts(col(4, bool), col(5, np.int64), col(6, float), post, col(8, np.int64), col(9, float),
-                 col(10, np.int64), col(11, np.int64), score_pre, score_post)
-    os.makedirs(folder, exist_ok=True)
-    path = os.path.join(folder, f"shard-{shard:05d}.h5")
-    w = ShardWriter(path, rc, labels, list(range(len(runs))), np.arange(1, 61) * 60.0, np.ones(9))
-    T = 60
-    w.write(0, 0, **{"residuals": np.zeros((len(runs), T, 9)), "estimates/theta": np.zeros((len(runs), T, 12)),
-                     "diagnosis/d": np.ones((len(runs), T, 12)), "diagnosis/fading": np.ones((len(runs), T))})
-    w.finish(v, rc.diagnosis.thresholds)
-    return path
-
 
 def test_every_metric_on_a_known_dataset(tmp_path):
     write_dataset(tmp_path / "ds")
     m = compute_metrics(open_dataset(str(tmp_path / "ds")))
     assert (m["n_runs"], m["n_fault_runs"], m["n_fault_free_runs"]) == (6, 4, 2)
-    assert m["detection_rate"] == 0.75 and m["missed_detection_rate"] == 0.25
+    # first alarm: run 3's first alarm (500 s) precedes its onset (3000 s): a false alarm,
+    # and the run is not detected although an alarm is on the right sensor after the onset
+    assert m["detection_rate"] == 0.5 and m["missed_detection_rate"] == 0.5
     assert m["correct_diagnosis_rate"] == 0.25
-    assert m["isolation_accuracy"] == pytest.approx(2 / 3)
-    hours = (1000 + 2000 + 1000 + 3000) / 3600 + 2.0
-    assert m["hours_fault_free"] == pytest.approx(hours)
-    assert m["false_alarms_per_hour"] == pytest.approx(2 / hours)
-    assert m["delay_s"] == {"mean": 400.0, "median": 400.0, "p90": pytest.approx(480.0), "n": 3}
-    assert m["n_undetected"] == 1
+    assert m["isolation_accuracy"] == 0.5  # of runs 0 and 1, run 0 names its sensor
+    assert m["hours_fault_free"] == pytest.approx((1000 + 2000 + 1000 + 3000) / 3600 + 2.0)
+    # time on test: to the first alarm where it is false (500 s, 2000 s), else the exposure
+    on_test = (1000 + 2000 + 1000 + 500 + 3600 + 2000) / 3600
+    assert m["hours_on_test"] == pytest.approx(on_test)
+    assert m["n_false_alarms"] == 2 and m["false_alarms_per_hour"] == pytest.approx(2 / on_test)
+    assert m["delay_s"] == {"mean": 400.0, "median": 400.0, "p90": pytest.approx(480.0), "n": 2}
+    assert m["n_undetected"] == 2
     assert m["per_sensor"]["gyro1_x"] == {"runs": 1, "detected": 1, "correct": 1, "delay_s_mean": 500.0}
+    assert m["per_sensor"]["acc1_x"]["detected"] == 0
     assert m["table2"]["gyro1_x"]["0.1"] == {"runs": 1, "correct": 1, "delay_s_mean": 500.0, "class": 1}
     assert m["table2"]["acc1_x"]["2000"]["correct"] == 0
     conf = np.array(m["confusion"]["matrix"])
@@ -79,13 +42,45 @@ def test_every_metric_on_a_known_dataset(tmp_path):
     assert m["system_confusion"]["matrix"] == [[1, 1, 0], [0, 2, 0], [1, 0, 1]]
 
 
-def test_roc_operating_point_equals_the_verdict_rates(tmp_path):
+def test_the_restart_protocol_rearms_after_a_false_alarm(tmp_path):
     write_dataset(tmp_path / "ds")
-    m = compute_metrics(open_dataset(str(tmp_path / "ds")))
+    rs = compute_metrics(open_dataset(str(tmp_path / "ds")))["restart"]
+    # run 3 is detected again (its alarm raised at 3400 s, in the interval ending 3420 s);
+    # delays at the interval's end: 1500 − 1000, 2340 − 2000, 3420 − 3000
+    assert rs["detection_rate"] == 0.75 and rs["delay_s"]["mean"] == pytest.approx((500 + 340 + 420) / 3)
+    assert rs["n_false_alarms"] == 2 and rs["runs_with_false_alarm"] == 2 and rs["alarm_at_onset"] == 0
+    # quiet pre-onset time: the 60 s intervals ending before each onset (16, 33, 16, 49, 60,
+    # 60 of them), less the one interval in alarm of runs 3 and 5
+    quiet_h = (960 + 1980 + 960 + 2940 - 60 + 3600 + 3600 - 60) / 3600
+    assert rs["quiet_hours"] == pytest.approx(quiet_h) and rs["arl_false_alarm_h"] == pytest.approx(quiet_h / 2)
+
+
+def test_time_matched_windows_of_a_known_dataset(tmp_path):
+    ds = open_dataset(str(write_dataset(tmp_path / "ds")))
+    m = compute_metrics(ds)
+    # each fault run's window has the two fault-free runs as negatives; run 5's false alarm
+    # (2000 s) is raised inside the windows of runs 0, 1 and 2, not of run 3 (onset 3000 s)
+    curve = m["window_curve"]
+    assert curve["own_threshold"] == {"tpr": 0.75, "fpr": pytest.approx(1.5 / 4)}
+    # at 0.01 per hour (p* = 1 − exp(−0.04) = 3.9 %) only a level above every value qualifies
+    fa = m["detection_at_false_alarm_rate"]
+    assert fa["target_share"] == pytest.approx(1 - np.exp(-0.04))
+    assert (fa["detection_rate"], fa["false_share"], fa["delay_s_mean"]) == (0.0, 0.0, None)
+    # at 0.2 per hour (p* = 55 %) the detector's own alarms qualify: 3 of 4, the window delays
+    fa = compute_metrics(ds, target_false_alarms_per_hour=0.2)["detection_at_false_alarm_rate"]
+    assert fa["detection_rate"] == 0.75 and fa["delay_s_mean"] == pytest.approx(420.0)
+    # AUC of the window maxima, each positive against its negatives at weight ½:
+    # run 0: 2 vs (0.5, 2) → ¾; run 1 likewise; run 2 (missed): 0.5 vs (0.5, 2) → ¼; run 3: 1
+    assert m["auc"] == pytest.approx((0.75 + 0.75 + 0.25 + 1.0) / 4)
     op = m["roc"]["overall"]["operating_point"]
-    assert op["tpr"] == m["detection_rate"]
-    assert op["fpr"] == m["runs_with_false_alarm"] / m["n_runs"]
-    assert 0.0 <= m["auc"] <= 1.0
+    assert (op["tpr"], op["fpr"]) == (0.75, pytest.approx(0.375))
+
+
+def test_a_dataset_without_statistics_is_scored_on_its_first_alarms(tmp_path):
+    write_dataset(tmp_path / "ds", record=False)
+    m = compute_metrics(open_dataset(str(tmp_path / "ds")))
+    assert m["detection_rate"] == 0.5 and m["correct_diagnosis_rate"] == 0.25
+    assert m["restart"] is None and m["auc"] is None and m["detection_at_false_alarm_rate"]["detection_rate"] is None
 
 
 @pytest.mark.parametrize("which", ["no_fault_runs", "no_fault_free_runs", "no_detections", "all_detected"])
@@ -98,9 +93,11 @@ def test_edge_cases(tmp_path, which):
     m = compute_metrics(open_dataset(str(tmp_path / "ds")))
     json.dumps(m)  # always serialisable
     if which == "no_fault_runs":
-        assert m["detection_rate"] is None and m["auc"] is None and m["false_alarms_per_hour"] == 0.5
-    if which == "no_fault_free_runs":
+        assert m["detection_rate"] is None and m["auc"] is None
+        assert m["false_alarms_per_hour"] == pytest.approx(1 / (5600 / 3600))
+    if which == "no_fault_free_runs":  # no run is fault-free over any fault run's window
         assert m["n_fault_free_runs"] == 0 and m["hours_fault_free"] > 0  # pre-onset time still counts
+        assert m["auc"] is None and m["detection_at_false_alarm_rate"]["detection_rate"] is None
     if which == "no_detections":
         assert m["detection_rate"] == 0.0 and m["delay_s"]["mean"] is None and m["isolation_accuracy"] is None
     if which == "all_detected":
@@ -118,15 +115,16 @@ def test_report_and_figures_render(tmp_path):
     out = tmp_path / "eval"
     evaluate(str(tmp_path / "ds"), str(out))
     report = (out / "report.md").read_text()
-    assert "| detection rate | 75.00 %" in report
+    assert "| detection rate (within H) | 50.00 %" in report
     assert "## The paper's Table 2" not in report  # 1 h, no fault design: nothing to compare
     m = json.loads((out / "metrics.json").read_text())
     for key in ("n_runs", "n_fault_runs", "n_fault_free_runs", "hours_fault_free", "detection_rate",
                 "missed_detection_rate", "false_alarms_per_hour", "correct_diagnosis_rate",
-                "isolation_accuracy", "auc", "delay_s", "per_sensor", "table2", "confusion"):
+                "isolation_accuracy", "auc", "delay_s", "per_sensor", "table2", "confusion", "restart",
+                "detection_at_false_alarm_rate", "comparisons", "leaderboard"):
         assert key in m
     import matplotlib.image as mpimg
-    for name in ("roc", "delay_vs_magnitude", "confusion", "traces", "false_alarm_budget"):
+    for name in ("roc", "delay_vs_magnitude", "confusion", "traces", "roc_detectors", "detection_at_fa"):
         img = mpimg.imread(out / "figures" / f"{name}.png")
         assert img.shape[0] > 100 and img.shape[1] > 100
 

@@ -1,13 +1,14 @@
 """Scoring hand-built detector records: detection-only methods blame no system, the
-leaderboard orders detectors by its documented rule, and the operating characteristic of a
-hand-built curve is what the formula gives."""
+leaderboard ranks detectors by paired tests on the same runs (a clock or an alarm at t = 0
+never tops it, an oracle does, with or without a score), and the operating characteristic
+of a hand-built curve is what the formula gives."""
 
 import json
 
 import h5py
 import numpy as np
 import pytest
-from test_evaluate import RUNS, write_dataset
+from hand_built import GRID_S, RUNS, alarm_series, many_runs, write_dataset
 
 from drinsgen.evaluate.app import evaluate
 from drinsgen.evaluate.leaderboard import leaderboard
@@ -50,7 +51,8 @@ def record(name, *, sensor=None, post_sensor=None, score_pre=None, score_post=No
     v = Verdicts(alarm, first, first_t, post, post_s, post_t, n, n_pre,
                  np.full(B, 0.5) if score_pre is None else np.asarray(score_pre, float),
                  np.full(B, 2.0) if score_post is None else np.asarray(score_post, float))
-    return DetectorRecord(name, v, curve, isolates, f"hand-built {name}")
+    events = [(b, t) for b in range(B) for t in {first_t[b], post_t[b]} if np.isfinite(t)]
+    return DetectorRecord(name, v, curve, isolates, f"hand-built {name}", alarm_series(events, B))
 
 
 # --- detection and isolation scored separately ---------------------------------------
@@ -58,7 +60,7 @@ def record(name, *, sensor=None, post_sensor=None, score_pre=None, score_post=No
 def test_a_detection_only_detector_is_detected_not_isolated_and_blames_no_system(ds, tmp_path):
     rec = record("anomaly", sensor=np.full(B, -1), post_sensor=np.full(B, -1), isolates=False)
     m = compute_metrics(ds, rec)
-    assert m["detection_rate"] == 0.75 and m["n_false_alarms"] == 2  # as the built-in: same alarms
+    assert m["detection_rate"] == 0.5 and m["n_false_alarms"] == 2  # as the built-in: same alarms
     assert m["isolation_accuracy"] is None and m["correct_diagnosis_rate"] is None and m["n_correct"] is None
     assert m["ci95"]["isolation_accuracy"] is None and m["table2"] == {}
     assert m["per_sensor"]["gyro1_x"]["correct"] is None
@@ -73,7 +75,7 @@ def test_a_detection_only_detector_is_detected_not_isolated_and_blames_no_system
     m["leaderboard"], m["detectors"] = leaderboard({"anomaly": m}), {"anomaly": m}
     text = "\n".join(headline(m) + leaderboard_markdown(m))
     assert "correct diagnosis n/a (detection only)" in text and "isolation accuracy n/a (detection only)" in text
-    assert "| – | 1 | `anomaly` |" in text  # no rank; first (and only) by detection
+    assert "| 1 | – | `anomaly` |" in text  # first (and only) by detection; no rank by diagnosis
 
 
 def test_an_unisolated_alarm_of_an_isolating_detector_is_not_blamed_on_system_1(ds):
@@ -81,7 +83,7 @@ def test_an_unisolated_alarm_of_an_isolating_detector_is_not_blamed_on_system_1(
     sensor[5] = -1  # the fault-free run's false alarm names no sensor
     m = compute_metrics(ds, record("partly", sensor=sensor))
     assert m["system_confusion"]["matrix"] == [[1, 0, 0, 1], [0, 2, 0, 0], [1, 0, 1, 0]]
-    assert m["isolation_accuracy"] == pytest.approx(2 / 3)  # isolation still scored
+    assert m["isolation_accuracy"] == 0.5  # isolation still scored
 
 
 def test_the_primary_keeps_its_matrices(ds):
@@ -93,44 +95,89 @@ def test_the_primary_keeps_its_matrices(ds):
 
 # --- the leaderboard's order --------------------------------------------------------
 
-def test_the_leaderboard_orders_by_correct_diagnosis_then_auc(ds):
-    # "exact" diagnoses every fault run; "sharp" separates the scores perfectly (AUC 1) but
-    # diagnoses like the built-in (1 of 4); "blunt" diagnoses like the built-in with AUC 0.5;
-    # "alarm_only" does not isolate and has the highest detection (AUC 1, every run)
-    fault = np.array([r[0] >= 0 for r in RUNS])
-    perfect = dict(score_pre=np.full(B, 0.5), score_post=np.where(fault, 2.0, 0.0))
-    dets = {
-        "blunt": compute_metrics(ds, record("blunt", score_pre=np.ones(B), score_post=np.ones(B))),
-        "sharp": compute_metrics(ds, record("sharp", **perfect)),
-        "alarm_only": compute_metrics(ds, record("alarm_only", detect_all=True, isolates=False,
-                                                 sensor=np.full(B, -1), post_sensor=np.full(B, -1), **perfect)),
-        "exact": compute_metrics(ds, record("exact", detect_all=True, score_pre=np.full(B, 0.5),
-                                            score_post=np.where(fault, 1.5, 0.0))),
+def _board(tmp_path, write):
+    """The leaderboard of ``many_runs()``'s built-in and the predictions files ``write``
+    makes (a dict name → (alarm, sensor, time_s, kwargs of write_predictions))."""
+    folder = tmp_path / "many"
+    write_dataset(folder, many_runs())
+    ds = open_dataset(str(folder))
+    files = [write_predictions(str(tmp_path / f"{name}{kw.pop('ext', '.npz')}"), ds, alarm, sensor, t, detector=name,
+                               **kw)
+             for name, (alarm, sensor, t, kw) in write(ds).items()]
+    res = evaluate(str(folder), str(tmp_path / "eval"), figures=False, predictions=files)
+    return res["leaderboard"], json.loads((tmp_path / "eval" / "metrics.json").read_text())
+
+
+def _oracles(ds):
+    """Alarms 1 s after each onset on the true sensor, as the run table of ``ds`` gives them:
+    with and without a score, on every fault run and on every other one, a clock (no alarm,
+    a score growing with time), an alarm at t = 0 on every run."""
+    lab = ds.labels
+    sensor = lab["fault_sensor"].astype(int)
+    fault = sensor >= 0
+    onset = lab["fault_time_s"].astype(float)
+    t = np.where(fault, onset + 1.0, NAN)
+    after = np.where(fault[:, None] & (GRID_S[None, :] >= onset[:, None] + 1.0), 2.0, 0.0)
+    half = fault & (np.cumsum(fault) % 2 == 0)
+    Bm = len(sensor)
+    return {
+        "oracle": (fault, sensor, t, {"ext": ".csv"}),
+        "oracle_scored": (fault, sensor, t, {"score": after, "score_time_s": GRID_S, "ext": ".h5"}),
+        "half_oracle": (half, np.where(half, sensor, -1), np.where(half, t, NAN), {}),
+        "clock": (np.zeros(Bm, bool), np.full(Bm, -1), np.full(Bm, NAN),
+                  {"score": np.broadcast_to(0.5 * GRID_S / 3600.0, (Bm, len(GRID_S))), "score_time_s": GRID_S}),
+        "at_zero": (np.ones(Bm, bool), np.zeros(Bm, int), np.zeros(Bm), {}),
     }
-    assert dets["exact"]["correct_diagnosis_rate"] == 1.0 and dets["sharp"]["correct_diagnosis_rate"] == 0.25
-    assert dets["sharp"]["auc"] == 1.0 and dets["blunt"]["auc"] == 0.5
-    rows = leaderboard(dets)
-    assert [w["detector"] for w in rows] == ["exact", "sharp", "blunt", "alarm_only"]
-    assert [w["rank"] for w in rows] == [1, 2, 3, None]
-    # by detection alone: AUC, then detection rate ("alarm_only" detects 4/4, "sharp" 3/4);
-    # "alarm_only" and "exact" tie in every key, the delay too (100 s): they share rank 1
-    assert {w["detector"]: w["detection_rank"] for w in rows} == {"alarm_only": 1, "exact": 1, "sharp": 3, "blunt": 4}
-    w = rows[0]
-    assert w["correct_diagnosis_rate_ci95"] == pytest.approx([0.5101, 1.0], abs=1e-4)
-    assert w["partial_auc_fpr_0_01"] == 1.0 and w["delay_s_mean"] == 100.0
-    json.dumps(rows)
 
 
-def test_ties_are_broken_by_the_delay_then_shared(ds):
-    """Equal in correct diagnosis, AUC and detection rate: the shorter mean delay ranks
-    first, whatever the order the detectors came in; equal in that too, a shared rank."""
-    import copy
+def test_an_oracle_ranks_first_and_a_clock_or_an_alarm_at_zero_never_above_a_detector(tmp_path):
+    rows, m = _board(tmp_path, _oracles)
+    order = [w["detector"] for w in rows]
+    by = {w["detector"]: w for w in rows}
+    # the two oracles (with and without a score) at rank 1, first, every fault run in time
+    assert set(order[:2]) == {"oracle", "oracle_scored"}
+    for name in ("oracle", "oracle_scored"):
+        w = by[name]
+        assert (w["detection_rank"], w["rank"], w["detection_rate_at_fa"], w["correct_diagnosis_rate"]) == (1, 1, 1.0, 1.0)
+    # the half-oracle gets exactly half, in every protocol
+    h = m["detectors"]["half_oracle"]
+    assert (h["detection_rate"], h["correct_diagnosis_rate"], h["detection_at_false_alarm_rate"]["detection_rate"],
+            h["restart"]["detection_rate"]) == (0.5, 0.5, 0.5, 0.5)
+    # the clock: AUC ½ on time-matched windows, its detection at the matched rate at most
+    # the false-alarm share, below every detector that detects, never ranked above one
+    c = by["clock"]
+    assert 0.4 <= c["auc"] <= 0.6 and c["detection_rate_at_fa"] <= m["detectors"]["clock"][
+        "detection_at_false_alarm_rate"]["target_share"]
+    detecting = ["oracle", "oracle_scored", "half_oracle", "rnstf_bayes"]
+    for name in detecting:
+        assert order.index(name) < order.index("clock") and by[name]["detection_rank"] < c["detection_rank"]
+        assert name in c["beaten_by"]
+    # an alarm at t = 0 on every run: a false alarm on every run, no detection: last
+    z = by["at_zero"]
+    assert order[-1] == "at_zero" and z["detection_rank"] == max(w["detection_rank"] for w in rows)
+    assert z["rank"] == max(w["rank"] for w in rows if w["rank"] is not None)
+    assert m["detectors"]["at_zero"]["runs_with_false_alarm"] == 72 and z["detection_rate"] == 0.0
+    assert z["restart_detection_rate"] == 0.0
+    # the pairs are in metrics.json with their Holm-adjusted p-values
+    comp = m["comparisons"]
+    assert comp["n_pairs"] == 15 and comp["correction"] == "Holm"
+    pair = next(p for p in comp["pairs"] if {p["a"], p["b"]} == {"oracle", "half_oracle"})
+    assert pair["detection_at_fa"]["b_only" if pair["a"] == "half_oracle" else "a_only"] == 24
+    assert pair["detection_at_fa"]["p_holm"] < 0.05 and pair["correct_diagnosis"]["p_value"] < 1e-6
+    twins = next(p for p in comp["pairs"] if {p["a"], p["b"]} == {"oracle", "oracle_scored"})
+    assert twins["detection_at_fa"]["p_value"] == 1.0 and twins["bootstrap_detection"]["difference"] == 0.0
+
+
+def test_detectors_that_do_not_differ_share_a_rank(ds):
+    """Without significant differences (6 runs cannot give one) every rank is 1; the table
+    is then ordered by the point estimates."""
+    fault = np.array([r[0] >= 0 for r in RUNS])
     base = compute_metrics(ds, record("base", detect_all=True))
-    slow, fast, twin = (copy.deepcopy(base) for _ in range(3))
-    slow["delay_s"]["mean"], fast["delay_s"]["mean"], twin["delay_s"]["mean"] = 300.0, 50.0, 300.0
-    rows = leaderboard({"a_slow": slow, "b_fast": fast, "c_twin": twin})
-    assert [(w["detector"], w["rank"], w["detection_rank"]) for w in rows] == \
-        [("b_fast", 1, 1), ("a_slow", 2, 2), ("c_twin", 2, 2)]
+    slow = compute_metrics(ds, record("slow"))
+    rows = leaderboard({"slow": slow, "base": base})
+    assert [(w["detector"], w["rank"], w["detection_rank"]) for w in rows] == [("base", 1, 1), ("slow", 1, 1)]
+    assert base["correct_diagnosis_rate"] == 1.0 and fault.sum() == 4
+    json.dumps(rows)
 
 
 # --- the operating characteristic of a hand-built curve ----------------------------
@@ -153,20 +200,12 @@ def test_arl_and_delay_of_a_hand_built_curve(ds):
     assert oc["arl_false_alarm_h"][0] == pytest.approx(6600.0 / 3 / 3600.0)
     assert oc["arl_false_alarm_h"][1] == pytest.approx(10100.0 / 2 / 3600.0)
     assert oc["arl_false_alarm_h"][2] is None
-    # delays τ_post − onset: (100, 100, 500, 100), (500, 300, 400), (800)
-    assert oc["mean_delay_s"] == pytest.approx([200.0, 400.0, 800.0])
-    assert oc["detection_fraction"] == [1.0, 0.75, 0.25]
+    # delays τ_post − onset over the runs with no earlier passage (run 3 passes before its
+    # onset at levels 0.5 and 1): (100, 100, 500), (500, 300), (800)
+    assert oc["mean_delay_s"] == pytest.approx([700.0 / 3, 400.0, 800.0])
+    assert oc["detection_fraction"] == [0.75, 0.5, 0.25]
     # the false-alarm rate 1 / ARL: alarms over the time on test before them
     assert oc["false_alarms_per_hour"] == pytest.approx([3 / (6600.0 / 3600), 2 / (10100.0 / 3600), 0.0])
-    # the lowest level with at most 0.01 false alarms per hour is 2: 1 of 4 detected there
-    fa = m["detection_at_false_alarm_rate"]
-    assert (fa["level"], fa["detection_rate"], fa["false_alarms_per_hour"]) == (2.0, 0.25, 0.0)
-    # at 0.75 per hour level 1 qualifies (2 alarms in 2.81 h on test = 0.71 per hour)
-    fa = compute_metrics(ds, record("curved", curve=OperatingCurve(LEVELS, PRE, POST)),
-                         target_false_alarms_per_hour=0.75)["detection_at_false_alarm_rate"]
-    assert (fa["level"], fa["detection_rate"]) == (1.0, 0.75)
-    assert fa["detection_rate_ci95"] == pytest.approx([0.3006, 0.9544], abs=1e-4)
-    assert compute_metrics(ds, record("flat"))["detection_at_false_alarm_rate"]["detection_rate"] is None
 
 
 def test_per_fault_kind_and_magnitude_bin(ds, tmp_path):
@@ -177,7 +216,8 @@ def test_per_fault_kind_and_magnitude_bin(ds, tmp_path):
     mid = (0.1 * 0.2) ** 0.5
     assert [b["lo"] for b in gyro] == pytest.approx([0.1, mid]) and [b["hi"] for b in gyro] == pytest.approx([mid, 0.2])
     assert [b["detection_rate"] for b in gyro] == [1.0, 0.0] and [b["runs"] for b in acc] == [1, 1]
-    assert acc[1]["unit"] == "ug" and acc[1]["delay_s"]["mean"] == 400.0
+    # run 3 (2000 µg) alarmed before its onset: not detected, no delay
+    assert acc[1]["unit"] == "µg" and acc[1]["detection_rate"] == 0.0 and acc[1]["delay_s"]["mean"] is None
     # each run's kind is /labels/fault_kind (B,) (a shard before data version 6 has only the
     # design's kind, as an attribute)
     with h5py.File(ds.paths[0], "a") as f:
@@ -198,7 +238,7 @@ def test_detectability_recovers_the_magnitude_at_fifty_percent():
     ok = rng.random(n) < 1 / (1 + np.exp(-4 * (np.log10(mag) - np.log10(0.05))))
     sensor = rng.integers(0, 6, n)
     r = {"sensor": sensor, "fault": np.ones(n, bool), "magnitude": mag * np.where(rng.random(n) < 0.5, -1, 1),
-         "alarm": ok, "n_false": np.zeros(n, int), "first_sensor": np.where(ok, sensor, -1),
+         "alarm": ok, "n_false": np.zeros(n, int), "false_alarm": np.zeros(n, bool), "first_sensor": np.where(ok, sensor, -1),
          "detected": ok, "isolates": True}
     kinds = np.array(["step"] * n, dtype=object)
     fit = detectability(r, np.ones(n, bool), kinds)
@@ -217,6 +257,7 @@ def test_detectability_recovers_the_magnitude_at_fifty_percent():
 def test_drinseval_ranks_stored_detectors_and_predictions(ds, tmp_path, capsys):
     fault = np.array([r[0] >= 0 for r in RUNS])
     with h5py.File(ds.paths[0], "a") as f:
+        del f["detectors/rnstf_bayes"]  # the hand-built primary, replaced by one with a curve
         write_detector(f, record("rnstf_bayes", curve=OperatingCurve(LEVELS, PRE, POST)))
         write_detector(f, record("residual_chi2", isolates=False, sensor=np.full(B, -1),
                                  post_sensor=np.full(B, -1)))
@@ -228,18 +269,22 @@ def test_drinseval_ranks_stored_detectors_and_predictions(ds, tmp_path, capsys):
     out = tmp_path / "eval"
     res = evaluate(str(tmp_path / "ds"), str(out), predictions=exact)
     m = json.loads((out / "metrics.json").read_text())
-    assert m["detection_rate"] == 0.75 and m["system_confusion"]["matrix"] == [[1, 1, 0], [0, 2, 0], [1, 0, 1]]
+    assert m["detection_rate"] == 0.5 and m["system_confusion"]["matrix"] == [[1, 1, 0], [0, 2, 0], [1, 0, 1]]
     assert [w["detector"] for w in m["leaderboard"]] == ["exact", "rnstf_bayes", "residual_chi2"]
     assert set(m["detectors"]) == {"exact", "rnstf_bayes", "residual_chi2"}
-    assert m["detectors"]["rnstf_bayes"]["operating_characteristic"]["mean_delay_s"] == pytest.approx([200, 400, 800])
+    assert m["detectors"]["rnstf_bayes"]["operating_characteristic"]["mean_delay_s"] == pytest.approx([700 / 3, 400, 800])
     assert m["detectors"]["exact"]["predictions_file"] == exact and res["leaderboard"] == m["leaderboard"]
-    assert ("leaderboard: 1 exact (correct 100.00 %), 2 rnstf_bayes (correct 25.00 %), "
-            "– residual_chi2 (AUC 1.0000, detection only)") in capsys.readouterr().out
+    # 4 fault runs cannot make a difference significant: one rank, ordered by the detection
+    # at the matched false-alarm rate (the built-ins' false alarm at 2000 s is in 3 of 4
+    # windows: at 0.01 per hour they detect nothing)
+    assert [w["detection_rank"] for w in m["leaderboard"]] == [1, 1, 1]
+    assert [w["detection_rate_at_fa"] for w in m["leaderboard"]] == [1.0, 0.0, 0.0]
+    assert "leaderboard: 1 exact (detection at FA 100.00 %), 1 rnstf_bayes" in capsys.readouterr().out
     report = (out / "report.md").read_text()
     assert "## Leaderboard" in report and "| 1 | 1 | `exact` |" in report
     assert "n/a (detection only)" in report
     # the hand-built curve tabulated at its levels nearest 1, 2, 5, 10: ARL 10100 s / 2 = 1.40 h, then ∞
-    assert "| `rnstf_bayes` | 1 | 1.4 | 400.0 | 75.00 % |" in report
+    assert "| `rnstf_bayes` | 1 | 1.4 | 400.0 | 50.00 % |" in report
     assert "| `rnstf_bayes` | 2 | ∞ | 800.0 | 25.00 % |" in report
     import matplotlib.image as mpimg
     for name in ("roc_detectors", "arl_delay", "delay_by_magnitude_detectors"):

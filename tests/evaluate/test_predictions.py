@@ -10,33 +10,27 @@ import sys
 import h5py
 import numpy as np
 import pytest
-from test_evaluate import RUNS, write_dataset
+from hand_built import GRID_S, RUNS, alarm_series, events_of, write_dataset
 
 from drinsgen.evaluate.metrics import compute_metrics, run_table
 from drinsgen.evaluate.predictions import PredictionsError, load_predictions, write_predictions
 from drinsgen.io.data import open_dataset
+from drinsgen.io.definitions import DetectorRecord
 
 NAN = np.nan
 #: keys that name the detector or need its operating curve (the primary has none)
-OWN = {"detector", "description", "operating_characteristic", "detection_at_false_alarm_rate"}
+OWN = {"detector", "description", "operating_characteristic", "predictions_file", "h_ref"}
 
 
 def builtin_as_predictions(ds):
     """The primary detector of the hand-built dataset as a user would write it: the first
-    alarm, every alarm as an event list (RUNS[3]: a false alarm, then the detection), and a
-    two-sample statistic whose maxima before and after each onset are the stored scores
-    (t = 0 precedes every onset, t = 3600 s follows them), in the units of d (threshold 100)."""
+    alarm, every alarm as an event list (RUNS[3]: a false alarm, then the detection), and
+    its statistic on the stored samples, in units of a threshold 100."""
     r = run_table(ds)
-    events = ([], [], [])
-    for b, run in enumerate(RUNS):
-        if run[4]:
-            for e, v in zip(events, (b, run[6], run[5])):
-                e.append(v)
-        if run[7] and run[9] != run[6]:
-            for e, v in zip(events, (b, run[9], run[8])):
-                e.append(v)
-    score = np.stack([r["score_pre"], r["score_post"]], 1)
-    return r, events, score
+    ev = events_of(RUNS)
+    sensors = {(0, 1500.0): 0, (1, 2300.0): 10, (3, 500.0): 2, (3, 3400.0): 6, (5, 2000.0): 7}
+    events = ([b for b, _ in ev], [t for _, t in ev], [sensors[e] for e in ev])
+    return r, events, 100.0 * alarm_series(ev, len(RUNS))
 
 
 @pytest.fixture
@@ -45,75 +39,102 @@ def ds(tmp_path):
     return open_dataset(str(tmp_path / "ds"))
 
 
+def _metrics(ds, path):
+    pred = load_predictions(path, ds)
+    return {k: v for k, v in compute_metrics(ds, pred.record, pred.threshold).items() if k not in OWN}
+
+
 @pytest.mark.parametrize("ext", [".h5", ".hdf5", ".npz", ".csv"])
 def test_builtin_verdicts_as_a_file_score_exactly_as_the_builtin(ds, tmp_path, ext):
     r, events, score = builtin_as_predictions(ds)
     path = str(tmp_path / f"mine{ext}")
     write_predictions(path, ds, r["alarm"], r["first_sensor"], r["first_time"], score=score,
-                      score_time_s=[0.0, 3600.0], events=events, threshold=100.0)
+                      score_time_s=GRID_S, events=events, threshold=100.0)
     pred = load_predictions(path, ds)
     assert pred.record.name == "mine" and pred.record.isolates and pred.threshold == 100.0
     builtin = compute_metrics(ds)
     mine = compute_metrics(ds, pred.record, pred.threshold)
     assert {k: v for k, v in mine.items() if k not in OWN} == {k: v for k, v in builtin.items() if k not in OWN}
-    assert builtin["detection_rate"] == 0.75 and mine["n_detected_after_false_alarm"] == 1
-    # the statistic gives an operating curve the primary's /scores cannot
+    assert builtin["detection_rate"] == 0.5 and builtin["restart"]["detection_rate"] == 0.75
+    # the statistic gives an operating curve the hand-built record has none of
     oc = mine["operating_characteristic"]
     assert builtin["operating_characteristic"] is None and len(oc["levels"]) == 61
-    assert oc["detection_fraction"][oc["levels"].index(1.0)] == 0.75
+    assert oc["detection_fraction"][oc["levels"].index(1.0)] == 0.5
 
 
-def test_without_events_a_false_alarm_hides_the_later_detection(ds, tmp_path):
+def test_one_alarm_per_run_scores_the_same_in_every_format_with_or_without_events(ds, tmp_path):
+    """The first alarms alone: HDF5, npz and CSV, each with the alarms repeated as events and
+    without, give the same metrics (which field decides: the score, else the events, else
+    the first alarms; here all say the same)."""
     r, _, _ = builtin_as_predictions(ds)
-    path = str(tmp_path / "first_only.csv")
-    write_predictions(path, ds, r["alarm"], r["first_sensor"], r["first_time"], detector="first_only")
-    pred = load_predictions(path, ds)
-    m = compute_metrics(ds, pred.record, pred.threshold)
-    # RUNS[3]'s first alarm (500 s) precedes its onset (3000 s): a false alarm, not detected
-    assert m["detection_rate"] == 0.5 and m["n_false_alarms"] == 2 and m["n_detected_after_false_alarm"] == 0
-    assert m["detector"] == "first_only" and m["auc"] is None  # no statistic, no ROC
-    assert m["roc"]["overall"]["note"] == "no statistic: the detector gave verdicts only"
-    assert m["false_alarm_budget"] is None and m["operating_characteristic"] is None
+    b = np.flatnonzero(r["alarm"])
+    one = (b, r["first_time"][b], r["first_sensor"][b])
+    results = []
+    for ext in (".h5", ".npz", ".csv"):
+        for events in (None, one):
+            path = str(tmp_path / f"first_{ext[1:]}_{'events' if events else 'plain'}{ext}")
+            write_predictions(path, ds, r["alarm"], r["first_sensor"], r["first_time"], events=events,
+                              detector="first")
+            results.append(_metrics(ds, path))
+    for m in results[1:]:
+        assert m == results[0]
+    m = results[0]
+    # RUNS[3]'s first alarm (500 s) precedes its onset (3000 s): a false alarm, not detected,
+    # and with no later alarm declared, not detected on restart either
+    assert (m["detection_rate"], m["n_false_alarms"], m["restart"]["detection_rate"]) == (0.5, 2, 0.5)
+    assert m["restart"]["n_false_alarms"] == 2 and m["auc"] is not None
+    assert m["detection_at_false_alarm_rate"]["detection_rate"] == 0.0  # run 5's alarm in 3 of 4 windows
 
 
-def test_an_alarm_still_on_at_the_onset_is_scored_as_the_builtin_tracker_scores_it(ds, tmp_path):
-    """The built-in records' detection is the first sample at or after the onset with the
-    alarm on, so an alarm raised before the onset and still on is a detection there.  The
-    same alarms as a file (their rising edges as events, the statistic as the score) give the
-    same post-onset verdicts: the score tells the scorer the alarm was still on."""
+def test_an_alarm_raised_before_the_onset_and_held_across_it_is_never_a_detection(ds, tmp_path):
+    """A statistic over its threshold from before the onset to after it: the built-in
+    tracker's record and the same alarms as a file (their rises as events, the statistic as
+    the score) agree, and neither protocol counts it as a detection."""
     import torch
 
     from drinsgen.detection import AlarmTracker
-    t = np.arange(1, 61) * 60.0  # the hand-built dataset's samples; onsets 1000, 2000, 1000, 3000 s
+    t = GRID_S  # onsets 1000, 2000, 1000, 3000 s
     on = np.zeros((len(RUNS), len(t)), bool)
     blamed = np.full(on.shape, -1)
     for b, lo, hi, sensor in [(0, 600, 3600, 0),     # raised before the onset, on across it
                               (1, 2400, 3000, 10),   # raised after the onset
-                              (3, 500, 800, 2), (3, 2700, 3600, 6),  # a false alarm; then on across
+                              (3, 500, 800, 2), (3, 2700, 3600, 6),  # a false alarm; another on across
                               (5, 1200, 1500, 7)]:   # fault-free, a false alarm
         k = (t >= lo) & (t <= hi)
         on[b, k], blamed[b, k] = True, sensor
-    tracker = AlarmTracker(ds.labels["fault_time_s"])
+    tracker = AlarmTracker(ds.labels["fault_time_s"], grid_s=t)
     stat = np.where(on, 2.0, 0.5)
     tracker.update(torch.from_numpy(stat), torch.from_numpy(blamed), torch.from_numpy(t))
-    builtin = tracker.verdicts()
-    assert builtin.post_onset_alarm[0] and builtin.post_onset_time_s[0] == 1020.0  # at once
-    assert builtin.post_onset_time_s[3] == 3000.0 and builtin.post_onset_sensor[3] == 6
-
+    builtin = DetectorRecord("tracked", tracker.verdicts(), None, True, "", tracker.statistic_max())
     rising = on & ~np.concatenate([np.zeros((len(RUNS), 1), bool), on[:, :-1]], 1)
     b, k = np.nonzero(rising)
+    v = builtin.verdicts
     path = str(tmp_path / "latched.h5")
-    write_predictions(path, ds, builtin.alarm, builtin.sensor, builtin.time_s, score=stat,
-                      score_time_s=t, events=(b, t[k], blamed[b, k]))
-    mine = load_predictions(path, ds).record.verdicts
-    for name in ("post_onset_alarm", "post_onset_sensor", "post_onset_time_s", "n_alarms",
-                 "n_alarms_pre_onset"):
-        np.testing.assert_array_equal(getattr(mine, name), getattr(builtin, name), err_msg=name)
-    # without the score only the rises are known: the latched runs 0 and 3 count as missed
-    plain = str(tmp_path / "rises_only.h5")
-    write_predictions(plain, ds, builtin.alarm, builtin.sensor, builtin.time_s, events=(b, t[k], blamed[b, k]))
-    assert load_predictions(plain, ds).record.verdicts.post_onset_alarm.tolist() == \
-        [False, True, False, False, False, False]
+    write_predictions(path, ds, v.alarm, v.sensor, v.time_s, score=stat, score_time_s=t,
+                      events=(b, t[k], blamed[b, k]), detector="tracked")
+    mine = _metrics(ds, path)
+    ref = {k: v for k, v in compute_metrics(ds, builtin).items() if k not in OWN}
+    assert mine == ref
+    # only run 1 is detected (first alarm and restart); runs 0 and 3 are false alarms
+    assert ref["detection_rate"] == 0.25 and ref["restart"]["detection_rate"] == 0.25
+    assert ref["restart"]["alarm_at_onset"] == 2 and ref["restart"]["n_false_alarms"] == 4
+    assert ref["n_false_alarms"] == 3  # runs 0, 3 and 5 alarm first before their onsets
+
+
+def test_a_file_whose_events_contradict_its_score_is_refused(ds, tmp_path):
+    r, events, score = builtin_as_predictions(ds)
+    score[0] = 50.0  # run 0's statistic never over its threshold, but it has an alarm
+    path = str(tmp_path / "contradicts.npz")
+    write_predictions(path, ds, r["alarm"], r["first_sensor"], r["first_time"], score=score,
+                      score_time_s=GRID_S, events=events, threshold=100.0)
+    with pytest.raises(PredictionsError, match="trajectory_index 0: alarm is true but its score never exceeds"):
+        load_predictions(path, ds)
+    r, events, score = builtin_as_predictions(ds)
+    score[3, 56] = 50.0  # run 3's second alarm (3400 s) where its statistic is under the threshold
+    write_predictions(path, ds, r["alarm"], r["first_sensor"], r["first_time"], score=score,
+                      score_time_s=GRID_S, events=events, threshold=100.0)
+    with pytest.raises(PredictionsError, match="events: trajectory_index 3: an event at 3400 s"):
+        load_predictions(path, ds)
 
 
 def test_a_detection_only_file_is_recognised(ds, tmp_path):
@@ -131,7 +152,8 @@ def _good(ds):
     alarm = np.array([run[4] for run in RUNS])
     return {"trajectory_index": np.arange(len(RUNS)), "alarm": alarm,
             "sensor": np.array([run[5] for run in RUNS]), "time_s": np.array([run[6] for run in RUNS]),
-            "score": np.ones((len(RUNS), 3)), "score_time_s": np.array([0.0, 1800.0, 3600.0])}, \
+            "score": np.array([[0, 2, 2], [0, 0, 2], [0, 0, 0], [0, 2, 2], [0, 0, 0], [0, 0, 2]], float),
+            "score_time_s": np.array([0.0, 1800.0, 3600.0])}, \
         {"config_hash": str(ds.attrs["config_hash"])}
 
 
@@ -261,7 +283,7 @@ def test_a_csv_may_name_sensors_and_leave_fields_empty(ds, tmp_path):
 def test_the_command_takes_a_list_of_files_and_refuses_a_bad_one_in_one_line(ds, tmp_path):
     r, events, score = builtin_as_predictions(ds)
     a = write_predictions(str(tmp_path / "a.h5"), ds, r["alarm"], r["first_sensor"], r["first_time"],
-                          score=score, score_time_s=[0.0, 3600.0], events=events, threshold=100.0)
+                          score=score, score_time_s=GRID_S, events=events, threshold=100.0)
     b = write_predictions(str(tmp_path / "b.csv"), ds, r["alarm"], np.full(6, -1), r["first_time"])
     env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
     run = lambda *args: subprocess.run(  # noqa: E731
@@ -271,8 +293,9 @@ def test_the_command_takes_a_list_of_files_and_refuses_a_bad_one_in_one_line(ds,
     ok = run(f"predictions=[{a},{b}]")
     assert ok.returncode == 0, ok.stderr
     board = json.loads((tmp_path / "ev" / "metrics.json").read_text())["leaderboard"]
-    assert [w["detector"] for w in board] == ["rnstf_bayes", "a", "b"]
     # "a" is the built-in detector written as a file: equal in every key, it shares rank 1
+    # (and comes first by name); "b" has the same alarms but names no sensor
+    assert [w["detector"] for w in board] == ["a", "rnstf_bayes", "b"]
     assert [w["rank"] for w in board] == [1, 1, None] and board[2]["isolates"] is False
     bad = tmp_path / "c.h5"
     _write_h5(bad, {"trajectory_index": np.arange(6)}, {"config_hash": str(ds.attrs["config_hash"])})

@@ -1,5 +1,6 @@
-"""What the report and figures claim: the false-alarm bound, the paper comparison only for
-the paper's design, the trace panels, and multirun folders followed to their datasets."""
+"""What the report and figures claim: the false-alarm bound, the matched-rate and pairwise
+figures, the paper comparison only for the paper's design, the trace panels, and multirun
+folders followed to their datasets."""
 
 import math
 import os
@@ -9,11 +10,12 @@ import pytest
 import yaml
 from conftest import compose_config
 from omegaconf import OmegaConf
-from test_evaluate import RUNS, write_dataset
+from hand_built import RUNS, many_runs, write_dataset
 
 from drinsgen.evaluate import plots
 from drinsgen.evaluate.app import evaluate
-from drinsgen.evaluate.metrics import compute_metrics, poisson_upper_bound, run_table
+from drinsgen.evaluate.metrics import compute_metrics, run_table
+from drinsgen.evaluate.stats import poisson_upper_bound
 from drinsgen.evaluate.paper import design_differences
 from drinsgen.io.data import open_dataset, open_datasets
 
@@ -36,40 +38,43 @@ def test_poisson_upper_bound_is_the_chi2_quantile():
     assert poisson_upper_bound(3, 0.0) is None
 
 
-def test_budget_is_the_bound_over_the_fault_free_hours(tmp_path):
-    write_dataset(tmp_path / "ds")
-    ds = open_dataset(str(tmp_path / "ds"))
-    m = compute_metrics(ds)
-    b, T = m["false_alarm_budget"], m["hours_fault_free"]
-    assert b["hours_fault_free"] == T
-    pre = run_table(ds)["score_pre"]
-    for h, k, rate, ub in zip(b["threshold"], b["runs_with_alarm"], b["runs_with_alarm_per_hour"],
-                              b["runs_with_alarm_per_hour_ub95"]):
-        assert k == int((pre > h).sum()) and rate == pytest.approx(k / T)
-        assert ub == pytest.approx(poisson_upper_bound(k, T)) and ub > rate
-    # above every pre-onset score no run alarms: the bound is 3.0/T, not zero or 1e-7
-    assert b["runs_with_alarm_per_hour_ub95"][-1] == pytest.approx(-math.log(0.05) / T)
-    assert m["false_alarms_per_hour_ub95"] == pytest.approx(poisson_upper_bound(2, T))
-
-
 def _capture(monkeypatch):
     figs = []
     monkeypatch.setattr(plots, "_save", lambda fig, path, rect=None: figs.append(fig) or path)
     return figs
 
 
-def test_budget_figure_labels_name_the_plotted_quantity(tmp_path, monkeypatch):
-    write_dataset(tmp_path / "ds")
+def test_the_matched_rate_figure_marks_p_star_the_chosen_level_and_chance(tmp_path, monkeypatch):
+    write_dataset(tmp_path / "ds", many_runs())
     m = compute_metrics(open_dataset(str(tmp_path / "ds")))
     figs = _capture(monkeypatch)
-    plots.budget_figure(m["false_alarm_budget"], str(tmp_path / "b.png"), 100.0)
+    plots.matched_fa_figure({"primary": m}, str(tmp_path / "f.png"), "hand-built")
     ax = figs[0].axes[0]
-    assert "false-alarm rate" in ax.get_ylabel()
     legend = [t.get_text() for t in ax.get_legend().get_texts()]
-    assert "false-alarm rate, 95 % upper bound (Poisson)" in legend
-    y = ax.lines[0].get_ydata()
-    assert np.allclose(y, m["false_alarm_budget"]["runs_with_alarm_per_hour_ub95"]) and (y > 0).all()
-    assert "3.0/T" in ax.get_title()
+    fa = m["detection_at_false_alarm_rate"]
+    assert f"primary: {100 * fa['detection_rate']:.1f} % at p*" in legend and "chance (a clock)" in legend
+    assert f"p* = {fa['target_share']:.3g}" in legend
+    dot = ax.lines[1]
+    assert (dot.get_xdata()[0], dot.get_ydata()[0]) == (fa["false_share"], fa["detection_rate"])
+    assert fa["detection_rate"] == 0.75  # the 36 of 48 fault runs the primary detects
+    assert "false-alarm probability" in ax.get_xlabel() and "within H" in ax.get_ylabel()
+
+
+def test_the_pairwise_figure_shows_the_holm_adjusted_p_values(tmp_path):
+    import json
+
+    import matplotlib.image as mpimg
+    write_dataset(tmp_path / "ds", many_runs())
+    out = tmp_path / "eval"
+    evaluate(str(tmp_path / "ds"), str(out), figures=True)
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["comparisons"]["n_pairs"] == 0  # one detector: nothing to compare, no figure
+    assert not (out / "figures" / "pairwise.png").exists()
+    comparisons = {"alpha": 0.05, "pairs": [{"a": "x", "b": "y", "detection_at_fa": {"p_holm": 0.01}},
+                                            {"a": "x", "b": "z", "detection_at_fa": {"p_holm": 0.5}},
+                                            {"a": "y", "b": "z", "detection_at_fa": {"p_holm": 1.0}}]}
+    path = plots.pairwise_figure(comparisons, ["x", "y", "z"], str(tmp_path / "p.png"), "hand-built")
+    assert mpimg.imread(path).shape[0] > 100
 
 
 # --- 2. the trace figure: units, the classes, labelled axes ---------------------------------
@@ -143,9 +148,8 @@ def test_report_compares_with_table2_only_for_the_paper_design(tmp_path):
     paper = (tmp_path / "e2" / "report.md").read_text()
     assert "## The paper's Table 2" in paper and "(paper: 357/360 = 99.17 %)" in paper
     for report in (other, paper):
-        assert "Delay = declared time of the first confirmed alarm at or after the onset" in report
-        assert "Excluded: fault-free runs, and fault runs with no confirmed alarm" in report
-        assert "(1 such runs here)" in report  # RUNS[3]: a false alarm, then detected
+        assert "Delay = the first alarm's time − the labelled onset, over the fault runs detected within H" in report
+        assert "fault runs whose first alarm came before the onset (false alarms)" in report
         assert "one-sided 95 % Poisson upper bound" in report
 
 

@@ -21,8 +21,10 @@ template: |
     predictions=FILE    a predictions file of your own detector (.h5, .hdf5, .npz, .csv;
                         schema in datasets/README.md), or a list [A,B]: ranked in the
                         leaderboard beside the dataset's detectors
-    fa_target_per_hour=R   false alarms per fault-free hour at which the leaderboard reads
-                        detection rates (default 0.01)
+    fa_target_per_hour=R   r*: the false-alarm rate (per hour) at which the leaderboard
+                        reads detection within H, on time-matched windows (default 0.01)
+    horizon_h=H         H: a detection is an alarm raised within H hours after the onset;
+                        the windows' length (default 4)
 
   == Examples ==
     drinseval dataset=datasets/default output_dir=evaluation/default
