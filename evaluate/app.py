@@ -121,6 +121,37 @@ def score_detectors(ds, prediction_paths=(), fa_target_per_hour=DEFAULT_FALSE_AL
     return out
 
 
+def score_dataset(ds, predictions=(), fa_target_per_hour: float = DEFAULT_FALSE_ALARMS_PER_HOUR,
+                  horizon_s: float = DEFAULT_HORIZON_S) -> dict:
+    """Every detector of one dataset scored, compared pair by pair and ranked.
+
+    Parameters
+    ----------
+    ds : Dataset
+        The dataset.
+    predictions : sequence of str or Predictions
+        Predictions files of external detectors.
+    fa_target_per_hour : float
+        r*, the false-alarm rate (per hour) of the ranking quantity.
+    horizon_s : float
+        H (s).
+
+    Returns
+    -------
+    dict: the primary detector's metrics, with ``detectors`` (name → metrics),
+    ``comparisons`` (:func:`~.pairwise.compare`) and ``leaderboard``.
+    """
+    paired = {}
+    detectors = score_detectors(ds, list(predictions), fa_target_per_hour, horizon_s, paired)
+    primary = primary_name(ds)
+    m = dict(detectors[primary]) if primary in detectors else \
+        score(ds, None, None, fa_target_per_hour, horizon_s, paired["_windows"])[0]
+    m["detectors"] = detectors
+    m["comparisons"] = compare(paired, false_share_target(fa_target_per_hour, horizon_s))
+    m["leaderboard"] = leaderboard(detectors, m["comparisons"])
+    return m
+
+
 def evaluate(dataset: str, output_dir: str, figures: bool = True, traces: str = "summary",
              predictions=None, fa_target_per_hour: float = DEFAULT_FALSE_ALARMS_PER_HOUR,
              horizon_h: float = DEFAULT_HORIZON_S / 3600.0) -> dict:
@@ -165,16 +196,9 @@ def evaluate(dataset: str, output_dir: str, figures: bool = True, traces: str = 
     for ds, label, preds in zip(datasets, labels, per_dataset):
         folder = output_dir if len(datasets) == 1 else os.path.join(output_dir, ds.attrs["config_hash"])
         os.makedirs(folder, exist_ok=True)
-        paired = {}
-        detectors = score_detectors(ds, preds, fa_target_per_hour, horizon_s, paired)
-        primary = primary_name(ds)
-        m = dict(detectors[primary]) if primary in detectors else \
-            score(ds, None, None, fa_target_per_hour, horizon_s, paired["_windows"])[0]
+        m = score_dataset(ds, preds, fa_target_per_hour, horizon_s)
         m["label"] = label
-        m["detectors"] = detectors
-        comparisons = compare(paired, false_share_target(fa_target_per_hour, horizon_s))
-        m["comparisons"] = comparisons
-        m["leaderboard"] = leaderboard(detectors, comparisons)
+        detectors, comparisons = m["detectors"], m["comparisons"]
         figs = []
         if figures:
             from .plots import all_figures, detector_figures

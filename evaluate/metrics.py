@@ -11,7 +11,9 @@ H the horizon (``horizon_s``):
   false-alarm rate, the runs with a false alarm over the time on test before their first
   alarm, with the one-sided 95 % Poisson bound χ²₀.₉₅(2k+2)/(2T); *correct diagnosis*
   (the paper's), a fault run whose first alarm comes after the onset and names the faulty
-  sensor; *isolation accuracy*, the detected runs whose alarm names the faulty sensor;
+  sensor, whenever before the run's end it comes (the paper's has no horizon: it can exceed
+  the detection rate within H); *isolation accuracy*, the detected runs whose alarm names
+  the faulty sensor;
 * ``restart``: the restart protocol at the detector's threshold, on its statistic per
   stored interval (alarms raised, the ARL to false alarm over the time not in alarm,
   detection within H, delay at the interval's resolution);

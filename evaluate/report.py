@@ -12,15 +12,15 @@ from . import paper
 from .metrics import class_delay_means, class_delay_sums, class_means
 
 
-def _pct(x):
+def percent(x):
     return "n/a" if x is None else f"{100 * x:.2f} %"
 
 
-def _ci(ci):
+def interval(ci):
     return "" if not ci else f" [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]"
 
 
-def _num(x, fmt="{:.1f}"):
+def number(x, fmt="{:.1f}"):
     return "–" if x is None else fmt.format(x)
 
 
@@ -28,7 +28,7 @@ def _num(x, fmt="{:.1f}"):
 NOT_ISOLATING = "n/a (detection only)"
 
 
-def _iso(m: dict, x, fmt=_pct):
+def _iso(m: dict, x, fmt=percent):
     """An isolation figure, or :data:`NOT_ISOLATING` for a detection-only detector."""
     return NOT_ISOLATING if not m.get("isolates", True) else fmt(x)
 
@@ -40,25 +40,26 @@ def follows_paper(m: dict) -> bool:
 
 def headline(m: dict) -> list[str]:
     paper_ref = " (paper: 357/360 = 99.17 %)" if follows_paper(m) else ""
-    correct = (f"correct diagnosis {m['n_correct']}/{m['n_fault_runs']} = {_pct(m['correct_diagnosis_rate'])}"
-               f"{_ci(m['ci95']['correct_diagnosis_rate'])}{paper_ref}") if m.get("isolates", True) \
+    correct = (f"correct diagnosis {m['n_correct']}/{m['n_fault_runs']} = {percent(m['correct_diagnosis_rate'])}"
+               f"{interval(m['ci95']['correct_diagnosis_rate'])}{paper_ref}") if m.get("isolates", True) \
         else f"correct diagnosis {NOT_ISOLATING}"
     fa = m.get("detection_at_false_alarm_rate") or {}
-    h = _num((m.get("horizon_s") or 0) / 3600.0, "{:g}")
+    h = number((m.get("horizon_s") or 0) / 3600.0, "{:g}")
     at_fa = (f"detection within {h} h at {fa['target_per_hour']:g} false alarms/h (time-matched windows) "
-             f"{_pct(fa['detection_rate'])}{_ci(fa['detection_rate_ci95'])}, "
-             f"mean delay {_num(fa['delay_s_mean'])} s, AUC {_num(m['auc'], '{:.4f}')}"
-             if fa.get("detection_rate") is not None else "no statistic per interval: no time-matched windows")
+             f"{percent(fa['detection_rate'])}{interval(fa['detection_rate_ci95'])}, "
+             f"mean delay {number(fa['delay_s_mean'])} s, AUC {number(m['auc'], '{:.4f}')}"
+             if fa.get("detection_rate") is not None else
+             f"no time-matched windows: {fa.get('note') or 'no statistic per interval'}")
     return [
         f"{m['dataset']} ({m.get('detector')}): {m['n_runs']} runs ({m['n_fault_runs']} with a fault, "
         f"{m['n_fault_free_runs']} fault-free), {m['hours_fault_free']:.0f} pre-onset hours",
         correct,
-        f"first alarm: detection within {h} h {_pct(m['detection_rate'])}{_ci(m['ci95']['detection_rate'])}, "
+        f"first alarm: detection within {h} h {percent(m['detection_rate'])}{interval(m['ci95']['detection_rate'])}, "
         f"isolation accuracy {_iso(m, m['isolation_accuracy'])}, "
         f"{m['n_false_alarms']} runs with a false alarm first "
-        f"({_num(m['false_alarms_per_hour'], '{:.2e}')} per hour on test)",
-        f"delay: mean {_num(m['delay_s']['mean'])} s, median {_num(m['delay_s']['median'])} s, "
-        f"p90 {_num(m['delay_s']['p90'])} s; {m['n_undetected']} fault runs not detected within {h} h",
+        f"({number(m['false_alarms_per_hour'], '{:.2e}')} per hour on test)",
+        f"delay: mean {number(m['delay_s']['mean'])} s, median {number(m['delay_s']['median'])} s, "
+        f"p90 {number(m['delay_s']['p90'])} s; {m['n_undetected']} fault runs not detected within {h} h",
         at_fa,
     ]
 
@@ -73,7 +74,7 @@ def table2_markdown(m: dict) -> list[str]:
         # a class's mean over its correct runs, whatever the magnitudes in it (both signs
         # of a class are two magnitudes when the faults' sign is random)
         means = class_delay_means(class_delay_sums(cells))
-        times = [_num(means.get(c)) for c in (1, 2, 3)]
+        times = [number(means.get(c)) for c in (1, 2, 3)]
         corr = sum(r["correct"] for r in cells)
         runs = sum(r["runs"] for r in cells)
         p_t, (p_c, p_n) = paper.TABLE2[name]
@@ -81,7 +82,7 @@ def table2_markdown(m: dict) -> list[str]:
                     f"{' / '.join(f'{x:.0f}' for x in p_t)} | {p_c}/{p_n} |")
     cm = class_means(m)
     for kind, label in (("gyro", "gyros"), ("acc", "accelerometers")):
-        ours = [_num(cm[kind].get(c)) for c in (1, 2, 3)]
+        ours = [number(cm[kind].get(c)) for c in (1, 2, 3)]
         ref = paper.CLASS_MEANS[kind]
         rows.append(f"| **mean, {label}** | {' | '.join(ours)} | | "
                     f"{' / '.join(f'{x:.0f}' for x in ref)} | |")
@@ -89,14 +90,14 @@ def table2_markdown(m: dict) -> list[str]:
 
 
 def _rate_ci(x, ci, isolates=True):
-    return NOT_ISOLATING if not isolates else f"{_pct(x)}{_ci(ci)}"
+    return NOT_ISOLATING if not isolates else f"{percent(x)}{interval(ci)}"
 
 
 def leaderboard_line(rows: list[dict]) -> str:
     """The leaderboard in one line: ``leaderboard: 1 a (detection at FA 97.5 %), 2 b (…)``."""
     def one(w):
-        return (f"{_num(w['detection_rank'], '{:d}')} {w['detector']} "
-                f"(detection at FA {_pct(w['detection_rate_at_fa'])})")
+        return (f"{number(w['detection_rank'], '{:d}')} {w['detector']} "
+                f"(detection at FA {percent(w['detection_rate_at_fa'])})")
     return "leaderboard: " + ", ".join(one(w) for w in rows)
 
 
@@ -145,18 +146,25 @@ def leaderboard_markdown(m: dict) -> list[str]:
     """The leaderboard section: one row per detector, the paired comparisons, then per fault
     kind and magnitude bin."""
     rows = m["leaderboard"]
+    lines = ["", "## Leaderboard", ""] + leaderboard_table(m)
+    lines += pairwise_markdown(m.get("comparisons"))
+    return lines + _groups_markdown(m, rows)
+
+
+def leaderboard_table(m: dict) -> list[str]:
+    """How the leaderboard ranks, and its table (one row per detector)."""
+    rows = m["leaderboard"]
     target = rows[0]["fa_target_per_hour"] if rows else None
-    h = _num((m.get("horizon_s") or 0) / 3600.0, "{:g}")
-    lines = ["", "## Leaderboard", "",
-             "Every detector of this dataset (its `/detectors/<name>` groups, or the primary from "
+    h = number((m.get("horizon_s") or 0) / 3600.0, "{:g}")
+    lines = ["Every detector of this dataset (its `/detectors/<name>` groups, or the primary from "
              f"`/verdicts`) and every predictions file. **Detection rank** (the order of the table): by the "
-             f"detection probability within H = {h} h at {_num(target, '{:g}')} false alarms per hour "
+             f"detection probability within H = {h} h at {number(target, '{:g}')} false alarms per hour "
              "(DR@FA), on time-matched windows (each fault run's H after its onset against the same span "
              "of runs fault-free there: a statistic of time alone scores its false-alarm share); a "
              "detector's rank is 1 + the number of detectors significantly better (exact McNemar on the "
              "same windows, Holm-corrected, α = 0.05), so detectors that do not differ share a rank. "
              "**Rank** (isolating detectors): the same by correct diagnosis (the paper's, first-alarm "
-             "protocol). First alarm: a run's first alarm decides it (before the onset: a false alarm, "
+             "protocol: the first alarm after the onset names the faulty sensor, however late, as in the paper). First alarm: a run's first alarm decides it (before the onset: a false alarm, "
              f"never a detection; within {h} h after it: a detection). Restart: the test re-armed after "
              "each alarm, at the stored interval's resolution; ARL: pre-onset time not in alarm per "
              "false alarm. Brackets: 95 % Wilson intervals.", "",
@@ -166,19 +174,24 @@ def leaderboard_markdown(m: dict) -> list[str]:
              "|---" * 13 + "|"]
     for w in rows:
         arl = w["restart_arl_h"]
-        arl = "∞" if arl is None and w["restart_detection_rate"] is not None else _num(arl, "{:.3g}")
+        arl = "∞" if arl is None and w["restart_detection_rate"] is not None else number(arl, "{:.3g}")
         lines.append(
-            f"| {_num(w['detection_rank'], '{:d}')} | {_num(w['rank'], '{:d}')} | `{w['detector']}` | "
+            f"| {number(w['detection_rank'], '{:d}')} | {number(w['rank'], '{:d}')} | `{w['detector']}` | "
             f"{_rate_ci(w['detection_rate_at_fa'], w['detection_rate_at_fa_ci95']) if w['detection_rate_at_fa'] is not None else '–'} | "
-            f"{_num(w['delay_s_at_fa'])} | {_num(w['auc'], '{:.4f}')} | "
+            f"{number(w['delay_s_at_fa'])} | {number(w['auc'], '{:.4f}')} | "
             f"{_rate_ci(w['detection_rate'], w['detection_rate_ci95'])} | "
-            f"{_num(w['false_alarms_per_hour'], '{:.2e}')} (≤ {_num(w['false_alarms_per_hour_ub95'], '{:.2e}')}) | "
-            f"{_num(w['delay_s_mean'])} / {_num(w['delay_s_median'])} / {_num(w['delay_s_p90'])} | "
-            f"{_pct(w['restart_detection_rate'])} | {arl} | "
+            f"{number(w['false_alarms_per_hour'], '{:.2e}')} (≤ {number(w['false_alarms_per_hour_ub95'], '{:.2e}')}) | "
+            f"{number(w['delay_s_mean'])} / {number(w['delay_s_median'])} / {number(w['delay_s_p90'])} | "
+            f"{percent(w['restart_detection_rate'])} | {arl} | "
             f"{_rate_ci(w['isolation_accuracy'], w['isolation_accuracy_ci95'], w['isolates'])} | "
             f"{_rate_ci(w['correct_diagnosis_rate'], w['correct_diagnosis_rate_ci95'], w['isolates'])} |")
-    lines += pairwise_markdown(m.get("comparisons"))
+    return lines
+
+
+def _groups_markdown(m: dict, rows: list[dict]) -> list[str]:
+    """Per fault kind and magnitude bin, detectability, the operating characteristic."""
     detectors = m.get("detectors", {})
+    lines = []
     lines += ["", "Per fault kind and |magnitude| bin (log-spaced per sensor type):", "",
               "| detector | group | runs | detection rate | correct diagnosis | mean delay (s) |",
               "|---|---|---|---|---|---|"]
@@ -191,7 +204,7 @@ def leaderboard_markdown(m: dict) -> list[str]:
             lines.append(f"| `{w['detector']}` | {label} | {g['runs']} | "
                          f"{_rate_ci(g['detection_rate'], g['detection_rate_ci95'])} | "
                          f"{_rate_ci(g['correct_diagnosis_rate'], g['correct_diagnosis_rate_ci95'], w['isolates'])} | "
-                         f"{_num(g['delay_s']['mean'])} |")
+                         f"{number(g['delay_s']['mean'])} |")
     lines += ["", "Detectability (figure `detectability.png`): P(correct diagnosis) against |magnitude| "
               "(P(detected) for a detection-only detector), a logistic fit on log10|magnitude| over the "
               "fault runs of the bias kinds, per sensor type (all kinds, then each kind with enough runs); "
@@ -204,7 +217,7 @@ def leaderboard_markdown(m: dict) -> list[str]:
                 m50 = f"{f['magnitude_50']:.3g} {f['unit']}" if f["magnitude_50"] is not None else f"– ({f['note']})"
                 lines.append(f"| `{w['detector']}` | {stype} | {f['kind']} | {f['runs']} | {f['success']} | "
                              f"{f['range'][0]:.3g}–{f['range'][1]:.3g} {f['unit']} | {m50} | "
-                             f"{_num(f['slope_per_decade'], '{:.2f}')} |")
+                             f"{number(f['slope_per_decade'], '{:.2f}')} |")
     lines += ["", "Operating characteristic (figure `arl_delay.png`): at each level h of a detector's "
               "normalised statistic (h = 1: its own threshold), ARL to false alarm = Σ_runs "
               "min(τ_pre(h), pre-onset exposure) / #(runs with τ_pre(h)) (∞ when none alarms), against "
@@ -222,8 +235,8 @@ def leaderboard_markdown(m: dict) -> list[str]:
         for g in sorted({int(np.argmin(np.abs(np.log(levels / h)))) for h in OC_LEVELS}):
             arl = oc["arl_false_alarm_h"][g]
             lines.append(f"| `{name}` | {levels[g]:.3g} | "
-                         f"{'∞' if arl is None and oc['exposure_h'] else _num(arl, '{:.3g}')} | "
-                         f"{_num(oc['mean_delay_s'][g])} | {_pct(oc['detection_fraction'][g])} |")
+                         f"{'∞' if arl is None and oc['exposure_h'] else number(arl, '{:.3g}')} | "
+                         f"{number(oc['mean_delay_s'][g])} | {percent(oc['detection_fraction'][g])} |")
     return lines
 
 
@@ -239,38 +252,38 @@ def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict
         lines += leaderboard_markdown(m)
         lines += ["", f"The sections below score the dataset's primary detector, `{m.get('detector')}` "
                   "(`/verdicts`, `/scores`)."]
-    h = _num((m.get("horizon_s") or 0) / 3600.0, "{:g}")
+    h = number((m.get("horizon_s") or 0) / 3600.0, "{:g}")
     lines += ["", "## Detection", "",
               f"First-alarm protocol (the paper's): each run's first alarm decides it; before the onset "
               f"it is a false alarm and the run is never detected, within H = {h} h after it a detection.", "",
               "| metric | value | 95 % CI (Wilson) or bound |", "|---|---|---|",
-              f"| detection rate (within H) | {_pct(m['detection_rate'])} | {_ci(m['ci95']['detection_rate'])} |",
-              f"| missed (no first alarm within H; {m.get('n_late', 0)} later) | {_pct(m['missed_detection_rate'])} | |",
-              f"| correct diagnosis rate | {_iso(m, m['correct_diagnosis_rate'])} | {_ci(m['ci95']['correct_diagnosis_rate'])} |",
-              f"| isolation accuracy (detected runs) | {_iso(m, m['isolation_accuracy'])} | {_ci(m['ci95']['isolation_accuracy'])} |",
+              f"| detection rate (within H) | {percent(m['detection_rate'])} | {interval(m['ci95']['detection_rate'])} |",
+              f"| missed (no first alarm within H; {m.get('n_late', 0)} later) | {percent(m['missed_detection_rate'])} | |",
+              f"| correct diagnosis rate | {_iso(m, m['correct_diagnosis_rate'])} | {interval(m['ci95']['correct_diagnosis_rate'])} |",
+              f"| isolation accuracy (detected runs) | {_iso(m, m['isolation_accuracy'])} | {interval(m['ci95']['isolation_accuracy'])} |",
               f"| runs whose first alarm is false | {m['runs_with_false_alarm']} / {m['n_runs']} "
-              f"({m.get('n_fault_runs_with_false_alarm', 0)} fault runs) | {_ci(m['ci95']['false_alarm_run_rate'])} |",
-              f"| false alarms per hour on test | {_num(m['false_alarms_per_hour'], '{:.2e}')} "
+              f"({m.get('n_fault_runs_with_false_alarm', 0)} fault runs) | {interval(m['ci95']['false_alarm_run_rate'])} |",
+              f"| false alarms per hour on test | {number(m['false_alarms_per_hour'], '{:.2e}')} "
               f"({m['n_false_alarms']} in {m.get('hours_on_test', 0):.1f} h before the first alarms) | "
-              f"≤ {_num(m.get('false_alarms_per_hour_ub95'), '{:.2e}')} (one-sided, Poisson) |"]
+              f"≤ {number(m.get('false_alarms_per_hour_ub95'), '{:.2e}')} (one-sided, Poisson) |"]
     rs = m.get("restart")
     if rs:
-        arl = "∞" if rs["arl_false_alarm_h"] is None else _num(rs["arl_false_alarm_h"], "{:.3g}")
-        lines += [f"| restart: detection rate (an alarm raised within H) | {_pct(rs['detection_rate'])} | "
-                  f"{_ci(rs['detection_rate_ci95'])} |",
-                  f"| restart: false alarms per hour not in alarm | {_num(rs['false_alarms_per_hour'], '{:.2e}')} "
+        arl = "∞" if rs["arl_false_alarm_h"] is None else number(rs["arl_false_alarm_h"], "{:.3g}")
+        lines += [f"| restart: detection rate (an alarm raised within H) | {percent(rs['detection_rate'])} | "
+                  f"{interval(rs['detection_rate_ci95'])} |",
+                  f"| restart: false alarms per hour not in alarm | {number(rs['false_alarms_per_hour'], '{:.2e}')} "
                   f"({rs['n_false_alarms']} in {rs['quiet_hours']:.1f} h; ARL {arl} h) | "
-                  f"≤ {_num(rs['false_alarms_per_hour_ub95'], '{:.2e}')} |",
+                  f"≤ {number(rs['false_alarms_per_hour_ub95'], '{:.2e}')} |",
                   f"| restart: fault runs with the alarm on at the onset | {rs['alarm_at_onset']} | |"]
     fa = m.get("detection_at_false_alarm_rate") or {}
     if fa.get("detection_rate") is not None:
         lines += [f"| detection within H at {fa['target_per_hour']:g} false alarms/h (time-matched windows) | "
-                  f"{_pct(fa['detection_rate'])} (level {fa['level']:.3g}, window false-alarm share "
-                  f"{fa['false_share']:.3g} ≤ p* = {fa['target_share']:.3g}) | {_ci(fa['detection_rate_ci95'])} |"]
+                  f"{percent(fa['detection_rate'])} (level {fa['level']:.3g}, window false-alarm share "
+                  f"{fa['false_share']:.3g} ≤ p* = {fa['target_share']:.3g}) | {interval(fa['detection_rate_ci95'])} |"]
     lines += [f"| ROC AUC on time-matched windows (all / gyro / accelerometer) | "
-              f"{_num(m['roc']['overall']['auc'], '{:.4f}')} / "
-              f"{_num(m['roc']['gyro']['auc'], '{:.4f}')} / {_num(m['roc']['acc']['auc'], '{:.4f}')} | |",
-              f"| partial AUC, FPR ≤ 0.1 (McClish) | {_num(m['roc']['overall'].get('partial_auc_fpr_0_1'), '{:.4f}')} | |",
+              f"{number(m['roc']['overall']['auc'], '{:.4f}')} / "
+              f"{number(m['roc']['gyro']['auc'], '{:.4f}')} / {number(m['roc']['acc']['auc'], '{:.4f}')} | |",
+              f"| partial AUC, FPR ≤ 0.1 (McClish) | {number(m['roc']['overall'].get('partial_auc_fpr_0_1'), '{:.4f}')} | |",
               "",
               "A false-alarm rate is bounded, not just counted: with k false alarms in T hours the "
               "one-sided 95 % Poisson upper bound is χ²₀.₉₅(2k+2)/(2T), 3.0/T when k = 0.",
@@ -278,13 +291,13 @@ def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict
               f"Delay = the first alarm's time − the labelled onset, over the fault runs detected within "
               f"H (first-alarm protocol). Excluded: fault-free runs, fault runs whose first alarm came "
               f"before the onset (false alarms) and fault runs with no first alarm within H (missed).", "",
-              f"Mean {_num(m['delay_s']['mean'])} s, median {_num(m['delay_s']['median'])} s, "
-              f"90th percentile {_num(m['delay_s']['p90'])} s over {m['delay_s']['n']} detected runs; "
+              f"Mean {number(m['delay_s']['mean'])} s, median {number(m['delay_s']['median'])} s, "
+              f"90th percentile {number(m['delay_s']['p90'])} s over {m['delay_s']['n']} detected runs; "
               f"{m['n_undetected']} fault runs were not detected and are not in these figures.", "",
               "| sensor | runs | detected | correct | mean delay (s) |", "|---|---|---|---|---|"]
     for name, row in m["per_sensor"].items():
         correct = row["correct"] if row["correct"] is not None else NOT_ISOLATING
-        lines.append(f"| {name} | {row['runs']} | {row['detected']} | {correct} | {_num(row['delay_s_mean'])} |")
+        lines.append(f"| {name} | {row['runs']} | {row['detected']} | {correct} | {number(row['delay_s_mean'])} |")
     if m["table2"] and follows_paper(m):
         lines += ["", "## The paper's Table 2", "",
                   "Mean diagnosis time of the correct diagnoses per magnitude class, ours beside the "
@@ -310,9 +323,9 @@ def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict
                   "| dataset | runs | correct | detection | false alarms/h | AUC | mean delay (s) |",
                   "|---|---|---|---|---|---|---|"]
         for c in comparison:
-            lines.append(f"| {c['label']} | {c['n_runs']} | {_pct(c['correct_diagnosis_rate'])} | "
-                         f"{_pct(c['detection_rate'])} | {_num(c['false_alarms_per_hour'], '{:.2e}')} | "
-                         f"{_num(c['auc'], '{:.4f}')} | {_num(c['delay_s']['mean'])} |")
+            lines.append(f"| {c['label']} | {c['n_runs']} | {percent(c['correct_diagnosis_rate'])} | "
+                         f"{percent(c['detection_rate'])} | {number(c['false_alarms_per_hour'], '{:.2e}')} | "
+                         f"{number(c['auc'], '{:.4f}')} | {number(c['delay_s']['mean'])} |")
     lines += ["", "## Figures", ""]
     for p in figures:
         rel = os.path.relpath(p, folder)

@@ -114,15 +114,21 @@ def test_evaluate_config_has_a_schema_too():
     assert re.search(r"expected one of \[summary, per_run\]\n\s*full_key: traces", _chain(e.value))
 
 
-def test_the_data_hash_is_stable_and_ignores_a_compiled_backend():
+def test_the_data_hash_is_stable_and_ignores_a_compiled_backend(monkeypatch):
     """A dataset can be resumed or extended by a later release of the same data version: the
-    hashes below were computed by drinsgen 0.8.1 (data version 7: the model's products in a
-    fixed order) for these configs; the realism settings enter only when a source is on.  A
-    compiled run's hash leaves the backend out (0.4.0's datasets, made before it was a key,
-    kept theirs until data version 5); another backend computes other bits, so it is
-    another dataset."""
-    assert run_config().data_hash() == "d49878005a315228"
-    assert run_config("experiment=paper_table2").data_hash() == "25c05be924af226f"
+    hashes below were computed by drinsgen 0.9.0 (data version 8: every detector record
+    keeps its statistic per interval) for these configs, and with the data version set back
+    to 7 the same configs give 0.8.1's (the model's products in a fixed order): nothing else
+    in them moved.  The realism settings enter only when a source is on.  A compiled run's
+    hash leaves the backend out (0.4.0's datasets, made before it was a key, kept theirs
+    until data version 5); another backend computes other bits, so it is another dataset."""
+    assert run_config().data_hash() == "0e44dc2cb23883dc"
+    assert run_config("experiment=paper_table2").data_hash() == "b27ad328bc2258cf"
+    import drinsgen
+    with monkeypatch.context() as m:
+        m.setattr(drinsgen, "DATA_VERSION", 7)
+        assert run_config().data_hash() == "d49878005a315228"
+        assert run_config("experiment=paper_table2").data_hash() == "25c05be924af226f"
     assert run_config("backend=torch").data_hash() != run_config().data_hash()
     assert run_config("realism=marine", "realism.sources=[]").data_hash() == run_config().data_hash()
     assert run_config("realism=marine").data_hash() != run_config().data_hash()

@@ -41,9 +41,23 @@ SKIP = {
 }
 
 
-def blocks():
-    text = README.read_text()
+def blocks(text=None):
+    text = README.read_text() if text is None else text
     return re.findall(r"```(bash|python)\n(.*?)```", text, flags=re.S)
+
+
+def section(title):
+    """The blocks of README.md's section ``## title``, in order."""
+    text = README.read_text()
+    start = text.index(f"\n## {title}\n")
+    end = text.find("\n## ", start + 1)
+    return blocks(text[start:end if end >= 0 else None])
+
+
+def _env():
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
+    return env
 
 
 def _command(line):
@@ -65,8 +79,7 @@ def _command(line):
 
 @pytest.mark.slow
 def test_readme_blocks_run(tmp_path):
-    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-    env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
+    env = _env()
     found = blocks()
     assert [lang for lang, _ in found].count("python") >= 2
     skipped, ran, matched = [], [], set()
@@ -99,8 +112,43 @@ def test_readme_blocks_run(tmp_path):
     # "Score your own detector": the predictions file is in the leaderboard
     mine = json.loads((tmp_path / "evaluation" / "mine" / "metrics.json").read_text())
     assert {"rnstf_bayes", "mean_square_residual"} <= {w["detector"] for w in mine["leaderboard"]}
+    # "Write a detector": so is the one on the raw observations
+    z = json.loads((tmp_path / "evaluation" / "z_change" / "metrics.json").read_text())
+    assert {"rnstf_bayes", "z_change"} <= {w["detector"] for w in z["leaderboard"]}
     # the sweep recipe: one folder per threshold, named by the swept key, not nested
     sweep = sorted(p.name for p in (tmp_path / "datasets" / "sweep").iterdir())
     assert len(sweep) == 2 and all(n.startswith("diagnosis.threshold=") for n in sweep), sweep
     assert all(list((tmp_path / "datasets" / "sweep" / n).glob("shard-*.h5")) for n in sweep)
     print("ran:", *ran, "skipped:", *(f"{line}  ({why})" for line, why in skipped), sep="\n  ")
+
+
+@pytest.mark.slow
+def test_readme_write_a_detector(tmp_path):
+    """"Write a detector" as written, on the quick start's dataset (shrunk like the rest):
+    at most ten lines of code besides the imports; its predictions file is accepted (its
+    alarms, times and score agree) and ranked beside the paper's detector."""
+    env = _env()
+    quick = next(line for line in blocks()[0][1].splitlines() if line.startswith("drinsgen"))
+    argv, _ = _command(quick)
+    r = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, f"{quick}\n{r.stdout}\n{r.stderr}"
+    (lang, code), (lang_score, score) = section("Write a detector")[:2]
+    assert (lang, lang_score) == ("python", "bash")
+    assert 'ds.series("observations/z")' in code and "ds.observation_sigma" in code
+    user = [line for line in code.splitlines()
+            if line.strip() and not line.startswith(("import ", "from "))]
+    assert len(user) <= 10, user
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, f"README python block failed:\n{code}\n{r.stderr}"
+    (line,) = [line for line in score.splitlines() if line.strip()]
+    argv, why = _command(line)
+    assert argv[0] == "drinseval" and why is None, line
+    r = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, f"README line failed: {line}\n{r.stdout}\n{r.stderr}"
+    out = dict(a.split("=", 1) for a in argv[1:])["output_dir"]
+    metrics = json.loads((tmp_path / out / "metrics.json").read_text())
+    board = {w["detector"]: w for w in metrics["leaderboard"]}
+    assert {"rnstf_bayes", "z_change"} <= set(board), list(board)
+    assert board["z_change"]["isolates"] is False
+    assert "z_change" in (tmp_path / out / "report.md").read_text()

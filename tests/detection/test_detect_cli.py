@@ -63,7 +63,7 @@ def test_the_learned_detector_is_fitted_then_applied(dataset, tmp_path):
 
 
 @pytest.mark.parametrize("args, names", [
-    (["detector=nope"], "Invalid value 'nope', expected one of [rnstf_bayes"),
+    (["detector=nope"], "detector: 'nope' is not one of the choices; allowed: rnstf_bayes, stf_bayes"),
     ([], "detector: missing; allowed: detector=NAME"),
     (["detector=learned"], "model: missing; allowed: model=FILE.joblib"),
     (["detector=cusum", "fit=true"], "fit: true fits the learned detector"),
