@@ -253,7 +253,7 @@ def pairwise_figure(comparisons: dict, names: list[str], path: str, title: str):
     tests = [t for t in tests if any(t[0] in row for row in comparisons["pairs"])]
     n = len(names)
     fig, axes = plt.subplots(1, len(tests), figsize=(4.2 * len(tests) + 0.8, 0.45 * n + 2.6), squeeze=False)
-    for ax, (key, label) in zip(axes[0], tests):
+    for k, (ax, (key, label)) in enumerate(zip(axes[0], tests)):
         mat = np.full((n, n), np.nan)
         for row in comparisons["pairs"]:
             if key in row and row[key].get("p_holm") is not None:
@@ -266,7 +266,7 @@ def pairwise_figure(comparisons: dict, names: list[str], path: str, title: str):
                     ax.text(j, i, f"{mat[i, j]:.2g}" + ("*" if mat[i, j] < comparisons["alpha"] else ""),
                             ha="center", va="center", fontsize=6.5)
         ax.set_xticks(range(n), names, rotation=60, fontsize=7)
-        ax.set_yticks(range(n), names, fontsize=7)
+        ax.set_yticks(range(n), names if k == 0 else [], fontsize=7)  # the rows are the same
         ax.set_title(f"{label}\n(* Holm-adjusted p < {comparisons['alpha']:g})", fontsize=8)
     fig.colorbar(im, ax=list(axes[0]), shrink=0.7, label="p (Holm)")
     fig.suptitle(f"{title}: paired comparisons on the same runs (exact McNemar)", fontsize=9)

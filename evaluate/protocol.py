@@ -343,8 +343,11 @@ def at_false_alarm_rate(tpr: np.ndarray, fpr: np.ndarray, delay: np.ndarray, tar
     is always among them (TPR = FPR = 0), so the answer is always defined."""
     tpr, fpr, delay = np.atleast_2d(tpr), np.atleast_2d(fpr), np.atleast_2d(delay)
     ok = fpr <= target_share + 1e-12
-    key = np.where(ok, tpr, -1.0) - 1e-9 * np.where(ok, np.nan_to_num(delay, nan=0.0), 0.0) / 1e6
-    g = np.argmax(key, 1)
+    best = np.where(ok, tpr, -1.0).max(1, keepdims=True)
+    tied = ok & (tpr == best)
+    d = np.where(tied, np.nan_to_num(delay, nan=np.inf), np.inf)
+    # the shortest delay among the levels of the largest TPR; without one (TPR 0), the lowest
+    g = np.where(np.isfinite(d).any(1), d.argmin(1), tied.argmax(1))
     r = np.arange(len(g))
     return g, tpr[r, g], fpr[r, g], delay[r, g]
 
