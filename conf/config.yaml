@@ -1,5 +1,5 @@
-# drinsgen: the default run is a small, complete dataset (4 s on 2 cores once the kernels
-# are compiled; the first run compiles them, about a minute: README, Quick start).
+# drinsgen: the default run is a small, complete dataset (README, Quick start, says how long
+# it takes, the first run compiling the kernels and later ones).
 # Every key can be overridden on the command line; see README.md.
 defaults:
   - config_schema          # types and choices of every key (drinsgen/schema.py)

@@ -1,5 +1,5 @@
 # @package _global_
-# A one-minute smoke dataset (used by the tests and the README).
+# A small smoke dataset (used by the tests and the README).
 dataset_name: quick
 n_trajectories: 36
 duration_h: 2.0
