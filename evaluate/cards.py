@@ -100,11 +100,13 @@ def _shard_attr(ds, key):
 
 
 def _summary(m: dict) -> list[str]:
-    lines = [f"- {line}" for line in headline(m)]
+    # without a fault run, only the runs and the false alarms say anything
+    lines = [f"- {line}" for line in (headline(m) if m["n_fault_runs"] else headline(m)[:1])]
     rs = m.get("restart")
     if rs:
-        lines.append(f"- restart: detection within {m['horizon_s'] / 3600:g} h {percent(rs['detection_rate'])}"
-                     f"{interval(rs['detection_rate_ci95'])}, {rs['n_false_alarms']} false alarms in "
+        det = (f"detection within {m['horizon_s'] / 3600:g} h {percent(rs['detection_rate'])}"
+               f"{interval(rs['detection_rate_ci95'])}, ") if m["n_fault_runs"] else ""
+        lines.append(f"- restart: {det}{rs['n_false_alarms']} false alarms in "
                      f"{rs['quiet_hours']:.0f} quiet pre-onset hours (≤ {number(rs['false_alarms_per_hour_ub95'], '{:.2e}')}"
                      f" per hour, 95 % bound)")
     lines.append(f"- first alarm: {m['n_false_alarms']} runs with a false alarm first in {m['hours_on_test']:.0f} "
