@@ -244,6 +244,12 @@ def _groups_markdown(m: dict, rows: list[dict]) -> list[str]:
 OC_LEVELS = (1.0, 2.0, 5.0, 10.0)
 
 
+#: the leaderboard's figures that are left out when they would be empty, and why
+SKIPPED_FIGURES = {"detection_at_fa.png": "no detector has a statistic per stored interval",
+                   "arl_delay.png": "no detector has an operating curve with a finite point",
+                   "pairwise.png": "one detector: no pair to compare"}
+
+
 def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict] | None = None) -> str:
     lines = [f"# Evaluation of `{m['dataset']}`", ""]
     lines += [f"- {h}" for h in headline(m)]
@@ -330,6 +336,11 @@ def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict
     for p in figures:
         rel = os.path.relpath(p, folder)
         lines.append(f"![{os.path.basename(p)}]({rel})")
+    written = {os.path.basename(p) for p in figures}
+    if "roc_detectors.png" in written:  # the leaderboard's figures were asked for
+        skipped = [f"`{name}` ({why})" for name, why in SKIPPED_FIGURES.items() if name not in written]
+        if skipped:
+            lines += ["", "Not drawn, having nothing to show: " + "; ".join(skipped) + "."]
     path = os.path.join(folder, "report.md")
     with open(path, "w") as f:
         f.write("\n".join(lines) + "\n")

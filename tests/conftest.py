@@ -1,5 +1,6 @@
 import os
 import subprocess
+import sys
 
 import numba
 import pytest
@@ -54,9 +55,20 @@ def pytest_sessionstart(session):
     ``workerinput``): the kernels compiled side by side (``tests/compile_kernels.py``), both
     cores busy.  (Started beside the workers instead, four processes shared the two cores
     and the cold suite ran about 1.5 min longer, one run each.)  A failure there is left
-    for the tests to report: they then compile what they need."""
+    for the tests to report: they then compile what they need.
+
+    Only for the whole suite (no paths on the command line, or the tests folder itself): a
+    run of a few files compiles just the kernels its tests call, when they first call them,
+    and says so."""
     config = session.config
     if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    tests = config.rootpath / "tests"
+    named = [a.split("::")[0] for a in config.args]
+    if named and any(os.path.abspath(a) != str(tests) for a in named):
+        print("\ndrinsgen tests: the kernels these tests call compile when first called "
+              "(a minute or two from an empty cache, then cached in drinsgen/kernels/__pycache__)",
+              file=sys.stderr)
         return
     from compile_kernels import start
     for p in start():

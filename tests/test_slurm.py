@@ -209,8 +209,7 @@ def test_slurm_sweep_gives_the_local_shards(slurm_sweep):
 
 
 def test_drinseval_on_the_slurm_folder(slurm_sweep, slurm_cluster):
-    from drinsgen.evaluate.app import score_detectors
-    from drinsgen.evaluate.leaderboard import leaderboard
+    from drinsgen.evaluate.app import score_dataset
     from drinsgen.evaluate.metrics import compute_metrics
     out = slurm_sweep.base / "evaluation"
     p = subprocess.run([sys.executable, "-m", "drinsgen.evaluate", f"dataset={slurm_sweep.slurm}",
@@ -223,9 +222,12 @@ def test_drinseval_on_the_slurm_folder(slurm_sweep, slurm_cluster):
     # the same scores as the locally generated shards give
     local_ds = open_dataset(str(slurm_sweep.local))
     local = json.loads(json.dumps(compute_metrics(local_ds), default=float))
-    # the leaderboard too (its detectors' full metrics name their shards: not compared)
-    board = json.loads(json.dumps(leaderboard(score_detectors(local_ds)), default=float))
-    assert json.dumps(m.pop("leaderboard"), sort_keys=True) == json.dumps(board, sort_keys=True)
+    # the leaderboard and the paired comparisons too (its detectors' full metrics name
+    # their shards: not compared)
+    scored = score_dataset(local_ds)
+    for key in ("leaderboard", "comparisons"):
+        ref = json.loads(json.dumps(scored[key], default=float))
+        assert json.dumps(m.pop(key), sort_keys=True) == json.dumps(ref, sort_keys=True), key
     for key in ("dataset", "paths", "label", "detectors"):
         m.pop(key, None)
         local.pop(key, None)

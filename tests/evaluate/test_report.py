@@ -70,6 +70,7 @@ def test_the_pairwise_figure_shows_the_holm_adjusted_p_values(tmp_path):
     m = json.loads((out / "metrics.json").read_text())
     assert m["comparisons"]["n_pairs"] == 0  # one detector: nothing to compare, no figure
     assert not (out / "figures" / "pairwise.png").exists()
+    assert "`pairwise.png` (one detector: no pair to compare)" in (out / "report.md").read_text()
     comparisons = {"alpha": 0.05, "pairs": [{"a": "x", "b": "y", "detection_at_fa": {"p_holm": 0.01}},
                                             {"a": "x", "b": "z", "detection_at_fa": {"p_holm": 0.5}},
                                             {"a": "y", "b": "z", "detection_at_fa": {"p_holm": 1.0}}]}

@@ -124,5 +124,5 @@ def test_the_readme_learning_loop_runs_on_mini(mini, tmp_path):
     r = subprocess.run([sys.executable, "-c", loop], cwd=work, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     ds = open_dataset(str(mini / "paper-test-mini"))
-    pred = load_predictions(str(work / "predictions/window_linear.npz"), ds)
+    pred = load_predictions(str(work / "evaluation/predictions/window_linear.npz"), ds)
     assert pred.record.name == "window_linear" and len(pred.record.verdicts.alarm) == ds.n_runs
