@@ -153,7 +153,8 @@ def traces_figure(ds, r: dict, path: str, threshold=100.0, runs=None):
             handles.setdefault(lab, (h, lab))
     fig.legend([h for h, _ in handles.values()], [lab for _, lab in handles.values()],
                loc="upper center", ncol=min(3, len(handles)), fontsize=8, frameon=False)
-    fig.text(0.5, 0.005, D_CAPTION, ha="center", va="bottom", fontsize=7.5, wrap=True)
+    fig.text(0.5, 0.005, f"{r['name']} on {ds.name}. {D_CAPTION}", ha="center", va="bottom", fontsize=7.5,
+             wrap=True)
     return _save(fig, path, rect=(0, 0.6 / fig.get_figheight(), 1, 1 - 0.55 / fig.get_figheight()))
 
 
