@@ -83,9 +83,10 @@ def primary_record(ds) -> DetectorRecord:
     return DetectorRecord(name, v, None, True, "the dataset's modified-Bayes test (/verdicts, /scores)")
 
 
-def dataset_runs(ds) -> Runs:
-    """The dataset's :class:`~.protocol.Runs` (labels and time axis)."""
-    lab = ds.labels
+def dataset_runs(ds, labels: dict | None = None) -> Runs:
+    """The dataset's :class:`~.protocol.Runs` (labels and time axis; ``labels``: ``ds.labels``
+    when the caller has read them already)."""
+    lab = ds.labels if labels is None else labels
     fault = lab["fault_sensor"].astype(int) >= 0
     onset = np.where(fault, np.nan_to_num(lab["fault_time_s"].astype(np.float64), nan=np.inf), np.inf)
     return Runs(onset, fault, np.asarray(ds.time_s, np.float64), float(ds.attrs["duration_s"]),
@@ -111,14 +112,14 @@ def run_table(ds, record: DetectorRecord | None = None, h_ref: float | None = No
     Returns
     -------
     dict of (B,) arrays: ``sensor``, ``fault``, ``onset``, ``magnitude``, ``klass``,
-    ``pre_hours`` (exposure, h), ``alarm``, ``first_sensor``, ``first_time``, ``n_false``
-    (alarms before the onset), ``false_alarm``, ``detected``, ``post_time`` (the detection's
+    ``pre_hours`` (exposure, h), ``alarm``, ``first_sensor``, ``first_time``,
+    ``false_alarm``, ``detected``, ``post_time`` (the detection's
     time, NaN where not detected), ``time_on_test_h``; and ``record``, ``runs``, ``name``,
     ``isolates``, ``description``, ``curve``, ``h_ref``, ``horizon_s``, ``duration_s``.
     """
     record = primary_record(ds) if record is None else record
-    runs = dataset_runs(ds)
     lab = ds.labels
+    runs = dataset_runs(ds, lab)
     ver = record.verdicts
     fa = first_alarm(ver, runs, horizon_s)
     return {
@@ -127,7 +128,6 @@ def run_table(ds, record: DetectorRecord | None = None, h_ref: float | None = No
         "klass": lab.get("fault_class", np.zeros(len(runs.fault))).astype(int),
         "pre_hours": runs.exposure_s / 3600.0,
         "alarm": fa["alarm"], "first_sensor": fa["sensor"], "first_time": fa["time_s"],
-        "n_false": np.asarray(ver.n_alarms_pre_onset).astype(int),
         "false_alarm": fa["false_alarm"], "detected": fa["detected"], "late": fa["late"],
         "post_time": np.where(fa["detected"], fa["time_s"], np.nan),
         "time_on_test_h": fa["time_on_test_s"] / 3600.0,

@@ -80,11 +80,11 @@ def compare(detectors: dict[str, dict], target_share: float, resamples: int | No
     n_sig = {}
     for test in ("correct_diagnosis", "detection_at_fa", "bootstrap_detection", "bootstrap_auc",
                  "bootstrap_delay_s"):
-        raw = [row[test]["p_value"] if test in row else None for row in pairs]
-        for row, adj in zip(pairs, holm(raw)):
+        adjusted = holm([row[test]["p_value"] if test in row else None for row in pairs])
+        for row, adj in zip(pairs, adjusted):
             if test in row:
                 row[test]["p_holm"] = adj
-        n_sig[test] = sum(1 for p in holm(raw) if p is not None and p < ALPHA)
+        n_sig[test] = sum(1 for p in adjusted if p is not None and p < ALPHA)
     return {"pairs": pairs, "alpha": ALPHA, "correction": "Holm", "n_pairs": len(pairs),
             "n_significant": n_sig, "bootstrap_resamples": 0 if weights is None else len(weights),
             "better_detection": _better(pairs, names, "detection_at_fa", detectors,

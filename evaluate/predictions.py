@@ -520,7 +520,7 @@ def _check_events_against_score(s, t, ev_pos, ev_time, ds_index, path) -> None:
     """Refuse events where the score says there is no alarm: the first score sample at or
     after each event must be over the threshold (the score decides the restart protocol and
     the windows, so it must show every alarm the events declare)."""
-    k = np.searchsorted(t, ev_time, side="left")
+    k = interval_index(t, ev_time)  # the first sample at or after each event
     inside = k < len(t)
     over = np.ones(len(ev_time), bool)
     over[inside] = np.nan_to_num(s[ev_pos[inside], k[inside]], nan=-np.inf) > 1.0

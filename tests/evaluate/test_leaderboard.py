@@ -238,7 +238,7 @@ def test_detectability_recovers_the_magnitude_at_fifty_percent():
     ok = rng.random(n) < 1 / (1 + np.exp(-4 * (np.log10(mag) - np.log10(0.05))))
     sensor = rng.integers(0, 6, n)
     r = {"sensor": sensor, "fault": np.ones(n, bool), "magnitude": mag * np.where(rng.random(n) < 0.5, -1, 1),
-         "alarm": ok, "n_false": np.zeros(n, int), "false_alarm": np.zeros(n, bool), "first_sensor": np.where(ok, sensor, -1),
+         "alarm": ok, "false_alarm": np.zeros(n, bool), "first_sensor": np.where(ok, sensor, -1),
          "detected": ok, "isolates": True}
     kinds = np.array(["step"] * n, dtype=object)
     fit = detectability(r, np.ones(n, bool), kinds)
