@@ -134,7 +134,7 @@ def first_alarm(verdicts, runs: Runs, horizon_s: float) -> dict:
     alarm = np.asarray(verdicts.alarm, bool)
     t = np.asarray(verdicts.time_s, np.float64)
     exposure = runs.exposure_s
-    false = alarm & (t < exposure) & ~(runs.fault & (t >= runs.onset_s))
+    false = alarm & (t < runs.onset_s)  # every alarm of a fault-free run (onset +inf)
     after = alarm & runs.fault & (t >= runs.onset_s)
     detected = after & (t - runs.onset_s <= horizon_s)
     return {"alarm": alarm, "time_s": t, "sensor": np.asarray(verdicts.sensor, np.int64),

@@ -57,6 +57,13 @@ def test_first_alarm_protocol_splits_at_the_onset_and_the_horizon():
     assert fa["time_on_test_s"].tolist() == [99.0, 100.0, 100.0, 100.0, 20.0]
 
 
+def test_an_alarm_at_the_last_instant_of_a_fault_free_run_is_a_false_alarm():
+    runs = runs_of([None, None])
+    fa = first_alarm(verdicts([1000.0, None]), runs, horizon_s=250.0)  # duration 1000 s
+    assert fa["false_alarm"].tolist() == [True, False] and not fa["detected"].any()
+    assert fa["time_on_test_s"].tolist() == [1000.0, 1000.0]
+
+
 def test_restart_arl_is_the_quiet_time_over_the_alarms_raised():
     # two fault-free runs: run 0 in alarm over intervals 10-12 and 50, run 1 over 0-1 and 99
     runs = runs_of([None, None])
