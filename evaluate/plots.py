@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from drinsgen.io.definitions import MAGNITUDE_UNITS as KIND_UNITS  # noqa: E402
 from drinsgen.io.definitions import SENSOR_NAMES, is_gyro  # noqa: E402
 
 
@@ -93,9 +94,14 @@ D_CAPTION = ("d: the diagnosis function of each sensor (modified-Bayes statistic
              "from 0.3 h before the onset (red) to 1 h after; green dashed: declared time.")
 
 
-def fault_title(sensor: int, magnitude: float) -> str:
-    """``gyro1_y fault of 0.1 °/h``, ``acc2_x fault of 2000 µg``."""
-    return f"{SENSOR_NAMES[sensor]} fault of {magnitude:g} {MAGNITUDE_UNITS[is_gyro(sensor)]}"
+def fault_title(sensor: int, magnitude: float, kind: str = "step") -> str:
+    """``gyro1_y fault of 0.1 °/h``, ``acc2_x fault of 2000 µg``; a kind other than a step
+    is named, its magnitude in the kind's unit (``labels/fault_kind``'s
+    ``magnitude_units``): ``gyro2_x sf_step fault of 1351 ppm``."""
+    unit = KIND_UNITS.get(kind, KIND_UNITS["step"])[0 if is_gyro(sensor) else 1]
+    unit = unit.replace("deg/h", MAGNITUDE_UNITS[True]).replace("ug", MAGNITUDE_UNITS[False])
+    what = "fault" if kind == "step" else f"{kind} fault"
+    return f"{SENSOR_NAMES[sensor]} {what} of {magnitude:g} {unit}"
 
 
 def trace_runs(r: dict, n_free: int = 1, per_kind: int = 3) -> list[int]:
@@ -119,6 +125,8 @@ def traces_figure(ds, r: dict, path: str, threshold=100.0, runs=None):
         runs = trace_runs(r)
     if not runs:
         return None
+    from .metrics import fault_kinds
+    kinds = fault_kinds(ds)
     d = ds.series("diagnosis/d", runs)
     t_h = ds.time_s / 3600.0
     ncol = 2 if len(runs) > 2 else 1
@@ -136,7 +144,7 @@ def traces_figure(ds, r: dict, path: str, threshold=100.0, runs=None):
             ax.axvline(on, color="r", lw=0.8, label="onset")
             if np.isfinite(r["post_time"][run]):
                 ax.axvline(r["post_time"][run] / 3600.0, color="g", lw=0.8, ls="--", label="declared")
-            ax.set_title(f"run {run}: {fault_title(s, r['magnitude'][run])}", fontsize=9)
+            ax.set_title(f"run {run}: {fault_title(s, r['magnitude'][run], kinds[run])}", fontsize=9)
         else:
             ax.semilogy(t_h, np.maximum(dr.max(1), 1e-3), lw=0.8, color="tab:purple",
                         label="largest d over the sensors")
@@ -179,8 +187,8 @@ def arl_delay_figure(detectors: dict[str, dict], path: str, title: str):
     ax.set_ylabel("ARL to false alarm (h; censored exponential MLE)")
     note = ("\nnot drawn (no operating curve or no finite point): " + ", ".join(n for n, _ in missing)) \
         if missing else ""
-    ax.set_title(f"{title}\noperating characteristic over the threshold (first-alarm protocol; levels "
-                 f"with no false alarm, ARL = ∞, are off the axis){note}", fontsize=7.5)
+    ax.set_title(f"{title}\noperating characteristic over the threshold (first-alarm protocol)\n"
+                 f"levels with no false alarm (ARL = ∞) are off the axis{note}", fontsize=7.5)
     ax.legend(fontsize=7)
     return _save(fig, path)
 
@@ -222,11 +230,13 @@ def delay_by_magnitude_figure(detectors: dict[str, dict], path: str, title: str)
     (symmetric-log) axis."""
     from matplotlib.ticker import NullFormatter
     fig, axes = plt.subplots(1, 2, figsize=(9.5, 4.2))
+    drawn = set()
     for ax, (kind, unit) in zip(axes, (("gyro", "°/h"), ("acc", "µg"))):
         centres = set()
         for name, m in detectors.items():
             rows = [b for b in m.get("per_magnitude_bin", {}).get(kind, []) if b["delay_s"]["mean"] is not None]
             if rows:
+                drawn.add(name)
                 x = [np.sqrt(b["lo"] * b["hi"]) for b in rows]
                 centres.update(x)
                 fa = m.get("false_alarms_per_hour")
@@ -234,12 +244,15 @@ def delay_by_magnitude_figure(detectors: dict[str, dict], path: str, title: str)
                 ax.plot(x, [b["delay_s"]["mean"] for b in rows], "o-", label=f"{name} ({rate} false alarms/h)")
         ax.set_xscale("log")
         ax.set_yscale("symlog", linthresh=10.0)
+        ax.set_ylim(bottom=0.0)  # a delay is never negative: no mirrored half of the axis
         if centres:
             ticks = sorted(centres)
             ax.set_xticks(ticks, [f"{c:.4g}" for c in ticks])
             ax.xaxis.set_minor_formatter(NullFormatter())
         _label(ax, kind, f"|fault magnitude| ({unit}), bin centre", "mean detection delay (s)")
-    fig.suptitle(f"{title}: delays of the detections within H (first alarm)", fontsize=9)
+    missing = [n for n in detectors if n not in drawn]
+    note = f"\nno detection within H: {', '.join(missing)}" if missing else ""
+    fig.suptitle(f"{title}: delays of the detections within H (first alarm){note}", fontsize=9)
     return _save(fig, path)
 
 

@@ -83,6 +83,10 @@ def test_the_pairwise_figure_shows_the_holm_adjusted_p_values(tmp_path):
 def test_trace_titles_carry_units():
     assert plots.fault_title(1, 0.1) == "gyro1_y fault of 0.1 °/h"
     assert plots.fault_title(9, 2000.0) == "acc2_x fault of 2000 µg"
+    # another kind is named, in its own unit (a scale-factor step in ppm, not °/h)
+    assert plots.fault_title(3, 1351.05, "sf_step") == "gyro2_x sf_step fault of 1351.05 ppm"
+    assert plots.fault_title(10, 2.5, "noise") == "acc2_y noise fault of 2.5 x density"
+    assert plots.fault_title(0, 0.02, "random_walk") == "gyro1_x random_walk fault of 0.02 °/h at 1 h"
 
 
 def test_traces_show_every_magnitude_per_sensor_type(tmp_path, monkeypatch):
