@@ -20,8 +20,6 @@ version < 8) has no detection rank.
 
 from __future__ import annotations
 
-from .protocol import DEFAULT_FALSE_ALARMS_PER_HOUR  # noqa: F401  (the default r*, re-exported)
-
 
 def _row(name: str, m: dict) -> dict:
     roc = m["roc"]["overall"]
@@ -86,4 +84,4 @@ def leaderboard(detectors: dict[str, dict], comparisons: dict | None = None) -> 
                                        _order(w["correct_diagnosis_rate"], w["delay_s_mean"]), w["detector"]))
 
 
-__all__ = ["leaderboard", "DEFAULT_FALSE_ALARMS_PER_HOUR"]
+__all__ = ["leaderboard"]
