@@ -377,8 +377,40 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
     onset = np.nan_to_num(np.asarray(ds.labels["fault_time_s"], dtype=np.float64), nan=np.inf)
     B = len(ds_index)
 
-    present = [k for k in EVENTS if f"events/{k}" in raw]
-    if present:
+    present = any(f"events/{k}" in raw for k in EVENTS)
+    ev_pos, ev_time, ev_sensor, n_alarms = _alarm_events(raw, path, ds, ds_index, alarm, sensor, time_s)
+    pre = ev_time < onset[ev_pos]
+    n_pre = np.bincount(ev_pos[pre], minlength=B)
+    post_alarm, post_sensor, post_time = np.zeros(B, bool), np.full(B, -1), np.full(B, np.nan)
+    p = ev_pos[~pre]
+    if len(p):  # the first alarm raised at or after the onset
+        k = np.unique(p, return_index=True)[1]
+        post_alarm[p[k]] = True
+        post_sensor[p[k]], post_time[p[k]] = ev_sensor[~pre][k], ev_time[~pre][k]
+
+    threshold = _threshold(raw, path)
+    score_pre, score_post, curve, series = _score_series(raw, path, ds, pos, threshold, alarm, time_s,
+                                                         ev_pos, ev_time, present, onset)
+    isolates = _isolates(raw, path, bool((sensor[alarm] >= 0).any()))
+    name = name or str(raw.get("detector") or os.path.splitext(os.path.basename(path))[0])
+    v = Verdicts(alarm, sensor, time_s, post_alarm, post_sensor, post_time, n_alarms.astype(np.int64),
+                 n_pre.astype(np.int64), score_pre, score_post)
+    record = DetectorRecord(name, v, curve, isolates, str(raw.get("description", "")), series)
+    return Predictions(record, threshold, path)
+
+
+def _alarm_events(raw, path, ds, ds_index, alarm, sensor, time_s):
+    """Every alarm of every run, in the dataset's run order: the file's event list where it
+    has one (checked against its first alarms), else each alarming run's first alarm.
+
+    Returns
+    -------
+    ev_pos, ev_time, ev_sensor : (E,) the run position, time (s) and sensor of each event,
+        sorted by run then time
+    n_alarms : (B,) the events of each run
+    """
+    B, duration_s = len(ds_index), float(ds.attrs["duration_s"])
+    if any(f"events/{k}" in raw for k in EVENTS):
         for k in EVENTS:
             if f"events/{k}" not in raw:
                 raise PredictionsError(f"{path}: events/{k}: missing; the event list needs "
@@ -419,15 +451,11 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
         ev_pos = np.flatnonzero(alarm)
         ev_time, ev_sensor = time_s[ev_pos], sensor[ev_pos]
         n_alarms = alarm.astype(np.int64)
-    pre = ev_time < onset[ev_pos]
-    n_pre = np.bincount(ev_pos[pre], minlength=B)
-    post_alarm, post_sensor, post_time = np.zeros(B, bool), np.full(B, -1), np.full(B, np.nan)
-    p = ev_pos[~pre]
-    if len(p):  # the first alarm raised at or after the onset
-        k = np.unique(p, return_index=True)[1]
-        post_alarm[p[k]] = True
-        post_sensor[p[k]], post_time[p[k]] = ev_sensor[~pre][k], ev_time[~pre][k]
+    return ev_pos, ev_time, ev_sensor, n_alarms
 
+
+def _threshold(raw, path) -> float:
+    """The file's ``threshold`` (its score alarms above it), 1 where it gives none."""
     threshold = 1.0
     if "threshold" in raw:
         try:
@@ -436,6 +464,21 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
             threshold = math.nan
         if not (math.isfinite(threshold) and threshold > 0):
             raise PredictionsError(f"{path}: threshold: {raw['threshold']!r}; must be a positive number")
+    return threshold
+
+
+def _score_series(raw, path, ds, pos, threshold, alarm, time_s, ev_pos, ev_time, present, onset):
+    """The normalised score's maxima before and from the onset, its first passages and its
+    per-interval maxima on the dataset's grid; without a score, the alarms as a series.
+
+    Returns
+    -------
+    score_pre, score_post : (B,) float64, NaN without a score (or a sample on that side)
+    curve : OperatingCurve or None
+    series : (B, T) float64, the per-interval maxima of s (alarms: 2 where one is raised)
+    """
+    B, n, ds_index = len(pos), len(pos), np.asarray(ds.labels["trajectory_index"], dtype=np.int64)
+    duration_s = float(ds.attrs["duration_s"])
     grid = np.asarray(ds.time_s, dtype=np.float64)
     score_pre = score_post = np.full(B, np.nan)
     curve = None
@@ -479,7 +522,12 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
         inside = k < len(grid)
         series[ev_pos[inside], k[inside]] = 2.0
 
-    isolates = bool((sensor[alarm] >= 0).any())
+    return score_pre, score_post, curve, series
+
+
+def _isolates(raw, path, default: bool) -> bool:
+    """The file's ``isolates`` flag (true/false, 1/0), else ``default``."""
+    isolates = default
     if "isolates" in raw:
         value = raw["isolates"]
         if isinstance(value, str):
@@ -491,11 +539,7 @@ def load_predictions(path: str, ds, name: str | None = None) -> Predictions:
             if v.shape != () or v.dtype.kind not in "biu" or (v.dtype.kind != "b" and int(v) not in (0, 1)):
                 raise PredictionsError(f"{path}: isolates: {v.tolist()!r}; allowed: true, false (or 1, 0)")
         isolates = bool(value)
-    name = name or str(raw.get("detector") or os.path.splitext(os.path.basename(path))[0])
-    v = Verdicts(alarm, sensor, time_s, post_alarm, post_sensor, post_time, n_alarms.astype(np.int64),
-                 n_pre.astype(np.int64), score_pre, score_post)
-    record = DetectorRecord(name, v, curve, isolates, str(raw.get("description", "")), series)
-    return Predictions(record, threshold, path)
+    return isolates
 
 
 def _check_score_against_alarms(s, t, alarm, time_s, ds_index, path) -> None:

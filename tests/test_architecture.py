@@ -87,3 +87,70 @@ def test_no_private_name_crosses_a_module():
                 wrong += [f"{module} imports {target}.{n}" for n in names
                           if n.startswith("_") and n != "__version__"]
     assert not wrong, "\n".join(wrong)
+
+
+def resolved_imports(module: str, path: pathlib.Path, is_package: bool, known: set):
+    """The project modules ``module`` imports anywhere in it (deferred imports inside
+    functions included: a deferred import hides a circle, it does not remove it), each
+    ``from package import name`` read as the module ``package.name`` where there is one."""
+    for target, names in imports(module, path, is_package):
+        if not target or not target.startswith("drinsgen"):
+            continue
+        named = [f"{target}.{n}" for n in names if f"{target}.{n}" in known]
+        yield from named or [target]
+
+
+def test_no_import_circle():
+    """No two modules reach each other through their imports (packages' ``__init__`` left
+    out: a package re-exporting its modules is not a circle)."""
+    found = list(modules())
+    known = {m for m, _, _ in found}
+    packages = {m for m, _, is_package in found if is_package}
+    graph = {m: {t for t in resolved_imports(m, p, pkg, known) if t in known and t not in packages}
+             for m, p, pkg in found if not pkg}
+    circles, state = [], {}
+
+    def visit(node, stack):
+        state[node] = "open"
+        stack.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == "open":
+                circles.append(" -> ".join(stack[stack.index(nxt):] + [nxt]))
+            elif nxt not in state:
+                visit(nxt, stack)
+        stack.pop()
+        state[node] = "done"
+
+    for node in sorted(graph):
+        if node not in state:
+            visit(node, [])
+    assert not circles, "\n".join(circles)
+
+
+#: the limits a reader can hold: a module of at most 800 lines, a function of at most 150
+MAX_MODULE_LINES, MAX_FUNCTION_LINES = 800, 150
+#: grandfathered, with the size they may not exceed: the compiled filter's two tile loops
+#: (one written-out Numba loop per form: every step's sums inline, so that Numba keeps the
+#: lanes in registers), the kernel module that holds them, and the eager filter module,
+#: which the step-object split of issue #33 is to cut into model, covariance and
+#: square-root steps
+EXCEPTIONS = {"drinsgen/kernels/filter.py": 1073, "drinsgen/kernels/filter.py:_run_tile": 348,
+              "drinsgen/kernels/filter.py:_run_tile_sqrt": 333, "drinsgen/estimation/filter.py": 834}
+
+
+def test_modules_and_functions_stay_readable():
+    wrong = []
+    for root in ("drinsgen", "evaluate"):
+        for path in sorted((ROOT / root).rglob("*.py")):
+            rel = path.relative_to(ROOT).as_posix()
+            src = path.read_text()
+            lines = src.count("\n")
+            if lines > EXCEPTIONS.get(rel, MAX_MODULE_LINES):
+                wrong.append(f"{rel}: {lines} lines (at most {EXCEPTIONS.get(rel, MAX_MODULE_LINES)})")
+            for node in ast.walk(ast.parse(src)):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    key = f"{rel}:{node.name}"
+                    limit = EXCEPTIONS.get(key, MAX_FUNCTION_LINES)
+                    if node.end_lineno - node.lineno + 1 > limit:
+                        wrong.append(f"{key}: {node.end_lineno - node.lineno + 1} lines (at most {limit})")
+    assert not wrong, "\n".join(wrong)

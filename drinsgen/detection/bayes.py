@@ -16,8 +16,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..estimation.diagnosis import Diagnoser, DiagnosisSettings, sliding_min, sliding_sum
-from ..model.sensors import N_SENSORS
+from ..estimation.diagnosis import Confirmation, Diagnoser, DiagnosisSettings
 from .base import DetectorInput, DetectorMeta
 
 
@@ -50,8 +49,7 @@ class BayesDetector:
         # its own d only when the input brings none; it is label-blind (no onsets: the
         # Diagnoser's verdicts are not used here, its d is)
         self.diagnoser = Diagnoser(self.settings, meta.dt_s, np.full(B, np.inf), backend=self.backend)
-        self.hist = torch.zeros(B, N_SENSORS, self.M, dtype=torch.float64)
-        self.n_seen = 0
+        self.confirmation = Confirmation(self.M, B)
 
     def update(self, chunk: DetectorInput):
         f = chunk.filters[self.variant]
@@ -59,15 +57,7 @@ class BayesDetector:
         if d is None:
             d = self.diagnoser.update(f["theta"], chunk.t_s)
         d = d.transpose(1, 2).to(torch.float64)  # (B, 12, n): time last, as the windows run
-        n, M = d.shape[-1], self.M
-        dcat = torch.cat([self.hist, d], -1)
-        window_sum = sliding_sum(dcat, M + 1)
-        wmin = sliding_min(dcat, M + 1)[..., M:]
-        if self.n_seen < M:  # windows reaching before the first sample: no alarm (as the Diagnoser)
-            early = (self.n_seen + torch.arange(n)) < M
-            wmin = wmin.masked_fill(early, 0.0)
-        self.hist = dcat[..., -M:] if M > 0 else dcat[..., :0]
-        self.n_seen += n
+        wmin, window_sum = self.confirmation.update(d)
         h = self.h.view(1, -1, 1)
         confirmed = (wmin > h).any(1)
         statistic = (wmin / h).amax(1)

@@ -162,6 +162,63 @@ def sliding_min(x: torch.Tensor, length: int) -> torch.Tensor:
     return out
 
 
+class Confirmation:
+    """The confirmation stage (eqs. 26-27) over a stream of diagnosis functions d.
+
+    With M the confirmation time in samples, per sensor i and sample k::
+
+        W_k(i) = min_{j=k−M..k} d_j(i)        (0 while fewer than M+1 samples exist)
+        Σ_k(i) = Σ_{j=k−M..k} d_j(i)
+
+    An alarm is confirmed at k for thresholds h exactly when W_k(i) > h_i for some i (d
+    stayed above h_i for the M+1 samples ending at k, eq. 26), and it isolates
+    argmax_i Σ_k(i) (eq. 27).  The one home of the stage in its reference form: the
+    :class:`Diagnoser` and the Bayes detectors (:mod:`drinsgen.detection.bayes`) use it;
+    the compiled diagnosis kernel (:mod:`drinsgen.kernels.diagnosis`) is tested equal to it.
+
+    Parameters
+    ----------
+    confirm_steps : int
+        M ≥ 0, the confirmation time in samples.
+    batch : int
+        B, the trajectories.
+    device : torch.device or str
+    """
+
+    def __init__(self, confirm_steps: int, batch: int, device="cpu"):
+        self.M = confirm_steps
+        #: (B, 12, M) the last M values of d (zeros before the first sample)
+        self.hist_d = torch.zeros(batch, N_SENSORS, confirm_steps, dtype=torch.float64,
+                                  device=device)
+        self.n_seen = 0
+
+    def update(self, d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Consume the next n values of d.
+
+        Parameters
+        ----------
+        d : (B, 12, n) float64
+            The diagnosis function, time last.
+
+        Returns
+        -------
+        window_min : (B, 12, n) float64
+            W_k(i).
+        window_sum : (B, 12, n) float64
+            Σ_k(i).
+        """
+        M, n = self.M, d.shape[-1]
+        dcat = torch.cat([self.hist_d, d], -1)  # the M previous values of d, then the chunk
+        window_sum = sliding_sum(dcat, M + 1)
+        window_min = sliding_min(dcat, M + 1)[..., M:]
+        if self.n_seen < M:  # windows reaching before the first sample see only zeros
+            early = (self.n_seen + torch.arange(n, device=d.device)) < M
+            window_min = window_min.masked_fill(early, 0.0)
+        self.hist_d = dcat[..., -M:] if M > 0 else dcat[..., :0]
+        self.n_seen += n
+        return window_min, window_sum
+
+
 class Diagnoser:
     """Streaming modified-Bayes FDD over chunks of estimates θ̂ (B, n, 12) in deg/h and µg."""
 
@@ -181,7 +238,8 @@ class Diagnoser:
         # before the first sample the windows see zeros (and d is not evaluated until N
         # estimates exist), so every chunk, the first included, has full histories
         self.hist_u = torch.zeros(B, N_SENSORS, self.N - 1, **f64)  # last N-1 estimates
-        self.hist_d = torch.zeros(B, N_SENSORS, self.M, **f64)  # last M values of d
+        self.confirmation = Confirmation(self.M, B, self.dev)
+        # the compiled update also carries the run lengths of d > h per sensor
         self.run = torch.zeros(B, N_SENSORS, dtype=torch.long, device=self.dev)
         self.alarm_state = torch.zeros(B, dtype=torch.bool, device=self.dev)
         self.n_seen = 0
@@ -216,7 +274,7 @@ class Diagnoser:
         # time last: every sliding operation then runs over contiguous memory
         u = theta.to(self.dev, torch.float64).transpose(1, 2).contiguous()  # (B, 12, n); θ_0 = 0
         B, _, n = u.shape
-        N, M = self.N, self.M
+        N = self.N
         cat = torch.cat([self.hist_u, u], -1)  # the N-1 previous estimates, then the chunk
         s1 = sliding_sum(cat, N)
         s2 = sliding_sum(cat * cat, N)
@@ -227,25 +285,11 @@ class Diagnoser:
         d = d * full
         self.hist_u = cat[..., -(N - 1):]
 
-        # run lengths of d > threshold, per sensor, carried across chunks
-        above = d > self.h.view(1, -1, 1)
-        idx = torch.arange(n, device=self.dev)
-        last_false = torch.cummax(torch.where(~above, idx, torch.full_like(idx, -1)), -1).values
-        run = torch.where(last_false >= 0, idx - last_false, self.run.unsqueeze(-1) + idx + 1)
-        self.run = run[..., -1]
-        confirmed = (run >= M + 1).any(1)  # (B, n) alarm state
+        wmin, window_sum = self.confirmation.update(d)
+        h = self.h.view(1, -1, 1)
+        confirmed = (wmin > h).any(1)  # (B, n) alarm state (eq. 26)
 
-        # sums of d over the confirmation window, and its minimum, with history
-        dcat = torch.cat([self.hist_d, d], -1)  # the M previous values of d, then the chunk
-        hd = self.hist_d.shape[-1]
-        window_sum = sliding_sum(dcat, M + 1)  # (B, 12, n)
-        wmin = sliding_min(dcat, M + 1)[..., hd:]
-        if self.n_seen < M:  # windows reaching before the first sample see only zeros
-            early = (self.n_seen + torch.arange(n, device=self.dev)) < M
-            wmin = wmin.masked_fill(early, 0.0)
-        self.hist_d = dcat[..., -M:] if M > 0 else dcat[..., :0]
-
-        self.statistic = (wmin / self.h.view(1, -1, 1)).amax(1).clamp(min=0.0)
+        self.statistic = (wmin / h).amax(1).clamp(min=0.0)
         pre = t_s.to(self.dev).view(1, n) < self.onset.view(B, 1)  # (B, n)
         self.score_pre = torch.maximum(self.score_pre, wmin.masked_fill(~pre.unsqueeze(1), 0.0).amax(-1))
         self.score_post = torch.maximum(self.score_post, wmin.masked_fill(pre.unsqueeze(1), 0.0).amax(-1))
@@ -261,6 +305,11 @@ class Diagnoser:
         self._latch(confirmed & ~pre, window_sum, t, self.p_alarm, self.p_sensor, self.p_time)
         self.n_seen += n
         return d.transpose(1, 2)
+
+    @property
+    def hist_d(self) -> torch.Tensor:
+        """(B, 12, M) the last M values of d (the confirmation stage's history)."""
+        return self.confirmation.hist_d
 
     def _update_compiled(self, theta: torch.Tensor, t_s: torch.Tensor, unit) -> torch.Tensor:
         """The same update in one call of :func:`drinsgen.kernels.diagnosis.diagnose_chunk`,
@@ -303,4 +352,5 @@ class Diagnoser:
                         c(self.score_pre), c(self.score_post))
 
 
-__all__ = ["DiagnosisSettings", "diagnosis_function", "sliding_sum", "sliding_min", "Diagnoser"]
+__all__ = ["DiagnosisSettings", "diagnosis_function", "sliding_sum", "sliding_min", "Confirmation",
+           "Diagnoser"]
