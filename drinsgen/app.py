@@ -97,5 +97,8 @@ def main():
     run_hydra("drinsgen", _hydra_main, schema=schema.Config)
 
 
+__all__ = ["generate", "main"]
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -51,3 +51,6 @@ def describe(backend: str) -> str:
     from .kernels.compiler import WIDE_VECTORS
     return (f"backend compiled (Numba {numba.__version__}, "
             f"{512 if WIDE_VECTORS else 256}-bit vectors preferred)")
+
+
+__all__ = ["BACKENDS", "resolve_backend", "describe"]

@@ -426,5 +426,10 @@ def detector_costs(a) -> int:
     return _written(a.json, out)
 
 
+__all__ = ["PAPER_PATTERN", "step_flops", "FLOPS_PER_STEP", "VARIANTS", "REALISM_VARIANTS",
+           "worker", "gemm_gflops", "WORKER_OPTIONS", "main", "realism_costs", "form_costs",
+           "detector_costs"]
+
+
 if __name__ == "__main__":
     sys.exit(main())

@@ -12,6 +12,7 @@ shell's convention).  ``HYDRA_FULL_ERROR=1`` leaves everything to Hydra: the ful
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import functools
 import os
 import re
@@ -100,7 +101,6 @@ def check_keys(cfg, schema, prefix: str = "") -> None:
     """
     from omegaconf import DictConfig, OmegaConf
 
-    from .schema import unknown_key
     if isinstance(cfg, DictConfig):
         cfg = OmegaConf.to_container(cfg, resolve=False, throw_on_missing=False)
     names = {f.name for f in dataclasses.fields(schema)}
@@ -169,6 +169,26 @@ def one_line(text: str) -> str:
     return out
 
 
+def unknown_key(key: str, node) -> str:
+    """``key: unknown key; [did you mean …? ]allowed: …`` for a dotted ``key`` whose last
+    part is not a field of the structured config class ``node``."""
+    *path, leaf = key.split(".")
+    names = sorted(f.name for f in dataclasses.fields(node))
+    close = difflib.get_close_matches(leaf, names, n=1)
+    hint = f"did you mean {'.'.join([*path, close[0]])}? " if close else ""
+    return f"{key}: unknown key; {hint}allowed: {', '.join(names)}"
+
+
+def unknown_key_message(ex) -> str | None:
+    """For OmegaConf's "Key 'k' not in 'ImuSchema'": the field and the keys allowed there."""
+    from omegaconf.errors import ConfigAttributeError, ConfigKeyError
+    node = getattr(ex, "object_type", None)
+    if not (isinstance(ex, (ConfigKeyError, ConfigAttributeError))
+            and dataclasses.is_dataclass(node)):
+        return None
+    return unknown_key(ex.full_key, node)
+
+
 def unknown_override(text: str, schema) -> str | None:
     """For Hydra's "Could not override 'k'. … Key '…' not in '…'" (a misspelt key on the
     command line): the key, the closest allowed one and every key allowed there, from the
@@ -176,7 +196,6 @@ def unknown_override(text: str, schema) -> str | None:
     m = re.search(r"Could not override '([\w.]+)'", text)
     if schema is None or not m or "not in" not in text:
         return None
-    from .schema import unknown_key
     key = m.group(1)
     node = schema
     for part in key.split(".")[:-1]:
@@ -221,7 +240,6 @@ def unknown_preset(text: str) -> str | None:
     if f"Available options in '{group}':" in text:
         listed = text.split(f"Available options in '{group}':", 1)[1].split("Config search path", 1)[0]
         options = [line.strip() for line in listed.splitlines() if line.startswith("\t")]
-    import difflib
     close = difflib.get_close_matches(name, options, n=1)
     hint = f"did you mean {group}={close[0]}? " if close else ""
     return (f"{group}: unknown preset {name!r} (no conf/{group}/{name}.yaml); {hint}"
@@ -270,3 +288,9 @@ def run_hydra(prog: str, hydra_main, schema=None) -> None:
     finally:
         _release()
         sys.stderr = real
+
+
+__all__ = ["USER_ERRORS", "USER_ERROR_STATUS", "INTERRUPTED_STATUS", "full_error", "fail",
+           "interrupted", "is_user_error", "user_errors", "check_keys", "one_line", "unknown_key",
+           "unknown_key_message", "unknown_override", "wrong_value", "unknown_preset",
+           "composition_error", "run_hydra"]

@@ -27,7 +27,8 @@ from .model.scenario import InitialErrors, Scenario
 from .model.sensors import sensor_index
 from .model.trajectory import ShipMotion
 from .detection.settings import DETECTORS, IN_PASS, Chi2Settings, CusumSettings, DetectionSettings
-from .schema import BENCHMARK_CHOICES, Config, RotationSettings, SimSettings, StoreSettings, unknown_key_message
+from .cli import unknown_key_message
+from .schema import BENCHMARK_CHOICES, Config, RotationSettings, SimSettings, StoreSettings
 
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
 

@@ -21,7 +21,6 @@ more, as before the schema.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import enum
 import typing
 from dataclasses import dataclass, field
@@ -216,26 +215,6 @@ class Config:
     output_dir: str = MISSING
 
 
-def unknown_key(key: str, node) -> str:
-    """``key: unknown key; [did you mean …? ]allowed: …`` for a dotted ``key`` whose last
-    part is not a field of the structured config class ``node``."""
-    *path, leaf = key.split(".")
-    names = sorted(f.name for f in dataclasses.fields(node))
-    close = difflib.get_close_matches(leaf, names, n=1)
-    hint = f"did you mean {'.'.join([*path, close[0]])}? " if close else ""
-    return f"{key}: unknown key; {hint}allowed: {', '.join(names)}"
-
-
-def unknown_key_message(ex) -> str | None:
-    """For OmegaConf's "Key 'k' not in 'ImuSchema'": the field and the keys allowed there."""
-    from omegaconf.errors import ConfigAttributeError, ConfigKeyError
-    node = getattr(ex, "object_type", None)
-    if not (isinstance(ex, (ConfigKeyError, ConfigAttributeError))
-            and dataclasses.is_dataclass(node)):
-        return None
-    return unknown_key(ex.full_key, node)
-
-
 def register() -> None:
     """Put the schemas in Hydra's ConfigStore (done on import; idempotent)."""
     cs = ConfigStore.instance()
@@ -243,3 +222,13 @@ def register() -> None:
 
 
 register()
+
+
+__all__ = ["Task", "Fidelity", "Dtype", "Backend", "Progress", "FilterVariant", "FilterForm",
+           "FaultMode", "FaultKind", "FaultSign", "FaultAssignment", "Compression",
+           "TrajectoryKind", "Axis", "Reduce", "DetectorName", "RealismSource",
+           "BENCHMARK_CHOICES", "StoreSettings", "SimSettings", "RotationSettings",
+           "FaultCaseSchema", "ImuSchema", "RotationSchema", "TrajectorySchema", "FaultsSchema",
+           "RealismSchema", "FilterSchema", "DiagnosisSchema", "ObservationSchema", "StoreSchema",
+           "Chi2Schema", "CusumSchema", "DetectionSchema", "InitialSchema", "SimSchema",
+           "BenchmarkSchema", "Config", "register"]

@@ -268,5 +268,8 @@ def main():
     run_hydra("drinseval", _hydra_main, schema=EvaluateConfig)
 
 
+__all__ = ["score_detectors", "score_dataset", "evaluate", "Traces", "EvaluateConfig", "main"]
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -564,3 +564,10 @@ def class_means(m: dict) -> dict:
     for name, rows in m["table2"].items():
         class_delay_sums(rows.values(), out["gyro" if name.startswith("gyro") else "acc"])
     return {k: class_delay_means(v) for k, v in out.items()}
+
+
+__all__ = ["LABELS", "NO_SENSOR", "SYSTEM_LABELS", "primary_name", "primary_record",
+           "dataset_runs", "run_table", "correct_mask", "restart_metrics", "window_metrics",
+           "score", "compute_metrics", "operating_characteristic", "confusions", "fault_kinds",
+           "per_fault_kind", "MAGNITUDE_BINS", "per_magnitude_bin", "DETECTABILITY_MIN_RUNS",
+           "detectability", "class_delay_sums", "class_delay_means", "class_means"]

@@ -67,3 +67,7 @@ def design_differences(config: dict) -> list[str]:
                 [100.0] * (len(threshold) if isinstance(threshold, (list, tuple)) else 1)):
         out.append(f"diagnosis threshold {threshold}, not the paper's 100")
     return out
+
+
+__all__ = ["TABLE2", "CLASS_MEANS", "CORRECT_RATE", "DURATION_H", "ONSET_WINDOW_H", "SENSORS",
+           "GYRO_CLASSES_DPH", "ACC_CLASSES_UG", "design_differences"]

@@ -362,3 +362,9 @@ def all_figures(ds, r, m, folder, traces="summary") -> list[str]:
             out.append(traces_figure(ds, r, os.path.join(folder, f"trace_run{run:04d}_{name}.png"),
                                      threshold=threshold, runs=[run]))
     return [p for p in out if p]
+
+
+__all__ = ["roc_figure", "delay_figure", "confusion_figure", "MAGNITUDE_UNITS", "D_LABEL",
+           "D_CAPTION", "fault_title", "trace_runs", "traces_figure", "arl_delay_figure",
+           "matched_fa_figure", "delay_by_magnitude_figure", "pairwise_figure",
+           "detectability_figure", "detector_figures", "all_figures"]

@@ -726,3 +726,7 @@ def _write_csv(path: str, fields: dict, meta: dict) -> None:
             w.writerow(["trajectory_index"] + [_cell(float(t)) for t in fields["score_time_s"]])
             for i, row in zip(fields["trajectory_index"], fields["score"]):
                 w.writerow([int(i)] + [_cell(float(x)) for x in row])
+
+
+__all__ = ["FORMATS", "REQUIRED", "EVENTS", "META", "PredictionsError", "Predictions", "READERS",
+           "read_raw", "load_predictions", "write_predictions"]

@@ -295,8 +295,8 @@ def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict
               "one-sided 95 % Poisson upper bound is χ²₀.₉₅(2k+2)/(2T), 3.0/T when k = 0.",
               "", "## Detection delay", "",
               f"Delay = the first alarm's time − the labelled onset, over the fault runs detected within "
-              f"H (first-alarm protocol). Excluded: fault-free runs, fault runs whose first alarm came "
-              f"before the onset (false alarms) and fault runs with no first alarm within H (missed).", "",
+              "H (first-alarm protocol). Excluded: fault-free runs, fault runs whose first alarm came "
+              "before the onset (false alarms) and fault runs with no first alarm within H (missed).", "",
               f"Mean {number(m['delay_s']['mean'])} s, median {number(m['delay_s']['median'])} s, "
               f"90th percentile {number(m['delay_s']['p90'])} s over {m['delay_s']['n']} detected runs; "
               f"{m['n_undetected']} fault runs were not detected and are not in these figures.", "",
@@ -345,3 +345,8 @@ def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict
     with open(path, "w") as f:
         f.write("\n".join(lines) + "\n")
     return path
+
+
+__all__ = ["percent", "interval", "number", "NOT_ISOLATING", "follows_paper", "headline",
+           "table2_markdown", "leaderboard_line", "pairwise_markdown", "leaderboard_markdown",
+           "leaderboard_table", "OC_LEVELS", "SKIPPED_FIGURES", "write_report"]

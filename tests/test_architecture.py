@@ -154,3 +154,33 @@ def test_modules_and_functions_stay_readable():
                     if node.end_lineno - node.lineno + 1 > limit:
                         wrong.append(f"{key}: {node.end_lineno - node.lineno + 1} lines (at most {limit})")
     assert not wrong, "\n".join(wrong)
+
+
+def test_every_module_says_what_it_exports():
+    """Each module (packages and ``__main__`` aside) has an ``__all__``, and every name in it
+    is bound at the module's top level."""
+    wrong = []
+    for module, path, is_package in modules():
+        if is_package or module.endswith("__main__"):
+            continue
+        tree = ast.parse(path.read_text())
+        bound, exported = set(), None
+        for node in tree.body:
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                bound.add(node.name)
+            elif isinstance(node, (ast.Import, ast.ImportFrom)):
+                bound.update((a.asname or a.name).split(".")[0] for a in node.names)
+            elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+                targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+                for t in targets:
+                    for n in ast.walk(t):
+                        if isinstance(n, ast.Name):
+                            bound.add(n.id)
+                            if n.id == "__all__":
+                                exported = [e.value for e in node.value.elts]
+        if exported is None:
+            wrong.append(f"{module}: no __all__")
+        else:
+            wrong += [f"{module}: __all__ names {n!r}, which it does not bind"
+                      for n in exported if n not in bound]
+    assert not wrong, "\n".join(wrong)

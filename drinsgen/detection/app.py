@@ -193,5 +193,9 @@ def main():
     run_hydra("drinsgen-detect", _hydra_main, schema=DetectConfig)
 
 
+__all__ = ["DECISION_KEYS", "detect", "Chi2Overrides", "CusumOverrides", "DiagnosisOverrides",
+           "DetectionOverrides", "LearnedOverrides", "DetectorChoice", "DetectConfig", "main"]
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

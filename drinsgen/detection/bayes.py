@@ -63,3 +63,6 @@ class BayesDetector:
         statistic = (wmin / h).amax(1)
         sensor = torch.argmax(window_sum, 1)
         return statistic, sensor, confirmed
+
+
+__all__ = ["BayesDetector"]

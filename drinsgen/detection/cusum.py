@@ -76,3 +76,6 @@ class CusumDetector:
         self.g_pos, self.g_neg = gp, gn
         statistic, sensor = g.max(-1)
         return statistic / self.s.threshold_sigma_s, sensor
+
+
+__all__ = ["CusumDetector"]

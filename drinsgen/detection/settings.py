@@ -80,3 +80,7 @@ class CusumSettings:
 class DetectionSettings:
     chi2: Chi2Settings = field(default_factory=Chi2Settings)
     cusum: CusumSettings = field(default_factory=CusumSettings)
+
+
+__all__ = ["IN_PASS", "OFFLINE_ONLY", "DETECTORS", "VARIANT_OF", "Chi2Settings", "CusumSettings",
+           "DetectionSettings"]

@@ -759,3 +759,9 @@ class WindowDataset(torch.utils.data.Dataset):
         state = self.__dict__.copy()
         state["_files"] = {}
         return state
+
+
+__all__ = ["TIME_AXES", "SERIES", "STREAMS", "BLOCK_SAMPLE_ROWS", "PER_RUN", "DatasetError",
+           "job_output_dir", "shard_paths", "no_shards_error", "Block", "Dataset",
+           "observation_sigma", "open_datasets", "open_dataset", "write_virtual_index",
+           "TrajectoryDataset", "WINDOW_CACHE_BYTES", "WindowDataset"]

@@ -82,3 +82,6 @@ class Decimator:
                 acc += a[:, :, j]
             out[name] = acc / self.w
         return s0, out
+
+
+__all__ = ["REDUCTIONS", "chunk_multiple", "Decimator"]

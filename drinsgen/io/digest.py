@@ -94,5 +94,8 @@ def main(argv=None) -> int:
     return 0
 
 
+__all__ = ["array_digest", "shard_digest", "digests", "differences", "main"]
+
+
 if __name__ == "__main__":
     sys.exit(main())

@@ -246,5 +246,9 @@ def main(argv=None) -> int:
     return 0
 
 
+__all__ = ["REPO_MANIFESTS", "manifest_name", "find_manifest", "read_manifest", "make_manifest",
+           "verify", "main"]
+
+
 if __name__ == "__main__":
     sys.exit(main())

@@ -351,3 +351,7 @@ def shard_status(path: str, config_hash: str) -> str:
             return "complete" if f.attrs.get("config_hash") == config_hash else "foreign"
     except OSError:
         return "foreign"
+
+
+__all__ = ["SCHEMA", "UNITS_ATTR", "shard_filename", "ShardWriter", "write_detector",
+           "read_detector", "VERDICT_DTYPES", "shard_status"]
