@@ -294,7 +294,7 @@ def write_report(m: dict, figures: list[str], folder: str, comparison: list[dict
               "A false-alarm rate is bounded, not just counted: with k false alarms in T hours the "
               "one-sided 95 % Poisson upper bound is χ²₀.₉₅(2k+2)/(2T), 3.0/T when k = 0.",
               "", "## Detection delay", "",
-              f"Delay = the first alarm's time − the labelled onset, over the fault runs detected within "
+              "Delay = the first alarm's time − the labelled onset, over the fault runs detected within "
               "H (first-alarm protocol). Excluded: fault-free runs, fault runs whose first alarm came "
               "before the onset (false alarms) and fault runs with no first alarm within H (missed).", "",
               f"Mean {number(m['delay_s']['mean'])} s, median {number(m['delay_s']['median'])} s, "
