@@ -16,18 +16,19 @@ from dataclasses import dataclass, field, replace
 import torch
 
 from .backend import resolve_backend
+from .cli import unknown_key_message
+from .detection.settings import DETECTORS, IN_PASS, Chi2Settings, CusumSettings, DetectionSettings
 from .estimation.diagnosis import DiagnosisSettings
 from .estimation.filter import FilterSettings, resolve_form
 from .model.faults import FaultScenario
 from .model.imu import ImuGrade
+from .model.limits import require_positive
 from .model.observation import ObservationNoise
 from .model.realism import ErrorSources
 from .model.rotation import RotationScheme
 from .model.scenario import InitialErrors, Scenario
 from .model.sensors import sensor_index
 from .model.trajectory import ShipMotion
-from .detection.settings import DETECTORS, IN_PASS, Chi2Settings, CusumSettings, DetectionSettings
-from .cli import unknown_key_message
 from .schema import BENCHMARK_CHOICES, Config, RotationSettings, SimSettings, StoreSettings
 
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
@@ -99,11 +100,6 @@ def _section(cfg: dict, name: str, cls, drop=()):
     the keys and their types, and the fields a preset leaves out take ``cls``'s defaults."""
     return cls(**{k: tuple(v) if isinstance(v, list) else v
                   for k, v in (cfg.get(name) or {}).items() if k not in drop})
-
-
-def _positive(value, name):
-    if not value > 0:
-        raise ValueError(f"{name}: must be > 0, got {value!r}")
 
 
 def _single_fault_keys(cfg: dict) -> None:
@@ -194,9 +190,9 @@ def build_run_config(cfg) -> RunConfig:
     backend = resolve_backend(cfg["backend"], device)
     cfg["backend"] = backend
     duration_h = cfg["duration_h"]
-    _positive(duration_h, "duration_h")
+    require_positive("duration_h", duration_h)
     for key in ("n_trajectories", "batch_size"):
-        _positive(cfg[key], key)
+        require_positive(key, cfg[key])
     for key in ("shard", "seed", "threads"):  # threads=0: every core (or SLURM's CPUs)
         if cfg[key] < 0:
             raise ValueError(f"{key}: must be an integer >= 0, got {cfg[key]!r}")
@@ -206,8 +202,7 @@ def build_run_config(cfg) -> RunConfig:
     rot = _section(cfg, "rotation", RotationSettings)
     scheme = RotationScheme.from_table(rot.name, list(rot.sequence), rot.rate_dps, rot.stop_s,
                                        rot.angle_deg, rot.outer_axis, rot.inner_axis)
-    if rot.offset_s < 0:
-        raise ValueError(f"rotation.offset_s: must be >= 0, got {rot.offset_s}")
+    require_positive("rotation.offset_s", rot.offset_s, or_zero=True)
     motion = _section(cfg, "trajectory", ShipMotion)
     duration_s = float(duration_h) * 3600.0
     motion.validate(duration_s)
@@ -228,11 +223,11 @@ def build_run_config(cfg) -> RunConfig:
     initial = _section(cfg, "initial", InitialErrors)
     sim = _section(cfg, "sim", SimSettings)
     dt_s = sim.dt_s
-    _positive(dt_s, "sim.dt_s")
+    require_positive("sim.dt_s", dt_s)
     if abs(duration_s / dt_s - round(duration_s / dt_s)) > 1e-6:
         raise ValueError(f"duration_h: {duration_h} h is not a whole number of sim.dt_s steps")
     for key in ("substeps", "chunk_s", "vertical_damping_period_s", "imu_rate_hz"):
-        _positive(getattr(sim, key), f"sim.{key}")
+        require_positive(f"sim.{key}", getattr(sim, key))
     per_step = sim.imu_rate_hz * dt_s
     if fidelity == "strapdown" and (abs(per_step - round(per_step)) > 1e-9 or round(per_step) % 2):
         raise ValueError(f"sim.imu_rate_hz: {sim.imu_rate_hz:g}; allowed: an even number of IMU "

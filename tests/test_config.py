@@ -8,7 +8,7 @@ from hydra.errors import ConfigCompositionException, MissingConfigException
 
 
 @pytest.mark.parametrize("overrides,match", [
-    (["duration_h=-1"], "duration_h: must be > 0"),
+    (["duration_h=-1"], "duration_h: -1.0; allowed: > 0"),
     (["faults=single", "duration_h=2", "faults.onset_s=9000"], r"faults.onset_s: .*allowed: 0 <= onset_s"),
     (["faults=single", "faults.sensor=gyro3_x"], r"faults.sensor: unknown sensor 'gyro3_x'; allowed: gyro1_x"),
     (["faults=paper_mc", "duration_h=24"], r"faults.onset_window_h"),

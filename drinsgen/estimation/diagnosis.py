@@ -42,6 +42,7 @@ import torch
 
 from ..backend import resolve_backend
 from ..io.definitions import Verdicts
+from ..model.limits import require_positive
 from ..model.sensors import N_SENSORS, NO_FAULT
 
 
@@ -57,14 +58,13 @@ class DiagnosisSettings:
         if self.window_s < 2 * dt_s:
             raise ValueError(f"diagnosis.window_s: {self.window_s}; allowed: >= 2 filter steps "
                              f"({2 * dt_s:g} s)")
-        if self.confirm_s < 0:
-            raise ValueError(f"diagnosis.confirm_s: must be >= 0, got {self.confirm_s}")
+        require_positive("diagnosis.confirm_s", self.confirm_s, or_zero=True)
         th = self.thresholds
         if th.shape != (N_SENSORS,) or (th <= 0).any():
             raise ValueError("diagnosis.threshold: one positive number or 12 positive numbers "
                              f"(sensor order), got {self.threshold!r}")
-        if self.sigma0_gyro_dph <= 0 or self.sigma0_acc_ug <= 0:
-            raise ValueError("diagnosis.sigma0_gyro_dph / sigma0_acc_ug: must be > 0")
+        require_positive("diagnosis.sigma0_gyro_dph", self.sigma0_gyro_dph)
+        require_positive("diagnosis.sigma0_acc_ug", self.sigma0_acc_ug)
 
     @property
     def thresholds(self) -> np.ndarray:

@@ -74,6 +74,7 @@ from ..backend import resolve_backend
 from ..model import earth
 from ..model.batched import matmul, matvec, rowdot
 from ..model.imu import ImuGrade, random_walk_variance_si
+from ..model.limits import require_positive
 from ..model.nominal import NominalModel
 from ..model.observation import MINUS, N_OBS, PLUS, selection_matrix
 from ..model.sensors import STATE_INDEX
@@ -281,8 +282,7 @@ class FilterSettings:
             raise ValueError(f"filter.weakening: {self.weakening}; allowed: β >= 1")
         for f in ("level_arcsec", "heading_arcsec", "velocity_mps", "position_m", "height_m",
                   "gyro_dph", "acc_ug", "bias_walk_scale"):
-            if getattr(self, f) <= 0:
-                raise ValueError(f"filter.{f}: must be > 0, got {getattr(self, f)}")
+            require_positive(f"filter.{f}", getattr(self, f))
         if self.normalisation != "auto":
             w = list(self.normalisation)
             if len(w) != N_OBS or min(w) <= 0:

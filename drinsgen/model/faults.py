@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from .limits import require_positive
 from .sensors import N_SENSORS, NO_FAULT, SENSOR_NAMES, is_gyro, sensor_index
 from .streams import generator
 from .units import DPH, UG
@@ -101,11 +102,8 @@ class FaultScenario:
             raise ValueError(f"faults.mode: {self.mode!r}; allowed: {', '.join(MODES)}")
         if self.kind not in KINDS:
             raise ValueError(f"faults.kind: {self.kind!r}; allowed: {', '.join(KINDS)}")
-        if self.ramp_s <= 0:
-            raise ValueError(f"faults.ramp_s: must be > 0, got {self.ramp_s}")
-        for key in ("on_s", "off_s", "spike_s", "spike_interval_s"):
-            if not getattr(self, key) > 0:
-                raise ValueError(f"faults.{key}: must be > 0, got {getattr(self, key)}")
+        for key in ("ramp_s", "on_s", "off_s", "spike_s", "spike_interval_s"):
+            require_positive(f"faults.{key}", getattr(self, key))
         if self.kind == "noise" and self.mode in ("single", "cases"):
             bad = [self.magnitude] if self.mode == "single" else [c["magnitude"] for c in self.cases]
             if any(float(m) < 1.0 for m in bad):

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .limits import require_positive
 from .units import DPH, DPSH, UG, UG_PER_SQRT_HZ
 
 
@@ -48,11 +49,9 @@ class ImuGrade:
         """Check the fields; ``ValueError`` names the offending ``imu.*`` field."""
         for field in ("gyro_residual_bias_dph", "gyro_instability_dph", "gyro_arw_dpsh",
                       "acc_residual_bias_ug", "acc_instability_ug", "acc_noise_ug_per_sqrt_hz"):
-            if getattr(self, field) < 0:
-                raise ValueError(f"imu.{field}: must be >= 0, got {getattr(self, field)}")
+            require_positive(f"imu.{field}", getattr(self, field), or_zero=True)
         for field in ("gyro_correlation_s", "acc_correlation_s"):
-            if getattr(self, field) <= 0:
-                raise ValueError(f"imu.{field}: must be > 0, got {getattr(self, field)}")
+            require_positive(f"imu.{field}", getattr(self, field))
 
     # SI views, per sensor in the 12-sensor order (gyro1, gyro2, acc1, acc2)
     def _per_sensor(self, gyro_value, acc_value) -> np.ndarray:

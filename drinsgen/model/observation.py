@@ -22,6 +22,7 @@ import torch
 
 from . import earth
 from .attitude import attitude_error
+from .limits import require_positive
 from .units import ARCSEC
 
 COMPONENTS = ("dphi_E", "dphi_N", "dphi_U", "ddv_E", "ddv_N", "ddL", "ddlon", "dh1", "dh2")
@@ -106,8 +107,7 @@ class ObservationNoise:
     def validate(self):
         """Check the fields; ``ValueError`` names the offending ``observation.*`` field."""
         for f in ("attitude_arcsec", "velocity_mps", "position_m", "height_m"):
-            if getattr(self, f) <= 0:
-                raise ValueError(f"observation.{f}: must be > 0, got {getattr(self, f)}")
+            require_positive(f"observation.{f}", getattr(self, f))
 
     def sigma_si(self, latitude_rad: float) -> torch.Tensor:
         """σ of each component in SI: the square root of R's diagonal.

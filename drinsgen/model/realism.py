@@ -41,6 +41,7 @@ import torch
 
 from .attitude import axis_rotation
 from .batched import matvec
+from .limits import require_positive
 
 #: the groups of error sources, in the order ``realism.sources`` lists them
 SOURCES = ("scale_factor", "misalignment", "gimbal", "thermal", "flicker", "flexure", "data")
@@ -92,11 +93,9 @@ class ErrorSources:
                   "gimbal_nonorthogonality_arcsec", "gyro_thermal_dph", "acc_thermal_ug",
                   "gyro_flicker_dph", "acc_flicker_ug", "flexure_static_arcsec",
                   "flexure_diurnal_arcsec", "flexure_dynamic_arcsec", "outlier_sigma"):
-            if getattr(self, f) < 0:
-                raise ValueError(f"realism.{f}: must be >= 0, got {getattr(self, f)}")
+            require_positive(f"realism.{f}", getattr(self, f), or_zero=True)
         for f in ("thermal_time_constant_h", "flexure_period_s"):
-            if not getattr(self, f) > 0:
-                raise ValueError(f"realism.{f}: must be > 0, got {getattr(self, f)}")
+            require_positive(f"realism.{f}", getattr(self, f))
         if not 0.0 < self.flexure_damping < 1.0:
             raise ValueError(f"realism.flexure_damping: {self.flexure_damping}; allowed: 0 < ζ < 1")
         for f in ("repeat_probability", "outlier_probability"):

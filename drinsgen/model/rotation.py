@@ -24,6 +24,7 @@ import torch
 
 from .attitude import axis_rotation
 from .batched import matmul, matvec
+from .limits import require_positive
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -87,10 +88,9 @@ class RotationScheme:
                     f"rotation.sequence[{k}]: axis {axis_name!r} is not a gimbal axis; "
                     f"allowed: {outer_axis} (outer), {inner_axis} (inner)")
             flips.append((_AXES[axis_name], math.radians(angle)))
-        if flips and rate_dps <= 0:
-            raise ValueError(f"rotation.rate_dps: must be > 0, got {rate_dps}")
-        if stop_s < 0:
-            raise ValueError(f"rotation.stop_s: must be >= 0, got {stop_s}")
+        if flips:
+            require_positive("rotation.rate_dps", rate_dps)
+        require_positive("rotation.stop_s", stop_s, or_zero=True)
         return cls(name, tuple(flips), math.radians(rate_dps), float(stop_s),
                    _AXES[outer_axis], _AXES[inner_axis])
 

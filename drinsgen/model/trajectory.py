@@ -23,6 +23,7 @@ import torch
 from . import earth
 from .attitude import axis_rotation, body_to_nav, skew
 from .batched import matvec
+from .limits import require_positive
 
 #: samples per thread in a block of :meth:`ShipMotion.sample` (a block's temporaries, 16
 #: Gauss-Legendre nodes per sample in the rhumb line, then fit each core's level-2 cache)
@@ -125,11 +126,9 @@ class ShipMotion:
             raise ValueError(
                 f"trajectory.latitude_deg: {self.latitude_deg}; allowed: -80 to 80 "
                 "(the ENU error model is singular at the poles)")
-        if self.speed_mps < 0:
-            raise ValueError(f"trajectory.speed_mps: must be >= 0, got {self.speed_mps}")
+        require_positive("trajectory.speed_mps", self.speed_mps, or_zero=True)
         for name in ("roll_period_s", "pitch_period_s", "yaw_period_s"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"trajectory.{name}: must be > 0, got {getattr(self, name)}")
+            require_positive(f"trajectory.{name}", getattr(self, name))
         if self.kind == "cruise":
             r_m, _ = earth.radii(torch.tensor(math.radians(self.latitude_deg)))
             dlat = math.degrees(self.speed_mps * math.cos(math.radians(self.heading_deg))

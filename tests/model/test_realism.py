@@ -83,6 +83,6 @@ def test_validate_names_the_field():
         rl.ErrorSources(sources=("flexure", "wind")).validate()
     with pytest.raises(ValueError, match="realism.flexure_damping"):
         rl.ErrorSources(flexure_damping=1.0).validate()
-    with pytest.raises(ValueError, match="realism.gyro_flicker_dph: must be >= 0"):
+    with pytest.raises(ValueError, match="realism.gyro_flicker_dph: -1; allowed: >= 0"):
         rl.ErrorSources(gyro_flicker_dph=-1).validate()
     assert math.isfinite(rl.ErrorSources().flexure_period_s)
