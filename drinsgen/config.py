@@ -20,16 +20,17 @@ from .cli import unknown_key_message
 from .detection.settings import DETECTORS, IN_PASS, Chi2Settings, CusumSettings, DetectionSettings
 from .estimation.diagnosis import DiagnosisSettings
 from .estimation.filter import FilterSettings, resolve_form
+from .io.storage import StoreSettings
 from .model.faults import FaultScenario
 from .model.imu import ImuGrade
 from .model.limits import require_positive
 from .model.observation import ObservationNoise
 from .model.realism import ErrorSources
-from .model.rotation import RotationScheme
-from .model.scenario import InitialErrors, Scenario
+from .model.rotation import RotationScheme, RotationSettings
+from .model.scenario import InitialErrors, Scenario, SimSettings
 from .model.sensors import sensor_index
 from .model.trajectory import ShipMotion
-from .schema import BENCHMARK_CHOICES, Config, RotationSettings, SimSettings, StoreSettings
+from .schema import BENCHMARK_CHOICES, Config
 
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
 

@@ -24,7 +24,7 @@ import dataclasses
 import enum
 import typing
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Tuple
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
@@ -33,11 +33,13 @@ from .backend import BACKENDS
 from .detection.settings import IN_PASS, Chi2Settings, CusumSettings
 from .estimation.diagnosis import DiagnosisSettings
 from .estimation.filter import FORMS, VARIANTS, FilterSettings
+from .io.storage import StoreSettings
 from .model.faults import KINDS, MODES, FaultScenario
 from .model.imu import ImuGrade
 from .model.observation import ObservationNoise
 from .model.realism import SOURCES, ErrorSources
-from .model.scenario import InitialErrors
+from .model.rotation import RotationSettings
+from .model.scenario import InitialErrors, SimSettings
 from .model.trajectory import ShipMotion
 
 
@@ -68,53 +70,6 @@ RealismSource = _choice("RealismSource", SOURCES)
 #: so that ``dataset_name: ${benchmark.name}-…`` interpolates their names)
 BENCHMARK_CHOICES = {"name": ("paper", "sweep", "realistic"), "split": ("train", "val", "test"),
                      "size": ("mini", "full")}
-
-
-# ------------------------------------------------- sections without a domain class of their own
-@dataclass(frozen=True)
-class StoreSettings:
-    #: stored-sample interval of the (B, T, …) series (residuals, estimates, d, …)
-    every_s: float = 60.0
-    #: interval of the observations /observations/z; None: the same as ``every_s``
-    z_every_s: Optional[float] = None
-    #: a stored sample is the value at the interval's end ("sample") or the mean over the
-    #: interval's steps ("mean"); the true states are always samples
-    reduce: str = "sample"
-    truth: bool = False
-    compression: str = "gzip"
-    compression_level: int = 4
-    chunk_trajectories: int = 64
-    chunk_samples: int = 256
-
-
-@dataclass(frozen=True)
-class SimSettings:
-    """The time grid and how it is computed (``sim`` in the config)."""
-
-    #: the filter and observation step
-    dt_s: float = 1.0
-    #: midpoint-rule points for the step mean of C_s^n
-    substeps: int = 4
-    #: time simulated per chunk (memory ∝ batch × chunk)
-    chunk_s: float = 300.0
-    #: the depth-gauge damping loop of the vertical channel
-    vertical_damping_period_s: float = 100.0
-    #: IMU samples per second of the strapdown fidelity
-    imu_rate_hz: float = 100.0
-
-
-@dataclass(frozen=True)
-class RotationSettings:
-    """The rotation table as configured (:meth:`RotationScheme.from_table`'s arguments)."""
-
-    name: str = "custom"
-    sequence: tuple = ()  # "Z+" / "X-" entries, or {axis, angle_deg}
-    rate_dps: float = 10.0
-    stop_s: float = 60.0
-    angle_deg: float = 180.0
-    outer_axis: str = "x"
-    inner_axis: str = "z"
-    offset_s: float = 120.0  # system 2's start after system 1's
 
 
 # ------------------------------------------------------------------------------ nodes

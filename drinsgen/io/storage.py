@@ -42,6 +42,8 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import os
+from dataclasses import dataclass
+from typing import Optional
 
 import h5py
 import numpy as np
@@ -104,6 +106,24 @@ def _chunk_cache(shapes, store, batch_size: int) -> dict:
     rows = -(-min(batch_size, shapes[0][0]) // layouts[0][1][0]) + 1
     n_chunks = max(-(-s[0] // c[0]) * -(-s[1] // c[1]) for s, c in layouts)
     return dict(rdcc_nbytes=max(1 << 20, rows * chunk_bytes), rdcc_nslots=_next_prime(max(521, n_chunks)))
+
+
+@dataclass(frozen=True)
+class StoreSettings:
+    """How a shard stores its series (``store`` in the config)."""
+
+    #: stored-sample interval of the (B, T, …) series (residuals, estimates, d, …)
+    every_s: float = 60.0
+    #: interval of the observations /observations/z; None: the same as ``every_s``
+    z_every_s: Optional[float] = None
+    #: a stored sample is the value at the interval's end ("sample") or the mean over the
+    #: interval's steps ("mean"); the true states are always samples
+    reduce: str = "sample"
+    truth: bool = False
+    compression: str = "gzip"
+    compression_level: int = 4
+    chunk_trajectories: int = 64
+    chunk_samples: int = 256
 
 
 class ShardWriter:
@@ -353,5 +373,5 @@ def shard_status(path: str, config_hash: str) -> str:
         return "foreign"
 
 
-__all__ = ["SCHEMA", "UNITS_ATTR", "shard_filename", "ShardWriter", "write_detector",
+__all__ = ["StoreSettings", "SCHEMA", "UNITS_ATTR", "shard_filename", "ShardWriter", "write_detector",
            "read_detector", "VERDICT_DTYPES", "shard_status"]

@@ -30,6 +30,20 @@ _AXES = {"x": 0, "y": 1, "z": 2}
 
 
 @dataclass(frozen=True)
+class RotationSettings:
+    """The rotation table as configured (:meth:`RotationScheme.from_table`'s arguments)."""
+
+    name: str = "custom"
+    sequence: tuple = ()  # "Z+" / "X-" entries, or {axis, angle_deg}
+    rate_dps: float = 10.0
+    stop_s: float = 60.0
+    angle_deg: float = 180.0
+    outer_axis: str = "x"
+    inner_axis: str = "z"
+    offset_s: float = 120.0  # system 2's start after system 1's
+
+
+@dataclass(frozen=True)
 class RotationScheme:
     """A rotation table. ``flips`` holds ``(axis, angle_rad)``; axis 0/1/2 = x/y/z."""
 
@@ -218,4 +232,4 @@ class RotationScheme:
         return matmul(axis_rotation(self.outer_axis, outer), axis_rotation(self.inner_axis, inner))
 
 
-__all__ = ["RotationScheme"]
+__all__ = ["RotationSettings", "RotationScheme"]

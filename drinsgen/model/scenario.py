@@ -27,6 +27,22 @@ from .units import ARCSEC
 
 
 @dataclass(frozen=True)
+class SimSettings:
+    """The time grid and how it is computed (``sim`` in the config)."""
+
+    #: the filter and observation step
+    dt_s: float = 1.0
+    #: midpoint-rule points for the step mean of C_s^n
+    substeps: int = 4
+    #: time simulated per chunk (memory ∝ batch × chunk)
+    chunk_s: float = 300.0
+    #: the depth-gauge damping loop of the vertical channel
+    vertical_damping_period_s: float = 100.0
+    #: IMU samples per second of the strapdown fidelity
+    imu_rate_hz: float = 100.0
+
+
+@dataclass(frozen=True)
 class InitialErrors:
     """1-σ navigation errors at the start of navigation (after the fine alignment)."""
 
@@ -128,4 +144,4 @@ def system_mounting(scenario: Scenario, system: int) -> torch.Tensor:
     return torch.eye(3, dtype=torch.float64) if system == 0 else mounting_matrix(scenario.mounting_deg)
 
 
-__all__ = ["InitialErrors", "Scenario", "system_mounting"]
+__all__ = ["SimSettings", "InitialErrors", "Scenario", "system_mounting"]

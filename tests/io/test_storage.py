@@ -137,7 +137,7 @@ def test_the_chunk_cache_holds_a_batchs_time_row_of_chunks():
     complete (else HDF5 compresses it, and reads and decompresses it back, at every write):
     the cache holds every chunk of the batch's current time block of the largest dataset,
     and has more hash slots than the file has chunks (a prime number of them)."""
-    from drinsgen.config import StoreSettings
+    from drinsgen.io.storage import StoreSettings
     from drinsgen.io.storage import _chunk_cache, _chunks
     store = StoreSettings()
     for B, T, batch in [(4000, 60, 4000), (4000, 4320, 1000), (360, 4320, 360), (10, 3, 10)]:
