@@ -42,25 +42,30 @@ __all__ = ["RunConfig", "StoreSettings", "build_run_config", "PERFORMANCE_KEYS",
 
 @dataclass(frozen=True)
 class RunConfig:
+    """Everything one run needs, built from the composed configuration by
+    :func:`build_run_config` (the one place that reads it: no field has a default of its
+    own, so none can differ from the one ``conf/`` and the schema declare)."""
+
     scenario: Scenario
     filter: FilterSettings
     diagnosis: DiagnosisSettings
-    store: StoreSettings = field(default_factory=StoreSettings)
-    detection: DetectionSettings = field(default_factory=DetectionSettings)
+    store: StoreSettings
+    detection: DetectionSettings
     #: every detector of the pass, the configured filter's Bayes test first (no repeats)
-    detectors: tuple = ("rnstf_bayes",)
-    n_trajectories: int = 24
-    shard: int = 0
-    batch_size: int = 512
-    device: str = "cpu"
-    backend: str = "compiled"  # resolved: compiled | torch (drinsgen.backend)
-    dtype: str = "float64"
-    fidelity: str = "error_state"
-    output_dir: str = "datasets/default"
-    threads: int = 0
-    progress: str = "auto"
-    task: str = "generate"
-    resolved: dict = field(default_factory=dict, compare=False)
+    detectors: tuple
+    n_trajectories: int
+    shard: int
+    batch_size: int
+    device: str
+    backend: str  # resolved: compiled | torch (drinsgen.backend)
+    dtype: str
+    fidelity: str
+    output_dir: str
+    threads: int
+    progress: str
+    task: str
+    #: the composed configuration, as stored in every shard and hashed by data_hash
+    resolved: dict = field(compare=False)
 
     @property
     def torch_dtype(self) -> torch.dtype:
