@@ -16,7 +16,7 @@ defaults:
   - experiment: null
   - benchmark: null        # a named benchmark tier (paper, sweep, realistic), with split= and size=
   - split: null            # train | val | test
-  - size: null             # mini | full
+  - size: null             # mini | full | large
   - override hydra/help: drinsgen
 
 task: generate           # generate (a dataset shard) | observability (paper Fig. 1)

@@ -137,7 +137,11 @@ def _benchmark_keys(cfg: dict) -> None:
     if missing:
         have = "benchmark=" + bench["name"] if "name" in bench else "no benchmark"
         raise ValueError(f"benchmark.{missing[0]}: not set ({have}); allowed: "
-                         "benchmark=paper|sweep|realistic split=train|val|test size=mini|full")
+                         "benchmark=paper|sweep|realistic split=train|val|test size=mini|full|large")
+    shards = bench.get("shards", 1)
+    if not 0 <= cfg.get("shard", 0) < shards:
+        raise ValueError(f"shard: {cfg.get('shard')}; allowed: 0 to {shards - 1} (a {bench['size']} "
+                         f"split has {shards} shard{'s' * (shards > 1)}: shard='range(0,{shards})')")
 
 
 def _plain(cfg) -> dict:

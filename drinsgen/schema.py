@@ -24,7 +24,7 @@ import dataclasses
 import enum
 import typing
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
@@ -69,7 +69,7 @@ RealismSource = _choice("RealismSource", SOURCES)
 #: the benchmark's tiers, splits and sizes (checked in drinsgen.config: plain strings here,
 #: so that ``dataset_name: ${benchmark.name}-…`` interpolates their names)
 BENCHMARK_CHOICES = {"name": ("paper", "sweep", "realistic"), "split": ("train", "val", "test"),
-                     "size": ("mini", "full")}
+                     "size": ("mini", "full", "large")}
 
 
 # ------------------------------------------------------------------------------ nodes
@@ -107,7 +107,8 @@ DiagnosisSchema = _node(DiagnosisSettings, "DiagnosisSchema")
 ObservationSchema = _node(ObservationNoise, "ObservationSchema",
                           extra={"mounting_deg": Tuple[float, float, float],
                                  "lever_arm_m": Tuple[float, float, float]})
-StoreSchema = _node(StoreSettings, "StoreSchema", compression=Compression, reduce=Reduce)
+StoreSchema = _node(StoreSettings, "StoreSchema", compression=Compression, reduce=Reduce,
+                    z_reduce=Optional[Reduce])
 Chi2Schema = _node(Chi2Settings, "Chi2Schema", variant=FilterVariant)
 CusumSchema = _node(CusumSettings, "CusumSchema", variant=FilterVariant)
 
@@ -133,6 +134,8 @@ class BenchmarkSchema:
     seeds: Dict[str, int] = MISSING
     split: str = MISSING
     size: str = MISSING
+    #: the shards a split of this size is cut into (``shard=range(0, shards)``); unset: one
+    shards: int = MISSING
 
 
 @dataclass

@@ -128,7 +128,37 @@ def _leaderboard(m: dict) -> list[str]:
                      f"{100 * power_binomial_difference(P, 0.5):.0f} points near 50 % "
                      f"({100 * power_binomial_difference(P, 0.1):.0f} near 10 %) is found with 80 % power "
                      "(two-sided, independent outcomes; paired detectors resolve less).")
+        lines += _power_by_size(P / max(m["n_runs"], 1))
     return lines + pairwise_markdown(c)
+
+
+def split_sizes() -> dict[str, int]:
+    """The runs of a benchmark split of each size, from ``conf/size/*.yaml``
+    (``n_trajectories`` per shard × ``benchmark.shards``, one shard where it gives none)."""
+    import yaml
+
+    import drinsgen.conf
+    out = {}
+    for path in sorted(glob.glob(os.path.join(os.path.dirname(drinsgen.conf.__file__), "size", "*.yaml"))):
+        with open(path) as f:
+            cfg = yaml.safe_load(f)
+        bench = cfg.get("benchmark") or {}
+        out[bench.get("size", os.path.basename(path)[:-5])] = int(cfg["n_trajectories"]) * int(bench.get("shards", 1))
+    return dict(sorted(out.items(), key=lambda kv: kv[1]))
+
+
+def _power_by_size(fault_share: float) -> list[str]:
+    """What each split size resolves: the smallest difference in a rate over the fault runs
+    (detection at the matched false-alarm rate, correct diagnosis) found with 80 % power."""
+    lines = ["", f"**What each size resolves** (80 % power, α = {ALPHA:g}, two-sided; the fault runs "
+             f"at this split's share, {100 * fault_share:.0f} %; the same for detection at the matched "
+             "rate and for correct diagnosis, both rates over the fault runs):", "",
+             "| size | runs | fault runs | near 50 % | near 10 % |", "|---|---:|---:|---:|---:|"]
+    for size, runs in split_sizes().items():
+        P = int(round(fault_share * runs))
+        lines.append(f"| {size} | {runs} | {P} | {100 * power_binomial_difference(P, 0.5):.1f} points | "
+                     f"{100 * power_binomial_difference(P, 0.1):.1f} points |")
+    return lines
 
 
 def _table2(m: dict) -> list[str]:
@@ -277,7 +307,8 @@ def main(argv=None) -> int:
     return 1 if missing else 0
 
 
-__all__ = ["BLOCK", "KINDS", "CardError", "update_card", "write_block", "provenance", "main"]
+__all__ = ["BLOCK", "KINDS", "CardError", "update_card", "write_block", "provenance", "split_sizes",
+           "main"]
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

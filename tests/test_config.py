@@ -9,6 +9,8 @@ from hydra.errors import ConfigCompositionException, MissingConfigException
 
 @pytest.mark.parametrize("overrides,match", [
     (["duration_h=-1"], "duration_h: -1.0; allowed: > 0"),
+    (["benchmark=sweep", "split=test", "size=large", "shard=20"],
+     r"shard: 20; allowed: 0 to 19 \(a large split has 20 shards: shard='range\(0,20\)'\)"),
     (["faults=single", "duration_h=2", "faults.onset_s=9000"], r"faults.onset_s: .*allowed: 0 <= onset_s"),
     (["faults=single", "faults.sensor=gyro3_x"], r"faults.sensor: unknown sensor 'gyro3_x'; allowed: gyro1_x"),
     (["faults=paper_mc", "duration_h=24"], r"faults.onset_window_h"),
@@ -140,3 +142,15 @@ def test_the_data_hash_is_stable_and_ignores_a_compiled_backend(monkeypatch):
             != run_config("detectors=[chi2]").data_hash())
 
 
+
+
+def test_a_large_split_is_twenty_shards_of_a_hundred_runs_with_the_observations_as_means():
+    """``size=large``: shard 19 holds runs 1900-1999 of 72 h; the series stored as in
+    ``full``, the observations as 10 s means; a dataset of its own (another config hash)."""
+    large = run_config("benchmark=realistic", "split=test", "size=large", "shard=19")
+    full = run_config("benchmark=realistic", "split=test", "size=full")
+    assert large.indices == range(1900, 2000) and large.scenario.duration_s == full.scenario.duration_s
+    assert (large.store.every_s, large.store.reduce) == (full.store.every_s, full.store.reduce)
+    assert (large.store.z_every_s, large.store.z_reduce) == (10.0, "mean")
+    assert (full.store.z_every_s, full.store.z_reduce) == (1.0, None)
+    assert large.data_hash() != full.data_hash()

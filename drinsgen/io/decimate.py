@@ -20,9 +20,21 @@ import torch
 REDUCTIONS = ("sample", "mean")
 
 
-def chunk_multiple(strides, reduce: str) -> int:
-    """The number of steps every chunk must be a multiple of (1 for ``sample``)."""
-    return math.lcm(*strides) if reduce == "mean" else 1
+def chunk_multiple(strides, reductions) -> int:
+    """The number of steps every chunk must be a multiple of: the least common multiple of
+    the strides stored as interval means (1 if none is).
+
+    Parameters
+    ----------
+    strides : sequence of int
+        Filter steps per stored sample of each stream.
+    reductions : str or sequence of str
+        Each stream's reduction (one name: all of them).
+    """
+    if isinstance(reductions, str):
+        reductions = [reductions] * len(strides)
+    means = [w for w, r in zip(strides, reductions) if r == "mean"]
+    return math.lcm(*means) if means else 1
 
 
 class Decimator:

@@ -119,6 +119,9 @@ class StoreSettings:
     #: a stored sample is the value at the interval's end ("sample") or the mean over the
     #: interval's steps ("mean"); the true states are always samples
     reduce: str = "sample"
+    #: the reduction of the observations; None: the same as ``reduce`` (``mean`` with a
+    #: ``z_every_s`` of a few steps keeps their information at a fraction of the size)
+    z_reduce: Optional[str] = None
     truth: bool = False
     compression: str = "gzip"
     compression_level: int = 4
@@ -178,7 +181,8 @@ class ShardWriter:
             "shard": run_config.shard, "first_trajectory": run_config.indices.start,
             "n_trajectories": B, "dt_s": run_config.scenario.dt_s,
             "duration_s": run_config.scenario.duration_s, "every_s": store.every_s,
-            "z_every_s": store.z_every_s if store.z_every_s is not None else store.every_s, "reduce": store.reduce,
+            "z_every_s": store.z_every_s if store.z_every_s is not None else store.every_s,
+            "reduce": store.reduce, "z_reduce": store.z_reduce or store.reduce,
             "detectors": list(run_config.detectors),
             "sensors": list(SENSOR_NAMES), "units": json.dumps(UNITS_ATTR),
             "fidelity": run_config.fidelity, "filter_variant": run_config.filter.variant,
@@ -209,7 +213,7 @@ class ShardWriter:
         fg.attrs["variant"] = run_config.filter.variant
         self.arrays = {}
         self._make("observations/z", series["observations/z"], components=list(COMPONENTS),
-                   units=list(UNITS), reduce=store.reduce)
+                   units=list(UNITS), reduce=store.z_reduce or store.reduce)
         self._make("residuals", series["residuals"], components=list(COMPONENTS), units=list(UNITS))
         self._make("innovation/variance", series["innovation/variance"], components=list(COMPONENTS),
                    units=[f"({u})^2" for u in UNITS])

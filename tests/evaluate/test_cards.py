@@ -48,6 +48,10 @@ def test_every_block_is_written_from_its_dataset_and_the_prose_kept(tmp_path):
                       f"`{m['config_hash']}`") == 4
     assert f"correct diagnosis {m['n_correct']}/48" in text and "| detection rank | rank | detector |" in text
     assert "**Pairs that differ significantly**" in text and "With 48 positive windows" in text
+    # what each size resolves, at this split's fault share (48 of 72 runs) and the sizes of
+    # conf/size: δ = (z_0.975 + z_0.8) √(2 p (1 − p) / P), here by hand
+    assert "| mini | 32 | 21 | 43.2 points | 25.9 points |" in text
+    assert "| large | 2000 | 1333 | 5.4 points | 3.3 points |" in text
     assert text.count("\n| 71 | none |") == 1 and "| all | 72 |" in text  # one row per run; the shard total
     with open(ROOT / "datasets" / "manifests" / "paper-v1-test-mini.json") as f:
         digest = json.load(f)["content_digest"][:16]

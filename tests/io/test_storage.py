@@ -251,3 +251,30 @@ def test_submitit_local_launcher_runs_a_sweep(tmp_path):
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=300)
     (ds,) = open_datasets(str(out))
     assert ds.n_runs == 2
+
+
+def test_observations_stored_as_interval_means_beside_sampled_series(tmp_path):
+    """``store.z_reduce=mean`` stores each z as the mean of its interval's steps while the
+    series stay samples: the 10 s means are the means of the ten 1 s samples of the same
+    run, the series are bit for bit those of the sampled run, and the attributes say how
+    each was reduced."""
+    from conftest import run_config
+    fine = run_shard(run_config(*SMALL, "n_trajectories=3", "batch_size=3", "store.z_every_s=1",
+                                output_dir=str(tmp_path / "a")))
+    means = run_shard(run_config(*SMALL, "n_trajectories=3", "batch_size=3", "store.z_every_s=5",
+                                 "store.z_reduce=mean", output_dir=str(tmp_path / "b")))
+    with h5py.File(fine.path, "r") as f, h5py.File(means.path, "r") as g:
+        z1, z5 = f["observations/z"][...].astype(np.float64), g["observations/z"][...].astype(np.float64)
+        assert (f.attrs["reduce"], f.attrs["z_reduce"]) == ("sample", "sample")
+        assert (g.attrs["reduce"], g.attrs["z_reduce"]) == ("sample", "mean")
+        assert g["observations/z"].attrs["reduce"] == "mean"
+        assert np.array_equal(g["observations/time_s"][...], f["observations/time_s"][4::5])
+        for name in ("residuals", "estimates/theta", "diagnosis/d", "verdicts/time_s"):
+            assert np.array_equal(f[name][...], g[name][...], equal_nan=True), name
+    B, T, _ = z1.shape
+    expected = z1[:, :T // 5 * 5].reshape(B, T // 5, 5, 9).mean(2)
+    scale = np.abs(z1).max((0, 1))  # float32 storage: agreement to its rounding, per component
+    assert z5.shape == expected.shape
+    assert (np.abs(z5 - expected) <= 1e-6 * scale).all()
+    # and a mean is not a sample: the stored values differ from the interval's last sample
+    assert not np.allclose(z5, z1[:, 4::5], rtol=0, atol=1e-3 * scale.min())

@@ -7,7 +7,7 @@ header: |
          drinsgen -m KEY=A,B ...       a sweep (hydra/launcher=joblib for parallel jobs)
          drinsgen --cfg job --resolve  print the resolved configuration and stop
          drinseval dataset=PATH        score a dataset (drinseval --help)
-         drinsgen benchmark=paper|sweep|realistic split=train|val|test size=mini|full
+         drinsgen benchmark=paper|sweep|realistic split=train|val|test size=mini|full|large
                                        a named benchmark split; drinsgen-verify DIR checks a copy
 footer: |
   Bad values stop before any work with one line naming the field (HYDRA_FULL_ERROR=1: traceback).
