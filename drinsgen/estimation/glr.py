@@ -1,0 +1,295 @@
+"""Generalised likelihood ratio (GLR) test for jumps in a linear system observed through a
+Kalman filter (Willsky & Jones, "A generalized likelihood ratio approach to the detection
+and estimation of jumps in linear systems", IEEE Trans. Automatic Control 21(1), 1976).
+
+The filter.  x̂⁻_k = Φ_k x̂_{k−1},  γ_k = z_k − H_k x̂⁻_k,  x̂_k = x̂⁻_k + K_k γ_k.  Without a
+fault the innovations are white, γ_k ~ N(0, S_k).
+
+A jump.  Let the state jump by ν f at step θ (f a known direction, ν an unknown size):
+x_k ← x_k + ν f for the first time at k = θ, propagated by the dynamics afterwards (for a
+random-constant bias state the jump is a step of that bias).  The filter is linear, so
+x − x̂ = (the fault-free error) + ν e_k, with the response e of the filter's own gains:
+
+    e⁻_θ = f,   e⁻_k = Φ_k e_{k−1} (k > θ),   G(k; θ) = H_k e⁻_k,   e_k = (I − K_k H_k) e⁻_k
+
+and γ_k = γ⁰_k + G(k; θ) ν, γ⁰ the fault-free innovations.  The log-likelihood ratio of
+"jump (ν, θ)" against "no jump" over the steps θ … k is maximised over ν at
+
+    d(k; θ) = Σ_{j=θ}^{k} G_jᵀ S_j⁻¹ γ_j,   C(k; θ) = Σ_{j=θ}^{k} G_jᵀ S_j⁻¹ G_j,
+    ν̂(k; θ) = d / C,   l(k; θ) = 2 log Λ = d² / C                     (W&J eqs. 24-27)
+
+and, for a fixed θ and no jump, d ~ N(0, C), so l(k; θ) ~ χ²₁.  With several candidate
+directions f_1 … f_p (here one per sensor: the unit vector of its bias state) the test is
+max_{θ, i} l_i(k; θ): the direction that maximises it isolates, its θ and ν̂ estimate the
+onset and the size.  Every S_j⁻¹ is applied as two triangular solves with the Cholesky
+factor L_j (S_j = L_j L_jᵀ): ḡ = L⁻¹ G, γ̄ = L⁻¹ γ, d = Σ ḡᵀ γ̄, C = Σ ḡᵀ ḡ; nothing is
+inverted.
+
+The onsets.  The candidate onsets are a grid of every ``onset_every`` steps inside a
+sliding window of ``window_steps`` (W&J's finite window: a hypothesis older than the
+window is dropped), so that M = ⌈window / onset_every⌉ hypotheses are alive at a time.
+Per step this costs p·M·(s² + 2ms) multiply-adds for the responses (s states, m
+observations) and p·M·m per trajectory for d.  The responses depend on Φ, H, K and S only,
+so a bank whose filter has the same gains for every trajectory (the plain Kalman filter on
+a shared nominal model: its P, K and S do not depend on the data) computes them once for
+the whole batch (``G = 1`` below) and only d is per trajectory.
+
+:class:`KalmanGains` gives such shared gains: the covariance recursion of the plain Kalman
+filter of the 30-state joint model, in its scaled sum/difference basis
+(:mod:`drinsgen.estimation.filter`), the same gains the ``kf`` variant's filter applies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import torch
+
+from ..model.nominal import NominalModel
+from .filter import FilterSettings, StrongTrackingFilter
+
+
+@dataclass
+class GlrOutput:
+    """The bank's answer for each step of a chunk (B trajectories, n steps).
+
+    Attributes
+    ----------
+    statistic : (B, n) float64
+        max over the live onsets θ and the directions i of l_i(k; θ) = d²/C (χ²₁ for one
+        fixed θ and i without a jump).
+    direction : (B, n) int64
+        The direction i of the maximum (−1 where no hypothesis carries information yet).
+    onset_step : (B, n) int64
+        Its onset θ, a step index counted from the bank's first step (−1 as above).
+    size : (B, n) float64
+        Its maximum-likelihood size ν̂ = d/C, in the units of the state (f is a unit vector).
+    """
+
+    statistic: torch.Tensor
+    direction: torch.Tensor
+    onset_step: torch.Tensor
+    size: torch.Tensor
+
+
+def _with_group(x: torch.Tensor, ndim: int) -> torch.Tensor:
+    """x with a leading gain-group axis (size 1 when the model is shared by the batch)."""
+    return x.unsqueeze(0) if x.dim() == ndim - 1 else x
+
+
+class JumpGlr:
+    """A bank of GLR jump hypotheses over a sliding window of candidate onsets.
+
+    Parameters
+    ----------
+    signatures : (s, p) float
+        The p jump directions f_i as columns, in the filter's state coordinates.
+    window_steps : int
+        W, the oldest onset considered is the step W − 1 before the current one.
+    onset_every : int, default 1
+        Δ, a hypothesis starts at every step k with k % Δ == 0 (steps counted from the
+        bank's first); M = ⌈W / Δ⌉ are alive at once.
+    batch : int
+        B, the trajectories.
+    dtype, device : where the bank computes (float64 recommended).
+    """
+
+    def __init__(self, signatures: torch.Tensor, window_steps: int, batch: int,
+                 onset_every: int = 1, dtype=torch.float64, device="cpu"):
+        if window_steps < 1 or onset_every < 1:
+            raise ValueError(f"window_steps ({window_steps}) and onset_every ({onset_every}) "
+                             "must be >= 1")
+        self.f = torch.as_tensor(signatures, dtype=dtype, device=device)
+        if self.f.dim() != 2:
+            raise ValueError(f"signatures: shape {tuple(self.f.shape)}; allowed: (states, directions)")
+        self.every = int(onset_every)
+        self.n_slots = -(-int(window_steps) // self.every)
+        self.batch, self.dtype, self.device = batch, dtype, torch.device(device)
+        s, p = self.f.shape
+        self.start = torch.full((self.n_slots,), -1, dtype=torch.long, device=self.device)
+        self.d = torch.zeros(batch, self.n_slots, p, dtype=dtype, device=self.device)
+        self.e = None  # (G, M, s, p) the responses e_k of the live slots
+        self.c = None  # (G, M, p) their information C
+        self.k = 0
+
+    def update(self, phi: torch.Tensor, h: torch.Tensor, gain: torch.Tensor,
+               s_chol: torch.Tensor, gamma: torch.Tensor) -> GlrOutput:
+        """Consume n filter steps.
+
+        Parameters
+        ----------
+        phi : (G, n, s, s) or (n, s, s)
+            Φ_k, the transition into step k (x̂⁻_k = Φ_k x̂_{k−1}).
+        h : (G, n, m, s), (n, m, s) or (m, s)
+            H_k.
+        gain : (G, n, s, m) or (n, s, m)
+            K_k, the filter's gain at step k.
+        s_chol : (G, n, m, m) or (n, m, m)
+            L_k, lower Cholesky factor of the innovation covariance S_k.
+        gamma : (B, n, m)
+            The innovations γ_k of the B trajectories.
+
+        G is 1 (the model shared by the batch) or B (a model per trajectory).
+
+        Returns
+        -------
+        GlrOutput, each field (B, n).
+        """
+        opts = dict(dtype=self.dtype, device=self.device)
+        gamma = gamma.to(**opts)
+        B, n, m = gamma.shape
+        if B != self.batch:
+            raise ValueError(f"gamma: {B} trajectories; the bank was made for {self.batch}")
+        phi = _with_group(phi.to(**opts), 4)
+        gain = _with_group(gain.to(**opts), 4)
+        s_chol = _with_group(s_chol.to(**opts), 4)
+        h = h.to(**opts)
+        if h.dim() == 2:
+            h = h.expand(n, -1, -1)
+        h = _with_group(h, 4)
+        groups = phi.shape[0]
+        if groups not in (1, B) or any(a.shape[0] not in (1, groups) for a in (h, gain, s_chol)):
+            raise ValueError(f"the model's leading axis must be 1 or B ({B}); got "
+                             f"{[tuple(a.shape) for a in (phi, h, gain, s_chol)]}")
+        s, p = self.f.shape
+        if self.e is None:
+            self.e = torch.zeros(groups, self.n_slots, s, p, **opts)
+            self.c = torch.zeros(groups, self.n_slots, p, **opts)
+        # γ̄ = L⁻¹ γ for the whole chunk at once
+        gbar = torch.linalg.solve_triangular(s_chol, gamma.unsqueeze(-1), upper=False).squeeze(-1)
+        out_l = torch.empty(B, n, **opts)
+        out_i = torch.empty(B, n, dtype=torch.long, device=self.device)
+        out_t = torch.empty(B, n, dtype=torch.long, device=self.device)
+        out_v = torch.empty(B, n, **opts)
+        pick = lambda a, j: a[:, j] if a.shape[0] == groups else a[:, j].expand(groups, *a.shape[2:])  # noqa: E731
+        for j in range(n):
+            # e⁻_k = Φ_k e_{k−1} for every live hypothesis; a new one starts at e⁻_θ = f
+            e_pred = pick(phi, j).unsqueeze(1) @ self.e
+            if self.k % self.every == 0:
+                slot = (self.k // self.every) % self.n_slots
+                e_pred[:, slot] = self.f
+                self.c[:, slot] = 0.0
+                self.d[:, slot] = 0.0
+                self.start[slot] = self.k
+            # G(k; θ) = H_k e⁻_k, whitened: ḡ = L_k⁻¹ G
+            g = pick(h, j).unsqueeze(1) @ e_pred
+            L = pick(s_chol, j)
+            g_bar = torch.linalg.solve_triangular(L.unsqueeze(1), g, upper=False)
+            # d += ḡᵀ γ̄,  C += ḡᵀ ḡ
+            if groups == 1:
+                self.d += torch.einsum("bm,kmp->bkp", gbar[:, j], g_bar[0])
+            else:
+                self.d += torch.einsum("bm,bkmp->bkp", gbar[:, j], g_bar)
+            self.c += (g_bar * g_bar).sum(-2)
+            # e_k = e⁻_k − K_k G(k; θ)
+            self.e = e_pred - pick(gain, j).unsqueeze(1) @ g
+            self.k += 1
+            out_l[:, j], out_i[:, j], out_t[:, j], out_v[:, j] = self._maximum()
+        return GlrOutput(out_l, out_i, out_t, out_v)
+
+    def _maximum(self):
+        """max over slots and directions of d²/C, with its direction, onset and ν̂ (B,)."""
+        c = self.c.expand(self.batch, -1, -1) if self.c.shape[0] == 1 else self.c
+        informed = c > torch.finfo(self.dtype).tiny
+        safe = torch.where(informed, c, torch.ones((), dtype=self.dtype, device=self.device))
+        ratio = torch.where(informed, self.d * self.d / safe, torch.zeros((), dtype=self.dtype,
+                                                                           device=self.device))
+        flat = ratio.flatten(1)
+        best, where = flat.max(1)
+        slot, direction = where // self.f.shape[1], where % self.f.shape[1]
+        rows = torch.arange(self.batch, device=self.device)
+        any_informed = informed.flatten(1).any(1)
+        size = self.d[rows, slot, direction] / safe[rows, slot, direction]
+        minus = torch.full_like(direction, -1)
+        return (best, torch.where(any_informed, direction, minus),
+                torch.where(any_informed, self.start[slot], minus),
+                torch.where(any_informed, size, torch.zeros_like(size)))
+
+
+class KalmanGains:
+    """The gains K_k and Cholesky factors L_k of the plain Kalman filter of the 30-state
+    joint model, for a batch that shares one nominal model (so one P for every trajectory).
+
+    P⁻ = Φ P Φᵀ + Q,  S = H P⁻ Hᵀ + R = L Lᵀ,  K = P⁻ Hᵀ S⁻¹ (Cholesky solves),
+    P = P⁻ − K H P⁻, then the filter's variance ceiling and symmetrisation: the
+    recursion of :meth:`StrongTrackingFilter.reference_step` for ``variant='kf'`` in the
+    covariance form, float64, in the filter's scaled sum/difference basis y = T D⁻¹ x, so
+    that its K and S are those the ``kf`` filter applies to every trajectory (in float64
+    equal to rounding; the float32 square-root form differs from them by its rounding).
+
+    Parameters
+    ----------
+    settings : FilterSettings
+        The run's filter settings (P₀ and the bias random-walk scale are read; the variant
+        and form are replaced by ``kf`` and ``covariance``).
+    nominal : NominalModel
+        The navigation computer's model of the run (Φ, Q, R).
+    """
+
+    def __init__(self, settings: FilterSettings, nominal: NominalModel):
+        kf = StrongTrackingFilter(replace(settings, variant="kf", form="covariance"), nominal, 1,
+                                  torch.float64, nominal.device, backend="torch")
+        self.filter = kf
+        self.h, self.r, self.q = kf.h, torch.diag(kf.r), kf.q_mat
+        self.ceiling = kf.ceiling
+        self.P = kf.P[0].clone()
+
+    def run(self, phi_si: torch.Tensor):
+        """The gains of one chunk of n steps.
+
+        Parameters
+        ----------
+        phi_si : (n, 30, 30) float64
+            Φ_k in SI, joint-state order (the nominal model's chunk).
+
+        Returns
+        -------
+        phi_y : (n, 30, 30) Φ_k in the scaled y basis;  gain : (n, 30, 9) K_k;
+        s_chol : (n, 9, 9) L_k, all float64.
+        """
+        phi = self.filter.scaled_transition(phi_si, torch.float64)
+        n = phi.shape[0]
+        gains = torch.empty(n, 30, self.h.shape[0], dtype=torch.float64, device=phi.device)
+        chol = torch.empty(n, self.h.shape[0], self.h.shape[0], dtype=torch.float64, device=phi.device)
+        P, h = self.P, self.h
+        for j in range(n):
+            P_pred = phi[j] @ P @ phi[j].T + self.q
+            pht = P_pred @ h.T
+            L, info = torch.linalg.cholesky_ex(h @ pht + self.r)
+            if int(info):
+                raise FloatingPointError("innovation covariance S lost positive definiteness")
+            K = torch.cholesky_solve(pht.T, L).T
+            P = P_pred - K @ pht.T
+            diag = torch.diagonal(P)
+            if bool((diag > self.ceiling).any()):  # the filter's ceiling, by congruence
+                c = torch.sqrt(torch.clamp(self.ceiling / diag, max=1.0))
+                P = P * c.unsqueeze(-1) * c.unsqueeze(-2)
+            P = 0.5 * (P + P.T)
+            gains[j], chol[j] = K, L
+        self.P = P
+        return phi, gains, chol
+
+
+def bias_signatures(kf: StrongTrackingFilter) -> torch.Tensor:
+    """(30, 12) the jump directions of the 12 sensors' biases in the filter's y basis, in the
+    sensor order of :data:`drinsgen.model.sensors.SENSORS`: a unit step of the scaled bias
+    state (0.001 °/h for a gyro, 1 µg for an accelerometer; :data:`filter.STATE_SCALE`)."""
+    f = torch.zeros(30, 12, dtype=torch.float64)
+    f[kf.theta_index.cpu(), torch.arange(12)] = 1.0
+    return f
+
+
+def chi2_threshold(false_alarm_per_h: float, dt_s: float, n_hypotheses: int) -> float:
+    """The level h of max l that a no-jump run exceeds at most ``false_alarm_per_h`` times an
+    hour: each l is χ²₁ for a fixed onset and direction, and by the union bound over the
+    n_hypotheses tested per step and the 3600/dt_s steps of an hour,
+    P(exceedance in an hour) ≤ (3600/dt_s) · n_hypotheses · P(χ²₁ > h).  Conservative: the
+    hypotheses of one step, and consecutive steps, are strongly correlated."""
+    from scipy.stats import chi2
+    alpha = false_alarm_per_h * dt_s / 3600.0 / n_hypotheses
+    if not 0 < alpha < 1:
+        raise ValueError(f"false_alarm_per_h: {false_alarm_per_h}; allowed: > 0 and < 3600 / dt_s")
+    return float(chi2.isf(alpha, 1))
+
+
+__all__ = ["GlrOutput", "JumpGlr", "KalmanGains", "bias_signatures", "chi2_threshold"]
