@@ -41,7 +41,7 @@ sim:
   vertical_damping_period_s: 100.0  # depth-gauge damping loop of the vertical channel
   imu_rate_hz: 100.0              # IMU samples per second (fidelity=strapdown)
 
-detectors: []            # more detectors in the same pass: rnstf_bayes, stf_bayes, kf_bayes, chi2, cusum
+detectors: []            # more detectors in the same pass: rnstf_bayes, stf_bayes, kf_bayes, chi2, cusum, glr
 
 detection:                # their settings (drinsgen/detection/settings.py)
   chi2:

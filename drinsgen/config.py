@@ -26,7 +26,8 @@ from .model.rotation import RotationScheme
 from .model.scenario import InitialErrors, Scenario
 from .model.sensors import sensor_index
 from .model.trajectory import ShipMotion
-from .detection.settings import DETECTORS, IN_PASS, Chi2Settings, CusumSettings, DetectionSettings
+from .detection.settings import (DETECTORS, IN_PASS, Chi2Settings, CusumSettings, DetectionSettings,
+                                 GlrSettings)
 from .schema import BENCHMARK_CHOICES, Config, RotationSettings, SimSettings, StoreSettings, unknown_key_message
 
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
@@ -262,9 +263,11 @@ def build_run_config(cfg) -> RunConfig:
         raise ValueError(f"store.reduce: {store.reduce!r}; allowed: sample, mean")
     det = cfg.get("detection") or {}
     detection = DetectionSettings(chi2=Chi2Settings(**(det.get("chi2") or {})),
-                                  cusum=CusumSettings(**(det.get("cusum") or {})))
+                                  cusum=CusumSettings(**(det.get("cusum") or {})),
+                                  glr=GlrSettings(**(det.get("glr") or {})))
     detection.chi2.validate(dt_s)
     detection.cusum.validate(dt_s)
+    detection.glr.validate(dt_s)
     detectors = [f"{filt.variant}_bayes"]
     for name in cfg.get("detectors") or []:
         if name not in IN_PASS:

@@ -141,7 +141,7 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
     # the other detectors see the navigation computer's data only; the trackers hold the onsets
     others = [make_detector(name, rc.detection, rc.diagnosis, rc.backend)
               for name in rc.detectors if name not in bayes]
-    meta = DetectorMeta(B, sc.dt_s, rc.diagnosis.sigma0)
+    meta = DetectorMeta(B, sc.dt_s, rc.diagnosis.sigma0, nominal=nominal, filter_settings=rc.filter)
     for det in others:
         det.reset(meta)
     grid_s = stored_times(rc)
@@ -167,7 +167,7 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
             inputs = DetectorInput(chunk.t_s, z, {
                 v: {"residual": o.residual, "innovation_var": o.innovation_var, "nis": o.nis,
                     "theta": o.theta / unit, "fading": o.fading, **({"d": d[v]} if v in d else {})}
-                for v, o in outputs.items()})
+                for v, o in outputs.items()}, phi=chunk.phi)
             for det in others:
                 statistic, sensor, state = decision(det.update(inputs))
                 trackers[det.name].update(statistic, sensor, chunk.t_s, state)

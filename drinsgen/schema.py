@@ -31,7 +31,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 from .backend import BACKENDS
-from .detection.settings import IN_PASS, Chi2Settings, CusumSettings
+from .detection.settings import IN_PASS, Chi2Settings, CusumSettings, GlrSettings
 from .estimation.diagnosis import DiagnosisSettings
 from .estimation.filter import FORMS, VARIANTS, FilterSettings
 from .model.faults import KINDS, MODES, FaultScenario
@@ -156,6 +156,7 @@ ObservationSchema = _node(ObservationNoise, "ObservationSchema",
 StoreSchema = _node(StoreSettings, "StoreSchema", compression=Compression, reduce=Reduce)
 Chi2Schema = _node(Chi2Settings, "Chi2Schema", variant=FilterVariant)
 CusumSchema = _node(CusumSettings, "CusumSchema", variant=FilterVariant)
+GlrSchema = _node(GlrSettings, "GlrSchema")
 
 
 @dataclass
@@ -164,6 +165,7 @@ class DetectionSchema:
 
     chi2: Chi2Schema = field(default_factory=Chi2Schema)
     cusum: CusumSchema = field(default_factory=CusumSchema)
+    glr: GlrSchema = field(default_factory=GlrSchema)
 InitialSchema = _node(InitialErrors, "InitialSchema")
 SimSchema = _node(SimSettings, "SimSchema")
 

@@ -5,7 +5,8 @@ computer's filters make of the observations (never the truth or the labels) and 
 with a normalised statistic and a blamed sensor per step (:mod:`.base`).  Built in:
 :mod:`.bayes` (the paper's modified-Bayes test behind each filter variant), :mod:`.chi2`
 (windowed χ² on the normalised innovation), :mod:`.cusum` (per-sensor CUSUM on the bias
-estimates) and :mod:`.learned` (a classifier fitted on a training split), all run either
+estimates), :mod:`.glr` (Willsky & Jones's generalised likelihood ratio test for a bias
+step, in the pass only) and :mod:`.learned` (a classifier fitted on a training split), all run either
 in the generating pass (``detectors=[...]``) or over a stored dataset (:mod:`.offline`;
 the ``drinsgen-detect`` command, :mod:`.app`).  The learned one runs only offline.
 """
@@ -17,6 +18,8 @@ from .base import AlarmTracker, Detector, DetectorInput, DetectorMeta, decision
 from .bayes import BayesDetector
 from .chi2 import Chi2Detector
 from .cusum import CusumDetector
+from .glr import VARIANT as GLR_VARIANT
+from .glr import GlrDetector
 from .settings import DETECTORS, IN_PASS, OFFLINE_ONLY, VARIANT_OF, DetectionSettings
 
 
@@ -29,6 +32,8 @@ def make_detector(name: str, detection: DetectionSettings, diagnosis: DiagnosisS
         return Chi2Detector(detection.chi2)
     if name == "cusum":
         return CusumDetector(detection.cusum)
+    if name == "glr":
+        return GlrDetector(detection.glr)
     raise ValueError(f"detector: {name!r}; allowed: {', '.join(IN_PASS)}")
 
 
@@ -36,9 +41,10 @@ def variant_needed(name: str, detection: DetectionSettings) -> str:
     """The filter variant whose outputs detector ``name`` reads."""
     if name in VARIANT_OF:
         return VARIANT_OF[name]
-    return {"chi2": detection.chi2.variant, "cusum": detection.cusum.variant}[name]
+    return {"chi2": detection.chi2.variant, "cusum": detection.cusum.variant,
+            "glr": GLR_VARIANT}[name]
 
 
 __all__ = ["AlarmTracker", "Detector", "DetectorInput", "DetectorMeta", "BayesDetector",
-           "Chi2Detector", "CusumDetector", "DETECTORS", "IN_PASS", "OFFLINE_ONLY",
+           "Chi2Detector", "CusumDetector", "GlrDetector", "DETECTORS", "IN_PASS", "OFFLINE_ONLY",
            "make_detector", "variant_needed", "decision"]

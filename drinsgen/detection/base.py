@@ -51,6 +51,11 @@ class DetectorMeta:
     sample_is_mean : bool
         Whether an input sample is the mean over its steps (``store.reduce=mean``) rather
         than the value at its last step.
+    nominal : NominalModel, optional
+        The navigation computer's model of the run (the generating pass gives it; a stored
+        dataset does not): what a detector that propagates the filter's model needs.
+    filter_settings : FilterSettings, optional
+        The run's filter settings (P₀, Q's bias walk), with ``nominal``.
     """
 
     n_trajectories: int
@@ -58,6 +63,8 @@ class DetectorMeta:
     sigma0: np.ndarray
     steps_per_sample: int = 1
     sample_is_mean: bool = False
+    nominal: object = None
+    filter_settings: object = None
 
 
 @dataclass
@@ -68,11 +75,14 @@ class DetectorInput:
     keyed by ``kf``/``stf``/``rnstf``, only the variants that ran): ``residual`` (B, n, 9)
     innovations γ (SI), ``innovation_var`` (B, n, 9) the diagonal of S, ``nis`` (B, n)
     γᵀS⁻¹γ, ``theta`` (B, n, 12) bias estimates (deg/h, µg), ``fading`` (B, n) λ, and
-    ``d`` (B, n, 12) the Bayes diagnosis function where it was computed.  ``t_s`` (n,)."""
+    ``d`` (B, n, 12) the Bayes diagnosis function where it was computed.  ``t_s`` (n,);
+    ``phi`` (n, 30, 30) the nominal model's transition Φ_k (SI, joint-state order) of each
+    step, shared by the batch (the generating pass only; None over a stored dataset)."""
 
     t_s: torch.Tensor
     z: torch.Tensor | None
     filters: dict
+    phi: torch.Tensor | None = None
 
 
 class Detector(Protocol):

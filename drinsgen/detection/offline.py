@@ -133,6 +133,10 @@ def make_offline_detector(name: str, ds: Dataset, detection: DetectionSettings,
     line when it reads a filter variant that ``ds`` does not store."""
     if name not in IN_PASS:
         raise ValueError(f"detector: {name!r}; allowed: {', '.join(IN_PASS)}")
+    if name == "glr":
+        raise ValueError("detector: glr needs the filter's transition Φ and the kf filter's "
+                         "innovations at every filter step, which a dataset does not store; "
+                         "run it in the generating pass (detectors=[glr])")
     needed, have = variant_needed(name, detection), stored_variant(ds)
     if needed != have:
         hint = {"chi2": f"detection.chi2.variant={have}", "cusum": f"detection.cusum.variant={have}"}

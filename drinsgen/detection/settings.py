@@ -10,8 +10,9 @@ from dataclasses import dataclass, field
 
 #: every built-in detector that can run in the generating pass (``detectors=[...]``):
 #: the modified-Bayes test on the estimates of each filter variant, a windowed χ² test on
-#: the normalised innovation and a per-sensor CUSUM on the bias estimates
-IN_PASS = ("rnstf_bayes", "stf_bayes", "kf_bayes", "chi2", "cusum")
+#: the normalised innovation, a per-sensor CUSUM on the bias estimates and the generalised
+#: likelihood ratio test for a bias step on the Kalman filter's innovations
+IN_PASS = ("rnstf_bayes", "stf_bayes", "kf_bayes", "chi2", "cusum", "glr")
 #: detectors that run only over a stored dataset (``drinsgen-detect``): the learned one
 #: needs a model fitted on another dataset first
 OFFLINE_ONLY = ("learned",)
@@ -77,6 +78,42 @@ class CusumSettings:
 
 
 @dataclass(frozen=True)
+class GlrSettings:
+    """Generalised likelihood ratio test (Willsky & Jones 1976) for a step of one sensor's
+    bias on the plain Kalman filter's innovations (:mod:`drinsgen.detection.glr`).
+
+    Candidate onsets every ``onset_step_s`` inside the last ``window_s`` (M = window_s /
+    onset_step_s of them), 12 sensors; the threshold h on max l is the χ²₁ quantile that
+    bounds the false alarms of a consistent filter by ``false_alarm_per_h`` (union bound
+    over the 12·M hypotheses and the steps of an hour).  Isolation: an alarm is declared
+    ``isolation_lag_s`` after the statistic crosses h, naming the sensor of the largest
+    ratio then (right after the onset the two systems' same-axis sensors have nearly the
+    same signature; the rotation offset separates them within minutes); 0 names it at once."""
+
+    window_s: float = 1800.0
+    onset_step_s: float = 60.0
+    false_alarm_per_h: float = 0.01
+    isolation_lag_s: float = 120.0
+
+    def validate(self, dt_s: float) -> None:
+        for key in ("window_s", "onset_step_s"):
+            v = getattr(self, key)
+            if v < dt_s or abs(v / dt_s - round(v / dt_s)) > 1e-9:
+                raise ValueError(f"detection.glr.{key}: {v}; allowed: a whole multiple of "
+                                 f"sim.dt_s ({dt_s:g} s)")
+        if self.onset_step_s > self.window_s:
+            raise ValueError(f"detection.glr.onset_step_s: {self.onset_step_s}; allowed: "
+                             f"<= detection.glr.window_s ({self.window_s:g} s)")
+        if self.isolation_lag_s < 0 or abs(self.isolation_lag_s / dt_s - round(self.isolation_lag_s / dt_s)) > 1e-9:
+            raise ValueError(f"detection.glr.isolation_lag_s: {self.isolation_lag_s}; allowed: 0 or "
+                             f"a whole multiple of sim.dt_s ({dt_s:g} s)")
+        if not 0 < self.false_alarm_per_h < 3600.0 / dt_s:
+            raise ValueError(f"detection.glr.false_alarm_per_h: {self.false_alarm_per_h}; "
+                             f"allowed: > 0 and < 3600 / sim.dt_s")
+
+
+@dataclass(frozen=True)
 class DetectionSettings:
     chi2: Chi2Settings = field(default_factory=Chi2Settings)
     cusum: CusumSettings = field(default_factory=CusumSettings)
+    glr: GlrSettings = field(default_factory=GlrSettings)

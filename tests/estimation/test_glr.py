@@ -182,3 +182,33 @@ def test_bad_input_is_refused():
                     torch.zeros(3, 3, 2))
     with pytest.raises(ValueError, match="false_alarm_per_h"):
         chi2_threshold(0.0, 1.0, 10)
+
+
+def test_kalman_gains_are_the_kf_filters_own():
+    """The 30-state gain recursion against the kf filter itself (eager reference, float64):
+    the same P after a chunk, and the innovations it whitens with L_k give the filter's own
+    normalised innovation squared γᵀ S⁻¹ γ."""
+    from conftest import run_config
+
+    from drinsgen.estimation.filter import StrongTrackingFilter
+    from drinsgen.estimation.glr import KalmanGains, bias_signatures
+    from drinsgen.model.nominal import NominalModel
+    rc = run_config("duration_h=0.2", "faults=none")
+    nominal = NominalModel(rc.scenario)
+    from dataclasses import replace
+    kf = StrongTrackingFilter(replace(rc.filter, variant="kf", form="covariance"), nominal, 3,
+                              torch.float64, backend="torch")
+    gains = KalmanGains(rc.filter, nominal)
+    g = torch.Generator().manual_seed(2)
+    for chunk in list(nominal.chunks(max_steps=150))[:2]:
+        z = torch.randn(3, chunk.phi.shape[0], 9, generator=g, dtype=torch.float64) * kf.dz
+        out = kf.run(chunk.phi, z)
+        phi, K, L = gains.run(chunk.phi)
+        white = torch.linalg.solve_triangular(L, (out.residual / kf.dz).unsqueeze(-1), upper=False)
+        torch.testing.assert_close((white ** 2).sum((-1, -2)), out.nis, rtol=1e-9, atol=0)
+        torch.testing.assert_close(torch.diagonal(L @ L.transpose(-1, -2), dim1=-2, dim2=-1)
+                                   .expand(3, -1, -1), out.innovation_var / kf.dz ** 2, rtol=1e-9, atol=0)
+    torch.testing.assert_close(gains.P, kf.P[0], rtol=1e-9, atol=1e-12)
+    # each sensor's direction is the unit vector of its bias state, where the filter reads θ̂
+    f = bias_signatures(kf)
+    assert (f.sum(0) == 1).all() and (f.argmax(0) == kf.theta_index).all()

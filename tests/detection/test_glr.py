@@ -1,0 +1,50 @@
+"""The GLR detector in the generating pass, on a generated dataset: it names the faulty
+sensor of large gyro and accelerometer steps and stays quiet without a fault."""
+
+import h5py
+import numpy as np
+import pytest
+
+from drinsgen.detection import GlrDetector, make_detector
+from drinsgen.detection.base import DetectorMeta
+from drinsgen.detection.settings import DetectionSettings
+from drinsgen.pipeline import run_shard
+
+
+def test_glr_detects_and_isolates_large_steps_and_is_quiet_without_a_fault(make_run_config):
+    # the paper's design (0.1-0.3 °/h, 1000-3000 µg) with onsets after the filter has settled
+    rc = make_run_config("faults=paper_mc", "faults.onset_window_h=[0.5,0.6]", "duration_h=1.0",
+                         "faults.fault_fraction=0.7", "n_trajectories=24", "detectors=[glr]",
+                         "filter.normalisation=[1,1,1,1,1,1,1,1,1]")
+    path = run_shard(rc).path
+    with h5py.File(path, "r") as f:
+        g, sensor = f["detectors/glr"], f["labels/fault_sensor"][...]
+        onset = f["labels/fault_time_s"][...]
+        faulty = sensor >= 0
+        assert 4 <= (~faulty).sum() and faulty.sum() >= 12  # both kinds of run are there
+        assert g["n_alarms_pre_onset"][...].sum() == 0  # no false alarm in any run
+        assert not g["alarm"][...][~faulty].any()
+        assert g["alarm"][...][faulty].all()
+        delay = (g["time_s"][...] - onset)[faulty]
+        assert (delay > 0).all() and (delay < 600).all()
+        right = g["sensor"][...][faulty] == sensor[faulty]
+        gyro = sensor[faulty] < 6
+        assert right[gyro].mean() >= 0.8 and right[~gyro].mean() >= 0.8
+        assert "Willsky" in g.attrs["description"]
+
+
+def test_glr_refuses_to_run_without_the_filters_model():
+    det = make_detector("glr", DetectionSettings(), None)
+    assert isinstance(det, GlrDetector)
+    with pytest.raises(ValueError, match="generating pass"):
+        det.reset(DetectorMeta(4, 1.0, np.ones(12)))
+
+
+@pytest.mark.parametrize("override, field", [("detection.glr.window_s=0.5", "window_s"),
+                                             ("detection.glr.onset_step_s=7200", "onset_step_s"),
+                                             ("detection.glr.false_alarm_per_h=0", "false_alarm_per_h"),
+                                             ("detection.glr.isolation_lag_s=-1", "isolation_lag_s")])
+def test_bad_glr_settings_are_refused_by_name(override, field):
+    from conftest import run_config
+    with pytest.raises(ValueError, match=f"detection.glr.{field}"):
+        run_config("detectors=[glr]", override)
