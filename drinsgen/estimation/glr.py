@@ -176,8 +176,8 @@ class JumpGlr:
             L = pick(s_chol, j)
             g_bar = torch.linalg.solve_triangular(L.unsqueeze(1), g, upper=False)
             # d += ḡᵀ γ̄,  C += ḡᵀ ḡ
-            if groups == 1:
-                self.d += torch.einsum("bm,kmp->bkp", gbar[:, j], g_bar[0])
+            if groups == 1:  # one (B, m) × (m, M p) product
+                self.d += (gbar[:, j] @ g_bar[0].transpose(0, 1).reshape(m, -1)).view_as(self.d)
             else:
                 self.d += torch.einsum("bm,bkmp->bkp", gbar[:, j], g_bar)
             self.c += (g_bar * g_bar).sum(-2)
@@ -189,21 +189,20 @@ class JumpGlr:
 
     def _maximum(self):
         """max over slots and directions of d²/C, with its direction, onset and ν̂ (B,)."""
-        c = self.c.expand(self.batch, -1, -1) if self.c.shape[0] == 1 else self.c
-        informed = c > torch.finfo(self.dtype).tiny
-        safe = torch.where(informed, c, torch.ones((), dtype=self.dtype, device=self.device))
-        ratio = torch.where(informed, self.d * self.d / safe, torch.zeros((), dtype=self.dtype,
-                                                                           device=self.device))
-        flat = ratio.flatten(1)
-        best, where = flat.max(1)
-        slot, direction = where // self.f.shape[1], where % self.f.shape[1]
-        rows = torch.arange(self.batch, device=self.device)
-        any_informed = informed.flatten(1).any(1)
-        size = self.d[rows, slot, direction] / safe[rows, slot, direction]
+        zero = torch.zeros((), dtype=self.dtype, device=self.device)
+        informed = self.c > torch.finfo(self.dtype).tiny  # (G, M, p): a hypothesis without
+        # information (C = 0: its response has not reached the observation) scores 0
+        info = torch.where(informed, self.c, torch.ones((), dtype=self.dtype, device=self.device))
+        weight = torch.where(informed, info.reciprocal(), zero)  # 1/C, a scalar per hypothesis
+        best, where = (self.d * self.d * weight).flatten(1).max(1)
+        p = self.f.shape[1]
+        slot, direction = where // p, where % p
+        group = torch.arange(self.batch, device=self.device) if self.c.shape[0] > 1 else 0
+        size = self.d.flatten(1).gather(1, where.unsqueeze(1)).squeeze(1) * weight[group, slot, direction]
+        any_informed = informed.flatten(1).any(1).expand(self.batch)
         minus = torch.full_like(direction, -1)
         return (best, torch.where(any_informed, direction, minus),
-                torch.where(any_informed, self.start[slot], minus),
-                torch.where(any_informed, size, torch.zeros_like(size)))
+                torch.where(any_informed, self.start[slot], minus), size)
 
 
 class KalmanGains:

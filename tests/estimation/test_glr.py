@@ -112,15 +112,15 @@ def test_statistic_equals_the_sums_over_a_filtered_noise_free_jump():
 def test_a_jump_is_recovered(direction):
     """A jump of known size, onset and direction among three: the maximising hypothesis
     names the direction, the onset within one step and the size within 5 %."""
-    n, theta, size = 500, 230, 0.2
+    n, theta, size = 400, 200, 0.2
     phi, z = simulate(20, n, seed=10 + direction, jump=(direction, size, theta))
     gamma, gains, covs = kalman(phi, z)
-    stat, who, onset, nu = glr_run(phi, gamma, gains, covs, window=400, chunks=3)
-    k = -1  # the last step: 269 steps after the jump
+    stat, who, onset, nu = glr_run(phi, gamma, gains, covs, window=250, chunks=3)
+    k = -1  # the last step: 199 steps after the jump
     assert (who[:, k] == direction).all()
     assert (onset[:, k] - theta).abs().max() <= 1
     assert float((nu[:, k] / size - 1).abs().max()) < 0.05
-    assert float(stat[:, k].min()) > chi2_threshold(0.01, DT, 3 * 400)
+    assert float(stat[:, k].min()) > chi2_threshold(0.01, DT, 3 * 250)
 
 
 def test_shared_and_per_trajectory_gains_and_chunking_agree():
