@@ -25,9 +25,9 @@ truth and the labels are never read.  It needs every filter step (the full innov
 vector and Φ), so it runs in the generating pass only.
 
 Cost per step: the responses 12·M·(30² + 2·9·30) multiply-adds once for the batch, and
-12·M·9 per trajectory; with the default M = 30 (1800 s window, 60 s grid) the eager
-PyTorch bank takes about 1.1 ms per step for a batch of 36 on one core of the development
-machine (most of it per-step overhead), the gain recursion 0.34 ms.
+12·M·9 per trajectory for d with the maximum over the 12·M ratios; the eager bank at the
+default M = 30 (1800 s window, 60 s grid) added 23–84 µs per trajectory-step to the pass
+at B = 1000 (docs/glr.md), most of it per-step overhead of the Python loop.
 """
 
 from __future__ import annotations
