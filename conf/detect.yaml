@@ -6,7 +6,7 @@ defaults:
   - _self_
 
 dataset: ???                # a shard file or a dataset folder (one configuration)
-detector: ???               # rnstf_bayes, stf_bayes, kf_bayes, chi2, cusum, learned
+detector: ???               # rnstf_bayes, stf_bayes, kf_bayes, chi2, cusum, learned (glr: in the pass only)
 output: null                # predictions file; null: predictions/<dataset name>-<config hash>-<detector>.h5
 fit: false                  # true: fit the learned detector on dataset and save it to model
 model: null                 # the learned detector's joblib file

@@ -16,7 +16,7 @@ and γ_k = γ⁰_k + G(k; θ) ν, γ⁰ the fault-free innovations.  The log-lik
 "jump (ν, θ)" against "no jump" over the steps θ … k is maximised over ν at
 
     d(k; θ) = Σ_{j=θ}^{k} G_jᵀ S_j⁻¹ γ_j,   C(k; θ) = Σ_{j=θ}^{k} G_jᵀ S_j⁻¹ G_j,
-    ν̂(k; θ) = d / C,   l(k; θ) = 2 log Λ = d² / C                     (W&J eqs. 24-27)
+    ν̂(k; θ) = d / C,   l(k; θ) = 2 log Λ = d² / C
 
 and, for a fixed θ and no jump, d ~ N(0, C), so l(k; θ) ~ χ²₁.  With several candidate
 directions f_1 … f_p (here one per sensor: the unit vector of its bias state) the test is

@@ -31,6 +31,12 @@ def test_glr_detects_and_isolates_large_steps_and_is_quiet_without_a_fault(make_
         gyro = sensor[faulty] < 6
         assert right[gyro].mean() >= 0.8 and right[~gyro].mean() >= 0.8
         assert "Willsky" in g.attrs["description"]
+    # over the stored dataset it is refused with one line: Φ and γ at every step are not stored
+    from drinsgen.detection.offline import make_offline_detector
+    from drinsgen.estimation.diagnosis import DiagnosisSettings
+    from drinsgen.io.data import open_dataset
+    with pytest.raises(ValueError, match="generating pass"):
+        make_offline_detector("glr", open_dataset(path), DetectionSettings(), DiagnosisSettings())
 
 
 def test_glr_refuses_to_run_without_the_filters_model():
