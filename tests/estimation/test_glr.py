@@ -212,3 +212,40 @@ def test_kalman_gains_are_the_kf_filters_own():
     # each sensor's direction is the unit vector of its bias state, where the filter reads θ̂
     f = bias_signatures(kf)
     assert (f.sum(0) == 1).all() and (f.argmax(0) == kf.theta_index).all()
+
+
+# a 1000 µg step is located to the step 6 min after its onset; a 0.2 °/h step, ten times
+# weaker in l, to a few steps (0-3 s measured; to the step 15 min after its onset)
+@pytest.mark.parametrize("sensor, magnitude, index, onset_steps",
+                         [("acc1_y", 1000.0, 7, 1), ("gyro2_z", 0.2, 5, 5)])
+def test_a_sensor_step_of_the_30_state_model_is_recovered(sensor, magnitude, index, onset_steps):
+    """The joint model's truth with one bias step, its kf filter and the shared gains: the
+    bank names the sensor, the onset and the size (°/h, µg) within 5 %."""
+    from dataclasses import replace
+
+    from conftest import run_config
+
+    from drinsgen.estimation.filter import StrongTrackingFilter
+    from drinsgen.estimation.glr import KalmanGains, bias_signatures
+    from drinsgen.model.faults import draw_labels
+    from drinsgen.model.nominal import NominalModel
+    from drinsgen.truth import make_truth
+    rc = run_config("faults=single", f"faults.sensor={sensor}", "faults.onset_s=900",
+                    f"faults.magnitude={magnitude}", "duration_h=0.35")
+    sc, B = rc.scenario, 2
+    nominal = NominalModel(sc)
+    labels = draw_labels(sc.faults, sc.seed, range(B), sc.dt_s)
+    truth = make_truth(sc, range(B), labels=labels)
+    kf = StrongTrackingFilter(replace(rc.filter, variant="kf", form="covariance"), nominal, B,
+                              torch.float64)
+    gains = KalmanGains(rc.filter, nominal)
+    bank = JumpGlr(bias_signatures(kf), 400, B)  # the onset stays inside the window
+    for chunk in nominal.chunks():
+        _, z = truth.step_chunk(chunk)
+        phi, K, L = gains.run(chunk.phi)
+        out = bank.update(phi, gains.h, K, L, kf.run(chunk.phi, z).residual / kf.dz)
+    unit = 1e-3 if sensor.startswith("gyro") else 1.0  # the scaled bias state: 0.001 °/h, 1 µg
+    assert (labels.sensor == index).all()
+    assert (out.direction[:, -1] == index).all()
+    assert ((out.onset_step[:, -1] - 900).abs() <= onset_steps).all()
+    assert float((out.size[:, -1] * unit / magnitude - 1).abs().max()) < 0.05
