@@ -17,7 +17,8 @@ import torch
 
 from .backend import resolve_backend
 from .cli import unknown_key_message
-from .detection.settings import DETECTORS, IN_PASS, Chi2Settings, CusumSettings, DetectionSettings
+from .detection.settings import (DETECTORS, IN_PASS, Chi2Settings, CusumSettings, DetectionSettings,
+                                 GlrSettings)
 from .estimation.diagnosis import DiagnosisSettings
 from .estimation.filter import FilterSettings, resolve_form
 from .io.storage import StoreSettings
@@ -268,9 +269,11 @@ def build_run_config(cfg) -> RunConfig:
         raise ValueError(f"store.reduce: {store.reduce!r}; allowed: sample, mean")
     det = cfg.get("detection") or {}
     detection = DetectionSettings(chi2=Chi2Settings(**(det.get("chi2") or {})),
-                                  cusum=CusumSettings(**(det.get("cusum") or {})))
+                                  cusum=CusumSettings(**(det.get("cusum") or {})),
+                                  glr=GlrSettings(**(det.get("glr") or {})))
     detection.chi2.validate(dt_s)
     detection.cusum.validate(dt_s)
+    detection.glr.validate(dt_s)
     detectors = [f"{filt.variant}_bayes"]
     for name in cfg.get("detectors") or []:
         if name not in IN_PASS:

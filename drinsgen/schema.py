@@ -30,7 +30,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 from .backend import BACKENDS
-from .detection.settings import IN_PASS, Chi2Settings, CusumSettings
+from .detection.settings import IN_PASS, Chi2Settings, CusumSettings, GlrSettings
 from .estimation.diagnosis import DiagnosisSettings
 from .estimation.filter import FORMS, VARIANTS, FilterSettings
 from .io.storage import StoreSettings
@@ -111,6 +111,7 @@ StoreSchema = _node(StoreSettings, "StoreSchema", compression=Compression, reduc
                     z_reduce=Optional[Reduce])
 Chi2Schema = _node(Chi2Settings, "Chi2Schema", variant=FilterVariant)
 CusumSchema = _node(CusumSettings, "CusumSchema", variant=FilterVariant)
+GlrSchema = _node(GlrSettings, "GlrSchema")
 
 
 @dataclass
@@ -119,6 +120,7 @@ class DetectionSchema:
 
     chi2: Chi2Schema = field(default_factory=Chi2Schema)
     cusum: CusumSchema = field(default_factory=CusumSchema)
+    glr: GlrSchema = field(default_factory=GlrSchema)
 InitialSchema = _node(InitialErrors, "InitialSchema")
 SimSchema = _node(SimSettings, "SimSchema")
 
