@@ -11,10 +11,10 @@ import logging
 import os
 
 import hydra
-import torch
 from omegaconf import DictConfig
 
 from . import schema  # registers config_schema before Hydra composes; its Config names unknown keys
+from .backend import set_threads
 from .cli import run_hydra, user_errors
 from .conf import CONFIG_DIR
 from .config import build_run_config
@@ -49,10 +49,8 @@ def _threads(requested: int) -> int:
 
 def generate(cfg: DictConfig):
     rc = build_run_config(cfg)
-    threads = _threads(rc.threads)
-    torch.set_num_threads(threads)
-    import numba  # the compiled kernels' thread pool, sized like torch's
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    torch_threads, kernels = set_threads(_threads(rc.threads), rc.backend)
+    log.info("threads: %d for the compiled kernels, %d for PyTorch", kernels, torch_threads)
     if rc.task == "observability":
         from .observability import run_observability
         out = run_observability(rc)

@@ -12,7 +12,8 @@ path, and at most one compiled CPU kernel (:mod:`drinsgen.kernels`) tested again
 It is resolved once for a run (:func:`resolve_backend`, called by the configuration),
 logged, and stored in every shard's attributes (``backend``); the stages receive the
 resolved name (a stage constructed on its own, in a script or a test, resolves ``auto``
-with the same function for its device).  The two backends agree to rounding (≈ 10⁻¹²,
+with the same function for its device).  The threads follow the backend too
+(:func:`set_threads`).  The two backends agree to rounding (≈ 10⁻¹²,
 tested per stage), not bit for bit, so the backend is part of what defines a dataset; a
 compiled run keeps the config hash it had before the key existed (0.4.0 made every dataset
 with the kernels), another backend gets its own.  Only the compiled kernels give a
@@ -24,6 +25,9 @@ AMD EPYC; ``tests/estimation/test_filter.py`` holds that path to 1e-12 across ba
 from __future__ import annotations
 
 BACKENDS = ("auto", "compiled", "torch")
+
+#: threads of the compiled kernels' pool, set by :func:`set_threads` (None: PyTorch's count)
+_kernel_threads: int | None = None
 
 
 def resolve_backend(backend: str, device: str = "cpu") -> str:
@@ -38,6 +42,57 @@ def resolve_backend(backend: str, device: str = "cpu") -> str:
         raise ValueError(f"backend: 'compiled' runs on the CPU only, device is {device!r}; "
                          "allowed with a GPU: torch, auto")
     return backend
+
+
+def set_threads(threads: int, backend: str) -> tuple[int, int]:
+    """The thread policy of a run: ``threads`` (≥ 1, the job's share of the cores) for the
+    compiled kernels, one for eager PyTorch where the kernels do the work.
+
+    With ``backend="compiled"`` PyTorch only forms the nominal model, the ship's motion and
+    the unmodelled sources' inputs: element-wise operations on a few thousand to 3·10⁴
+    numbers, each an OpenMP parallel region that ends in a barrier.  When another process
+    holds a core, every barrier waits for a thread the scheduler has parked, and the run
+    collapsed (``benchmark=realistic size=mini``: 6.7 min against 52 s on one thread beside
+    other work, docs/performance.md).  The kernels' parallel loops are coarse (a tile of 16
+    trajectories for a whole chunk), so a parked thread costs them at most its share.  One
+    PyTorch thread is also the setting the shipped manifests were made with (``threads=1``),
+    and gives the same bits: no element-wise result depends on the thread count.  With
+    ``backend="torch"`` (the eager references, dense batched products) PyTorch gets
+    ``threads``.
+
+    Parameters
+    ----------
+    threads : int
+        Threads for the run (≥ 1).
+    backend : {"compiled", "torch"}
+        The resolved backend (:func:`resolve_backend`).
+
+    Returns
+    -------
+    (torch_threads, kernel_threads) : tuple of int
+        What was set: ``torch.set_num_threads`` and the kernels' pool (capped at Numba's
+        ``NUMBA_NUM_THREADS``).
+    """
+    global _kernel_threads
+    import numba
+    import torch
+    if threads < 1:
+        raise ValueError(f"threads: {threads}; allowed: 1 or more (0 is resolved before)")
+    kernels = min(threads, numba.config.NUMBA_NUM_THREADS)
+    torch_threads = 1 if backend == "compiled" else threads
+    torch.set_num_threads(torch_threads)
+    numba.set_num_threads(kernels)
+    _kernel_threads = kernels
+    return torch_threads, kernels
+
+
+def kernel_threads() -> int:
+    """Threads for a compiled kernel's parallel loop: those of :func:`set_threads`, or,
+    where it was not called (a script, a test), PyTorch's thread count."""
+    import numba
+    import torch
+    n = _kernel_threads if _kernel_threads is not None else torch.get_num_threads()
+    return max(1, min(n, numba.config.NUMBA_NUM_THREADS))
 
 
 def describe(backend: str) -> str:

@@ -23,6 +23,11 @@ timed N times there and the least time kept (a neighbour only ever adds time), a
 * ``gemm``: the machine's GEMM rate in the same dtype (a 1024² matrix product);
 * ``strapdown``: the truth of ``fidelity=strapdown`` alone (ideal increments, two 100 Hz
   mechanisations, truth and observations), as trajectory-hours per minute.
+
+``--tiers`` instead runs the command users run, ``drinsgen benchmark=TIER split=val
+size=mini`` (``size=full`` too with ``--full``), for the three tiers, calibration and
+everything included, from a warm kernel cache; with ``--busy`` every run is repeated beside
+a busy loop on one core, alternately, for the ratio busy / idle.
 """
 
 from __future__ import annotations
@@ -117,17 +122,18 @@ def _timed(prepare, repeats: int) -> dict:
 def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, threads: int = 0) -> dict:
     """One measurement, in this process: ``kind`` (see the module docstring, with
     ``+detector`` and ``@variant`` suffixes) at batch ``B`` over ``duration_s`` of
-    navigation, timed ``repeats`` times (:func:`_timed`) on ``threads`` threads (0: PyTorch's
-    default, every core; the compiled kernels follow PyTorch's setting)."""
+    navigation, timed ``repeats`` times (:func:`_timed`) on ``threads`` threads (0: every
+    core), shared as a run shares them (:func:`drinsgen.backend.set_threads`: the kernels get
+    them, eager PyTorch one, except for the eager references ``dense`` and ``filterpy``)."""
     import math
 
-    import torch
-    if threads > 0:
-        torch.set_num_threads(threads)
+    from .backend import set_threads
     # "pipeline+chi2+cusum": the pipeline with those detectors in the same pass;
     # "pipeline@realistic": with a variant of :data:`VARIANTS`
     kind, _, variant = kind.partition("@")
     kind, *detectors = kind.split("+")
+    set_threads(threads or os.cpu_count() or 1,
+                "torch" if kind in ("dense", "filterpy") else "compiled")
     with tempfile.TemporaryDirectory() as tmp:
         rc = _config(B, dtype, duration_s, tmp, detectors, variant or None)
         sc = rc.scenario
@@ -259,6 +265,12 @@ def main(argv=None):
                     help="only the filter alone and the pipeline with the covariance carried as "
                          "its square-root factor (filter.form=square_root) against as P itself "
                          "(B = 1000 or --batches, both dtypes or --dtypes), alternating twice")
+    ap.add_argument("--tiers", action="store_true",
+                    help="only the commands drinsgen benchmark=TIER split=val size=mini (and "
+                         "size=full with --full) for the three tiers, twice, from warm kernels")
+    ap.add_argument("--busy", action="store_true",
+                    help="with --tiers: each run also beside a busy loop holding one core, "
+                         "alternately")
     ap.add_argument("--repeats", type=int, default=1,
                     help="time each measurement this many times in its process and report the "
                          "least time (on a busy machine, 5-9 make ratios steadier)")
@@ -275,6 +287,8 @@ def main(argv=None):
         return 0
     WORKER_OPTIONS[:] = ["--repeats", str(a.repeats), "--threads", str(a.threads)]
     import torch
+    if a.tiers:
+        return tier_costs(a)
     if a.detectors:
         return detector_costs(a)
     if a.realism:
@@ -405,6 +419,70 @@ def _written(path: str, out: dict) -> int:
         json.dump(out, fh, indent=1)
     print(f"results: {path}")
     return 0
+
+
+#: the benchmark tiers (conf/benchmark/)
+TIERS = ("paper", "sweep", "realistic")
+
+
+def tier_run(tier: str, size: str, threads: int = 0, busy: bool = False) -> dict:
+    """One ``drinsgen benchmark=TIER split=val size=SIZE`` in a fresh folder, in a
+    subprocess, timed whole (start, calibration of Λ, generation, HDF5); with ``busy`` beside
+    a busy loop of its own on one core.  Returns the wall and CPU seconds of the command,
+    the shards' ``generation_seconds``, trajectory-steps per second of the command and the
+    load average before it."""
+    import glob
+    import resource
+
+    import h5py
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "drinsgen.app", f"benchmark={tier}", "split=val",
+               f"size={size}", f"output_dir={tmp}/data", "progress=off",
+               f"hydra.run.dir={tmp}/hydra", *([f"threads={threads}"] if threads else [])]
+        load = os.getloadavg()
+        hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
+        try:
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            t0 = time.perf_counter()
+            out = subprocess.run(cmd, capture_output=True, text=True, check=False)
+            wall = time.perf_counter() - t0
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        finally:
+            if hog is not None:
+                hog.kill()
+                hog.wait()
+        if out.returncode != 0:
+            return {"error": (out.stderr.strip().splitlines() or ["failed"])[-1]}
+        steps, gen = 0, 0.0
+        for path in glob.glob(f"{tmp}/data/shard-*.h5"):
+            with h5py.File(path, "r") as f:
+                steps += int(f.attrs["n_trajectories"]) * int(round(f.attrs["duration_s"] / f.attrs["dt_s"]))
+                gen += float(f.attrs["generation_seconds"])
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    return {"tier": tier, "size": size, "busy": busy, "seconds": wall, "cpu_seconds": cpu,
+            "generation_seconds": gen, "trajectory_steps": steps, "rate": steps / wall,
+            "load_before": load}
+
+
+def tier_costs(a) -> int:
+    """The tiers' own commands (:func:`tier_run`), each twice (alternating idle and busy with
+    ``--busy``), after one run per size that loads or compiles the kernels."""
+    sizes = ["mini", "full"] if a.full else ["mini"]
+    out = {"threads": a.threads, "runs": []}
+    for size in sizes:
+        tier_run("realistic", size if size == "mini" else "mini", a.threads)  # warm cache
+        for repeat in range(2):
+            for tier in TIERS:
+                for busy in ((False, True) if a.busy else (False,)):
+                    r = tier_run(tier, size, a.threads, busy)
+                    out["runs"].append({"repeat": repeat, **r})
+                    if "error" in r:
+                        print(f"{tier} {size} failed: {r['error']}")
+                        continue
+                    print(f"{tier} val {size}{' busy' if busy else ''} run {repeat + 1}: "
+                          f"{r['seconds']:.1f} s ({r['cpu_seconds']:.1f} s CPU, "
+                          f"{r['rate']:.0f} traj-steps/s, load {r['load_before'][0]:.2f})")
+    return _written(a.json, out)
 
 
 def detector_costs(a) -> int:

@@ -65,15 +65,58 @@ class ShardResult:
 
 def normalisation_for(rc: RunConfig, variant: str | None = None) -> np.ndarray:
     """Λ² of filter ``variant`` (default the configured one): for rnstf given in config,
-    cached in the output folder, or learnt; ones for the others."""
+    learnt once per configuration, or read from where it was learnt; ones for the others.
+
+    The learnt Λ² is kept in the output folder as ``.normalisation-<data hash>.json`` (the
+    hash leaves out the shard and the performance knobs, so every shard of a dataset, and
+    every later run of it, reads the same file).  Shards that start together (a joblib or
+    SLURM sweep) take a file lock beside it: the first calibrates and writes the file
+    atomically, the others wait and read it, so a sweep calibrates once.  Λ² is a function
+    of the configuration alone (its own fault-free trajectories, random namespace
+    ``CALIBRATION``), so a shard that calibrates for itself and one that reads another's
+    file hold the same bits.
+
+    Parameters
+    ----------
+    rc : RunConfig
+        The run (``filter``, ``scenario``, ``output_dir``, dtype, device, backend).
+    variant : {"rnstf", "stf", "kf"}, optional
+        The filter variant; default ``rc.filter.variant``.
+
+    Returns
+    -------
+    (9,) float64: Λ², one weight per observation, Λ_i² = 1 / mean(γ_i²) (paper eqs. 15-18,
+    :mod:`drinsgen.estimation.calibration`).
+    """
     if (variant or rc.filter.variant) != "rnstf":
         return np.ones(9)
     if rc.filter.normalisation != "auto":
         return np.asarray(rc.filter.normalisation, dtype=np.float64)
+    from filelock import FileLock
     cache = os.path.join(rc.output_dir, f".normalisation-{rc.data_hash()}.json")
-    if os.path.exists(cache):
-        with open(cache) as f:
-            return np.asarray(json.load(f)["weights"], dtype=np.float64)
+    if os.path.exists(cache):  # written whole (os.replace), so readable once it exists
+        return _read_normalisation(cache)
+    os.makedirs(rc.output_dir, exist_ok=True)
+    with FileLock(cache + ".lock"):
+        if os.path.exists(cache):  # another shard calibrated while this one waited
+            log.info("residual normalisation read from %s", cache)
+            return _read_normalisation(cache)
+        w = _calibrated(rc)
+        tmp = cache + f".{os.getpid()}.tmp"
+        with open(tmp, "w") as f:
+            json.dump({"weights": w.tolist()}, f)
+        os.replace(tmp, cache)
+    return w
+
+
+def _read_normalisation(path: str) -> np.ndarray:
+    with open(path) as f:
+        return np.asarray(json.load(f)["weights"], dtype=np.float64)
+
+
+def _calibrated(rc: RunConfig) -> np.ndarray:
+    """Λ² learnt from ``filter.calibration_trajectories`` fault-free runs of
+    ``filter.calibration_h`` (:func:`calibrate_normalisation`)."""
     t0 = time.perf_counter()
     # fault-free calibration trajectories in their own random namespace: Λ is the same for
     # every shard and batch size
@@ -90,11 +133,6 @@ def normalisation_for(rc: RunConfig, variant: str | None = None) -> np.ndarray:
         bar.close()
     log.info("residual normalisation learnt from a %d-trajectory, %.1f h fault-free run in %.1f s",
              rc.filter.calibration_trajectories, rc.filter.calibration_h, time.perf_counter() - t0)
-    os.makedirs(rc.output_dir, exist_ok=True)
-    tmp = cache + f".{os.getpid()}.tmp"
-    with open(tmp, "w") as f:
-        json.dump({"weights": w.tolist()}, f)
-    os.replace(tmp, cache)
     return w
 
 

@@ -1,4 +1,7 @@
-"""End to end: a short fault scenario is detected, isolated and declared on time."""
+"""End to end: a short fault scenario is detected, isolated and declared on time; Λ is
+learnt once per configuration; the threads are shared as the backend needs."""
+
+import os
 
 import h5py
 import numpy as np
@@ -29,3 +32,96 @@ def test_short_fault_scenario_end_to_end(make_run_config):
             assert confirming.any()
         delay = v_time - 2400.0
         assert 160 < delay[0] < 600 and 160 < delay[1] < 1200
+
+
+#: a short run whose Λ is learnt (normalisation=auto), from a short calibration
+CALIBRATED = ["faults=paper_mc", "faults.onset_window_h=[0.1,0.2]", "faults.fault_fraction=0.7",
+              "duration_h=0.3", "store.every_s=10", "n_trajectories=3", "batch_size=3",
+              "filter.calibration_h=0.5", "filter.calibration_skip_h=0.2",
+              "filter.calibration_trajectories=4"]
+
+
+def _datasets(path):
+    """Every array of a shard file, by name."""
+    out = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: out.__setitem__(name, obj[...])
+                     if isinstance(obj, h5py.Dataset) else None)
+    return out
+
+
+def test_a_shard_alone_equals_the_same_shard_of_a_sweep_which_calibrates_once(tmp_path, monkeypatch):
+    """Λ is learnt once per configuration: the second shard of a sweep reads the first's,
+    and shard 1 generated alone (learning Λ itself) holds the same bits as shard 1 of the
+    sweep, every array."""
+    from conftest import run_config
+
+    import drinsgen.pipeline as pipeline
+    calls = []
+    learn = pipeline._calibrated
+    monkeypatch.setattr(pipeline, "_calibrated", lambda rc: calls.append(rc.shard) or learn(rc))
+    sweep = [run_shard(run_config(*CALIBRATED, f"shard={s}", output_dir=str(tmp_path / "sweep")))
+             for s in (0, 1)]
+    assert calls == [0]
+    alone = run_shard(run_config(*CALIBRATED, "shard=1", output_dir=str(tmp_path / "alone")))
+    assert calls == [0, 1]
+    a, b = _datasets(sweep[1].path), _datasets(alone.path)
+    assert sorted(a) == sorted(b) and "filter/normalisation" in a
+    assert not np.array_equal(a["filter/normalisation"], np.ones(9))  # learnt, not the default
+    for name in a:
+        assert np.array_equal(a[name], b[name], equal_nan=a[name].dtype.kind == "f"), name
+
+
+def test_a_shard_waiting_for_the_calibration_lock_reads_what_its_holder_wrote(tmp_path, monkeypatch):
+    """Two shards starting together: the one that finds the lock taken waits, then reads
+    the Λ² that the holder wrote instead of learning its own."""
+    import json
+    import threading
+
+    from conftest import run_config
+    from filelock import FileLock
+
+    import drinsgen.pipeline as pipeline
+
+    def never(rc):
+        raise AssertionError("calibrated although another shard held the lock and wrote Λ")
+    monkeypatch.setattr(pipeline, "_calibrated", never)
+    rc = run_config(*CALIBRATED, output_dir=str(tmp_path / "ds"))
+    os.makedirs(rc.output_dir)
+    cache = os.path.join(rc.output_dir, f".normalisation-{rc.data_hash()}.json")
+    weights = [0.5, 0.25, 2.0, 1.0, 1.5, 3.0, 0.125, 4.0, 0.75]
+    got = []
+    with FileLock(cache + ".lock"):
+        waiter = threading.Thread(target=lambda: got.append(pipeline.normalisation_for(rc)))
+        waiter.start()
+        waiter.join(0.5)
+        assert waiter.is_alive() and not got  # blocked on the lock, not calibrating
+        with open(cache, "w") as f:
+            json.dump({"weights": weights}, f)
+    waiter.join(30)
+    assert len(got) == 1 and got[0].tolist() == weights
+
+
+def test_the_thread_policy_gives_the_kernels_the_cores_and_eager_torch_one(monkeypatch):
+    """backend=compiled: the kernels' pool gets the run's threads, PyTorch one (its
+    element-wise work is too small to share, docs/performance.md); backend=torch keeps
+    PyTorch's threads for its dense products; a bad count is refused before any work."""
+    import numba
+    import pytest
+    import torch
+
+    import drinsgen.backend as backend
+    before = torch.get_num_threads(), numba.get_num_threads()
+    monkeypatch.setattr(backend, "_kernel_threads", None)
+    try:
+        assert backend.kernel_threads() == min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)
+        want = min(2, numba.config.NUMBA_NUM_THREADS)
+        assert backend.set_threads(2, "compiled") == (1, want)
+        assert torch.get_num_threads() == 1 and numba.get_num_threads() == want
+        assert backend.kernel_threads() == want
+        assert backend.set_threads(2, "torch") == (2, want) and torch.get_num_threads() == 2
+        with pytest.raises(ValueError, match="threads: 0; allowed: 1 or more"):
+            backend.set_threads(0, "compiled")
+    finally:
+        torch.set_num_threads(before[0])
+        numba.set_num_threads(before[1])

@@ -70,7 +70,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-from ..backend import resolve_backend
+from ..backend import kernel_threads, resolve_backend
 from ..model import earth
 from ..model.batched import matmul, matvec, rowdot
 from ..model.imu import ImuGrade, random_walk_variance_si
@@ -813,7 +813,7 @@ class StrongTrackingFilter:
                                pvar=np.empty((pad, n if keep_theta_var else 1, 12)),
                                keep_pvar=keep_theta_var, failed=np.zeros((tiles, fk.LANES), np.int8),
                                resets=np.zeros((tiles, fk.LANES), np.int64))
-        numba.set_num_threads(max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)))
+        numba.set_num_threads(kernel_threads())
         if self.form == "square_root":
             driven = torch.nonzero(self.q_diag > 0).flatten()
             fk.run_tiles_sqrt(tr, self._kernel_model(np_dtype), driven.numpy().astype(np.uint64),
