@@ -15,6 +15,7 @@ For an ENU frame the specific force of a vehicle at constant velocity is
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +35,13 @@ def sample_blocks(n: int) -> list[slice]:
     PyTorch thread each (the threads share a block's elementwise operations)."""
     size = SAMPLES_PER_THREAD * max(1, torch.get_num_threads())
     return [slice(i, i + size) for i in range(0, n, size)]
+
+#: results of :meth:`ShipMotion.sample` kept for a repeat of the same times (a chunk asks
+#: for at most three sets of times before the next chunk's)
+RECENT_SAMPLES = 4
+#: the most times a kept result may have (a chunk's step-mean grid has chunk_s·substeps/dt)
+RECENT_MAX_TIMES = 1 << 16
+_RECENT: OrderedDict = OrderedDict()
 
 _GL_NODES, _GL_WEIGHTS = (torch.from_numpy(a) for a in np.polynomial.legendre.leggauss(16))
 
@@ -158,13 +166,34 @@ class ShipMotion:
             ``f`` : (T, 3) specific force f^n = (2 ω_ie^n + ω_en^n) × v^n − g^n, ENU (m/s²);
             ``c_bn`` : (T, 3, 3) C_b^n, body to nav;
             ``w_nb_b`` : (T, 3) ω_nb^b, body rate w.r.t. n in body axes (rad/s).
+            A new dict, whose tensors a later call at the same times may return again:
+            read them, never write into them.
         """
+        if t_s.device.type != "cpu" or t_s.numel() > RECENT_MAX_TIMES or RECENT_SAMPLES < 1:
+            return self._sample(t_s)
+        # a pure function of the times, asked for the same times up to three times a chunk
+        # (the nominal model's step means, then the unmodelled sources' sensor inputs of each
+        # system): the last few results are kept, found by the times' bytes, so a repeat is
+        # the same tensors (bit for bit, by construction), not the same arithmetic again
+        key = (self, t_s.dtype, tuple(t_s.shape), t_s.contiguous().numpy().tobytes())
+        found = _RECENT.get(key)
+        if found is None:
+            found = self._sample(t_s)
+            _RECENT[key] = found
+            while len(_RECENT) > RECENT_SAMPLES:
+                _RECENT.popitem(last=False)
+        else:
+            _RECENT.move_to_end(key)
+        return dict(found)
+
+    def _sample(self, t_s: torch.Tensor) -> dict[str, torch.Tensor]:
+        """:meth:`sample` computed (no look-up of recent results)."""
         blocks = sample_blocks(t_s.shape[0])
         if len(blocks) > 1:
             # every quantity is a function of its own sample time alone, so blocks give the
             # same bits; a block's temporaries stay in the cores' caches, where a whole
             # chunk's did not (:func:`sample_blocks`)
-            parts = [self.sample(t_s[b]) for b in blocks]
+            parts = [self._sample(t_s[b]) for b in blocks]
             return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
         dt, dev = t_s.dtype, t_s.device
         lat0 = torch.tensor(math.radians(self.latitude_deg), dtype=dt, device=dev)
