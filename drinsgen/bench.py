@@ -425,7 +425,7 @@ def _written(path: str, out: dict) -> int:
 TIERS = ("paper", "sweep", "realistic")
 
 
-def tier_run(tier: str, size: str, threads: int = 0, busy: bool = False) -> dict:
+def tier_run(tier: str, size: str, threads: int = 0, busy: bool = False, extra=()) -> dict:
     """One ``drinsgen benchmark=TIER split=val size=SIZE`` in a fresh folder, in a
     subprocess, timed whole (start, calibration of Λ, generation, HDF5); with ``busy`` beside
     a busy loop of its own on one core.  Returns the wall and CPU seconds of the command,
@@ -438,7 +438,7 @@ def tier_run(tier: str, size: str, threads: int = 0, busy: bool = False) -> dict
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "drinsgen.app", f"benchmark={tier}", "split=val",
                f"size={size}", f"output_dir={tmp}/data", "progress=off",
-               f"hydra.run.dir={tmp}/hydra", *([f"threads={threads}"] if threads else [])]
+               f"hydra.run.dir={tmp}/hydra", *([f"threads={threads}"] if threads else []), *extra]
         load = os.getloadavg()
         hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
         try:
@@ -466,11 +466,12 @@ def tier_run(tier: str, size: str, threads: int = 0, busy: bool = False) -> dict
 
 def tier_costs(a) -> int:
     """The tiers' own commands (:func:`tier_run`), each twice (alternating idle and busy with
-    ``--busy``), after one run per size that loads or compiles the kernels."""
-    sizes = ["mini", "full"] if a.full else ["mini"]
+    ``--busy``), after a short run that loads or compiles the kernels."""
     out = {"threads": a.threads, "runs": []}
-    for size in sizes:
-        tier_run("realistic", size if size == "mini" else "mini", a.threads)  # warm cache
+    # every kernel the tiers call, compiled or loaded (two runs, Λ given: seconds when warm)
+    tier_run("realistic", "mini", a.threads,
+             extra=("n_trajectories=2", f"filter.normalisation=[{','.join(['1'] * 9)}]"))
+    for size in ["mini", "full"] if a.full else ["mini"]:
         for repeat in range(2):
             for tier in TIERS:
                 for busy in ((False, True) if a.busy else (False,)):

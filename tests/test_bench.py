@@ -27,12 +27,14 @@ def test_timed_keeps_the_least_of_the_repeats():
     assert t["cpu_seconds"] < 0.05  # sleeping costs no processor time
 
 
-def test_worker_repeats_on_the_threads_asked(capsys):
+def test_worker_repeats_on_the_threads_asked(capsys, monkeypatch):
+    from drinsgen import backend
     threads = torch.get_num_threads()
+    monkeypatch.setattr(backend, "_kernel_threads", None)  # restored after the test
     try:
         assert bench.main(["--worker", "filter", "4", "float64", "20", "--repeats", "2",
                            "--threads", "1"]) == 0
-        assert torch.get_num_threads() == 1
+        assert torch.get_num_threads() == 1 and backend.kernel_threads() == 1
     finally:
         torch.set_num_threads(threads)
     r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
