@@ -52,13 +52,15 @@ def set_threads(threads: int, backend: str) -> tuple[int, int]:
     the unmodelled sources' inputs: element-wise operations on a few thousand to 3·10⁴
     numbers, each an OpenMP parallel region that ends in a barrier.  When another process
     holds a core, every barrier waits for a thread the scheduler has parked, and the run
-    collapsed (``benchmark=realistic size=mini``: 6.7 min against 52 s on one thread beside
-    other work, docs/performance.md).  The kernels' parallel loops are coarse (a tile of 16
-    trajectories for a whole chunk), so a parked thread costs them at most its share.  One
-    PyTorch thread is also the setting the shipped manifests were made with (``threads=1``),
-    and gives the same bits: no element-wise result depends on the thread count.  With
-    ``backend="torch"`` (the eager references, dense batched products) PyTorch gets
-    ``threads``.
+    collapsed (``benchmark=realistic split=val size=mini`` beside other work: 346–422 s with
+    two PyTorch threads, 70–148 s with one, docs/performance.md).  The kernels' parallel
+    loops are coarse (a tile of 16 trajectories for a whole chunk), so a parked thread costs
+    them at most its share.  One PyTorch thread is also the setting the shipped manifests
+    were made with (``threads=1``), so ``threads`` no longer reaches the bits: with more,
+    ATen splits an element-wise pass at a point that depends on the array's length, and the
+    remainders of its vector loops (scalar code, which may round a sine differently) fall
+    elsewhere.  With ``backend="torch"`` (the eager references, dense batched products)
+    PyTorch gets ``threads``.
 
     Parameters
     ----------

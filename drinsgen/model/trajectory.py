@@ -15,6 +15,7 @@ For an ENU frame the specific force of a vehicle at constant velocity is
 from __future__ import annotations
 
 import math
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -42,6 +43,7 @@ RECENT_SAMPLES = 4
 #: the most times a kept result may have (a chunk's step-mean grid has chunk_s·substeps/dt)
 RECENT_MAX_TIMES = 1 << 16
 _RECENT: OrderedDict = OrderedDict()
+_RECENT_LOCK = threading.Lock()  # threads of one process may sample at once
 
 _GL_NODES, _GL_WEIGHTS = (torch.from_numpy(a) for a in np.polynomial.legendre.leggauss(16))
 
@@ -176,14 +178,16 @@ class ShipMotion:
         # system): the last few results are kept, found by the times' bytes, so a repeat is
         # the same tensors (bit for bit, by construction), not the same arithmetic again
         key = (self, t_s.dtype, tuple(t_s.shape), t_s.contiguous().numpy().tobytes())
-        found = _RECENT.get(key)
+        with _RECENT_LOCK:
+            found = _RECENT.get(key)
+            if found is not None:
+                _RECENT.move_to_end(key)
         if found is None:
             found = self._sample(t_s)
-            _RECENT[key] = found
-            while len(_RECENT) > RECENT_SAMPLES:
-                _RECENT.popitem(last=False)
-        else:
-            _RECENT.move_to_end(key)
+            with _RECENT_LOCK:
+                _RECENT[key] = found
+                while len(_RECENT) > RECENT_SAMPLES:
+                    _RECENT.popitem(last=False)
         return dict(found)
 
     def _sample(self, t_s: torch.Tensor) -> dict[str, torch.Tensor]:
