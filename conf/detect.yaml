@@ -6,10 +6,11 @@ defaults:
   - _self_
 
 dataset: ???                # a shard file or a dataset folder (one configuration)
-detector: ???               # rnstf_bayes, stf_bayes, kf_bayes, chi2, cusum, learned
+detector: ???               # rnstf_bayes, stf_bayes, kf_bayes, chi2, cusum, learned, sequence, window
 output: null                # predictions file; null: predictions/<dataset name>-<config hash>-<detector>.h5
-fit: false                  # true: fit the learned detector on dataset and save it to model
-model: null                 # the learned detector's joblib file
+fit: false                  # true: fit learned, sequence or window on dataset and save it to model
+model: null                 # the fitted detector's file: .joblib (learned), .pt (sequence), .json (window)
+val: null                   # fit=true detector=sequence: the validation dataset its threshold is set on
 batch: 256                  # trajectories read at once (memory only)
 samples: null               # stored samples read at once; null: about 5e5 / batch
 
@@ -30,6 +31,13 @@ learned:
   confirm_s: null           # the statistic is the minimum over this long (0 s)
   max_rows: null            # at most this many training samples (500000)
   seed: null
+
+# the sequence model on z (drinsgen/detection/sequence.py) and the ruptures window detector
+# on z (drinsgen/detection/window.py); null: their defaults; fixed when fitted
+sequence: {bin_s: null, channels: null, levels: null, kernel: null, crop_bins: null,
+           crops_per_step: null, steps: null, learning_rate: null, false_alarm_per_h: null,
+           seed: null}
+window: {bin_s: null, width_s: null, false_alarm_per_h: null}
 
 hydra:
   job:

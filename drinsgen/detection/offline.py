@@ -38,6 +38,10 @@ FILTER_ARRAYS = {"residuals": "residual", "innovation/variance": "innovation_var
                  "diagnosis/fading": "fading", "diagnosis/d": "d"}
 
 
+#: the time axis of a detector that reads only ``observations/z`` (its ``time_axis``)
+OBSERVATION_AXIS = "observations/time_s"
+
+
 class MissingInput(ValueError):
     """A detector asked for an input the stored dataset does not hold."""
 
@@ -72,9 +76,9 @@ def stored_variant(ds: Dataset) -> str:
     return str(ds.attrs["filter_variant"])
 
 
-def offline_meta(ds: Dataset, n_trajectories: int, sigma0) -> DetectorMeta:
+def offline_meta(ds: Dataset, n_trajectories: int, sigma0, axis: str = "time_s") -> DetectorMeta:
     """The :class:`DetectorMeta` of ``n_trajectories`` stored runs of ``ds``: one input per
-    stored sample.
+    stored sample (of the filter's series, or of ``observations/z`` on its own axis).
 
     Parameters
     ----------
@@ -84,8 +88,13 @@ def offline_meta(ds: Dataset, n_trajectories: int, sigma0) -> DetectorMeta:
         B of the block.
     sigma0 : (12,) float
         Bias stability per sensor (deg/h, µg).
+    axis : str
+        ``"time_s"`` (the filter's series, every ``every_s``) or ``"observations/time_s"``
+        (z, every ``z_every_s``).
     """
-    every, dt = float(ds.attrs["every_s"]), float(ds.attrs["dt_s"])
+    from .observations import z_interval_s
+    every = z_interval_s(ds) if axis == OBSERVATION_AXIS else float(ds.attrs["every_s"])
+    dt = float(ds.attrs["dt_s"])
     return DetectorMeta(n_trajectories, every, np.asarray(sigma0, dtype=np.float64),
                         steps_per_sample=max(1, int(round(every / dt))),
                         sample_is_mean=str(ds.attrs.get("reduce", "sample")) == "mean")
@@ -176,6 +185,17 @@ def detector_inputs(ds: Dataset, batch: int = 256, samples: int | None = None, r
         yield block, DetectorInput(t64(block.time_s), z, _StoredFilters(arrays, variant, source))
 
 
+def observation_inputs(ds: Dataset, batch: int = 256, samples: int | None = None, runs=None):
+    """``(block, DetectorInput)`` per block of ``observations/z`` on its own time axis
+    (every ``z_every_s``): ``z`` (SI, float64) and no filter outputs, for a detector whose
+    ``time_axis`` is :data:`OBSERVATION_AXIS`."""
+    source = ds.name
+    for block in ds.iter_chunks(["observations/z"], batch=batch, samples=samples, runs=runs):
+        z = torch.from_numpy(np.asarray(block.arrays["observations/z"], dtype=np.float64))
+        t = torch.from_numpy(np.asarray(block.time_s, dtype=np.float64))
+        yield block, DetectorInput(t, z, _StoredFilters({}, stored_variant(ds), source))
+
+
 def run_offline(detector, ds: Dataset, sigma0=None, batch: int = 256, samples: int | None = None,
                 levels=PASSAGE_LEVELS, runs=None) -> DetectorRecord:
     """Run ``detector`` over the stored series of ``ds`` and score it.
@@ -184,7 +204,9 @@ def run_offline(detector, ds: Dataset, sigma0=None, batch: int = 256, samples: i
     ----------
     detector : Detector
         Any detector (``reset``/``update``); it is reset for every block of trajectories
-        and fed that block's stored samples in order.
+        and fed that block's stored samples in order: of the filter's series, or of
+        ``observations/z`` alone on its own axis where its ``time_axis`` is
+        :data:`OBSERVATION_AXIS`.
     ds : Dataset
         The stored dataset.
     sigma0 : (12,) float, optional
@@ -209,10 +231,12 @@ def run_offline(detector, ds: Dataset, sigma0=None, batch: int = 256, samples: i
         sigma0 = dataset_settings(ds)[1].sigma0
     onsets = ds.labels["fault_time_s"].astype(np.float64)
     grid_s = ds.time_s  # each stored sample is its own interval
+    axis = getattr(detector, "time_axis", "time_s")
+    inputs = observation_inputs if axis == OBSERVATION_AXIS else detector_inputs
     parts, tracker = [], None
-    for block, chunk in detector_inputs(ds, batch, samples, runs):
+    for block, chunk in inputs(ds, batch, samples, runs):
         if block.first:
-            detector.reset(offline_meta(ds, len(block.runs), sigma0))
+            detector.reset(offline_meta(ds, len(block.runs), sigma0, axis))
             tracker = AlarmTracker(onsets[block.runs], levels, grid_s=grid_s)
         statistic, sensor, state = decision(detector.update(chunk))
         tracker.update(statistic, sensor, chunk.t_s, state)
@@ -224,8 +248,13 @@ def run_offline(detector, ds: Dataset, sigma0=None, batch: int = 256, samples: i
         raise ValueError(f"runs: none selected of the {ds.n_runs} runs of {ds.name}")
     record = concatenate_records(parts)
     every, reduce = float(ds.attrs["every_s"]), str(ds.attrs.get("reduce", "sample"))
-    record.description = (f"{record.description}; run over the stored {stored_variant(ds)} "
-                          f"series (every {every:g} s, {reduce})")
+    if axis == OBSERVATION_AXIS:
+        from .observations import z_interval_s
+        record.description = (f"{record.description}; run over the stored observations z "
+                              f"(every {z_interval_s(ds):g} s, {reduce})")
+    else:
+        record.description = (f"{record.description}; run over the stored {stored_variant(ds)} "
+                              f"series (every {every:g} s, {reduce})")
     return record
 
 
@@ -278,6 +307,7 @@ def write_predictions(path: str, ds: Dataset, record: DetectorRecord, attrs: dic
     return path
 
 
-__all__ = ["run_offline", "write_predictions", "detector_inputs", "offline_meta", "dataset_settings",
+__all__ = ["run_offline", "write_predictions", "detector_inputs", "observation_inputs",
+           "OBSERVATION_AXIS", "offline_meta", "dataset_settings",
            "make_offline_detector", "stored_variant", "stored_inputs",
            "MissingInput", "FILTER_ARRAYS"]

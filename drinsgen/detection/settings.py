@@ -12,9 +12,10 @@ from dataclasses import dataclass, field
 #: the modified-Bayes test on the estimates of each filter variant, a windowed χ² test on
 #: the normalised innovation and a per-sensor CUSUM on the bias estimates
 IN_PASS = ("rnstf_bayes", "stf_bayes", "kf_bayes", "chi2", "cusum")
-#: detectors that run only over a stored dataset (``drinsgen-detect``): the learned one
-#: needs a model fitted on another dataset first
-OFFLINE_ONLY = ("learned",)
+#: detectors that run only over a stored dataset (``drinsgen-detect``), each from a model
+#: fitted on another dataset first: the learned classifier on the filter's outputs, the
+#: sequence model (a causal TCN) and the ruptures window detector on the observations z
+OFFLINE_ONLY = ("learned", "sequence", "window")
 DETECTORS = IN_PASS + OFFLINE_ONLY
 VARIANT_OF = {"rnstf_bayes": "rnstf", "stf_bayes": "stf", "kf_bayes": "kf"}
 
