@@ -232,7 +232,11 @@ def threshold_for_rate(score: np.ndarray, t_s: np.ndarray, end_s: np.ndarray,
     # every level that breaks the rate (the top one breaks none)
     bad = np.flatnonzero(counts > allowed)
     i = int(bad[-1]) + 1 if bad.size else 0
-    return {"threshold": float(levels[i]), "false_alarms": int(counts[i]), "hours": hours,
+    # halfway to the next score above it (the same alarms): a score recomputed with another
+    # rounding (a detector streaming chunk by chunk) does not cross it where this one did not
+    above = x[x > levels[i]]
+    h = 0.5 * (levels[i] + above.min()) if above.size else float(levels[i])
+    return {"threshold": float(h), "false_alarms": int(counts[i]), "hours": hours,
             "false_alarm_per_h": float(false_alarm_per_h)}
 
 
