@@ -66,7 +66,12 @@ def test_the_learned_detector_is_fitted_then_applied(dataset, tmp_path):
     (["detector=nope"], "detector: 'nope' is not one of the choices; allowed: rnstf_bayes, stf_bayes"),
     ([], "detector: missing; allowed: detector=NAME"),
     (["detector=learned"], "model: missing; allowed: model=FILE.joblib"),
-    (["detector=cusum", "fit=true"], "fit: true fits the learned detector"),
+    (["detector=cusum", "fit=true"], "fit: true fits a detector from a training dataset; allowed "
+                                     "with detector=learned|sequence|window, not cusum"),
+    (["detector=sequence", "fit=true", "model=m.pt"], "val: missing; allowed: val=PATH"),
+    (["detector=sequence", "model=m.pt", "sequence.steps=3"],
+     "sequence.steps: fixed when the model was fitted; allowed when applying one: none"),
+    (["detector=window", "model=m.json", "learned.seed=1"], "learned.*: only for detector=learned"),
     (["detector=kf_bayes"], "kf_bayes reads the kf filter's outputs"),
     (["detector=cusum", "dataset=/nonexistent"], "/nonexistent: no such file or folder"),
     (["detector=learned", "model=/nonexistent.joblib"], "model: /nonexistent.joblib: no such file"),
@@ -83,6 +88,57 @@ def test_bad_input_is_one_line(dataset, tmp_path, args, names):
 def test_help():
     r = _run("--help")
     assert r.returncode == 0, r.stderr
-    for text in ("dataset=PATH", "detector=NAME", "fit=true", "model=FILE", "learned.threshold"):
+    for text in ("dataset=PATH", "detector=NAME", "fit=true", "model=FILE", "learned.threshold",
+                 "val=PATH", "sequence.steps", "window.width_s"):
         assert text in r.stdout
     assert "experiment" not in r.stdout  # the generator's groups are not drinsgen-detect's
+
+
+@pytest.fixture(scope="module")
+def mixed(tmp_path_factory):
+    """Eight runs, about half of them fault-free (the window detector's threshold needs some)."""
+    from conftest import run_config
+    out = tmp_path_factory.mktemp("detect-mixed")
+    run_shard(run_config("n_trajectories=8", "duration_h=2", "faults.onset_window_h=[0.8,1.4]",
+                         "faults.fault_fraction=0.5", "store.reduce=mean", "seed=3",
+                         NORMALISATION, output_dir=str(out)))
+    return str(out)
+
+
+def test_the_detectors_on_z_are_fitted_applied_and_ranked_by_drinseval(mixed, tmp_path):
+    """sequence and window through drinsgen-detect, then ranked by drinseval beside the
+    dataset's own detector."""
+    import json
+    ds = open_dataset(mixed)
+    assert (ds.labels["fault_sensor"] < 0).any() and (ds.labels["fault_sensor"] >= 0).any()
+    h = f"hydra.run.dir={tmp_path}/h"
+    fits = {"sequence": ["val=" + mixed, "sequence.steps=20", "sequence.channels=8",
+                         "sequence.levels=3", "sequence.crops_per_step=4"],
+            "window": ["window.width_s=1200", "window.false_alarm_per_h=0.5"]}
+    files = []
+    for name, ext in (("sequence", "pt"), ("window", "json")):
+        model = tmp_path / f"{name}.{ext}"
+        fit = _run(h, "fit=true", f"dataset={mixed}", f"detector={name}", f"model={model}", *fits[name])
+        assert fit.returncode == 0, fit.stderr
+        assert model.exists() and f"{name}: " in fit.stdout and f"model: {model}" in fit.stdout
+        out = tmp_path / f"{name}.h5"
+        r = _run(h, f"dataset={mixed}", f"detector={name}", f"model={model}", f"output={out}")
+        assert r.returncode == 0, r.stderr
+        with h5py.File(out) as f:
+            assert f.attrs["detector"] == name and f.attrs["model"] == str(model)
+            assert "observations z" in f.attrs["description"]
+            assert bool(f.attrs["isolates"]) == (name == "sequence")
+        files.append(str(out))
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    r = subprocess.run([sys.executable, "-m", "drinsgen.evaluate", f"dataset={mixed}",
+                        f"predictions=[{','.join(files)}]", f"output_dir={tmp_path / 'eval'}",
+                        f"hydra.run.dir={tmp_path}/h"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())
+    ranked = {row["detector"]: row for row in metrics["leaderboard"]}
+    assert {"sequence", "window", "rnstf_bayes"} <= set(ranked)
+    for name in ("sequence", "window"):  # ranked in detection, each with its ROC
+        assert isinstance(ranked[name]["detection_rank"], int) and ranked[name]["auc"] is not None
+    # by correct diagnosis only the isolating one (window names no sensor)
+    assert isinstance(ranked["sequence"]["rank"], int) and ranked["window"]["rank"] is None

@@ -30,9 +30,12 @@ template: |
     learned.classifier=logistic|hgb, learned.lag_s, learned.window_s, learned.settle_s,
     learned.threshold, learned.confirm_s, learned.max_rows, learned.seed
                         the learned detector (threshold and confirm_s also when applying)
-    sequence.bin_s, .channels, .levels, .kernel, .crop_bins, .crops_per_step, .steps,
-    .learning_rate, .false_alarm_per_h, .seed     the sequence detector (when fitting)
-    window.bin_s, window.width_s, window.false_alarm_per_h   the window detector (when fitting)
+    sequence.bin_s, sequence.channels, sequence.levels, sequence.kernel,
+    sequence.crop_bins, sequence.crops_per_step, sequence.steps, sequence.learning_rate,
+    sequence.false_alarm_per_h, sequence.seed
+                        the sequence detector (when fitting)
+    window.bin_s, window.width_s, window.false_alarm_per_h
+                        the window detector (when fitting)
     batch=N, samples=N  trajectories and stored samples read at once (memory only)
 
   == Examples ==
