@@ -7,7 +7,14 @@ with a normalised statistic and a blamed sensor per step (:mod:`.base`).  Built 
 (windowed χ² on the normalised innovation), :mod:`.cusum` (per-sensor CUSUM on the bias
 estimates) and :mod:`.learned` (a classifier fitted on a training split), all run either
 in the generating pass (``detectors=[...]``) or over a stored dataset (:mod:`.offline`;
-the ``drinsgen-detect`` command, :mod:`.app`).  The learned one runs only offline.
+the ``drinsgen-detect`` command, :mod:`.app`).  The learned one runs only offline, and so
+do the two on the raw observations z alone (:mod:`.observations`: interval means of z in
+units of its σ and their change, on z's own time axis): :mod:`.sequence` (a causal
+dilated 1-D convolutional network, TCN, trained on a ``train`` split, its threshold set
+on ``val`` at a stated false-alarm rate, blaming a sensor with a 13-class head) and
+:mod:`.window` (the ``ruptures`` library's sliding-window change-point score, the
+off-the-shelf baseline, detection only, its threshold set on a training split's fault-free
+runs).  Each of the three is fitted first (``drinsgen-detect fit=true``) into a model file.
 """
 
 from __future__ import annotations
