@@ -269,7 +269,7 @@ def build_run_config(cfg) -> RunConfig:
     for name in cfg.get("detectors") or []:
         if name not in IN_PASS:
             raise ValueError(f"detectors: {name!r}; allowed: {', '.join(IN_PASS)}"
-                             + (" (learned runs over a stored dataset: drinsgen-detect)"
+                             + (f" ({name} runs over a stored dataset: drinsgen-detect)"
                                 if name in DETECTORS else ""))
         if name not in detectors:
             detectors.append(name)
