@@ -175,11 +175,12 @@ def upcrossings(score: np.ndarray, valid: np.ndarray, levels: np.ndarray) -> np.
     """
     s = np.where(valid, score, -np.inf)
     counts = np.empty(len(levels), dtype=np.int64)
-    for i in range(0, len(levels), 64):  # bounded memory: (R, T) × 64 levels at a time
-        h = levels[i:i + 64].reshape(-1, 1, 1)
+    step = max(1, int(2e7 // max(1, s.size)))  # bounded memory: (R, T) × step levels at a time
+    for i in range(0, len(levels), step):
+        h = levels[i:i + step].reshape(-1, 1, 1)
         on = s[None] > h
         rise = on[..., 1:] & ~on[..., :-1]
-        counts[i:i + 64] = on[..., 0].sum(1) + rise.sum((1, 2))
+        counts[i:i + step] = on[..., 0].sum(1) + rise.sum((1, 2))
     return counts
 
 
