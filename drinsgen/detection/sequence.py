@@ -203,10 +203,13 @@ class SequenceDetector:
     def update(self, chunk: DetectorInput):
         dm, last = self.bins.update(chunk.z)
         n = chunk.z.shape[1]
-        with torch.no_grad():
-            x = torch.cat([self.hist, self.net.features(dm.to(self.device))], 1)
-            logits = self.net(x).to(torch.float64).cpu()
-        self.hist = x[:, x.shape[1] - self.hist.shape[1]:]
+        if dm.shape[1]:
+            with torch.no_grad():
+                x = torch.cat([self.hist, self.net.features(dm.to(self.device))], 1)
+                logits = self.net(x).to(torch.float64).cpu()
+            self.hist = x[:, x.shape[1] - self.hist.shape[1]:]
+        else:  # no bin completed in this chunk: every sample holds the last one's values
+            logits = torch.zeros(dm.shape[0], 0, N_CLASSES, dtype=torch.float64)
         excess = log_odds(logits) - self.threshold
         statistic = torch.exp(torch.clamp(excess, max=50.0))  # > 1 iff ℓ > ℓ*
         sensor = torch.argmax(logits[..., 1:], -1)

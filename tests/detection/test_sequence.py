@@ -133,10 +133,11 @@ def test_the_statistic_is_causal_and_does_not_depend_on_the_chunks():
     assert (s[:, :2] == 0).all() and (s[:, 2] != 0).all()
     assert (s[:, 3:5] == s[:, 2:3]).all()
     assert torch.equal(on, s > 1)
-    # fed in chunks that cut its bins, it gives the same statistic
-    s7, who7, _ = _run(det, z, t, 7)
-    np.testing.assert_allclose(s7, s, rtol=1e-6)
-    np.testing.assert_array_equal(who7, who)
+    # fed in chunks that cut its bins (of 2: some complete none), the same statistic
+    for chunk in (7, 2):
+        sc, whoc, _ = _run(det, z, t, chunk)
+        np.testing.assert_allclose(sc, s, rtol=1e-6)
+        np.testing.assert_array_equal(whoc, who)
 
 
 def test_the_same_seed_trains_the_same_weights(train, val):
