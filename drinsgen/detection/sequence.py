@@ -28,8 +28,11 @@ Training: cross-entropy per bin (class 0 before the labelled onset and in fault-
 bins with their R − 1 bins of context; seeded (``seed``), with
 ``torch.use_deterministic_algorithms``, so the same seed on the same machine and thread
 count gives the same weights.  It uses CUDA where ``torch.cuda.is_available()`` (chosen
-once, logged), else the CPU: a ``full`` split (160 runs × 72 h at 60 s bins) trains in
-about a minute on 2 cores.
+once, logged), else the CPU.  The training time depends on ``steps``, ``crops_per_step``
+and ``crop_bins``, not on the split's size: on the `paper` tier's ``train`` ``full`` split
+(160 runs × 72 h, z at 1 s: 691 200 bins) the defaults trained in 108 s, 128 s with
+reading and binning z, on the shared 2-core development machine (19 373 parameters, an
+84 kB model file; 2026-12-22).
 
 The model file (``torch.save``; read back with ``torch.load(weights_only=True)``, no
 pickled code) holds the state dict and plain metadata: the format, the architecture, the

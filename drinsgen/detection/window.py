@@ -9,9 +9,10 @@ is a public result (``Window.score``), so the statistic is continuous and the RO
 operating curve have something to sweep (river's Page-Hinkley and ADWIN expose only the
 decision, ``drift_detected``, their statistic being private), and it works on z itself, the
 observations any user has, with no filter.  A window on 60 s means of z is what issue 35's
-user tried in 50 lines; its cost at the stored rate is ruptures' Python loop, about 3
-variance evaluations of a window per bin (a few seconds per thousand run-hours at 60 s bins;
-``python -m drinsgen.bench`` does not time it).
+user tried in 50 lines; its cost at the stored rate is ruptures' Python loop, three
+variance evaluations of a window per bin and run: over the `paper` tier's ``train``
+``full`` split (160 runs × 72 h, z at 1 s, 60 s bins) 86 s with reading z, fitting on its
+40 fault-free runs 26 s, on the shared 2-core development machine (2026-12-22).
 
 Statistic.  On x_j = Δm_j / c (:mod:`.observations`; c (9,) the spread of Δm over the
 fault-free runs of the training split) and a window of w bins (``width_s``) ending at bin j,
