@@ -139,19 +139,32 @@ def dataset_changes(ds: Dataset, bin_s: float, batch: int = 256, runs=None):
 
 
 def stored_like(ds: Dataset) -> dict:
-    """What a detector on z depends on in how ``ds`` was stored: z's interval (s), ``reduce``
-    (samples or interval means), the filter step ``dt_s`` and σ of z (9,)."""
-    return {"z_every_s": z_interval_s(ds), "reduce": str(ds.attrs.get("reduce", "sample")),
-            "dt_s": float(ds.attrs["dt_s"]),
+    """What a detector on z depends on in how ``ds`` was stored: z's interval (s) and
+    reduction (``z_reduce``, or ``reduce`` in shards that have none), the filter step
+    ``dt_s`` and σ of z (9,)."""
+    reduce = ds.attrs.get("z_reduce", ds.attrs.get("reduce", "sample"))
+    return {"z_every_s": z_interval_s(ds), "reduce": str(reduce), "dt_s": float(ds.attrs["dt_s"]),
             "observation_sigma": [float(v) for v in ds.observation_sigma]}
+
+
+def _step_means(stored: dict) -> bool:
+    """Whether each stored z is the mean of its interval's filter steps (a mean, or a sample
+    every step): then a bin of whole samples is the mean of the same steps whatever the
+    interval, and the 60 s means of z at 1 s and of z as 10 s means agree."""
+    return stored["reduce"] == "mean" or abs(stored["z_every_s"] - stored["dt_s"]) < 1e-9
 
 
 def check_stored(fitted: dict, ds: Dataset, source: str) -> None:
     """Refuse (one line, naming each attribute) a dataset stored otherwise than the one a
-    detector was fitted on (:func:`stored_like`)."""
+    detector was fitted on (:func:`stored_like`): another filter step or σ of z, or z
+    reduced otherwise, unless both store the means of the filter steps (:func:`_step_means`;
+    the bins must then still hold a whole number of samples, :func:`bin_samples`)."""
     here = stored_like(ds)
-    differ = [k for k in here if (str(fitted[k]) != str(here[k]) if k == "reduce"
-                                  else not np.allclose(fitted[k], here[k], rtol=1e-9, atol=0))]
+    differ = [k for k in ("dt_s", "observation_sigma")
+              if not np.allclose(fitted[k], here[k], rtol=1e-9, atol=0)]
+    same_z = (abs(fitted["z_every_s"] - here["z_every_s"]) < 1e-9 and fitted["reduce"] == here["reduce"])
+    if not same_z and not (_step_means(fitted) and _step_means(here)):
+        differ = ["z_every_s", "reduce"] + differ
     if differ:
         show = lambda d: ", ".join(f"{k}={d[k]}" for k in differ)  # noqa: E731
         raise ValueError(f"{source}: fitted on observations stored with {show(fitted)}; dataset "

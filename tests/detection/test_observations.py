@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from drinsgen.detection.observations import BinnedChanges, held, threshold_for_rate
+from drinsgen.detection.observations import BinnedChanges, check_stored, held, stored_like, threshold_for_rate
 
 
 def test_binned_changes_are_the_change_of_the_interval_means_in_sigma():
@@ -52,3 +52,29 @@ def test_the_threshold_is_the_lowest_level_at_the_rate():
         threshold_for_rate(score, t, np.array([np.inf]), 0)
     with pytest.raises(ValueError, match="no fault-free stretch"):
         threshold_for_rate(score, t, np.array([0.0]), 0.1)
+
+
+class Stored:
+    """What check_stored reads of a dataset: its root attributes, σ of z and its name."""
+
+    def __init__(self, name, **attrs):
+        self.name, self.attrs, self.observation_sigma = name, dict(dt_s=1.0, every_s=60.0, **attrs), np.ones(9)
+
+
+@pytest.mark.parametrize("fitted,applied,ok", [
+    # z at the filter step (each sample is its step) against 10 s means: the same 60 s bins
+    (dict(z_every_s=1.0, reduce="sample"), dict(z_every_s=10.0, reduce="sample", z_reduce="mean"), True),
+    (dict(z_every_s=20.0, reduce="mean"), dict(z_every_s=10.0, reduce="sample", z_reduce="mean"), True),
+    # samples every 10 s are not means: refused against either
+    (dict(z_every_s=1.0, reduce="sample"), dict(z_every_s=10.0, reduce="sample"), False),
+    (dict(z_every_s=10.0, reduce="sample", z_reduce="mean"), dict(z_every_s=10.0, reduce="mean", z_reduce="sample"), False),
+    (dict(z_every_s=10.0, reduce="sample"), dict(z_every_s=10.0, reduce="sample"), True),
+])
+def test_observations_alike_when_both_are_means_of_the_filter_steps(fitted, applied, ok):
+    train, test = Stored("train", **fitted), Stored("test", **applied)
+    if ok:
+        check_stored(stored_like(train), test, "model m")
+    else:
+        with pytest.raises(ValueError, match=r"model m: fitted on observations stored with z_every_s=.*; "
+                                             r"dataset test has z_every_s="):
+            check_stored(stored_like(train), test, "model m")
