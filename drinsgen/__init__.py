@@ -13,7 +13,7 @@ navigation computer runs), :mod:`drinsgen.io` (the format and its reader),
 :mod:`drinsgen.app` is the ``drinsgen`` command.
 """
 
-__version__ = "0.9.0"
+__version__ = "0.10.0"
 
 #: Numerical version of the generator, part of every dataset's config hash: bumped whenever
 #: the same configuration and seed would give different numbers (2: the compiled CPU
