@@ -147,7 +147,7 @@ def stored_like(ds: Dataset) -> dict:
             "observation_sigma": [float(v) for v in ds.observation_sigma]}
 
 
-def _step_means(stored: dict) -> bool:
+def step_means(stored: dict) -> bool:
     """Whether each stored z is the mean of its interval's filter steps (a mean, or a sample
     every step): then a bin of whole samples is the mean of the same steps whatever the
     interval, and the 60 s means of z at 1 s and of z as 10 s means agree."""
@@ -157,13 +157,13 @@ def _step_means(stored: dict) -> bool:
 def check_stored(fitted: dict, ds: Dataset, source: str) -> None:
     """Refuse (one line, naming each attribute) a dataset stored otherwise than the one a
     detector was fitted on (:func:`stored_like`): another filter step or σ of z, or z
-    reduced otherwise, unless both store the means of the filter steps (:func:`_step_means`;
+    reduced otherwise, unless both store the means of the filter steps (:func:`step_means`;
     the bins must then still hold a whole number of samples, :func:`bin_samples`)."""
     here = stored_like(ds)
     differ = [k for k in ("dt_s", "observation_sigma")
               if not np.allclose(fitted[k], here[k], rtol=1e-9, atol=0)]
     same_z = (abs(fitted["z_every_s"] - here["z_every_s"]) < 1e-9 and fitted["reduce"] == here["reduce"])
-    if not same_z and not (_step_means(fitted) and _step_means(here)):
+    if not same_z and not (step_means(fitted) and step_means(here)):
         differ = ["z_every_s", "reduce"] + differ
     if differ:
         show = lambda d: ", ".join(f"{k}={d[k]}" for k in differ)  # noqa: E731
@@ -255,5 +255,5 @@ def threshold_for_rate(score: np.ndarray, t_s: np.ndarray, end_s: np.ndarray,
 
 
 __all__ = ["BinnedChanges", "held", "dataset_changes", "z_interval_s", "bin_samples",
-           "stored_like", "check_stored",
+           "stored_like", "step_means", "check_stored",
            "upcrossings", "threshold_for_rate"]

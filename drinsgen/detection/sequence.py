@@ -61,7 +61,7 @@ from ..model.sensors import N_SENSORS
 from .base import DetectorInput, DetectorMeta
 from .learned import class_weights
 from .observations import (BinnedChanges, bin_samples, check_stored, dataset_changes, held,
-                           stored_like, threshold_for_rate, z_interval_s)
+                           step_means, stored_like, threshold_for_rate, z_interval_s)
 from .offline import OBSERVATION_AXIS
 
 log = logging.getLogger("drinsgen")
@@ -193,12 +193,14 @@ class SequenceDetector:
 
     def reset(self, meta: DetectorMeta) -> None:
         every = float(self.metadata["storage"]["z_every_s"])
-        if abs(meta.dt_s - every) > 1e-9:
+        # another interval only where the fitted z were means of the filter steps (the bins
+        # then mean the same steps; the dataset's own storage is checked on loading)
+        if abs(meta.dt_s - every) > 1e-9 and not step_means(self.metadata["storage"]):
             raise ValueError(f"sequence: trained on z every {every:g} s; its input comes every "
                              f"{meta.dt_s:g} s")
         B, R = meta.n_trajectories, self.net.receptive_field
         self.bins = BinnedChanges(self.metadata["storage"]["observation_sigma"],
-                                  bin_samples(self.metadata["settings"]["bin_s"], every, "bin_s"))
+                                  bin_samples(self.metadata["settings"]["bin_s"], meta.dt_s, "bin_s"))
         self.hist = torch.zeros(B, R - 1, 9, dtype=self.net.scale.dtype, device=self.device)
         self.carried = (torch.zeros(B, dtype=torch.float64), torch.full((B,), -1),
                         torch.zeros(B, dtype=torch.bool))

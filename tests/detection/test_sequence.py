@@ -169,3 +169,19 @@ def test_a_dataset_stored_otherwise_is_refused(fitted, train, val, tmp_path, tmp
     (tmp_path / "foreign.pt").write_text("not a model")
     with pytest.raises(ValueError, match="not a drinsgen sequence-detector file"):
         load_sequence(str(tmp_path / "foreign.pt"))
+
+
+def test_a_model_fitted_on_interval_means_applies_to_means_of_another_interval(fitted, tmp_path,
+                                                                            tmp_path_factory):
+    """z stored as 20 s means (the fit) and as 60 s or 10 s means of the same runs: the 60 s
+    bins mean the same filter steps, so the detector's record agrees (to float32 storage)."""
+    net, meta = fitted
+    path = save_sequence(str(tmp_path / "m.pt"), net, meta)
+    runs = ("seed=1", "n_trajectories=4")
+    records = []
+    for every in (20, 60, 10):
+        ds = _make(tmp_path_factory, f"z{every}", *runs, f"store.z_every_s={every}", "store.z_reduce=mean")
+        records.append(run_offline(load_sequence(path, ds), ds))
+    for other in records[1:]:
+        np.testing.assert_allclose(other.verdicts.score_post, records[0].verdicts.score_post, rtol=1e-4)
+        np.testing.assert_allclose(other.verdicts.score_pre, records[0].verdicts.score_pre, rtol=1e-4)
