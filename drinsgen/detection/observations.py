@@ -164,7 +164,7 @@ def check_stored(fitted: dict, ds: Dataset, source: str) -> None:
               if not np.allclose(fitted[k], here[k], rtol=1e-9, atol=0)]
     same_z = (abs(fitted["z_every_s"] - here["z_every_s"]) < 1e-9 and fitted["reduce"] == here["reduce"])
     if not same_z and not (step_means(fitted) and step_means(here)):
-        differ = ["z_every_s", "reduce"] + differ
+        differ = [k for k in ("z_every_s", "reduce") if str(fitted[k]) != str(here[k])] + differ
     if differ:
         show = lambda d: ", ".join(f"{k}={d[k]}" for k in differ)  # noqa: E731
         raise ValueError(f"{source}: fitted on observations stored with {show(fitted)}; dataset "

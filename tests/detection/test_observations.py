@@ -75,6 +75,6 @@ def test_observations_alike_when_both_are_means_of_the_filter_steps(fitted, appl
     if ok:
         check_stored(stored_like(train), test, "model m")
     else:
-        with pytest.raises(ValueError, match=r"model m: fitted on observations stored with z_every_s=.*; "
-                                             r"dataset test has z_every_s="):
+        with pytest.raises(ValueError, match=r"model m: fitted on observations stored with (z_every_s|reduce)=.*; "
+                                             r"dataset test has (z_every_s|reduce)="):
             check_stored(stored_like(train), test, "model m")

@@ -69,10 +69,13 @@ def test_it_finds_the_faults_of_held_out_runs(fitted, test, tmp_path):
     false_first = (v.n_alarms_pre_onset > 0).mean()
     assert detected > 0.5 and detected > false_first + 0.3
     assert record.isolates and ((v.sensor >= -1) & (v.sensor < 12)).all()
-    # saved and loaded (weights only), it gives the same record
+    # saved and loaded (weights only), it gives the same record; in other batches than the
+    # 5 above, to the rounding of the float32 network (a product's blocking follows its shape)
     path = save_sequence(str(tmp_path / "m" / "sequence.pt"), net, meta)
     back = load_sequence(path, test, device="cpu")
-    np.testing.assert_array_equal(run_offline(back, test).verdicts.score_post, v.score_post)
+    np.testing.assert_array_equal(run_offline(back, test, batch=5, samples=100).verdicts.score_post,
+                                  v.score_post)
+    np.testing.assert_allclose(run_offline(back, test).verdicts.score_post, v.score_post, rtol=1e-5)
     m = back.metadata
     assert m["file_bytes"] == os.path.getsize(path)
     assert m["parameters"] == sum(p.numel() for p in net.parameters())
