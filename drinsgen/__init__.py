@@ -33,3 +33,5 @@ __version__ = "0.10.0"
 #: after each alarm (Page's repeated test); the filters and verdicts of the Bayes tests
 #: are unchanged.
 DATA_VERSION = 8
+#: the first release that made data of :data:`DATA_VERSION` (every release since makes the same)
+DATA_VERSION_SINCE = "0.9.0"

@@ -51,7 +51,7 @@ import sys
 
 import numpy as np
 
-from drinsgen import DATA_VERSION, __version__
+from drinsgen import DATA_VERSION, DATA_VERSION_SINCE, __version__
 from drinsgen.io.data import DatasetError, open_dataset
 from drinsgen.io.definitions import SENSOR_NAMES
 
@@ -72,8 +72,8 @@ class CardError(ValueError):
 def provenance(ds, name: str) -> str:
     """The block's first line: where its figures come from."""
     versions = sorted({str(v) for v in _shard_attr(ds, "drinsgen_version")})
-    data = f"data version {DATA_VERSION}" if versions == [__version__] else "data version of drinsgen " + \
-        ", ".join(versions)
+    current = all(_release(DATA_VERSION_SINCE) <= _release(v) <= _release(__version__) for v in versions)
+    data = f"data version {DATA_VERSION}" if current else "data version of drinsgen " + ", ".join(versions)
     bench = ds.config.get("benchmark") or {}
     manifest = ""
     if bench.get("name"):
@@ -88,6 +88,14 @@ def provenance(ds, name: str) -> str:
     return (f"*Written by `python -m drinsgen.evaluate.cards` on {_dt.date.today().isoformat()} from "
             f"`{name}`: {len(ds.shards)} shard(s), {sum(s['n'] for s in ds.shards)} runs, "
             f"drinsgen {', '.join(versions)}, {data}, config hash `{ds.attrs['config_hash']}`{manifest}.*")
+
+
+def _release(version: str) -> tuple:
+    """``"0.10.0"`` as (0, 10, 0), for ordering releases (an unreadable one sorts first)."""
+    try:
+        return tuple(int(p) for p in str(version).split("."))
+    except ValueError:
+        return (-1,)
 
 
 def _shard_attr(ds, key):

@@ -477,7 +477,8 @@ def _score_series(raw, path, ds, pos, threshold, alarm, time_s, ev_pos, ev_time,
     curve : OperatingCurve or None
     series : (B, T) float64, the per-interval maxima of s (alarms: 2 where one is raised)
     """
-    B, n, ds_index = len(pos), len(pos), np.asarray(ds.labels["trajectory_index"], dtype=np.int64)
+    ds_index = np.asarray(ds.labels["trajectory_index"], dtype=np.int64)
+    B = n = len(pos)  # every run of the dataset, once (checked by the caller)
     duration_s = float(ds.attrs["duration_s"])
     grid = np.asarray(ds.time_s, dtype=np.float64)
     score_pre = score_post = np.full(B, np.nan)

@@ -60,7 +60,7 @@ def test_rooms_import_only_from_the_rooms_below():
             if not target:
                 continue
             if target == "drinsgen":  # "from drinsgen import pipeline": judge each module named
-                targets = [f"drinsgen.{n}" for n in names if n not in ("__version__", "DATA_VERSION")]
+                targets = [f"drinsgen.{n}" for n in names if n not in ("__version__", "DATA_VERSION", "DATA_VERSION_SINCE")]
             elif target.count(".") == 1 and target.split(".")[1] in ORDER:
                 # "from drinsgen.model import earth" names a room's module: judge by the module
                 targets = [f"{target}.{n}" for n in names]

@@ -27,7 +27,8 @@ vector and Φ), so it runs in the generating pass only.
 Cost per step: the responses 12·M·(30² + 2·9·30) multiply-adds once for the batch, and
 12·M·9 per trajectory for d with the maximum over the 12·M ratios; the eager bank at the
 default M = 30 (1800 s window, 60 s grid) added 23–84 µs per trajectory-step to the pass
-at B = 1000 (docs/glr.md), most of it per-step overhead of the Python loop.
+at B = 1000 (docs/glr.md): at that size the per-trajectory d and the maximum, not the
+Python loop, take most of it.
 """
 
 from __future__ import annotations

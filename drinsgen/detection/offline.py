@@ -97,7 +97,9 @@ def offline_meta(ds: Dataset, n_trajectories: int, sigma0, axis: str = "time_s")
     dt = float(ds.attrs["dt_s"])
     return DetectorMeta(n_trajectories, every, np.asarray(sigma0, dtype=np.float64),
                         steps_per_sample=max(1, int(round(every / dt))),
-                        sample_is_mean=str(ds.attrs.get("reduce", "sample")) == "mean")
+                        sample_is_mean=str(ds.attrs.get("z_reduce", ds.attrs.get("reduce", "sample"))
+                                           if axis == OBSERVATION_AXIS
+                                           else ds.attrs.get("reduce", "sample")) == "mean")
 
 
 def _with_overrides(cls, stored: dict, overrides: dict | None, prefix: str):

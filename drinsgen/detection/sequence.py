@@ -200,7 +200,7 @@ class SequenceDetector:
                              f"{meta.dt_s:g} s")
         B, R = meta.n_trajectories, self.net.receptive_field
         self.bins = BinnedChanges(self.metadata["storage"]["observation_sigma"],
-                                  bin_samples(self.metadata["settings"]["bin_s"], meta.dt_s, "bin_s"))
+                                  bin_samples(self.metadata["settings"]["bin_s"], meta.dt_s, "sequence.bin_s"))
         self.hist = torch.zeros(B, R - 1, 9, dtype=self.net.scale.dtype, device=self.device)
         self.carried = (torch.zeros(B, dtype=torch.float64), torch.full((B,), -1),
                         torch.zeros(B, dtype=torch.bool))

@@ -21,8 +21,11 @@ ruptures' gain of a split in its middle is
     G_j = Σ_{i∈win} ‖x_i − x̄‖² − Σ_{i∈left} ‖x_i − x̄_left‖² − Σ_{i∈right} ‖x_i − x̄_right‖²
         = (w/4) ‖x̄_left − x̄_right‖²,
 
-so for white x of unit variance G_j ~ χ²(9) (mean 9): a step in Δm (a bias step) raises it
-by (w/4)‖step/c‖².  G_j is known at the end of bin j (it uses bins j − w + 1 … j: causal),
+so for x white with unit variance G_j would be χ²(9) (mean 9).  The x here are not white:
+Δm is the first difference of the bin means, so each half-window's mean telescopes to
+(m_end − m_start)/(w/2) and for white z the gain's mean is only about 27/w; a step in Δm
+(a bias step: z ramps) raises it by (w/4)‖step/c‖².  No distribution is assumed: G* is
+set empirically (below).  G_j is known at the end of bin j (it uses bins j − w + 1 … j: causal),
 held until the next bin, 0 before the first full window.  Normalised s_j = G_j / G*, where
 G* is the lowest level whose rising edges on the training split's fault-free runs come at
 most ``false_alarm_per_h`` per hour (:func:`~drinsgen.detection.observations.threshold_for_rate`).
@@ -123,7 +126,7 @@ class WindowDetector:
                              f"{meta.dt_s:g} s")
         B, w = meta.n_trajectories, self.settings.width_bins()
         self.bins = BinnedChanges(self.metadata["storage"]["observation_sigma"],
-                                  bin_samples(self.settings.bin_s, meta.dt_s, "bin_s"))
+                                  bin_samples(self.settings.bin_s, meta.dt_s, "window.bin_s"))
         self.hist = np.zeros((B, w - 1, 9))
         self.n_bins = 0
         self.carried = torch.zeros(B, dtype=torch.float64)

@@ -167,8 +167,7 @@ class ShipMotion:
             ``f`` : (T, 3) specific force f^n = (2 ω_ie^n + ω_en^n) × v^n − g^n, ENU (m/s²);
             ``c_bn`` : (T, 3, 3) C_b^n, body to nav;
             ``w_nb_b`` : (T, 3) ω_nb^b, body rate w.r.t. n in body axes (rad/s).
-            A new dict, whose tensors a later call at the same times may return again:
-            read them, never write into them.
+            A new dict of new tensors (copies of a kept result at a repeat).
         """
         if t_s.device.type != "cpu" or t_s.numel() > RECENT_MAX_TIMES or RECENT_SAMPLES < 1:
             return self._sample(t_s)
@@ -187,7 +186,9 @@ class ShipMotion:
                 _RECENT[key] = found
                 while len(_RECENT) > RECENT_SAMPLES:
                     _RECENT.popitem(last=False)
-        return dict(found)
+        # copies: a caller writing into its tensors cannot change a later chunk's (a copy
+        # costs a few per cent of the computation it saves)
+        return {k: v.clone() for k, v in found.items()}
 
     def _sample(self, t_s: torch.Tensor) -> dict[str, torch.Tensor]:
         """:meth:`sample` computed (no look-up of recent results)."""

@@ -41,6 +41,7 @@ def test_a_repeat_of_the_same_times_is_not_computed_again_and_has_the_same_bits(
     t = torch.arange(1200, dtype=torch.float64) * 0.25 + 7200.125
     first = CRUISE.sample(t)
     first.pop("lat")  # the caller's dict is its own
+    first["v"].zero_()  # and so are its tensors: a later repeat is unchanged
     again, third = CRUISE.sample(t.clone()), CRUISE.sample(t.clone())
     assert len(computed) == 1 and "lat" in again
     later = CRUISE.sample(t + 0.25)
