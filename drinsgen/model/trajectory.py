@@ -174,7 +174,7 @@ class ShipMotion:
         # a pure function of the times, asked for the same times up to three times a chunk
         # (the nominal model's step means, then the unmodelled sources' sensor inputs of each
         # system): the last few results are kept, found by the times' bytes, so a repeat is
-        # the same tensors (bit for bit, by construction), not the same arithmetic again
+        # copies of the kept tensors (bit for bit, by construction), not the arithmetic again
         key = (self, t_s.dtype, tuple(t_s.shape), t_s.contiguous().numpy().tobytes())
         with _RECENT_LOCK:
             found = _RECENT.get(key)
