@@ -45,6 +45,10 @@ log = logging.getLogger("drinsgen")
 #: chunk) and the caches: at B = 4000, 75-step chunks ran 1.16× faster than 300-step ones
 #: (float32, 30 min, twice each); at B = 1000, 75-step chunks were 0.93× 300-step ones
 CHUNK_TRAJECTORY_STEPS = 300_000
+#: how long a shard waits for another's calibration of Λ before learning it itself (s): a
+#: calibration takes seconds; a holder that hangs, or a file system whose locks fail, must
+#: not stop a sweep (the shard's own Λ has the same bits)
+CALIBRATION_LOCK_WAIT_S = 600.0
 
 
 @dataclass
@@ -71,7 +75,8 @@ def normalisation_for(rc: RunConfig, variant: str | None = None) -> np.ndarray:
     hash leaves out the shard and the performance knobs, so every shard of a dataset, and
     every later run of it, reads the same file).  Shards that start together (a joblib or
     SLURM sweep) take a file lock beside it: the first calibrates and writes the file
-    atomically, the others wait and read it, so a sweep calibrates once.  Λ² is a function
+    atomically, the others wait and read it, so a sweep calibrates once; one that cannot
+    have the lock within :data:`CALIBRATION_LOCK_WAIT_S` learns Λ² itself.  Λ² is a function
     of the configuration alone (its own fault-free trajectories, random namespace
     ``CALIBRATION``), so a shard that calibrates for itself and one that reads another's
     file hold the same bits.
@@ -92,20 +97,35 @@ def normalisation_for(rc: RunConfig, variant: str | None = None) -> np.ndarray:
         return np.ones(9)
     if rc.filter.normalisation != "auto":
         return np.asarray(rc.filter.normalisation, dtype=np.float64)
-    from filelock import FileLock
+    from filelock import FileLock, Timeout
     cache = os.path.join(rc.output_dir, f".normalisation-{rc.data_hash()}.json")
     if os.path.exists(cache):  # written whole (os.replace), so readable once it exists
         return _read_normalisation(cache)
     os.makedirs(rc.output_dir, exist_ok=True)
-    with FileLock(cache + ".lock"):
-        if os.path.exists(cache):  # another shard calibrated while this one waited
-            log.info("residual normalisation read from %s", cache)
-            return _read_normalisation(cache)
-        w = _calibrated(rc)
-        tmp = cache + f".{os.getpid()}.tmp"
-        with open(tmp, "w") as f:
-            json.dump({"weights": w.tolist()}, f)
-        os.replace(tmp, cache)
+    lock = FileLock(cache + ".lock", timeout=CALIBRATION_LOCK_WAIT_S)
+    try:
+        lock.acquire()
+    except (Timeout, NotImplementedError) as ex:
+        log.warning("no lock on %s within %.0f s (%s): learning Λ in this shard (the same bits)",
+                    lock.lock_file, CALIBRATION_LOCK_WAIT_S, type(ex).__name__)
+        return _learnt_once(rc, cache)
+    try:
+        return _learnt_once(rc, cache)
+    finally:
+        lock.release()
+
+
+def _learnt_once(rc: RunConfig, cache: str) -> np.ndarray:
+    """Λ² from ``cache`` if another shard wrote it meanwhile, else calibrated and written
+    there atomically (a temporary file of this process, renamed)."""
+    if os.path.exists(cache):
+        log.info("residual normalisation read from %s", cache)
+        return _read_normalisation(cache)
+    w = _calibrated(rc)
+    tmp = cache + f".{os.getpid()}.tmp"
+    with open(tmp, "w") as f:
+        json.dump({"weights": w.tolist()}, f)
+    os.replace(tmp, cache)
     return w
 
 

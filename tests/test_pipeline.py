@@ -102,6 +102,34 @@ def test_a_shard_waiting_for_the_calibration_lock_reads_what_its_holder_wrote(tm
     assert len(got) == 1 and got[0].tolist() == weights
 
 
+def test_a_shard_that_cannot_have_the_lock_learns_the_same_normalisation_itself(tmp_path, monkeypatch):
+    """A lock held past the wait (a hung shard, a file system whose locks fail) does not stop
+    a shard: it learns Λ² itself, the same as a shard with the folder to itself."""
+    import subprocess
+    import sys
+    import time
+
+    from conftest import run_config
+
+    import drinsgen.pipeline as pipeline
+    rc = run_config(*CALIBRATED, output_dir=str(tmp_path / "ds"))
+    alone = pipeline.normalisation_for(run_config(*CALIBRATED, output_dir=str(tmp_path / "alone")))
+    os.makedirs(rc.output_dir)
+    cache = os.path.join(rc.output_dir, f".normalisation-{rc.data_hash()}.json")
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from filelock import FileLock; "
+                               "l = FileLock(sys.argv[1]); l.acquire(); print('held', flush=True); "
+                               "time.sleep(60)", cache + ".lock"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        monkeypatch.setattr(pipeline, "CALIBRATION_LOCK_WAIT_S", 0.5)
+        t0 = time.perf_counter()
+        w = pipeline.normalisation_for(rc)
+        assert time.perf_counter() - t0 < 50  # did not wait for the holder
+    finally:
+        holder.kill()
+    assert np.array_equal(w, alone) and os.path.exists(cache)
+
+
 def test_the_thread_policy_gives_the_kernels_the_cores_and_eager_torch_one(monkeypatch):
     """backend=compiled: the kernels' pool gets the run's threads, PyTorch one (its
     element-wise work is too small to share, docs/performance.md); backend=torch keeps
