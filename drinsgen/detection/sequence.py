@@ -92,12 +92,20 @@ class SequenceSettings:
     seed: int = 0
 
     def validate(self, z_every_s: float) -> None:
+        """Refuse a setting outside its range, naming it (``sequence.<key>: value; allowed: …``).
+
+        Parameters
+        ----------
+        z_every_s : float
+            The stored interval of the training data's z (s): ``bin_s`` must be a whole
+            multiple of it.
+        """
         bin_samples(self.bin_s, z_every_s, "sequence.bin_s")
-        for key in ("channels", "levels", "crop_bins", "crops_per_step", "steps"):
-            if int(getattr(self, key)) < 1:
-                raise ValueError(f"sequence.{key}: {getattr(self, key)}; allowed: an integer >= 1")
-        if self.kernel < 2:
-            raise ValueError(f"sequence.kernel: {self.kernel}; allowed: an integer >= 2")
+        for key, least in (("channels", 1), ("levels", 1), ("crop_bins", 1), ("crops_per_step", 1),
+                           ("steps", 1), ("kernel", 2)):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not float(value).is_integer() or value < least:
+                raise ValueError(f"sequence.{key}: {value}; allowed: an integer >= {least}")
         if not self.learning_rate > 0:
             raise ValueError(f"sequence.learning_rate: {self.learning_rate}; allowed: > 0")
         if not self.false_alarm_per_h > 0:

@@ -188,3 +188,10 @@ def test_a_model_fitted_on_interval_means_applies_to_means_of_another_interval(f
     for other in records[1:]:
         np.testing.assert_allclose(other.verdicts.score_post, records[0].verdicts.score_post, rtol=1e-4)
         np.testing.assert_allclose(other.verdicts.score_pre, records[0].verdicts.score_pre, rtol=1e-4)
+
+
+@pytest.mark.parametrize("key,value,allowed", [("channels", 2.5, 1), ("levels", 0, 1), ("kernel", 1, 2),
+                                               ("steps", True, 1)])
+def test_a_setting_outside_its_range_is_refused_by_name(key, value, allowed):
+    with pytest.raises(ValueError, match=rf"sequence.{key}: {value}; allowed: an integer >= {allowed}"):
+        SequenceSettings(**{key: value}).validate(20.0)
