@@ -171,6 +171,34 @@ def check_stored(fitted: dict, ds: Dataset, source: str) -> None:
                          f"{ds.name} has {show(here)}; fit it on a dataset stored like this one")
 
 
+def input_bins(storage: dict, bin_s: float, input_every_s: float, name: str,
+               fitted: str = "fitted") -> BinnedChanges:
+    """The binning of a fitted detector's input (:class:`BinnedChanges`, ``bin_s`` bins of
+    samples every ``input_every_s``), refused where the input's interval is not the fit's
+    and the fitted z were not means of the filter steps (:func:`step_means`: only then do
+    bins of another interval mean the same steps; the dataset's own storage is checked on
+    loading, :func:`check_stored`).
+
+    Parameters
+    ----------
+    storage : dict
+        The fit's :func:`stored_like` record.
+    bin_s : float
+        The detector's bin (s), a whole multiple of ``input_every_s``.
+    input_every_s : float
+        The interval of the input's samples (s), ``DetectorMeta.dt_s``.
+    name : str
+        The detector, for the messages (``sequence``: ``sequence.bin_s``).
+    fitted : str
+        How the message says it was fitted (``trained``, ``fitted``).
+    """
+    every = float(storage["z_every_s"])
+    if abs(input_every_s - every) > 1e-9 and not step_means(storage):
+        raise ValueError(f"{name}: {fitted} on z every {every:g} s; its input comes every "
+                         f"{input_every_s:g} s")
+    return BinnedChanges(storage["observation_sigma"], bin_samples(bin_s, input_every_s, f"{name}.bin_s"))
+
+
 def upcrossings(score: np.ndarray, valid: np.ndarray, levels: np.ndarray) -> np.ndarray:
     """Per level h, the alarms of ``score > h`` (its rising edges, the first sample
     counting as one when over) among the ``valid`` samples, summed over the runs.
@@ -255,5 +283,5 @@ def threshold_for_rate(score: np.ndarray, t_s: np.ndarray, end_s: np.ndarray,
 
 
 __all__ = ["BinnedChanges", "held", "dataset_changes", "z_interval_s", "bin_samples",
-           "stored_like", "step_means", "check_stored",
+           "stored_like", "step_means", "check_stored", "input_bins",
            "upcrossings", "threshold_for_rate"]

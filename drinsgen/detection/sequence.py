@@ -60,8 +60,8 @@ from ..io.data import Dataset
 from ..model.sensors import N_SENSORS
 from .base import DetectorInput, DetectorMeta
 from .learned import class_weights
-from .observations import (BinnedChanges, bin_samples, check_stored, dataset_changes, held,
-                           step_means, stored_like, threshold_for_rate, z_interval_s)
+from .observations import (bin_samples, check_stored, dataset_changes, held, input_bins, stored_like,
+                           threshold_for_rate, z_interval_s)
 from .offline import OBSERVATION_AXIS
 
 log = logging.getLogger("drinsgen")
@@ -200,15 +200,9 @@ class SequenceDetector:
                             f"{dec['name']}")
 
     def reset(self, meta: DetectorMeta) -> None:
-        every = float(self.metadata["storage"]["z_every_s"])
-        # another interval only where the fitted z were means of the filter steps (the bins
-        # then mean the same steps; the dataset's own storage is checked on loading)
-        if abs(meta.dt_s - every) > 1e-9 and not step_means(self.metadata["storage"]):
-            raise ValueError(f"sequence: trained on z every {every:g} s; its input comes every "
-                             f"{meta.dt_s:g} s")
         B, R = meta.n_trajectories, self.net.receptive_field
-        self.bins = BinnedChanges(self.metadata["storage"]["observation_sigma"],
-                                  bin_samples(self.metadata["settings"]["bin_s"], meta.dt_s, "sequence.bin_s"))
+        self.bins = input_bins(self.metadata["storage"], self.metadata["settings"]["bin_s"], meta.dt_s,
+                               "sequence", "trained")
         self.hist = torch.zeros(B, R - 1, 9, dtype=self.net.scale.dtype, device=self.device)
         self.carried = (torch.zeros(B, dtype=torch.float64), torch.full((B,), -1),
                         torch.zeros(B, dtype=torch.bool))

@@ -48,8 +48,8 @@ import torch
 from .. import __version__
 from ..io.data import Dataset
 from .base import DetectorInput, DetectorMeta
-from .observations import (BinnedChanges, bin_samples, check_stored, dataset_changes, held,
-                           step_means, stored_like, threshold_for_rate, z_interval_s)
+from .observations import (bin_samples, check_stored, dataset_changes, held, input_bins, stored_like,
+                           threshold_for_rate, z_interval_s)
 from .offline import OBSERVATION_AXIS
 
 FORMAT = "drinsgen-window/1"
@@ -118,15 +118,8 @@ class WindowDetector:
                             f"({tr['config_hash']})")
 
     def reset(self, meta: DetectorMeta) -> None:
-        every = float(self.metadata["storage"]["z_every_s"])
-        # another interval only where the fitted z were means of the filter steps (the bins
-        # then mean the same steps; the dataset's own storage is checked on loading)
-        if abs(meta.dt_s - every) > 1e-9 and not step_means(self.metadata["storage"]):
-            raise ValueError(f"window: fitted on z every {every:g} s; its input comes every "
-                             f"{meta.dt_s:g} s")
         B, w = meta.n_trajectories, self.settings.width_bins()
-        self.bins = BinnedChanges(self.metadata["storage"]["observation_sigma"],
-                                  bin_samples(self.settings.bin_s, meta.dt_s, "window.bin_s"))
+        self.bins = input_bins(self.metadata["storage"], self.settings.bin_s, meta.dt_s, "window")
         self.hist = np.zeros((B, w - 1, 9))
         self.n_bins = 0
         self.carried = torch.zeros(B, dtype=torch.float64)

@@ -78,3 +78,15 @@ def test_observations_alike_when_both_are_means_of_the_filter_steps(fitted, appl
         with pytest.raises(ValueError, match=r"model m: fitted on observations stored with (z_every_s|reduce)=.*; "
                                              r"dataset test has (z_every_s|reduce)="):
             check_stored(stored_like(train), test, "model m")
+
+
+def test_a_fitted_detectors_input_at_another_interval_only_where_the_fit_was_of_step_means():
+    from drinsgen.detection.observations import input_bins
+    means = stored_like(Stored("fit", z_every_s=20.0, reduce="mean"))
+    samples = stored_like(Stored("fit", z_every_s=20.0, reduce="sample"))
+    assert input_bins(means, 60.0, 10.0, "window").S == 6  # 10 s means: six to a 60 s bin
+    assert input_bins(samples, 60.0, 20.0, "window").S == 3  # the fit's own interval
+    with pytest.raises(ValueError, match="sequence: trained on z every 20 s; its input comes every 10 s"):
+        input_bins(samples, 60.0, 10.0, "sequence", "trained")
+    with pytest.raises(ValueError, match=r"window.bin_s: 60; allowed: a whole multiple .* \(25 s\)"):
+        input_bins(means, 60.0, 25.0, "window")
