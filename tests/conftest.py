@@ -31,6 +31,16 @@ def run_config(*overrides, output_dir="/tmp/unused"):
     return build_run_config(cfg)
 
 
+def generated_dataset(tmp_path_factory, name, *overrides):
+    """A one-shard dataset of the configuration ``overrides``, generated into a new folder
+    ``name`` of the session's temporary tree, opened."""
+    from drinsgen.io.data import open_dataset
+    from drinsgen.pipeline import run_shard
+    out = tmp_path_factory.mktemp(name)
+    run_shard(run_config(*overrides, output_dir=str(out)))
+    return open_dataset(str(out))
+
+
 @pytest.fixture
 def make_run_config(tmp_path):
     def make(*overrides):

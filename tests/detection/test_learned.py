@@ -8,8 +8,6 @@ from sklearn.metrics import roc_auc_score
 from drinsgen.detection.learned import (LearnedSettings, class_weights, fit_learned,
                                         load_learned)
 from drinsgen.detection.offline import run_offline
-from drinsgen.io.data import open_dataset
-from drinsgen.pipeline import run_shard
 
 #: Λ² close to the one the calibration learns for the default rnstf filter, given so that
 #: the fixture skips the calibration run
@@ -19,10 +17,8 @@ DESIGN = ("n_trajectories=16", "duration_h=3", "store.reduce=mean", NORMALISATIO
 
 
 def _make(tmp_path_factory, name, *overrides):
-    from conftest import run_config
-    out = tmp_path_factory.mktemp(name)
-    run_shard(run_config(*DESIGN, *overrides, output_dir=str(out)))
-    return open_dataset(str(out))
+    from conftest import generated_dataset
+    return generated_dataset(tmp_path_factory, name, *DESIGN, *overrides)
 
 
 @pytest.fixture(scope="module")

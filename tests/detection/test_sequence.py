@@ -17,8 +17,6 @@ from drinsgen.detection.offline import run_offline
 from drinsgen.detection.sequence import (CausalTCN, SequenceDetector, SequenceSettings,
                                          fit_sequence, load_sequence, save_sequence,
                                          sequence_log_odds)
-from drinsgen.io.data import open_dataset
-from drinsgen.pipeline import run_shard
 
 #: Λ² close to the one the calibration learns for the default rnstf filter, given so that
 #: the fixtures skip the calibration run
@@ -31,10 +29,8 @@ SMALL = SequenceSettings(channels=16, levels=6, steps=150, crops_per_step=16)
 
 
 def _make(tmp_path_factory, name, *overrides):
-    from conftest import run_config
-    out = tmp_path_factory.mktemp(name)
-    run_shard(run_config(*DESIGN, *overrides, output_dir=str(out)))
-    return open_dataset(str(out))
+    from conftest import generated_dataset
+    return generated_dataset(tmp_path_factory, name, *DESIGN, *overrides)
 
 
 @pytest.fixture(scope="module")
