@@ -205,7 +205,7 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
     grid_s = stored_times(rc)
     trackers = {name: AlarmTracker(labels.onset_s, verdicts=name not in bayes, grid_s=grid_s)
                 for name in recorded_detectors(rc)}
-    multiple = chunk_multiple(store_strides(rc), (rc.store.reduce, rc.store.z_reduce or rc.store.reduce))
+    multiple = chunk_multiple(store_strides(rc), (rc.store.reduce, rc.store.observations_reduce))
     for chunk in nominal.chunks(max_steps=CHUNK_TRAJECTORY_STEPS // B, multiple_of=multiple):
         x, z = truth.step_chunk(chunk, keep_truth=rc.store.truth)
         outputs = {}
@@ -335,7 +335,7 @@ def run_shard(rc: RunConfig) -> ShardResult:
     writer = ShardWriter(path, rc, labels, seeds, time_s, weights[rc.filter.variant], z_time_s,
                          side_information(sc, z_time_s))
     series = Decimator(stride, rc.store.reduce, n_store)
-    observations = Decimator(z_stride, rc.store.z_reduce or rc.store.reduce, n_z)
+    observations = Decimator(z_stride, rc.store.observations_reduce, n_z)
     truth_samples = Decimator(stride, "sample", n_store)
     parts = []
     bar = _progress(rc, len(indices) * sc.duration_s / 3600.0)

@@ -128,6 +128,11 @@ class StoreSettings:
     chunk_trajectories: int = 64
     chunk_samples: int = 256
 
+    @property
+    def observations_reduce(self) -> str:
+        """How a stored sample of the observations is reduced: ``z_reduce``, else ``reduce``."""
+        return self.z_reduce or self.reduce
+
 
 class ShardWriter:
     """Streams one shard into ``PATH.partial`` and renames it to ``PATH`` on :meth:`finish`.
@@ -182,7 +187,7 @@ class ShardWriter:
             "n_trajectories": B, "dt_s": run_config.scenario.dt_s,
             "duration_s": run_config.scenario.duration_s, "every_s": store.every_s,
             "z_every_s": store.z_every_s if store.z_every_s is not None else store.every_s,
-            "reduce": store.reduce, "z_reduce": store.z_reduce or store.reduce,
+            "reduce": store.reduce, "z_reduce": store.observations_reduce,
             "detectors": list(run_config.detectors),
             "sensors": list(SENSOR_NAMES), "units": json.dumps(UNITS_ATTR),
             "fidelity": run_config.fidelity, "filter_variant": run_config.filter.variant,
@@ -213,7 +218,7 @@ class ShardWriter:
         fg.attrs["variant"] = run_config.filter.variant
         self.arrays = {}
         self._make("observations/z", series["observations/z"], components=list(COMPONENTS),
-                   units=list(UNITS), reduce=store.z_reduce or store.reduce)
+                   units=list(UNITS), reduce=store.observations_reduce)
         self._make("residuals", series["residuals"], components=list(COMPONENTS), units=list(UNITS))
         self._make("innovation/variance", series["innovation/variance"], components=list(COMPONENTS),
                    units=[f"({u})^2" for u in UNITS])
