@@ -128,6 +128,7 @@ def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, t
     import math
 
     from .backend import set_threads
+
     # "pipeline+chi2+cusum": the pipeline with those detectors in the same pass;
     # "pipeline@realistic": with a variant of :data:`VARIANTS`
     kind, _, variant = kind.partition("@")
@@ -140,6 +141,7 @@ def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, t
         steps = sc.n_steps
         if kind == "pipeline":
             from .pipeline import run_shard
+
             # load the compiled kernels (and the HDF5 library) outside the timing, as for the
             # filter alone: a 72 h run pays the ≈ 1 s once, a benchmark run of an hour would
             # count it against every step
@@ -156,30 +158,32 @@ def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, t
             t = _timed(prepare, repeats)
             return {"rate": B * steps / t["seconds"], **t, "warmup_seconds": warmup,
                     "peak_rss_mb": _peak_rss_mb()}
+        from .implementation import FILTER_FORMS
         from .model.nominal import NominalModel
+        from .truth import COMPILED
         from .truth.error_state import TruthSimulator
         nominal = NominalModel(sc)
         if kind == "strapdown":
             from .truth.strapdown import StrapdownTruthSimulator
             chunks = list(nominal.chunks())
-            StrapdownTruthSimulator(sc, range(B)).step_chunk(nominal.chunk(0, 2))  # compile / load
+            StrapdownTruthSimulator(sc, range(B), steps=COMPILED).step_chunk(nominal.chunk(0, 2))  # compile / load
 
             def prepare():
-                truth = StrapdownTruthSimulator(sc, range(B))
+                truth = StrapdownTruthSimulator(sc, range(B), steps=COMPILED)
                 return lambda: [truth.step_chunk(c) for c in chunks]
             t = _timed(prepare, repeats)
             return {"rate": B * steps / t["seconds"], **t, "peak_rss_mb": _peak_rss_mb(),
                     "trajectory_hours_per_minute": B * sc.duration_s / 3600.0 / t["seconds"] * 60.0}
         if kind == "truth":
             chunks = list(nominal.chunks())
-            TruthSimulator(sc, range(B)).step_chunk(nominal.chunk(0, 2))  # compile / load
+            TruthSimulator(sc, range(B), steps=COMPILED).step_chunk(nominal.chunk(0, 2))  # compile / load
 
             def prepare():
-                truth = TruthSimulator(sc, range(B))
+                truth = TruthSimulator(sc, range(B), steps=COMPILED)
                 return lambda: [truth.step_chunk(c, keep_truth=False) for c in chunks]
             t = _timed(prepare, repeats)
             return {"rate": B * steps / t["seconds"], **t, "peak_rss_mb": _peak_rss_mb()}
-        truth = TruthSimulator(sc, range(B))
+        truth = TruthSimulator(sc, range(B), steps=COMPILED)
         chunks = [(c.phi, truth.step_chunk(c)[1]) for c in nominal.chunks()]
         if kind in ("filter", "dense"):
             from .estimation.filter import StrongTrackingFilter
@@ -187,7 +191,8 @@ def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, t
             def make():
                 return StrongTrackingFilter(rc.filter, nominal, B, rc.torch_dtype,
                                             weights=[1.0] * 9,
-                                            backend="compiled" if kind == "filter" else "torch")
+                                            form_type=FILTER_FORMS["compiled" if kind == "filter" else "torch",
+                                                                   rc.filter.form])
             phi, z = chunks[0]
             make().run(phi[:2], z[:, :2])  # compile / load the kernel outside the timing
 

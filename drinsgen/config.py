@@ -15,12 +15,18 @@ from dataclasses import dataclass, field, replace
 
 import torch
 
-from .backend import resolve_backend
 from .cli import unknown_key_message
-from .detection.settings import (DETECTORS, IN_PASS, Chi2Settings, CusumSettings, DetectionSettings,
-                                 GlrSettings)
+from .detection.settings import (
+    DETECTORS,
+    IN_PASS,
+    Chi2Settings,
+    CusumSettings,
+    DetectionSettings,
+    GlrSettings,
+)
 from .estimation.diagnosis import DiagnosisSettings
-from .estimation.filter import FilterSettings, resolve_form
+from .estimation.filter import FilterSettings
+from .implementation import Implementation, implementation
 from .io.storage import StoreSettings
 from .model.faults import FaultScenario
 from .model.imu import ImuGrade
@@ -59,6 +65,8 @@ class RunConfig:
     batch_size: int
     device: str
     backend: str  # resolved: compiled | torch (drinsgen.backend)
+    #: what each stage runs (backend × filter.form, resolved once)
+    implementation: Implementation
     dtype: str
     fidelity: str
     output_dir: str
@@ -196,10 +204,6 @@ def build_run_config(cfg) -> RunConfig:
     if device.startswith("cuda") and not torch.cuda.is_available():
         raise ValueError(f"device: {device!r} was asked for but CUDA is not available here; "
                          "allowed: cpu")
-    # resolved here, once: the stages get compiled or torch (RunConfig.data_hash says how it
-    # enters the hash)
-    backend = resolve_backend(cfg["backend"], device)
-    cfg["backend"] = backend
     duration_h = cfg["duration_h"]
     require_positive("duration_h", duration_h)
     for key in ("n_trajectories", "batch_size"):
@@ -254,8 +258,12 @@ def build_run_config(cfg) -> RunConfig:
                         imu_rate_hz=sim.imu_rate_hz)
     filt = _section(cfg, "filter", FilterSettings)
     filt.validate()
-    # resolved here, once, like the backend: the filters get covariance or square_root
-    filt = replace(filt, form=resolve_form(filt.form, DTYPES[dtype]))
+    # resolved here, once: the stages get the implementations of compiled or torch, the
+    # filter its covariance or square-root form (RunConfig.data_hash says how the names
+    # enter the hash)
+    impl = implementation(cfg["backend"], device, filt.form, DTYPES[dtype])
+    cfg["backend"] = backend = impl.backend
+    filt = replace(filt, form=impl.form)
     cfg.setdefault("filter", {})["form"] = filt.form
     diag = _section(cfg, "diagnosis", DiagnosisSettings)
     diag.validate(dt_s)
@@ -285,6 +293,7 @@ def build_run_config(cfg) -> RunConfig:
     return RunConfig(scenario=scenario, filter=filt, diagnosis=diag, store=store,
                      detection=detection, detectors=tuple(detectors),
                      n_trajectories=cfg["n_trajectories"], shard=cfg["shard"],
-                     batch_size=cfg["batch_size"], device=device, backend=backend, dtype=dtype,
+                     batch_size=cfg["batch_size"], device=device, backend=backend,
+                     implementation=impl, dtype=dtype,
                      fidelity=fidelity, output_dir=cfg["output_dir"], threads=cfg["threads"],
                      progress=cfg["progress"], task=task, resolved=cfg)

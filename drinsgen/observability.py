@@ -40,7 +40,7 @@ def observability_degree(rc: RunConfig, rows, every_s: float = 60.0):
     settings = replace(rc.filter, variant="kf", bias_walk_scale=0.0)
     nominal = NominalModel(sc, rc.device)
     filt = StrongTrackingFilter(settings, nominal, 1, torch.float64, rc.device,
-                                backend=rc.backend, rows=rows)
+                                form_type=rc.implementation.filter, rows=rows)
     p0 = initial_covariance_diag(settings, math.radians(sc.motion.latitude_deg))[list(STATE_INDEX)]
     stride = int(round(every_s / sc.dt_s))
     times, eta = [], []

@@ -143,12 +143,12 @@ def _calibrated(rc: RunConfig) -> np.ndarray:
     sc = replace(rc.scenario, duration_s=rc.filter.calibration_h * 3600.0, faults=FaultScenario())
     nominal = NominalModel(sc, rc.device)
     truth = make_truth(sc, range(rc.filter.calibration_trajectories), namespace=CALIBRATION,
-                       device=rc.device, backend=rc.backend)
+                       device=rc.device, steps=rc.implementation.truth)
     n = rc.filter.calibration_trajectories
     bar = _progress(rc, n * rc.filter.calibration_h, "calibration (Λ)")
     try:
         w = calibrate_normalisation(nominal, truth, rc.filter, rc.torch_dtype, rc.device,
-                                    rc.backend, on_chunk=lambda k: bar.update(n * k * sc.dt_s / 3600.0))
+                                    rc.implementation.filter, on_chunk=lambda k: bar.update(n * k * sc.dt_s / 3600.0))
     finally:
         bar.close()
     log.info("residual normalisation learnt from a %d-trajectory, %.1f h fault-free run in %.1f s",
@@ -185,19 +185,21 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
     detector of :func:`recorded_detectors`."""
     sc = rc.scenario
     nominal = NominalModel(sc, rc.device)
-    truth = make_truth(sc, indices, device=rc.device, labels=labels, backend=rc.backend)
+    truth = make_truth(sc, indices, device=rc.device, labels=labels, steps=rc.implementation.truth)
     B = len(indices)
     filters = {v: StrongTrackingFilter(replace(rc.filter, variant=v), nominal, B, rc.torch_dtype,
-                                       rc.device, weights=weights[v], backend=rc.backend)
+                                       rc.device, weights=weights[v],
+                                       form_type=rc.implementation.filter)
                for v in filter_variants(rc)}
     primary = rc.filter.variant
     # the modified-Bayes detectors are the Diagnoser of their filter (the configured filter's
     # is the paper's): its verdicts, and its confirmation statistic for the operating curve
     bayes = {name: VARIANT_OF[name] for name in recorded_detectors(rc) if name in VARIANT_OF}
-    diagnosers = {v: Diagnoser(rc.diagnosis, sc.dt_s, labels.onset_s, rc.device, backend=rc.backend)
+    diagnosers = {v: Diagnoser(rc.diagnosis, sc.dt_s, labels.onset_s, rc.device,
+                                step=rc.implementation.diagnosis)
                   for v in dict.fromkeys([primary, *bayes.values()])}
     # the other detectors see the navigation computer's data only; the trackers hold the onsets
-    others = [make_detector(name, rc.detection, rc.diagnosis, rc.backend)
+    others = [make_detector(name, rc.detection, rc.diagnosis, rc.implementation.diagnosis)
               for name in rc.detectors if name not in bayes]
     meta = DetectorMeta(B, sc.dt_s, rc.diagnosis.sigma0, nominal=nominal, filter_settings=rc.filter)
     for det in others:
@@ -291,7 +293,8 @@ def with_unseen_bias_sums(rc: RunConfig) -> RunConfig:
     rotation offset: such a configuration keeps its hash."""
     if all(v == "kf" for v in filter_variants(rc)):
         return rc
-    unseen = unseen_bias_sums(NominalModel(rc.scenario, rc.device), rc.filter, rc.backend)
+    unseen = unseen_bias_sums(NominalModel(rc.scenario, rc.device), rc.filter,
+                              rc.implementation.filter.covariance_form)
     if not unseen:
         return rc
     names = ("gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z")

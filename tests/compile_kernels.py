@@ -42,13 +42,15 @@ def _square_root_filters():
     from conftest import run_config
 
     from drinsgen.estimation.filter import StrongTrackingFilter, unseen_bias_sums
+    from drinsgen.estimation.filter_kernel import CompiledSquareRoot
     from drinsgen.model.nominal import NominalModel
     rc = run_config(*SHORT, "filter.form=square_root")
     nominal = NominalModel(rc.scenario)
-    unseen_bias_sums(nominal, rc.filter, backend="torch")  # cached for the filters below
+    unseen_bias_sums(nominal, rc.filter)  # cached for the filters below
     chunk = next(iter(nominal.chunks()))
     for dtype in (torch.float32, torch.float64):
-        filt = StrongTrackingFilter(rc.filter, nominal, 2, dtype, weights=np.ones(9))
+        filt = StrongTrackingFilter(rc.filter, nominal, 2, dtype, weights=np.ones(9),
+                                    form_type=CompiledSquareRoot)
         filt.run(chunk.phi, torch.zeros(2, chunk.phi.shape[0], 9, dtype=torch.float64))
 
 

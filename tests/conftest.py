@@ -31,6 +31,13 @@ def run_config(*overrides, output_dir="/tmp/unused"):
     return build_run_config(cfg)
 
 
+def stages(backend="auto", form="auto", dtype=torch.float64):
+    """The stages' implementations for ``backend`` and the filter's ``form`` in ``dtype`` on
+    the CPU (:func:`drinsgen.implementation.implementation`), as a run resolves them."""
+    from drinsgen.implementation import implementation
+    return implementation(backend, "cpu", form, dtype)
+
+
 def generated_dataset(tmp_path_factory, name, *overrides):
     """A one-shard dataset of the configuration ``overrides``, generated into a new folder
     ``name`` of the session's temporary tree, opened."""

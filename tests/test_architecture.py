@@ -131,11 +131,9 @@ def test_no_import_circle():
 MAX_MODULE_LINES, MAX_FUNCTION_LINES = 800, 150
 #: grandfathered, with the size they may not exceed: the compiled filter's two tile loops
 #: (one written-out Numba loop per form: every step's sums inline, so that Numba keeps the
-#: lanes in registers), the kernel module that holds them, and the eager filter module,
-#: which the step-object split of issue #33 is to cut into model, covariance and
-#: square-root steps
+#: lanes in registers) and the kernel module that holds them
 EXCEPTIONS = {"drinsgen/kernels/filter.py": 1073, "drinsgen/kernels/filter.py:_run_tile": 348,
-              "drinsgen/kernels/filter.py:_run_tile_sqrt": 333, "drinsgen/estimation/filter.py": 834}
+              "drinsgen/kernels/filter.py:_run_tile_sqrt": 333}
 
 
 def test_modules_and_functions_stay_readable():
@@ -183,4 +181,31 @@ def test_every_module_says_what_it_exports():
         else:
             wrong += [f"{module}: __all__ names {n!r}, which it does not bind"
                       for n in exported if n not in bound]
+    assert not wrong, "\n".join(wrong)
+
+
+#: the names of the implementations (drinsgen.backend's backends, the filter's forms)
+IMPLEMENTATION_NAMES = {"compiled", "torch", "covariance", "square_root"}
+
+
+def test_no_stage_resolves_or_branches_on_its_implementation():
+    """``backend`` × ``filter.form`` are resolved once, in the configuration
+    (:mod:`drinsgen.implementation`), into what each stage runs: no stage calls a resolver,
+    and none compares a value with an implementation's name to choose its code."""
+    wrong = []
+    for module, path, is_package in modules():
+        if room_of(module) == "top":
+            continue
+        for target, names in imports(module, path, is_package):
+            wrong += [f"{module} imports {n}" for n in names if n in ("resolve_backend", "resolve_form")]
+            if target == "drinsgen.implementation":
+                wrong.append(f"{module} imports drinsgen.implementation")
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Compare):
+                for side in [node.left, *node.comparators]:
+                    if isinstance(side, ast.Constant) and side.value in IMPLEMENTATION_NAMES:
+                        wrong.append(f"{module}:{node.lineno} compares with {side.value!r}")
+            elif isinstance(node, ast.Call) and getattr(node.func, "id", getattr(node.func, "attr", None)) \
+                    in ("resolve_backend", "resolve_form"):
+                wrong.append(f"{module}:{node.lineno} calls {node.func.id if hasattr(node.func, 'id') else node.func.attr}")
     assert not wrong, "\n".join(wrong)

@@ -20,7 +20,7 @@ runs).  Each of the three is fitted first (``drinsgen-detect fit=true``) into a 
 
 from __future__ import annotations
 
-from ..estimation.diagnosis import DiagnosisSettings
+from ..estimation.diagnosis import DiagnosisSettings, update_reference
 from .base import AlarmTracker, Detector, DetectorInput, DetectorMeta, decision
 from .bayes import BayesDetector
 from .chi2 import Chi2Detector
@@ -31,10 +31,12 @@ from .settings import DETECTORS, IN_PASS, OFFLINE_ONLY, VARIANT_OF, DetectionSet
 
 
 def make_detector(name: str, detection: DetectionSettings, diagnosis: DiagnosisSettings,
-                  backend: str = "auto"):
-    """The built-in detector ``name`` (one of :data:`IN_PASS`) with its settings."""
+                  diagnosis_step=update_reference):
+    """The built-in detector ``name`` (one of :data:`IN_PASS`) with its settings;
+    ``diagnosis_step``: the modified-Bayes update a Bayes detector computes d with when its
+    input brings none (the run's, :mod:`drinsgen.implementation`)."""
     if name in VARIANT_OF:
-        return BayesDetector(name, VARIANT_OF[name], diagnosis, backend)
+        return BayesDetector(name, VARIANT_OF[name], diagnosis, diagnosis_step)
     if name == "chi2":
         return Chi2Detector(detection.chi2)
     if name == "cusum":

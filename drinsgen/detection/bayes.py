@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..estimation.diagnosis import Confirmation, Diagnoser, DiagnosisSettings
+from ..estimation.diagnosis import Confirmation, Diagnoser, DiagnosisSettings, update_reference
 from .base import DetectorInput, DetectorMeta
 
 
@@ -31,14 +31,16 @@ class BayesDetector:
         The filter whose estimates θ̂ are tested.
     settings : DiagnosisSettings
         Window, confirmation time, thresholds h_i and σ_0.
-    backend : str
-        The diagnosis backend (:mod:`drinsgen.backend`), for d when no d comes with the input.
+    step : callable
+        The modified-Bayes update (:func:`~drinsgen.estimation.diagnosis.update_compiled` or
+        :func:`~drinsgen.estimation.diagnosis.update_reference`), for d when no d comes with
+        the input.
     """
 
     isolates = True
 
-    def __init__(self, name: str, variant: str, settings: DiagnosisSettings, backend: str = "auto"):
-        self.name, self.variant, self.settings, self.backend = name, variant, settings, backend
+    def __init__(self, name: str, variant: str, settings: DiagnosisSettings, step=update_reference):
+        self.name, self.variant, self.settings, self.step = name, variant, settings, step
         self.description = (f"modified-Bayes test with confirmation (window {settings.window_s:g} s, "
                             f"confirmation {settings.confirm_s:g} s) on the {variant} estimates")
 
@@ -48,7 +50,7 @@ class BayesDetector:
         self.h = torch.as_tensor(self.settings.thresholds, dtype=torch.float64)
         # its own d only when the input brings none; it is label-blind (no onsets: the
         # Diagnoser's verdicts are not used here, its d is)
-        self.diagnoser = Diagnoser(self.settings, meta.dt_s, np.full(B, np.inf), backend=self.backend)
+        self.diagnoser = Diagnoser(self.settings, meta.dt_s, np.full(B, np.inf), step=self.step)
         self.confirmation = Confirmation(self.M, B)
 
     def update(self, chunk: DetectorInput):

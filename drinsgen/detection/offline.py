@@ -164,7 +164,7 @@ def make_offline_detector(name: str, ds: Dataset, detection: DetectionSettings,
     except ValueError as e:  # over the stored series the step is the stored interval
         raise ValueError(str(e).replace("sim.dt_s", "the stored interval every_s")) from None
     # the Bayes test's confirmation runs over whole stored samples; d comes stored
-    return make_detector(name, detection, diagnosis, backend="torch")
+    return make_detector(name, detection, diagnosis)
 
 
 def stored_inputs(ds: Dataset) -> list[str]:

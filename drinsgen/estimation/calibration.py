@@ -22,18 +22,21 @@ import numpy as np
 import torch
 
 from ..model.nominal import NominalModel
+from .covariance_form import CovarianceForm
 from .filter import OBS_SCALE, FilterSettings, StrongTrackingFilter
 
 
 def calibrate_normalisation(nominal: NominalModel, truth, settings: FilterSettings,
-                            dtype=torch.float64, device="cpu", backend="auto",
+                            dtype=torch.float64, device="cpu", form_type=None,
                             on_chunk=None) -> np.ndarray:
     """(9,) weights Λ_i² for the rnstf variant, from the residuals of the plain Kalman filter
     over the fault-free calibration trajectories that ``truth`` simulates along ``nominal``
     (both built for the calibration's duration by the caller; the residuals are all this
-    function sees of them).  ``on_chunk(n_steps)`` is called after every chunk (progress)."""
+    function sees of them).  ``form_type``: the filter's form (the run's,
+    :class:`~drinsgen.estimation.forms.FilterForm`; default the eager covariance form).
+    ``on_chunk(n_steps)`` is called after every chunk (progress)."""
     filt = StrongTrackingFilter(replace(settings, variant="kf"), nominal, len(truth.indices),
-                                dtype, device, backend=backend)
+                                dtype, device, form_type=form_type or CovarianceForm)
     dz = torch.as_tensor(OBS_SCALE, dtype=torch.float64, device=device)
     # Σ γ² per component as an exactly rounded sum of each chunk (math.fsum): a tensor
     # reduction adds in an order that depends on the CPU's vector width

@@ -40,7 +40,6 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..backend import resolve_backend
 from ..io.definitions import Verdicts
 from ..model.limits import require_positive
 from ..model.sensors import N_SENSORS, NO_FAULT
@@ -223,10 +222,11 @@ class Diagnoser:
     """Streaming modified-Bayes FDD over chunks of estimates θ̂ (B, n, 12) in deg/h and µg."""
 
     def __init__(self, settings: DiagnosisSettings, dt_s: float, onset_s: np.ndarray,
-                 device="cpu", backend: str = "auto"):
+                 device="cpu", *, step):
         self.s = settings
         self.dev = torch.device(device)
-        self.backend = resolve_backend(backend, device)
+        #: the update's implementation: :func:`update_reference` or :func:`update_compiled`
+        self.step = step
         f64 = dict(dtype=torch.float64, device=self.dev)
         self.N = max(2, int(round(settings.window_s / dt_s)))
         self.M = int(round(settings.confirm_s / dt_s))
@@ -267,83 +267,12 @@ class Diagnoser:
             ``unit = sensor_unit_si``, and the compiled update divides as it reads them)
         t_s : (n,) the samples' times (s)
         unit : (12,) or None, see ``theta``"""
-        if self.backend == "compiled":
-            return self._update_compiled(theta, t_s, unit)
-        if unit is not None:
-            theta = theta / unit.to(theta.device)
-        # time last: every sliding operation then runs over contiguous memory
-        u = theta.to(self.dev, torch.float64).transpose(1, 2).contiguous()  # (B, 12, n); θ_0 = 0
-        B, _, n = u.shape
-        N = self.N
-        cat = torch.cat([self.hist_u, u], -1)  # the N-1 previous estimates, then the chunk
-        s1 = sliding_sum(cat, N)
-        s2 = sliding_sum(cat * cat, N)
-        var_i = s2 / (N - 1)
-        var_ii = ((s2 - s1 * s1 / N) / (N - 1)).clamp(min=0.0)
-        d = diagnosis_function(var_i, var_ii, self.sigma0.view(1, -1, 1))
-        full = (self.n_seen + torch.arange(1, n + 1, device=self.dev)) >= N
-        d = d * full
-        self.hist_u = cat[..., -(N - 1):]
-
-        wmin, window_sum = self.confirmation.update(d)
-        h = self.h.view(1, -1, 1)
-        confirmed = (wmin > h).any(1)  # (B, n) alarm state (eq. 26)
-
-        self.statistic = (wmin / h).amax(1).clamp(min=0.0)
-        pre = t_s.to(self.dev).view(1, n) < self.onset.view(B, 1)  # (B, n)
-        self.score_pre = torch.maximum(self.score_pre, wmin.masked_fill(~pre.unsqueeze(1), 0.0).amax(-1))
-        self.score_post = torch.maximum(self.score_post, wmin.masked_fill(pre.unsqueeze(1), 0.0).amax(-1))
-
-        prev = torch.cat([self.alarm_state.view(B, 1), confirmed[:, :-1]], 1)
-        rising = confirmed & ~prev
-        self.n_alarms += rising.sum(1)
-        self.n_alarms_pre += (rising & pre).sum(1)
-        self.alarm_state = confirmed[:, -1]
-
-        t = t_s.to(self.dev, torch.float64)
-        self._latch(confirmed, window_sum, t, self.v_alarm, self.v_sensor, self.v_time)
-        self._latch(confirmed & ~pre, window_sum, t, self.p_alarm, self.p_sensor, self.p_time)
-        self.n_seen += n
-        return d.transpose(1, 2)
+        return self.step(self, theta, t_s, unit)
 
     @property
     def hist_d(self) -> torch.Tensor:
         """(B, 12, M) the last M values of d (the confirmation stage's history)."""
         return self.confirmation.hist_d
-
-    def _update_compiled(self, theta: torch.Tensor, t_s: torch.Tensor, unit) -> torch.Tensor:
-        """The same update in one call of :func:`drinsgen.kernels.diagnosis.diagnose_chunk`,
-        which advances the histories in place."""
-        from ..kernels import diagnosis as kernel
-        th = np.ascontiguousarray(theta.cpu().numpy(), dtype=np.float64)
-        B, n, _ = th.shape
-        unit = np.ones(N_SENSORS) if unit is None else unit.cpu().numpy().astype(np.float64)
-        d = torch.empty(B, n, N_SENSORS, dtype=torch.float64)
-        self.statistic = torch.empty(B, n, dtype=torch.float64)
-        t = t_s.to(torch.float64).contiguous()
-        pre = (t.view(1, n) < self.onset.view(B, 1)).contiguous()
-        test = kernel.BayesTest(self.N, self.M, self.h.numpy(), self.sigma0.numpy())
-        # the arrays share their memory with the state tensors: updated in place
-        state = kernel.DiagnosisState(*(getattr(self, f).numpy() for f in (
-            "hist_u", "hist_d", "run", "alarm_state", "v_alarm", "v_sensor", "v_time", "p_alarm",
-            "p_sensor", "p_time", "n_alarms", "n_alarms_pre", "score_pre", "score_post")))
-        kernel.diagnose_chunk(th, unit, test, state, self.n_seen, pre.numpy(), t.numpy(),
-                              d.numpy(), self.statistic.numpy())
-        self.n_seen += n
-        return d
-
-    @staticmethod
-    def _latch(events, window_sum, t, flag, sensor, time):
-        """Record the first event of every trajectory that has none yet (in place)."""
-        new = events.any(1) & ~flag
-        if not bool(new.any()):
-            return
-        first = torch.argmax(events.to(torch.int8), 1)  # first True per row
-        rows = torch.nonzero(new).squeeze(1)
-        k = first[rows]
-        sensor[rows] = torch.argmax(window_sum[rows, :, k], -1)
-        time[rows] = t[k]
-        flag[rows] = True
 
     def verdicts(self) -> Verdicts:
         c = lambda x: x.cpu().numpy()  # noqa: E731
@@ -352,5 +281,81 @@ class Diagnoser:
                         c(self.score_pre), c(self.score_post))
 
 
+def update_reference(dg: Diagnoser, theta: torch.Tensor, t_s: torch.Tensor, unit=None) -> torch.Tensor:
+    """:meth:`Diagnoser.update` in eager PyTorch, written as the equations read: the
+    specification of :func:`update_compiled`.  Parameters and returns as there."""
+    if unit is not None:
+        theta = theta / unit.to(theta.device)
+    # time last: every sliding operation then runs over contiguous memory
+    u = theta.to(dg.dev, torch.float64).transpose(1, 2).contiguous()  # (B, 12, n); θ_0 = 0
+    B, _, n = u.shape
+    N = dg.N
+    cat = torch.cat([dg.hist_u, u], -1)  # the N-1 previous estimates, then the chunk
+    s1 = sliding_sum(cat, N)
+    s2 = sliding_sum(cat * cat, N)
+    var_i = s2 / (N - 1)
+    var_ii = ((s2 - s1 * s1 / N) / (N - 1)).clamp(min=0.0)
+    d = diagnosis_function(var_i, var_ii, dg.sigma0.view(1, -1, 1))
+    full = (dg.n_seen + torch.arange(1, n + 1, device=dg.dev)) >= N
+    d = d * full
+    dg.hist_u = cat[..., -(N - 1):]
+
+    wmin, window_sum = dg.confirmation.update(d)
+    h = dg.h.view(1, -1, 1)
+    confirmed = (wmin > h).any(1)  # (B, n) alarm state (eq. 26)
+
+    dg.statistic = (wmin / h).amax(1).clamp(min=0.0)
+    pre = t_s.to(dg.dev).view(1, n) < dg.onset.view(B, 1)  # (B, n)
+    dg.score_pre = torch.maximum(dg.score_pre, wmin.masked_fill(~pre.unsqueeze(1), 0.0).amax(-1))
+    dg.score_post = torch.maximum(dg.score_post, wmin.masked_fill(pre.unsqueeze(1), 0.0).amax(-1))
+
+    prev = torch.cat([dg.alarm_state.view(B, 1), confirmed[:, :-1]], 1)
+    rising = confirmed & ~prev
+    dg.n_alarms += rising.sum(1)
+    dg.n_alarms_pre += (rising & pre).sum(1)
+    dg.alarm_state = confirmed[:, -1]
+
+    t = t_s.to(dg.dev, torch.float64)
+    latch(confirmed, window_sum, t, dg.v_alarm, dg.v_sensor, dg.v_time)
+    latch(confirmed & ~pre, window_sum, t, dg.p_alarm, dg.p_sensor, dg.p_time)
+    dg.n_seen += n
+    return d.transpose(1, 2)
+
+
+def update_compiled(dg: Diagnoser, theta: torch.Tensor, t_s: torch.Tensor, unit=None) -> torch.Tensor:
+    """The same update in one call of :func:`drinsgen.kernels.diagnosis.diagnose_chunk`,
+    which advances the histories in place."""
+    from ..kernels import diagnosis as kernel
+    th = np.ascontiguousarray(theta.cpu().numpy(), dtype=np.float64)
+    B, n, _ = th.shape
+    unit = np.ones(N_SENSORS) if unit is None else unit.cpu().numpy().astype(np.float64)
+    d = torch.empty(B, n, N_SENSORS, dtype=torch.float64)
+    dg.statistic = torch.empty(B, n, dtype=torch.float64)
+    t = t_s.to(torch.float64).contiguous()
+    pre = (t.view(1, n) < dg.onset.view(B, 1)).contiguous()
+    test = kernel.BayesTest(dg.N, dg.M, dg.h.numpy(), dg.sigma0.numpy())
+    # the arrays share their memory with the state tensors: updated in place
+    state = kernel.DiagnosisState(*(getattr(dg, f).numpy() for f in (
+        "hist_u", "hist_d", "run", "alarm_state", "v_alarm", "v_sensor", "v_time", "p_alarm",
+        "p_sensor", "p_time", "n_alarms", "n_alarms_pre", "score_pre", "score_post")))
+    kernel.diagnose_chunk(th, unit, test, state, dg.n_seen, pre.numpy(), t.numpy(),
+                          d.numpy(), dg.statistic.numpy())
+    dg.n_seen += n
+    return d
+
+
+def latch(events, window_sum, t, flag, sensor, time):
+    """Record the first event of every trajectory that has none yet (in place)."""
+    new = events.any(1) & ~flag
+    if not bool(new.any()):
+        return
+    first = torch.argmax(events.to(torch.int8), 1)  # first True per row
+    rows = torch.nonzero(new).squeeze(1)
+    k = first[rows]
+    sensor[rows] = torch.argmax(window_sum[rows, :, k], -1)
+    time[rows] = t[k]
+    flag[rows] = True
+
+
 __all__ = ["DiagnosisSettings", "diagnosis_function", "sliding_sum", "sliding_min", "Confirmation",
-           "Diagnoser"]
+           "Diagnoser", "update_reference", "update_compiled"]

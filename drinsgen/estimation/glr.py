@@ -227,7 +227,7 @@ class KalmanGains:
 
     def __init__(self, settings: FilterSettings, nominal: NominalModel):
         kf = StrongTrackingFilter(replace(settings, variant="kf", form="covariance"), nominal, 1,
-                                  torch.float64, nominal.device, backend="torch")
+                                  torch.float64, nominal.device)
         self.filter = kf
         self.h, self.r, self.q = kf.h, torch.diag(kf.r), kf.q_mat
         self.ceiling = kf.ceiling

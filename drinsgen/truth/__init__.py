@@ -20,16 +20,18 @@ from ..model.faults import FaultLabels
 from ..model.scenario import Scenario
 from ..model.streams import DATASET
 from .error_state import TruthSimulator
+from .steps import COMPILED, REFERENCE, TruthSteps
 
 
 def make_truth(scenario: Scenario, indices, namespace: int = DATASET, device="cpu",
-               labels: FaultLabels | None = None, backend: str = "auto"):
+               labels: FaultLabels | None = None, *, steps: TruthSteps):
     """The truth simulator of the scenario's fidelity (``error_state`` or ``strapdown``)
-    for the trajectories ``indices`` (global indices), with the stages' ``backend`` (:mod:`drinsgen.backend`)."""
+    for the trajectories ``indices`` (global indices), its stages run by ``steps``
+    (:class:`~drinsgen.truth.steps.TruthSteps`, the run's choice)."""
     if scenario.fidelity == "strapdown":
         from .strapdown import StrapdownTruthSimulator
-        return StrapdownTruthSimulator(scenario, indices, namespace, device, labels, backend)
-    return TruthSimulator(scenario, indices, namespace, device, labels, backend)
+        return StrapdownTruthSimulator(scenario, indices, namespace, device, labels, steps=steps)
+    return TruthSimulator(scenario, indices, namespace, device, labels, steps=steps)
 
 
-__all__ = ["make_truth", "TruthSimulator"]
+__all__ = ["make_truth", "TruthSimulator", "TruthSteps", "REFERENCE", "COMPILED"]

@@ -15,7 +15,6 @@ import math
 import numpy as np
 import torch
 
-from ..backend import resolve_backend
 from ..model.batched import matvec
 from ..model.error_model import joint_state, per_system
 from ..model.faults import FaultLabels, FaultScenario, draw_labels, fault_bias
@@ -38,9 +37,10 @@ class TruthSimulator:
     """
 
     def __init__(self, scenario: Scenario, indices, namespace: int = DATASET, device="cpu",
-                 labels: FaultLabels | None = None, backend: str = "auto"):
+                 labels: FaultLabels | None = None, *, steps):
         self.s = scenario
-        self.backend = resolve_backend(backend, device)
+        #: the implementation of each stage (:class:`~drinsgen.truth.steps.TruthSteps`)
+        self.steps = steps
         self.indices = list(indices)
         self.device = torch.device(device)
         B = len(self.indices)
@@ -64,7 +64,7 @@ class TruthSimulator:
         self.noise = NoiseStreams(scenario.seed, self.indices, namespace)
         #: the error sources and fault kinds outside the paper's model (None: none)
         self.unmodelled = (UnmodelledErrors(scenario, self.indices, self.labels, namespace,
-                                            self.backend)
+                                            steps)
                            if any_unmodelled(scenario, self.labels) else None)
 
     def step_chunk(self, nominal: NominalChunk, keep_truth: bool = True):
@@ -78,43 +78,22 @@ class TruthSimulator:
 
         Returns ``(x_true, z)``: the true joint error state (B, n, 30) and the observation
         (B, n, 9) at t_{k0+1} … t_{k0+n}, SI, float64."""
-        B, n = len(self.indices), nominal.t_s.shape[0]
-        if self.backend == "compiled":  # the kernel draws its own normals
-            x_true, z = self._step_chunk_compiled(nominal, self.noise.take(n, N_NOISE_CHANNELS), keep_truth)
-            return x_true, self._observed(z, nominal.t_s)
-        noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS, "torch")).to(self.device)
-        bias_seq, bias_prev, white, obs_noise = self._sensor_errors(nominal.t_s, noise)
-        bias_prev = bias_prev + self._extra(nominal.t_s)
+        x_true, z = self.steps.propagate(self, nominal, keep_truth)
+        return x_true, self.observed(z, nominal.t_s)
 
-        phi = nominal.phi
-        phi_s = torch.stack([phi[:, :15, :15], phi[:, 15:, 15:]], 1)  # (n, 2, 15, 15)
-        phi_aa = phi_s[:, 0, :9, :9]  # A is common to both systems
-        phi_ab = phi_s[:, :, :9, 9:]  # (n, 2, 9, 6)
-        bias_sys = per_system(bias_prev)  # (B, n, 2, 6)
-        w = torch.nn.functional.pad(per_system(white), (0, 3))  # gyro white → φ, accel → δv
-        nav_seq = torch.empty(B, n, 2, 9, dtype=torch.float64, device=self.device)
-        x = self.nav
-        for j in range(n):
-            x = matvec(phi_aa[j], x) + matvec(phi_ab[j], bias_sys[:, j]) + w[:, j]
-            nav_seq[:, j] = x
-        self.nav, self.bias = x, bias_seq[:, -1]
-        x_true = joint_state(nav_seq, per_system(bias_seq))
-        z = observe(x_true, obs_noise)
-        return x_true, self._observed(z, nominal.t_s)
-
-    def _extra(self, t_s: torch.Tensor) -> torch.Tensor | float:
+    def extra_errors(self, t_s: torch.Tensor) -> torch.Tensor | float:
         """The unmodelled sensor errors (B, n, 12) over the steps ending at ``t_s`` (SI), or 0."""
         if self.unmodelled is None:
             return 0.0
         return torch.from_numpy(self.unmodelled.sensor_errors(t_s.cpu() - self.s.dt_s)).to(self.device)
 
-    def _observed(self, z: torch.Tensor, t_s: torch.Tensor) -> torch.Tensor:
+    def observed(self, z: torch.Tensor, t_s: torch.Tensor) -> torch.Tensor:
         """z as the navigation computer gets it (:meth:`UnmodelledErrors.observe`)."""
         if self.unmodelled is None:
             return z
         return torch.from_numpy(self.unmodelled.observe(z.cpu().numpy(), t_s.cpu())).to(z.device)
 
-    def _sensor_errors(self, t_s: torch.Tensor, noise: torch.Tensor):
+    def sensor_errors(self, t_s: torch.Tensor, noise: torch.Tensor):
         """The sensors' errors over one chunk from its standard-normal draws (B, n, 33):
         the biases at t_{k+1} (residual + Gauss-Markov instability + fault) and over each
         step k (B, n, 12), the white-noise increments (B, n, 12) and the observation noise
@@ -133,38 +112,86 @@ class TruthSimulator:
         bias_prev = torch.cat([self.bias.unsqueeze(1), bias_seq[:, :-1]], 1)  # bias over step k
         return bias_seq, bias_prev, white, obs_noise
 
-    def _step_chunk_compiled(self, nominal: NominalChunk, first_normal: int, keep_truth: bool):
-        """:meth:`step_chunk` in one call of :func:`drinsgen.kernels.truth.truth_chunk`
-        (which draws the normals from ``first_normal`` on, and forms the fault biases, as
-        :class:`drinsgen.truth.noise.NoiseStreams` and :func:`drinsgen.model.faults.fault_bias`
-        do)."""
-        from ..kernels import truth as kernel
-        B, n = len(self.indices), nominal.t_s.shape[0]
-        phi = nominal.phi
-        phi_aa = phi[:, :9, :9].contiguous()
-        phi_ab = torch.stack([phi[:, :9, 9:15], phi[:, 15:24, 24:30]], 1).contiguous()
-        lab = self.labels
-        out = kernel.TruthOutputs(keep_truth, np.empty((B, n if keep_truth else 0, 30)),
-                                  np.empty((B, n, N_OBS)))
-        errors = kernel.SensorErrors(self.noise.keys, self.gm_a.numpy(), self.gm_q.numpy(),
-                                     self.white.numpy(), self.obs_sigma.numpy(),
-                                     self.residual.numpy(), np.array(PLUS, np.int64),
-                                     np.array(MINUS_OR_ZERO, np.int64))
-        code = lab.kind_code
-        bias_change = (code >= 0) & (code < len(kernel.FAULT_KINDS))
-        extra = (self.unmodelled.sensor_errors(nominal.t_s.cpu() - self.s.dt_s)
-                 if self.unmodelled is not None else np.empty((B, 0, 12)))
-        faults = kernel.Faults(np.where(bias_change, lab.sensor, -1).astype(np.int64),
-                               np.nan_to_num(np.asarray(lab.onset_s, dtype=np.float64), nan=np.inf),
-                               np.ascontiguousarray(lab.magnitude_si, dtype=np.float64),
-                               np.where(bias_change, code, 0).astype(np.int64),
-                               float(lab.ramp_s), np.ascontiguousarray(extra))
-        # the state tensors share their memory with these arrays: advanced in place
-        state = kernel.TruthState(self.gm.numpy(), self.bias.numpy(), self.nav.numpy())
-        kernel.truth_chunk(errors, faults, first_normal,
-                           nominal.t_s.to(torch.float64).contiguous().numpy(), phi_aa.numpy(),
-                           phi_ab.numpy(), state, out)
-        return (torch.from_numpy(out.x) if keep_truth else None), torch.from_numpy(out.z)
 
 
-__all__ = ["N_NOISE_CHANNELS", "TruthSimulator"]
+def propagate_reference(sim: TruthSimulator, nominal: NominalChunk, keep_truth: bool = True):
+    """One chunk of :meth:`TruthSimulator.step_chunk` in eager PyTorch: the specification of
+    :func:`propagate_compiled` (the same bits but for the normals' ln, cos and sin,
+    :func:`~drinsgen.model.streams.standard_normals_reference`).
+
+    x_{k+1} = A_k x_k + B_k b_k + w_k per system (A common to both), z = H x + v.
+
+    Parameters
+    ----------
+    sim : TruthSimulator
+        The simulator, whose state (navigation errors, biases, noise streams) advances.
+    nominal : NominalChunk
+        The chunk's Φ_k (n, 30, 30) and times t_s (n,).
+    keep_truth : bool
+        Unused: the eager path always forms x_true.
+
+    Returns
+    -------
+    x_true : (B, n, 30) float64
+    z : (B, n, 9) float64, before the unmodelled observation errors.
+    """
+    B, n = len(sim.indices), nominal.t_s.shape[0]
+    noise = torch.from_numpy(sim.noise.next(n, N_NOISE_CHANNELS, sim.steps.normals)).to(sim.device)
+    bias_seq, bias_prev, white, obs_noise = sim.sensor_errors(nominal.t_s, noise)
+    bias_prev = bias_prev + sim.extra_errors(nominal.t_s)
+
+    phi = nominal.phi
+    phi_s = torch.stack([phi[:, :15, :15], phi[:, 15:, 15:]], 1)  # (n, 2, 15, 15)
+    phi_aa = phi_s[:, 0, :9, :9]  # A is common to both systems
+    phi_ab = phi_s[:, :, :9, 9:]  # (n, 2, 9, 6)
+    bias_sys = per_system(bias_prev)  # (B, n, 2, 6)
+    w = torch.nn.functional.pad(per_system(white), (0, 3))  # gyro white → φ, accel → δv
+    nav_seq = torch.empty(B, n, 2, 9, dtype=torch.float64, device=sim.device)
+    x = sim.nav
+    for j in range(n):
+        x = matvec(phi_aa[j], x) + matvec(phi_ab[j], bias_sys[:, j]) + w[:, j]
+        nav_seq[:, j] = x
+    sim.nav, sim.bias = x, bias_seq[:, -1]
+    x_true = joint_state(nav_seq, per_system(bias_seq))
+    z = observe(x_true, obs_noise)
+    return x_true, z
+
+
+def propagate_compiled(sim: TruthSimulator, nominal: NominalChunk, keep_truth: bool = True):
+    """One chunk of :meth:`TruthSimulator.step_chunk` in one call of
+    :func:`drinsgen.kernels.truth.truth_chunk`, which draws the normals itself (those the
+    noise streams would give next) and forms the fault biases, as
+    :class:`drinsgen.truth.noise.NoiseStreams` and :func:`drinsgen.model.faults.fault_bias`
+    do.  Parameters and returns as :func:`propagate_reference`; with ``keep_truth`` False
+    x_true is not written and None is returned for it."""
+    from ..kernels import truth as kernel
+    first_normal = sim.noise.take(nominal.t_s.shape[0], N_NOISE_CHANNELS)
+    B, n = len(sim.indices), nominal.t_s.shape[0]
+    phi = nominal.phi
+    phi_aa = phi[:, :9, :9].contiguous()
+    phi_ab = torch.stack([phi[:, :9, 9:15], phi[:, 15:24, 24:30]], 1).contiguous()
+    lab = sim.labels
+    out = kernel.TruthOutputs(keep_truth, np.empty((B, n if keep_truth else 0, 30)),
+                              np.empty((B, n, N_OBS)))
+    errors = kernel.SensorErrors(sim.noise.keys, sim.gm_a.numpy(), sim.gm_q.numpy(),
+                                 sim.white.numpy(), sim.obs_sigma.numpy(),
+                                 sim.residual.numpy(), np.array(PLUS, np.int64),
+                                 np.array(MINUS_OR_ZERO, np.int64))
+    code = lab.kind_code
+    bias_change = (code >= 0) & (code < len(kernel.FAULT_KINDS))
+    extra = (sim.unmodelled.sensor_errors(nominal.t_s.cpu() - sim.s.dt_s)
+             if sim.unmodelled is not None else np.empty((B, 0, 12)))
+    faults = kernel.Faults(np.where(bias_change, lab.sensor, -1).astype(np.int64),
+                           np.nan_to_num(np.asarray(lab.onset_s, dtype=np.float64), nan=np.inf),
+                           np.ascontiguousarray(lab.magnitude_si, dtype=np.float64),
+                           np.where(bias_change, code, 0).astype(np.int64),
+                           float(lab.ramp_s), np.ascontiguousarray(extra))
+    # the state tensors share their memory with these arrays: advanced in place
+    state = kernel.TruthState(sim.gm.numpy(), sim.bias.numpy(), sim.nav.numpy())
+    kernel.truth_chunk(errors, faults, first_normal,
+                       nominal.t_s.to(torch.float64).contiguous().numpy(), phi_aa.numpy(),
+                       phi_ab.numpy(), state, out)
+    return (torch.from_numpy(out.x) if keep_truth else None), torch.from_numpy(out.z)
+
+
+__all__ = ["N_NOISE_CHANNELS", "TruthSimulator", "propagate_reference", "propagate_compiled"]

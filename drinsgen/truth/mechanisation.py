@@ -32,7 +32,8 @@ exactly the vertical channel of :mod:`drinsgen.model.error_model`.
 The recursion has one eager reference, :func:`mechanise_reference` (PyTorch, batched, the
 specification and test oracle, and the device path), and one compiled CPU kernel,
 :func:`drinsgen.kernels.strapdown.mechanise`, tested against it to rounding;
-:class:`StrapdownSystem` runs either (``backend``).
+:class:`StrapdownSystem` runs the one its run chose (:func:`mechanise_eager` or
+:func:`mechanise_compiled`).
 """
 
 from __future__ import annotations
@@ -40,7 +41,6 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..backend import resolve_backend
 from ..kernels.strapdown import mechanise
 from ..model import earth
 from ..model.error_model import vertical_damping_gains
@@ -221,16 +221,27 @@ class StrapdownSystem:
     """B strapdown solutions of one system, advanced chunk by chunk.
 
     ``start(c_sn, v, pos)`` sets the initial solution (B, …); ``run(dtheta, dv, bias,
-    steps_per_out)`` advances it and returns (C_s^n (B, n_out, 3, 3), v (B, n_out, 3),
-    pos (B, n_out, 3)) at the end of every output step.  ``backend``: ``compiled`` runs the
-    kernel :func:`drinsgen.kernels.strapdown.mechanise`, ``torch`` the eager reference
-    :func:`mechanise_reference` (``auto``: the kernel, the mechanisation runs on the CPU).
+    steps_per_out, h_gauge, noise)`` advances it and returns (C_s^n (B, n_out, 3, 3),
+    v (B, n_out, 3), pos (B, n_out, 3)) at the end of every output step.
+
+    Parameters
+    ----------
+    batch : int
+        B.
+    dt_s : float
+        The IMU sample interval (s).
+    vertical_period_s : float
+        The depth-gauge damping loop's period (s).
+    mechanise : callable
+        The implementation: :func:`mechanise_compiled` (the kernel
+        :func:`drinsgen.kernels.strapdown.mechanise`) or :func:`mechanise_eager` (the
+        reference :func:`mechanise_reference`), chosen for a run by its
+        :class:`~drinsgen.truth.steps.TruthSteps`.
     """
 
-    def __init__(self, batch: int, dt_s: float, vertical_period_s: float,
-                 backend: str = "compiled"):
+    def __init__(self, batch: int, dt_s: float, vertical_period_s: float, mechanise):
         self.B, self.dt = batch, float(dt_s)
-        self.backend = resolve_backend(backend)
+        self.mechanise = mechanise
         k1, wv2 = vertical_damping_gains(vertical_period_s)
         self.k1, self.k2 = k1, wv2 + earth.FREE_AIR_GRADIENT
         self.quat = self.vel = self.pos = None  # (B, 4), (B, 3), (B, 3) float64 tensors
@@ -248,31 +259,40 @@ class StrapdownSystem:
         n_out = bias.shape[1]
         if dtheta.shape[0] != n_out * steps_per_out or steps_per_out % 2:
             raise ValueError("strapdown: need n_out·steps_per_out increments, steps_per_out even")
-        if self.backend == "torch":
-            def f64(t):  # a read-only array (a broadcast bias) is copied, not shared
-                if isinstance(t, np.ndarray) and not t.flags.writeable:
-                    t = np.array(t)
-                return torch.as_tensor(t, dtype=torch.float64)
-            h_gauge = f64(h_gauge).expand(dtheta.shape[0] // 2)
-            q, v, p = mechanise_reference(
-                f64(dtheta), f64(dv), f64(bias), None if noise is None else f64(noise),
-                int(steps_per_out), self.dt, h_gauge, self.k1, self.k2,
-                self.quat, self.vel, self.pos)
-            return quaternion_to_dcm(q), v, p
-        f64 = lambda t: np.ascontiguousarray(  # noqa: E731
-            t.numpy() if isinstance(t, torch.Tensor) else t, np.float64)
-        h_gauge = np.ascontiguousarray(np.broadcast_to(np.asarray(h_gauge, np.float64),
-                                                       (dtheta.shape[0] // 2,)))
-        noise = np.zeros((self.B, 0, 6)) if noise is None else f64(noise)
-        out_q = np.empty((self.B, n_out, 4))
-        out_v = np.empty((self.B, n_out, 3))
-        out_p = np.empty((self.B, n_out, 3))
-        # the state tensors' memory, updated in place by the kernel
-        mechanise(f64(dtheta), f64(dv), f64(bias), noise, int(steps_per_out), self.dt,
-                  h_gauge, self.k1, self.k2, self.quat.numpy(), self.vel.numpy(),
-                  self.pos.numpy(), out_q, out_v, out_p)
-        q = torch.from_numpy(out_q)
-        return quaternion_to_dcm(q), torch.from_numpy(out_v), torch.from_numpy(out_p)
+        return self.mechanise(self, dtheta, dv, bias, steps_per_out, h_gauge, noise)
 
 
-__all__ = ["dcm_to_quaternion", "quaternion_to_dcm", "mechanise_reference", "StrapdownSystem"]
+def mechanise_eager(sd: StrapdownSystem, dtheta, dv, bias, steps_per_out: int, h_gauge, noise):
+    """:meth:`StrapdownSystem.run` by the eager reference :func:`mechanise_reference`
+    (its state tensors advanced in place)."""
+    def f64(t):  # a read-only array (a broadcast bias) is copied, not shared
+        if isinstance(t, np.ndarray) and not t.flags.writeable:
+            t = np.array(t)
+        return torch.as_tensor(t, dtype=torch.float64)
+    h_gauge = f64(h_gauge).expand(dtheta.shape[0] // 2)
+    q, v, p = mechanise_reference(
+        f64(dtheta), f64(dv), f64(bias), None if noise is None else f64(noise),
+        int(steps_per_out), sd.dt, h_gauge, sd.k1, sd.k2, sd.quat, sd.vel, sd.pos)
+    return quaternion_to_dcm(q), v, p
+
+
+def mechanise_compiled(sd: StrapdownSystem, dtheta, dv, bias, steps_per_out: int, h_gauge, noise):
+    """:meth:`StrapdownSystem.run` by the kernel :func:`drinsgen.kernels.strapdown.mechanise`
+    (the same numbers to rounding; the state tensors' memory updated in place)."""
+    n_out = bias.shape[1]
+    f64 = lambda t: np.ascontiguousarray(  # noqa: E731
+        t.numpy() if isinstance(t, torch.Tensor) else t, np.float64)
+    h_gauge = np.ascontiguousarray(np.broadcast_to(np.asarray(h_gauge, np.float64),
+                                                   (dtheta.shape[0] // 2,)))
+    noise = np.zeros((sd.B, 0, 6)) if noise is None else f64(noise)
+    out_q = np.empty((sd.B, n_out, 4))
+    out_v = np.empty((sd.B, n_out, 3))
+    out_p = np.empty((sd.B, n_out, 3))
+    mechanise(f64(dtheta), f64(dv), f64(bias), noise, int(steps_per_out), sd.dt,
+              h_gauge, sd.k1, sd.k2, sd.quat.numpy(), sd.vel.numpy(),
+              sd.pos.numpy(), out_q, out_v, out_p)
+    q = torch.from_numpy(out_q)
+    return quaternion_to_dcm(q), torch.from_numpy(out_v), torch.from_numpy(out_p)
+
+__all__ = ["dcm_to_quaternion", "quaternion_to_dcm", "mechanise_reference", "StrapdownSystem",
+           "mechanise_eager", "mechanise_compiled"]

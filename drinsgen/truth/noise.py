@@ -53,21 +53,46 @@ class NoiseStreams:
         self._step += n_steps
         return first
 
-    def next(self, n_steps: int, n_channels: int, backend: str = "compiled") -> np.ndarray:
-        """The next ``n_steps`` steps (B, n_steps, n_channels), from the compiled kernel
-        (:func:`drinsgen.kernels.noise.standard_normals`) or, with ``backend="torch"``, from
-        the numpy reference (:func:`drinsgen.model.streams.standard_normals_reference`, with
-        numpy's ln, cos and sin: the same numbers to ≈ 10⁻¹⁴)."""
+    def next(self, n_steps: int, n_channels: int, normals=None) -> np.ndarray:
+        """The next ``n_steps`` steps (B, n_steps, n_channels) of standard normals.
+
+        Parameters
+        ----------
+        n_steps, n_channels : int
+            Steps claimed, and the normals per step (the same for every call of a stream).
+        normals : callable, optional
+            ``normals(keys, first, out)`` fills ``out`` (B, k) with the normals numbered
+            ``first`` on: :func:`compiled_normals` (the default, the kernel
+            :func:`drinsgen.kernels.noise.standard_normals`) or :func:`reference_normals`
+            (numpy's ln, cos and sin: the same numbers to ≈ 10⁻¹⁴).
+        """
         first = self.take(n_steps, n_channels)
         out = self._buffer((len(self._keys), n_steps, n_channels))
-        flat = out.reshape(len(self._keys), -1)
-        if backend == "compiled":
-            from ..kernels.noise import standard_normals
-            standard_normals(self._keys, first, flat)
-        else:
-            flat[:] = standard_normals_reference(self._keys, first, flat.shape[1])
+        (normals or compiled_normals)(self._keys, first, out.reshape(len(self._keys), -1))
         self._last = out
         return out
 
 
-__all__ = ["NoiseStreams"]
+def compiled_normals(keys: np.ndarray, first: int, out: np.ndarray) -> None:
+    """Fill ``out`` (B, k) with each trajectory's normals ``first`` … ``first + k − 1``, by
+    the compiled kernel :func:`drinsgen.kernels.noise.standard_normals`.
+
+    Parameters
+    ----------
+    keys : (B, 4) uint32
+        The trajectories' key words (:func:`~drinsgen.model.streams.noise_key`).
+    first : int
+        The number of the first normal.
+    out : (B, k) float64
+        Written in place.
+    """
+    from ..kernels.noise import standard_normals
+    standard_normals(keys, first, out)
+
+
+def reference_normals(keys: np.ndarray, first: int, out: np.ndarray) -> None:
+    """:func:`compiled_normals` by the numpy reference
+    :func:`drinsgen.model.streams.standard_normals_reference`."""
+    out[:] = standard_normals_reference(keys, first, out.shape[1])
+
+__all__ = ["NoiseStreams", "compiled_normals", "reference_normals"]

@@ -100,10 +100,10 @@ class StrapdownTruthSimulator(TruthSimulator):
     """
 
     def __init__(self, scenario: Scenario, indices, namespace: int = DATASET, device="cpu",
-                 labels=None, backend: str = "auto"):
+                 labels=None, *, steps):
         # the sensor errors from the eager path (the mechanisation is the cost), the noise and
-        # the mechanisation from the kernels or their references (``backend``), on the CPU
-        super().__init__(scenario, indices, namespace, "cpu", labels, backend)
+        # the mechanisation from the kernels or their references (``steps``), on the CPU
+        super().__init__(scenario, indices, namespace, "cpu", labels, steps=steps)
         sc = scenario
         self.out_device = torch.device(device)
         dt_imu = 1.0 / sc.imu_rate_hz
@@ -114,7 +114,7 @@ class StrapdownTruthSimulator(TruthSimulator):
         for s in (0, 1):
             c0, v0, p0 = truth_navigation(sc, s, torch.zeros(1, dtype=torch.float64))
             e0 = self.nav[:, s]
-            sd = StrapdownSystem(B, dt_imu, sc.vertical_damping_period_s, self.backend)
+            sd = StrapdownSystem(B, dt_imu, sc.vertical_damping_period_s, steps.mechanise)
             sd.start(torch.linalg.matrix_exp(skew(-e0[:, :3])) @ c0, v0 + e0[:, 3:6],
                      p0 + e0[:, 6:9])
             self.systems.append(sd)
@@ -122,11 +122,11 @@ class StrapdownTruthSimulator(TruthSimulator):
     def step_chunk(self, nominal, keep_truth: bool = True):  # the truth is always formed
         sc = self.s
         n = nominal.t_s.shape[0]
-        noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS, self.backend))
+        noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS, self.steps.normals))
         t_s = nominal.t_s.cpu()
-        bias_seq, bias_prev, white, obs_noise = self._sensor_errors(t_s, noise)
+        bias_seq, bias_prev, white, obs_noise = self.sensor_errors(t_s, noise)
         # sensor errors over each step, rad/s and m/s² (the unmodelled ones to first order)
-        rate = bias_prev + self._extra(t_s) + white / sc.dt_s
+        rate = bias_prev + self.extra_errors(t_s) + white / sc.dt_s
         t0 = nominal.k0 * sc.dt_s
         nav_err, c_bn, vel, pos = [], [], [], []
         for s in (0, 1):
@@ -149,7 +149,7 @@ class StrapdownTruthSimulator(TruthSimulator):
             vel.append(v)
             pos.append(p)
         h_gauge = sc.motion.height_m  # the reference point's, where system 2 was brought
-        z = self._observed(observe_solutions(c_bn, vel, pos, h_gauge, obs_noise), t_s)
+        z = self.observed(observe_solutions(c_bn, vel, pos, h_gauge, obs_noise), t_s)
         self.bias = bias_seq[:, -1]
         x_true = joint_state(torch.stack(nav_err, 2), per_system(bias_seq))
         return x_true.to(self.out_device), z.to(self.out_device)

@@ -17,7 +17,9 @@ held epoch, outlier, outlier component, fault noise), the flicker noise from the
 ``"flicker"`` stream on its 10 s grid, and the on/off schedules of intermittent faults and
 spikes from ``"fault_schedule"``.  Nothing depends on the batch or the chunk length.
 Everything is float64 on the CPU; the per-step sums run in :mod:`drinsgen.kernels.unmodelled`
-(``backend="compiled"``) or as the numpy planes here (the reference, the same bits).
+(:func:`sensor_sums_compiled`, :func:`attitude_sums_compiled`) or as the numpy planes here
+(:func:`sensor_sums_reference`, :func:`attitude_sums_reference`: the references, the same
+bits), as the run's :class:`~drinsgen.truth.steps.TruthSteps` say.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from scipy.special import ndtr, ndtri
 from ..model import realism as rl
 from ..model.attitude import axis_rotation
 from ..model.batched import matmul, matvec
-from ..model.faults import FaultLabels, KINDS
+from ..model.faults import KINDS, FaultLabels
 from ..model.nominal import NominalModel
 from ..model.scenario import Scenario
 from ..model.streams import DATASET, generator
@@ -67,11 +69,11 @@ class UnmodelledErrors:
     """
 
     def __init__(self, scenario: Scenario, indices, labels: FaultLabels, namespace: int = DATASET,
-                 backend: str = "torch"):
+                 steps=None):
         self.s, src = scenario, scenario.realism
-        #: "compiled": the per-step sums in :mod:`drinsgen.kernels.unmodelled`; "torch": here
-        #: (the reference; the same bits)
-        self.backend = backend
+        #: the per-step sums' implementation (:class:`~drinsgen.truth.steps.TruthSteps`:
+        #: the references below or :mod:`drinsgen.kernels.unmodelled`, the same bits)
+        self.steps = steps
         self.src = src
         self.labels = labels
         self.indices = list(indices)
@@ -188,28 +190,11 @@ class UnmodelledErrors:
         use_matrix = src.on("scale_factor") or src.on("misalignment")
         decay = np.exp(-(t_start_s + 0.5 * sc.dt_s).numpy() / (src.thermal_time_constant_h * 3600.0))
         table, coarse = self._flicker(t_start_s) if src.on("flicker") else (np.zeros((B, 12, 1)), np.zeros(n, np.int64))
-        if self.backend == "compiled":
-            from ..kernels import unmodelled as kernel
-            out = np.empty((B, n, 12))
-            kernel.sensor_errors(use_matrix, self.triad_matrix, u, src.on("scale_factor"), self.sf_a,
-                                 u_abs, src.on("thermal"), self.thermal, decay, src.on("flicker"),
-                                 np.ascontiguousarray(table), coarse, out)
-            planes = out.transpose(0, 2, 1)  # a view: the faults are added on it
-        else:
-            planes = np.zeros((B, 12, n))  # sensor planes; transposed once at the end
-            if use_matrix:
-                # δu = E u per triad: each row a sum of three products, in order
-                for i in range(12):
-                    t, r = divmod(i, 3)
-                    row = planes[:, i]
-                    for c in range(3):
-                        row += self.triad_matrix[:, t, r, c, None] * u[None, 3 * t + c]
-            if src.on("scale_factor"):
-                planes += self.sf_a[:, :, None] * u_abs[None]
-            if src.on("thermal"):
-                planes += self.thermal[:, :, None] * decay[None, None, :]
-            if src.on("flicker"):
-                planes += table[:, :, coarse]
+        out = np.empty((B, n, 12))
+        self.steps.sensor_sums(use_matrix, self.triad_matrix, u, src.on("scale_factor"), self.sf_a,
+                               u_abs, src.on("thermal"), self.thermal, decay, src.on("flicker"),
+                               np.ascontiguousarray(table), coarse, out)
+        planes = out.transpose(0, 2, 1)  # a view: the faults are added on it
         noise = self.noise.next(n, N_CHANNELS)
         self._step_noise = noise
         self._fault_errors(t_start_s.numpy(), noise[..., FAULT], u, planes)
@@ -292,31 +277,9 @@ class UnmodelledErrors:
             beta, beta_dot = self._flexure(t_s.numpy(), self._step_noise[..., FLEX:FLEX + 3])
         # each system's ship attitude carries φ = C_b^n g; system 2's base turned by β adds
         # −C_b^n β to its φ: z_att = φ_1 − φ_2 = C_b^n (g_1 − g_2 + β)
-        if self.backend == "compiled":
-            from ..kernels import unmodelled as kernel
-            kernel.attitude_errors(src.on("gimbal"), angles, self.encoder_bias, res, m_uo, m_ui, r_o,
-                                   self.nonorth, beta is not None,
-                                   beta if beta is not None else np.zeros((B, 3, 1)), c_bn, out)
-        else:
-            body = np.zeros((B, 3, n))  # g_1 − g_2 + β, base (body) axes
-            if src.on("gimbal"):
-                for s, sign in ((0, 1.0), (1, -1.0)):
-                    a, b_ = angles[s, 0], angles[s, 1]
-                    bias = self.encoder_bias[:, s]
-                    e_a = rl.quantise(torch.from_numpy(a[None] + bias[:, :1]), res).numpy() - a[None]
-                    e_b = rl.quantise(torch.from_numpy(b_[None] + bias[:, 1:]), res).numpy() - b_[None]
-                    nu = self.nonorth[:, s]
-                    for r in range(3):
-                        g = e_a * m_uo[s, r] + e_b * m_ui[s, r]
-                        for c in range(3):
-                            g -= nu[:, c, None] * r_o[s, None, :, r, c]
-                        body[:, r] += sign * g
-            if beta is not None:
-                body += beta
-            for r in range(3):
-                plane = out[:, :, r]
-                for c in range(3):
-                    plane += c_bn[None, :, r, c] * body[:, c]
+        self.steps.attitude_sums(src.on("gimbal"), angles, self.encoder_bias, res, m_uo, m_ui, r_o,
+                                 self.nonorth, beta is not None,
+                                 beta if beta is not None else np.zeros((B, 3, 1)), c_bn, out)
         lever = np.asarray(sc.lever_arm_m, dtype=np.float64)
         if beta_dot is not None and lever.any():
             # system 2's lever arm turns with its base: C_b^n (β̇ × r)
@@ -340,6 +303,7 @@ class UnmodelledErrors:
             y1, y2 = self.flex_start[..., 0], self.flex_start[..., 1]  # β_{−1}, β_{−2}
             self.flex_zi = np.stack([a1 * y1 + a2 * y2, a2 * y1], -1)
         from scipy.signal import lfilter  # here: scipy.signal takes 0.75 s to import, and
+
         # every command (and the pipeline without flexure) would pay it at start-up
         dyn, self.flex_zi = lfilter(b, a, x, axis=-1, zi=self.flex_zi)
         last = self.flex_start[..., 0] if self.flex_last is None else self.flex_last
@@ -392,4 +356,103 @@ def any_unmodelled(scenario: Scenario, labels: FaultLabels) -> bool:
     return bool(scenario.realism.sources) or bool((labels.kind_code >= _KIND["sf_step"]).any())
 
 
-__all__ = ["UnmodelledErrors", "any_unmodelled"]
+def sensor_sums_reference(use_matrix, e, u, use_asym, sf_a, u_abs, use_thermal, thermal, decay,
+                          use_flicker, table, coarse, out):
+    """The per-step sums of the sensor sources, on (B, n) planes with elementwise operations
+    only: the reference of :func:`drinsgen.kernels.unmodelled.sensor_errors`, with its
+    arguments.
+
+    Parameters
+    ----------
+    use_matrix : bool
+        Scale factor or misalignment on: δu = E u per triad.
+    e : (B, 4, 3, 3)
+        E, per trajectory and triad.
+    u, u_abs : (12, n)
+        The sensors' inputs and their magnitudes (SI).
+    use_asym : bool;  sf_a : (B, 12)
+        The asymmetric scale factor, × |u|.
+    use_thermal : bool;  thermal : (B, 12);  decay : (n,)
+        The warm-up transient's size and its decay at each step.
+    use_flicker : bool;  table : (B, 12, M);  coarse : (n,) int64
+        The flicker bias per coarse interval and each step's interval.
+    out : (B, n, 12) float64
+        Written: the sum per step and sensor (SI).
+    """
+    B, n = out.shape[0], out.shape[1]
+    planes = np.zeros((B, 12, n))  # sensor planes; transposed once at the end
+    if use_matrix:
+        # δu = E u per triad: each row a sum of three products, in order
+        for i in range(12):
+            t, r = divmod(i, 3)
+            row = planes[:, i]
+            for c in range(3):
+                row += e[:, t, r, c, None] * u[None, 3 * t + c]
+    if use_asym:
+        planes += sf_a[:, :, None] * u_abs[None]
+    if use_thermal:
+        planes += thermal[:, :, None] * decay[None, None, :]
+    if use_flicker:
+        planes += table[:, :, coarse]
+    out[:] = planes.transpose(0, 2, 1)
+
+
+def attitude_sums_reference(use_gimbal, angles, bias, resolution, m_uo, m_ui, r_o, nonorth, use_beta,
+                            beta, c_bn, out):
+    """z_att = C_b^n (g_1 − g_2 + β), the gimbal errors g_s (encoder quantisation and bias,
+    non-orthogonality) and the base flexure β, on (B, n) planes: the reference of
+    :func:`drinsgen.kernels.unmodelled.attitude_errors`, with its arguments.
+
+    Parameters
+    ----------
+    use_gimbal : bool;  angles : (2, 2, n)
+        The encoders' true angles α, β per system (rad).
+    bias : (B, 2, 2);  resolution : float
+        The encoders' biases and resolution (rad).
+    m_uo, m_ui : (2, 3, n);  r_o : (2, n, 3, 3)
+        The directions of the gimbal error terms, mounted (:meth:`UnmodelledErrors.observation_errors`).
+    nonorth : (B, 2, 3)
+        The axes' non-orthogonality ν (rad).
+    use_beta : bool;  beta : (B, 3, n)
+        The flexure β^b (rad).
+    c_bn : (n, 3, 3)
+        C_b^n at the sample times.
+    out : (B, n, 9) float64
+        Its attitude rows 0-2 are added to.
+    """
+    B, n = out.shape[0], out.shape[1]
+    body = np.zeros((B, 3, n))  # g_1 − g_2 + β, base (body) axes
+    if use_gimbal:
+        for s, sign in ((0, 1.0), (1, -1.0)):
+            a, b_ = angles[s, 0], angles[s, 1]
+            enc = bias[:, s]
+            e_a = rl.quantise(torch.from_numpy(a[None] + enc[:, :1]), resolution).numpy() - a[None]
+            e_b = rl.quantise(torch.from_numpy(b_[None] + enc[:, 1:]), resolution).numpy() - b_[None]
+            nu = nonorth[:, s]
+            for r in range(3):
+                g = e_a * m_uo[s, r] + e_b * m_ui[s, r]
+                for c in range(3):
+                    g -= nu[:, c, None] * r_o[s, None, :, r, c]
+                body[:, r] += sign * g
+    if use_beta:
+        body += beta
+    for r in range(3):
+        plane = out[:, :, r]
+        for c in range(3):
+            plane += c_bn[None, :, r, c] * body[:, c]
+
+
+def sensor_sums_compiled(*args):
+    """:func:`sensor_sums_reference` by the kernel :func:`drinsgen.kernels.unmodelled.sensor_errors`."""
+    from ..kernels import unmodelled as kernel
+    kernel.sensor_errors(*args)
+
+
+def attitude_sums_compiled(*args):
+    """:func:`attitude_sums_reference` by the kernel :func:`drinsgen.kernels.unmodelled.attitude_errors`."""
+    from ..kernels import unmodelled as kernel
+    kernel.attitude_errors(*args)
+
+
+__all__ = ["UnmodelledErrors", "any_unmodelled", "sensor_sums_reference", "attitude_sums_reference",
+           "sensor_sums_compiled", "attitude_sums_compiled"]

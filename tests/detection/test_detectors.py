@@ -10,6 +10,7 @@ from drinsgen.detection import AlarmTracker, DetectorInput, DetectorMeta
 from drinsgen.detection.chi2 import Chi2Detector
 from drinsgen.detection.cusum import CusumDetector
 from drinsgen.detection.settings import Chi2Settings, CusumSettings
+from drinsgen.estimation.diagnosis import update_compiled
 from drinsgen.io.definitions import first_passages
 from drinsgen.pipeline import run_shard
 
@@ -73,8 +74,8 @@ def test_the_bayes_detector_reproduces_the_diagnoser():
     settings = DiagnosisSettings(window_s=20.0, confirm_s=30.0, threshold=100.0)
     onset = np.full(B, 401.0)
     t = torch.arange(1, T + 1, dtype=torch.float64)
-    diag = Diagnoser(settings, 1.0, onset, backend="compiled")
-    det = BayesDetector("rnstf_bayes", "rnstf", settings, backend="compiled")
+    diag = Diagnoser(settings, 1.0, onset, step=update_compiled)
+    det = BayesDetector("rnstf_bayes", "rnstf", settings, update_compiled)
     det.reset(DetectorMeta(B, 1.0, SIGMA0))
     tracker = AlarmTracker(onset)
     for k in range(0, T, 128):

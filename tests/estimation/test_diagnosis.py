@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch
+from conftest import stages
 
 from drinsgen.estimation.diagnosis import (
     Diagnoser,
@@ -17,7 +18,7 @@ SETTINGS = DiagnosisSettings(window_s=20.0, confirm_s=30.0, threshold=100.0,
 
 def run(theta, onset=np.inf, settings=SETTINGS, chunk=None, backend="auto", unit=None):
     B, T, _ = theta.shape
-    d = Diagnoser(settings, 1.0, np.full(B, onset), backend=backend)
+    d = Diagnoser(settings, 1.0, np.full(B, onset), step=stages(backend).diagnosis)
     t = torch.arange(1, T + 1, dtype=torch.float64)
     chunk = chunk or T
     ds, stats = [], []

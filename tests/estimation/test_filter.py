@@ -4,9 +4,10 @@
 import numpy as np
 import pytest
 import torch
-from conftest import run_config
+from conftest import run_config, stages
 
 from drinsgen.estimation.filter import StrongTrackingFilter
+from drinsgen.estimation.filter_kernel import navigation_blocks
 from drinsgen.model.nominal import NominalModel
 from drinsgen.truth.error_state import TruthSimulator
 
@@ -18,9 +19,11 @@ def make(rc, B, backend="auto", dtype=torch.float64, variant=None, indices=None)
     settings = replace(rc.filter, variant=variant) if variant else rc.filter
     indices = list(range(B)) if indices is None else list(indices)
     B = len(indices)
-    truth = TruthSimulator(rc.scenario, indices)
+    impl = stages(backend, settings.form, dtype)
+    # the observations from the compiled truth whatever filter is tested
+    truth = TruthSimulator(rc.scenario, indices, steps=stages().truth)
     filt = StrongTrackingFilter(settings, NominalModel(rc.scenario), B, dtype, weights=WEIGHTS,
-                                backend=backend)
+                                form_type=impl.filter)
     return truth, filt
 
 
@@ -66,7 +69,7 @@ def test_compiled_blocks_are_the_transition_in_the_y_basis():
     rc = run_config("duration_h=0.1", "faults=none")
     chunk = next(iter(NominalModel(rc.scenario).chunks()))
     _, filt = make(rc, 2, "compiled")
-    a, g, ptr, col = filt._navigation_blocks(chunk.phi)
+    a, g, ptr, col = navigation_blocks(filt, chunk.phi)
     u = np.zeros((a.shape[0], 18, 30))
     u[:, :9, :9] = u[:, 9:, 9:18] = a
     u[:, :9, 18:24], u[:, :9, 24:] = g[..., 18:24], -g[..., 24:]
@@ -92,7 +95,7 @@ def test_compiled_filter_refuses_a_transition_without_the_joint_structure():
     coupled = chunk.phi.clone()
     coupled[:, 0, 15] = 1e-6  # system 2's attitude error driving system 1's
     with pytest.raises(ValueError, match="blkdiag"):
-        filt._navigation_blocks(coupled)
+        navigation_blocks(filt, coupled)
     with pytest.raises(ValueError, match="blkdiag"):
         filt.run(coupled, torch.zeros(2, coupled.shape[0], 9))
 
@@ -155,7 +158,7 @@ def test_covariance_stays_symmetric_positive_definite_over_72h(dtype):
                     "faults.magnitude=0.3", "sim.chunk_s=3600", f"dtype={dtype}")
     nominal = NominalModel(rc.scenario)
     truth, filt = make(rc, 2, dtype=rc.torch_dtype)
-    assert filt.form == ("covariance" if dtype == "float64" else "square_root")
+    assert filt.form.name == ("covariance" if dtype == "float64" else "square_root")
     for k, chunk in enumerate(nominal.chunks()):
         _, z = truth.step_chunk(chunk)
         out = filt.run(chunk.phi, z)
@@ -274,8 +277,9 @@ def test_estimates_of_the_unseen_sums_stay_at_their_prior(form, tmp_path):
     rc = run_config(*SYNCHRONOUS, "faults.onset_s=5400", "duration_h=3", f"filter.form={form}",
                     output_dir=str(tmp_path))
     nominal = NominalModel(rc.scenario)
-    truth = TruthSimulator(rc.scenario, range(8))
-    filt = StrongTrackingFilter(rc.filter, nominal, 8, torch.float64, weights=normalisation_for(rc))
+    truth = TruthSimulator(rc.scenario, range(8), steps=rc.implementation.truth)
+    filt = StrongTrackingFilter(rc.filter, nominal, 8, torch.float64, weights=normalisation_for(rc),
+                                form_type=rc.implementation.filter)
     common, fading, dph = 0.0, 1.0, 4.8481368e-6
     for chunk in nominal.chunks():
         _, z = truth.step_chunk(chunk, keep_truth=False)

@@ -55,7 +55,7 @@ def _check_state(filt, where):
     assert int(filt.variance_resets.sum()) == 0, f"variance reset {where}"
     x, C = filt.x, filt.C
     assert bool(torch.isfinite(x).all()) and bool(torch.isfinite(C).all()), f"not finite {where}"
-    if filt.form == "square_root":
+    if filt.form.name == "square_root":
         assert float(torch.tril(C, -1).abs().max()) == 0.0, f"U not triangular {where}"
         assert float(torch.diagonal(C, dim1=-2, dim2=-1).min()) > 0.0, f"U singular {where}"
     else:
@@ -77,14 +77,15 @@ def _filter_run(overrides, duration_h, dtype, form, variant, output_dir, replay=
                     *overrides, output_dir=str(output_dir))
     nominal = NominalModel(rc.scenario)
     weights = normalisation_for(rc)  # Λ from the fault-free calibration run, as the pipeline's
-    truth = TruthSimulator(rc.scenario, range(B))
-    filt = StrongTrackingFilter(rc.filter, nominal, B, dtype, weights=weights)
+    truth = TruthSimulator(rc.scenario, range(B), steps=rc.implementation.truth)
+    filt = StrongTrackingFilter(rc.filter, nominal, B, dtype, weights=weights,
+                                form_type=rc.implementation.filter)
     for k, chunk in enumerate(nominal.chunks()):
         _, z = truth.step_chunk(chunk, keep_truth=False)
         if replay and k == 0:  # the first steps twice, as a warm-up that replays them would
             filt.run(chunk.phi[:2], z[:, :2])
         out = filt.run(chunk.phi, z, keep_theta_var=True)
-        where = f"in chunk {k} ({variant}, {dtype}, {filt.form})"
+        where = f"in chunk {k} ({variant}, {dtype}, {filt.form.name})"
         _check_outputs(out, where)
         _check_state(filt, where)
     return filt, out

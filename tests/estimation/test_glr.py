@@ -197,7 +197,7 @@ def test_kalman_gains_are_the_kf_filters_own():
     nominal = NominalModel(rc.scenario)
     from dataclasses import replace
     kf = StrongTrackingFilter(replace(rc.filter, variant="kf", form="covariance"), nominal, 3,
-                              torch.float64, backend="torch")
+                              torch.float64)
     gains = KalmanGains(rc.filter, nominal)
     g = torch.Generator().manual_seed(2)
     for chunk in list(nominal.chunks(max_steps=150))[:2]:
@@ -235,7 +235,7 @@ def test_a_sensor_step_of_the_30_state_model_is_recovered(sensor, magnitude, ind
     sc, B = rc.scenario, 2
     nominal = NominalModel(sc)
     labels = draw_labels(sc.faults, sc.seed, range(B), sc.dt_s)
-    truth = make_truth(sc, range(B), labels=labels)
+    truth = make_truth(sc, range(B), labels=labels, steps=rc.implementation.truth)
     kf = StrongTrackingFilter(replace(rc.filter, variant="kf", form="covariance"), nominal, B,
                               torch.float64)
     gains = KalmanGains(rc.filter, nominal)

@@ -21,7 +21,7 @@ from drinsgen.model.nominal import NominalModel
 from drinsgen.truth.error_state import TruthSimulator
 rc = run_config("duration_h=0.01", "faults=none")
 nominal = NominalModel(rc.scenario)
-TruthSimulator(rc.scenario, range(20)).step_chunk(nominal.chunk(0, 5), keep_truth=False)
+TruthSimulator(rc.scenario, range(20), steps=rc.implementation.truth).step_chunk(nominal.chunk(0, 5), keep_truth=False)
 asm = "\n".join(truth._truth_tile.inspect_asm().values())
 ops = r"v(?:add|sub|mul|div|fmadd\w*|fmsub\w*|fnmadd\w*)"
 print(len(re.findall(ops + r"pd\s+%[yz]mm", asm)), len(re.findall(ops + r"sd\b", asm)))

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 import torch
+from conftest import stages
 
 from drinsgen.model.attitude import attitude_error, skew
 from drinsgen.model.nominal import NominalModel
@@ -63,7 +64,7 @@ def strapdown_navigation_errors(scenario: Scenario, system: int, bias_si: torch.
         torch.as_tensor(initial_errors, dtype=torch.float64)
     c0, v0, p0 = truth_navigation(sc, system, torch.zeros(1, dtype=torch.float64))
     c_start = torch.linalg.matrix_exp(skew(-e0[:, :3])) @ c0
-    sd = StrapdownSystem(B, dt, sc.vertical_damping_period_s, backend)
+    sd = StrapdownSystem(B, dt, sc.vertical_damping_period_s, stages(backend).truth.mechanise)
     sd.start(c_start, v0 + e0[:, 3:6], p0 + e0[:, 6:9])
     n_total = sc.n_steps
     steps_chunk = max(1, int(round(chunk_s / sc.dt_s)))

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import run_config
+from conftest import run_config, stages
 
 from drinsgen.model import earth
 from drinsgen.model.nominal import NominalModel
@@ -20,7 +20,7 @@ DETERMINISTIC = ["imu.noise=false", "imu.gyro_residual_bias_dph=0", "imu.acc_res
 def truth_series(rc, indices=(0,), every=60):
     """True joint error states (B, T, 30) every ``every`` steps, and their times."""
     nominal = NominalModel(rc.scenario)
-    truth = TruthSimulator(rc.scenario, indices)
+    truth = TruthSimulator(rc.scenario, indices, steps=rc.implementation.truth)
     xs, ts = [], []
     for chunk in nominal.chunks():
         x, _ = truth.step_chunk(chunk)
@@ -120,9 +120,9 @@ def test_trajectory_is_bit_identical_alone_in_a_batch_or_another_shard():
     nominal = NominalModel(rc.scenario)
     # trajectory 21: lane 0 of a lone tile, lane 5 of the second tile of a batch of 40 (whose
     # last tile is padded), lane 8 of the first tile of another shard
-    alone = TruthSimulator(rc.scenario, [21])
-    batch = TruthSimulator(rc.scenario, range(40))
-    other_shard = TruthSimulator(rc.scenario, range(13, 30))
+    alone = TruthSimulator(rc.scenario, [21], steps=rc.implementation.truth)
+    batch = TruthSimulator(rc.scenario, range(40), steps=rc.implementation.truth)
+    other_shard = TruthSimulator(rc.scenario, range(13, 30), steps=rc.implementation.truth)
     for chunk in nominal.chunks():
         xa, za = alone.step_chunk(chunk)
         xb, zb = batch.step_chunk(chunk)
@@ -158,8 +158,8 @@ def test_compiled_truth_kernel_reproduces_the_torch_recursion():
     rc = run_config("duration_h=0.25", "faults=single", "faults.onset_s=400",
                     "faults.sensor=gyro2_z", "faults.magnitude=0.1", "sim.chunk_s=300")
     nominal = NominalModel(rc.scenario)
-    fast = TruthSimulator(rc.scenario, range(5), backend="compiled")
-    ref = TruthSimulator(rc.scenario, range(5), backend="torch")
+    fast = TruthSimulator(rc.scenario, range(5), steps=stages("compiled").truth)
+    ref = TruthSimulator(rc.scenario, range(5), steps=stages("torch").truth)
     for chunk in nominal.chunks():
         (xa, za), (xb, zb) = fast.step_chunk(chunk), ref.step_chunk(chunk)
         scale = xb.abs().amax((0, 1)) + 1e-30

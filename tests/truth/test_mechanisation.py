@@ -5,7 +5,7 @@ import math
 
 import pytest
 import torch
-from conftest import run_config
+from conftest import run_config, stages
 
 from drinsgen.model import earth
 from drinsgen.model.attitude import attitude_error, skew
@@ -51,7 +51,7 @@ def cruise():
 
 
 def _system(d, backend):
-    sd = StrapdownSystem(B, DT, d["sc"].vertical_damping_period_s, backend)
+    sd = StrapdownSystem(B, DT, d["sc"].vertical_damping_period_s, stages(backend).truth.mechanise)
     sd.start(*d["start"])
     return sd
 

@@ -18,7 +18,6 @@ from drinsgen.model.units import ARCSEC, DPH, UG
 from drinsgen.truth.mechanisation import dcm_to_quaternion, quaternion_to_dcm
 
 
-
 def error_free_solution(rc, system, imu_rate_hz, velocity_mps):
     """System ``system``'s strapdown errors (1, T, 9) with error-free sensors, checked to stay
     within 0.05″ in attitude, ``velocity_mps`` in velocity and 5 cm horizontally."""
@@ -155,8 +154,8 @@ def test_the_lever_arm_compensated_observation_matches_the_collocated_one():
     from drinsgen.truth.strapdown import StrapdownTruthSimulator
     base = ("duration_h=0.25", "trajectory=cruise", "faults=none", "fidelity=strapdown")
     near, far = run_config(*base), run_config(*base, LEVER)
-    a = StrapdownTruthSimulator(near.scenario, range(3))
-    b = StrapdownTruthSimulator(far.scenario, range(3))
+    a = StrapdownTruthSimulator(near.scenario, range(3), steps=near.implementation.truth)
+    b = StrapdownTruthSimulator(far.scenario, range(3), steps=far.implementation.truth)
     sigma = NominalModel(near.scenario).obs_sigma_si
     worst = torch.zeros(9, dtype=torch.float64)
     for chunk in NominalModel(near.scenario).chunks():

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import run_config
+from conftest import run_config, stages
 from test_error_state import DETERMINISTIC
 
 from drinsgen.model.attitude import attitude_error, axis_rotation, skew
@@ -22,7 +22,8 @@ FLIP_RATE = math.radians(10.0)
 def errors(*overrides, n=4):
     rc = run_config("realism=marine", *overrides)
     sc = rc.scenario
-    return sc, UnmodelledErrors(sc, range(n), draw_labels(sc.faults, sc.seed, range(n), sc.dt_s))
+    return sc, UnmodelledErrors(sc, range(n), draw_labels(sc.faults, sc.seed, range(n), sc.dt_s),
+                                steps=stages().truth)
 
 
 def steps(t0, n):
@@ -108,7 +109,7 @@ def test_symmetric_scale_factor_drives_the_position_error_and_asymmetric_does_no
         rc = run_config("realism=marine", "realism.sources=[scale_factor]",
                         "realism.acc_scale_factor_ppm=0", "realism.acc_scale_asymmetry_ppm=0",
                         "faults=none", "duration_h=2.08", *DETERMINISTIC, *overrides)
-        truth, nominal = make_truth(rc.scenario, [0, 1]), NominalModel(rc.scenario)
+        truth, nominal = make_truth(rc.scenario, [0, 1], steps=rc.implementation.truth), NominalModel(rc.scenario)
         for chunk in nominal.chunks():
             x, _ = truth.step_chunk(chunk)
         return np.abs(x[:, -1, 6:8].numpy()).max() * 6.37e6  # system 1, m
@@ -313,7 +314,8 @@ def test_compiled_truth_equals_the_reference_with_every_source_and_kind():
     idx = list(range(14))
     out = {}
     for backend in ("compiled", "torch"):
-        truth, nominal = make_truth(rc.scenario, idx, backend=backend), NominalModel(rc.scenario)
+        truth = make_truth(rc.scenario, idx, steps=stages(backend).truth)
+        nominal = NominalModel(rc.scenario)
         out[backend] = np.concatenate([truth.step_chunk(c)[1].numpy() for c in nominal.chunks()], 1)
     assert np.isfinite(out["compiled"]).all()
     assert np.abs(out["compiled"] - out["torch"]).max() <= 1e-9 * np.abs(out["torch"]).max()
@@ -323,7 +325,7 @@ def test_unmodelled_errors_do_not_depend_on_batch_or_chunk():
     def z(indices, chunk_s):
         rc = run_config("experiment=realistic", "duration_h=0.4", "faults.onset_window_h=[0.01,0.1]",
                         f"sim.chunk_s={chunk_s}")
-        truth, nominal = make_truth(rc.scenario, indices), NominalModel(rc.scenario)
+        truth, nominal = make_truth(rc.scenario, indices, steps=rc.implementation.truth), NominalModel(rc.scenario)
         return np.concatenate([truth.step_chunk(c)[1].numpy() for c in nominal.chunks()], 1)
     whole = z(list(range(6)), 300)
     part = z([4, 5], 77)
@@ -334,7 +336,7 @@ def test_compiled_sums_equal_the_reference_bit_for_bit():
     rc = run_config("experiment=realistic", "faults.fault_fraction=1", "faults.onset_window_h=[0.01,0.02]")
     sc = rc.scenario
     lab = draw_labels(sc.faults, sc.seed, range(40), sc.dt_s)
-    pair = [UnmodelledErrors(sc, range(40), lab, backend=b) for b in ("torch", "compiled")]
+    pair = [UnmodelledErrors(sc, range(40), lab, steps=stages(b).truth) for b in ("torch", "compiled")]
     z = np.random.default_rng(3).standard_normal((40, 300, 9)) * 1e-5
     for k0 in (0, 300):
         t = steps(k0, 300)
@@ -355,7 +357,7 @@ def test_both_fidelities_take_the_unmodelled_errors_alike():
     def z(fidelity, *more):
         rc = run_config(f"fidelity={fidelity}", "sim.imu_rate_hz=50", "faults=none", "duration_h=0.25",
                         "trajectory=cruise", "realism=marine", *more)
-        truth, nominal = make_truth(rc.scenario, [0, 1]), NominalModel(rc.scenario)
+        truth, nominal = make_truth(rc.scenario, [0, 1], steps=rc.implementation.truth), NominalModel(rc.scenario)
         return np.concatenate([truth.step_chunk(c)[1].numpy() for c in nominal.chunks()], 1)
     change = {f: z(f, sources) - z(f, "realism.sources=[]") for f in ("error_state", "strapdown")}
     for rows in (slice(0, 3), slice(3, 5)):  # attitude, then velocity difference

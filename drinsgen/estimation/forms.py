@@ -1,0 +1,196 @@
+"""What the four implementations of the filter's step share: the chunk loop of the eager
+forms, the fading factor, and the state they carry between chunks.
+
+A filter (:class:`~drinsgen.estimation.filter.StrongTrackingFilter`) holds the model (Φ's
+basis, H, Q, R, P₀, Λ) and one *form*, which owns the state and steps it: P itself
+(:class:`~drinsgen.estimation.covariance_form.CovarianceForm`) or its upper-triangular
+factor U (:class:`~drinsgen.estimation.square_root_form.SquareRootForm`), each written out
+in eager PyTorch (the specification, the test oracle and the GPU path) and compiled
+(:mod:`drinsgen.estimation.filter_kernel`, the door to :mod:`drinsgen.kernels.filter`).
+Which of the four runs is chosen once for a run (:mod:`drinsgen.implementation`); the
+filter never asks again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from ..model.batched import rowdot
+
+
+@dataclass
+class FilterOutput:
+    """Per-step outputs of one chunk (SI, float64)."""
+
+    theta: torch.Tensor  # (B, n, 12) estimated biases in the sensor order, SI
+    residual: torch.Tensor  # (B, n, 9) innovation γ_k, SI
+    fading: torch.Tensor  # (B, n) λ_k
+    theta_var: torch.Tensor | None = None  # (B, n, 12) variance of θ̂ in SI, if asked
+    innovation_var: torch.Tensor | None = None  # (B, n, 9) diagonal of S_k, SI²
+    nis: torch.Tensor | None = None  # (B, n) normalised innovation squared γ_kᵀ S_k⁻¹ γ_k
+
+
+class FilterForm:
+    """One way of carrying P and stepping the filter, bound to one filter.
+
+    Parameters
+    ----------
+    filt : StrongTrackingFilter
+        The filter whose model (h, r, q, the fading's settings, the ceiling) the steps use.
+    p0 : (30, 30) float64
+        P₀ in the filter's scaled y basis.
+    batch : int
+        B, the trajectories filtered at once.
+
+    The state is x (B, 30), C (B, 30, 30) (P, or its factor U) and the fading auxiliaries
+    V (B, m) (None before the first step), in the filter's dtype.
+    """
+
+    #: the form's name, as ``filter.form`` gives it and the shards record it
+    name = ""
+    #: the implementation's backend (:mod:`drinsgen.backend`)
+    backend = "torch"
+    #: this backend's covariance form (the unseen bias sums' recursion runs in it)
+    covariance_form: type = None
+
+    def __init__(self, filt, p0: torch.Tensor, batch: int):
+        self.filter = filt
+        opts = dict(dtype=filt.dtype, device=filt.device)
+        self._x = torch.zeros(batch, 30, **opts)
+        self._C = self.initial(p0).to(filt.dtype).expand(batch, 30, 30).clone()
+        self._V = None
+
+    # The state, read and set through :meth:`release` (a compiled form keeps it in its own
+    # layout between chunks and converts it back first).
+    @property
+    def x(self) -> torch.Tensor:
+        self.release()
+        return self._x
+
+    @x.setter
+    def x(self, value):
+        self.release()
+        self._x = value
+
+    @property
+    def C(self) -> torch.Tensor:
+        self.release()
+        return self._C
+
+    @C.setter
+    def C(self, value):
+        self.release()
+        self._C = value
+
+    @property
+    def V(self) -> torch.Tensor | None:
+        self.release()
+        return self._V
+
+    @V.setter
+    def V(self, value):
+        self.release()
+        self._V = value
+
+    def release(self) -> None:
+        """Bring the state back into tensors (the eager forms hold it there already)."""
+
+    def initial(self, p0: torch.Tensor) -> torch.Tensor:
+        """C for P₀ (30, 30)."""
+        raise NotImplementedError
+
+    def covariance(self, c: torch.Tensor) -> torch.Tensor:
+        """(B, 30, 30) P from the carried C."""
+        raise NotImplementedError
+
+    def step(self, f, x, c, V, z):
+        """One step of the whole batch: x, C, V, γ, λ, diag S, γᵀ S⁻¹ γ (see the forms)."""
+        raise NotImplementedError
+
+    def repair(self, c):
+        """The repairs after an update (the variance ceiling, …): C and diag P."""
+        raise NotImplementedError
+
+    def fading(self, V, gamma, m_diag):
+        """Suboptimal fading factor λ (B,) and the updated V diagonal (eq. 14).
+
+        Parameters
+        ----------
+        V : (B, m) or None
+            The auxiliaries' diagonal before this step (None: the first step).
+        gamma : (B, m)
+            γ_k, the scaled innovation.
+        m_diag : (B, m)
+            diag(H Φ P Φᵀ Hᵀ).
+
+        Returns
+        -------
+        lam : (B,)
+            λ = max(1, tr N / tr M), N = Λ (V − H Q Hᵀ − β R) Λ, M = Λ (H Φ P Φᵀ Hᵀ) Λ.
+        V : (B, m)
+            V_k = (ρ V_{k−1} + γγᵀ) / (1 + ρ), V_1 = γγᵀ (diagonals).
+        """
+        f = self.filter
+        s = f.settings
+        g2 = gamma * gamma
+        V = g2 if V is None else (s.forgetting * V + g2) / (1.0 + s.forgetting)
+        tr_n = rowdot(V - f.hqh - s.weakening * f.r, f.w)
+        tr_m = rowdot(m_diag, f.w)
+        return torch.clamp(tr_n / tr_m, min=1.0), V
+
+    def fading_matrix(self, lam):
+        """(B, 30, 30) S = √λ I + (1 − √λ) Π_E: the fading's square root, λ on every
+        direction but the unseen bias sums (their projector Π_E), which keep 1."""
+        sl = lam.sqrt().view(-1, 1, 1)
+        eye = torch.eye(30, dtype=lam.dtype, device=lam.device)
+        return sl * eye + (1.0 - sl) * self.filter.unseen_projector
+
+    def run(self, phi_si: torch.Tensor, z: torch.Tensor, keep_theta_var: bool) -> FilterOutput:
+        """Filter one chunk of n steps, one eager step after the other.
+
+        Parameters
+        ----------
+        phi_si : (n, 30, 30) float64
+            Φ_k in SI, shared by the batch.
+        z : (B, n, m)
+            The scaled observations, in the filter's dtype.
+        keep_theta_var : bool
+            Also return θ̂'s variances.
+        """
+        filt = self.filter
+        phi = filt.scaled_transition(phi_si)
+        B, n, m = z.shape
+        opts = dict(dtype=filt.dtype, device=filt.device)
+        xs = torch.empty(B, n, 30, **opts)
+        gammas = torch.empty(B, n, m, **opts)
+        fading = torch.ones(B, n, **opts)
+        svar = torch.empty(B, n, m, **opts)
+        nis = torch.empty(B, n, **opts)
+        pd = torch.empty(B, n, 12, **opts) if keep_theta_var else None
+        x, C, V = self.x, self.C, self.V
+        for j in range(n):
+            x, C, V, gamma, lam, svar[:, j], nis[:, j] = self.step(phi[j], x, C, V, z[:, j])
+            C, diag = self.repair(C)
+            xs[:, j] = x
+            gammas[:, j] = gamma
+            if lam is not None:
+                fading[:, j] = lam
+            if keep_theta_var:
+                pd[:, j] = diag[:, filt.theta_index]
+        self.x, self.C, self.V = x, C, V
+        return outputs_si(filt, xs[..., filt.theta_index], gammas, fading, pd, svar, nis)
+
+
+def outputs_si(filt, theta, gammas, fading, pvar, svar, nis) -> FilterOutput:
+    """The scaled outputs of one chunk in float64 SI, in new tensors (the compiled kernel
+    writes them so)."""
+    theta = theta.double() * filt.theta_scale
+    residual = gammas.double() * filt.dz
+    theta_var = pvar.double() * filt.theta_scale ** 2 if pvar is not None else None
+    return FilterOutput(theta, residual, fading.to(torch.float64, copy=True), theta_var,
+                        svar.double() * filt.dz ** 2, nis.double())
+
+
+__all__ = ["FilterOutput", "FilterForm", "outputs_si"]
