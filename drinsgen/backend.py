@@ -9,10 +9,11 @@ path, and at most one compiled CPU kernel (:mod:`drinsgen.kernels`) tested again
 * ``torch``: the eager references (the default on CUDA);
 * ``auto``: ``compiled`` on the CPU, ``torch`` on a GPU.
 
-It is resolved once for a run (:func:`resolve_backend`, called by the configuration),
-logged, and stored in every shard's attributes (``backend``); the stages receive the
-resolved name (a stage constructed on its own, in a script or a test, resolves ``auto``
-with the same function for its device).  The threads follow the backend too
+It is resolved once for a run (:func:`resolve_backend`, called by
+:func:`drinsgen.implementation.implementation` for the configuration), logged, and stored
+in every shard's attributes (``backend``); the stages receive the implementations it
+selects, never the name (a stage built on its own, in a script or a test, is given them
+the same way).  The threads follow the backend too
 (:func:`set_threads`).  The two backends agree to rounding (≈ 10⁻¹²,
 tested per stage), not bit for bit, so the backend is part of what defines a dataset; a
 compiled run keeps the config hash it had before the key existed (0.4.0 made every dataset

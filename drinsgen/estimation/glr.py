@@ -211,7 +211,7 @@ class KalmanGains:
 
     P⁻ = Φ P Φᵀ + Q,  S = H P⁻ Hᵀ + R = L Lᵀ,  K = P⁻ Hᵀ S⁻¹ (Cholesky solves),
     P = P⁻ − K H P⁻, then the filter's variance ceiling and symmetrisation: the
-    recursion of :meth:`StrongTrackingFilter.reference_step` for ``variant='kf'`` in the
+    recursion of :meth:`~drinsgen.estimation.covariance_form.CovarianceForm.step` for ``variant='kf'`` in the
     covariance form, float64, in the filter's scaled sum/difference basis y = T D⁻¹ x, so
     that its K and S are those the ``kf`` filter applies to every trajectory (in float64
     equal to rounding; the float32 square-root form differs from them by its rounding).

@@ -2,11 +2,11 @@
 
 One kernel per stage, each tested against the eager reference it replaces:
 :mod:`.truth` (the error-state truth, against
-:meth:`drinsgen.truth.error_state.TruthSimulator.step_chunk` with ``backend="torch"``),
+:func:`drinsgen.truth.error_state.propagate_reference`),
 :mod:`.filter` (the filter step, against
-:meth:`drinsgen.estimation.filter.StrongTrackingFilter.reference_step`),
+:meth:`drinsgen.estimation.covariance_form.CovarianceForm.step`),
 :mod:`.diagnosis` (against the eager diagnosis), :mod:`.noise` (against the numpy
 Philox reference), :mod:`.strapdown` (the mechanisation).  :mod:`.lanes` and
 :mod:`.elementary` are their shared lane vectors and elementary functions.  Which
-implementation runs is chosen once per run by :mod:`drinsgen.backend`.
+implementation runs is chosen once per run by :mod:`drinsgen.implementation`.
 """
