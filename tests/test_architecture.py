@@ -3,6 +3,7 @@ name of another module, and the kernels are reached through their stage only."""
 
 import ast
 import pathlib
+import re
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 #: a room may import from the rooms listed before it, and from the few top-level modules
@@ -209,3 +210,79 @@ def test_no_stage_resolves_or_branches_on_its_implementation():
                     in ("resolve_backend", "resolve_form"):
                 wrong.append(f"{module}:{node.lineno} calls {node.func.id if hasattr(node.func, 'id') else node.func.attr}")
     assert not wrong, "\n".join(wrong)
+
+
+#: the stages' doors: the modules through which a stage is used by the next one (or by the
+#: top), whose public functions say what each argument is (issue #33)
+DOOR_MODULES = (
+    "drinsgen/backend.py", "drinsgen/implementation.py", "drinsgen/pipeline.py",
+    "drinsgen/truth/__init__.py", "drinsgen/truth/error_state.py", "drinsgen/truth/strapdown.py",
+    "drinsgen/truth/steps.py", "drinsgen/truth/noise.py", "drinsgen/truth/mechanisation.py",
+    "drinsgen/truth/unmodelled.py",
+    "drinsgen/estimation/filter.py", "drinsgen/estimation/forms.py",
+    "drinsgen/estimation/covariance_form.py", "drinsgen/estimation/square_root_form.py",
+    "drinsgen/estimation/filter_kernel.py", "drinsgen/estimation/calibration.py",
+    "drinsgen/estimation/diagnosis.py", "drinsgen/estimation/glr.py",
+    "drinsgen/detection/__init__.py", "drinsgen/detection/base.py", "drinsgen/detection/offline.py",
+    "drinsgen/detection/observations.py", "drinsgen/detection/settings.py",
+    "drinsgen/io/storage.py", "drinsgen/io/data.py", "drinsgen/io/manifest.py",
+    "drinsgen/io/digest.py", "drinsgen/io/definitions.py",
+    "drinsgen/model/nominal.py", "drinsgen/model/scenario.py", "drinsgen/model/attitude.py",
+    "drinsgen/model/batched.py", "drinsgen/model/streams.py",
+)
+#: a numpydoc "Parameters" section: the heading, then its underline
+PARAMETERS_SECTION = re.compile(r"^Parameters\n-{3,}$", re.MULTILINE)
+#: the one accepted shorthand, for a method that overrides a documented base-class method
+SAME_PARAMETERS = re.compile(r"^Parameters as :meth:`[\w.~]+`", re.MULTILINE)
+
+
+def takes_arguments(node: ast.FunctionDef, is_method: bool) -> bool:
+    """Whether ``node`` takes an argument beyond ``self``/``cls`` (a staticmethod has none)."""
+    a = node.args
+    positional = a.posonlyargs + a.args
+    static = any(getattr(d, "id", None) == "staticmethod" for d in node.decorator_list)
+    if is_method and not static and positional:
+        positional = positional[1:]
+    return bool(positional or a.kwonlyargs or a.vararg or a.kwarg)
+
+
+def is_property(node: ast.FunctionDef) -> bool:
+    """A property's getter, setter or deleter (``@property``, ``@cached_property``, ``@x.setter``)."""
+    for d in node.decorator_list:
+        if getattr(d, "id", None) in ("property", "cached_property") \
+                or getattr(d, "attr", None) in ("setter", "deleter", "getter", "cached_property"):
+            return True
+    return False
+
+
+def documents_parameters(*docstrings) -> bool:
+    return any(doc and (PARAMETERS_SECTION.search(doc) or SAME_PARAMETERS.search(doc))
+               for doc in docstrings)
+
+
+def test_the_doors_document_their_parameters():
+    """Every public function of a door, and every public method of a door's public class
+    (``__init__`` and ``__call__`` included; a class may document ``__init__``'s arguments
+    in its own docstring), that takes an argument has a numpydoc "Parameters" section."""
+    wrong = []
+    for rel in DOOR_MODULES:
+        tree = ast.parse((ROOT / rel).read_text())
+        for node in tree.body:
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                if not node.name.startswith("_") and takes_arguments(node, False) \
+                        and not documents_parameters(ast.get_docstring(node)):
+                    wrong.append(f"{rel}:{node.lineno} {node.name}")
+            elif isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
+                for item in node.body:
+                    if not isinstance(item, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                        continue
+                    if item.name.startswith("_") and item.name not in ("__init__", "__call__"):
+                        continue
+                    if is_property(item) or not takes_arguments(item, True):
+                        continue
+                    docs = [ast.get_docstring(item)]
+                    if item.name == "__init__":
+                        docs.append(ast.get_docstring(node))
+                    if not documents_parameters(*docs):
+                        wrong.append(f"{rel}:{item.lineno} {node.name}.{item.name}")
+    assert not wrong, f"{len(wrong)} without a Parameters section:\n" + "\n".join(wrong)
