@@ -33,7 +33,19 @@ _kernel_threads: int | None = None
 
 def resolve_backend(backend: str, device: str = "cpu") -> str:
     """``compiled`` or ``torch`` for ``backend`` (one of :data:`BACKENDS`) on ``device``;
-    a clear error for a name it does not know or a compiled backend on a GPU."""
+    a clear error for a name it does not know or a compiled backend on a GPU.
+
+    Parameters
+    ----------
+    backend : {"auto", "compiled", "torch"}
+        The configured backend; ``auto`` is ``compiled`` on the CPU and ``torch`` elsewhere.
+    device : str
+        The run's device (``"cpu"``, ``"cuda"``, ``"cuda:1"``, ...); only its kind counts.
+
+    Returns
+    -------
+    {"compiled", "torch"}
+    """
     kind = str(device).split(":")[0]
     if backend not in BACKENDS:
         raise ValueError(f"backend: {backend!r}; allowed: {', '.join(BACKENDS)}")
@@ -100,7 +112,13 @@ def kernel_threads() -> int:
 
 def describe(backend: str) -> str:
     """One line for the log: the backend and, for the kernels, Numba's version and the
-    vector width they were built for."""
+    vector width they were built for.
+
+    Parameters
+    ----------
+    backend : {"compiled", "torch"}
+        The resolved backend (:func:`resolve_backend`).
+    """
     if backend != "compiled":
         import torch
         return f"backend torch (eager PyTorch {torch.__version__})"

@@ -63,7 +63,19 @@ def resolve_form(form: str, dtype: torch.dtype) -> str:
     """``covariance`` or ``square_root`` for ``form`` (one of :data:`~drinsgen.estimation.filter.FORMS`)
     in ``dtype``: ``auto`` takes the square-root form in float32, whose 7 digits cannot hold
     the covariance's range (the common modes near their ceiling, the observed differences far
-    below), and the covariance form in float64, where that range fits and which is faster."""
+    below), and the covariance form in float64, where that range fits and which is faster.
+
+    Parameters
+    ----------
+    form : {"auto", "covariance", "square_root"}
+        ``filter.form``.
+    dtype : torch.dtype
+        The filter's arithmetic (``torch.float64`` or ``torch.float32``).
+
+    Returns
+    -------
+    {"covariance", "square_root"}
+    """
     if form not in FORMS:
         raise ValueError(f"filter.form: {form!r}; allowed: {', '.join(FORMS)}")
     if form == "auto":
