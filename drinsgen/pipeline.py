@@ -166,7 +166,17 @@ def _progress(rc: RunConfig, total_h: float, desc: str | None = None):
 
 def filter_variants(rc: RunConfig) -> list[str]:
     """The filter variants the pass runs: the configured one first, then those its other
-    detectors read."""
+    detectors read.
+
+    Parameters
+    ----------
+    rc : RunConfig
+        The run (``filter.variant``, ``detectors``, ``detection``).
+
+    Returns
+    -------
+    list of str: variants of :data:`~drinsgen.estimation.filter.VARIANTS`, each once.
+    """
     out = [rc.filter.variant]
     for name in rc.detectors:
         v = variant_needed(name, rc.detection)
@@ -178,11 +188,32 @@ def filter_variants(rc: RunConfig) -> list[str]:
 def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chunk=None):
     """Simulate, filter, diagnose and run every detector on trajectories ``indices``.
 
-    ``weights``: Λ² per filter variant; ``on_chunk(chunk, x, z, outputs, d)`` sees every chunk
-    (the writer uses it; ``outputs``: the :class:`FilterOutput` per variant).  Returns the
-    configured filter's verdicts (per-sensor scores), per trajectory the number of filter
-    steps that needed a variance reset (0 in float64), and a :class:`DetectorRecord` per
-    detector of :func:`recorded_detectors`."""
+    Parameters
+    ----------
+    rc : RunConfig
+        The run (scenario, filter, diagnosis, detectors, store, dtype, device, implementation).
+    indices : sequence of int
+        The B trajectories' indices in the split (their random streams).
+    labels : FaultLabels
+        The B trajectories' fault labels, in the order of ``indices``.
+    weights : dict of str to (9,) float64
+        Λ² per filter variant of :func:`filter_variants` (:func:`normalisation_for`).
+    on_chunk : callable, optional
+        ``on_chunk(chunk, x, z, outputs, d)``, called after every chunk of n steps (the
+        writer uses it): the nominal chunk, the true error state x (B, n, 30) (or None
+        without ``store.truth``), the observations z (B, n, 9) (SI), the
+        :class:`~drinsgen.estimation.forms.FilterOutput` per variant and the configured
+        filter's decision function d (B, n, 12).
+
+    Returns
+    -------
+    verdicts : Verdicts
+        The configured filter's modified-Bayes verdicts (per-sensor scores), shapes (B,).
+    resets : (B,) int
+        Per trajectory, the filter steps that needed a variance reset (0 in float64).
+    records : list of DetectorRecord
+        One per detector of :func:`recorded_detectors`, in that order.
+    """
     sc = rc.scenario
     nominal = NominalModel(sc, rc.device)
     truth = make_truth(sc, indices, device=rc.device, labels=labels, steps=rc.implementation.truth)
@@ -251,19 +282,51 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
 def recorded_detectors(rc: RunConfig) -> list[str]:
     """The detectors whose records a shard stores under ``/detectors``: ``rc.detectors``, and
     the configured filter's modified-Bayes test first when they do not name it (the paper's
-    detector always has its record, with the per-interval maxima the scorer reads)."""
+    detector always has its record, with the per-interval maxima the scorer reads).
+
+    Parameters
+    ----------
+    rc : RunConfig
+        The run (``detectors``, ``filter.variant``).
+
+    Returns
+    -------
+    list of str: detector names.
+    """
     primary = f"{rc.filter.variant}_bayes"
     return list(rc.detectors) if primary in rc.detectors else [primary, *rc.detectors]
 
 
 def stored_times(rc: RunConfig) -> np.ndarray:
-    """(T,) the stored sample times (s): every ``store.every_s``, each its interval's end."""
+    """(T,) the stored sample times (s): every ``store.every_s``, each its interval's end.
+
+    Parameters
+    ----------
+    rc : RunConfig
+        The run (``store.every_s``, ``scenario.n_steps`` and ``dt_s``).
+
+    Returns
+    -------
+    (T,) float64: t_j = j · stride · dt_s for j = 1 … n_steps // stride (s).
+    """
     stride = store_strides(rc)[0]
     return (np.arange(1, rc.scenario.n_steps // stride + 1) * stride) * rc.scenario.dt_s
 
 
 def store_strides(rc: RunConfig) -> tuple[int, int]:
-    """Filter steps per stored sample of the series and of the observations."""
+    """Filter steps per stored sample of the series and of the observations.
+
+    Parameters
+    ----------
+    rc : RunConfig
+        The run (``store.every_s``, ``store.z_every_s``, ``scenario.dt_s``).
+
+    Returns
+    -------
+    (stride, z_stride) : tuple of int
+        round(every_s / dt_s) and round(z_every_s / dt_s) (``z_every_s`` defaults to
+        ``every_s``).
+    """
     dt = rc.scenario.dt_s
     z_every = rc.store.z_every_s if rc.store.z_every_s is not None else rc.store.every_s
     return int(round(rc.store.every_s / dt)), int(round(z_every / dt))
@@ -273,7 +336,20 @@ def side_information(sc, t_s: np.ndarray) -> dict[str, np.ndarray]:
     """What else the navigation computer knows at the observation times ``t_s`` (T,): each
     system's encoder angles (T, 2, 2) (deg; [system, outer/inner]) and the ship's nominal
     motion, its position (T, 3) (latitude, longitude in deg, height in m), velocity (T, 3)
-    (ENU, m/s) and body rate (T, 3) (ω_nb^b, deg/s).  Shared by every trajectory."""
+    (ENU, m/s) and body rate (T, 3) (ω_nb^b, deg/s).  Shared by every trajectory.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario (its rotation scheme, the systems' offsets, the ship's motion).
+    t_s : (T,) float64
+        Observation times since the start of navigation (s).
+
+    Returns
+    -------
+    dict of str to ndarray
+        The four arrays, keyed by their dataset paths in the shard (``observations/…``).
+    """
     t = torch.as_tensor(t_s, dtype=torch.float64)
     angles = [torch.stack(sc.rotation.encoder_angles(t - sc.offsets_s[k]), -1) for k in (0, 1)]
     nav = sc.motion.sample(t)
@@ -290,7 +366,18 @@ def with_unseen_bias_sums(rc: RunConfig) -> RunConfig:
     configuration as ``filter.unseen_bias_sums`` when there are any, and so in the data
     hash: they are found from the nominal model, once per shard, and change the data of
     the configurations that have them (synchronous rotation).  None with the default
-    rotation offset: such a configuration keeps its hash."""
+    rotation offset: such a configuration keeps its hash.
+
+    Parameters
+    ----------
+    rc : RunConfig
+        The run (its scenario, filter settings, device and the filter's form type).
+
+    Returns
+    -------
+    RunConfig: ``rc`` itself, or a copy whose ``resolved["filter"]`` names the unseen sums
+    (``gyro_x`` … ``acc_z``).
+    """
     if all(v == "kf" for v in filter_variants(rc)):
         return rc
     unseen = unseen_bias_sums(NominalModel(rc.scenario, rc.device), rc.filter,
@@ -306,7 +393,24 @@ def with_unseen_bias_sums(rc: RunConfig) -> RunConfig:
 
 
 def run_shard(rc: RunConfig) -> ShardResult:
-    """Generate (or skip, if complete for the same config) one shard file."""
+    """Generate (or skip, if complete for the same config) one shard file.
+
+    Parameters
+    ----------
+    rc : RunConfig
+        The run: the shard (``shard``, ``indices``), where it goes (``output_dir``) and
+        everything :func:`run_batch` needs; trajectories go ``batch_size`` at a time.
+
+    Returns
+    -------
+    ShardResult: the file, whether it was skipped, the counts of runs, faults, confirmed
+    alarms and correct diagnoses, and the generation time (s).
+
+    Raises
+    ------
+    FileExistsError
+        A shard of another configuration, or an unreadable file, is at the shard's path.
+    """
     rc = with_unseen_bias_sums(rc)
     os.makedirs(rc.output_dir, exist_ok=True)
     path = os.path.join(rc.output_dir, shard_filename(rc.shard))
