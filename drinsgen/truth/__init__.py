@@ -27,7 +27,28 @@ def make_truth(scenario: Scenario, indices, namespace: int = DATASET, device="cp
                labels: FaultLabels | None = None, *, steps: TruthSteps):
     """The truth simulator of the scenario's fidelity (``error_state`` or ``strapdown``)
     for the trajectories ``indices`` (global indices), its stages run by ``steps``
-    (:class:`~drinsgen.truth.steps.TruthSteps`, the run's choice)."""
+    (:class:`~drinsgen.truth.steps.TruthSteps`, the run's choice).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario; ``scenario.fidelity`` picks the simulator.
+    indices : sequence of int
+        The B trajectories' global indices (their random streams).
+    namespace : int
+        The random namespace (:data:`~drinsgen.model.streams.DATASET`, or the calibration's;
+        outside the dataset's namespace the trajectories are fault-free).
+    device : str or torch.device
+        Where the tensors live.
+    labels : FaultLabels, optional
+        The trajectories' fault labels; drawn from the scenario's fault design when None.
+    steps : TruthSteps
+        The implementation of each stage (keyword only).
+
+    Returns
+    -------
+    TruthSimulator or StrapdownTruthSimulator
+    """
     if scenario.fidelity == "strapdown":
         from .strapdown import StrapdownTruthSimulator
         return StrapdownTruthSimulator(scenario, indices, namespace, device, labels, steps=steps)

@@ -34,6 +34,23 @@ class TruthSimulator:
     """True error states and observations for trajectories ``indices`` (global indices).
 
     The truth is always propagated in float64 (it is cheap); the filter may run in float32.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario (IMU errors, initial errors, observation noise, faults, seed).
+    indices : sequence of int
+        The B trajectories' global indices: each draws its IMU errors, initial navigation
+        errors and noise from its own streams.
+    namespace : int
+        The random namespace (:data:`~drinsgen.model.streams.DATASET` or the
+        calibration's); outside the dataset's namespace the trajectories are fault-free.
+    device : str or torch.device
+        Where the tensors live.
+    labels : FaultLabels, optional
+        The B trajectories' fault labels; drawn from the fault design when None.
+    steps : TruthSteps
+        The implementation of each stage (keyword only).
     """
 
     def __init__(self, scenario: Scenario, indices, namespace: int = DATASET, device="cpu",
@@ -72,32 +89,79 @@ class TruthSimulator:
 
         Parameters
         ----------
-        nominal : the chunk's :class:`~drinsgen.model.nominal.NominalChunk` (Φ_k, times)
-        keep_truth : False when the caller needs z only: the compiled kernel then does not
-            write x_true (72 MB a chunk at B = 1000) and None is returned for it
+        nominal : NominalChunk
+            The chunk's Φ_k (n, 30, 30) and times t_s (n,) (s).
+        keep_truth : bool
+            False when the caller needs z only: the compiled kernel then does not write
+            x_true (72 MB a chunk at B = 1000) and None is returned for it.
 
-        Returns ``(x_true, z)``: the true joint error state (B, n, 30) and the observation
-        (B, n, 9) at t_{k0+1} … t_{k0+n}, SI, float64."""
+        Returns
+        -------
+        x_true : (B, n, 30) float64 or None
+            The true joint error state at t_{k0+1} … t_{k0+n}, SI.
+        z : (B, n, 9) float64
+            The observations as the navigation computer gets them, SI.
+        """
         x_true, z = self.steps.propagate(self, nominal, keep_truth)
         return x_true, self.observed(z, nominal.t_s)
 
     def extra_errors(self, t_s: torch.Tensor) -> torch.Tensor | float:
-        """The unmodelled sensor errors (B, n, 12) over the steps ending at ``t_s`` (SI), or 0."""
+        """The unmodelled sensor errors over the steps ending at ``t_s``, or 0.
+
+        Parameters
+        ----------
+        t_s : (n,) float64
+            The steps' end times (s); each error is that of the step [t − dt, t].
+
+        Returns
+        -------
+        (B, n, 12) float64 in SI (rad/s, m/s²), or 0.0 without unmodelled sources.
+        """
         if self.unmodelled is None:
             return 0.0
         return torch.from_numpy(self.unmodelled.sensor_errors(t_s.cpu() - self.s.dt_s)).to(self.device)
 
     def observed(self, z: torch.Tensor, t_s: torch.Tensor) -> torch.Tensor:
-        """z as the navigation computer gets it (:meth:`UnmodelledErrors.observe`)."""
+        """z as the navigation computer gets it (:meth:`UnmodelledErrors.observe`).
+
+        Parameters
+        ----------
+        z : (B, n, 9) float64
+            The modelled observations H x + v (SI).
+        t_s : (n,) float64
+            Their times (s).
+
+        Returns
+        -------
+        (B, n, 9) float64: ``z`` itself without unmodelled sources.
+        """
         if self.unmodelled is None:
             return z
         return torch.from_numpy(self.unmodelled.observe(z.cpu().numpy(), t_s.cpu())).to(z.device)
 
     def sensor_errors(self, t_s: torch.Tensor, noise: torch.Tensor):
-        """The sensors' errors over one chunk from its standard-normal draws (B, n, 33):
-        the biases at t_{k+1} (residual + Gauss-Markov instability + fault) and over each
-        step k (B, n, 12), the white-noise increments (B, n, 12) and the observation noise
-        (B, n, 9), all SI.  Advances the instability state."""
+        """The sensors' errors over one chunk from its standard-normal draws.  Advances the
+        instability state g_{k+1} = a g_k + q w_k (first-order Gauss-Markov).
+
+        Parameters
+        ----------
+        t_s : (n,) float64
+            The steps' end times t_{k+1} (s), for the fault biases.
+        noise : (B, n, 33) float64
+            Standard normals per step: 12 for the instability, 12 for the white noise,
+            9 for the observation noise, in that order.
+
+        Returns
+        -------
+        bias_seq : (B, n, 12) float64
+            The biases at t_{k+1}: residual + Gauss-Markov instability + fault (SI).
+        bias_prev : (B, n, 12) float64
+            The biases over each step k (those at t_k).
+        white : (B, n, 12) float64
+            The white-noise increments over each step (rad, m/s).
+        obs_noise : (B, n, 9) float64
+            The observation noise v_k (SI).
+        """
         B, n = noise.shape[0], noise.shape[1]
         gm_noise = noise[..., :_N_GM] * self.gm_q
         white = noise[..., _N_GM:_N_GM + _N_WHITE] * self.white
@@ -162,8 +226,23 @@ def propagate_compiled(sim: TruthSimulator, nominal: NominalChunk, keep_truth: b
     :func:`drinsgen.kernels.truth.truth_chunk`, which draws the normals itself (those the
     noise streams would give next) and forms the fault biases, as
     :class:`drinsgen.truth.noise.NoiseStreams` and :func:`drinsgen.model.faults.fault_bias`
-    do.  Parameters and returns as :func:`propagate_reference`; with ``keep_truth`` False
-    x_true is not written and None is returned for it."""
+    do.
+
+    Parameters
+    ----------
+    sim : TruthSimulator
+        The simulator, whose state (navigation errors, biases, noise streams) advances in
+        place.
+    nominal : NominalChunk
+        The chunk's Φ_k (n, 30, 30) and times t_s (n,).
+    keep_truth : bool
+        False: x_true is not written (the kernel skips it) and None is returned for it.
+
+    Returns
+    -------
+    x_true : (B, n, 30) float64 or None
+    z : (B, n, 9) float64, before the unmodelled observation errors.
+    """
     from ..kernels import truth as kernel
     first_normal = sim.noise.take(nominal.t_s.shape[0], N_NOISE_CHANNELS)
     B, n = len(sim.indices), nominal.t_s.shape[0]
