@@ -22,6 +22,17 @@ class NoiseStreams:
     so the call after next overwrites it (a fresh array of tens of MB per chunk would cost
     its first-touch page faults every chunk).  The number of channels must stay the same
     from call to call (it fixes which normal is which step's).
+
+    Parameters
+    ----------
+    seed : int
+        The scenario's seed.
+    indices : sequence of int
+        The B trajectories' global indices.
+    namespace : int
+        The random namespace (:data:`~drinsgen.model.streams.DATASET` or the calibration's).
+    stream : str
+        The stream's name within each trajectory's streams (:func:`noise_key`).
     """
 
     def __init__(self, seed: int, indices, namespace: int = DATASET, stream: str = "noise"):
@@ -45,7 +56,19 @@ class NoiseStreams:
 
     def take(self, n_steps: int, n_channels: int) -> int:
         """Claim the next ``n_steps`` steps without drawing them (a kernel that draws its own
-        normals does that): returns the number of the first of their normals."""
+        normals does that).
+
+        Parameters
+        ----------
+        n_steps : int
+            Steps claimed.
+        n_channels : int
+            Normals per step (the same for every call of a stream).
+
+        Returns
+        -------
+        int: the number of the first of their normals, step · n_channels.
+        """
         if self._channels is not None and n_channels != self._channels:
             raise ValueError(f"noise: {n_channels} channels asked, the stream has {self._channels}")
         self._channels = n_channels
@@ -92,7 +115,17 @@ def compiled_normals(keys: np.ndarray, first: int, out: np.ndarray) -> None:
 
 def reference_normals(keys: np.ndarray, first: int, out: np.ndarray) -> None:
     """:func:`compiled_normals` by the numpy reference
-    :func:`drinsgen.model.streams.standard_normals_reference`."""
+    :func:`drinsgen.model.streams.standard_normals_reference`.
+
+    Parameters
+    ----------
+    keys : (B, 4) uint32
+        The trajectories' key words (:func:`~drinsgen.model.streams.noise_key`).
+    first : int
+        The number of the first normal.
+    out : (B, k) float64
+        Written in place.
+    """
     out[:] = standard_normals_reference(keys, first, out.shape[1])
 
 __all__ = ["NoiseStreams", "compiled_normals", "reference_normals"]

@@ -97,6 +97,22 @@ class StrapdownTruthSimulator(TruthSimulator):
     calibrated lever arm (:meth:`_to_reference`).  ``x_true`` holds the
     strapdown navigation errors (solution minus truth) and the sensor biases, in the joint
     30-state order, like the error-state truth.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario (``imu_rate_hz``, ``vertical_damping_period_s``, the systems' mounting
+        and lever arms, and all :class:`TruthSimulator` reads).
+    indices : sequence of int
+        The B trajectories' global indices.
+    namespace : int
+        The random namespace (:data:`~drinsgen.model.streams.DATASET` or the calibration's).
+    device : str or torch.device
+        Where the outputs go; the simulation itself runs on the CPU.
+    labels : FaultLabels, optional
+        The B trajectories' fault labels; drawn from the fault design when None.
+    steps : TruthSteps
+        The implementation of each stage (keyword only): the normals and the mechanisation.
     """
 
     def __init__(self, scenario: Scenario, indices, namespace: int = DATASET, device="cpu",
@@ -120,6 +136,24 @@ class StrapdownTruthSimulator(TruthSimulator):
             self.systems.append(sd)
 
     def step_chunk(self, nominal, keep_truth: bool = True):  # the truth is always formed
+        """Mechanise both systems over one chunk of n filter steps (``per_step`` IMU samples
+        each) and form the observations from their solutions.
+
+        Parameters
+        ----------
+        nominal : NominalChunk
+            The chunk: its first step k0 and times t_s (n,) (s); Φ_k is not used.
+        keep_truth : bool
+            Ignored: the truth is formed anyway (it is the solutions' error).
+
+        Returns
+        -------
+        x_true : (B, n, 30) float64
+            The strapdown navigation errors (solution minus truth) and the sensor biases,
+            in the joint 30-state order, SI.
+        z : (B, n, 9) float64
+            The observations formed from the two solutions, SI.
+        """
         sc = self.s
         n = nominal.t_s.shape[0]
         noise = torch.from_numpy(self.noise.next(n, N_NOISE_CHANNELS, self.steps.normals))
