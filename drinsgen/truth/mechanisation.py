@@ -48,7 +48,17 @@ from ..model.error_model import vertical_damping_gains
 
 def dcm_to_quaternion(c: torch.Tensor) -> torch.Tensor:
     """(…, 3, 3) rotation matrices → (…, 4) unit quaternions [q0, q1, q2, q3], q0 ≥ 0
-    (Shepperd's method: the largest of the four candidates, no loss of precision)."""
+    (Shepperd's method: the largest of the four candidates, no loss of precision).
+
+    Parameters
+    ----------
+    c : (…, 3, 3) float64
+        Rotation matrices (orthonormal, determinant 1).
+
+    Returns
+    -------
+    (…, 4) float64: q with C(q) = c (:func:`quaternion_to_dcm`), q0 ≥ 0.
+    """
     tr = c[..., 0, 0] + c[..., 1, 1] + c[..., 2, 2]
     cand = torch.stack([1 + tr, 1 + 2 * c[..., 0, 0] - tr, 1 + 2 * c[..., 1, 1] - tr,
                         1 + 2 * c[..., 2, 2] - tr], -1)
@@ -68,7 +78,17 @@ def dcm_to_quaternion(c: torch.Tensor) -> torch.Tensor:
 
 
 def quaternion_to_dcm(q: torch.Tensor) -> torch.Tensor:
-    """(…, 4) unit quaternions → (…, 3, 3) C(q) (vector rotation, C v = q ⊗ v ⊗ q*)."""
+    """(…, 4) unit quaternions → (…, 3, 3) C(q) (vector rotation, C v = q ⊗ v ⊗ q*).
+
+    Parameters
+    ----------
+    q : (…, 4) float64
+        Unit quaternions [q0, q1, q2, q3], scalar first.
+
+    Returns
+    -------
+    (…, 3, 3) float64
+    """
     q0, q1, q2, q3 = q.unbind(-1)
     return torch.stack([
         torch.stack([q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2 * (q1 * q2 - q0 * q3),
@@ -80,7 +100,17 @@ def quaternion_to_dcm(q: torch.Tensor) -> torch.Tensor:
 
 
 def quaternion_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """(…, 4) Hamilton product a ⊗ b, so that C(a ⊗ b) = C(a) C(b)."""
+    """(…, 4) Hamilton product a ⊗ b, so that C(a ⊗ b) = C(a) C(b).
+
+    Parameters
+    ----------
+    a, b : (…, 4) float64
+        Quaternions [q0, q1, q2, q3], scalar first (broadcast against each other).
+
+    Returns
+    -------
+    (…, 4) float64
+    """
     a0, a1, a2, a3 = a.unbind(-1)
     b0, b1, b2, b3 = b.unbind(-1)
     return torch.stack([a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
@@ -91,7 +121,17 @@ def quaternion_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 def rotation_vector_to_quaternion(r: torch.Tensor) -> torch.Tensor:
     """(…, 3) rotation vector r (rad) → (…, 4) unit quaternion [cos(|r|/2), sin(|r|/2) r/|r|]
-    (series 1 − |r|²/8, ½ − |r|²/48 below |r| = 10⁻⁸ rad), so that C = exp(r×)."""
+    (series 1 − |r|²/8, ½ − |r|²/48 below |r| = 10⁻⁸ rad), so that C = exp(r×).
+
+    Parameters
+    ----------
+    r : (…, 3) float64
+        Rotation vectors (rad).
+
+    Returns
+    -------
+    (…, 4) float64
+    """
     x, y, z = r.unbind(-1)
     a2 = x * x + y * y + z * z
     a = torch.sqrt(a2)
@@ -247,6 +287,17 @@ class StrapdownSystem:
         self.quat = self.vel = self.pos = None  # (B, 4), (B, 3), (B, 3) float64 tensors
 
     def start(self, c_sn, v, pos):
+        """Set the initial solution (each broadcast to the batch and copied).
+
+        Parameters
+        ----------
+        c_sn : (B, 3, 3) or (3, 3) float64
+            C_s^n, the IMU's attitude.
+        v : (B, 3) or (3,) float64
+            Velocity (m/s, E, N, U).
+        pos : (B, 3) or (3,) float64
+            [L (rad), λ (rad), h (m)].
+        """
         f64 = lambda t: torch.as_tensor(t, dtype=torch.float64)  # noqa: E731
         own = lambda t, k: t.expand(self.B, k).clone(  # noqa: E731
             memory_format=torch.contiguous_format)  # the solution's own memory
@@ -254,8 +305,36 @@ class StrapdownSystem:
         self.vel, self.pos = own(f64(v), 3), own(f64(pos), 3)
 
     def run(self, dtheta, dv, bias, steps_per_out: int, h_gauge, noise=None):
-        """``h_gauge`` (n/2,) or a number: the depth gauge's height at this IMU (m) at the
-        middle of every two-sample update."""
+        """Advance the solutions over n IMU samples (by ``self.mechanise``, the run's choice).
+
+        Parameters
+        ----------
+        dtheta, dv : (n, 3) float64 array or tensor
+            Ideal angle (rad) and velocity (m/s) increments in the sensor axes, shared by the
+            batch, n = n_out · steps_per_out.
+        bias : (B, n_out, 6) float64
+            Gyro drift (rad/s) and accelerometer bias (m/s²) over each output step.
+        steps_per_out : int
+            Samples per output step (even: two samples form one update).
+        h_gauge : (n/2,) float64 or float
+            The depth gauge's height at this IMU (m) at the middle of every two-sample update.
+        noise : (B, n, 6) float64, optional
+            Increments (rad, m/s) added to every sample; none if None.
+
+        Returns
+        -------
+        c_sn : (B, n_out, 3, 3) float64
+            C_s^n at the end of every output step.
+        v : (B, n_out, 3) float64
+            Velocity (m/s, E, N, U).
+        pos : (B, n_out, 3) float64
+            [L (rad), λ (rad), h (m)].
+
+        Raises
+        ------
+        ValueError
+            ``dtheta`` has not n_out · steps_per_out samples, or ``steps_per_out`` is odd.
+        """
         n_out = bias.shape[1]
         if dtheta.shape[0] != n_out * steps_per_out or steps_per_out % 2:
             raise ValueError("strapdown: need n_out·steps_per_out increments, steps_per_out even")
@@ -264,7 +343,33 @@ class StrapdownSystem:
 
 def mechanise_eager(sd: StrapdownSystem, dtheta, dv, bias, steps_per_out: int, h_gauge, noise):
     """:meth:`StrapdownSystem.run` by the eager reference :func:`mechanise_reference`
-    (its state tensors advanced in place)."""
+    (its state tensors advanced in place).
+
+    Parameters
+    ----------
+    sd : StrapdownSystem
+        The solutions (state, dt, damping gains), advanced in place.
+    dtheta, dv : (n, 3) float64 array or tensor
+        Ideal angle (rad) and velocity (m/s) increments in the sensor axes, shared by the
+        batch, n = n_out · steps_per_out.
+    bias : (B, n_out, 6) float64
+        Gyro drift (rad/s) and accelerometer bias (m/s²) over each output step.
+    steps_per_out : int
+        Samples per output step (even: two samples form one update).
+    h_gauge : (n/2,) float64 or float
+        The depth gauge's height at this IMU (m) at the middle of every two-sample update.
+    noise : (B, n, 6) float64, optional
+        Increments (rad, m/s) added to every sample; none if None.
+
+    Returns
+    -------
+    c_sn : (B, n_out, 3, 3) float64
+        C_s^n at the end of every output step.
+    v : (B, n_out, 3) float64
+        Velocity (m/s, E, N, U).
+    pos : (B, n_out, 3) float64
+        [L (rad), λ (rad), h (m)].
+    """
     def f64(t):  # a read-only array (a broadcast bias) is copied, not shared
         if isinstance(t, np.ndarray) and not t.flags.writeable:
             t = np.array(t)
@@ -278,7 +383,33 @@ def mechanise_eager(sd: StrapdownSystem, dtheta, dv, bias, steps_per_out: int, h
 
 def mechanise_compiled(sd: StrapdownSystem, dtheta, dv, bias, steps_per_out: int, h_gauge, noise):
     """:meth:`StrapdownSystem.run` by the kernel :func:`drinsgen.kernels.strapdown.mechanise`
-    (the same numbers to rounding; the state tensors' memory updated in place)."""
+    (the same numbers to rounding; the state tensors' memory updated in place).
+
+    Parameters
+    ----------
+    sd : StrapdownSystem
+        The solutions (state, dt, damping gains), advanced in place.
+    dtheta, dv : (n, 3) float64 array or tensor
+        Ideal angle (rad) and velocity (m/s) increments in the sensor axes, shared by the
+        batch, n = n_out · steps_per_out.
+    bias : (B, n_out, 6) float64
+        Gyro drift (rad/s) and accelerometer bias (m/s²) over each output step.
+    steps_per_out : int
+        Samples per output step (even: two samples form one update).
+    h_gauge : (n/2,) float64 or float
+        The depth gauge's height at this IMU (m) at the middle of every two-sample update.
+    noise : (B, n, 6) float64, optional
+        Increments (rad, m/s) added to every sample; none if None.
+
+    Returns
+    -------
+    c_sn : (B, n_out, 3, 3) float64
+        C_s^n at the end of every output step.
+    v : (B, n_out, 3) float64
+        Velocity (m/s, E, N, U).
+    pos : (B, n_out, 3) float64
+        [L (rad), λ (rad), h (m)].
+    """
     n_out = bias.shape[1]
     f64 = lambda t: np.ascontiguousarray(  # noqa: E731
         t.numpy() if isinstance(t, torch.Tensor) else t, np.float64)
