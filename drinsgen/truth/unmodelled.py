@@ -66,6 +66,8 @@ class UnmodelledErrors:
         The batch's faults (those of an unmodelled kind are applied here).
     namespace : int
         The random namespace (:mod:`drinsgen.model.streams`).
+    steps : TruthSteps
+        Whose ``sensor_sums`` and ``attitude_sums`` run the per-step sums.
     """
 
     def __init__(self, scenario: Scenario, indices, labels: FaultLabels, namespace: int = DATASET,
@@ -154,15 +156,41 @@ class UnmodelledErrors:
             self.schedule[b] = np.asarray(toggles)
 
     def fault_active(self, b: int, t_s: np.ndarray) -> np.ndarray:
-        """(n,) bool: whether run ``b``'s intermittent fault or spike is on at ``t_s``."""
+        """Whether run ``b``'s intermittent fault or spike is on at ``t_s``: an odd number of
+        its schedule's toggles (on, off, on, …) lie at or before t.
+
+        Parameters
+        ----------
+        b : int
+            The run's row in the batch (one with an intermittent or spike fault).
+        t_s : (n,) float64
+            Times since the start of navigation (s).
+
+        Returns
+        -------
+        (n,) bool
+        """
         return np.searchsorted(self.schedule[b], t_s, side="right") % 2 == 1
 
     # ------------------------------------------------------------------ sensor errors
     def inputs(self, t_start_s: torch.Tensor):
-        """Each system's true sensor inputs over the steps starting at ``t_start_s`` (n,):
-        the step means of u and of |u| per sensor (n, 12), ω_is^s (rad/s) then f^s (m/s²),
-        in the sensor order, by the midpoint rule on ``substeps`` points (flips start and
-        stop on whole seconds, so a step never holds a change of sign)."""
+        """Each system's true sensor inputs over the steps starting at ``t_start_s``: the
+        step means of u and of |u| per sensor, ω_is^s (rad/s) then f^s (m/s²), in the sensor
+        order, by the midpoint rule on ``scenario.substeps`` points (flips start and stop on
+        whole seconds, so a step never holds a change of sign).
+
+        Parameters
+        ----------
+        t_start_s : (n,) float64
+            The steps' start times t_k (s).
+
+        Returns
+        -------
+        u_mean : (n, 12) float64
+            The mean of u over each step [t_k, t_k + dt].
+        u_abs_mean : (n, 12) float64
+            The mean of |u|.
+        """
         sc, n, m = self.s, t_start_s.shape[0], self.s.substeps
         frac = (torch.arange(m, dtype=torch.float64) + 0.5) / m
         t = (t_start_s.unsqueeze(1) + frac.unsqueeze(0) * sc.dt_s).reshape(-1)
@@ -174,12 +202,24 @@ class UnmodelledErrors:
         return u.mean(1), u.abs().mean(1)
 
     def sensor_errors(self, t_start_s: torch.Tensor) -> np.ndarray:
-        """(B, n, 12) float64: the added rate / specific force of every sensor over each step
-        starting at ``t_start_s`` (n,), IMU axes, SI (see the module docstring).
+        """The added rate / specific force of every sensor over each step (see the module
+        docstring): the sources (scale factor, misalignment, asymmetry, thermal transient,
+        flicker) plus the unmodelled fault kinds.  Draws the chunk's per-step noise, which
+        :meth:`observation_errors` and :meth:`observe` then use.
 
         Computed sensor by sensor on (B, n) planes with elementwise operations only (no
         matrix product, whose summation order a library may choose by shape), so a
-        trajectory's numbers depend neither on the batch nor on the chunk."""
+        trajectory's numbers depend neither on the batch nor on the chunk.
+
+        Parameters
+        ----------
+        t_start_s : (n,) float64
+            The steps' start times t_k (s), consecutive.
+
+        Returns
+        -------
+        (B, n, 12) float64: IMU axes, sensor order, rad/s and m/s².
+        """
         src, sc = self.src, self.s
         B, n = len(self.indices), t_start_s.shape[0]
         need_inputs = src.on("scale_factor") or src.on("misalignment") or any(
@@ -246,9 +286,20 @@ class UnmodelledErrors:
 
     # ------------------------------------------------------------------ observation
     def observation_errors(self, t_s: torch.Tensor) -> np.ndarray:
-        """(B, n, 9) float64: what the gimbal and flexure sources add to z at the sample
-        times ``t_s`` (n,) (needs this chunk's :meth:`sensor_errors` first: its noise).
-        Elementwise on (B, n) planes, like :meth:`sensor_errors`."""
+        """What the gimbal and flexure sources add to z at the sample times: in the attitude
+        rows z_att = C_b^n (g_1 − g_2 + β), and with a lever arm C_b^n (β̇ × r) in the
+        velocity rows.  Needs this chunk's :meth:`sensor_errors` first (its noise drives
+        the flexure).  Elementwise on (B, n) planes, like :meth:`sensor_errors`.
+
+        Parameters
+        ----------
+        t_s : (n,) float64
+            The sample times t_{k+1} (s).
+
+        Returns
+        -------
+        (B, n, 9) float64: SI (rad, m/s; zero in the rows no source reaches).
+        """
         src, sc = self.src, self.s
         B, n = len(self.indices), t_s.shape[0]
         out = np.zeros((B, n, 9))
@@ -323,9 +374,22 @@ class UnmodelledErrors:
         return dyn, beta_dot
 
     def observe(self, z: np.ndarray, t_s: torch.Tensor) -> np.ndarray:
-        """z (B, n, 9) as the navigation computer gets it: plus the observation errors, then
-        its data faults (an outlier replaces one component by itself ± ``outlier_sigma`` σ;
-        a lost epoch is delivered as the last one, held).  Returns a new array."""
+        """z as the navigation computer gets it: plus the observation errors, then its data
+        faults (an outlier replaces one component by itself ± ``outlier_sigma`` σ; a lost
+        epoch is delivered as the last one, held).  Needs this chunk's
+        :meth:`sensor_errors` first.
+
+        Parameters
+        ----------
+        z : (B, n, 9) float64
+            The modelled observations H x + v at ``t_s`` (SI); not changed.
+        t_s : (n,) float64
+            Their times t_{k+1} (s).
+
+        Returns
+        -------
+        (B, n, 9) float64: a new array.
+        """
         src = self.src
         z = z + self.observation_errors(t_s)
         if src.on("data"):
@@ -352,7 +416,15 @@ class UnmodelledErrors:
 
 
 def any_unmodelled(scenario: Scenario, labels: FaultLabels) -> bool:
-    """Whether the batch has any unmodelled source on or an unmodelled fault."""
+    """Whether the batch has any unmodelled source on or an unmodelled fault.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``realism.sources``.
+    labels : FaultLabels
+        The batch's faults (their ``kind_code``).
+    """
     return bool(scenario.realism.sources) or bool((labels.kind_code >= _KIND["sf_step"]).any())
 
 
@@ -370,12 +442,22 @@ def sensor_sums_reference(use_matrix, e, u, use_asym, sf_a, u_abs, use_thermal, 
         E, per trajectory and triad.
     u, u_abs : (12, n)
         The sensors' inputs and their magnitudes (SI).
-    use_asym : bool;  sf_a : (B, 12)
+    use_asym : bool
+        The asymmetric scale factor on.
+    sf_a : (B, 12)
         The asymmetric scale factor, × |u|.
-    use_thermal : bool;  thermal : (B, 12);  decay : (n,)
-        The warm-up transient's size and its decay at each step.
-    use_flicker : bool;  table : (B, 12, M);  coarse : (n,) int64
-        The flicker bias per coarse interval and each step's interval.
+    use_thermal : bool
+        The warm-up transient on.
+    thermal : (B, 12)
+        The warm-up transient's size (SI).
+    decay : (n,)
+        Its decay exp(−t / τ) at each step's middle.
+    use_flicker : bool
+        The flicker bias on.
+    table : (B, 12, M)
+        The flicker bias per coarse interval (SI).
+    coarse : (n,) int64
+        Each step's interval in ``table``.
     out : (B, n, 12) float64
         Written: the sum per step and sensor (SI).
     """
@@ -405,15 +487,24 @@ def attitude_sums_reference(use_gimbal, angles, bias, resolution, m_uo, m_ui, r_
 
     Parameters
     ----------
-    use_gimbal : bool;  angles : (2, 2, n)
+    use_gimbal : bool
+        The gimbal sources on.
+    angles : (2, 2, n)
         The encoders' true angles α, β per system (rad).
-    bias : (B, 2, 2);  resolution : float
-        The encoders' biases and resolution (rad).
-    m_uo, m_ui : (2, 3, n);  r_o : (2, n, 3, 3)
-        The directions of the gimbal error terms, mounted (:meth:`UnmodelledErrors.observation_errors`).
+    bias : (B, 2, 2)
+        The encoders' biases (rad).
+    resolution : float
+        The encoders' resolution (rad).
+    m_uo, m_ui : (2, 3, n)
+        The mounted directions of the outer and inner encoder errors' terms
+        (:meth:`UnmodelledErrors.observation_errors`).
+    r_o : (2, n, 3, 3)
+        M R_o(α), which turns the non-orthogonality's term.
     nonorth : (B, 2, 3)
         The axes' non-orthogonality ν (rad).
-    use_beta : bool;  beta : (B, 3, n)
+    use_beta : bool
+        The flexure on.
+    beta : (B, 3, n)
         The flexure β^b (rad).
     c_bn : (n, 3, 3)
         C_b^n at the sample times.
@@ -443,13 +534,25 @@ def attitude_sums_reference(use_gimbal, angles, bias, resolution, m_uo, m_ui, r_
 
 
 def sensor_sums_compiled(*args):
-    """:func:`sensor_sums_reference` by the kernel :func:`drinsgen.kernels.unmodelled.sensor_errors`."""
+    """:func:`sensor_sums_reference` by the kernel :func:`drinsgen.kernels.unmodelled.sensor_errors`.
+
+    Parameters
+    ----------
+    *args
+        The 13 arguments of :func:`sensor_sums_reference`, in its order (``out`` written).
+    """
     from ..kernels import unmodelled as kernel
     kernel.sensor_errors(*args)
 
 
 def attitude_sums_compiled(*args):
-    """:func:`attitude_sums_reference` by the kernel :func:`drinsgen.kernels.unmodelled.attitude_errors`."""
+    """:func:`attitude_sums_reference` by the kernel :func:`drinsgen.kernels.unmodelled.attitude_errors`.
+
+    Parameters
+    ----------
+    *args
+        The 12 arguments of :func:`attitude_sums_reference`, in its order (``out`` added to).
+    """
     from ..kernels import unmodelled as kernel
     kernel.attitude_errors(*args)
 
