@@ -19,10 +19,23 @@ class CovarianceForm(FilterForm):
     name = "covariance"
 
     def initial(self, p0: torch.Tensor) -> torch.Tensor:
+        """P₀ itself.
+
+        Parameters
+        ----------
+        p0 : (30, 30) float64
+            P₀ in the filter's scaled y basis.
+        """
         return p0
 
     def covariance(self, c: torch.Tensor) -> torch.Tensor:
-        """P itself: the filter's own."""
+        """P itself: the filter's own.
+
+        Parameters
+        ----------
+        c : (B, 30, 30)
+            The carried P.
+        """
         return c
 
     def step(self, f, x, P, V, z):

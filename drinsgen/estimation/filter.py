@@ -441,7 +441,20 @@ class StrongTrackingFilter:
         return self.form.covariance(self.C)
 
     def scaled_transition(self, phi_si: torch.Tensor, dtype=None) -> torch.Tensor:
-        """Φ_y = T D⁻¹ Φ D Tᵀ, (n, 30, 30) in ``dtype`` (default: the filter's)."""
+        """Φ_y = T D⁻¹ Φ D Tᵀ: the transition in the filter's scaled y basis (D the states'
+        scales, T the sum-difference basis of the two systems).
+
+        Parameters
+        ----------
+        phi_si : (n, 30, 30) float64
+            Φ_k in SI, in the joint-state order.
+        dtype : torch.dtype, optional
+            The result's dtype; default the filter's.
+
+        Returns
+        -------
+        (n, 30, 30): Φ_y.
+        """
         phi_s = phi_si.to(self.device) * self.d.unsqueeze(0) / self.d.unsqueeze(1)
         return (self.t @ phi_s @ self.t.T).to(dtype or self.dtype)
 

@@ -98,19 +98,68 @@ class FilterForm:
         """Bring the state back into tensors (the eager forms hold it there already)."""
 
     def initial(self, p0: torch.Tensor) -> torch.Tensor:
-        """C for P₀ (30, 30)."""
+        """The carried C for P₀: P₀ itself, or its upper-triangular factor.
+
+        Parameters
+        ----------
+        p0 : (30, 30) float64
+            P₀ in the filter's scaled y basis.
+
+        Returns
+        -------
+        (30, 30): C.
+        """
         raise NotImplementedError
 
     def covariance(self, c: torch.Tensor) -> torch.Tensor:
-        """(B, 30, 30) P from the carried C."""
+        """P from the carried C.
+
+        Parameters
+        ----------
+        c : (B, 30, 30)
+            The carried C (P, or U with P = U Uᵀ).
+
+        Returns
+        -------
+        (B, 30, 30): P in the scaled y basis.
+        """
         raise NotImplementedError
 
     def step(self, f, x, c, V, z):
-        """One step of the whole batch: x, C, V, γ, λ, diag S, γᵀ S⁻¹ γ (see the forms)."""
+        """One step of the whole batch (eqs. 13-14 and the Kalman update; see the forms).
+
+        Parameters
+        ----------
+        f : (30, 30)
+            Φ_y, the transition in the scaled y basis.
+        x : (B, 30)
+            The state estimate.
+        c : (B, 30, 30)
+            The carried C (P or U).
+        V : (B, m) or None
+            The fading auxiliaries' diagonal, None before the first step.
+        z : (B, m)
+            The scaled observation.
+
+        Returns
+        -------
+        x, C, V after the update, the innovation γ (B, m), the fading factor λ (B,) (None
+        for the plain Kalman filter), diag S (B, m) and γᵀ S⁻¹ γ (B,).
+        """
         raise NotImplementedError
 
     def repair(self, c):
-        """The repairs after an update (the variance ceiling, …): C and diag P."""
+        """The repairs after an update (the variance ceiling, …).
+
+        Parameters
+        ----------
+        c : (B, 30, 30)
+            The updated C.
+
+        Returns
+        -------
+        C : (B, 30, 30) and diag P (B, 30).
+        """
         raise NotImplementedError
 
     def fading(self, V, gamma, m_diag):
@@ -141,8 +190,19 @@ class FilterForm:
         return torch.clamp(tr_n / tr_m, min=1.0), V
 
     def fading_matrix(self, lam):
-        """(B, 30, 30) S = √λ I + (1 − √λ) Π_E: the fading's square root, λ on every
-        direction but the unseen bias sums (their projector Π_E), which keep 1."""
+        """S = √λ I + (1 − √λ) Π_E: the fading's square root, λ on every direction but the
+        unseen bias sums (their projector Π_E), which keep 1; S Φ P Φᵀ S replaces
+        λ Φ P Φᵀ of eq. 13.
+
+        Parameters
+        ----------
+        lam : (B,)
+            The fading factors λ ≥ 1.
+
+        Returns
+        -------
+        (B, 30, 30): S.
+        """
         sl = lam.sqrt().view(-1, 1, 1)
         eye = torch.eye(30, dtype=lam.dtype, device=lam.device)
         return sl * eye + (1.0 - sl) * self.filter.unseen_projector
@@ -158,6 +218,12 @@ class FilterForm:
             The scaled observations, in the filter's dtype.
         keep_theta_var : bool
             Also return θ̂'s variances.
+
+        Returns
+        -------
+        FilterOutput
+            The chunk's outputs in float64 SI (:func:`outputs_si`); the state (x, C, V)
+            carries over to the next chunk.
         """
         filt = self.filter
         phi = filt.scaled_transition(phi_si)
@@ -185,7 +251,29 @@ class FilterForm:
 
 def outputs_si(filt, theta, gammas, fading, pvar, svar, nis) -> FilterOutput:
     """The scaled outputs of one chunk in float64 SI, in new tensors (the compiled kernel
-    writes them so)."""
+    writes them so): θ̂ = D_θ θ̂_y, γ = D_z γ_y, and the variances by the squares.
+
+    Parameters
+    ----------
+    filt : StrongTrackingFilter
+        The filter (``theta_scale`` (12,), ``dz`` (m,)).
+    theta : (B, n, 12)
+        θ̂ in the scaled basis, sensor order.
+    gammas : (B, n, m)
+        The scaled innovations.
+    fading : (B, n)
+        λ_k.
+    pvar : (B, n, 12) or None
+        θ̂'s scaled variances, if kept.
+    svar : (B, n, m)
+        diag S_k, scaled.
+    nis : (B, n)
+        γ_kᵀ S_k⁻¹ γ_k (dimensionless, the same in any basis).
+
+    Returns
+    -------
+    FilterOutput
+    """
     theta = theta.double() * filt.theta_scale
     residual = gammas.double() * filt.dz
     theta_var = pvar.double() * filt.theta_scale ** 2 if pvar is not None else None

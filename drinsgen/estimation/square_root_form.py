@@ -28,7 +28,8 @@ def upper_triangular_factor(a: torch.Tensor) -> torch.Tensor:
 
     Parameters
     ----------
-    a : (B, n, k) with k ≥ n
+    a : (B, n, k), k ≥ n
+        The pre-array.
 
     Returns
     -------
@@ -62,11 +63,28 @@ class SquareRootForm(FilterForm):
     covariance_form = CovarianceForm
 
     def initial(self, p0: torch.Tensor) -> torch.Tensor:
+        """U₀, upper triangular with U₀ U₀ᵀ = P₀ (:func:`upper_cholesky`).
+
+        Parameters
+        ----------
+        p0 : (30, 30) float64
+            P₀ in the filter's scaled y basis.
+        """
         return upper_cholesky(p0)
 
     def covariance(self, c: torch.Tensor) -> torch.Tensor:
         """U Uᵀ formed in float64 (the product in float32 would round the smallest
-        variances away, 13 decades below the largest)."""
+        variances away, 13 decades below the largest), symmetrised.
+
+        Parameters
+        ----------
+        c : (B, 30, 30)
+            The carried U.
+
+        Returns
+        -------
+        (B, 30, 30) float64: P.
+        """
         c = c.double()
         p = c @ c.transpose(-1, -2)
         return 0.5 * (p + p.transpose(-1, -2))
