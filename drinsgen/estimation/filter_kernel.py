@@ -127,8 +127,22 @@ class _Compiled:
         raise NotImplementedError
 
     def run(self, phi_si, z, keep_theta_var) -> FilterOutput:
-        """The chunk in one call of the compiled kernel (state converted to lane tiles);
-        Parameters as :meth:`FilterForm.run <drinsgen.estimation.forms.FilterForm.run>`."""
+        """The chunk in one call of the compiled kernel (state converted to lane tiles).
+
+        Parameters
+        ----------
+        phi_si : (n, 30, 30) float64
+            Φ_k in SI, shared by the batch.
+        z : (B, n, m)
+            The scaled observations, in the filter's dtype.
+        keep_theta_var : bool
+            Also return θ̂'s variances.
+
+        Returns
+        -------
+        FilterOutput
+            In float64 SI, as the eager form's (:func:`~drinsgen.estimation.forms.outputs_si`).
+        """
         import numba
 
         from ..kernels import filter as fk
@@ -165,17 +179,56 @@ class CompiledCovariance(_Compiled, CovarianceForm):
     """The covariance form, its chunk loop in :func:`drinsgen.kernels.filter.run_tiles`."""
 
     def transition(self, phi_si):
+        """The blocks of Φ_y the covariance kernel uses (:func:`navigation_blocks`), as a
+        :class:`~drinsgen.kernels.filter.Transition`.
+
+        Parameters
+        ----------
+        phi_si : (n, 30, 30) float64
+            Φ_k in SI.
+
+        Returns
+        -------
+        (Transition, numpy dtype): the transition and the filter's numpy dtype.
+        """
         from ..kernels import filter as fk
         tr = fk.Transition(*navigation_blocks(self.filter, phi_si))
         return tr, tr.A.dtype.type
 
     def call(self, tr, model, z, state, first, out):
+        """One call of :func:`drinsgen.kernels.filter.run_tiles` over the chunk.
+
+        Parameters
+        ----------
+        tr : Transition
+            The chunk's transition (:meth:`transition`).
+        model : FilterModel
+            The kernel's constants (:meth:`kernel_model`).
+        z : (B, n, m) ndarray
+            The scaled observations in the filter's dtype, C-contiguous.
+        state : FilterState
+            x, C and V in lane tiles, advanced in place.
+        first : bool
+            Whether the chunk's first step is the filter's first (V starts from γγᵀ, eq. 14).
+        out : FilterOutputs
+            The per-step outputs, written in float64 SI.
+        """
         from ..kernels import filter as fk
         fk.run_tiles(tr, model, z, state, first, out)
 
 
 class CompiledSquareRoot(_Compiled, SquareRootForm):
-    """The square-root form, its chunk loop in :func:`drinsgen.kernels.filter.run_tiles_sqrt`."""
+    """The square-root form, its chunk loop in :func:`drinsgen.kernels.filter.run_tiles_sqrt`.
+
+    Parameters
+    ----------
+    filt : StrongTrackingFilter
+        The filter whose model the steps use.
+    p0 : (30, 30) float64
+        P₀ in the filter's scaled y basis.
+    batch : int
+        B, the trajectories filtered at once.
+    """
 
     covariance_form = CompiledCovariance
 
@@ -188,7 +241,17 @@ class CompiledSquareRoot(_Compiled, SquareRootForm):
         blocks of :func:`navigation_blocks` (so both forms filter with the same numbers),
         their nonzero columns (unions over the chunk) and the Householder sweep's lists for
         that pattern (:func:`drinsgen.kernels.filter.householder_lists`, found once per
-        pattern), as a :class:`~drinsgen.kernels.filter.SqrtTransition`."""
+        pattern), as a :class:`~drinsgen.kernels.filter.SqrtTransition`.
+
+        Parameters
+        ----------
+        phi_si : (n, 30, 30) float64
+            Φ_k in SI.
+
+        Returns
+        -------
+        (SqrtTransition, numpy dtype): the transition and the filter's numpy dtype.
+        """
         from ..kernels import filter as fk
         filt = self.filter
         a, g, _, _ = navigation_blocks(filt, phi_si)
@@ -210,6 +273,24 @@ class CompiledSquareRoot(_Compiled, SquareRootForm):
         return tr, tr.F.dtype.type
 
     def call(self, tr, model, z, state, first, out):
+        """One call of :func:`drinsgen.kernels.filter.run_tiles_sqrt` over the chunk (with
+        the driven states and Q^½'s diagonal).
+
+        Parameters
+        ----------
+        tr : SqrtTransition
+            The chunk's transition (:meth:`transition`).
+        model : FilterModel
+            The kernel's constants (:meth:`kernel_model`).
+        z : (B, n, m) ndarray
+            The scaled observations in the filter's dtype, C-contiguous.
+        state : FilterState
+            x, C and V in lane tiles, advanced in place.
+        first : bool
+            Whether the chunk's first step is the filter's first (V starts from γγᵀ, eq. 14).
+        out : FilterOutputs
+            The per-step outputs, written in float64 SI.
+        """
         from ..kernels import filter as fk
         filt = self.filter
         np_dtype = tr.F.dtype.type
