@@ -29,12 +29,34 @@ from .filter import OBS_SCALE, FilterSettings, StrongTrackingFilter
 def calibrate_normalisation(nominal: NominalModel, truth, settings: FilterSettings,
                             dtype=torch.float64, device="cpu", form_type=None,
                             on_chunk=None) -> np.ndarray:
-    """(9,) weights Λ_i² for the rnstf variant, from the residuals of the plain Kalman filter
-    over the fault-free calibration trajectories that ``truth`` simulates along ``nominal``
-    (both built for the calibration's duration by the caller; the residuals are all this
-    function sees of them).  ``form_type``: the filter's form (the run's,
-    :class:`~drinsgen.estimation.forms.FilterForm`; default the eager covariance form).
-    ``on_chunk(n_steps)`` is called after every chunk (progress)."""
+    """Weights Λ_i² = 1 / mean(γ_i²) for the rnstf variant (eqs. 15-18), from the residuals
+    of the plain Kalman filter over the fault-free calibration trajectories that ``truth``
+    simulates along ``nominal`` (both built for the calibration's duration by the caller;
+    the residuals are all this function sees of them), the first ``calibration_skip_h``
+    hours left out.
+
+    Parameters
+    ----------
+    nominal : NominalModel
+        The nominal model over the calibration's duration (its chunks' Φ_k).
+    truth : TruthSimulator
+        The calibration trajectories' truth (B = ``len(truth.indices)``), fault-free.
+    settings : FilterSettings
+        The filter's settings (its variant is replaced by ``kf``; ``calibration_skip_h``).
+    dtype : torch.dtype
+        The filter's arithmetic.
+    device : str or torch.device
+        Where the filter runs.
+    form_type : type, optional
+        The filter's form (the run's, :class:`~drinsgen.estimation.forms.FilterForm`);
+        default the eager covariance form.
+    on_chunk : callable, optional
+        ``on_chunk(n_steps)``, called after every chunk (progress).
+
+    Returns
+    -------
+    (9,) float64: Λ², in the filter's scaled units (γ / ``OBS_SCALE``).
+    """
     filt = StrongTrackingFilter(replace(settings, variant="kf"), nominal, len(truth.indices),
                                 dtype, device, form_type=form_type or CovarianceForm)
     dz = torch.as_tensor(OBS_SCALE, dtype=torch.float64, device=device)

@@ -219,7 +219,25 @@ class Confirmation:
 
 
 class Diagnoser:
-    """Streaming modified-Bayes FDD over chunks of estimates θ̂ (B, n, 12) in deg/h and µg."""
+    """Streaming modified-Bayes FDD over chunks of estimates θ̂ (B, n, 12) in deg/h and µg
+    (eqs. 21-27).
+
+    Parameters
+    ----------
+    settings : DiagnosisSettings
+        The window, confirmation time, thresholds h_i and σ_0 (per sensor, deg/h and µg).
+    dt_s : float
+        The estimates' sample interval (s): N = max(2, round(window_s / dt_s)) and
+        M = round(confirm_s / dt_s).
+    onset_s : (B,) float64
+        The fault onsets (s; NaN: none), for the pre- and post-onset verdicts and scores.
+        The evaluation's split only: the decision itself never reads them.
+    device : str or torch.device
+        Where the state lives.
+    step : callable
+        The update's implementation, :func:`update_reference` or :func:`update_compiled`
+        (keyword only).
+    """
 
     def __init__(self, settings: DiagnosisSettings, dt_s: float, onset_s: np.ndarray,
                  device="cpu", *, step):
@@ -258,15 +276,23 @@ class Diagnoser:
         self.statistic = None
 
     def update(self, theta: torch.Tensor, t_s: torch.Tensor, unit: torch.Tensor | None = None) -> torch.Tensor:
-        """Consume one chunk of estimates; returns the diagnosis function d (B, n, 12).
+        """Consume one chunk of estimates (by :attr:`step`).
 
         Parameters
         ----------
-        theta : (B, n, 12) the bias estimates θ̂, sensor order, in deg/h and µg, or such
-            that θ̂ / unit is (the pipeline passes the filter's SI estimates with
-            ``unit = sensor_unit_si``, and the compiled update divides as it reads them)
-        t_s : (n,) the samples' times (s)
-        unit : (12,) or None, see ``theta``"""
+        theta : (B, n, 12)
+            The bias estimates θ̂, sensor order, in deg/h and µg, or such that θ̂ / unit is
+            (the pipeline passes the filter's SI estimates with ``unit = sensor_unit_si``,
+            and the compiled update divides as it reads them).
+        t_s : (n,) float64
+            The samples' times (s).
+        unit : (12,) or None
+            The estimates' unit, see ``theta`` (None: already deg/h and µg).
+
+        Returns
+        -------
+        (B, n, 12) float64: the diagnosis function d_k(i) (eq. 24).
+        """
         return self.step(self, theta, t_s, unit)
 
     @property
@@ -283,7 +309,23 @@ class Diagnoser:
 
 def update_reference(dg: Diagnoser, theta: torch.Tensor, t_s: torch.Tensor, unit=None) -> torch.Tensor:
     """:meth:`Diagnoser.update` in eager PyTorch, written as the equations read: the
-    specification of :func:`update_compiled`.  Parameters and returns as there."""
+    specification of :func:`update_compiled`.
+
+    Parameters
+    ----------
+    dg : Diagnoser
+        The diagnoser, whose histories, alarm state, verdicts and scores advance.
+    theta : (B, n, 12)
+        The bias estimates θ̂, sensor order, in deg/h and µg, or such that θ̂ / unit is.
+    t_s : (n,) float64
+        The samples' times (s).
+    unit : (12,) or None
+        The estimates' unit (None: already deg/h and µg).
+
+    Returns
+    -------
+    (B, n, 12) float64: d_k(i) (eq. 24; 0 until N estimates exist).
+    """
     if unit is not None:
         theta = theta / unit.to(theta.device)
     # time last: every sliding operation then runs over contiguous memory
@@ -324,7 +366,23 @@ def update_reference(dg: Diagnoser, theta: torch.Tensor, t_s: torch.Tensor, unit
 
 def update_compiled(dg: Diagnoser, theta: torch.Tensor, t_s: torch.Tensor, unit=None) -> torch.Tensor:
     """The same update in one call of :func:`drinsgen.kernels.diagnosis.diagnose_chunk`,
-    which advances the histories in place."""
+    which advances the histories in place (CPU).
+
+    Parameters
+    ----------
+    dg : Diagnoser
+        The diagnoser, whose histories, alarm state, verdicts and scores advance.
+    theta : (B, n, 12)
+        The bias estimates θ̂, sensor order, in deg/h and µg, or such that θ̂ / unit is.
+    t_s : (n,) float64
+        The samples' times (s).
+    unit : (12,) or None
+        The estimates' unit (None: already deg/h and µg).
+
+    Returns
+    -------
+    (B, n, 12) float64: d_k(i) (eq. 24; 0 until N estimates exist).
+    """
     from ..kernels import diagnosis as kernel
     th = np.ascontiguousarray(theta.cpu().numpy(), dtype=np.float64)
     B, n, _ = th.shape
@@ -345,7 +403,24 @@ def update_compiled(dg: Diagnoser, theta: torch.Tensor, t_s: torch.Tensor, unit=
 
 
 def latch(events, window_sum, t, flag, sensor, time):
-    """Record the first event of every trajectory that has none yet (in place)."""
+    """Record the first event of every trajectory that has none yet (in place): its time
+    and the isolated sensor argmax_i Σ_k(i) (eq. 27).
+
+    Parameters
+    ----------
+    events : (B, n) bool
+        The events of the chunk (a confirmed alarm state, possibly restricted).
+    window_sum : (B, 12, n) float64
+        Σ_k(i), d summed over the confirmation window ending at k.
+    t : (n,) float64
+        The samples' times (s).
+    flag : (B,) bool
+        Whether a trajectory has its event; set.
+    sensor : (B,) int64
+        The isolated sensor; written where new.
+    time : (B,) float64
+        The event's time (s); written where new.
+    """
     new = events.any(1) & ~flag
     if not bool(new.any()):
         return
