@@ -272,7 +272,17 @@ class KalmanGains:
 def bias_signatures(kf: StrongTrackingFilter) -> torch.Tensor:
     """(30, 12) the jump directions of the 12 sensors' biases in the filter's y basis, in the
     sensor order of :data:`drinsgen.model.sensors.SENSORS`: a unit step of the scaled bias
-    state (0.001 °/h for a gyro, 1 µg for an accelerometer; :data:`filter.STATE_SCALE`)."""
+    state (0.001 °/h for a gyro, 1 µg for an accelerometer; :data:`filter.STATE_SCALE`).
+
+    Parameters
+    ----------
+    kf : StrongTrackingFilter
+        The filter whose y basis (``theta_index``, the 12 bias states' rows) is meant.
+
+    Returns
+    -------
+    (30, 12) float64: column i the unit vector of sensor i's scaled bias state.
+    """
     f = torch.zeros(30, 12, dtype=torch.float64)
     f[kf.theta_index.cpu(), torch.arange(12)] = 1.0
     return f
@@ -283,7 +293,21 @@ def chi2_threshold(false_alarm_per_h: float, dt_s: float, n_hypotheses: int) -> 
     hour: each l is χ²₁ for a fixed onset and direction, and by the union bound over the
     n_hypotheses tested per step and the 3600/dt_s steps of an hour,
     P(exceedance in an hour) ≤ (3600/dt_s) · n_hypotheses · P(χ²₁ > h).  Conservative: the
-    hypotheses of one step, and consecutive steps, are strongly correlated."""
+    hypotheses of one step, and consecutive steps, are strongly correlated.
+
+    Parameters
+    ----------
+    false_alarm_per_h : float
+        The allowed exceedances of a no-jump run per hour (> 0, < 3600 / dt_s).
+    dt_s : float
+        The interval between tests (s).
+    n_hypotheses : int
+        The hypotheses (onset × direction) tested per step.
+
+    Returns
+    -------
+    float: h = F⁻¹_{χ²₁}(1 − α), α = false_alarm_per_h · dt_s / 3600 / n_hypotheses.
+    """
     from scipy.stats import chi2
     alpha = false_alarm_per_h * dt_s / 3600.0 / n_hypotheses
     if not 0 < alpha < 1:
