@@ -32,9 +32,30 @@ from .settings import DETECTORS, IN_PASS, OFFLINE_ONLY, VARIANT_OF, DetectionSet
 
 def make_detector(name: str, detection: DetectionSettings, diagnosis: DiagnosisSettings,
                   diagnosis_step=update_reference):
-    """The built-in detector ``name`` (one of :data:`IN_PASS`) with its settings;
-    ``diagnosis_step``: the modified-Bayes update a Bayes detector computes d with when its
-    input brings none (the run's, :mod:`drinsgen.implementation`)."""
+    """The built-in detector ``name`` (one of :data:`IN_PASS`) with its settings.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`IN_PASS`: a modified-Bayes test (``<variant>_bayes``), ``chi2``,
+        ``cusum`` or ``glr``.
+    detection : DetectionSettings
+        The detectors' settings (``chi2``, ``cusum``, ``glr``).
+    diagnosis : DiagnosisSettings
+        The modified-Bayes test's settings.
+    diagnosis_step : callable
+        The modified-Bayes update a Bayes detector computes d with when its input brings
+        none (the run's, :mod:`drinsgen.implementation`).
+
+    Returns
+    -------
+    Detector
+
+    Raises
+    ------
+    ValueError
+        ``name`` is not a built-in detector.
+    """
     if name in VARIANT_OF:
         return BayesDetector(name, VARIANT_OF[name], diagnosis, diagnosis_step)
     if name == "chi2":
@@ -47,7 +68,19 @@ def make_detector(name: str, detection: DetectionSettings, diagnosis: DiagnosisS
 
 
 def variant_needed(name: str, detection: DetectionSettings) -> str:
-    """The filter variant whose outputs detector ``name`` reads."""
+    """The filter variant whose outputs detector ``name`` reads.
+
+    Parameters
+    ----------
+    name : str
+        A detector of :data:`IN_PASS`.
+    detection : DetectionSettings
+        The detectors' settings (``chi2.variant``, ``cusum.variant``).
+
+    Returns
+    -------
+    str: a variant of :data:`~drinsgen.estimation.filter.VARIANTS`.
+    """
     if name in VARIANT_OF:
         return VARIANT_OF[name]
     return {"chi2": detection.chi2.variant, "cusum": detection.cusum.variant,

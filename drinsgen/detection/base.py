@@ -71,13 +71,22 @@ class DetectorMeta:
 class DetectorInput:
     """One chunk of n steps of what a detector may use, for B trajectories (float64).
 
-    ``z`` (B, n, 9) the geometric-constraint observation, SI; per filter variant (a dict
-    keyed by ``kf``/``stf``/``rnstf``, only the variants that ran): ``residual`` (B, n, 9)
-    innovations γ (SI), ``innovation_var`` (B, n, 9) the diagonal of S, ``nis`` (B, n)
-    γᵀS⁻¹γ, ``theta`` (B, n, 12) bias estimates (deg/h, µg), ``fading`` (B, n) λ, and
-    ``d`` (B, n, 12) the Bayes diagnosis function where it was computed.  ``t_s`` (n,);
-    ``phi`` (n, 30, 30) the nominal model's transition Φ_k (SI, joint-state order) of each
-    step, shared by the batch (the generating pass only; None over a stored dataset)."""
+    Attributes
+    ----------
+    t_s : (n,) float64
+        The steps' times (s).
+    z : (B, n, 9) float64 or None
+        The geometric-constraint observation, SI.
+    filters : dict of str to dict
+        Per filter variant (keyed by ``kf``/``stf``/``rnstf``, only the variants that ran):
+        ``residual`` (B, n, 9) innovations γ (SI), ``innovation_var`` (B, n, 9) the
+        diagonal of S, ``nis`` (B, n) γᵀS⁻¹γ, ``theta`` (B, n, 12) bias estimates (deg/h,
+        µg), ``fading`` (B, n) λ, and ``d`` (B, n, 12) the Bayes diagnosis function where it
+        was computed.
+    phi : (n, 30, 30) float64 or None
+        The nominal model's transition Φ_k (SI, joint-state order) of each step, shared by
+        the batch (the generating pass only; None over a stored dataset).
+    """
 
     t_s: torch.Tensor
     z: torch.Tensor | None
@@ -132,7 +141,18 @@ class Detector(Protocol):
 
 
 def decision(result) -> tuple:
-    """(statistic, sensor, alarm state or None) from a detector's answer to ``update``."""
+    """(statistic, sensor, alarm state or None) from a detector's answer to ``update``.
+
+    Parameters
+    ----------
+    result : tuple
+        What :meth:`Detector.update` returned: (statistic (B, n), sensor (B, n)) and
+        optionally the alarm state (B, n).
+
+    Returns
+    -------
+    statistic, sensor, alarm_state : the three series, the last None where not given.
+    """
     return result[0], result[1], (result[2] if len(result) > 2 else None)
 
 
@@ -264,7 +284,18 @@ class LagBuffer:
         self.hist = None
 
     def lagged(self, x: torch.Tensor) -> torch.Tensor:
-        """x (B, n, …) → (B, n, …) with entry k = x_{k−L}."""
+        """The chunk delayed by L steps: entry k is x_{k−L}, carried over from the previous
+        chunks (zeros before the first sample).
+
+        Parameters
+        ----------
+        x : (B, n, …)
+            The next n steps; the same trailing shape from call to call.
+
+        Returns
+        -------
+        (B, n, …): x_{k−L}.
+        """
         if self.hist is None:
             self.hist = torch.zeros((x.shape[0], self.lag) + tuple(x.shape[2:]), dtype=x.dtype,
                                     device=x.device)
