@@ -72,7 +72,17 @@ class _StoredFilters(dict):
 
 
 def stored_variant(ds: Dataset) -> str:
-    """The filter variant whose outputs ``ds`` stores (root attr ``filter_variant``)."""
+    """The filter variant whose outputs ``ds`` stores (root attr ``filter_variant``).
+
+    Parameters
+    ----------
+    ds : Dataset
+        The stored dataset.
+
+    Returns
+    -------
+    str: a variant of :data:`~drinsgen.estimation.filter.VARIANTS`.
+    """
     return str(ds.attrs["filter_variant"])
 
 
@@ -118,7 +128,26 @@ def dataset_settings(ds: Dataset, detection: dict | None = None,
                      diagnosis: dict | None = None) -> tuple[DetectionSettings, DiagnosisSettings]:
     """The detection and diagnosis settings the dataset was generated with (its stored
     config), with the non-None entries of ``detection`` (``{"chi2": {...}, "cusum": {...}}``)
-    and ``diagnosis`` put over them; validated at the filter step ``dt_s``."""
+    and ``diagnosis`` put over them; validated at the filter step ``dt_s``.
+
+    Parameters
+    ----------
+    ds : Dataset
+        The stored dataset (its ``config`` and root attr ``dt_s``).
+    detection : dict, optional
+        Overrides per detector, ``{"chi2": {...}, "cusum": {...}}`` (other keys refused).
+    diagnosis : dict, optional
+        Overrides of the diagnosis settings' fields.
+
+    Returns
+    -------
+    (DetectionSettings, DiagnosisSettings)
+
+    Raises
+    ------
+    ValueError
+        An unknown key, naming it and the allowed ones, or a value the settings refuse.
+    """
     cfg = ds.config
     det = cfg.get("detection") or {}
     over = detection or {}
@@ -141,7 +170,24 @@ def dataset_settings(ds: Dataset, detection: dict | None = None,
 def make_offline_detector(name: str, ds: Dataset, detection: DetectionSettings,
                           diagnosis: DiagnosisSettings):
     """The built-in detector ``name`` (one of :data:`IN_PASS`) for ``ds``, refused with one
-    line when it reads a filter variant that ``ds`` does not store."""
+    line when it reads a filter variant that ``ds`` does not store (and ``glr``, which
+    needs every filter step).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`IN_PASS` but ``glr``.
+    ds : Dataset
+        The stored dataset (``filter_variant``, ``every_s``).
+    detection : DetectionSettings
+        The detectors' settings, validated here at the stored interval ``every_s``.
+    diagnosis : DiagnosisSettings
+        The modified-Bayes test's settings.
+
+    Returns
+    -------
+    Detector
+    """
     if name not in IN_PASS:
         raise ValueError(f"detector: {name!r}; allowed: {', '.join(IN_PASS)}")
     if name == "glr":
@@ -169,7 +215,17 @@ def make_offline_detector(name: str, ds: Dataset, detection: DetectionSettings,
 
 def stored_inputs(ds: Dataset) -> list[str]:
     """The stored arrays a :class:`DetectorInput` is built from: the filter's outputs, and
-    ``observations/z`` when it is on the series' time grid."""
+    ``observations/z`` when it is on the series' time grid.
+
+    Parameters
+    ----------
+    ds : Dataset
+        The stored dataset (its first shard is read for the arrays present).
+
+    Returns
+    -------
+    list of str: the arrays' paths in the shards.
+    """
     names = list(FILTER_ARRAYS)
     if abs(float(ds.attrs.get("z_every_s", ds.attrs["every_s"])) - float(ds.attrs["every_s"])) < 1e-9:
         names.append("observations/z")
@@ -181,7 +237,23 @@ def stored_inputs(ds: Dataset) -> list[str]:
 def detector_inputs(ds: Dataset, batch: int = 256, samples: int | None = None, runs=None):
     """``(block, DetectorInput)`` per block of :meth:`Dataset.iter_chunks`: the stored
     filter's outputs as float64 tensors (``theta`` in deg/h and µg, as the pass gives it),
-    ``z`` (SI) or None when the observations are stored on another grid."""
+    ``z`` (SI) or None when the observations are stored on another grid.
+
+    Parameters
+    ----------
+    ds : Dataset
+        The stored dataset.
+    batch : int
+        Trajectories per block.
+    samples : int, optional
+        Stored samples per block (:meth:`Dataset.iter_chunks`' default when None).
+    runs : slice or (R,) int, optional
+        Global run positions to read, ascending; all of them when None.
+
+    Yields
+    ------
+    (block, DetectorInput): the block read and its input, (b, s, …) tensors.
+    """
     names = stored_inputs(ds)
     variant, source = stored_variant(ds), ds.name
     for block in ds.iter_chunks(names, batch=batch, samples=samples, runs=runs):
@@ -194,7 +266,23 @@ def detector_inputs(ds: Dataset, batch: int = 256, samples: int | None = None, r
 def observation_inputs(ds: Dataset, batch: int = 256, samples: int | None = None, runs=None):
     """``(block, DetectorInput)`` per block of ``observations/z`` on its own time axis
     (every ``z_every_s``): ``z`` (SI, float64) and no filter outputs, for a detector whose
-    ``time_axis`` is :data:`OBSERVATION_AXIS`."""
+    ``time_axis`` is :data:`OBSERVATION_AXIS`.
+
+    Parameters
+    ----------
+    ds : Dataset
+        The stored dataset.
+    batch : int
+        Trajectories per block.
+    samples : int, optional
+        Stored samples per block (:meth:`Dataset.iter_chunks`' default when None).
+    runs : slice or (R,) int, optional
+        Global run positions to read, ascending; all of them when None.
+
+    Yields
+    ------
+    (block, DetectorInput): the block read and its input, z (b, s, 9).
+    """
     source = ds.name
     for block in ds.iter_chunks(["observations/z"], batch=batch, samples=samples, runs=runs):
         z = torch.from_numpy(np.asarray(block.arrays["observations/z"], dtype=np.float64))
