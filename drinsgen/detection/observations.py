@@ -28,7 +28,17 @@ from ..io.data import Dataset
 
 def z_interval_s(ds: Dataset) -> float:
     """The interval of the stored ``/observations/z`` (s): ``z_every_s``, or ``every_s``
-    where the shard left it null."""
+    where the shard left it null.
+
+    Parameters
+    ----------
+    ds : Dataset
+        The stored dataset (root attrs ``z_every_s``, ``every_s``).
+
+    Returns
+    -------
+    float: the interval (s).
+    """
     value = ds.attrs.get("z_every_s")
     if value is None or (isinstance(value, str) and value in ("", "None", "null")):
         value = ds.attrs["every_s"]
@@ -36,7 +46,21 @@ def z_interval_s(ds: Dataset) -> float:
 
 
 def bin_samples(bin_s: float, every_s: float, key: str) -> int:
-    """S = ``bin_s`` / ``every_s``, refused (naming ``key``) unless a whole number ≥ 1."""
+    """S = ``bin_s`` / ``every_s``, refused (naming ``key``) unless a whole number ≥ 1.
+
+    Parameters
+    ----------
+    bin_s : float
+        The bin (s).
+    every_s : float
+        The interval of the stored samples of z (s).
+    key : str
+        The setting ``bin_s`` came from, for the message.
+
+    Returns
+    -------
+    int: S.
+    """
     s = bin_s / every_s
     if not s >= 1 - 1e-9 or abs(s - round(s)) > 1e-6:
         raise ValueError(f"{key}: {bin_s:g}; allowed: a whole multiple of the stored interval of "
@@ -118,8 +142,27 @@ def held(values: torch.Tensor, last: np.ndarray, n: int, carried: torch.Tensor):
 
 
 def dataset_changes(ds: Dataset, bin_s: float, batch: int = 256, runs=None):
-    """Δm of every run of ``ds`` (or of ``runs``): (R, J, 9) float32 and the bins' end
-    times (J,) s (the time of each bin's last sample of z)."""
+    """Δm of every run of ``ds`` (or of ``runs``), over bins of ``bin_s`` from the first
+    stored sample of z (the module docstring).
+
+    Parameters
+    ----------
+    ds : Dataset
+        The stored dataset (its ``observations/z`` and σ of z).
+    bin_s : float
+        The bin (s), a whole multiple of z's stored interval.
+    batch : int
+        Trajectories read at a time.
+    runs : slice or (R,) int, optional
+        Global run positions to read, ascending; all of them when None.
+
+    Returns
+    -------
+    dm : (R, J, 9) float32
+        Δm_j per run, in σ.
+    t_s : (J,) float64
+        The bins' end times (s): each bin's last sample of z.
+    """
     every = z_interval_s(ds)
     S = bin_samples(bin_s, every, "bin_s")
     sigma = ds.observation_sigma
@@ -141,7 +184,18 @@ def dataset_changes(ds: Dataset, bin_s: float, batch: int = 256, runs=None):
 def stored_like(ds: Dataset) -> dict:
     """What a detector on z depends on in how ``ds`` was stored: z's interval (s) and
     reduction (``z_reduce``, or ``reduce`` in shards that have none), the filter step
-    ``dt_s`` and σ of z (9,)."""
+    ``dt_s`` and σ of z (9,).
+
+    Parameters
+    ----------
+    ds : Dataset
+        The stored dataset.
+
+    Returns
+    -------
+    dict: ``z_every_s`` (s), ``reduce``, ``dt_s`` (s) and ``observation_sigma`` (9 floats,
+    SI), as a fitted detector records them.
+    """
     reduce = ds.attrs.get("z_reduce", ds.attrs.get("reduce", "sample"))
     return {"z_every_s": z_interval_s(ds), "reduce": str(reduce), "dt_s": float(ds.attrs["dt_s"]),
             "observation_sigma": [float(v) for v in ds.observation_sigma]}
@@ -150,7 +204,13 @@ def stored_like(ds: Dataset) -> dict:
 def step_means(stored: dict) -> bool:
     """Whether each stored z is the mean of its interval's filter steps (a mean, or a sample
     every step): then a bin of whole samples is the mean of the same steps whatever the
-    interval, and the 60 s means of z at 1 s and of z as 10 s means agree."""
+    interval, and the 60 s means of z at 1 s and of z as 10 s means agree.
+
+    Parameters
+    ----------
+    stored : dict
+        A :func:`stored_like` record.
+    """
     return stored["reduce"] == "mean" or abs(stored["z_every_s"] - stored["dt_s"]) < 1e-9
 
 
@@ -158,7 +218,22 @@ def check_stored(fitted: dict, ds: Dataset, source: str) -> None:
     """Refuse (one line, naming each attribute) a dataset stored otherwise than the one a
     detector was fitted on (:func:`stored_like`): another filter step or σ of z, or z
     reduced otherwise, unless both store the means of the filter steps (:func:`step_means`;
-    the bins must then still hold a whole number of samples, :func:`bin_samples`)."""
+    the bins must then still hold a whole number of samples, :func:`bin_samples`).
+
+    Parameters
+    ----------
+    fitted : dict
+        The fit's :func:`stored_like` record.
+    ds : Dataset
+        The dataset the detector is to run on.
+    source : str
+        The detector (or its file), for the message.
+
+    Raises
+    ------
+    ValueError
+        The storage differs, naming each attribute with both values.
+    """
     here = stored_like(ds)
     differ = [k for k in ("dt_s", "observation_sigma")
               if not np.allclose(fitted[k], here[k], rtol=1e-9, atol=0)]
@@ -206,9 +281,11 @@ def upcrossings(score: np.ndarray, valid: np.ndarray, levels: np.ndarray) -> np.
     Parameters
     ----------
     score : (R, T) float
+        The statistic per run and sample.
     valid : (R, T) bool
         The samples that count (a prefix of each run: before its onset).
     levels : (G,) float
+        The levels h.
 
     Returns
     -------
