@@ -38,6 +38,16 @@ class Chi2Settings:
     isolation_lag_s: float = 120.0
 
     def validate(self, dt_s: float) -> None:
+        """Refuse, naming the field and the allowed values, a setting the test cannot run
+        with: an unknown variant, a window or isolation lag shorter than a step, or a rate
+        whose per-window probability α = rate · window_s / 3600 is not in (0, 1).
+
+        Parameters
+        ----------
+        dt_s : float
+            The input step (s): the filter step in the generating pass, the stored
+            interval over a stored dataset.
+        """
         from ..estimation.filter import VARIANTS
         if self.variant not in VARIANTS:
             raise ValueError(f"detection.chi2.variant: {self.variant!r}; allowed: {', '.join(VARIANTS)}")
@@ -67,6 +77,15 @@ class CusumSettings:
     settle_s: float = 1800.0
 
     def validate(self, dt_s: float) -> None:
+        """Refuse, naming the field and the allowed values, an unknown variant, a drift
+        allowance κ or threshold h that is not positive, or a negative settling time.
+
+        Parameters
+        ----------
+        dt_s : float
+            The input step (s) (unused by these checks; the signature every detector's
+            settings share).
+        """
         from ..estimation.filter import VARIANTS
         if self.variant not in VARIANTS:
             raise ValueError(f"detection.cusum.variant: {self.variant!r}; allowed: {', '.join(VARIANTS)}")
@@ -97,6 +116,16 @@ class GlrSettings:
     isolation_lag_s: float = 120.0
 
     def validate(self, dt_s: float) -> None:
+        """Refuse, naming the field and the allowed values, a window or onset step that is
+        not a whole multiple of the step (or an onset step longer than the window), an
+        isolation lag that is neither 0 nor such a multiple, or a rate outside
+        (0, 3600 / dt_s).
+
+        Parameters
+        ----------
+        dt_s : float
+            The filter step (s).
+        """
         for key in ("window_s", "onset_step_s"):
             v = getattr(self, key)
             if v < dt_s or abs(v / dt_s - round(v / dt_s)) > 1e-9:
