@@ -638,8 +638,15 @@ class TrajectoryDataset(torch.utils.data.Dataset):
 
     Item ``i``: ``{"residuals": (T, 9), "theta": (T, 12), "d": (T, 12), "fading": (T,),
     "fault_sensor": int (-1 none), "fault_time_s": float (NaN none), "fault_magnitude": float,
-    "time_s": (T,)}``: the series as float32 tensors, the labels as Python numbers.  Files
-    are opened lazily in each worker.
+    "fault_kind": str, "time_s": (T,)}``: the series as float32 tensors, the labels as
+    Python values (``fault_kind`` ``"step"`` in shards that store none).  Files are opened
+    lazily in each worker.
+
+    Parameters
+    ----------
+    dataset : Dataset or str
+        An open dataset, or its path: a shard file or a folder of one configuration's
+        shards (:func:`open_dataset`).
     """
 
     def __init__(self, dataset: Dataset | str):

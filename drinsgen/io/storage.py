@@ -63,7 +63,13 @@ UNITS_ATTR = {"theta": "deg/h (sensors 0-5), ug (sensors 6-11)", "time": "s",
 
 
 def shard_filename(shard: int) -> str:
-    """File name of shard ``shard``: ``shard-NNNNN.h5``."""
+    """File name of shard ``shard``: ``shard-NNNNN.h5``.
+
+    Parameters
+    ----------
+    shard : int
+        The shard's number (≥ 0), zero-padded to five digits.
+    """
     return f"shard-{shard:05d}.h5"
 
 
@@ -318,6 +324,13 @@ def write_detector(f: h5py.Group, record: DetectorRecord) -> None:
     ``curve/levels`` (G,), ``curve/first_pre_s`` and ``curve/first_post_s`` (B, G); with
     the statistic's maxima per stored interval, ``statistic_max`` (B, T) float64 on
     ``/time_s``; attrs ``isolates``, ``description``.
+
+    Parameters
+    ----------
+    f : h5py.Group
+        The open file (or a group in it); ``detectors/<name>`` must not exist yet.
+    record : DetectorRecord
+        The detector's name, verdicts (B,), optional curve and interval maxima.
     """
     g = f.require_group("detectors").create_group(record.name)
     v = record.verdicts
@@ -337,7 +350,17 @@ def write_detector(f: h5py.Group, record: DetectorRecord) -> None:
 
 
 def read_detector(g: h5py.Group) -> DetectorRecord:
-    """The :class:`DetectorRecord` stored in group ``g`` (see :func:`write_detector`)."""
+    """The :class:`DetectorRecord` stored in group ``g`` (see :func:`write_detector`).
+
+    Parameters
+    ----------
+    g : h5py.Group
+        ``/detectors/<name>`` of an open shard; the record's name is the group's.
+
+    Returns
+    -------
+    DetectorRecord: the verdicts as stored, the curve and ``statistic_max`` where present.
+    """
     v = Verdicts(*(g[name][...] for name in VERDICT_DTYPES))
     curve = None
     if "curve" in g:
