@@ -36,13 +36,30 @@ REPO_MANIFESTS = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os
 
 
 def manifest_name(benchmark: dict) -> str:
-    """``NAME-vVERSION-SPLIT-SIZE.json`` of a stored config's ``benchmark`` section."""
+    """``NAME-vVERSION-SPLIT-SIZE.json`` of a stored config's ``benchmark`` section.
+
+    Parameters
+    ----------
+    benchmark : dict
+        The section (or a manifest): ``name``, ``version``, ``split``, ``size``.
+    """
     return f"{benchmark['name']}-v{benchmark['version']}-{benchmark['split']}-{benchmark['size']}.json"
 
 
 def find_manifest(benchmark: dict) -> str:
-    """The path of the shipped manifest of a benchmark split (``FileNotFoundError`` naming
-    where it looked)."""
+    """The path of the shipped manifest of a benchmark split: in the repository's
+    ``datasets/manifests``, else in the installed package data ``drinsgen.manifests``.
+
+    Parameters
+    ----------
+    benchmark : dict
+        A stored config's ``benchmark`` section (:func:`manifest_name`).
+
+    Raises
+    ------
+    FileNotFoundError
+        No such manifest, naming where it looked.
+    """
     name = manifest_name(benchmark)
     places = [os.path.join(REPO_MANIFESTS, name)]
     try:
@@ -122,7 +139,19 @@ def _combined(shards: dict) -> str:
 
 
 def make_manifest(path: str) -> dict:
-    """The manifest of the dataset at ``path`` (a folder of shards, or one shard)."""
+    """The manifest of the dataset at ``path``: its benchmark's name, version, split and
+    size, the versions and config hash, and per shard its runs, bytes and array digests
+    (:func:`~drinsgen.io.digest.shard_digest`), with their combined content digest.
+
+    Parameters
+    ----------
+    path : str
+        A folder of shards, or one shard.
+
+    Returns
+    -------
+    dict: the manifest, as ``drinsgen-verify --write`` stores it.
+    """
     import yaml
     files = _shards(path)
     with _open(files[0]) as f:
@@ -144,7 +173,20 @@ def make_manifest(path: str) -> dict:
 
 def verify(path: str, manifest: dict) -> list[str]:
     """What differs between the dataset at ``path`` and ``manifest``: one line per
-    differing shard, array or config hash (empty: the copy is the manifest's)."""
+    differing shard, array or config hash (empty: the copy is the manifest's).
+
+    Parameters
+    ----------
+    path : str
+        A folder of shards, or one shard.
+    manifest : dict
+        The manifest to check against (:func:`read_manifest`).
+
+    Returns
+    -------
+    list of str: the differences (a shard missing or extra, incomplete, of another config
+    hash; an array missing, extra or with another digest).
+    """
     out = []
     files = {os.path.basename(p): p for p in _shards(path)}
     want = manifest["shards"]
@@ -206,6 +248,19 @@ class _Parser(argparse.ArgumentParser):
 
 
 def main(argv=None) -> int:
+    """``drinsgen-verify PATH [--manifest FILE] [--write]``: check a dataset against its
+    manifest (the shipped one of its benchmark split by default), or write its manifest.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int: the exit status, 0 the copy matches (or the manifest was written), 1 it differs,
+    2 bad input, 130 interrupted.
+    """
     ap = _Parser(prog="drinsgen-verify", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="Exit status: 0 the copy matches, 1 it differs, 2 bad input.")
