@@ -24,7 +24,17 @@ import numpy as np
 
 
 def array_digest(a: np.ndarray) -> str:
-    """sha256 (hex, 16 characters) of an array's dtype, shape and values."""
+    """sha256 (hex, 16 characters) of an array's dtype, shape and values.
+
+    Parameters
+    ----------
+    a : array_like
+        Any array (an object array, such as HDF5 strings, is hashed by its values' repr).
+
+    Returns
+    -------
+    str: 16 hexadecimal characters.
+    """
     a = np.ascontiguousarray(np.asarray(a))
     h = hashlib.sha256(repr((a.dtype.str, a.shape)).encode())
     h.update(a.tobytes() if a.dtype.kind != "O" else repr(a.tolist()).encode())
@@ -32,7 +42,17 @@ def array_digest(a: np.ndarray) -> str:
 
 
 def shard_digest(path: str) -> dict[str, str]:
-    """{dataset path: digest} for every dataset in the HDF5 file ``path``."""
+    """{dataset path: digest} for every dataset in the HDF5 file ``path``.
+
+    Parameters
+    ----------
+    path : str
+        An HDF5 file (a shard).
+
+    Returns
+    -------
+    dict of str to str: :func:`array_digest` of every dataset, keyed by its path in the file.
+    """
     out = {}
     with h5py.File(path, "r") as f:
         def visit(name, obj):
@@ -45,7 +65,22 @@ def shard_digest(path: str) -> dict[str, str]:
 def digests(paths) -> dict[str, dict[str, str]]:
     """{``folder/…/shard-…h5``: :func:`shard_digest`} for shard files or folders searched
     recursively; a key is the shard's path from its argument's own folder name on, so two
-    copies of a dataset compare key by key, and two shards may not share a key."""
+    copies of a dataset compare key by key, and two shards may not share a key.
+
+    Parameters
+    ----------
+    paths : iterable of str
+        Shard files or folders.
+
+    Returns
+    -------
+    dict of str to dict: per shard key, its :func:`shard_digest`.
+
+    Raises
+    ------
+    ValueError
+        Two shards with the same key.
+    """
     out = {}
     for p in paths:
         p = os.path.abspath(p)
@@ -64,7 +99,17 @@ def digests(paths) -> dict[str, dict[str, str]]:
 
 
 def differences(a: dict, b: dict) -> list[str]:
-    """The shards and arrays whose digests differ between two :func:`digests` results."""
+    """The shards and arrays whose digests differ between two :func:`digests` results.
+
+    Parameters
+    ----------
+    a, b : dict
+        Two :func:`digests` results.
+
+    Returns
+    -------
+    list of str: ``shard: only in the first/second`` or ``shard: array``, sorted.
+    """
     out = []
     for shard in sorted(set(a) | set(b)):
         if shard not in a or shard not in b:
@@ -77,6 +122,18 @@ def differences(a: dict, b: dict) -> list[str]:
 
 
 def main(argv=None) -> int:
+    """``python -m drinsgen.io.digest``: print the digests of shards as JSON, or compare two
+    such JSON files (``--compare``).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int: the exit status, 0 (with ``--compare``: 0 identical, 1 they differ).
+    """
     ap = argparse.ArgumentParser(prog="python -m drinsgen.io.digest", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("paths", nargs="+", help="shard files or folders (or two JSON files with --compare)")
