@@ -19,7 +19,23 @@ from ..model.sensors import N_SENSORS, NO_FAULT, SENSOR_NAMES, is_gyro, sensor_i
 
 def correct_diagnosis(alarm, n_alarms_pre_onset, isolated, fault_sensor):
     """The paper's "correct diagnosis": a fault run whose first confirmed alarm came after
-    the onset (no earlier false alarm) and isolated the faulty sensor.  Arrays of shape (B,)."""
+    the onset (no earlier false alarm) and isolated the faulty sensor.
+
+    Parameters
+    ----------
+    alarm : (B,) bool
+        Whether a confirmed alarm was raised.
+    n_alarms_pre_onset : (B,) int
+        Alarms raised before the onset.
+    isolated : (B,) int
+        The sensor the first alarm isolated (−1: none).
+    fault_sensor : (B,) int
+        The labelled faulty sensor (−1: fault-free).
+
+    Returns
+    -------
+    (B,) bool
+    """
     return (fault_sensor >= 0) & alarm & (n_alarms_pre_onset == 0) & (isolated == fault_sensor)
 
 
@@ -111,7 +127,17 @@ def first_passages(statistic, time_s, onset_s, levels=PASSAGE_LEVELS):
 
 
 def earliest(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Element-wise the earlier of two first-passage arrays (NaN: none yet)."""
+    """Element-wise the earlier of two first-passage arrays (NaN: none yet).
+
+    Parameters
+    ----------
+    a, b : (B, G) float64
+        First-passage times (s), NaN where none, e.g. of consecutive chunks of the same runs.
+
+    Returns
+    -------
+    (B, G) float64: the earlier where both have one, the one there is, else NaN.
+    """
     return np.where(np.isnan(a), b, np.where(np.isnan(b), a, np.minimum(a, b)))
 
 
@@ -139,7 +165,19 @@ class DetectorRecord:
 
 def concatenate_records(records: list[DetectorRecord]) -> DetectorRecord:
     """Records of one detector over consecutive sets of runs (batches, shards) as one record:
-    the verdicts and first passages concatenated, the curve kept only if every part has one."""
+    the verdicts and first passages concatenated, the curve kept only if every part has one
+    (and the interval maxima likewise).
+
+    Parameters
+    ----------
+    records : list of DetectorRecord
+        One detector's records over consecutive sets of runs, in order (at least one); the
+        name, ``isolates``, description and curve levels are taken from the first.
+
+    Returns
+    -------
+    DetectorRecord: over all their runs.
+    """
     r0 = records[0]
     v = Verdicts(*(np.concatenate([getattr(r.verdicts, k) for r in records])
                    for k in Verdicts.__dataclass_fields__))
