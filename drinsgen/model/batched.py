@@ -25,7 +25,10 @@ def matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
     Parameters
     ----------
-    a : (…, n, k);  b : (…, k, m), batch dimensions broadcast as by ``@``
+    a : (…, n, k)
+        The left factor.
+    b : (…, k, m)
+        The right factor; batch dimensions broadcast as by ``@``.
 
     Returns
     -------
@@ -40,14 +43,37 @@ def matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def matvec(m: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """``m @ v`` per row, as :func:`matmul`: m (n, k) or broadcastable to
-    ``v.shape[:-1] + (n, k)``, v (…, k); returns (…, n)."""
+    """``m @ v`` per row, as :func:`matmul`: the sum over k in order.
+
+    Parameters
+    ----------
+    m : (n, k), or broadcastable to ``v.shape[:-1] + (n, k)``
+        The matrices.
+    v : (…, k)
+        The vectors.
+
+    Returns
+    -------
+    (…, n): Σ_k m[…, :, k] v[…, k].
+    """
     return matmul(m, v.unsqueeze(-1)).squeeze(-1)
 
 
 def rowdot(v: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     """Σ_i w_i v[..., i] for every row of v, added for i = 0, 1, … in turn (a plain
-    ``.sum(-1)`` reduces a single row in a different order than many rows)."""
+    ``.sum(-1)`` reduces a single row in a different order than many rows).
+
+    Parameters
+    ----------
+    v : (…, k)
+        The rows.
+    w : (k,)
+        The weights.
+
+    Returns
+    -------
+    (…): Σ_i w_i v[…, i].
+    """
     return matvec(w.reshape(1, -1), v).squeeze(-1)
 
 
