@@ -25,12 +25,46 @@ DATASET, CALIBRATION = 0, 1  # namespaces: the dataset's trajectories, the Λ ca
 
 
 def trajectory_seed(seed: int, index: int, namespace: int = DATASET) -> int:
-    """A 63-bit integer that identifies trajectory ``index`` (stored as a label)."""
+    """A 63-bit integer that identifies trajectory ``index`` (stored as a label): the first
+    64 bits of ``SeedSequence(seed, spawn_key=(namespace, index))``'s state, shifted right
+    by one.
+
+    Parameters
+    ----------
+    seed : int
+        The scenario's seed.
+    index : int
+        The trajectory's global index.
+    namespace : int
+        :data:`DATASET` or :data:`CALIBRATION`.
+
+    Returns
+    -------
+    int in [0, 2⁶³).
+    """
     ss = np.random.SeedSequence(seed, spawn_key=(namespace, int(index)))
     return int(ss.generate_state(2, np.uint32).view(np.uint64)[0] >> np.uint64(1))
 
 
 def generator(seed: int, index: int, stream: str, namespace: int = DATASET) -> np.random.Generator:
+    """Trajectory ``index``'s numpy generator for ``stream``: Philox seeded by
+    ``SeedSequence(seed, spawn_key=(namespace, index, STREAMS[stream]))``.
+
+    Parameters
+    ----------
+    seed : int
+        The scenario's seed.
+    index : int
+        The trajectory's global index.
+    stream : str
+        A key of :data:`STREAMS` (``scenario``, ``imu``, ``initial``, …).
+    namespace : int
+        :data:`DATASET` or :data:`CALIBRATION`.
+
+    Returns
+    -------
+    numpy.random.Generator
+    """
     ss = np.random.SeedSequence(seed, spawn_key=(namespace, int(index), STREAMS[stream]))
     return np.random.Generator(np.random.Philox(ss))
 
@@ -38,7 +72,23 @@ def generator(seed: int, index: int, stream: str, namespace: int = DATASET) -> n
 def noise_key(seed: int, index: int, namespace: int = DATASET, stream: str = "noise") -> np.ndarray:
     """The four 32-bit words (k₀, k₁, s₀, s₁) of trajectory ``index``'s counter-based
     ``stream``: the Philox key and the two upper counter words (128 bits from its seed
-    sequence)."""
+    sequence).
+
+    Parameters
+    ----------
+    seed : int
+        The scenario's seed.
+    index : int
+        The trajectory's global index.
+    namespace : int
+        :data:`DATASET` or :data:`CALIBRATION`.
+    stream : str
+        A key of :data:`STREAMS` (``noise``, ``unmodelled_noise``, ``flicker``).
+
+    Returns
+    -------
+    (4,) uint32
+    """
     ss = np.random.SeedSequence(seed, spawn_key=(namespace, int(index), STREAMS[stream]))
     return ss.generate_state(4, np.uint32)
 
@@ -48,9 +98,21 @@ _PHILOX_W = (0x9E3779B9, 0xBB67AE85)
 
 
 def philox4x32_10(counter, key) -> np.ndarray:
-    """Philox4x32-10 (Salmon et al. 2011, Random123's reference) in numpy, for reference:
-    counter (…, 4) and key (…, 2) as 32-bit words → (…, 4) uint32.  The compiled noise
-    kernel is tested against this and this against Random123's known answers."""
+    """Philox4x32-10 (Salmon et al. 2011, Random123's reference) in numpy, for reference.
+    The compiled noise kernel is tested against this and this against Random123's known
+    answers.
+
+    Parameters
+    ----------
+    counter : (…, 4) array_like of 32-bit words
+        The counter (c₀ lowest).
+    key : (…, 2) array_like of 32-bit words
+        The key (broadcast against ``counter``).
+
+    Returns
+    -------
+    (…, 4) uint32: ten rounds of Philox.
+    """
     m = np.uint64(0xFFFFFFFF)
     c = [np.asarray(counter, dtype=np.uint64)[..., i] for i in range(4)]
     k = [np.asarray(key, dtype=np.uint64)[..., i] for i in range(2)]
@@ -62,10 +124,24 @@ def philox4x32_10(counter, key) -> np.ndarray:
 
 
 def standard_normals_reference(key, first: int, n: int) -> np.ndarray:
-    """Normals ``first … first + n − 1`` of the streams with key words ``key`` (4,) or
-    (B, 4): (n,) or (B, n), from :func:`philox4x32_10` and the Box-Muller transform with
-    numpy's ``log``, ``cos`` and ``sin`` (the compiled kernel writes these out; they agree
-    to ≈ 10⁻¹⁴)."""
+    """Normals ``first … first + n − 1`` of the streams with key words ``key``, from
+    :func:`philox4x32_10` and the Box-Muller transform with numpy's ``log``, ``cos`` and
+    ``sin`` (the compiled kernel writes these out; they agree to ≈ 10⁻¹⁴).  Counter p
+    (its two lower words; the upper two are the key's s₀, s₁) gives normals 2p and 2p + 1.
+
+    Parameters
+    ----------
+    key : (4,) or (B, 4) uint32
+        The streams' key words (:func:`noise_key`).
+    first : int
+        The number of the first normal.
+    n : int
+        How many.
+
+    Returns
+    -------
+    (n,) or (B, n) float64
+    """
     p = np.arange(first // 2, (first + n + 1) // 2 + 1, dtype=np.uint64)
     k = np.asarray(key, dtype=np.uint64)[..., None, :]  # (…, 1, 4) against p's (P,)
     ctr = np.stack(np.broadcast_arrays(p & np.uint64(0xFFFFFFFF), p >> np.uint64(32),
