@@ -243,8 +243,12 @@ class KalmanGains:
 
         Returns
         -------
-        phi_y : (n, 30, 30) Φ_k in the scaled y basis;  gain : (n, 30, 9) K_k;
-        s_chol : (n, 9, 9) L_k, all float64.
+        phi_y : (n, 30, 30) float64
+            Φ_k in the scaled y basis.
+        gain : (n, 30, 9) float64
+            The Kalman gains K_k.
+        s_chol : (n, 9, 9) float64
+            L_k, the Cholesky factors of S_k = L_k L_kᵀ.
         """
         phi = self.filter.scaled_transition(phi_si, torch.float64)
         n = phi.shape[0]
