@@ -239,18 +239,8 @@ SAME_PARAMETERS = re.compile(r"^Parameters as :meth:`[\w.~]+`", re.MULTILINE)
 PENDING = {"drinsgen/estimation/diagnosis.py DiagnosisSettings.validate"}
 
 
-def takes_arguments(node: ast.FunctionDef, is_method: bool) -> bool:
-    """Whether ``node`` takes an argument beyond ``self``/``cls`` (a staticmethod has none)."""
-    a = node.args
-    positional = a.posonlyargs + a.args
-    static = any(getattr(d, "id", None) == "staticmethod" for d in node.decorator_list)
-    if is_method and not static and positional:
-        positional = positional[1:]
-    return bool(positional or a.kwonlyargs or a.vararg or a.kwarg)
-
-
 def is_property(node: ast.FunctionDef) -> bool:
-    """A property's getter, setter or deleter (``@property``, ``@cached_property``, ``@x.setter``)."""
+    """A property's getter, setter or deleter (``@property``, ``@x.setter``, …)."""
     for d in node.decorator_list:
         if getattr(d, "id", None) in ("property", "cached_property") \
                 or getattr(d, "attr", None) in ("setter", "deleter", "getter", "cached_property"):
@@ -258,34 +248,78 @@ def is_property(node: ast.FunctionDef) -> bool:
     return False
 
 
-def documents_parameters(*docstrings) -> bool:
-    return any(doc and (PARAMETERS_SECTION.search(doc) or SAME_PARAMETERS.search(doc))
-               for doc in docstrings)
+def documented_names(doc: str | None):
+    """The argument names a docstring's numpydoc "Parameters" section describes (an entry
+    ``a, b : type`` names two; ``*args`` alone on its line one), or None without a section.
+    The shorthand :data:`SAME_PARAMETERS` counts as naming every argument."""
+    if not doc:
+        return None
+    if SAME_PARAMETERS.search(doc):
+        return ...
+    found = PARAMETERS_SECTION.search(doc)
+    if not found:
+        return None
+    names = set()
+    for line in doc[found.end():].split("\n")[1:]:
+        if re.match(r"^[A-Z][a-z]+$", line):  # the next section's heading
+            break
+        entry = re.match(r"^(\*{0,2}\w+(?:, \*{0,2}\w+)*)\s*(?::|$)", line)
+        if entry:
+            names.update(n.strip().lstrip("*") for n in entry.group(1).split(","))
+    return names
+
+
+def arguments(node: ast.FunctionDef, is_method: bool) -> list[str]:
+    """The names of ``node``'s arguments but ``self``/``cls`` (a staticmethod has neither)."""
+    a = node.args
+    names = [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs]
+    static = any(getattr(d, "id", None) == "staticmethod" for d in node.decorator_list)
+    if is_method and not static:
+        names = names[1:]
+    return names + [x.arg for x in (a.vararg, a.kwarg) if x is not None]
+
+
+def undocumented(node: ast.FunctionDef, is_method: bool, *docstrings) -> str | None:
+    """Why ``node``'s docstrings (the first that has a section counts) fall short: no
+    Parameters section, or one that leaves arguments out; None if they do not."""
+    for doc in docstrings:
+        names = documented_names(doc)
+        if names is ...:
+            return None
+        if names is not None:
+            missing = [n for n in arguments(node, is_method) if n not in names]
+            return f"Parameters leaves out {', '.join(missing)}" if missing else None
+    return "no Parameters section"
 
 
 def test_the_doors_document_their_parameters():
     """Every public function of a door, and every public method of a door's public class
     (``__init__`` and ``__call__`` included; a class may document ``__init__``'s arguments
-    in its own docstring), that takes an argument has a numpydoc "Parameters" section."""
+    in its own docstring), that takes an argument has a numpydoc "Parameters" section that
+    names each of its arguments."""
     wrong = []
     for rel in DOOR_MODULES:
         tree = ast.parse((ROOT / rel).read_text())
         for node in tree.body:
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                if not node.name.startswith("_") and takes_arguments(node, False) \
-                        and not documents_parameters(ast.get_docstring(node)):
-                    wrong.append(f"{rel}:{node.lineno} {node.name}")
+                if not node.name.startswith("_") and arguments(node, False):
+                    why = undocumented(node, False, ast.get_docstring(node))
+                    if why:
+                        wrong.append(f"{rel}:{node.lineno} {node.name}: {why}")
             elif isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
                 for item in node.body:
                     if not isinstance(item, (ast.FunctionDef, ast.AsyncFunctionDef)):
                         continue
                     if item.name.startswith("_") and item.name not in ("__init__", "__call__"):
                         continue
-                    if is_property(item) or not takes_arguments(item, True):
+                    if is_property(item) or not arguments(item, True):
+                        continue
+                    if f"{rel} {node.name}.{item.name}" in PENDING:
                         continue
                     docs = [ast.get_docstring(item)]
                     if item.name == "__init__":
                         docs.append(ast.get_docstring(node))
-                    if not documents_parameters(*docs) and f"{rel} {node.name}.{item.name}" not in PENDING:
-                        wrong.append(f"{rel}:{item.lineno} {node.name}.{item.name}")
-    assert not wrong, f"{len(wrong)} without a Parameters section:\n" + "\n".join(wrong)
+                    why = undocumented(item, True, *docs)
+                    if why:
+                        wrong.append(f"{rel}:{item.lineno} {node.name}.{item.name}: {why}")
+    assert not wrong, f"{len(wrong)} short of a Parameters section:\n" + "\n".join(wrong)
