@@ -200,8 +200,8 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
         Λ² per filter variant of :func:`filter_variants` (:func:`normalisation_for`).
     on_chunk : callable, optional
         ``on_chunk(chunk, x, z, outputs, d)``, called after every chunk of n steps (the
-        writer uses it): the nominal chunk, the true error state x (B, n, 30) (or None
-        without ``store.truth``), the observations z (B, n, 9) (SI), the
+        writer uses it): the nominal chunk, the true error state x (B, n, 30) (None from
+        the compiled truth without ``store.truth``), the observations z (B, n, 9) (SI), the
         :class:`~drinsgen.estimation.forms.FilterOutput` per variant and the configured
         filter's decision function d (B, n, 12).
 

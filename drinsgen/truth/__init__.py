@@ -37,7 +37,7 @@ def make_truth(scenario: Scenario, indices, namespace: int = DATASET, device="cp
         The B trajectories' global indices (their random streams).
     namespace : int
         The random namespace (:data:`~drinsgen.model.streams.DATASET`, or the calibration's;
-        outside the dataset's namespace the trajectories are fault-free).
+        labels drawn outside the dataset's namespace are fault-free).
     device : str or torch.device
         Where the tensors live.
     labels : FaultLabels, optional

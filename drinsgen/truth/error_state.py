@@ -44,7 +44,7 @@ class TruthSimulator:
         errors and noise from its own streams.
     namespace : int
         The random namespace (:data:`~drinsgen.model.streams.DATASET` or the
-        calibration's); outside the dataset's namespace the trajectories are fault-free.
+        calibration's); labels drawn outside the dataset's namespace are fault-free.
     device : str or torch.device
         Where the tensors live.
     labels : FaultLabels, optional
