@@ -181,15 +181,15 @@ def _runs(ds, m: dict) -> list[str]:
     r = run_table(ds, horizon_s=m["horizon_s"])
     lines = ["| run | fault | magnitude | onset (h) | first alarm (h) | names | delay (s) |",
              "|---|---|---|---|---|---|---|"]
-    for b in range(len(r["sensor"])):
-        s = int(r["sensor"][b])
+    for b in range(len(r.fault_sensor)):
+        s = int(r.fault_sensor[b])
         fault = SENSOR_NAMES[s] if s >= 0 else "none"
         unit = "°/h" if 0 <= s < 6 else "µg"
-        mag = f"{r['magnitude'][b]:g} {unit}" if s >= 0 else "–"
-        onset = f"{r['onset'][b] / 3600:.3f}" if s >= 0 else "–"
-        t = r["first_time"][b]
-        names = SENSOR_NAMES[int(r["first_sensor"][b])] if r["alarm"][b] and r["first_sensor"][b] >= 0 else "–"
-        delay = f"{t - r['onset'][b]:.0f}" if r["detected"][b] else "–"
+        mag = f"{r.fault_magnitude[b]:g} {unit}" if s >= 0 else "–"
+        onset = f"{r.fault_time_s[b] / 3600:.3f}" if s >= 0 else "–"
+        t = r.time_s[b]
+        names = SENSOR_NAMES[int(r.sensor[b])] if r.alarm[b] and r.sensor[b] >= 0 else "–"
+        delay = f"{r.delay_s[b]:.0f}" if r.detected[b] else "–"
         lines.append(f"| {b} | {fault} | {mag} | {onset} | {number(t / 3600 if np.isfinite(t) else None, '{:.3f}')} "
                      f"| {names} | {delay} |")
     return lines

@@ -30,6 +30,8 @@ the paired comparisons are in :mod:`.leaderboard` and :mod:`.pairwise`.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import h5py
 import numpy as np
 from sklearn.metrics import confusion_matrix
@@ -93,9 +95,118 @@ def dataset_runs(ds, labels: dict | None = None) -> Runs:
                 lab["trajectory_index"].astype(np.int64))
 
 
+@dataclass(frozen=True, eq=False)
+class RunTable:
+    """One detector's runs under the first-alarm protocol (:func:`~.protocol.first_alarm`),
+    with their labels: what every figure of :func:`score` is counted from.
+
+    The label fields keep the names of ``/labels``, the first alarm's those of
+    :class:`~drinsgen.io.definitions.Verdicts` and the protocol's those of
+    :func:`~.protocol.first_alarm`; B runs.
+
+    Attributes
+    ----------
+    fault_sensor : (B,) int64
+        The labelled faulty sensor (index into ``SENSOR_NAMES``), −1 for a fault-free run.
+    fault_time_s : (B,) float64
+        The labelled onset τ (s since the start of navigation), as stored (NaN for a
+        fault-free run; ``runs.onset_s`` holds +∞ there).
+    fault_magnitude : (B,) float
+        The labelled magnitude in its kind's unit (°/h for a gyro's bias, µg for an
+        accelerometer's, ppm for ``sf_step``, a factor for ``noise``).
+    fault_class : (B,) int64
+        The labelled magnitude class (1–3 in the paper's design; 0 where unlabelled).
+    runs : Runs
+        The labels and the time axis as the protocols read them (onsets, fault mask,
+        exposure, duration).
+    alarm : (B,) bool
+        The run has a first alarm (``Verdicts.alarm``).
+    sensor : (B,) int64
+        The sensor the first alarm names, −1 for none (``Verdicts.sensor``).
+    time_s : (B,) float64
+        The first alarm's time (s; ``Verdicts.time_s``, NaN without an alarm).
+    false_alarm : (B,) bool
+        The first alarm precedes the onset (every alarm of a fault-free run).
+    detected : (B,) bool
+        The first alarm lies in [τ, τ + H] (fault runs only).
+    late : (B,) bool
+        The first alarm comes after τ + H.
+    delay_s : (B,) float64
+        ``time_s`` − τ where detected (s), NaN elsewhere.
+    time_on_test_s : (B,) float64
+        min(first alarm, exposure) (s): the run's time on test for the false-alarm rate.
+    record : DetectorRecord
+        The detector scored (its name, verdicts, operating curve, statistic).
+    h_ref : float
+        The detector's threshold in its own statistic's units (reported only: every score
+        here is normalised, alarm iff > 1).
+    horizon_s : float
+        H (s), the detection horizon.
+    """
+
+    fault_sensor: np.ndarray
+    fault_time_s: np.ndarray
+    fault_magnitude: np.ndarray
+    fault_class: np.ndarray
+    runs: Runs
+    alarm: np.ndarray
+    sensor: np.ndarray
+    time_s: np.ndarray
+    false_alarm: np.ndarray
+    detected: np.ndarray
+    late: np.ndarray
+    delay_s: np.ndarray
+    time_on_test_s: np.ndarray
+    record: DetectorRecord
+    h_ref: float
+    horizon_s: float
+
+    @classmethod
+    def of(cls, record: DetectorRecord, runs: Runs, labels: dict, h_ref: float | None = None,
+           horizon_s: float = DEFAULT_HORIZON_S) -> RunTable:
+        """The table of ``record`` on ``runs`` under the first-alarm protocol.
+
+        Parameters
+        ----------
+        record : DetectorRecord
+            The detector (its (B,) verdicts).
+        runs : Runs
+            The runs' onsets, fault mask and time axis (:func:`dataset_runs`).
+        labels : dict of (B,) arrays
+            ``fault_sensor``, ``fault_time_s`` (s), ``fault_magnitude`` and optionally
+            ``fault_class`` (0 where absent), as in ``/labels``.
+        h_ref : float, optional
+            The detector's threshold in its own units (reported only); default 1.
+        horizon_s : float
+            H (s).
+        """
+        n = len(runs.fault)
+        return cls(fault_sensor=np.asarray(labels["fault_sensor"]).astype(int),
+                   fault_time_s=np.asarray(labels["fault_time_s"]).astype(np.float64),
+                   fault_magnitude=np.asarray(labels["fault_magnitude"]),
+                   fault_class=np.asarray(labels.get("fault_class", np.zeros(n))).astype(int), runs=runs,
+                   **first_alarm(record.verdicts, runs, horizon_s), record=record,
+                   h_ref=1.0 if h_ref is None else float(h_ref), horizon_s=float(horizon_s))
+
+    @property
+    def fault(self) -> np.ndarray:
+        """(B,) bool: the run has a fault (``runs.fault``)."""
+        return self.runs.fault
+
+    @property
+    def exposure_s(self) -> np.ndarray:
+        """(B,) float64: the pre-onset time (s; ``runs.exposure_s``)."""
+        return self.runs.exposure_s
+
+    @property
+    def isolates(self) -> bool:
+        """The detector names a sensor with its alarms (``record.isolates``)."""
+        return bool(self.record.isolates)
+
+
 def run_table(ds, record: DetectorRecord | None = None, h_ref: float | None = None,
-              horizon_s: float = DEFAULT_HORIZON_S) -> dict:
-    """Per-run arrays of one detector under the first-alarm protocol, with its labels.
+              horizon_s: float = DEFAULT_HORIZON_S) -> RunTable:
+    """One detector's :class:`RunTable` on a dataset.
 
     Parameters
     ----------
@@ -104,49 +215,29 @@ def run_table(ds, record: DetectorRecord | None = None, h_ref: float | None = No
     record : DetectorRecord, optional
         The detector; default the primary (:func:`primary_record`).
     h_ref : float, optional
-        The detector's threshold in the units of its own statistic (reported only: every
-        score here is normalised, alarm iff > 1); default 1.
+        The detector's threshold in the units of its own statistic (reported only);
+        default 1.
     horizon_s : float
         H (s).
 
     Returns
     -------
-    dict of (B,) arrays: ``sensor``, ``fault``, ``onset``, ``magnitude``, ``klass``,
-    ``pre_hours`` (exposure, h), ``alarm``, ``first_sensor``, ``first_time``,
-    ``false_alarm``, ``detected``, ``post_time`` (the detection's
-    time, NaN where not detected), ``time_on_test_h``; and ``record``, ``runs``, ``name``,
-    ``isolates``, ``description``, ``curve``, ``h_ref``, ``horizon_s``, ``duration_s``.
+    RunTable
     """
     record = primary_record(ds) if record is None else record
     lab = ds.labels
-    runs = dataset_runs(ds, lab)
-    ver = record.verdicts
-    fa = first_alarm(ver, runs, horizon_s)
-    return {
-        "sensor": lab["fault_sensor"].astype(int), "fault": runs.fault,
-        "onset": lab["fault_time_s"].astype(np.float64), "magnitude": lab["fault_magnitude"],
-        "klass": lab.get("fault_class", np.zeros(len(runs.fault))).astype(int),
-        "pre_hours": runs.exposure_s / 3600.0,
-        "alarm": fa["alarm"], "first_sensor": fa["sensor"], "first_time": fa["time_s"],
-        "false_alarm": fa["false_alarm"], "detected": fa["detected"], "late": fa["late"],
-        "post_time": np.where(fa["detected"], fa["time_s"], np.nan),
-        "time_on_test_h": fa["time_on_test_s"] / 3600.0,
-        "record": record, "runs": runs, "name": record.name, "isolates": bool(record.isolates),
-        "description": record.description, "curve": record.curve,
-        "h_ref": np.array(1.0 if h_ref is None else float(h_ref)),
-        "horizon_s": float(horizon_s), "duration_s": runs.duration_s,
-    }
+    return RunTable.of(record, dataset_runs(ds, lab), lab, h_ref, horizon_s)
 
 
-def correct_mask(r) -> np.ndarray:
+def correct_mask(r: RunTable) -> np.ndarray:
     """(B,) the paper's correct diagnosis: first alarm after the onset, on the faulty sensor."""
-    return correct_diagnosis(r["alarm"], r["false_alarm"].astype(int), r["first_sensor"], r["sensor"])
+    return correct_diagnosis(r.alarm, r.false_alarm.astype(int), r.sensor, r.fault_sensor)
 
 
-def restart_metrics(S: np.ndarray, r: dict) -> dict:
+def restart_metrics(S: np.ndarray, r: RunTable) -> dict:
     """The restart protocol's figures over the dataset (:func:`~.protocol.restart`)."""
-    rs = restart(S, r["runs"], r["horizon_s"])
-    fault = r["fault"]
+    rs = restart(S, r.runs, r.horizon_s)
+    fault = r.fault
     n_fault = int(fault.sum())
     k = int(rs["n_false"].sum())
     quiet_h = float(rs["quiet_s"].sum()) / 3600.0
@@ -160,10 +251,10 @@ def restart_metrics(S: np.ndarray, r: dict) -> dict:
             "detection_rate": _rate(int(det.sum()), n_fault),
             "detection_rate_ci95": wilson_interval(int(det.sum()), n_fault),
             "delay_s": _stats(rs["delay_s"][det]),
-            "resolution_s": float(np.median(r["runs"].interval_s)) if len(r["runs"].interval_s) else None}
+            "resolution_s": float(np.median(r.runs.interval_s)) if len(r.runs.interval_s) else None}
 
 
-def window_metrics(S: np.ndarray, r: dict, windows: Windows, target_per_hour: float) -> tuple[dict, dict]:
+def window_metrics(S: np.ndarray, r: RunTable, windows: Windows, target_per_hour: float) -> tuple[dict, dict]:
     """The time-matched windows' headline, and what the paired comparisons need.
 
     Returns
@@ -172,7 +263,7 @@ def window_metrics(S: np.ndarray, r: dict, windows: Windows, target_per_hour: fl
     ``roc``, ``window_curve``); ``paired`` the window outcomes and the per-positive
     detections at the matched level (numpy).
     """
-    o = window_outcomes(S, r["runs"], windows)
+    o = window_outcomes(S, r.runs, windows)
     share = false_share_target(target_per_hour, windows.horizon_s)
     tpr, fpr, delay = rates_at(o)
     g, t, f, d = (x[0] for x in at_false_alarm_rate(tpr, fpr, delay, share))
@@ -187,10 +278,10 @@ def window_metrics(S: np.ndarray, r: dict, windows: Windows, target_per_hour: fl
     curve = {"levels": lv.tolist(), "tpr": tpr[0].tolist(), "fpr": fpr[0].tolist(),
              "mean_delay_s": [None if not np.isfinite(x) else float(x) for x in delay[0]],
              "own_threshold": {"tpr": float(tpr[0, one]), "fpr": float(fpr[0, one])}}
-    sensor = r["sensor"][windows.positives]
+    sensor = r.fault_sensor[windows.positives]
     roc = {"overall": window_roc(o, windows), "gyro": window_roc(o, windows, sensor < 6),
            "acc": window_roc(o, windows, sensor >= 6)}
-    klass = r["klass"][windows.positives]
+    klass = r.fault_class[windows.positives]
     for k in sorted(set(klass.tolist()) - {0}):
         roc[f"class_{k}"] = window_roc(o, windows, klass == k)
     paired = {"windows": o, "detected_at_fa": hits,
@@ -235,16 +326,16 @@ def score(ds, record: DetectorRecord | None = None, h_ref: float | None = None,
     the matched level (:func:`~.pairwise.compare`).
     """
     r = run_table(ds, record, h_ref, horizon_s)
-    isolates = r["isolates"]
-    fault, n = r["fault"], len(r["fault"])
+    isolates = r.isolates
+    fault, n = r.fault, len(r.fault)
     n_fault = int(fault.sum())
-    detected = r["detected"]
+    detected = r.detected
     correct = correct_mask(r)
-    delays = (r["post_time"] - r["onset"])[detected]
-    hours = float(r["pre_hours"].sum())
-    on_test = float(r["time_on_test_h"].sum())
-    n_fa = int(r["false_alarm"].sum())
-    isolated = detected & (r["first_sensor"] == r["sensor"])
+    delays = r.delay_s[detected]
+    hours = float((r.exposure_s / 3600.0).sum())
+    on_test = float((r.time_on_test_s / 3600.0).sum())
+    n_fa = int(r.false_alarm.sum())
+    isolated = detected & (r.sensor == r.fault_sensor)
 
     def iso(value):  # isolation figures do not apply to a detector that names no sensor
         return value if isolates else None
@@ -252,17 +343,17 @@ def score(ds, record: DetectorRecord | None = None, h_ref: float | None = None,
     m = {
         "dataset": ds.name, "paths": ds.paths, "config_hash": str(ds.attrs["config_hash"]),
         "paper_design_differences": design_differences(ds.config),
-        "detector": r["name"], "isolates": isolates, "description": r["description"],
-        "h_ref": float(r["h_ref"]), "horizon_s": float(horizon_s),
+        "detector": r.record.name, "isolates": isolates, "description": r.record.description,
+        "h_ref": float(r.h_ref), "horizon_s": float(horizon_s),
         "n_runs": n, "n_fault_runs": n_fault, "n_fault_free_runs": int(n - n_fault),
         "hours_fault_free": hours, "hours_on_test": on_test,
         "protocol": "first alarm",
         "detection_rate": _rate(int(detected.sum()), n_fault),
         "missed_detection_rate": _rate(int(n_fault - detected.sum()), n_fault),
         "n_undetected": int(n_fault - detected.sum()),
-        "n_late": int(r["late"].sum()),
+        "n_late": int(r.late.sum()),
         "n_false_alarms": n_fa, "runs_with_false_alarm": n_fa,
-        "n_fault_runs_with_false_alarm": int((r["false_alarm"] & fault).sum()),
+        "n_fault_runs_with_false_alarm": int((r.false_alarm & fault).sum()),
         "false_alarms_per_hour": n_fa / on_test if on_test > 0 else None,
         "false_alarms_per_hour_ub95": poisson_upper_bound(n_fa, on_test),
         "correct_diagnosis_rate": iso(_rate(int(correct.sum()), n_fault)),
@@ -274,7 +365,7 @@ def score(ds, record: DetectorRecord | None = None, h_ref: float | None = None,
                  "isolation_accuracy": iso(wilson_interval(int(isolated.sum()), int(detected.sum()))),
                  "false_alarm_run_rate": wilson_interval(n_fa, n)},
     }
-    S = r["record"].statistic_max
+    S = r.record.statistic_max
     paired = {"isolates": isolates, "correct": correct[fault] if isolates else None,
               "windows": None, "detected_at_fa": None,
               "point": {"detection": None, "delay_s": None, "auc": None}}
@@ -284,7 +375,7 @@ def score(ds, record: DetectorRecord | None = None, h_ref: float | None = None,
         m.update(_no_windows(note))
     else:
         m["restart"] = restart_metrics(S, r)
-        windows = matched_windows(r["runs"], horizon_s) if windows is None else windows
+        windows = matched_windows(r.runs, horizon_s) if windows is None else windows
         if len(windows.positives):
             wm, pw = window_metrics(S, r, windows, target_false_alarms_per_hour)
             m.update(wm)
@@ -295,23 +386,23 @@ def score(ds, record: DetectorRecord | None = None, h_ref: float | None = None,
     per_sensor = {}
     table2 = {}
     for i, name in enumerate(SENSOR_NAMES):
-        sel = r["sensor"] == i
+        sel = r.fault_sensor == i
         if not sel.any():
             continue
-        d_i = (r["post_time"] - r["onset"])[sel & detected]
+        d_i = r.delay_s[sel & detected]
         per_sensor[name] = {"runs": int(sel.sum()), "detected": int((sel & detected).sum()),
                             "correct": iso(int((sel & correct).sum())),
                             "delay_s_mean": float(d_i.mean()) if len(d_i) else None}
         if not isolates:
             continue  # Table 2 is over correct diagnoses: nothing to show without isolation
         rows = {}
-        for mag in sorted(set(r["magnitude"][sel].tolist())):
-            s2 = sel & (r["magnitude"] == mag)
+        for mag in sorted(set(r.fault_magnitude[sel].tolist())):
+            s2 = sel & (r.fault_magnitude == mag)
             good = s2 & correct
-            dl = (r["first_time"] - r["onset"])[good]
+            dl = (r.time_s - r.fault_time_s)[good]
             rows[f"{mag:g}"] = {"runs": int(s2.sum()), "correct": int(good.sum()),
                                 "delay_s_mean": float(dl.mean()) if len(dl) else None,
-                                "class": int(np.max(r["klass"][s2]))}
+                                "class": int(np.max(r.fault_class[s2]))}
         table2[name] = rows
     m["per_sensor"] = per_sensor
     m["table2"] = table2
@@ -336,7 +427,7 @@ def compute_metrics(ds, record: DetectorRecord | None = None, h_ref: float | Non
     return score(ds, record, h_ref, target_false_alarms_per_hour, horizon_s)[0]
 
 
-def operating_characteristic(r: dict) -> dict | None:
+def operating_characteristic(r: RunTable) -> dict | None:
     """The first-alarm protocol over the levels of the detector's operating curve.
 
     At each level h of its normalised statistic, from the (B, G) first passages τ_pre(h)
@@ -352,19 +443,19 @@ def operating_characteristic(r: dict) -> dict | None:
     ``arl_false_alarm_h``, ``runs_with_pre_onset_alarm``, ``false_alarms_per_hour``,
     ``mean_delay_s``, ``detection_fraction``, ``exposure_h``, ``horizon_s``.
     """
-    curve = r.get("curve")
+    curve = r.record.curve
     if curve is None:
         return None
     pre = np.asarray(curve.first_pre_s, dtype=np.float64)
     post = np.asarray(curve.first_post_s, dtype=np.float64)
-    exposure_s = (r["pre_hours"] * 3600.0)[:, None]
+    exposure_s = r.exposure_s[:, None]
     alarmed = np.isfinite(pre)
     k = alarmed.sum(0)
     on_test_s = np.where(alarmed, np.minimum(pre, exposure_s), exposure_s).sum(0)
-    fault = r["fault"]
+    fault = r.fault
     n_fault = int(fault.sum())
-    onset = np.where(fault, r["onset"], 0.0)[:, None]
-    hit = np.isfinite(post) & fault[:, None] & ~alarmed & (post - onset <= r["horizon_s"])
+    onset = np.where(fault, r.fault_time_s, 0.0)[:, None]
+    hit = np.isfinite(post) & fault[:, None] & ~alarmed & (post - onset <= r.horizon_s)
     delay = np.where(hit, post - onset, 0.0)
     n_hit = hit.sum(0)
     return {
@@ -374,11 +465,11 @@ def operating_characteristic(r: dict) -> dict | None:
         "false_alarms_per_hour": [float(n * 3600.0 / t) if t > 0 else None for t, n in zip(on_test_s, k)],
         "mean_delay_s": [float(d / n) if n else None for d, n in zip(delay.sum(0), n_hit)],
         "detection_fraction": [float(n / n_fault) if n_fault else None for n in n_hit],
-        "exposure_h": float(r["pre_hours"].sum()), "horizon_s": r["horizon_s"],
+        "exposure_h": float((r.exposure_s / 3600.0).sum()), "horizon_s": r.horizon_s,
     }
 
 
-def confusions(r: dict) -> tuple[dict, dict]:
+def confusions(r: RunTable) -> tuple[dict, dict]:
     """The sensor and system confusion matrices of the first alarm (rows: truth).
 
     An alarm that names no sensor (sensor −1) goes to a last column "alarm, no sensor"
@@ -390,18 +481,18 @@ def confusions(r: dict) -> tuple[dict, dict]:
     (sensor confusion, system confusion): dicts with ``labels`` (the rows), ``column_labels``
     and ``matrix`` (rows × columns, counts of runs).
     """
-    fault = r["fault"]
-    unisolated = r["alarm"] & (r["first_sensor"] < 0)
-    extra = bool(unisolated.any()) or not r["isolates"]
-    true = np.where(fault, r["sensor"], -1)
-    pred = np.where(r["alarm"], np.where(unisolated, -2, r["first_sensor"]), -1)
+    fault = r.fault
+    unisolated = r.alarm & (r.sensor < 0)
+    extra = bool(unisolated.any()) or not r.isolates
+    true = np.where(fault, r.fault_sensor, -1)
+    pred = np.where(r.alarm, np.where(unisolated, -2, r.sensor), -1)
     order = list(range(12)) + [-1]
     cols = order + ([-2] if extra else [])
     conf = {"labels": LABELS, "column_labels": LABELS + ([NO_SENSOR] if extra else []),
             "rows": "true sensor", "columns": "first confirmed alarm",
             "matrix": confusion_matrix(true, pred, labels=order + [-2])[:len(order), :len(cols)].tolist()}
-    sys_true = np.where(fault, 1 + (r["sensor"] % 6) // 3, 0)
-    sys_pred = np.where(r["alarm"], np.where(unisolated, 3, 1 + (np.maximum(r["first_sensor"], 0) % 6) // 3), 0)
+    sys_true = np.where(fault, 1 + (r.fault_sensor % 6) // 3, 0)
+    sys_pred = np.where(r.alarm, np.where(unisolated, 3, 1 + (np.maximum(r.sensor, 0) % 6) // 3), 0)
     scols = [0, 1, 2] + ([3] if extra else [])
     system = {"labels": SYSTEM_LABELS, "column_labels": SYSTEM_LABELS + ([NO_SENSOR] if extra else []),
               "matrix": confusion_matrix(sys_true, sys_pred, labels=[0, 1, 2, 3])[:3, :len(scols)].tolist()}
@@ -426,25 +517,25 @@ def fault_kinds(ds) -> np.ndarray:
     return np.where(lab["fault_sensor"] >= 0, kinds, "none").astype(object)
 
 
-def _group_rates(r: dict, sel: np.ndarray) -> dict:
+def _group_rates(r: RunTable, sel: np.ndarray) -> dict:
     """Detection, correct diagnosis and delay over the fault runs ``sel``."""
-    detected, correct = r["detected"] & sel, correct_mask(r) & sel
+    detected, correct = r.detected & sel, correct_mask(r) & sel
     n = int(sel.sum())
-    d = (r["post_time"] - r["onset"])[detected]
+    d = r.delay_s[detected]
     return {"runs": n, "detected": int(detected.sum()),
             "detection_rate": _rate(int(detected.sum()), n),
             "detection_rate_ci95": wilson_interval(int(detected.sum()), n),
-            "correct_diagnosis_rate": _rate(int(correct.sum()), n) if r["isolates"] else None,
-            "correct_diagnosis_rate_ci95": wilson_interval(int(correct.sum()), n) if r["isolates"] else None,
+            "correct_diagnosis_rate": _rate(int(correct.sum()), n) if r.isolates else None,
+            "correct_diagnosis_rate_ci95": wilson_interval(int(correct.sum()), n) if r.isolates else None,
             "delay_s": _stats(d)}
 
 
-def per_fault_kind(r: dict, kinds: np.ndarray, auc_of=None) -> dict:
+def per_fault_kind(r: RunTable, kinds: np.ndarray, auc_of=None) -> dict:
     """:func:`_group_rates` and the windows' ROC AUC (``auc_of(mask over runs)``, None without
     windows) per fault kind (step, ramp, …) of the fault runs."""
     out = {}
-    for kind in sorted(set(kinds[r["fault"]].tolist())):
-        sel = r["fault"] & (kinds == kind)
+    for kind in sorted(set(kinds[r.fault].tolist())):
+        sel = r.fault & (kinds == kind)
         out[kind] = _group_rates(r, sel) | {"auc": auc_of(sel) if auc_of is not None else None}
     return out
 
@@ -453,7 +544,7 @@ def per_fault_kind(r: dict, kinds: np.ndarray, auc_of=None) -> dict:
 MAGNITUDE_BINS = 6
 
 
-def per_magnitude_bin(r: dict, comparable=None) -> dict:
+def per_magnitude_bin(r: RunTable, comparable=None) -> dict:
     """:func:`_group_rates` per log-spaced bin of |magnitude|, per sensor type, over the runs
     ``comparable`` (default all) whose magnitudes share a unit: the bias kinds
     (:data:`~drinsgen.model.faults.BIAS_UNIT_KINDS`), not ``sf_step`` (ppm) or ``noise`` (a
@@ -468,20 +559,20 @@ def per_magnitude_bin(r: dict, comparable=None) -> dict:
     dict: ``gyro`` / ``acc`` → list of ``{"lo", "hi", "unit", …rates}``, ascending.
     """
     out = {}
-    comparable = np.ones(len(r["sensor"]), bool) if comparable is None else comparable
-    for kind, sel, unit in (("gyro", r["sensor"] < 6, "°/h"), ("acc", r["sensor"] >= 6, "µg")):
-        sel = sel & r["fault"] & comparable
-        mags = np.abs(r["magnitude"][sel])
+    comparable = np.ones(len(r.fault_sensor), bool) if comparable is None else comparable
+    for kind, sel, unit in (("gyro", r.fault_sensor < 6, "°/h"), ("acc", r.fault_sensor >= 6, "µg")):
+        sel = sel & r.fault & comparable
+        mags = np.abs(r.fault_magnitude[sel])
         mags = mags[np.isfinite(mags) & (mags > 0)]
         if not len(mags):
             continue
         lo, hi = float(mags.min()), float(mags.max())
         n_bins = min(len(np.unique(mags)), MAGNITUDE_BINS)
         edges = np.geomspace(lo, hi, n_bins + 1) if hi > lo else np.array([lo, hi])
-        which = np.clip(np.searchsorted(edges, np.abs(r["magnitude"]), side="right") - 1, 0, len(edges) - 2)
+        which = np.clip(np.searchsorted(edges, np.abs(r.fault_magnitude), side="right") - 1, 0, len(edges) - 2)
         rows = []
         for k in range(len(edges) - 1):
-            in_bin = sel & (which == k) & np.isfinite(r["magnitude"])
+            in_bin = sel & (which == k) & np.isfinite(r.fault_magnitude)
             if in_bin.any():
                 rows.append({"lo": float(edges[k]), "hi": float(edges[k + 1]), "unit": unit}
                             | _group_rates(r, in_bin))
@@ -493,7 +584,7 @@ def per_magnitude_bin(r: dict, comparable=None) -> dict:
 DETECTABILITY_MIN_RUNS = 20
 
 
-def detectability(r: dict, comparable: np.ndarray, kinds: np.ndarray) -> dict:
+def detectability(r: RunTable, comparable: np.ndarray, kinds: np.ndarray) -> dict:
     """The detectability curve: P(correct diagnosis | |magnitude|) (P(detected) for a
     detector that does not isolate), a logistic regression on log₁₀|magnitude| per sensor
     type over the bias-unit fault runs ``comparable``, and per kind where it has
@@ -507,17 +598,17 @@ def detectability(r: dict, comparable: np.ndarray, kinds: np.ndarray) -> dict:
     "magnitude_50", "slope_per_decade", "note"}`` (``kind`` ``"all"`` first).
     """
     from sklearn.linear_model import LogisticRegression
-    success = correct_mask(r) if r["isolates"] else r["detected"]
+    success = correct_mask(r) if r.isolates else r.detected
     out = {}
-    for stype, sel, unit in (("gyro", r["sensor"] < 6, "°/h"), ("acc", r["sensor"] >= 6, "µg")):
-        base = sel & r["fault"] & comparable & np.isfinite(r["magnitude"]) & (r["magnitude"] != 0)
+    for stype, sel, unit in (("gyro", r.fault_sensor < 6, "°/h"), ("acc", r.fault_sensor >= 6, "µg")):
+        base = sel & r.fault & comparable & np.isfinite(r.fault_magnitude) & (r.fault_magnitude != 0)
         rows = []
         for kind in ["all"] + sorted(set(kinds[base].tolist())):
             g = base if kind == "all" else base & (kinds == kind)
             n = int(g.sum())
             if n < DETECTABILITY_MIN_RUNS:
                 continue
-            x = np.log10(np.abs(r["magnitude"][g]))[:, None]
+            x = np.log10(np.abs(r.fault_magnitude[g]))[:, None]
             y = success[g].astype(int)
             row = {"kind": kind, "runs": n, "unit": unit, "range": [float(10 ** x.min()), float(10 ** x.max())],
                    "success": int(y.sum()), "magnitude_50": None, "slope_per_decade": None, "note": None}
@@ -567,7 +658,7 @@ def class_means(m: dict) -> dict:
 
 
 __all__ = ["LABELS", "NO_SENSOR", "SYSTEM_LABELS", "primary_name", "primary_record",
-           "dataset_runs", "run_table", "correct_mask", "restart_metrics", "window_metrics",
+           "dataset_runs", "RunTable", "run_table", "correct_mask", "restart_metrics", "window_metrics",
            "score", "compute_metrics", "operating_characteristic", "confusions", "fault_kinds",
            "per_fault_kind", "MAGNITUDE_BINS", "per_magnitude_bin", "DETECTABILITY_MIN_RUNS",
            "detectability", "class_delay_sums", "class_delay_means", "class_means"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -12,6 +13,9 @@ import numpy as np  # noqa: E402
 
 from drinsgen.io.definitions import MAGNITUDE_UNITS as KIND_UNITS  # noqa: E402
 from drinsgen.io.definitions import SENSOR_NAMES, is_gyro  # noqa: E402
+
+if TYPE_CHECKING:
+    from .metrics import RunTable
 
 
 def _save(fig, path, rect=(0, 0, 1, 1)):
@@ -46,18 +50,18 @@ def roc_figure(curves: dict[str, dict], path: str, title="ROC on time-matched wi
     return _save(fig, path)
 
 
-def delay_figure(r: dict, path: str, title: str):
+def delay_figure(r: RunTable, path: str, title: str):
     """Detection delays (first-alarm protocol) per fault magnitude, per sensor type, with the
     missed runs counted above each box."""
     fig, axes = plt.subplots(1, 2, figsize=(9, 4.0))
-    for ax, (kind, sel, unit) in zip(axes, [("gyro", r["sensor"] < 6, "°/h"),
-                                             ("accelerometer", r["sensor"] >= 6, "µg")]):
-        m = sel & r["fault"] & r["detected"]
-        mags = sorted(set(r["magnitude"][sel & r["fault"]].tolist()))
-        data = [(r["post_time"] - r["onset"])[m & (r["magnitude"] == g)] for g in mags]
+    for ax, (kind, sel, unit) in zip(axes, [("gyro", r.fault_sensor < 6, "°/h"),
+                                             ("accelerometer", r.fault_sensor >= 6, "µg")]):
+        m = sel & r.fault & r.detected
+        mags = sorted(set(r.fault_magnitude[sel & r.fault].tolist()))
+        data = [r.delay_s[m & (r.fault_magnitude == g)] for g in mags]
         if mags:
             ax.boxplot([d if len(d) else [np.nan] for d in data], tick_labels=[f"{g:g}" for g in mags])
-            missed = [int(((sel & r["fault"] & ~r["detected"]) & (r["magnitude"] == g)).sum()) for g in mags]
+            missed = [int(((sel & r.fault & ~r.detected) & (r.fault_magnitude == g)).sum()) for g in mags]
             for k, mi in enumerate(missed):
                 if mi:
                     ax.annotate(f"{mi} missed", (k + 1, ax.get_ylim()[1]), ha="center", va="top", fontsize=7)
@@ -104,21 +108,21 @@ def fault_title(sensor: int, magnitude: float, kind: str = "step") -> str:
     return f"{SENSOR_NAMES[sensor]} {what} of {magnitude:g} {unit}"
 
 
-def trace_runs(r: dict, n_free: int = 1, per_kind: int = 3) -> list[int]:
+def trace_runs(r: RunTable, n_free: int = 1, per_kind: int = 3) -> list[int]:
     """Runs worth a look: per sensor type (gyro, accelerometer), the first fault run of each
     magnitude (of the smallest, a middle and the largest when there are more than
     ``per_kind``), then ``n_free`` fault-free runs."""
     runs = []
-    for sel in (r["sensor"] < 6, r["sensor"] >= 6):
-        sel = sel & r["fault"]
-        mags = sorted(set(np.abs(r["magnitude"][sel]).tolist()))
+    for sel in (r.fault_sensor < 6, r.fault_sensor >= 6):
+        sel = sel & r.fault
+        mags = sorted(set(np.abs(r.fault_magnitude[sel]).tolist()))
         if len(mags) > per_kind:
             mags = [mags[round(j * (len(mags) - 1) / (per_kind - 1))] for j in range(per_kind)]
-        runs += [int(np.nonzero(sel & (np.abs(r["magnitude"]) == g))[0][0]) for g in mags]
-    return runs + [int(i) for i in np.nonzero(~r["fault"])[0][:n_free]]
+        runs += [int(np.nonzero(sel & (np.abs(r.fault_magnitude) == g))[0][0]) for g in mags]
+    return runs + [int(i) for i in np.nonzero(~r.fault)[0][:n_free]]
 
 
-def traces_figure(ds, r: dict, path: str, threshold=100.0, runs=None):
+def traces_figure(ds, r: RunTable, path: str, threshold=100.0, runs=None):
     """Diagnosis functions of a few runs (:func:`trace_runs` unless ``runs``): the true
     sensor's d, the largest other one, the threshold, the onset and the declared time."""
     if runs is None:
@@ -133,18 +137,18 @@ def traces_figure(ds, r: dict, path: str, threshold=100.0, runs=None):
     nrow = -(-len(runs) // ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(6.0 * ncol, 2.5 * nrow + 0.9), squeeze=False)
     for ax, run, dr in zip(axes.flat, runs, d):
-        s = r["sensor"][run]
+        s = r.fault_sensor[run]
         if s >= 0:
-            on = r["onset"][run] / 3600.0
+            on = r.fault_time_s[run] / 3600.0
             window = (t_h > on - 0.3) & (t_h < on + 1.0)
             others = np.delete(dr, s, axis=1).max(1)
             ax.semilogy(t_h[window], np.maximum(dr[window, s], 1e-3), label="d of the faulty sensor")
             ax.semilogy(t_h[window], np.maximum(others[window], 1e-3), lw=0.8, color="tab:orange",
                         label="largest d of the other sensors")
             ax.axvline(on, color="r", lw=0.8, label="onset")
-            if np.isfinite(r["post_time"][run]):
-                ax.axvline(r["post_time"][run] / 3600.0, color="g", lw=0.8, ls="--", label="declared")
-            ax.set_title(f"run {run}: {fault_title(s, r['magnitude'][run], kinds[run])}", fontsize=9)
+            if r.detected[run]:
+                ax.axvline(r.time_s[run] / 3600.0, color="g", lw=0.8, ls="--", label="declared")
+            ax.set_title(f"run {run}: {fault_title(s, r.fault_magnitude[run], kinds[run])}", fontsize=9)
         else:
             ax.semilogy(t_h, np.maximum(dr.max(1), 1e-3), lw=0.8, color="tab:purple",
                         label="largest d over the sensors")
@@ -161,7 +165,7 @@ def traces_figure(ds, r: dict, path: str, threshold=100.0, runs=None):
             handles.setdefault(lab, (h, lab))
     fig.legend([h for h, _ in handles.values()], [lab for _, lab in handles.values()],
                loc="upper center", ncol=min(3, len(handles)), fontsize=8, frameon=False)
-    fig.text(0.5, 0.005, f"{r['name']} on {ds.name}. {D_CAPTION}", ha="center", va="bottom", fontsize=7.5,
+    fig.text(0.5, 0.005, f"{r.record.name} on {ds.name}. {D_CAPTION}", ha="center", va="bottom", fontsize=7.5,
              wrap=True)
     return _save(fig, path, rect=(0, 0.6 / fig.get_figheight(), 1, 1 - 0.55 / fig.get_figheight()))
 
@@ -345,7 +349,7 @@ def detector_figures(detectors: dict[str, dict], folder: str, comparisons: dict 
     return [p for p in out if p]
 
 
-def all_figures(ds, r, m, folder, traces="summary") -> list[str]:
+def all_figures(ds, r: RunTable, m: dict, folder: str, traces="summary") -> list[str]:
     """The primary detector's figures (ROC per sensor type, delays, confusion, traces)."""
     os.makedirs(folder, exist_ok=True)
     who = f"{m['detector']} on {ds.name}"
@@ -357,8 +361,8 @@ def all_figures(ds, r, m, folder, traces="summary") -> list[str]:
            confusion_figure(m["confusion"], os.path.join(folder, "confusion.png"), f"{who}: first alarm"),
            traces_figure(ds, r, os.path.join(folder, "traces.png"), threshold=threshold)]
     if traces == "per_run":
-        for run in np.nonzero(r["fault"])[0]:
-            name = SENSOR_NAMES[r["sensor"][run]]
+        for run in np.nonzero(r.fault)[0]:
+            name = SENSOR_NAMES[r.fault_sensor[run]]
             out.append(traces_figure(ds, r, os.path.join(folder, f"trace_run{run:04d}_{name}.png"),
                                      threshold=threshold, runs=[run]))
     return [p for p in out if p]

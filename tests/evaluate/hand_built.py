@@ -59,6 +59,20 @@ def events_of(runs) -> list[tuple[int, float]]:
     return out
 
 
+def table_of(runs, fault_sensor, fault_magnitude, verdicts: Verdicts | None = None, horizon_s: float = 3600.0):
+    """The :class:`RunTable` of hand-built verdicts (default: no alarm) on a :class:`Runs`,
+    with its labels: ``fault_time_s`` the fault runs' onsets (NaN for the others)."""
+    from drinsgen.evaluate.metrics import RunTable
+    n = len(runs.fault)
+    if verdicts is None:
+        none = np.full(n, -1)
+        verdicts = Verdicts(np.zeros(n, bool), none, np.full(n, NAN), np.zeros(n, bool), none, np.full(n, NAN),
+                            np.zeros(n, int), np.zeros(n, int), np.zeros(n), np.zeros(n))
+    labels = {"fault_sensor": np.asarray(fault_sensor), "fault_magnitude": np.asarray(fault_magnitude),
+              "fault_time_s": np.where(runs.fault, runs.onset_s, NAN)}
+    return RunTable.of(DetectorRecord("hand_built", verdicts), runs, labels, horizon_s=horizon_s)
+
+
 def write_dataset(folder, runs=RUNS, shard=0, design=("duration_h=1", "faults=none"), record=True):
     """One shard of ``runs`` (RUNS-style rows); the primary's ``/detectors`` record with its
     statistic per interval unless ``record`` is False (a dataset of data version < 8)."""

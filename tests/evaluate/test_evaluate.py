@@ -7,7 +7,7 @@ import pytest
 from hand_built import RUNS, write_dataset
 
 from drinsgen.evaluate.app import evaluate
-from drinsgen.evaluate.metrics import compute_metrics
+from drinsgen.evaluate.metrics import compute_metrics, run_table
 from drinsgen.evaluate.stats import wilson_interval
 from drinsgen.io.data import DatasetError, open_dataset
 
@@ -40,6 +40,30 @@ def test_every_metric_on_a_known_dataset(tmp_path):
     assert conf.sum() == 6
     # truth none: quiet + blamed system 1; system 1: both blamed on 1; system 2: one missed, one on 2
     assert m["system_confusion"]["matrix"] == [[1, 1, 0], [0, 2, 0], [1, 0, 1]]
+
+
+def test_the_run_table_of_a_known_dataset(tmp_path):
+    # RUNS by hand: the labels as stored, the first alarm as the verdicts give it, and the
+    # first-alarm protocol; run 3's first alarm (500 s) precedes its onset (3000 s)
+    write_dataset(tmp_path / "ds")
+    r = run_table(open_dataset(str(tmp_path / "ds")), h_ref=100.0, horizon_s=400.0)
+    np.testing.assert_array_equal(r.fault_sensor, [0, 11, 4, 6, -1, -1])
+    np.testing.assert_array_equal(r.fault_time_s, [1000.0, 2000.0, 1000.0, 3000.0, np.nan, np.nan])
+    np.testing.assert_array_equal(r.fault_class, [1, 1, 2, 2, 0, 0])
+    np.testing.assert_array_equal(r.fault, [True, True, True, True, False, False])
+    np.testing.assert_array_equal(r.exposure_s, [1000.0, 2000.0, 1000.0, 3000.0, 3600.0, 3600.0])
+    np.testing.assert_array_equal(r.alarm, [True, True, False, True, False, True])
+    np.testing.assert_array_equal(r.sensor, [0, 10, -1, 2, -1, 7])
+    np.testing.assert_array_equal(r.time_s, [1500.0, 2300.0, np.nan, 500.0, np.nan, 2000.0])
+    # H = 400 s: run 0's alarm 500 s after its onset is late, run 1's at 300 s detected
+    np.testing.assert_array_equal(r.detected, [False, True, False, False, False, False])
+    np.testing.assert_array_equal(r.late, [True, False, False, False, False, False])
+    np.testing.assert_array_equal(r.false_alarm, [False, False, False, True, False, True])
+    np.testing.assert_array_equal(r.delay_s, [np.nan, 300.0, np.nan, np.nan, np.nan, np.nan])
+    np.testing.assert_array_equal(r.time_on_test_s, [1000.0, 2000.0, 1000.0, 500.0, 3600.0, 2000.0])
+    assert (r.record.name, r.isolates, r.h_ref, r.horizon_s) == ("rnstf_bayes", True, 100.0, 400.0)
+    with pytest.raises(AttributeError):
+        r.horizon_s = 1.0  # a record, not a mutable table
 
 
 def test_the_restart_protocol_rearms_after_a_false_alarm(tmp_path):

@@ -8,7 +8,7 @@ import json
 import h5py
 import numpy as np
 import pytest
-from hand_built import GRID_S, RUNS, alarm_series, many_runs, write_dataset
+from hand_built import GRID_S, RUNS, alarm_series, many_runs, table_of, write_dataset
 
 from drinsgen.evaluate.app import evaluate
 from drinsgen.evaluate.leaderboard import leaderboard
@@ -228,6 +228,19 @@ def test_per_fault_kind_and_magnitude_bin(ds, tmp_path):
     assert kinds["ramp"]["detection_rate"] == 0.5 and kinds["step"]["correct_diagnosis_rate"] == 0.5
 
 
+def _gyro_table(sensor, magnitude, correct):
+    """The table of fault runs at 1 h whose first alarm, at 1 h + 100 s, names the faulty
+    sensor exactly where ``correct`` (elsewhere no alarm)."""
+    from drinsgen.evaluate.protocol import Runs
+    n = len(sensor)
+    time_s = np.where(correct, 3700.0, NAN)
+    alarm_sensor = np.where(correct, sensor, -1)
+    v = Verdicts(correct, alarm_sensor, time_s, correct, alarm_sensor, time_s, correct.astype(int),
+                 np.zeros(n, int), np.zeros(n), np.where(correct, 2.0, 0.5))
+    runs = Runs(np.full(n, 3600.0), np.ones(n, bool), np.array([3600.0, 7200.0]), 7200.0, np.arange(n))
+    return table_of(runs, sensor, magnitude, v)
+
+
 def test_detectability_recovers_the_magnitude_at_fifty_percent():
     # 2000 gyro runs, log-uniform magnitudes over [0.005, 0.3] °/h, correct with probability
     # σ(4 (log10|m| − log10 0.05)): the fit's m50 is 0.05 °/h; below 20 runs, no fit
@@ -237,18 +250,16 @@ def test_detectability_recovers_the_magnitude_at_fifty_percent():
     mag = 10 ** rng.uniform(np.log10(0.005), np.log10(0.3), n)
     ok = rng.random(n) < 1 / (1 + np.exp(-4 * (np.log10(mag) - np.log10(0.05))))
     sensor = rng.integers(0, 6, n)
-    r = {"sensor": sensor, "fault": np.ones(n, bool), "magnitude": mag * np.where(rng.random(n) < 0.5, -1, 1),
-         "alarm": ok, "false_alarm": np.zeros(n, bool), "first_sensor": np.where(ok, sensor, -1),
-         "detected": ok, "isolates": True}
+    mag = mag * np.where(rng.random(n) < 0.5, -1, 1)
+    r = _gyro_table(sensor, mag, ok)
     kinds = np.array(["step"] * n, dtype=object)
     fit = detectability(r, np.ones(n, bool), kinds)
     assert [f["kind"] for f in fit["gyro"]] == ["all", "step"] and "acc" not in fit
     assert fit["gyro"][0]["magnitude_50"] == pytest.approx(0.05, rel=0.1)
     assert fit["gyro"][0]["slope_per_decade"] == pytest.approx(4.0, rel=0.2)
-    few = detectability({k: (v[:10] if isinstance(v, np.ndarray) else v) for k, v in r.items()},
-                        np.ones(10, bool), kinds[:10])
+    few = detectability(_gyro_table(sensor[:10], mag[:10], ok[:10]), np.ones(10, bool), kinds[:10])
     assert few == {}
-    every = dict(r, alarm=np.ones(n, bool), first_sensor=sensor, detected=np.ones(n, bool))
+    every = _gyro_table(sensor, mag, np.ones(n, bool))
     assert detectability(every, np.ones(n, bool), kinds)["gyro"][0]["note"] == "all succeed"
 
 

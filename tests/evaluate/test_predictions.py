@@ -48,7 +48,7 @@ def _metrics(ds, path):
 def test_builtin_verdicts_as_a_file_score_exactly_as_the_builtin(ds, tmp_path, ext):
     r, events, score = builtin_as_predictions(ds)
     path = str(tmp_path / f"mine{ext}")
-    write_predictions(path, ds, r["alarm"], r["first_sensor"], r["first_time"], score=score,
+    write_predictions(path, ds, r.alarm, r.sensor, r.time_s, score=score,
                       score_time_s=GRID_S, events=events, threshold=100.0)
     pred = load_predictions(path, ds)
     assert pred.record.name == "mine" and pred.record.isolates and pred.threshold == 100.0
@@ -67,13 +67,13 @@ def test_one_alarm_per_run_scores_the_same_in_every_format_with_or_without_event
     without, give the same metrics (which field decides: the score, else the events, else
     the first alarms; here all say the same)."""
     r, _, _ = builtin_as_predictions(ds)
-    b = np.flatnonzero(r["alarm"])
-    one = (b, r["first_time"][b], r["first_sensor"][b])
+    b = np.flatnonzero(r.alarm)
+    one = (b, r.time_s[b], r.sensor[b])
     results = []
     for ext in (".h5", ".npz", ".csv"):
         for events in (None, one):
             path = str(tmp_path / f"first_{ext[1:]}_{'events' if events else 'plain'}{ext}")
-            write_predictions(path, ds, r["alarm"], r["first_sensor"], r["first_time"], events=events,
+            write_predictions(path, ds, r.alarm, r.sensor, r.time_s, events=events,
                               detector="first")
             results.append(_metrics(ds, path))
     for m in results[1:]:
@@ -125,13 +125,13 @@ def test_a_file_whose_events_contradict_its_score_is_refused(ds, tmp_path):
     r, events, score = builtin_as_predictions(ds)
     score[0] = 50.0  # run 0's statistic never over its threshold, but it has an alarm
     path = str(tmp_path / "contradicts.npz")
-    write_predictions(path, ds, r["alarm"], r["first_sensor"], r["first_time"], score=score,
+    write_predictions(path, ds, r.alarm, r.sensor, r.time_s, score=score,
                       score_time_s=GRID_S, events=events, threshold=100.0)
     with pytest.raises(PredictionsError, match="trajectory_index 0: alarm is true but its score never exceeds"):
         load_predictions(path, ds)
     r, events, score = builtin_as_predictions(ds)
     score[3, 56] = 50.0  # run 3's second alarm (3400 s) where its statistic is under the threshold
-    write_predictions(path, ds, r["alarm"], r["first_sensor"], r["first_time"], score=score,
+    write_predictions(path, ds, r.alarm, r.sensor, r.time_s, score=score,
                       score_time_s=GRID_S, events=events, threshold=100.0)
     with pytest.raises(PredictionsError, match="events: trajectory_index 3: an event at 3400 s"):
         load_predictions(path, ds)
@@ -140,7 +140,7 @@ def test_a_file_whose_events_contradict_its_score_is_refused(ds, tmp_path):
 def test_a_detection_only_file_is_recognised(ds, tmp_path):
     r, _, _ = builtin_as_predictions(ds)
     path = str(tmp_path / "anomaly.npz")
-    write_predictions(path, ds, r["alarm"], np.full(len(RUNS), -1), r["first_time"])
+    write_predictions(path, ds, r.alarm, np.full(len(RUNS), -1), r.time_s)
     pred = load_predictions(path, ds)
     assert not pred.record.isolates  # no alarm names a sensor
     assert compute_metrics(ds, pred.record)["isolation_accuracy"] is None
@@ -282,9 +282,9 @@ def test_a_csv_may_name_sensors_and_leave_fields_empty(ds, tmp_path):
 
 def test_the_command_takes_a_list_of_files_and_refuses_a_bad_one_in_one_line(ds, tmp_path):
     r, events, score = builtin_as_predictions(ds)
-    a = write_predictions(str(tmp_path / "a.h5"), ds, r["alarm"], r["first_sensor"], r["first_time"],
+    a = write_predictions(str(tmp_path / "a.h5"), ds, r.alarm, r.sensor, r.time_s,
                           score=score, score_time_s=GRID_S, events=events, threshold=100.0)
-    b = write_predictions(str(tmp_path / "b.csv"), ds, r["alarm"], np.full(6, -1), r["first_time"])
+    b = write_predictions(str(tmp_path / "b.csv"), ds, r.alarm, np.full(6, -1), r.time_s)
     env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
     run = lambda *args: subprocess.run(  # noqa: E731
         [sys.executable, "-m", "drinsgen.evaluate", f"hydra.run.dir={tmp_path / 'hy'}",

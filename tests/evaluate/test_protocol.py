@@ -3,6 +3,7 @@ time-matched windows against a direct count, and the paired statistics against s
 
 import numpy as np
 import pytest
+from hand_built import table_of
 from scipy import stats
 
 from drinsgen.evaluate.protocol import (Runs, at_false_alarm_rate, false_share_target, first_alarm,
@@ -75,8 +76,7 @@ def test_restart_arl_is_the_quiet_time_over_the_alarms_raised():
     assert rs["quiet_s"].tolist() == [1000.0 - 40.0, 1000.0 - 30.0]
     quiet_h = (960.0 + 970.0) / 3600
     from drinsgen.evaluate.metrics import restart_metrics
-    r = {"runs": runs, "horizon_s": 100.0, "fault": runs.fault}
-    m = restart_metrics(S, r)
+    m = restart_metrics(S, table_of(runs, [-1, -1], [np.nan, np.nan], horizon_s=100.0))
     assert m["arl_false_alarm_h"] == pytest.approx(quiet_h / 4)
     assert m["false_alarms_per_hour"] == pytest.approx(4 / quiet_h)
 

@@ -10,13 +10,14 @@ import pytest
 import yaml
 from conftest import compose_config
 from omegaconf import OmegaConf
-from hand_built import RUNS, many_runs, write_dataset
+from hand_built import RUNS, many_runs, table_of, write_dataset
 
 from drinsgen.evaluate import plots
 from drinsgen.evaluate.app import evaluate
 from drinsgen.evaluate.metrics import compute_metrics, run_table
 from drinsgen.evaluate.stats import poisson_upper_bound
 from drinsgen.evaluate.paper import design_differences
+from drinsgen.evaluate.protocol import Runs
 from drinsgen.io.data import open_dataset, open_datasets
 
 PAPER = ("experiment=paper_table2",)
@@ -111,8 +112,9 @@ def test_traces_show_every_magnitude_per_sensor_type(tmp_path, monkeypatch):
 
 def test_trace_runs_pick_smallest_middle_largest():
     mags = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 1000.0])
-    r = {"sensor": np.array([0, 1, 2, 3, 4, 6, -1]), "fault": np.array([1, 1, 1, 1, 1, 1, 0], bool),
-         "magnitude": np.append(mags, np.nan)}
+    onsets = np.array([100.0] * 6 + [np.inf])
+    runs = Runs(onsets, np.isfinite(onsets), np.array([3600.0]), 3600.0, np.arange(7))
+    r = table_of(runs, [0, 1, 2, 3, 4, 6, -1], np.append(mags, np.nan))
     assert plots.trace_runs(r) == [0, 2, 4, 5, 6]
 
 
