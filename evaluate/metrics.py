@@ -448,7 +448,9 @@ def operating_characteristic(r: RunTable) -> dict | None:
         return None
     pre = np.asarray(curve.first_pre_s, dtype=np.float64)
     post = np.asarray(curve.first_post_s, dtype=np.float64)
-    exposure_s = r.exposure_s[:, None]
+    # through hours and back, as these figures have always been computed: the exposure
+    # itself would move the last bit of some ARLs (x / 3600 · 3600 ≠ x for 9 % of whole seconds)
+    exposure_s = (r.exposure_s / 3600.0 * 3600.0)[:, None]
     alarmed = np.isfinite(pre)
     k = alarmed.sum(0)
     on_test_s = np.where(alarmed, np.minimum(pre, exposure_s), exposure_s).sum(0)

@@ -14,7 +14,7 @@ delivers them: Δθ_j = ∫ ω_is^s dt and Δv_j = ∫ f^s dt in the (moving) se
 over an interval (the sway has periods of seconds, the interval is 10 ms).  Gimbal flips
 start and stop on whole seconds, so no rate discontinuity falls inside an interval at the
 usual IMU rates.  System 1's IMU sits at the ship's reference point (the centre of the
-sway); system 2's may sit at a lever arm r^b from it (:func:`lever_arm_rates_and_forces`).
+sway); system 2's may sit at a lever arm r^b from it (``lever_b`` of :func:`rates_and_forces`).
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from ..model import earth
+from ..model.attitude import skew
 from ..model.batched import matmul, matvec
 from ..model.trajectory import sample_blocks
 
@@ -56,9 +57,69 @@ def imu_to_nav(motion, rotation, offset_s: float, mounting: torch.Tensor, t_s: t
     return nav["c_bn"] @ mounting.to(t_s) @ rotation.imu_to_body(t_s - offset_s)
 
 
-def rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
-                     t_s: torch.Tensor):
-    """ω_is^s and f^s of one system's ideal IMU (at the reference point) at times ``t_s``.
+def imu_kinematics(c_ns, c_sb, w_nb_b, w_bs_s, lat, h, v, vdot=None, theta_dot=None):
+    """ω_is^s and f^s of an ideal IMU from its own point's navigation state: the formula of
+    both the reference point and a lever-arm point (the module's equations)::
+
+        ω_is^s = C_n^s (ω_ie^n + ω_en^n) + (M C_s^b)ᵀ ω_nb^b + ω_bs^s − C_n^s θ̇
+        f^s    = C_n^s (f^n + v̇),   f^n = (2 ω_ie^n + ω_en^n) × v − g^n
+
+    with ω_ie^n, ω_en^n and g^n at the point's own L, h and v.  The terms that vanish at the
+    reference point (θ̇, the frame rotation between the reference point's ENU frame and the
+    point's; v̇, the ship's velocity being constant) are left out there rather than added
+    as zeros, and the products are :func:`~drinsgen.model.batched.matvec`'s (a fixed order):
+    at the reference point these are the bits of :meth:`ShipMotion.sample`'s ``f`` rotated,
+    as the datasets have always had them.
+
+    Parameters
+    ----------
+    c_ns : (T, 3, 3) float64
+        C_n^s, the point's navigation frame to IMU axes.
+    c_sb : (T, 3, 3) float64
+        M C_s^b, IMU axes to body.
+    w_nb_b : (T, 3) float64
+        ω_nb^b, the body's rate w.r.t. the reference point's n, body axes (rad/s).
+    w_bs_s : (T, 3) float64
+        ω_bs^s, the gimbals' rate, IMU axes (rad/s).
+    lat : (T,) float64
+        The point's latitude L (rad).
+    h : (T,) float64
+        Its height (m).
+    v : (T, 3) float64
+        Its velocity, ENU (m/s).
+    vdot : (T, 3) float64, optional
+        v̇ (m/s²); None: zero.
+    theta_dot : (T, 3) float64, optional
+        θ̇ (rad/s), C_nr^np = I − θ×; None: zero (the reference point).
+
+    Returns
+    -------
+    w : (T, 3) float64
+        ω_is^s, IMU axes (rad/s).
+    f : (T, 3) float64
+        f^s, IMU axes (m/s²).
+    """
+    w_ie = earth.earth_rate_enu(lat)
+    w_en = earth.transport_rate_enu(lat, h, v)
+    w = matvec(c_ns, w_ie + w_en) + matvec(c_sb.transpose(-1, -2), w_nb_b)
+    w = w + w_bs_s
+    if theta_dot is not None:
+        w = w - matvec(c_ns, theta_dot)
+    g = earth.gravity(lat, h)
+    f_n = matvec(skew(2 * w_ie + w_en), v) + torch.stack([torch.zeros_like(g), torch.zeros_like(g), g], -1)
+    if vdot is not None:
+        f_n = f_n + vdot
+    return w, matvec(c_ns, f_n)
+
+
+def rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor, t_s: torch.Tensor,
+                     lever_b=None):
+    """ω_is^s and f^s of one system's ideal IMU at times ``t_s``, at the reference point or,
+    with ``lever_b``, at a lever arm from it (:func:`imu_kinematics`).
+
+    At a lever arm the IMU's point has its own L, h, v and v̇ (:func:`point_truth`) and its
+    own ENU frame, C_s^np = (I − θ×) C_b^n M C_s^b (:func:`lever_arm_attitude`), whose
+    rotation θ̇ the IMU senses: ω_np,s^s = (M C_s^b)ᵀ ω_nb^b + ω_bs^s − C_np^s θ̇.
 
     Parameters
     ----------
@@ -72,6 +133,9 @@ def rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
         M_k = C_{s0}^b, the system's base relative to b.
     t_s : (T,) float64
         Times since the start of navigation (s).
+    lever_b : (3,) float, optional
+        The IMU's lever arm r^b from the reference point, body axes (m); None or zero: at
+        the reference point.
 
     Returns
     -------
@@ -80,6 +144,12 @@ def rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
     f : (T, 3) float64
         f^s, IMU axes (m/s²).
     """
+    w_bs_s = rotation.rate_in_imu(t_s - offset_s)
+    if lever_b is not None and bool(torch.as_tensor(lever_b).any()):
+        lever = torch.as_tensor(lever_b, dtype=torch.float64)
+        c_sn, c_sb, p = lever_arm_attitude(motion, rotation, offset_s, mounting, lever, t_s)
+        return imu_kinematics(c_sn.transpose(-1, -2), c_sb, p["nav"]["w_nb_b"], w_bs_s, p["lat"], p["h"],
+                              p["v"], p["vdot"], p["theta_dot"])
     blocks = sample_blocks(t_s.shape[0])
     if len(blocks) > 1:
         # a function of each sample time alone: in blocks, the same bits with the
@@ -89,11 +159,7 @@ def rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
     nav = motion.sample(t_s)
     c_sb = matmul(mounting.to(t_s), rotation.imu_to_body(t_s - offset_s))
     c_ns = matmul(nav["c_bn"], c_sb).transpose(-1, -2)
-    w_in = earth.earth_rate_enu(nav["lat"]) + earth.transport_rate_enu(nav["lat"], nav["h"], nav["v"])
-    w = matvec(c_ns, w_in) + matvec(c_sb.transpose(-1, -2), nav["w_nb_b"])
-    w = w + rotation.rate_in_imu(t_s - offset_s)
-    f = matvec(c_ns, nav["f"])
-    return w, f
+    return imu_kinematics(c_ns, c_sb, nav["w_nb_b"], w_bs_s, nav["lat"], nav["h"], nav["v"])
 
 
 def increments(motion, rotation, offset_s: float, mounting: torch.Tensor, t0_s: float,
@@ -131,11 +197,7 @@ def increments(motion, rotation, offset_s: float, mounting: torch.Tensor, t0_s: 
     starts = t0_s + dt_s * torch.arange(n, dtype=torch.float64)
     nodes = torch.from_numpy(0.5 * (_NODES + 1.0))
     t = (starts.unsqueeze(1) + dt_s * nodes.unsqueeze(0)).reshape(-1)
-    if lever_b is None or not bool(torch.as_tensor(lever_b).any()):
-        w, f = rates_and_forces(motion, rotation, offset_s, mounting, t)
-    else:
-        lever = torch.as_tensor(lever_b, dtype=torch.float64)
-        w, f = lever_arm_rates_and_forces(motion, rotation, offset_s, mounting, lever, t)
+    w, f = rates_and_forces(motion, rotation, offset_s, mounting, t, lever_b)
     weights = torch.from_numpy(0.5 * _WEIGHTS).view(1, 3, 1) * dt_s
     return (w.view(n, 3, 3) * weights).sum(1), (f.view(n, 3, 3) * weights).sum(1)
 
@@ -233,57 +295,10 @@ def lever_arm_attitude(motion, rotation, offset_s: float, mounting: torch.Tensor
     p : dict
         :func:`point_truth` at ``t_s``.
     """
-    from ..model.attitude import skew
     p = point_truth(motion, lever_b, t_s)
     c_sb = matmul(mounting.to(t_s), rotation.imu_to_body(t_s - offset_s))
     c_nr_np = torch.eye(3, dtype=torch.float64) - skew(p["theta"])
     return c_nr_np @ p["nav"]["c_bn"] @ c_sb, c_sb, p
-
-
-def lever_arm_rates_and_forces(motion, rotation, offset_s: float, mounting: torch.Tensor,
-                               lever_b: torch.Tensor, t_s: torch.Tensor):
-    """:func:`rates_and_forces` for an IMU at ``lever_b`` from the reference point.  With
-    C_nr^np = I − θ× the frame rotation between
-    the reference point's ENU frame and the point's::
-
-        C_s^np = (I − θ×) C_b^n M C_s^b,   ω_np,s^s = (M C_s^b)ᵀ ω_nb^b + ω_bs^s − C_np^s θ̇
-        ω_is^s = C_np^s (ω_ie^np + ω_en^np) + ω_np,s^s
-        f^np   = v̇ + (2 ω_ie^np + ω_en^np) × v − g^np       (the point's own v, L, h)
-
-    Parameters
-    ----------
-    motion : ShipMotion
-        The ship's true motion.
-    rotation : RotationScheme
-        The gimbal scheme.
-    offset_s : float
-        The system's start offset (s): its gimbals run at ``t_s - offset_s``.
-    mounting : (3, 3) float64
-        M_k = C_{s0}^b, the system's base relative to b.
-    lever_b : (3,) float64
-        The IMU's lever arm r^b from the reference point, body axes (m).
-    t_s : (T,) float64
-        Times since the start of navigation (s).
-
-    Returns
-    -------
-    w : (T, 3) float64
-        ω_is^s, IMU axes (rad/s).
-    f : (T, 3) float64
-        f^s = C_np^s f^np, IMU axes (m/s²).
-    """
-    c_sn, c_sb, p = lever_arm_attitude(motion, rotation, offset_s, mounting, lever_b, t_s)
-    nav = p["nav"]
-    c_ns = c_sn.transpose(-1, -2)
-    w_ns = (c_sb.transpose(-1, -2) @ nav["w_nb_b"].unsqueeze(-1)).squeeze(-1) \
-        + rotation.rate_in_imu(t_s - offset_s) - (c_ns @ p["theta_dot"].unsqueeze(-1)).squeeze(-1)
-    w_ie = earth.earth_rate_enu(p["lat"])
-    w_en = earth.transport_rate_enu(p["lat"], p["h"], p["v"])
-    w = (c_ns @ (w_ie + w_en).unsqueeze(-1)).squeeze(-1) + w_ns
-    cor = torch.linalg.cross(2 * w_ie + w_en, p["v"])
-    g = earth.gravity(p["lat"], p["h"])
-    f_n = p["vdot"] + cor + torch.stack([torch.zeros_like(g), torch.zeros_like(g), g], -1)
-    return w, (c_ns @ f_n.unsqueeze(-1)).squeeze(-1)
 
 
 def gauge_heights(motion, lever_b, t0_s: float, n_updates: int, update_s: float):
@@ -313,4 +328,4 @@ def gauge_heights(motion, lever_b, t0_s: float, n_updates: int, update_s: float)
     return _point_position(motion, torch.as_tensor(lever_b, dtype=torch.float64), t)[2]
 
 
-__all__ = ["imu_to_nav", "rates_and_forces", "increments", "lever_arm_attitude", "gauge_heights"]
+__all__ = ["imu_to_nav", "imu_kinematics", "rates_and_forces", "increments", "lever_arm_attitude", "gauge_heights"]
