@@ -34,33 +34,10 @@ threads: 0                # torch and kernel threads; 0 = all cores, divided amo
 progress: auto            # auto (only on a terminal) | on | off
 output_dir: ${hydra:runtime.cwd}/datasets/${dataset_name}
 
-sim:
-  dt_s: 1.0                       # filter and observation step
-  substeps: 4                     # midpoint-rule points for the step mean of C_s^n
-  chunk_s: 300.0                  # time simulated per chunk, at most 3e5 trajectory-steps (memory ∝ batch × chunk)
-  vertical_damping_period_s: 100.0  # depth-gauge damping loop of the vertical channel
-  imu_rate_hz: 100.0              # IMU samples per second (fidelity=strapdown)
-
-detectors: []            # more detectors in the same pass: rnstf_bayes, stf_bayes, kf_bayes, chi2, cusum, glr
-
-detection:                # their settings (drinsgen/detection/settings.py)
-  chi2:
-    variant: kf             # the filter whose normalised innovation is tested
-    window_s: 120.0
-    false_alarm_per_h: 0.01 # nominal rate of a consistent filter (decided on disjoint windows)
-    isolation_lag_s: 120.0  # declare this long after an alarming window, isolating the estimate that moved most since its start
-  cusum:
-    variant: rnstf          # the filter whose bias estimates are tested
-    drift_sigma: 5.0        # κ, in σ_0 (diagnosis.sigma0_*)
-    threshold_sigma_s: 600.0 # h, in σ_0 · s
-    settle_s: 1800.0        # the sums start once the estimates have converged
-
-initial:                  # 1-σ navigation errors at the start of navigation
-  level_arcsec: 5.0
-  heading_arcsec: 60.0
-  velocity_mps: 0.001
-  position_m: 1.0
-  height_m: 0.1
+# Every section's fields (imu, filter, sim, initial, detection, …) default to their
+# settings dataclass's (drinsgen/schema.py derives them); the groups above and the command
+# line give only what differs. detectors (default none): more detectors in the same pass,
+# e.g. detectors=[kf_bayes,chi2,cusum,glr].
 
 hydra:
   job:

@@ -9,9 +9,9 @@ dataset: ???                # a shard file, a dataset folder or a multirun folde
 output_dir: ${hydra:runtime.cwd}/evaluation/${now:%Y-%m-%d_%H-%M-%S}
 figures: true
 traces: summary           # summary (a few runs in one figure) | per_run (one PNG per fault run)
-predictions: null         # FILE or [A,B]: predictions files of your own detectors (.h5/.hdf5/.npz/.csv)
 fa_target_per_hour: 0.01  # r*: the false-alarm rate (per hour) at which the leaderboard reads detection
 horizon_h: 4.0            # H: detections within H after the onset; the time-matched windows' length
+# predictions=FILE or [A,B] (default none): predictions files of your own detectors (.h5/.hdf5/.npz/.csv)
 
 hydra:
   job:

@@ -31,7 +31,7 @@ from .model.rotation import RotationScheme, RotationSettings
 from .model.scenario import InitialErrors, Scenario, SimSettings
 from .model.sensors import sensor_index
 from .model.trajectory import ShipMotion
-from .schema import BENCHMARK_CHOICES, Config
+from .schema import BENCHMARK_CHOICES, BenchmarkSchema, Config
 
 DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
@@ -65,7 +65,8 @@ class RunConfig:
     threads: int
     progress: str
     task: str
-    #: the composed configuration, as stored in every shard and hashed by data_hash
+    #: the canonical resolved configuration (every section complete, the backend, the
+    #: filter's form and the thresholds resolved): stored in every shard, hashed by data_hash
     resolved: dict = field(compare=False)
 
     @property
@@ -78,7 +79,11 @@ class RunConfig:
         return range(self.shard * self.n_trajectories, (self.shard + 1) * self.n_trajectories)
 
     def data_hash(self) -> str:
-        """Hash of everything that defines the data (not the performance knobs, not the shard)."""
+        """Hash of everything that defines the data (not the performance knobs, not the shard).
+
+        Of the canonical configuration (:func:`_plain`: every section complete with its
+        dataclass's defaults), so the same run hashes the same however it is spelled (a
+        default written out or left to the dataclass, ``threshold=100`` or twelve 100.0s)."""
         from . import DATA_VERSION
         d = {k: v for k, v in self.resolved.items() if k not in PERFORMANCE_KEYS + ("shard",)}
         # every dataset before the backend was a key was made by the compiled kernels, and
@@ -110,16 +115,18 @@ def _section(cfg: dict, name: str, cls, drop=()):
 
 
 def _single_fault_keys(cfg: dict) -> None:
-    """A single fault's keys (``faults.sensor=…``, …) set for faults of another mode would
-    be ignored: refused instead, naming the field (a bad sensor name first)."""
+    """A single fault's keys (``faults.sensor=…``, …) set away from their defaults for
+    faults of another mode would be ignored: refused instead, naming the field (a bad
+    sensor name first)."""
     raw = cfg.get("faults")
     if not isinstance(raw, dict):
         return
-    mode = raw.get("mode", "none")
+    mode = raw["mode"]
     if mode == "single":
         return
+    defaults = {f.name: f.default for f in dataclasses.fields(FaultScenario)}
     for key in ("sensor", "onset_s", "magnitude"):
-        if key in raw:
+        if raw[key] != defaults[key]:
             if key == "sensor":
                 sensor_index(raw["sensor"], "faults.sensor")
             raise ValueError(f"faults.{key}: used only by a single fault, but these faults are "
@@ -129,7 +136,7 @@ def _single_fault_keys(cfg: dict) -> None:
 def _benchmark_keys(cfg: dict) -> None:
     """A benchmark tier needs its split and size, and a split or size needs a tier."""
     bench = {k: v for k, v in (cfg.get("benchmark") or {}).items() if v != "???" and k != "_given"}
-    if not bench and not (cfg.get("benchmark") or {}).get("_given"):
+    if not _named(bench) and not (cfg.get("benchmark") or {}).get("_given"):
         return
     for key, allowed in BENCHMARK_CHOICES.items():
         if key in bench and bench[key] not in allowed:
@@ -139,17 +146,25 @@ def _benchmark_keys(cfg: dict) -> None:
         have = "benchmark=" + bench["name"] if "name" in bench else "no benchmark"
         raise ValueError(f"benchmark.{missing[0]}: not set ({have}); allowed: "
                          "benchmark=paper|sweep|realistic split=train|val|test size=mini|full|large")
-    shards = bench.get("shards", 1)
+    shards = bench["shards"]
     if not 0 <= cfg.get("shard", 0) < shards:
         raise ValueError(f"shard: {cfg.get('shard')}; allowed: 0 to {shards - 1} (a {bench['size']} "
                          f"split has {shards} shard{'s' * (shards > 1)}: shard='range(0,{shards})')")
 
 
+def _named(bench: dict) -> bool:
+    """Whether a benchmark section names a split: any key set but ``shards`` at its default."""
+    return any(k != "shards" for k in bench) or bench.get("shards", BenchmarkSchema.shards) != BenchmarkSchema.shards
+
+
 def _plain(cfg) -> dict:
-    """The configuration as plain data, checked against the schema (again for a composed
-    config, where "+key=value" skips it; only here for a dict). Choices become their names
-    and values no preset set (``???``) are left out, so the result holds what the presets
-    and overrides say and nothing more: it is stored, and hashed, as the dataset's config."""
+    """The canonical configuration as plain data, checked against the schema (again for a
+    composed config, where "+key=value" skips it; only here for a dict). Merged over the
+    schema, every section is complete, each field a preset leaves out at its dataclass's
+    default; choices become their names; the keys of no dataclass that nothing set
+    (``???``) are left out, and so is the benchmark section of a run that names no split.
+    ``build_run_config`` then resolves the backend, the filter's form and the thresholds
+    into it: it is stored, and hashed, as the dataset's config."""
     from omegaconf import DictConfig, OmegaConf
     from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
     if isinstance(cfg, DictConfig):
@@ -177,7 +192,9 @@ def _plain(cfg) -> dict:
             return [set_only(v) for v in value]
         return value
     cfg = set_only(cfg)
-    unset = [f.name for f in dataclasses.fields(Config) if f.name not in cfg]
+    if not _named(cfg.get("benchmark", {})):
+        cfg.pop("benchmark", None)
+    unset = [f.name for f in dataclasses.fields(Config) if f.name not in cfg and f.name != "benchmark"]
     if unset:
         raise ValueError(f"{', '.join(unset)}: no value; set it in conf/config.yaml or on "
                          "the command line")
@@ -223,11 +240,10 @@ def build_run_config(cfg) -> RunConfig:
     realism.validate()
     obs = _section(cfg, "observation", ObservationNoise, drop=("mounting_deg", "lever_arm_m"))
     obs.validate()
-    obs_raw = cfg.get("observation") or {}
-    mounting = tuple(obs_raw.get("mounting_deg", (0.0, 0.0, 0.0)))
+    mounting = tuple(cfg["observation"]["mounting_deg"])
     if len(mounting) != 3:
         raise ValueError(f"observation.mounting_deg: 3 angles (deg), got {mounting!r}")
-    lever = tuple(obs_raw.get("lever_arm_m", (0.0, 0.0, 0.0)))
+    lever = tuple(cfg["observation"]["lever_arm_m"])
     if len(lever) != 3 or max(abs(a) for a in lever) > 500.0:
         raise ValueError(f"observation.lever_arm_m: 3 lengths (m, body axes, each within "
                          f"±500 m), got {lever!r}")
@@ -256,9 +272,10 @@ def build_run_config(cfg) -> RunConfig:
     filt.validate()
     # resolved here, once, like the backend: the filters get covariance or square_root
     filt = replace(filt, form=resolve_form(filt.form, DTYPES[dtype]))
-    cfg.setdefault("filter", {})["form"] = filt.form
+    cfg["filter"]["form"] = filt.form
     diag = _section(cfg, "diagnosis", DiagnosisSettings)
     diag.validate(dt_s)
+    cfg["diagnosis"]["threshold"] = list(diag.threshold)  # one canonical form: 12 floats
     store = _section(cfg, "store", StoreSettings)
     for key in ("every_s", "z_every_s"):
         every = getattr(store, key)

@@ -8,14 +8,17 @@ full key and, for a choice, the allowed values. What types cannot say (ranges, a
 number of steps, an onset inside the run) stays in :func:`drinsgen.config.build_run_config`
 and the settings' ``validate()``.
 
-Declared once: a section's field names, and the defaults of fields a preset leaves out,
-are those of its domain dataclass (:class:`~drinsgen.model.imu.ImuGrade`,
+Declared once: a section's field names, types and defaults are those of its domain
+dataclass (:class:`~drinsgen.model.imu.ImuGrade`,
 :class:`~drinsgen.estimation.filter.FilterSettings`, …); the nodes below are derived from
-them, with a choice (an :class:`enum.Enum`) where a field takes one of a few names. The
-nodes hold no defaults of their own (``???`` in ``--cfg job``: "not set by the preset,
-the domain default applies"), so the resolved configuration, stored in each shard and
-hashed by ``RunConfig.data_hash()``, is what the presets and overrides say and nothing
-more, as before the schema.
+them, with a choice (an :class:`enum.Enum`) where a field takes one of a few names, and take
+the dataclass's default for every field a preset leaves out. So the composed configuration
+is complete and canonical (``--cfg job`` shows every value a run uses): the same run
+gives the same resolved configuration, stored in each shard and hashed by
+``RunConfig.data_hash()``, however its presets and overrides spell it, and a preset holds
+only what differs from the defaults (``tests/test_architecture.py`` checks). The keys of
+no domain dataclass (the run's size, seed, device, …; the benchmark's name, split and
+size) have their values in ``conf/config.yaml`` and the benchmark presets.
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ from .model.imu import ImuGrade
 from .model.observation import ObservationNoise
 from .model.realism import SOURCES, ErrorSources
 from .model.rotation import RotationSettings
-from .model.scenario import InitialErrors, SimSettings
+from .model.scenario import InitialErrors, Scenario, SimSettings
 from .model.trajectory import ShipMotion
 
 
@@ -73,18 +76,31 @@ BENCHMARK_CHOICES = {"name": ("paper", "sweep", "realistic"), "split": ("train",
 
 
 # ------------------------------------------------------------------------------ nodes
+def _default(f: dataclasses.Field):
+    """The structured-config default of dataclass field ``f``: its own default (a factory
+    called once: the node's defaults are immutable values), ``???`` where it has none."""
+    if f.default is not dataclasses.MISSING:
+        return field(default=f.default)
+    if f.default_factory is not dataclasses.MISSING:
+        return field(default_factory=f.default_factory)
+    return field(default=MISSING)
+
+
 def _node(cls, name: str, extra: dict | None = None, **types):
-    """A structured-config node with the fields of dataclass ``cls`` (then ``extra``), typed
-    as there unless ``types`` says otherwise (``object`` becomes ``Any``), none with a
-    default."""
+    """A structured-config node with the fields of dataclass ``cls`` (then ``extra``: name →
+    (type, the dataclass field that owns its default)), typed as there unless ``types``
+    says otherwise (``object`` becomes ``Any``), each with the dataclass's default."""
     hints = typing.get_type_hints(cls)
-    spec = [(f.name, types.get(f.name, hints[f.name])) for f in dataclasses.fields(cls)]
-    spec += list((extra or {}).items())
-    node = dataclasses.make_dataclass(
-        name, [(n, Any if t is object else t, field(default=MISSING)) for n, t in spec])
+    spec = [(f.name, types.get(f.name, hints[f.name]), _default(f)) for f in dataclasses.fields(cls)]
+    spec += [(n, t, _default(owner)) for n, (t, owner) in (extra or {}).items()]
+    node = dataclasses.make_dataclass(name, [(n, Any if t is object else t, d) for n, t, d in spec])
     node.__module__, node.__qualname__ = __name__, name  # importable: configs pickle
     node.__doc__ = f"Schema of {cls.__module__}.{cls.__qualname__} (see drinsgen.schema)."
     return node
+
+
+def _field(cls, name: str) -> dataclasses.Field:
+    return next(f for f in dataclasses.fields(cls) if f.name == name)
 
 
 @dataclass
@@ -103,10 +119,13 @@ FaultsSchema = _node(FaultScenario, "FaultsSchema", mode=FaultMode, kind=FaultKi
                      kinds=List[FaultKind])
 RealismSchema = _node(ErrorSources, "RealismSchema", sources=List[RealismSource])
 FilterSchema = _node(FilterSettings, "FilterSchema", variant=FilterVariant, form=FilterForm)
-DiagnosisSchema = _node(DiagnosisSettings, "DiagnosisSchema")
+# one value or 12 (sensor order): DiagnosisSettings converts and checks it (naming the field)
+DiagnosisSchema = _node(DiagnosisSettings, "DiagnosisSchema", threshold=Any)
 ObservationSchema = _node(ObservationNoise, "ObservationSchema",
-                          extra={"mounting_deg": Tuple[float, float, float],
-                                 "lever_arm_m": Tuple[float, float, float]})
+                          extra={"mounting_deg": (Tuple[float, float, float],
+                                                  _field(Scenario, "mounting_deg")),
+                                 "lever_arm_m": (Tuple[float, float, float],
+                                                 _field(Scenario, "lever_arm_m"))})
 StoreSchema = _node(StoreSettings, "StoreSchema", compression=Compression, reduce=Reduce,
                     z_reduce=Optional[Reduce])
 Chi2Schema = _node(Chi2Settings, "Chi2Schema", variant=FilterVariant)
@@ -128,7 +147,8 @@ SimSchema = _node(SimSettings, "SimSchema")
 @dataclass
 class BenchmarkSchema:
     """A named benchmark tier and its split and size (``conf/benchmark``, ``conf/split``,
-    ``conf/size``): what its manifest is named by (``drinsgen-verify``)."""
+    ``conf/size``): what its manifest is named by (``drinsgen-verify``). No domain
+    dataclass owns these: a run that names no split has no benchmark section."""
 
     name: str = MISSING
     version: int = MISSING
@@ -136,8 +156,8 @@ class BenchmarkSchema:
     seeds: Dict[str, int] = MISSING
     split: str = MISSING
     size: str = MISSING
-    #: the shards a split of this size is cut into (``shard=range(0, shards)``); unset: one
-    shards: int = MISSING
+    #: the shards a split of this size is cut into (``shard=range(0, shards)``)
+    shards: int = 1
 
 
 @dataclass

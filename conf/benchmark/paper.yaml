@@ -14,6 +14,5 @@ benchmark:
 faults:
   fault_fraction: 0.8
 detectors: [kf_bayes, stf_bayes, chi2, cusum]
-store:
-  every_s: 60.0
+store:               # the series every 60 s (the default), and
   z_every_s: 1.0     # the raw observations at the filter rate

@@ -12,5 +12,4 @@ benchmark:
   seeds: {train: 3101, val: 3202, test: 3303}   # one per split: no stream shared
 detectors: [kf_bayes, stf_bayes, chi2, cusum]
 store:
-  every_s: 60.0
-  z_every_s: 1.0
+  z_every_s: 1.0     # the raw observations at the filter rate

@@ -1,10 +1,9 @@
 # @package _global_
-# The paper's Fig. 1: observability degree of system 1's biases, VP versus AVP observation.
+# The paper's Fig. 1: observability degree of system 1's biases, VP versus AVP observation,
+# from the filter's initial σ of the biases (the paper's: 0.005 deg/h, 20 µg, FilterSettings'
+# defaults).
 defaults:
   - override /faults: none
 task: observability
 dataset_name: observability
 duration_h: 72.0
-filter:
-  gyro_dph: 0.005   # the paper's initial σ for Fig. 1
-  acc_ug: 20.0

@@ -1,5 +1,4 @@
-# A list of single faults: trajectory i gets cases[i mod len(cases)].
+# A list of single faults: trajectory i gets cases[i mod len(cases)] (steps).
 mode: cases
-kind: step
 cases:
   - {sensor: gyro1_x, magnitude: 0.2, onset_s: 86400.0}

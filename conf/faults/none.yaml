@@ -1,1 +1,1 @@
-mode: none
+# No fault: FaultScenario's default mode (drinsgen/model/faults.py).

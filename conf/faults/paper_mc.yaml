@@ -1,13 +1,6 @@
-# The paper's Monte Carlo design (Table 2): each sensor × three magnitude classes,
-# onset uniform in [24 h, 48 h]. balanced: trajectory i gets sensor i mod 12 and class
-# (i div 12) mod 3; fault_fraction < 1 leaves that share of trajectories fault-free.
+# The paper's Monte Carlo design (Table 2): each sensor × three magnitude classes
+# (0.1, 0.2, 0.3 deg/h; 1000, 2000, 3000 µg), onset uniform in [24 h, 48 h], a positive
+# step. balanced: trajectory i gets sensor i mod 12 and class (i div 12) mod 3;
+# fault_fraction < 1 leaves that share of trajectories fault-free. All but the mode are
+# FaultScenario's defaults (drinsgen/model/faults.py).
 mode: paper_mc
-sensors: [gyro1_x, gyro1_y, gyro1_z, gyro2_x, gyro2_y, gyro2_z,
-          acc1_x, acc1_y, acc1_z, acc2_x, acc2_y, acc2_z]
-gyro_classes_dph: [0.1, 0.2, 0.3]
-acc_classes_ug: [1000.0, 2000.0, 3000.0]
-onset_window_h: [24.0, 48.0]
-fault_fraction: 1.0
-assignment: balanced
-sign: positive       # positive | random
-kind: step

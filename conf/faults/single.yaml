@@ -1,7 +1,4 @@
-# Every trajectory gets the same fault. magnitude: deg/h for a gyro, µg for an accelerometer.
+# Every trajectory gets the same fault: by default a step of 0.2 deg/h on gyro1_x at
+# 86400 s (FaultScenario's defaults). magnitude: deg/h for a gyro, µg for an
+# accelerometer; faults.kind=ramp faults.ramp_s=… (default 600 s) for a ramp.
 mode: single
-sensor: gyro1_x
-onset_s: 86400.0
-magnitude: 0.2
-kind: step          # step | ramp
-ramp_s: 600.0       # ramp only: time to reach the full magnitude

@@ -1,4 +1,2 @@
-defaults:
-  - rnstf
-  - _self_
+# The plain Kalman filter, with the RN-STF's other settings.
 variant: kf

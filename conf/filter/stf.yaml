@@ -1,4 +1,3 @@
-defaults:
-  - rnstf
-  - _self_
+# The strong tracking filter without the residual normalisation, with the RN-STF's
+# other settings.
 variant: stf

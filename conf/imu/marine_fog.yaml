@@ -8,4 +8,3 @@ acc_residual_bias_ug: 50.0
 acc_instability_ug: 50.0
 acc_correlation_s: 1800.0
 acc_noise_ug_per_sqrt_hz: 20.0
-noise: true

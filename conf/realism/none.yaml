@@ -1,2 +1,2 @@
-# No error source outside the paper's model: the truth and the filter share one model.
-sources: []
+# No error source outside the paper's model: the truth and the filter share one model
+# (ErrorSources' default: no source).

@@ -1,9 +1,4 @@
-# Four-position single-axis indexing about Z: modulates the x and y sensors only.
+# Four-position single-axis indexing about Z: modulates the x and y sensors only
+# (180° flips at 10 °/s, 60 s stops: RotationSettings' defaults).
 name: single_axis
 sequence: [Z+, Z+, Z-, Z-]
-angle_deg: 180.0
-rate_dps: 10.0
-stop_s: 60.0
-outer_axis: x
-inner_axis: z
-offset_s: 120.0

@@ -201,23 +201,25 @@ def detect(dataset: str, detector: str, output: str | None = None, fit: bool = F
 
 
 # ------------------------------------------------------------------------------- the schema
-def _optional(cls, name: str, skip=()):
+def _optional(cls, name: str, skip=(), untyped=()):
     """A structured-config node with the fields of ``cls``, each Optional and None by
-    default: None leaves the value to the dataset (or the model)."""
+    default: None leaves the value to the dataset (or the model). The fields ``untyped``
+    take any value (``cls`` converts and checks them)."""
     hints = typing.get_type_hints(cls)
     spec = []
     for f in dataclasses.fields(cls):
         if f.name in skip:
             continue
         t = hints[f.name]
-        t = Any if t is object else Optional[t]
+        t = Any if t is object or f.name in untyped else Optional[t]
         spec.append((f.name, t, field(default=None)))
     return dataclasses.make_dataclass(name, spec)
 
 
 Chi2Overrides = _optional(Chi2Settings, "Chi2Overrides")
 CusumOverrides = _optional(CusumSettings, "CusumOverrides")
-DiagnosisOverrides = _optional(DiagnosisSettings, "DiagnosisOverrides")
+# diagnosis.threshold: one value or 12, converted by DiagnosisSettings
+DiagnosisOverrides = _optional(DiagnosisSettings, "DiagnosisOverrides", untyped=("threshold",))
 
 
 @dataclass

@@ -48,28 +48,59 @@ from ..model.sensors import N_SENSORS, NO_FAULT
 
 @dataclass(frozen=True)
 class DiagnosisSettings:
-    window_s: float = 60.0  # N·dt
-    confirm_s: float = 160.0  # M
-    threshold: object = 100.0  # one value or 12 per-sensor values
+    """The modified-Bayes test and its confirmation stage (paper §2.2, eqs. 21-27).
+
+    Parameters
+    ----------
+    window_s : float
+        N·dt, the sliding window of estimates (s).
+    confirm_s : float
+        M, the confirmation time (s): d stays above the threshold this long (eqs. 26-27).
+    threshold : tuple of 12 float
+        h_i of eq. 25 per sensor (sensor order), dimensionless like d. Given as one number
+        (every sensor) or 12: stored as 12 floats either way, the one form the filter, the
+        kernels and the stored configuration see (the paper: 100).
+    sigma0_gyro_dph, sigma0_acc_ug : float
+        σ_0, the no-fault spread of the gyro drift (deg/h) and accelerometer bias (µg)
+        estimates (eq. 19).
+    """
+
+    window_s: float = 60.0
+    confirm_s: float = 160.0
+    threshold: tuple[float, ...] = (100.0,) * N_SENSORS
     sigma0_gyro_dph: float = 0.006
     sigma0_acc_ug: float = 80.0
+
+    def __post_init__(self):
+        # the one conversion of the threshold: a number, or 1 or 12 numbers, to 12 floats
+        given = self.threshold
+        try:
+            values = (np.asarray(given, dtype=np.float64).reshape(-1)
+                      if not isinstance(given, (str, bytes)) else np.empty(0))
+        except (TypeError, ValueError):
+            values = np.empty(0)
+        if values.size == 1:
+            values = np.full(N_SENSORS, values[0])
+        if values.shape != (N_SENSORS,) or not np.isfinite(values).all():
+            raise ValueError("diagnosis.threshold: one positive number or 12 positive numbers "
+                             f"(sensor order), got {given!r}")
+        object.__setattr__(self, "threshold", tuple(float(v) for v in values))
 
     def validate(self, dt_s: float):
         if self.window_s < 2 * dt_s:
             raise ValueError(f"diagnosis.window_s: {self.window_s}; allowed: >= 2 filter steps "
                              f"({2 * dt_s:g} s)")
         require_positive("diagnosis.confirm_s", self.confirm_s, or_zero=True)
-        th = self.thresholds
-        if th.shape != (N_SENSORS,) or (th <= 0).any():
+        if min(self.threshold) <= 0:
             raise ValueError("diagnosis.threshold: one positive number or 12 positive numbers "
-                             f"(sensor order), got {self.threshold!r}")
+                             f"(sensor order), got {list(self.threshold)!r}")
         require_positive("diagnosis.sigma0_gyro_dph", self.sigma0_gyro_dph)
         require_positive("diagnosis.sigma0_acc_ug", self.sigma0_acc_ug)
 
     @property
     def thresholds(self) -> np.ndarray:
-        t = np.asarray(self.threshold, dtype=np.float64).reshape(-1)
-        return np.full(N_SENSORS, t[0]) if t.size == 1 else t
+        """h_i, (12,) float64 in sensor order."""
+        return np.array(self.threshold)
 
     @property
     def sigma0(self) -> np.ndarray:
