@@ -184,3 +184,130 @@ def test_every_module_says_what_it_exports():
             wrong += [f"{module}: __all__ names {n!r}, which it does not bind"
                       for n in exported if n not in bound]
     assert not wrong, "\n".join(wrong)
+
+
+# ------------------------------------------------------------------ conf/ holds only what differs
+def _section_classes():
+    """Config section (dotted) → the settings dataclass that owns its defaults."""
+    from drinsgen.detection.settings import Chi2Settings, CusumSettings, GlrSettings
+    from drinsgen.estimation.diagnosis import DiagnosisSettings
+    from drinsgen.estimation.filter import FilterSettings
+    from drinsgen.io.storage import StoreSettings
+    from drinsgen.model.faults import FaultScenario
+    from drinsgen.model.imu import ImuGrade
+    from drinsgen.model.observation import ObservationNoise
+    from drinsgen.model.realism import ErrorSources
+    from drinsgen.model.rotation import RotationSettings
+    from drinsgen.model.scenario import InitialErrors, SimSettings
+    from drinsgen.model.trajectory import ShipMotion
+    return {"imu": ImuGrade, "rotation": RotationSettings, "trajectory": ShipMotion,
+            "faults": FaultScenario, "realism": ErrorSources, "filter": FilterSettings,
+            "diagnosis": DiagnosisSettings, "observation": ObservationNoise,
+            "store": StoreSettings, "initial": InitialErrors, "sim": SimSettings,
+            "detection.chi2": Chi2Settings, "detection.cusum": CusumSettings,
+            "detection.glr": GlrSettings}
+
+
+def _tuples(value):
+    if isinstance(value, list):
+        return tuple(_tuples(v) for v in value)
+    return value
+
+
+def _field_is_default(cls, key: str, value) -> bool:
+    """Whether ``value`` given for field ``key`` builds the same ``cls`` field as its default
+    (through the class's own conversion: ``threshold: 100`` is the default 12 × 100.0)."""
+    try:
+        built = cls(**{key: _tuples(value)})
+    except (TypeError, ValueError):
+        return False
+    return getattr(built, key) == getattr(cls(), key)
+
+
+def redundant_values(tree: dict, section: str, top_defaults: dict) -> list[str]:
+    """The dotted keys of ``tree`` (a preset's content, at package ``section``; "" for the
+    global package) whose value is its default: a settings dataclass's field default, or,
+    for a top-level key of no dataclass, the primary config's (or schema's) value."""
+    import dataclasses
+    from drinsgen.model.scenario import Scenario
+    classes = _section_classes()
+    # the observation's installation fields are the scenario's (drinsgen.schema)
+    borrowed = {"observation": {"mounting_deg": Scenario, "lever_arm_m": Scenario}}
+    out = []
+    for key, value in tree.items():
+        if key in ("defaults", "hydra"):
+            continue
+        path = f"{section}.{key}" if section else key
+        if path in classes or (isinstance(value, dict) and any(c.startswith(path + ".") for c in classes)):
+            out += redundant_values(value or {}, path, top_defaults)
+        elif section in classes:
+            cls = classes[section]
+            names = {f.name for f in dataclasses.fields(cls)}
+            owner = cls if key in names else borrowed.get(section, {}).get(key)
+            assert owner is not None, f"{path}: not a field of {cls.__name__}"
+            if _field_is_default(owner, key, value):
+                out.append(path)
+        elif not section and key in top_defaults and top_defaults[key] == value:
+            out.append(path)
+    return out
+
+
+def _equal_leaves(tree: dict, defaults: dict, prefix: str = "") -> list[str]:
+    """The dotted keys of ``tree`` whose value is that of ``defaults`` (a schema's, ``???``
+    being no default)."""
+    out = []
+    for key, value in tree.items():
+        if key not in defaults or key in ("defaults", "hydra"):
+            continue
+        if isinstance(value, dict) and isinstance(defaults[key], dict):
+            out += _equal_leaves(value, defaults[key], f"{prefix}{key}.")
+        elif value == defaults[key] and value != "???":
+            out.append(prefix + key)
+    return out
+
+
+def _yaml(path):
+    import yaml
+    text = path.read_text()
+    return (yaml.safe_load(text) or {}), "@package _global_" in text
+
+
+def test_no_conf_value_repeats_its_default():
+    """Each setting is declared once: the dataclasses own the defaults (drinsgen.schema
+    derives the schema's from them) and conf/ presets hold only what differs. A group's
+    preset is its section; a ``_global_`` preset and the primary config place their keys
+    themselves. A top-level key (no dataclass) must differ from conf/config.yaml's value."""
+    from omegaconf import OmegaConf
+
+    from drinsgen.detection.app import DetectConfig
+    from drinsgen.evaluate.app import EvaluateConfig
+    from drinsgen.schema import Config
+    conf = ROOT / "conf"
+    primary, _ = _yaml(conf / "config.yaml")
+    top = {k: v for k, v in primary.items() if not isinstance(v, dict)}
+    top["detectors"] = Config().detectors
+    found = [f"conf/config.yaml: {k}" for k in redundant_values(primary, "", {"detectors": top["detectors"]})]
+    for path in sorted(conf.glob("*/*.yaml")):
+        tree, is_global = _yaml(path)
+        section = "" if is_global else path.parent.name
+        found += [f"{path.relative_to(ROOT)}: {k}" for k in redundant_values(tree, section, top)]
+    # the other commands' primary configs against their schemas' defaults
+    for name, schema in (("detect.yaml", DetectConfig), ("evaluate.yaml", EvaluateConfig)):
+        tree, _ = _yaml(conf / name)
+        defaults = OmegaConf.to_container(OmegaConf.structured(schema), enum_to_str=True)
+        found += [f"conf/{name}: {k}" for k in _equal_leaves(tree, defaults)]
+    assert found == [], "conf/ values equal to their defaults (leave them to the dataclass):\n" + "\n".join(found)
+
+
+def test_the_default_check_finds_a_repeated_default():
+    """The check above on hand-built presets: a default written out is found, whatever its
+    spelling (an int for a float, one threshold for twelve), a changed value is not."""
+    top = {"duration_h": 3.0}
+    tree = {"filter": {"forgetting": 0.95, "weakening": 4.0}, "diagnosis": {"threshold": 100},
+            "detection": {"chi2": {"window_s": 120}}, "observation": {"lever_arm_m": [0, 0, 0]},
+            "duration_h": 3.0, "seed": 1}
+    assert sorted(redundant_values(tree, "", top)) == [
+        "detection.chi2.window_s", "diagnosis.threshold", "duration_h", "filter.forgetting",
+        "observation.lever_arm_m"]
+    assert redundant_values({"threshold": [100.0] * 11 + [50.0]}, "diagnosis", top) == []
+    assert redundant_values({"sequence": ["Z+"]}, "rotation", top) == []
