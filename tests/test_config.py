@@ -116,21 +116,17 @@ def test_evaluate_config_has_a_schema_too():
     assert re.search(r"expected one of \[summary, per_run\]\n\s*full_key: traces", _chain(e.value))
 
 
-def test_the_data_hash_is_stable_and_ignores_a_compiled_backend(monkeypatch):
+def test_the_data_hash_is_stable_and_ignores_a_compiled_backend():
     """A dataset can be resumed or extended by a later release of the same data version: the
-    hashes below were computed by drinsgen 0.9.0 (data version 8: every detector record
-    keeps its statistic per interval) for these configs, and with the data version set back
-    to 7 the same configs give 0.8.1's (the model's products in a fixed order): nothing else
-    in them moved.  The realism settings enter only when a source is on.  A compiled run's
-    hash leaves the backend out (0.4.0's datasets, made before it was a key, kept theirs
-    until data version 5); another backend computes other bits, so it is another dataset."""
-    assert run_config().data_hash() == "0e44dc2cb23883dc"
-    assert run_config("experiment=paper_table2").data_hash() == "b27ad328bc2258cf"
-    import drinsgen
-    with monkeypatch.context() as m:
-        m.setattr(drinsgen, "DATA_VERSION", 7)
-        assert run_config().data_hash() == "d49878005a315228"
-        assert run_config("experiment=paper_table2").data_hash() == "25c05be924af226f"
+    hashes below are those of the canonical configuration (every section complete with its
+    dataclass's defaults, the thresholds as 12 floats), computed with this release for data
+    version 8; 0.10.0 hashed what the presets spelled out (0e44dc2cb23883dc and
+    b27ad328bc2258cf for the same data).  The realism settings enter only when a source is
+    on.  A compiled run's hash leaves the backend out (0.4.0's datasets, made before it was
+    a key, kept theirs until data version 5); another backend computes other bits, so it is
+    another dataset."""
+    assert run_config().data_hash() == "64441e8a60ebabfb"
+    assert run_config("experiment=paper_table2").data_hash() == "6d6ddcabb8267c4d"
     assert run_config("backend=torch").data_hash() != run_config().data_hash()
     assert run_config("realism=marine", "realism.sources=[]").data_hash() == run_config().data_hash()
     assert run_config("realism=marine").data_hash() != run_config().data_hash()
@@ -142,6 +138,57 @@ def test_the_data_hash_is_stable_and_ignores_a_compiled_backend(monkeypatch):
             != run_config("detectors=[chi2]").data_hash())
 
 
+@pytest.mark.parametrize("spelling", [
+    ["diagnosis.threshold=100"], ["diagnosis.threshold=[100]"], [f"diagnosis.threshold=[{','.join(['100.0'] * 12)}]"],
+    ["filter.forgetting=0.95", "filter.variant=rnstf"], ["sim.dt_s=1", "sim.substeps=4"],
+    ["store.z_reduce=null", "store.every_s=60"], ["faults.fault_fraction=0.75"], ["imu=paper", "imu.noise=true"],
+    ["detection.glr.window_s=1800"], ["benchmark.shards=1"], ["observation.lever_arm_m=[0,0,0]"],
+])
+def test_the_same_configuration_hashes_the_same_however_it_is_spelled(spelling):
+    """A default written out (as an int, one threshold for twelve, a list for a tuple) is
+    the configuration left to the dataclass: the same canonical config, the same hash."""
+    rc = run_config(*spelling)
+    assert rc.resolved == run_config().resolved
+    assert rc.data_hash() == run_config().data_hash()
+
+
+def test_the_resolved_config_is_every_section_complete():
+    """The stored config holds every field of every section's dataclass, at its default
+    where the presets leave it out, whatever the presets say (here: none of them)."""
+    import dataclasses
+
+    from drinsgen.config import _plain, build_run_config
+    from drinsgen.estimation.diagnosis import DiagnosisSettings
+    from drinsgen.estimation.filter import FilterSettings
+    from drinsgen.io.storage import StoreSettings
+    from drinsgen.model.faults import FaultScenario
+    from omegaconf import OmegaConf
+    cfg = OmegaConf.to_container(compose_config("progress=off"), resolve=False)
+    cfg["output_dir"] = "/tmp/unused"
+    # every section left out but what the default run's presets change (faults=demo,
+    # rotation=sixteen): the rest is its dataclass's default
+    bare = {k: v for k, v in cfg.items() if not isinstance(v, dict)}
+    bare["faults"] = {"mode": "paper_mc", "onset_window_h": [1.0, 2.0], "fault_fraction": 0.75}
+    bare["rotation"] = {k: cfg["rotation"][k] for k in ("name", "sequence")}
+    assert build_run_config(bare).data_hash() == run_config().data_hash()
+    resolved = _plain(bare)
+    for name, cls in (("filter", FilterSettings), ("store", StoreSettings),
+                      ("faults", FaultScenario), ("diagnosis", DiagnosisSettings)):
+        assert set(resolved[name]) == {f.name for f in dataclasses.fields(cls)}, name
+        built = cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in resolved[name].items()})
+        assert built == (cls() if name != "faults" else
+                         cls(mode="paper_mc", onset_window_h=(1.0, 2.0), fault_fraction=0.75)), name
+    assert "benchmark" not in resolved  # no named split: no benchmark section
+    assert run_config().resolved["diagnosis"]["threshold"] == [100.0] * 12
+
+
+def test_a_threshold_is_one_value_or_twelve():
+    rc = run_config("diagnosis.threshold=[1,2,3,4,5,6,7,8,9,10,11,12]")
+    assert rc.diagnosis.threshold == tuple(float(i) for i in range(1, 13))
+    assert run_config("diagnosis.threshold=50").resolved["diagnosis"]["threshold"] == [50.0] * 12
+    for bad in ("abc", "[1,2]", "-5", "[]"):
+        with pytest.raises(ValueError, match="diagnosis.threshold: one positive number or 12"):
+            run_config(f"diagnosis.threshold={bad}")
 
 
 def test_a_large_split_is_twenty_shards_of_a_hundred_runs_with_the_observations_as_means():

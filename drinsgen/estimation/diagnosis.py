@@ -75,10 +75,10 @@ class DiagnosisSettings:
         # the one conversion of the threshold: a number, or 1 or 12 numbers, to 12 floats
         given = self.threshold
         try:
-            values = (np.asarray(given, dtype=np.float64).reshape(-1)
-                      if not isinstance(given, (str, bytes)) else np.empty(0))
+            values = np.asarray(given, dtype=np.float64) if not isinstance(given, (str, bytes)) else None
         except (TypeError, ValueError):
-            values = np.empty(0)
+            values = None
+        values = values.reshape(-1) if values is not None and values.ndim <= 1 else np.empty(0)
         if values.size == 1:
             values = np.full(N_SENSORS, values[0])
         if values.shape != (N_SENSORS,) or not np.isfinite(values).all():

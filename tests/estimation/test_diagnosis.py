@@ -161,3 +161,20 @@ def test_bad_settings_name_the_field():
         DiagnosisSettings(window_s=1.0).validate(1.0)
     with pytest.raises(ValueError, match="diagnosis.threshold"):
         DiagnosisSettings(threshold=[1.0, 2.0]).validate(1.0)
+    for bad in ("100", [100.0] * 11, [[100.0] * 12], float("nan")):
+        with pytest.raises(ValueError, match="diagnosis.threshold: one positive number or 12"):
+            DiagnosisSettings(threshold=bad)
+    with pytest.raises(ValueError, match="diagnosis.threshold"):
+        DiagnosisSettings(threshold=[1.0] * 11 + [0.0]).validate(1.0)
+
+
+def test_a_threshold_is_kept_as_twelve_floats():
+    """One value is every sensor's; 12 are kept in sensor order: one form, a tuple of floats,
+    whatever was given (an int, a list, a numpy array)."""
+    assert DiagnosisSettings(threshold=50).threshold == (50.0,) * 12
+    assert DiagnosisSettings(threshold=[50]) == DiagnosisSettings(threshold=50.0)
+    given = np.arange(1, 13)
+    s = DiagnosisSettings(threshold=given)
+    assert s.threshold == tuple(float(v) for v in given) and type(s.threshold[0]) is float
+    assert np.array_equal(s.thresholds, given) and s.thresholds.dtype == np.float64
+    assert DiagnosisSettings().threshold == (100.0,) * 12  # the paper's h
