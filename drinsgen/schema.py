@@ -77,8 +77,8 @@ BENCHMARK_CHOICES = {"name": ("paper", "sweep", "realistic"), "split": ("train",
 
 # ------------------------------------------------------------------------------ nodes
 def _default(f: dataclasses.Field):
-    """The structured-config default of dataclass field ``f``: its own default (a factory
-    called once: the node's defaults are immutable values), ``???`` where it has none."""
+    """The structured-config default of dataclass field ``f``: its own default or default
+    factory, ``???`` where it has none."""
     if f.default is not dataclasses.MISSING:
         return field(default=f.default)
     if f.default_factory is not dataclasses.MISSING:
