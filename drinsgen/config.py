@@ -154,7 +154,8 @@ def _benchmark_keys(cfg: dict) -> None:
 
 def _named(bench: dict) -> bool:
     """Whether a benchmark section names a split: any key set but ``shards`` at its default."""
-    return any(k != "shards" for k in bench) or bench.get("shards", BenchmarkSchema.shards) != BenchmarkSchema.shards
+    return (any(k != "shards" for k in bench)
+            or bench.get("shards", BenchmarkSchema.shards) != BenchmarkSchema.shards)
 
 
 def _plain(cfg) -> dict:

@@ -14,6 +14,10 @@ from hydra.errors import ConfigCompositionException, MissingConfigException
     (["faults=single", "duration_h=2", "faults.onset_s=9000"], r"faults.onset_s: .*allowed: 0 <= onset_s"),
     (["faults=single", "faults.sensor=gyro3_x"], r"faults.sensor: unknown sensor 'gyro3_x'; allowed: gyro1_x"),
     (["faults=paper_mc", "duration_h=24"], r"faults.onset_window_h"),
+    (["faults=paper_mc", "duration_h=72", "faults.sensor=acc1_x"],
+     r"faults.sensor: used only by a single fault, but these faults are mode 'paper_mc'"),
+    (["faults=paper_mc", "duration_h=72", "faults.sensor=gyro3_x"], r"faults.sensor: unknown sensor 'gyro3_x'"),
+    (["benchmark.shards=3"], r"benchmark.name: not set \(no benchmark\)"),
     (["fidelity=strapdown", "sim.imu_rate_hz=75"], r"sim.imu_rate_hz: 75; allowed: an even number"),
     (["+imu.colour=red"], r"imu.colour: unknown key; allowed:"),  # "+" gets past composition
     (["+foo=1"], r"foo: unknown key; allowed: backend, batch_size,"),
