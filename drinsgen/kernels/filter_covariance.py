@@ -388,7 +388,10 @@ def _run_tiles(tr, model, z, state, first, out):
     """All tiles of the batch, in parallel: the tuples go to each tile whole, with its index
     (the tile, not this loop's body, reaches into them: :mod:`drinsgen.kernels.filter`)."""
     for t in prange(state.x.shape[0]):
-        _run_tile(tr, model, z, t, state, first, out)
+        # the index as int64: Numba types this body twice, with a signed index and then the
+        # parallel loop's unsigned one, and would compile the tile (most of the kernel's
+        # compile time) for each
+        _run_tile(tr, model, z, np.int64(t), state, first, out)
 
 
 def run_tiles(tr, model, z, state, first: bool, out):

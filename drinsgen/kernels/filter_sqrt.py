@@ -421,7 +421,8 @@ def _run_tiles_sqrt(tr, model, q_cols, q_sqrt, z, state, first, out):
     """All tiles of the batch in parallel, the tuples passed on whole (as the covariance
     form's)."""
     for t in prange(state.x.shape[0]):
-        _run_tile_sqrt(tr, model, q_cols, q_sqrt, z, t, state, first, out)
+        # the index as int64, one signature of the tile (see the covariance form's)
+        _run_tile_sqrt(tr, model, q_cols, q_sqrt, z, np.int64(t), state, first, out)
 
 
 def run_tiles_sqrt(tr, model, q_cols, q_sqrt, z, state, first: bool, out):
