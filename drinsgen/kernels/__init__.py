@@ -4,7 +4,8 @@ One kernel per stage, each tested against the eager reference it replaces:
 :mod:`.truth` (the error-state truth, against
 :meth:`drinsgen.truth.error_state.TruthSimulator.step_chunk` with ``backend="torch"``),
 :mod:`.filter` (the filter step, against
-:meth:`drinsgen.estimation.filter.StrongTrackingFilter.reference_step`),
+:meth:`drinsgen.estimation.filter.StrongTrackingFilter.reference_step`; the door to its two
+forms, :mod:`.filter_covariance` and :mod:`.filter_sqrt`, and their :mod:`.filter_common`),
 :mod:`.diagnosis` (against the eager diagnosis), :mod:`.noise` (against the numpy
 Philox reference), :mod:`.strapdown` (the mechanisation).  :mod:`.lanes` and
 :mod:`.elementary` are their shared lane vectors and elementary functions.  Which

@@ -5,7 +5,8 @@ The covariance form's kernel is :func:`~drinsgen.kernels.filter_covariance.run_t
 (tested against :meth:`StrongTrackingFilter.reference_step`), the square-root form's
 :func:`~drinsgen.kernels.filter_sqrt.run_tiles_sqrt` (against :meth:`StrongTrackingFilter.
 reference_sqrt_step`), and the helpers both call are in :mod:`.filter_common`; this module
-re-exports both entry points, so that its callers need only it.
+re-exports both entry points (and :func:`householder_lists`), so that its callers need only
+it.
 
 The eager PyTorch step (:meth:`StrongTrackingFilter.reference_step`, the specification these
 kernels are tested against) makes a dozen batched passes over the (B, 30, 30) covariances per
@@ -38,8 +39,9 @@ function by value, the arrays still viewing the caller's memory.  The parallel l
 tiles only hands the tuples and the tile's index on, and each tile unpacks them at its top
 and takes its own slices: a write to an array reached through a tuple directly in the body
 of a ``prange`` loop is lost (numba issue #5872, open; seen here with Numba 0.68.1, a
-two-array tuple written in the loop body stayed zero), while a write in a function the
-body calls lands.  The kernel tests, which compare every output and the advanced state
+two-array tuple written in the loop body stayed zero, and bodies that reached into a tuple
+holding an integer beside its arrays did not compile), while a write in a function the
+body calls lands, whatever the tuple holds.  The kernel tests, which compare every output and the advanced state
 with the reference step, would show a lost write.
 
 Arithmetic and reproducibility.  The multiply-adds of the products are fused (one
@@ -91,7 +93,8 @@ class FilterModel(NamedTuple):
     of R (``r``, m), Q (``q``, 30) and H Q Hᵀ (``hqh``, m), the fading weights Λ² (``w``,
     m), the variance ceiling (``ceiling``, 30), θ's states (``theta_index``, 12, unsigned),
     the unseen bias sums that the fading leaves alone (``unseen``, the k of b₁ₖ + b₂ₖ,
-    unsigned), the variant (:data:`VARIANT_CODES`), the forgetting factor ρ and weakening factor β,
+    unsigned), the variant (:data:`VARIANT_CODES`), the forgetting factor ρ and weakening factor β
+    (which the entry points cast to the filter's dtype),
     ``one`` and ``zero`` in the filter's dtype (Numba would make a literal float64), and the
     output scales to float64 SI (``theta_scale`` (12,), ``gamma_scale`` (m,),
     ``theta_var_scale`` (12,), float64)."""

@@ -1,7 +1,7 @@
-"""The compiled helpers both forms of the filter's kernels call: the innovation, the fading
-factor of eq. 14 and the unseen bias sums' share of it, and the cast of the
-model's scalars to the filter's dtype.  The lanes, the tiles and the
-y basis they work in are explained in :mod:`drinsgen.kernels.filter`; the kernels are
+"""What both forms of the filter's compiled kernel share: the helpers they call (the
+innovation, the fading factor of eq. 14, the unseen bias sums' share of it) and the cast of
+the model's scalars to the filter's dtype.  The lanes, the tiles and the y basis these work
+in are explained in :mod:`drinsgen.kernels.filter`; the kernels are in
 :mod:`.filter_covariance` and :mod:`.filter_sqrt`.
 """
 
@@ -80,8 +80,13 @@ def keep_unseen_sums(M, unseen, lam, one, columns):
 
 
 def in_dtype(model):
-    """``model`` with ρ and β in the filter's dtype (that of ``model.one``): a Python float
-    would make Numba compute with them in float64."""
+    """``model`` with ρ and β in the filter's dtype, as the kernels compute with them (a
+    Python float would make Numba compute in float64, and change float32's bits).
+
+    Parameters
+    ----------
+    model : :class:`~drinsgen.kernels.filter.FilterModel`; its ``one`` gives the dtype
+    """
     dt = type(model.one)
     return model._replace(forgetting=dt(model.forgetting), weakening=dt(model.weakening))
 
