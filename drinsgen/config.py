@@ -16,14 +16,8 @@ from dataclasses import dataclass, field, replace
 import torch
 
 from .cli import unknown_key_message
-from .detection.settings import (
-    DETECTORS,
-    IN_PASS,
-    Chi2Settings,
-    CusumSettings,
-    DetectionSettings,
-    GlrSettings,
-)
+from .detection.settings import (DETECTORS, IN_PASS, Chi2Settings, CusumSettings, DetectionSettings,
+                                 GlrSettings)
 from .estimation.diagnosis import DiagnosisSettings
 from .estimation.filter import FilterSettings
 from .implementation import Implementation, implementation

@@ -17,12 +17,8 @@ from typing import Callable
 from .error_state import propagate_compiled, propagate_reference
 from .mechanisation import mechanise_compiled, mechanise_eager
 from .noise import compiled_normals, reference_normals
-from .unmodelled import (
-    attitude_sums_compiled,
-    attitude_sums_reference,
-    sensor_sums_compiled,
-    sensor_sums_reference,
-)
+from .unmodelled import (attitude_sums_compiled, attitude_sums_reference, sensor_sums_compiled,
+                         sensor_sums_reference)
 
 
 @dataclass(frozen=True)

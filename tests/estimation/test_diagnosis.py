@@ -5,12 +5,7 @@ import pytest
 import torch
 from conftest import stages
 
-from drinsgen.estimation.diagnosis import (
-    Diagnoser,
-    DiagnosisSettings,
-    diagnosis_function,
-    sliding_min,
-)
+from drinsgen.estimation.diagnosis import Diagnoser, DiagnosisSettings, diagnosis_function, sliding_min
 
 SETTINGS = DiagnosisSettings(window_s=20.0, confirm_s=30.0, threshold=100.0,
                              sigma0_gyro_dph=0.006, sigma0_acc_ug=80.0)

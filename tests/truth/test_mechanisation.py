@@ -12,12 +12,8 @@ from drinsgen.model.attitude import attitude_error, skew
 from drinsgen.model.scenario import system_mounting
 from drinsgen.model.units import DPH, UG
 from drinsgen.truth.imu_samples import gauge_heights, increments
-from drinsgen.truth.mechanisation import (
-    StrapdownSystem,
-    dcm_to_quaternion,
-    mechanise_reference,
-    quaternion_to_dcm,
-)
+from drinsgen.truth.mechanisation import (StrapdownSystem, dcm_to_quaternion, mechanise_reference,
+                                          quaternion_to_dcm)
 from drinsgen.truth.strapdown import truth_navigation
 
 DT = 0.01  # 100 Hz

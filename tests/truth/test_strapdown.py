@@ -6,11 +6,8 @@ import numpy as np
 import pytest
 import torch
 from conftest import run_config
-from strapdown_helpers import (
-    error_state_navigation_errors,
-    horizontal_position_m,
-    strapdown_navigation_errors,
-)
+from strapdown_helpers import (error_state_navigation_errors, horizontal_position_m,
+                               strapdown_navigation_errors)
 
 from drinsgen.model import earth
 from drinsgen.model.attitude import attitude_error
