@@ -232,8 +232,9 @@ DOOR_MODULES = (
 )
 #: a numpydoc "Parameters" section: the heading, then its underline
 PARAMETERS_SECTION = re.compile(r"^Parameters\n-{3,}$", re.MULTILINE)
-#: the one accepted shorthand, for a method that overrides a documented base-class method
-SAME_PARAMETERS = re.compile(r"^Parameters as :meth:`[\w.~]+`", re.MULTILINE)
+#: the one accepted shorthand, for a twin (an override, or the other implementation of one
+#: signature) of a documented function
+SAME_PARAMETERS = re.compile(r"^Parameters (and returns )?as :(meth|func):`[\w.~]+`", re.MULTILINE)
 
 
 def is_property(node: ast.FunctionDef) -> bool:

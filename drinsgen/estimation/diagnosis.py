@@ -406,20 +406,7 @@ def update_compiled(dg: Diagnoser, theta: torch.Tensor, t_s: torch.Tensor, unit=
     """The same update in one call of :func:`drinsgen.kernels.diagnosis.diagnose_chunk`,
     which advances the histories in place (CPU).
 
-    Parameters
-    ----------
-    dg : Diagnoser
-        The diagnoser, whose histories, alarm state, verdicts and scores advance.
-    theta : (B, n, 12)
-        The bias estimates θ̂, sensor order, in deg/h and µg, or such that θ̂ / unit is.
-    t_s : (n,) float64
-        The samples' times (s).
-    unit : (12,) or None
-        The estimates' unit (None: already deg/h and µg).
-
-    Returns
-    -------
-    (B, n, 12) float64: d_k(i) (eq. 24; 0 until N estimates exist).
+    Parameters and returns as :func:`update_reference`.
     """
     from ..kernels import diagnosis as kernel
     th = np.ascontiguousarray(theta.cpu().numpy(), dtype=np.float64)

@@ -129,19 +129,7 @@ class _Compiled:
     def run(self, phi_si, z, keep_theta_var) -> FilterOutput:
         """The chunk in one call of the compiled kernel (state converted to lane tiles).
 
-        Parameters
-        ----------
-        phi_si : (n, 30, 30) float64
-            Φ_k in SI, shared by the batch.
-        z : (B, n, m)
-            The scaled observations, in the filter's dtype.
-        keep_theta_var : bool
-            Also return θ̂'s variances.
-
-        Returns
-        -------
-        FilterOutput
-            In float64 SI, as the eager form's (:func:`~drinsgen.estimation.forms.outputs_si`).
+        Parameters and returns as :meth:`~drinsgen.estimation.forms.FilterForm.run`.
         """
         import numba
 
@@ -276,20 +264,7 @@ class CompiledSquareRoot(_Compiled, SquareRootForm):
         """One call of :func:`drinsgen.kernels.filter.run_tiles_sqrt` over the chunk (with
         the driven states and Q^½'s diagonal).
 
-        Parameters
-        ----------
-        tr : SqrtTransition
-            The chunk's transition (:meth:`transition`).
-        model : FilterModel
-            The kernel's constants (:meth:`kernel_model`).
-        z : (B, n, m) ndarray
-            The scaled observations in the filter's dtype, C-contiguous.
-        state : FilterState
-            x, C and V in lane tiles, advanced in place.
-        first : bool
-            Whether the chunk's first step is the filter's first (V starts from γγᵀ, eq. 14).
-        out : FilterOutputs
-            The per-step outputs, written in float64 SI.
+        Parameters as :meth:`CompiledCovariance.call` (``tr`` a SqrtTransition).
         """
         from ..kernels import filter as fk
         filt = self.filter

@@ -385,30 +385,7 @@ def mechanise_compiled(sd: StrapdownSystem, dtheta, dv, bias, steps_per_out: int
     """:meth:`StrapdownSystem.run` by the kernel :func:`drinsgen.kernels.strapdown.mechanise`
     (the same numbers to rounding; the state tensors' memory updated in place).
 
-    Parameters
-    ----------
-    sd : StrapdownSystem
-        The solutions (state, dt, damping gains), advanced in place.
-    dtheta, dv : (n, 3) float64 array or tensor
-        Ideal angle (rad) and velocity (m/s) increments in the sensor axes, shared by the
-        batch, n = n_out · steps_per_out.
-    bias : (B, n_out, 6) float64
-        Gyro drift (rad/s) and accelerometer bias (m/s²) over each output step.
-    steps_per_out : int
-        Samples per output step (even: two samples form one update).
-    h_gauge : (n/2,) float64 or float
-        The depth gauge's height at this IMU (m) at the middle of every two-sample update.
-    noise : (B, n, 6) float64, optional
-        Increments (rad, m/s) added to every sample; none if None.
-
-    Returns
-    -------
-    c_sn : (B, n_out, 3, 3) float64
-        C_s^n at the end of every output step.
-    v : (B, n_out, 3) float64
-        Velocity (m/s, E, N, U).
-    pos : (B, n_out, 3) float64
-        [L (rad), λ (rad), h (m)].
+    Parameters and returns as :func:`mechanise_eager`.
     """
     n_out = bias.shape[1]
     f64 = lambda t: np.ascontiguousarray(  # noqa: E731

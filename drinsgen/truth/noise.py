@@ -117,14 +117,7 @@ def reference_normals(keys: np.ndarray, first: int, out: np.ndarray) -> None:
     """:func:`compiled_normals` by the numpy reference
     :func:`drinsgen.model.streams.standard_normals_reference`.
 
-    Parameters
-    ----------
-    keys : (B, 4) uint32
-        The trajectories' key words (:func:`~drinsgen.model.streams.noise_key`).
-    first : int
-        The number of the first normal.
-    out : (B, k) float64
-        Written in place.
+    Parameters as :func:`compiled_normals`.
     """
     out[:] = standard_normals_reference(keys, first, out.shape[1])
 
