@@ -285,8 +285,6 @@ def build_run_config(cfg) -> RunConfig:
         if every is not None and (every < dt_s or abs(every / dt_s - round(every / dt_s)) > 1e-9):
             raise ValueError(f"store.{key}: {every}; allowed: a whole multiple of "
                              f"sim.dt_s ({dt_s:g} s)")
-    if store.reduce not in ("sample", "mean"):
-        raise ValueError(f"store.reduce: {store.reduce!r}; allowed: sample, mean")
     det = cfg.get("detection") or {}
     detection = DetectionSettings(chi2=Chi2Settings(**(det.get("chi2") or {})),
                                   cusum=CusumSettings(**(det.get("cusum") or {})),

@@ -220,10 +220,8 @@ class FilterSettings:
     calibration_skip_h: float = 1.0
 
     def validate(self):
-        if self.variant not in VARIANTS:
-            raise ValueError(f"filter.variant: {self.variant!r}; allowed: {', '.join(VARIANTS)}")
-        if self.form not in FORMS:
-            raise ValueError(f"filter.form: {self.form!r}; allowed: {', '.join(FORMS)}")
+        # variant and form are choices: the schema's enums check them (drinsgen.schema), and
+        # the form again where it is resolved (drinsgen.implementation)
         if not 0.0 < self.forgetting < 1.0:
             raise ValueError(f"filter.forgetting: {self.forgetting}; allowed: 0 < ρ < 1 "
                              "(the paper: 0.95-0.995)")
