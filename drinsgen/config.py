@@ -88,12 +88,11 @@ class RunConfig:
         default written out or left to the dataclass, ``threshold=100`` or twelve 100.0s)."""
         from . import DATA_VERSION
         d = {k: v for k, v in self.resolved.items() if k not in PERFORMANCE_KEYS + ("shard",)}
-        # every dataset before the backend was a key was made by the compiled kernels, and
-        # they give the same bits now: the hash of a compiled run is the one it had then, so
-        # a 0.4.0 dataset can be resumed or extended; another backend is another dataset
+        # the compiled kernels and the covariance form are what every dataset was made with
+        # before these were keys (0.4.0, 0.8.0): they stay out of the hash, another backend
+        # or the square-root form makes another dataset (its bits differ)
         if d.get("backend") == "compiled":
             del d["backend"]
-        # likewise the filter's form: every dataset before it was a key carried P itself
         if (d.get("filter") or {}).get("form") == "covariance":
             d["filter"] = {k: v for k, v in d["filter"].items() if k != "form"}
         # the detectors of a pass and their settings, not the order they are listed in, nor
