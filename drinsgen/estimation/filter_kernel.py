@@ -205,6 +205,10 @@ class CompiledCovariance(_Compiled, CovarianceForm):
         fk.run_tiles(tr, model, z, state, first, out)
 
 
+# the unseen bias sums' recursion of a compiled run runs in the compiled covariance form
+CompiledCovariance.covariance_form = CompiledCovariance
+
+
 class CompiledSquareRoot(_Compiled, SquareRootForm):
     """The square-root form, its chunk loop in :func:`drinsgen.kernels.filter.run_tiles_sqrt`.
 

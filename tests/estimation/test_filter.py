@@ -293,3 +293,13 @@ def test_estimates_of_the_unseen_sums_stay_at_their_prior(form, tmp_path):
     assert common < 0.01
     difference = (out.theta[:, -1, 2] - out.theta[:, -1, 5]) / dph
     assert float((difference + 0.3).abs().max()) < 0.06
+
+
+def test_each_form_runs_its_unseen_sums_in_the_covariance_form_of_its_backend():
+    """The unseen bias sums' recursion (a Kalman filter over 2 h) runs in the covariance
+    form of the run's own backend: a compiled run must not fall back to the eager step
+    (it once did, for 7 of a quick run's 15 s)."""
+    from drinsgen.implementation import FILTER_FORMS
+    for (backend, form), form_type in FILTER_FORMS.items():
+        assert (form_type.name, form_type.backend) == (form, backend)
+        assert (form_type.covariance_form.name, form_type.covariance_form.backend) == ("covariance", backend)
