@@ -62,6 +62,12 @@ def _chain(e) -> str:
     (["imu.foo=1"], r"Key 'foo' not in 'ImuSchema'\n\s*full_key: imu.foo"),
     (["faults=sweep", "faults.kinds=[step,wobble]"], r"Invalid value 'wobble', expected one of \[step, ramp, sf_step"),
     (["realism.sources=[wind]"], r"Invalid value 'wind', expected one of \[scale_factor, misalignment"),
+    (["realism.sources=[flexure,wind]"], r"expected one of \[scale_factor.*\n\s*full_key: realism.sources\[1\]"),
+    (["trajectory.kind=drifting"], r"expected one of \[moored, cruise\]\n\s*full_key: trajectory.kind"),
+    (["faults.mode=all"], r"full_key: faults.mode"),
+    (["faults.kind=wobble"], r"full_key: faults.kind"),
+    (["faults.sign=negative"], r"expected one of \[positive, random\]\n\s*full_key: faults.sign"),
+    (["faults.assignment=cyclic"], r"expected one of \[balanced, random\]\n\s*full_key: faults.assignment"),
 ])
 def test_schema_rejects_at_compose_time(overrides, match):
     with pytest.raises(ConfigCompositionException) as e:

@@ -98,10 +98,7 @@ class FaultScenario:
         duration_s : float
             Length of the run (s): every onset and the onset window must lie inside it.
         """
-        if self.mode not in MODES:
-            raise ValueError(f"faults.mode: {self.mode!r}; allowed: {', '.join(MODES)}")
-        if self.kind not in KINDS:
-            raise ValueError(f"faults.kind: {self.kind!r}; allowed: {', '.join(KINDS)}")
+        # mode, kind(s), sign and assignment are choices: the schema's enums check them
         for key in ("ramp_s", "on_s", "off_s", "spike_s", "spike_interval_s"):
             require_positive(f"faults.{key}", getattr(self, key))
         if self.kind == "noise" and self.mode in ("single", "cases"):
@@ -109,8 +106,6 @@ class FaultScenario:
             if any(float(m) < 1.0 for m in bad):
                 raise ValueError("faults.magnitude: a noise fault multiplies the white-noise "
                                  f"density; allowed: >= 1, got {min(float(m) for m in bad)}")
-        if self.sign not in ("positive", "random"):
-            raise ValueError(f"faults.sign: {self.sign!r}; allowed: positive, random")
         if self.mode == "single":
             sensor_index(self.sensor, "faults.sensor")
             if not 0.0 <= self.onset_s < duration_s:
@@ -132,9 +127,6 @@ class FaultScenario:
         if self.mode == "sweep":
             if not self.kinds:
                 raise ValueError(f"faults.kinds: empty; allowed: a list among {', '.join(KINDS)}")
-            for k, kind in enumerate(self.kinds):
-                if kind not in KINDS:
-                    raise ValueError(f"faults.kinds[{k}]: {kind!r}; allowed: {', '.join(KINDS)}")
             for key in ("gyro_range_dph", "acc_range_ug", "sf_range_ppm", "noise_factor_range"):
                 lo, hi = getattr(self, key)
                 floor = 1.0 if key == "noise_factor_range" else 0.0
@@ -150,8 +142,6 @@ class FaultScenario:
             if len(self.gyro_classes_dph) != len(self.acc_classes_ug) or not self.gyro_classes_dph:
                 raise ValueError("faults.gyro_classes_dph / faults.acc_classes_ug: need the "
                                  "same, non-zero number of magnitude classes")
-            if self.assignment not in ("balanced", "random"):
-                raise ValueError(f"faults.assignment: {self.assignment!r}; allowed: balanced, random")
         if self.mode in ("paper_mc", "sweep"):
             lo, hi = self.onset_window_h
             if not 0.0 <= lo <= hi or hi * 3600.0 >= duration_s:

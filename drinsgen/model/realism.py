@@ -84,9 +84,7 @@ class ErrorSources:
 
     def validate(self) -> None:
         """Check the fields; ``ValueError`` names the offending ``realism.*`` field."""
-        for k, name in enumerate(self.sources):
-            if name not in SOURCES:
-                raise ValueError(f"realism.sources[{k}]: {name!r}; allowed: {', '.join(SOURCES)}")
+        # the sources are choices: the schema's enum checks them
         for f in ("gyro_scale_factor_ppm", "gyro_scale_asymmetry_ppm", "acc_scale_factor_ppm",
                   "acc_scale_asymmetry_ppm", "gyro_misalignment_arcsec",
                   "acc_misalignment_arcsec", "encoder_bias_arcsec", "encoder_resolution_arcsec",

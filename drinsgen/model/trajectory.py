@@ -130,8 +130,7 @@ class ShipMotion:
         duration_s : float
             Length of the run (s): a cruise must stay within latitudes ±80° over it.
         """
-        if self.kind not in ("moored", "cruise"):
-            raise ValueError(f"trajectory.kind: {self.kind!r}; allowed: moored, cruise")
+        # kind is a choice: the schema's enum checks it
         if not -80.0 <= self.latitude_deg <= 80.0:
             raise ValueError(
                 f"trajectory.latitude_deg: {self.latitude_deg}; allowed: -80 to 80 "

@@ -79,8 +79,7 @@ def test_flicker_components_have_a_flat_allan_floor():
 
 
 def test_validate_names_the_field():
-    with pytest.raises(ValueError, match=r"realism.sources\[1\]: 'wind'; allowed: scale_factor"):
-        rl.ErrorSources(sources=("flexure", "wind")).validate()
+    # an unknown source is the schema's to refuse (tests/test_config.py)
     with pytest.raises(ValueError, match="realism.flexure_damping"):
         rl.ErrorSources(flexure_damping=1.0).validate()
     with pytest.raises(ValueError, match="realism.gyro_flicker_dph: -1; allowed: >= 0"):
