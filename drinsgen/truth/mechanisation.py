@@ -345,30 +345,8 @@ def mechanise_eager(sd: StrapdownSystem, dtheta, dv, bias, steps_per_out: int, h
     """:meth:`StrapdownSystem.run` by the eager reference :func:`mechanise_reference`
     (its state tensors advanced in place).
 
-    Parameters
-    ----------
-    sd : StrapdownSystem
-        The solutions (state, dt, damping gains), advanced in place.
-    dtheta, dv : (n, 3) float64 array or tensor
-        Ideal angle (rad) and velocity (m/s) increments in the sensor axes, shared by the
-        batch, n = n_out · steps_per_out.
-    bias : (B, n_out, 6) float64
-        Gyro drift (rad/s) and accelerometer bias (m/s²) over each output step.
-    steps_per_out : int
-        Samples per output step (even: two samples form one update).
-    h_gauge : (n/2,) float64 or float
-        The depth gauge's height at this IMU (m) at the middle of every two-sample update.
-    noise : (B, n, 6) float64, optional
-        Increments (rad, m/s) added to every sample; none if None.
-
-    Returns
-    -------
-    c_sn : (B, n_out, 3, 3) float64
-        C_s^n at the end of every output step.
-    v : (B, n_out, 3) float64
-        Velocity (m/s, E, N, U).
-    pos : (B, n_out, 3) float64
-        [L (rad), λ (rad), h (m)].
+    Parameters and returns as :meth:`StrapdownSystem.run`, with ``sd`` the system whose
+    solutions advance.
     """
     def f64(t):  # a read-only array (a broadcast bias) is copied, not shared
         if isinstance(t, np.ndarray) and not t.flags.writeable:
