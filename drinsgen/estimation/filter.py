@@ -79,7 +79,7 @@ from ..model.observation import MINUS, N_OBS, PLUS, selection_matrix
 from ..model.sensors import STATE_INDEX
 from ..model.units import ARCSEC, DPH, UG
 from .covariance_form import CovarianceForm
-from .forms import FilterForm, FilterOutput
+from .forms import FilterForm, FilterOutput, StateField
 
 VARIANTS = ("kf", "stf", "rnstf")
 #: how P is carried: ``covariance`` (P itself), ``square_root`` (its upper-triangular factor
@@ -408,29 +408,9 @@ class StrongTrackingFilter:
     # The state: x (B, 30), C (B, 30, 30) (P itself, or its upper-triangular factor U in the
     # square-root form) and the fading auxiliaries V (B, m) (None before the first step),
     # held by the form (a compiled form keeps them in its lane tiles between chunks).
-    @property
-    def x(self) -> torch.Tensor:
-        return self.form.x
-
-    @x.setter
-    def x(self, value):
-        self.form.x = value
-
-    @property
-    def C(self) -> torch.Tensor:
-        return self.form.C
-
-    @C.setter
-    def C(self, value):
-        self.form.C = value
-
-    @property
-    def V(self):
-        return self.form.V
-
-    @V.setter
-    def V(self, value):
-        self.form.V = value
+    x = StateField()
+    C = StateField()
+    V = StateField()
 
     @property
     def P(self) -> torch.Tensor:

@@ -32,6 +32,28 @@ class FilterOutput:
     nis: torch.Tensor | None = None  # (B, n) normalised innovation squared γ_kᵀ S_k⁻¹ γ_k
 
 
+class StateField:
+    """An attribute of the filter's state (x, C or V), held by its form in
+    ``_x``, ``_C``, ``_V``: reading or setting it first brings the state back into tensors
+    (:meth:`FilterForm.release`; a compiled form keeps it in its lane tiles between chunks).
+    On a :class:`FilterForm` it is the form's own; on the filter, its form's."""
+
+    def __set_name__(self, owner, name):
+        self.slot = "_" + name
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        form = getattr(obj, "form", obj)  # the filter holds its state in its form
+        form.release()
+        return getattr(form, self.slot)
+
+    def __set__(self, obj, value):
+        form = getattr(obj, "form", obj)
+        form.release()
+        setattr(form, self.slot, value)
+
+
 class FilterForm:
     """One way of carrying P and stepping the filter, bound to one filter.
 
@@ -62,37 +84,11 @@ class FilterForm:
         self._C = self.initial(p0).to(filt.dtype).expand(batch, 30, 30).clone()
         self._V = None
 
-    # The state, read and set through :meth:`release` (a compiled form keeps it in its own
-    # layout between chunks and converts it back first).
-    @property
-    def x(self) -> torch.Tensor:
-        self.release()
-        return self._x
-
-    @x.setter
-    def x(self, value):
-        self.release()
-        self._x = value
-
-    @property
-    def C(self) -> torch.Tensor:
-        self.release()
-        return self._C
-
-    @C.setter
-    def C(self, value):
-        self.release()
-        self._C = value
-
-    @property
-    def V(self) -> torch.Tensor | None:
-        self.release()
-        return self._V
-
-    @V.setter
-    def V(self, value):
-        self.release()
-        self._V = value
+    # the state, read and set through release (a compiled form keeps it in its own layout
+    # between chunks and converts it back first)
+    x = StateField()
+    C = StateField()
+    V = StateField()
 
     def release(self) -> None:
         """Bring the state back into tensors (the eager forms hold it there already)."""
@@ -281,4 +277,4 @@ def outputs_si(filt, theta, gammas, fading, pvar, svar, nis) -> FilterOutput:
                         svar.double() * filt.dz ** 2, nis.double())
 
 
-__all__ = ["FilterOutput", "FilterForm", "outputs_si"]
+__all__ = ["FilterOutput", "StateField", "FilterForm", "outputs_si"]

@@ -81,7 +81,7 @@ class TruthSimulator:
         self.noise = NoiseStreams(scenario.seed, self.indices, namespace)
         #: the error sources and fault kinds outside the paper's model (None: none)
         self.unmodelled = (UnmodelledErrors(scenario, self.indices, self.labels, namespace,
-                                            steps)
+                                            steps=steps)
                            if any_unmodelled(scenario, self.labels) else None)
 
     def step_chunk(self, nominal: NominalChunk, keep_truth: bool = True):

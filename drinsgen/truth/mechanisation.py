@@ -41,7 +41,6 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..kernels.strapdown import mechanise
 from ..model import earth
 from ..model.error_model import vertical_damping_gains
 
@@ -365,6 +364,7 @@ def mechanise_compiled(sd: StrapdownSystem, dtheta, dv, bias, steps_per_out: int
 
     Parameters and returns as :func:`mechanise_eager`.
     """
+    from ..kernels.strapdown import mechanise  # here: importing Numba costs every command 0.14 s
     n_out = bias.shape[1]
     f64 = lambda t: np.ascontiguousarray(  # noqa: E731
         t.numpy() if isinstance(t, torch.Tensor) else t, np.float64)

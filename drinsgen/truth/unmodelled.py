@@ -28,7 +28,6 @@ import math
 
 import numpy as np
 import torch
-from scipy.special import ndtr, ndtri
 
 from ..model import realism as rl
 from ..model.attitude import axis_rotation
@@ -71,7 +70,9 @@ class UnmodelledErrors:
     """
 
     def __init__(self, scenario: Scenario, indices, labels: FaultLabels, namespace: int = DATASET,
-                 steps=None):
+                 *, steps):
+        # here, and in observe: scipy.special costs every command 0.17 s to import
+        from scipy.special import ndtr
         self.s, src = scenario, scenario.realism
         #: the per-step sums' implementation (:class:`~drinsgen.truth.steps.TruthSteps`:
         #: the references below or :mod:`drinsgen.kernels.unmodelled`, the same bits)
@@ -390,6 +391,7 @@ class UnmodelledErrors:
         -------
         (B, n, 9) float64: a new array.
         """
+        from scipy.special import ndtr, ndtri
         src = self.src
         z = z + self.observation_errors(t_s)
         if src.on("data"):
