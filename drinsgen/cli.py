@@ -16,7 +16,9 @@ import difflib
 import functools
 import os
 import re
+import signal
 import sys
+import threading
 import typing
 
 #: what the commands report as one line; anything else is a bug and keeps its traceback
@@ -25,6 +27,35 @@ USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError)  # DatasetError i
 USER_ERROR_STATUS = 2
 #: the exit status after Ctrl-C: 128 + SIGINT, what a shell reports for a job it interrupted
 INTERRUPTED_STATUS = 130
+
+
+#: set by the SIGINT handler, cleared once the interrupt has been reported: a Ctrl-C raised
+#: where Python swallows exceptions (a weakref or ``__del__`` callback prints "Exception
+#: ignored" and goes on) is raised again at the next :func:`check_interrupt`
+_interrupt_requested = False
+
+
+def _on_sigint(signum, frame):
+    global _interrupt_requested
+    _interrupt_requested = True
+    raise KeyboardInterrupt
+
+
+def install_interrupt_handler() -> None:
+    """Take SIGINT (Ctrl-C): record the request and raise ``KeyboardInterrupt`` at once, as
+    Python's default handler does, so that :func:`check_interrupt` can raise it again if it
+    was swallowed.  Only in the main thread (the only one that may set a handler)."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, _on_sigint)
+
+
+def check_interrupt() -> None:
+    """Raise ``KeyboardInterrupt`` once if a Ctrl-C arrived and has not been reported: a long
+    loop calls this at each of its steps (the pipeline at each chunk)."""
+    global _interrupt_requested
+    if _interrupt_requested:
+        _interrupt_requested = False
+        raise KeyboardInterrupt
 
 
 def full_error() -> bool:
@@ -65,12 +96,15 @@ def user_errors(prog: str, on_interrupt=None):
     def wrap(task):
         @functools.wraps(task)
         def run(cfg):
+            global _interrupt_requested
             _release()
+            install_interrupt_handler()
             if full_error():
                 return task(cfg)
             try:
                 return task(cfg)
             except KeyboardInterrupt:
+                _interrupt_requested = False
                 what = ""
                 if on_interrupt is not None:
                     try:

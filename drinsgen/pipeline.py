@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from .backend import describe
+from .cli import check_interrupt
 from .config import RunConfig
 from .detection import (AlarmTracker, BayesDetector, DetectorInput, DetectorMeta, decision,
                         make_detector, variant_needed)
@@ -240,6 +241,8 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
                 for name in recorded_detectors(rc)}
     multiple = chunk_multiple(store_strides(rc), (rc.store.reduce, rc.store.observations_reduce))
     for chunk in nominal.chunks(max_steps=CHUNK_TRAJECTORY_STEPS // B, multiple_of=multiple):
+        # a Ctrl-C that Python swallowed (one landing in a weakref callback) stops here
+        check_interrupt()
         x, z = truth.step_chunk(chunk, keep_truth=rc.store.truth)
         outputs = {}
         for variant, filt in filters.items():

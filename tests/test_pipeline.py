@@ -153,3 +153,35 @@ def test_the_thread_policy_gives_the_kernels_the_cores_and_eager_torch_one(monke
     finally:
         torch.set_num_threads(before[0])
         numba.set_num_threads(before[1])
+
+
+def test_a_swallowed_ctrl_c_stops_the_pipeline_at_the_next_chunk(make_run_config):
+    """A Ctrl-C that Python swallowed during a chunk (in a weakref callback) stops the run
+    before the next chunk instead of letting it finish as if never interrupted."""
+    import signal
+
+    import pytest
+    from test_cli import swallowed_ctrl_c
+
+    from drinsgen import cli
+    from drinsgen.model.faults import draw_labels
+    from drinsgen.pipeline import filter_variants, normalisation_for, run_batch
+
+    rc = make_run_config("faults=none", "filter=kf", "duration_h=1", "n_trajectories=100")
+    sc = rc.scenario
+    labels = draw_labels(sc.faults, sc.seed, list(rc.indices), sc.dt_s)
+    weights = {v: normalisation_for(rc, v) for v in filter_variants(rc)}
+    chunks = []
+
+    def on_chunk(chunk, *_):
+        chunks.append(chunk.k0)
+        assert swallowed_ctrl_c() == [KeyboardInterrupt]
+
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        cli.install_interrupt_handler()
+        with pytest.raises(KeyboardInterrupt):
+            run_batch(rc, list(rc.indices), labels, weights, on_chunk)
+    finally:
+        signal.signal(signal.SIGINT, before)
+    assert len(chunks) == 1  # 1 h at B = 100 is 12 chunks of 300 s
