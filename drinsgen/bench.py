@@ -20,9 +20,15 @@ timed N times there and the least time kept (a neighbour only ever adds time), a
 * ``dense``: the eager PyTorch reference step (``backend=torch``, the device path);
 * ``filterpy``: ``filterpy.kalman.KalmanFilter``, 30 states and the same 9 observations,
   one trajectory at a time (``pip install -e .[bench]``);
+* ``torchkf``: torch-kf's batched ``KalmanFilter`` (PyTorch, every trajectory at once), the
+  same model, Φ_k given at each predict, one predict and one update a step (``pip install
+  -e .[bench]``);
 * ``gemm``: the machine's GEMM rate in the same dtype (a 1024² matrix product);
 * ``strapdown``: the truth of ``fidelity=strapdown`` alone (ideal increments, two 100 Hz
   mechanisations, truth and observations), as trajectory-hours per minute.
+
+``--baselines`` instead runs the headline comparison: the pipeline, torch-kf and
+filterpy, float64, alternating twice, with the pipeline's ratio to each.
 
 ``--tiers`` instead runs the command users run, ``drinsgen benchmark=TIER split=val
 size=mini`` (``size=full`` too with ``--full``), for the three tiers, calibration and
@@ -124,7 +130,8 @@ def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, t
     ``+detector`` and ``@variant`` suffixes) at batch ``B`` over ``duration_s`` of
     navigation, timed ``repeats`` times (:func:`_timed`) on ``threads`` threads (0: every
     core), shared as a run shares them (:func:`drinsgen.backend.set_threads`: the kernels get
-    them, eager PyTorch one, except for the eager references ``dense`` and ``filterpy``)."""
+    them, eager PyTorch one, except for the eager references ``dense``, ``filterpy`` and
+    ``torchkf``)."""
     import math
 
     from .backend import set_threads
@@ -134,7 +141,7 @@ def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, t
     kind, _, variant = kind.partition("@")
     kind, *detectors = kind.split("+")
     set_threads(threads or os.cpu_count() or 1,
-                "torch" if kind in ("dense", "filterpy") else "compiled")
+                "torch" if kind in ("dense", "filterpy", "torchkf") else "compiled")
     with tempfile.TemporaryDirectory() as tmp:
         rc = _config(B, dtype, duration_s, tmp, detectors, variant or None)
         sc = rc.scenario
@@ -199,6 +206,33 @@ def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, t
             def prepare():  # and filter the run from its start, as the pipeline does
                 filt = make()
                 return lambda: [filt.run(phi, z) for phi, z in chunks]
+            t = _timed(prepare, repeats)
+            return {"rate": B * steps / t["seconds"], **t, "peak_rss_mb": _peak_rss_mb()}
+        if kind == "torchkf":
+            import torch
+            import torch_kf
+
+            from .estimation.filter import initial_covariance_diag, process_noise_diag
+            from .model.observation import selection_matrix
+            opts = dict(dtype=rc.torch_dtype)
+            H = selection_matrix().to(**opts)
+            R = torch.diag(nominal.obs_sigma_si.to(**opts) ** 2)
+            Q = torch.diag(torch.as_tensor(process_noise_diag(rc.filter, sc.imu, sc.dt_s), **opts))
+            P0 = torch.diag(torch.as_tensor(
+                initial_covariance_diag(rc.filter, math.radians(sc.motion.latitude_deg)), **opts))
+            data = [(phi.to(**opts), z.to(**opts).unsqueeze(-1)) for phi, z in chunks]
+            kf = torch_kf.KalmanFilter(torch.eye(30, **opts), H, Q, R)
+
+            def prepare():
+                state = torch_kf.GaussianState(torch.zeros(B, 30, 1, **opts), P0.expand(B, 30, 30).clone())
+
+                def run():
+                    s = state
+                    for phi, z in data:
+                        for k in range(phi.shape[0]):
+                            s = kf.predict(s, process_matrix=phi[k])
+                            s = kf.update(s, z[:, k])
+                return run
             t = _timed(prepare, repeats)
             return {"rate": B * steps / t["seconds"], **t, "peak_rss_mb": _peak_rss_mb()}
         if kind == "filterpy":
@@ -270,6 +304,10 @@ def main(argv=None):
                     help="only the filter alone and the pipeline with the covariance carried as "
                          "its square-root factor (filter.form=square_root) against as P itself "
                          "(B = 1000 or --batches, both dtypes or --dtypes), alternating twice")
+    ap.add_argument("--baselines", action="store_true",
+                    help="only the pipeline (B = 1000 or --batches, 30 min) against torch-kf's "
+                         "batched filter (same B, 5 min) and filterpy (one trajectory, 5 min), "
+                         "float64, alternating twice")
     ap.add_argument("--tiers", action="store_true",
                     help="only the commands drinsgen benchmark=TIER split=val size=mini (and "
                          "size=full with --full) for the three tiers, twice, from warm kernels")
@@ -294,6 +332,8 @@ def main(argv=None):
     import torch
     if a.tiers:
         return tier_costs(a)
+    if a.baselines:
+        return baseline_costs(a)
     if a.detectors:
         return detector_costs(a)
     if a.realism:
@@ -491,6 +531,29 @@ def tier_costs(a) -> int:
     return _written(a.json, out)
 
 
+def baseline_costs(a) -> int:
+    """The pipeline against the filters a user would otherwise pick, torch-kf (batched, the
+    same B) and filterpy (one trajectory at a time), float64, alternating twice in one
+    invocation; the pipeline's rate over each of theirs."""
+    B = int(a.batches.split(",")[0]) if a.batches else 1000
+    out = {"B": B, "runs": []}
+    for repeat in range(2):
+        rates = {}
+        for kind, b, duration_s in (("pipeline", B, 1800.0), ("torchkf", B, 300.0),
+                                    ("filterpy", 1, 300.0)):
+            r = _spawn(kind, b, "float64", duration_s)
+            out["runs"].append({"kind": kind, "B": b, "repeat": repeat, "duration_s": duration_s, **r})
+            if "error" in r:
+                print(f"{kind} failed: {r['error']}")
+            rates[kind] = r.get("rate")
+        line = f"run {repeat + 1}: pipeline B={B} {rates['pipeline'] or 0:.0f} traj-steps/s"
+        for kind in ("torchkf", "filterpy"):
+            if rates[kind] and rates["pipeline"]:
+                line += f"; {kind} {rates[kind]:.0f} ({rates['pipeline'] / rates[kind]:.1f}×)"
+        print(line)
+    return _written(a.json, out)
+
+
 def detector_costs(a) -> int:
     """Pipeline rate with each built-in detector added, against none, run alternately twice;
     the cost of a detector is the difference of the times per trajectory-step."""
@@ -512,7 +575,7 @@ def detector_costs(a) -> int:
 
 __all__ = ["PAPER_PATTERN", "step_flops", "FLOPS_PER_STEP", "VARIANTS", "REALISM_VARIANTS",
            "worker", "gemm_gflops", "WORKER_OPTIONS", "main", "realism_costs", "form_costs",
-           "detector_costs"]
+           "baseline_costs", "detector_costs"]
 
 
 if __name__ == "__main__":

@@ -476,6 +476,7 @@ def run_shard(rc: RunConfig) -> ShardResult:
         if resets:
             log.warning("%s: the filter reset a lost variance at %d trajectory-steps (float32 "
                         "rounding in the unobservable common modes)", path, resets)
+        writer.wait()  # the series' last slices on disk, inside the generation time
         seconds = time.perf_counter() - t0
         writer.finish(verdicts, rc.diagnosis.thresholds,
                       {"generation_seconds": seconds, "filter_variance_resets": resets},

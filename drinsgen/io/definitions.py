@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ..model import libm
 from ..model.faults import BIAS_UNIT_KINDS, KINDS, MAGNITUDE_UNITS
 from ..model.sensors import N_SENSORS, NO_FAULT, SENSOR_NAMES, is_gyro, sensor_index
 
@@ -82,8 +83,9 @@ class OperatingCurve:
 
 
 #: the levels of the normalised statistic at which the built-in detectors record their
-#: first passages: 0.1 … 100 times their own threshold, 61 levels (20 per decade; 1 among them)
-PASSAGE_LEVELS = np.geomspace(0.1, 100.0, 61)
+#: first passages: 0.1 … 100 times their own threshold, 61 levels (20 per decade; 1 among
+#: them), by the C library's pow (numpy's own on an AVX-512 CPU rounds 5 of them otherwise)
+PASSAGE_LEVELS = libm.geomspace(0.1, 100.0, 61)
 
 
 def first_passages(statistic, time_s, onset_s, levels=PASSAGE_LEVELS):

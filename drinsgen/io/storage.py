@@ -34,7 +34,10 @@ motion are always the values at the interval's end.
 
 The file is written as ``NAME.h5.partial`` and renamed to ``NAME.h5`` only after every
 array and the ``complete`` flag are on disk, so a killed run never leaves a file that
-looks complete.
+looks complete.  The series' slices are written (and compressed) by one thread of the
+writer's own while the pipeline computes the next chunk: h5py lets go of the GIL inside
+HDF5's writes, so the compression runs beside the pipeline's single-threaded Python instead
+of after it (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -42,6 +45,8 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import os
+import queue
+import threading
 from dataclasses import dataclass
 from typing import Optional
 
@@ -140,8 +145,18 @@ class StoreSettings:
         return self.z_reduce or self.reduce
 
 
+#: slices queued for the writing thread at most (each a chunk of the series, ≈ 11 MB for
+#: 160 trajectories' observations at 1 s over a 1 875-step chunk): the pipeline waits
+#: beyond it rather than holding a run's data in memory
+WRITES_IN_FLIGHT = 4
+
+
 class ShardWriter:
     """Streams one shard into ``PATH.partial`` and renames it to ``PATH`` on :meth:`finish`.
+
+    The slices given to :meth:`write` are copied and written by a thread of the writer's
+    own, in order; an error there is raised by the next :meth:`write`, :meth:`wait` or
+    :meth:`finish`.
 
     Parameters
     ----------
@@ -223,6 +238,9 @@ class ShardWriter:
         fg.create_dataset("normalisation", data=np.asarray(normalisation, dtype=np.float64))
         fg.attrs["variant"] = run_config.filter.variant
         self.arrays = {}
+        self._queue = queue.Queue(maxsize=WRITES_IN_FLIGHT)
+        self._failure = None
+        self._thread = None
         self._make("observations/z", series["observations/z"], components=list(COMPONENTS),
                    units=list(UNITS), reduce=store.observations_reduce)
         self._make("residuals", series["residuals"], components=list(COMPONENTS), units=list(UNITS))
@@ -263,9 +281,39 @@ class ShardWriter:
         **arrays : (b, s, …) array-like
             By dataset name (``residuals``, ``estimates/theta``, …); cast to float32.
         """
-        for name, value in arrays.items():
-            v = np.asarray(value, dtype=np.float32)
-            self.arrays[name][b0:b0 + v.shape[0], s0:s0 + v.shape[1]] = v
+        self._raise_failure()
+        # copies: the caller may reuse its buffers while the thread writes
+        slices = [(name, np.asarray(value).astype(np.float32)) for name, value in arrays.items()]
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._write_queued, name="shard-writer", daemon=True)
+            self._thread.start()
+        self._queue.put((b0, s0, slices))
+
+    def _write_queued(self):
+        """The writing thread: every queued slice in order, until the ``None`` that ends it;
+        after a failure the rest are taken and dropped, so that the caller never blocks."""
+        while (item := self._queue.get()) is not None:
+            if self._failure is not None:
+                continue
+            b0, s0, slices = item
+            try:
+                for name, v in slices:
+                    self.arrays[name][b0:b0 + v.shape[0], s0:s0 + v.shape[1]] = v
+            except BaseException as ex:  # raised again in the caller's thread
+                self._failure = ex
+
+    def _raise_failure(self):
+        if self._failure is not None:
+            raise self._failure
+
+    def wait(self):
+        """Return once every slice given to :meth:`write` is in the file (the thread ends;
+        a later :meth:`write` starts another), or raise what the writing failed with."""
+        if self._thread is not None:
+            self._queue.put(None)
+            self._thread.join()
+            self._thread = None
+        self._raise_failure()
 
     def finish(self, verdicts, thresholds, extra_attrs=None, detectors=()):
         """Write the verdicts and scores, set ``complete`` and rename the file into place.
@@ -281,6 +329,7 @@ class ShardWriter:
         detectors : sequence of DetectorRecord
             Every detector run in the same pass, written under ``/detectors/<name>``.
         """
+        self.wait()
         f = self.f
         for record in detectors:
             write_detector(f, record)
@@ -307,8 +356,13 @@ class ShardWriter:
         os.replace(self.partial, self.path)
 
     def abort(self):
-        """Close the file and remove ``PATH.partial``."""
+        """Stop the writing thread, close the file and remove ``PATH.partial``."""
         try:
+            if self._thread is not None:
+                self._failure = self._failure or RuntimeError("aborted")  # drop what is queued
+                self._queue.put(None)
+                self._thread.join()
+                self._thread = None
             self.f.close()
         finally:
             if os.path.exists(self.partial):

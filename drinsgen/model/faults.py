@@ -32,6 +32,7 @@ exactly at the labelled time.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -205,7 +206,7 @@ class FaultLabels:
 
 
 def _log_uniform(u: float, lo: float, hi: float) -> float:
-    return float(np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo))))
+    return math.exp(math.log(lo) + u * (math.log(hi) - math.log(lo)))
 
 
 def draw_labels(scenario: FaultScenario, seed: int, indices, dt_s: float) -> FaultLabels:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import libm
 from .limits import require_positive
 from .units import DPH, DPSH, UG, UG_PER_SQRT_HZ
 
@@ -99,7 +100,7 @@ class ImuGrade:
         q : (12,) float64
             σ √(1 − a²), rad/s (gyros) and m/s² (accelerometers).
         """
-        a = np.exp(-dt_s / self.correlation_s)
+        a = libm.exp(-dt_s / self.correlation_s)
         q = self.instability_si * np.sqrt(1.0 - a * a)
         return a, q
 

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from . import libm
 from .attitude import axis_rotation
 from .batched import matvec
 from .limits import require_positive
@@ -146,16 +147,16 @@ def flicker_components(floor: float, taus_s=FLICKER_TAUS_S, band_s=FLICKER_BAND_
     which peaks near T ≈ 1.9 τ; equal σ one half-decade apart sum to a flat floor (ripple
     a few percent).  Returns (len(taus_s),) in the unit of ``floor``."""
     taus = np.asarray(taus_s, dtype=np.float64)
-    grid = np.geomspace(*band_s, 41)
+    grid = libm.geomspace(*band_s, 41)
     unit = allan_variance_gauss_markov(1.0, taus[:, None], grid[None, :]).sum(0)
-    scale = floor / np.exp(0.5 * np.log(unit).mean())
+    scale = floor / math.exp(0.5 * libm.log(unit).mean())
     return np.full(len(taus), scale)
 
 
 def allan_variance_gauss_markov(sigma, tau_s, T_s):
     """σ_A²(T) of a first-order Gauss-Markov process (see :func:`flicker_components`)."""
     x = T_s / tau_s
-    return (2.0 * sigma ** 2 * tau_s / T_s) * (1.0 - (3.0 - 4.0 * np.exp(-x) + np.exp(-2 * x)) / (2.0 * x))
+    return (2.0 * sigma ** 2 * tau_s / T_s) * (1.0 - (3.0 - 4.0 * libm.exp(-x) + libm.exp(-2 * x)) / (2.0 * x))
 
 
 # ------------------------------------------------------------------ observation errors
@@ -224,7 +225,7 @@ def flexure_autocorrelation(lag_s, period_s: float, damping: float):
     w0 = 2.0 * math.pi / period_s
     wd = w0 * math.sqrt(1.0 - damping ** 2)
     lag = np.abs(np.asarray(lag_s, dtype=np.float64))
-    return np.exp(-damping * w0 * lag) * (np.cos(wd * lag)
+    return libm.exp(-damping * w0 * lag) * (np.cos(wd * lag)
                                           + damping / math.sqrt(1 - damping ** 2) * np.sin(wd * lag))
 
 

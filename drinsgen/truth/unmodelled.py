@@ -29,6 +29,7 @@ import math
 import numpy as np
 import torch
 
+from ..model import libm
 from ..model import realism as rl
 from ..model.attitude import axis_rotation
 from ..model.batched import matmul, matvec
@@ -114,7 +115,7 @@ class UnmodelledErrors:
         self.flicker_noise = NoiseStreams(scenario.seed, self.indices, namespace, "flicker")
         self.flicker_sigma = np.stack([rl.flicker_components(f) for f in
                                        _per_sensor(src.gyro_flicker_dph * DPH, src.acc_flicker_ug * UG)])
-        self.flicker_a = np.exp(-rl.FLICKER_STEP_S / np.asarray(rl.FLICKER_TAUS_S))
+        self.flicker_a = libm.exp(-rl.FLICKER_STEP_S / np.asarray(rl.FLICKER_TAUS_S))
         self.flicker_per_coarse = int(round(rl.FLICKER_STEP_S / scenario.dt_s))
         # stationary start, then the carried state: the last coarse sample's components
         self.flicker_state = (self.flicker_sigma[None] * self.flicker_noise.next(1, 12 * N_FLICKER)
@@ -229,7 +230,7 @@ class UnmodelledErrors:
         if need_inputs:
             u, u_abs = (np.ascontiguousarray(x.numpy().T) for x in self.inputs(t_start_s))  # (12, n)
         use_matrix = src.on("scale_factor") or src.on("misalignment")
-        decay = np.exp(-(t_start_s + 0.5 * sc.dt_s).numpy() / (src.thermal_time_constant_h * 3600.0))
+        decay = libm.exp(-(t_start_s + 0.5 * sc.dt_s).numpy() / (src.thermal_time_constant_h * 3600.0))
         table, coarse = self._flicker(t_start_s) if src.on("flicker") else (np.zeros((B, 12, 1)), np.zeros(n, np.int64))
         out = np.empty((B, n, 12))
         self.steps.sensor_sums(use_matrix, self.triad_matrix, u, src.on("scale_factor"), self.sf_a,

@@ -278,3 +278,28 @@ def test_observations_stored_as_interval_means_beside_sampled_series(tmp_path):
     assert (np.abs(z5 - expected) <= 1e-6 * scale).all()
     # and a mean is not a sample: the stored values differ from the interval's last sample
     assert not np.allclose(z5, z1[:, 4::5], rtol=0, atol=1e-3 * scale.min())
+
+
+def test_the_writing_thread_writes_copies_and_reports_its_failure(tmp_path, make_run_config):
+    """The slices are written by the writer's thread: a buffer the caller reuses at once
+    still lands as it was given, and a slice that does not fit fails in the caller's next
+    call (here :meth:`wait`), with the file left as .partial and removed by abort."""
+    from drinsgen.io.storage import ShardWriter
+
+    rc = make_run_config(*SMALL, "n_trajectories=2")
+    labels = draw_labels(rc.scenario.faults, rc.scenario.seed, list(rc.indices), rc.scenario.dt_s)
+    time_s = np.arange(1, 4) * 10.0
+    path = str(tmp_path / "shard.h5")
+    writer = ShardWriter(path, rc, labels, [1, 2], time_s, np.ones(9))
+    buffer = np.empty((2, 1, 12))
+    for s0 in range(3):  # one buffer, refilled while the thread may still be writing
+        buffer[...] = s0 + 1.0
+        writer.write(0, s0, **{"estimates/theta": buffer})
+    writer.wait()
+    want = np.broadcast_to(np.arange(1, 4, dtype=np.float32)[None, :, None], (2, 3, 12))
+    assert np.array_equal(writer.arrays["estimates/theta"][...], want)
+    writer.write(0, 0, **{"estimates/theta": np.zeros((2, 1, 5))})  # 5 is not 12 components
+    with pytest.raises(TypeError, match="Can't broadcast"):
+        writer.wait()
+    writer.abort()
+    assert not os.path.exists(path + ".partial") and not os.path.exists(path)
