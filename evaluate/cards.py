@@ -18,7 +18,9 @@ split, whether it is its manifest's).  The kinds:
     the dataset's primary detector: runs, correct diagnosis, detections and false alarms
     (first-alarm protocol), delays, detection at the matched false-alarm rate;
 ``leaderboard``
-    every detector stored with the dataset: the leaderboard, the number of pairs that differ
+    every detector stored with the dataset and every predictions file in the dataset's
+    ``predictions/`` folder (``drinsgen-detect … output=DATASET/predictions/NAME.h5``,
+    matched to it by config hash): the leaderboard, the number of pairs that differ
     significantly, the paired comparisons, and the smallest difference in detection the
     split resolves;
 ``table2``
@@ -252,7 +254,8 @@ def write_block(kind: str, folder: str, name: str, cache: dict, horizon_s: float
         return _manifests(name)
     if folder not in cache:
         ds = open_dataset(folder)
-        cache[folder] = (ds, score_dataset(ds, (), fa, horizon_s))
+        predictions = sorted(glob.glob(os.path.join(folder, "predictions", "*.h5")))
+        cache[folder] = (ds, score_dataset(ds, predictions, fa, horizon_s))
     ds, m = cache[folder]
     body = {"summary": lambda: _summary(m), "leaderboard": lambda: _leaderboard(m), "table2": lambda: _table2(m),
             "runs": lambda: _runs(ds, m), "generation": lambda: _generation(ds)}[kind]()

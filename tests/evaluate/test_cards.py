@@ -71,3 +71,26 @@ def test_a_card_that_cannot_be_written_is_refused_naming_the_block(tmp_path, cap
     card.write_text("<!-- card: histogram many -->\n<!-- /card -->\n")
     assert main([str(card), "--datasets", str(tmp_path)]) == 1
     assert "block 'histogram many': expected '<kind> <dataset>', kind one of summary" in capsys.readouterr().err
+
+
+def test_a_leaderboard_block_ranks_the_predictions_files_kept_with_its_dataset(tmp_path):
+    """``DATASET/predictions/*.h5`` (what ``drinsgen-detect … output=`` writes there) are
+    ranked beside the stored detectors: a detector that alarms on every run at the onset
+    window's start is in the table and in the pairs."""
+    import numpy as np
+
+    from drinsgen.evaluate.predictions import write_predictions
+
+    folder = tmp_path / "data" / "many"
+    write_dataset(folder, many_runs())
+    ds = open_dataset(str(folder))
+    n = len(ds.labels["fault_sensor"])
+    (folder / "predictions").mkdir()
+    write_predictions(str(folder / "predictions" / "early.h5"), ds, np.ones(n, bool), np.full(n, -1),
+                      np.full(n, 60.0), detector="early_everywhere")
+    card = tmp_path / "card.md"
+    card.write_text("<!-- card: leaderboard many -->\n<!-- /card -->\n")
+    update_card(str(card), str(tmp_path / "data"), {})
+    text = card.read_text()
+    assert "| `early_everywhere` |" in text
+    assert "`early_everywhere`" in text.split("Paired comparisons", 1)[1]
