@@ -24,6 +24,9 @@ from .estimation.diagnosis import update_compiled, update_reference
 from .estimation.filter import FORMS
 from .estimation.filter_kernel import CompiledCovariance, CompiledSquareRoot
 from .estimation.forms import FilterForm
+from .estimation.glr import COMPILED as GLR_COMPILED
+from .estimation.glr import REFERENCE as GLR_REFERENCE
+from .estimation.glr import GlrSteps
 from .estimation.square_root_form import SquareRootForm
 from .truth.steps import COMPILED, REFERENCE, TruthSteps
 
@@ -50,6 +53,9 @@ class Implementation:
     diagnosis : callable
         The modified-Bayes test's update (:func:`~drinsgen.estimation.diagnosis.update_compiled`
         or :func:`~drinsgen.estimation.diagnosis.update_reference`).
+    glr : GlrSteps
+        The GLR test's gains and bank (:data:`drinsgen.estimation.glr.COMPILED` or
+        :data:`~drinsgen.estimation.glr.REFERENCE`).
     """
 
     backend: str
@@ -57,6 +63,7 @@ class Implementation:
     truth: TruthSteps
     filter: type[FilterForm]
     diagnosis: Callable
+    glr: GlrSteps
 
 
 def resolve_form(form: str, dtype: torch.dtype) -> str:
@@ -108,7 +115,8 @@ def implementation(backend: str = "auto", device: str = "cpu", form: str = "auto
     return Implementation(backend=backend, form=form,
                           truth=COMPILED if backend == "compiled" else REFERENCE,
                           filter=FILTER_FORMS[backend, form],
-                          diagnosis=update_compiled if backend == "compiled" else update_reference)
+                          diagnosis=update_compiled if backend == "compiled" else update_reference,
+                          glr=GLR_COMPILED if backend == "compiled" else GLR_REFERENCE)
 
 
 __all__ = ["Implementation", "FILTER_FORMS", "resolve_form", "implementation"]

@@ -21,6 +21,8 @@ runs).  Each of the three is fitted first (``drinsgen-detect fit=true``) into a 
 from __future__ import annotations
 
 from ..estimation.diagnosis import DiagnosisSettings, update_reference
+from ..estimation.glr import REFERENCE as GLR_REFERENCE
+from ..estimation.glr import GlrSteps
 from .base import AlarmTracker, Detector, DetectorInput, DetectorMeta, decision
 from .bayes import BayesDetector
 from .chi2 import Chi2Detector
@@ -31,7 +33,7 @@ from .settings import DETECTORS, IN_PASS, OFFLINE_ONLY, VARIANT_OF, DetectionSet
 
 
 def make_detector(name: str, detection: DetectionSettings, diagnosis: DiagnosisSettings,
-                  diagnosis_step=update_reference):
+                  diagnosis_step=update_reference, glr_steps: GlrSteps = GLR_REFERENCE):
     """The built-in detector ``name`` (one of :data:`IN_PASS`) with its settings.
 
     Parameters
@@ -46,6 +48,8 @@ def make_detector(name: str, detection: DetectionSettings, diagnosis: DiagnosisS
     diagnosis_step : callable
         The modified-Bayes update a Bayes detector computes d with when its input brings
         none (the run's, :mod:`drinsgen.implementation`).
+    glr_steps : GlrSteps
+        The GLR test's gains and bank (the run's, :mod:`drinsgen.implementation`).
 
     Returns
     -------
@@ -63,7 +67,7 @@ def make_detector(name: str, detection: DetectionSettings, diagnosis: DiagnosisS
     if name == "cusum":
         return CusumDetector(detection.cusum)
     if name == "glr":
-        return GlrDetector(detection.glr)
+        return GlrDetector(detection.glr, glr_steps)
     raise ValueError(f"detector: {name!r}; allowed: {', '.join(IN_PASS)}")
 
 

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import torch
 
-from ..estimation.glr import JumpGlr, KalmanGains, bias_signatures, chi2_threshold
+from ..estimation.glr import REFERENCE, GlrSteps, JumpGlr, KalmanGains, bias_signatures, chi2_threshold
 from .base import DetectorInput, DetectorMeta, LagBuffer
 from .settings import GlrSettings
 
@@ -50,13 +50,17 @@ class GlrDetector:
     ----------
     settings : GlrSettings
         Window (s), onset grid (s), nominal false-alarm rate (1/h).
+    steps : GlrSteps, default the eager references
+        The gains' recursion and the bank's update (:data:`drinsgen.estimation.glr.COMPILED`
+        on the CPU: the run's, :mod:`drinsgen.implementation`).
     """
 
     name = "glr"
     isolates = True
 
-    def __init__(self, settings: GlrSettings):
+    def __init__(self, settings: GlrSettings, steps: GlrSteps = REFERENCE):
         self.s = settings
+        self.steps = steps
         self.description = (f"generalised likelihood ratio test (Willsky & Jones) for a bias step "
                             f"on the kf filter's innovations, onsets every {settings.onset_step_s:g} s "
                             f"within {settings.window_s:g} s, nominal {settings.false_alarm_per_h:g} "
@@ -68,11 +72,11 @@ class GlrDetector:
             raise ValueError("detector: glr needs the filter's transition Φ and innovations at "
                              "every filter step; run it in the generating pass (detectors=[glr])")
         s = self.s
-        self.gains = KalmanGains(meta.filter_settings, meta.nominal)
+        self.gains = KalmanGains(meta.filter_settings, meta.nominal, step=self.steps.gains)
         window = int(round(s.window_s / meta.dt_s))
         every = int(round(s.onset_step_s / meta.dt_s))
         self.bank = JumpGlr(bias_signatures(self.gains.filter), window, meta.n_trajectories,
-                            onset_every=every, device=meta.nominal.device)
+                            onset_every=every, device=meta.nominal.device, step=self.steps.bank)
         self.threshold = chi2_threshold(s.false_alarm_per_h, meta.dt_s, 12 * self.bank.n_slots)
         #: γ in the filter's scaled units (SI / OBS_SCALE), as K and S are
         self.gamma_scale = self.gains.filter.dz

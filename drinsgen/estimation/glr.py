@@ -42,7 +42,9 @@ filter of the 30-state joint model, in its scaled sum/difference basis
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Callable, NamedTuple
 
+import numpy as np
 import torch
 
 from ..model.nominal import NominalModel
@@ -92,10 +94,14 @@ class JumpGlr:
     batch : int
         B, the trajectories.
     dtype, device : where the bank computes (float64 recommended).
+    step : callable, default :func:`bank_reference`
+        ``step(bank, phi, h, gain, s_chol, gamma) -> GlrOutput``, the bank's update of a
+        chunk: :func:`bank_reference` (eager, any device, a model per trajectory allowed)
+        or :func:`bank_compiled` (the CPU kernels, float64, a model shared by the batch).
     """
 
     def __init__(self, signatures: torch.Tensor, window_steps: int, batch: int,
-                 onset_every: int = 1, dtype=torch.float64, device="cpu"):
+                 onset_every: int = 1, dtype=torch.float64, device="cpu", step=None):
         if window_steps < 1 or onset_every < 1:
             raise ValueError(f"window_steps ({window_steps}) and onset_every ({onset_every}) "
                              "must be >= 1")
@@ -111,6 +117,7 @@ class JumpGlr:
         self.e = None  # (G, M, s, p) the responses e_k of the live slots
         self.c = None  # (G, M, p) their information C
         self.k = 0
+        self.step = bank_reference if step is None else step
 
     def update(self, phi: torch.Tensor, h: torch.Tensor, gain: torch.Tensor,
                s_chol: torch.Tensor, gamma: torch.Tensor) -> GlrOutput:
@@ -155,39 +162,9 @@ class JumpGlr:
         if self.e is None:
             self.e = torch.zeros(groups, self.n_slots, s, p, **opts)
             self.c = torch.zeros(groups, self.n_slots, p, **opts)
-        # γ̄ = L⁻¹ γ for the whole chunk at once
-        gbar = torch.linalg.solve_triangular(s_chol, gamma.unsqueeze(-1), upper=False).squeeze(-1)
-        out_l = torch.empty(B, n, **opts)
-        out_i = torch.empty(B, n, dtype=torch.long, device=self.device)
-        out_t = torch.empty(B, n, dtype=torch.long, device=self.device)
-        out_v = torch.empty(B, n, **opts)
-        pick = lambda a, j: a[:, j] if a.shape[0] == groups else a[:, j].expand(groups, *a.shape[2:])  # noqa: E731
-        for j in range(n):
-            # e⁻_k = Φ_k e_{k−1} for every live hypothesis; a new one starts at e⁻_θ = f
-            e_pred = pick(phi, j).unsqueeze(1) @ self.e
-            if self.k % self.every == 0:
-                slot = (self.k // self.every) % self.n_slots
-                e_pred[:, slot] = self.f
-                self.c[:, slot] = 0.0
-                self.d[:, slot] = 0.0
-                self.start[slot] = self.k
-            # G(k; θ) = H_k e⁻_k, whitened: ḡ = L_k⁻¹ G
-            g = pick(h, j).unsqueeze(1) @ e_pred
-            L = pick(s_chol, j)
-            g_bar = torch.linalg.solve_triangular(L.unsqueeze(1), g, upper=False)
-            # d += ḡᵀ γ̄,  C += ḡᵀ ḡ
-            if groups == 1:  # one (B, m) × (m, M p) product
-                self.d += (gbar[:, j] @ g_bar[0].transpose(0, 1).reshape(m, -1)).view_as(self.d)
-            else:
-                self.d += torch.einsum("bm,bkmp->bkp", gbar[:, j], g_bar)
-            self.c += (g_bar * g_bar).sum(-2)
-            # e_k = e⁻_k − K_k G(k; θ)
-            self.e = e_pred - pick(gain, j).unsqueeze(1) @ g
-            self.k += 1
-            out_l[:, j], out_i[:, j], out_t[:, j], out_v[:, j] = self._maximum()
-        return GlrOutput(out_l, out_i, out_t, out_v)
+        return self.step(self, phi, h, gain, s_chol, gamma)
 
-    def _maximum(self):
+    def maximum(self):
         """max over slots and directions of d²/C, with its direction, onset and ν̂ (B,)."""
         zero = torch.zeros((), dtype=self.dtype, device=self.device)
         informed = self.c > torch.finfo(self.dtype).tiny  # (G, M, p): a hypothesis without
@@ -203,6 +180,184 @@ class JumpGlr:
         minus = torch.full_like(direction, -1)
         return (best, torch.where(any_informed, direction, minus),
                 torch.where(any_informed, self.start[slot], minus), size)
+
+
+def bank_reference(bank: JumpGlr, phi, h, gain, s_chol, gamma) -> GlrOutput:
+    """The bank's update of one chunk, step by step in PyTorch (the specification of
+    :func:`bank_compiled`).
+
+    Parameters
+    ----------
+    bank : JumpGlr
+        The bank, its state (e, C, d, the slots' onsets, the step count) updated in place.
+    phi, h, gain, s_chol : (G, n, s, s), (G, n, m, s), (G, n, s, m), (G, n, m, m)
+        Φ_k, H_k, K_k and L_k with their gain-group axis (G = 1 or B).
+    gamma : (B, n, m)
+        The innovations.
+
+    Returns
+    -------
+    GlrOutput, each field (B, n).
+    """
+    opts = dict(dtype=bank.dtype, device=bank.device)
+    B, n, m = gamma.shape
+    groups = phi.shape[0]
+    # γ̄ = L⁻¹ γ for the whole chunk at once
+    gbar = torch.linalg.solve_triangular(s_chol, gamma.unsqueeze(-1), upper=False).squeeze(-1)
+    out_l = torch.empty(B, n, **opts)
+    out_i = torch.empty(B, n, dtype=torch.long, device=bank.device)
+    out_t = torch.empty(B, n, dtype=torch.long, device=bank.device)
+    out_v = torch.empty(B, n, **opts)
+    pick = lambda a, j: a[:, j] if a.shape[0] == groups else a[:, j].expand(groups, *a.shape[2:])  # noqa: E731
+    for j in range(n):
+        # e⁻_k = Φ_k e_{k−1} for every live hypothesis; a new one starts at e⁻_θ = f
+        e_pred = pick(phi, j).unsqueeze(1) @ bank.e
+        if bank.k % bank.every == 0:
+            slot = (bank.k // bank.every) % bank.n_slots
+            e_pred[:, slot] = bank.f
+            bank.c[:, slot] = 0.0
+            bank.d[:, slot] = 0.0
+            bank.start[slot] = bank.k
+        # G(k; θ) = H_k e⁻_k, whitened: ḡ = L_k⁻¹ G
+        g = pick(h, j).unsqueeze(1) @ e_pred
+        L = pick(s_chol, j)
+        g_bar = torch.linalg.solve_triangular(L.unsqueeze(1), g, upper=False)
+        # d += ḡᵀ γ̄,  C += ḡᵀ ḡ
+        if groups == 1:  # one (B, m) × (m, M p) product
+            bank.d += (gbar[:, j] @ g_bar[0].transpose(0, 1).reshape(m, -1)).view_as(bank.d)
+        else:
+            bank.d += torch.einsum("bm,bkmp->bkp", gbar[:, j], g_bar)
+        bank.c += (g_bar * g_bar).sum(-2)
+        # e_k = e⁻_k − K_k G(k; θ)
+        bank.e = e_pred - pick(gain, j).unsqueeze(1) @ g
+        bank.k += 1
+        out_l[:, j], out_i[:, j], out_t[:, j], out_v[:, j] = bank.maximum()
+    return GlrOutput(out_l, out_i, out_t, out_v)
+
+
+def bank_compiled(bank: JumpGlr, phi, h, gain, s_chol, gamma) -> GlrOutput:
+    """:func:`bank_reference` by the CPU kernels of :mod:`drinsgen.kernels.glr`: the slots'
+    responses once for the batch, then each trajectory's sums and maximum, the slots and
+    the trajectories in parallel.  For a model shared by the batch (G = 1) in float64 on
+    the CPU; the same numbers to rounding.
+
+    Parameters
+    ----------
+    bank, phi, h, gain, s_chol, gamma :
+        As :func:`bank_reference`.
+
+    Returns
+    -------
+    GlrOutput, each field (B, n).
+    """
+    from ..kernels import glr as kernels
+    if phi.shape[0] != 1 or bank.dtype != torch.float64 or bank.device.type != "cpu":
+        raise ValueError("the compiled GLR bank needs one model for the batch (G = 1), float64, "
+                         "on the CPU; use bank_reference otherwise")
+    B, n, m = gamma.shape
+    p = bank.f.shape[1]
+    arr = lambda x: np.ascontiguousarray(x.numpy())  # noqa: E731
+    phi_n, h_n, gain_n, chol_n = (arr(x[0].expand(n, *x.shape[-2:])) for x in (phi, h, gain, s_chol))
+    if h_n.ndim == 3:  # H may vary along the chunk in the reference's signature; not here
+        if not (h_n == h_n[:1]).all():
+            raise ValueError("the compiled GLR bank needs one H for the chunk")
+        h_n = np.ascontiguousarray(h_n[0])
+    M = bank.n_slots
+    # the slots side by side: e (s, M·p), C (M·p,), d (B, M·p), slot-major
+    e = np.ascontiguousarray(bank.e[0].permute(1, 0, 2).reshape(bank.f.shape[0], M * p).numpy())
+    c = np.ascontiguousarray(bank.c[0].reshape(M * p).numpy())
+    d = np.ascontiguousarray(bank.d.reshape(B, M * p).numpy())
+    start = bank.start.numpy().copy()
+    gbar, weight, informed = np.empty((n, m, M * p)), np.empty((n, M * p)), np.empty(n, np.bool_)
+    kernels.responses(phi_n, h_n, gain_n, chol_n, arr(bank.f), bank.k, bank.every,
+                      float(torch.finfo(torch.float64).tiny), e, c, gbar, weight, informed)
+    stat, size = np.empty((B, n)), np.empty((B, n))
+    direction, onset = np.empty((B, n), np.int64), np.empty((B, n), np.int64)
+    kernels.sums(gbar, weight, informed, chol_n, arr(gamma), bank.k, bank.every, p, start, d,
+                 stat, direction, onset, size)
+    # the state after the chunk: the slots started in it, e, C and d
+    for k in range(-(-bank.k // bank.every) * bank.every, bank.k + n, bank.every):
+        bank.start[(k // bank.every) % M] = k
+    bank.e = torch.from_numpy(e).reshape(-1, M, p).permute(1, 0, 2).contiguous().unsqueeze(0)
+    bank.c = torch.from_numpy(c).reshape(1, M, p)
+    bank.d = torch.from_numpy(d).reshape(B, M, p)
+    bank.k += n
+    return GlrOutput(*(torch.from_numpy(x) for x in (stat, direction, onset, size)))
+
+
+def gains_reference(phi, P, q, h, r, ceiling):
+    """The plain Kalman filter's covariance recursion over a chunk, step by step in PyTorch
+    (the specification of :func:`gains_compiled`).
+
+    P⁻ = Φ P Φᵀ + Q,  S = H P⁻ Hᵀ + R = L Lᵀ,  K = P⁻ Hᵀ S⁻¹ (Cholesky solves),
+    P = P⁻ − K H P⁻, then the variance ceiling (by congruence) and the symmetrisation.
+
+    Parameters
+    ----------
+    phi : (n, s, s) float64
+        Φ_k in the filter's basis.
+    P : (s, s) float64
+        P before the chunk.
+    q, h : (s, s), (m, s) float64
+        Q and H.
+    r : (m, m) float64
+        R.
+    ceiling : (s,) float64
+        The variance ceiling.
+
+    Returns
+    -------
+    gain : (n, s, m), s_chol : (n, m, m), P : (s, s), all float64.
+    """
+    n = phi.shape[0]
+    gains = torch.empty(n, phi.shape[1], h.shape[0], dtype=torch.float64, device=phi.device)
+    chol = torch.empty(n, h.shape[0], h.shape[0], dtype=torch.float64, device=phi.device)
+    for j in range(n):
+        P_pred = phi[j] @ P @ phi[j].T + q
+        pht = P_pred @ h.T
+        L, info = torch.linalg.cholesky_ex(h @ pht + r)
+        if int(info):
+            raise FloatingPointError("innovation covariance S lost positive definiteness")
+        K = torch.cholesky_solve(pht.T, L).T
+        P = P_pred - K @ pht.T
+        diag = torch.diagonal(P)
+        if bool((diag > ceiling).any()):  # the filter's ceiling, by congruence
+            c = torch.sqrt(torch.clamp(ceiling / diag, max=1.0))
+            P = P * c.unsqueeze(-1) * c.unsqueeze(-2)
+        P = 0.5 * (P + P.T)
+        gains[j], chol[j] = K, L
+    return gains, chol, P
+
+
+def gains_compiled(phi, P, q, h, r, ceiling):
+    """:func:`gains_reference` by the CPU kernel :func:`drinsgen.kernels.glr.kalman_gains`
+    (Φ's zeros skipped; the same numbers to rounding).
+
+    Parameters and returns as :func:`gains_reference`.
+    """
+    from ..kernels.glr import kalman_gains
+    n, s, m = phi.shape[0], phi.shape[1], h.shape[0]
+    gains, chol = np.empty((n, s, m)), np.empty((n, m, m))
+    P_n = np.ascontiguousarray(P.cpu().numpy()).copy()
+    lost = kalman_gains(*(np.ascontiguousarray(x.cpu().numpy()) for x in (phi,)), P_n,
+                        np.ascontiguousarray(q.cpu().numpy()), np.ascontiguousarray(h.cpu().numpy()),
+                        np.ascontiguousarray(torch.diagonal(r).cpu().numpy()),
+                        np.ascontiguousarray(ceiling.cpu().numpy()), gains, chol)
+    if lost:
+        raise FloatingPointError("innovation covariance S lost positive definiteness")
+    return torch.from_numpy(gains), torch.from_numpy(chol), torch.from_numpy(P_n)
+
+
+class GlrSteps(NamedTuple):
+    """The GLR test's implementation: the gains' recursion and the bank's update."""
+
+    gains: Callable
+    bank: Callable
+
+
+#: the eager references (any device) and the CPU kernels
+REFERENCE = GlrSteps(gains_reference, bank_reference)
+COMPILED = GlrSteps(gains_compiled, bank_compiled)
 
 
 class KalmanGains:
@@ -223,15 +378,18 @@ class KalmanGains:
         and form are replaced by ``kf`` and ``covariance``).
     nominal : NominalModel
         The navigation computer's model of the run (Φ, Q, R).
+    step : callable, default :func:`gains_reference`
+        The recursion over a chunk (:func:`gains_reference` or :func:`gains_compiled`).
     """
 
-    def __init__(self, settings: FilterSettings, nominal: NominalModel):
+    def __init__(self, settings: FilterSettings, nominal: NominalModel, step=None):
         kf = StrongTrackingFilter(replace(settings, variant="kf", form="covariance"), nominal, 1,
                                   torch.float64, nominal.device)
         self.filter = kf
         self.h, self.r, self.q = kf.h, torch.diag(kf.r), kf.q_mat
         self.ceiling = kf.ceiling
         self.P = kf.P[0].clone()
+        self.step = gains_reference if step is None else step
 
     def run(self, phi_si: torch.Tensor):
         """The gains of one chunk of n steps.
@@ -251,25 +409,7 @@ class KalmanGains:
             L_k, the Cholesky factors of S_k = L_k L_kᵀ.
         """
         phi = self.filter.scaled_transition(phi_si, torch.float64)
-        n = phi.shape[0]
-        gains = torch.empty(n, 30, self.h.shape[0], dtype=torch.float64, device=phi.device)
-        chol = torch.empty(n, self.h.shape[0], self.h.shape[0], dtype=torch.float64, device=phi.device)
-        P, h = self.P, self.h
-        for j in range(n):
-            P_pred = phi[j] @ P @ phi[j].T + self.q
-            pht = P_pred @ h.T
-            L, info = torch.linalg.cholesky_ex(h @ pht + self.r)
-            if int(info):
-                raise FloatingPointError("innovation covariance S lost positive definiteness")
-            K = torch.cholesky_solve(pht.T, L).T
-            P = P_pred - K @ pht.T
-            diag = torch.diagonal(P)
-            if bool((diag > self.ceiling).any()):  # the filter's ceiling, by congruence
-                c = torch.sqrt(torch.clamp(self.ceiling / diag, max=1.0))
-                P = P * c.unsqueeze(-1) * c.unsqueeze(-2)
-            P = 0.5 * (P + P.T)
-            gains[j], chol[j] = K, L
-        self.P = P
+        gains, chol, self.P = self.step(phi, self.P, self.q, self.h, self.r, self.ceiling)
         return phi, gains, chol
 
 
@@ -319,4 +459,6 @@ def chi2_threshold(false_alarm_per_h: float, dt_s: float, n_hypotheses: int) -> 
     return float(chi2.isf(alpha, 1))
 
 
-__all__ = ["GlrOutput", "JumpGlr", "KalmanGains", "bias_signatures", "chi2_threshold"]
+__all__ = ["GlrOutput", "JumpGlr", "KalmanGains", "GlrSteps", "REFERENCE", "COMPILED",
+           "bank_reference", "bank_compiled", "gains_reference", "gains_compiled",
+           "bias_signatures", "chi2_threshold"]

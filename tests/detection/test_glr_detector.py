@@ -54,3 +54,29 @@ def test_bad_glr_settings_are_refused_by_name(override, field):
     from conftest import run_config
     with pytest.raises(ValueError, match=f"detection.glr.{field}"):
         run_config("detectors=[glr]", override)
+
+
+def test_the_compiled_glr_in_the_pass_decides_as_the_eager_one(make_run_config):
+    """backend=compiled (the GLR's kernels, and the compiled filter and truth) against
+    backend=torch (every eager reference) on the same runs: the same alarms, times and
+    sensors, and the statistic's interval maxima to rounding."""
+    import os
+
+    from drinsgen.io.definitions import SENSOR_NAMES
+
+    args = ("faults=cases", "faults.cases=[{sensor:acc2_x,magnitude:1500,onset_s:500},"
+            "{sensor:gyro1_y,magnitude:0.3,onset_s:500}]", "duration_h=0.4", "n_trajectories=2",
+            "detectors=[glr]", "filter=kf", "store.every_s=10")
+    records = []
+    for backend in ("compiled", "torch"):
+        path = run_shard(make_run_config(*args, f"backend={backend}")).path
+        with h5py.File(path, "r") as f:
+            g = f["detectors/glr"]
+            records.append({k: g[k][...] for k in ("alarm", "sensor", "time_s", "statistic_max")})
+        os.remove(path)  # the next backend writes the same shard (the backend is not data)
+    a, b = records
+    assert a["alarm"].all() and list(a["sensor"]) == [SENSOR_NAMES.index("acc2_x"),
+                                                      SENSOR_NAMES.index("gyro1_y")]
+    for k in ("alarm", "sensor", "time_s"):
+        assert np.array_equal(a[k], b[k]), k
+    np.testing.assert_allclose(a["statistic_max"], b["statistic_max"], rtol=1e-6)

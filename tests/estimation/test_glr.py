@@ -10,7 +10,7 @@ import pytest
 import torch
 from scipy import stats
 
-from drinsgen.estimation.glr import JumpGlr, chi2_threshold
+from drinsgen.estimation.glr import COMPILED, REFERENCE, JumpGlr, chi2_threshold
 
 DT = 1.0
 OMEGA = 2 * math.pi / 120.0  # the coupling turns once every 120 steps
@@ -71,8 +71,8 @@ def simulate(B, n, seed, jump=None, noise=True):
     return phi, z
 
 
-def glr_run(phi, gamma, gains, covs, window, every=1, signatures=F, chunks=1):
-    bank = JumpGlr(signatures, window, gamma.shape[0], onset_every=every)
+def glr_run(phi, gamma, gains, covs, window, every=1, signatures=F, chunks=1, step=REFERENCE.bank):
+    bank = JumpGlr(signatures, window, gamma.shape[0], onset_every=every, step=step)
     L = torch.linalg.cholesky(covs)
     outs = [bank.update(p, H, k, c, g) for p, k, c, g in
             zip(*(a.tensor_split(chunks, dim=a.dim() - 3) for a in (phi, gains, L)),
@@ -137,6 +137,24 @@ def test_shared_and_per_trajectory_gains_and_chunking_agree():
     assert (shared[2][informed] % 3 == 0).all()
     k = torch.arange(n).expand(4, -1)
     assert ((k - shared[2])[informed] < 60).all() and ((k - shared[2])[informed] >= 0).all()
+
+
+def test_the_compiled_bank_is_the_reference():
+    """The CPU kernels against the eager bank, over chunks that end inside a slot's life and
+    a window the slots wrap around several times: the same maximum, direction, onset and
+    size, fault-free runs and a jump alike."""
+    n = 300
+    for seed, jump in ((11, None), (12, (1, 0.02, 130))):
+        phi, z = simulate(6, n, seed=seed, jump=jump)
+        gamma, gains, covs = kalman(phi, z)
+        ref = glr_run(phi, gamma, gains, covs, window=60, every=4, chunks=3)
+        out = glr_run(phi, gamma, gains, covs, window=60, every=4, chunks=5, step=COMPILED.bank)
+        for name, a, b in zip(("statistic", "direction", "onset", "size"), ref, out):
+            if a.dtype == torch.float64:
+                torch.testing.assert_close(b, a, rtol=1e-9, atol=1e-12, msg=name)
+            else:
+                assert torch.equal(a, b), name
+        assert (ref[1] >= 0).any() and (ref[1] == -1).any()  # both cases seen
 
 
 def test_no_jump_gives_chi2_1_for_a_fixed_onset():
@@ -209,6 +227,12 @@ def test_kalman_gains_are_the_kf_filters_own():
         torch.testing.assert_close(torch.diagonal(L @ L.transpose(-1, -2), dim1=-2, dim2=-1)
                                    .expand(3, -1, -1), out.innovation_var / kf.dz ** 2, rtol=1e-9, atol=0)
     torch.testing.assert_close(gains.P, kf.P[0], rtol=1e-9, atol=1e-12)
+    # the compiled recursion gives the same gains, factors and P
+    ref, fast = KalmanGains(rc.filter, nominal), KalmanGains(rc.filter, nominal, step=COMPILED.gains)
+    for chunk in list(nominal.chunks(max_steps=150))[:2]:
+        for a, b in zip(ref.run(chunk.phi), fast.run(chunk.phi)):
+            torch.testing.assert_close(b, a, rtol=1e-9, atol=1e-15)
+    torch.testing.assert_close(fast.P, ref.P, rtol=1e-9, atol=1e-15)
     # each sensor's direction is the unit vector of its bias state, where the filter reads θ̂
     f = bias_signatures(kf)
     assert (f.sum(0) == 1).all() and (f.argmax(0) == kf.theta_index).all()
@@ -216,9 +240,10 @@ def test_kalman_gains_are_the_kf_filters_own():
 
 # a 1000 µg step is located to the step 6 min after its onset; a 0.2 °/h step, ten times
 # weaker in l, to a few steps (0-3 s measured; to the step 15 min after its onset)
+@pytest.mark.parametrize("steps", [REFERENCE, COMPILED], ids=["reference", "compiled"])
 @pytest.mark.parametrize("sensor, magnitude, index, onset_steps",
                          [("acc1_y", 1000.0, 7, 1), ("gyro2_z", 0.2, 5, 5)])
-def test_a_sensor_step_of_the_30_state_model_is_recovered(sensor, magnitude, index, onset_steps):
+def test_a_sensor_step_of_the_30_state_model_is_recovered(sensor, magnitude, index, onset_steps, steps):
     """The joint model's truth with one bias step, its kf filter and the shared gains: the
     bank names the sensor, the onset and the size (°/h, µg) within 5 %."""
     from dataclasses import replace
@@ -238,8 +263,8 @@ def test_a_sensor_step_of_the_30_state_model_is_recovered(sensor, magnitude, ind
     truth = make_truth(sc, range(B), labels=labels, steps=rc.implementation.truth)
     kf = StrongTrackingFilter(replace(rc.filter, variant="kf", form="covariance"), nominal, B,
                               torch.float64)
-    gains = KalmanGains(rc.filter, nominal)
-    bank = JumpGlr(bias_signatures(kf), 400, B)  # the onset stays inside the window
+    gains = KalmanGains(rc.filter, nominal, step=steps.gains)
+    bank = JumpGlr(bias_signatures(kf), 400, B, step=steps.bank)  # the onset stays inside the window
     for chunk in nominal.chunks():
         _, z = truth.step_chunk(chunk)
         phi, K, L = gains.run(chunk.phi)
