@@ -211,3 +211,5 @@ def test_a_large_split_is_twenty_shards_of_a_hundred_runs_with_the_observations_
     assert (large.store.z_every_s, large.store.z_reduce) == (10.0, "mean")
     assert (full.store.z_every_s, full.store.z_reduce) == (1.0, None)
     assert large.data_hash() != full.data_hash()
+    # the tier's detectors and the GLR test, which needs the innovations at every step
+    assert list(large.detectors) == [*full.detectors, "glr"]
