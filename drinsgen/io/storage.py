@@ -145,9 +145,9 @@ class StoreSettings:
         return self.z_reduce or self.reduce
 
 
-#: slices queued for the writing thread at most (each a chunk of the series, ≈ 11 MB for
-#: 160 trajectories' observations at 1 s over a 1 875-step chunk): the pipeline waits
-#: beyond it rather than holding a run's data in memory
+#: slices queued for the writing thread at most (each a chunk of the series, ≈ 1.7 MB for
+#: 160 trajectories' observations at 1 s over a 300-step chunk): the pipeline waits beyond
+#: it rather than holding a run's data in memory
 WRITES_IN_FLIGHT = 4
 
 
