@@ -34,7 +34,8 @@ def _pipelines():
 
 
 def _square_root_filters():
-    """The square-root filter in float32 and float64, on zero observations: no truth, no
+    """The square-root filter in float32 and float64 and the GLR test's kernels, on zero
+    observations: no truth, no
     calibration, and the unseen bias sums (a covariance-form run the filter makes first)
     found by the eager path, so that this group needs none of the other group's kernels."""
     import numpy as np
@@ -52,6 +53,12 @@ def _square_root_filters():
         filt = StrongTrackingFilter(rc.filter, nominal, 2, dtype, weights=np.ones(9),
                                     form_type=CompiledSquareRoot)
         filt.run(chunk.phi, torch.zeros(2, chunk.phi.shape[0], 9, dtype=torch.float64))
+    # and the GLR test's three kernels, on the same chunk
+    from drinsgen.estimation.glr import COMPILED, JumpGlr, KalmanGains, bias_signatures
+    gains = KalmanGains(rc.filter, nominal, step=COMPILED.gains)
+    phi, K, L = gains.run(chunk.phi[:60])
+    JumpGlr(bias_signatures(gains.filter), 30, 2, onset_every=10, step=COMPILED.bank).update(
+        phi, gains.h, K, L, torch.zeros(2, 60, 9, dtype=torch.float64))
 
 
 GROUPS = {"pipelines": _pipelines, "square_root_filters": _square_root_filters}
