@@ -27,19 +27,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .compiler import helper, kernel  # first: the code generator's settings
-
-
-@helper()
-def _forward_solve(L, b, out):
-    """out = L⁻¹ b for a lower-triangular L (m, m) and b (m, p)."""
-    m, p = b.shape
-    for r in range(m):
-        for i in range(p):
-            acc = b[r, i]
-            for c in range(r):
-                acc -= L[r, c] * out[c, i]
-            out[r, i] = acc / L[r, r]
+from .compiler import kernel  # first: the code generator's settings
 
 
 @kernel(parallel=False)
