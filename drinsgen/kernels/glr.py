@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from .compiler import kernel  # first: the code generator's settings
+from .compiler import helper, kernel  # first: the code generator's settings
 
 
 @kernel(parallel=False)
@@ -150,6 +150,21 @@ def kalman_gains(phi, P, q, h, r, ceiling, gains, chol):
     return 0
 
 
+@helper()
+def _sparse_times(A, X, out):
+    """out = A X, A's zeros skipped, each row of out built along X's contiguous rows."""
+    for a in range(A.shape[0]):
+        row = out[a]
+        for q in range(X.shape[1]):
+            row[q] = 0.0
+        for b in range(A.shape[1]):
+            v = A[a, b]
+            if v != 0.0:
+                src = X[b]
+                for q in range(X.shape[1]):
+                    row[q] += v * src[q]
+
+
 @kernel(parallel=False)
 def responses(phi, h, gains, chol, f, k0, every, tiny, e, c, gbar, weight, informed):
     """Every slot's response through a chunk, all slots at once as the columns of one
@@ -191,18 +206,8 @@ def responses(phi, h, gains, chol, f, k0, every, tiny, e, c, gbar, weight, infor
     g = np.empty((m, cols))
     for j in range(n):
         k = k0 + j
-        # e⁻_k = Φ_k e_{k−1}, the zeros of Φ skipped
-        F = phi[j]
-        for a in range(s):
-            row = ep[a]
-            for q in range(cols):
-                row[q] = 0.0
-            for b in range(s):
-                v = F[a, b]
-                if v != 0.0:
-                    src = e[b]
-                    for q in range(cols):
-                        row[q] += v * src[q]
+        # e⁻_k = Φ_k e_{k−1}
+        _sparse_times(phi[j], e, ep)
         if k % every == 0:
             # a new hypothesis in its slot: e⁻_θ = f, no information yet
             q0 = ((k // every) % M) * p
@@ -211,17 +216,8 @@ def responses(phi, h, gains, chol, f, k0, every, tiny, e, c, gbar, weight, infor
                     ep[a, q0 + i] = f[a, i]
             for i in range(p):
                 c[q0 + i] = 0.0
-        # G = H e⁻_k (H's zeros skipped)
-        for r in range(m):
-            row = g[r]
-            for q in range(cols):
-                row[q] = 0.0
-            for a in range(s):
-                v = h[r, a]
-                if v != 0.0:
-                    src = ep[a]
-                    for q in range(cols):
-                        row[q] += v * src[q]
+        # G = H e⁻_k
+        _sparse_times(h, ep, g)
         # ḡ = L⁻¹ G (forward substitution, row by row),  C += ḡᵀ ḡ
         L = chol[j]
         out = gbar[j]
