@@ -235,6 +235,12 @@ def bank_reference(bank: JumpGlr, phi, h, gain, s_chol, gamma) -> GlrOutput:
     return GlrOutput(out_l, out_i, out_t, out_v)
 
 
+def _as_kernel_input(x: torch.Tensor) -> np.ndarray:
+    """x as the kernels take it: a C-contiguous numpy array on the CPU (a view where it
+    already is one)."""
+    return np.ascontiguousarray(x.cpu().numpy())
+
+
 def bank_compiled(bank: JumpGlr, phi, h, gain, s_chol, gamma) -> GlrOutput:
     """:func:`bank_reference` by the CPU kernels of :mod:`drinsgen.kernels.glr`: the slots'
     responses once for the batch, then each trajectory's sums and maximum, the slots and
@@ -256,24 +262,23 @@ def bank_compiled(bank: JumpGlr, phi, h, gain, s_chol, gamma) -> GlrOutput:
                          "on the CPU; use bank_reference otherwise")
     B, n, m = gamma.shape
     p = bank.f.shape[1]
-    arr = lambda x: np.ascontiguousarray(x.numpy())  # noqa: E731
-    phi_n, h_n, gain_n, chol_n = (arr(x[0].expand(n, *x.shape[-2:])) for x in (phi, h, gain, s_chol))
-    if h_n.ndim == 3:  # H may vary along the chunk in the reference's signature; not here
-        if not (h_n == h_n[:1]).all():
-            raise ValueError("the compiled GLR bank needs one H for the chunk")
-        h_n = np.ascontiguousarray(h_n[0])
+    phi_n, h_n, gain_n, chol_n = (_as_kernel_input(x[0].expand(n, *x.shape[-2:]))
+                                  for x in (phi, h, gain, s_chol))
+    if not (h_n == h_n[:1]).all():  # H may vary along the chunk in the reference; not here
+        raise ValueError("the compiled GLR bank needs one H for the chunk")
+    h_n = h_n[0]
     M = bank.n_slots
     # the slots side by side: e (s, M·p), C (M·p,), d (B, M·p), slot-major
-    e = np.ascontiguousarray(bank.e[0].permute(1, 0, 2).reshape(bank.f.shape[0], M * p).numpy())
-    c = np.ascontiguousarray(bank.c[0].reshape(M * p).numpy())
-    d = np.ascontiguousarray(bank.d.reshape(B, M * p).numpy())
+    e = _as_kernel_input(bank.e[0].permute(1, 0, 2).reshape(bank.f.shape[0], M * p))
+    c = _as_kernel_input(bank.c[0].reshape(M * p))
+    d = _as_kernel_input(bank.d.reshape(B, M * p))
     start = bank.start.numpy().copy()
     gbar, weight, informed = np.empty((n, m, M * p)), np.empty((n, M * p)), np.empty(n, np.bool_)
-    kernels.responses(phi_n, h_n, gain_n, chol_n, arr(bank.f), bank.k, bank.every,
+    kernels.responses(phi_n, h_n, gain_n, chol_n, _as_kernel_input(bank.f), bank.k, bank.every,
                       float(torch.finfo(torch.float64).tiny), e, c, gbar, weight, informed)
     stat, size = np.empty((B, n)), np.empty((B, n))
     direction, onset = np.empty((B, n), np.int64), np.empty((B, n), np.int64)
-    kernels.sums(gbar, weight, informed, chol_n, arr(gamma), bank.k, bank.every, p, start, d,
+    kernels.sums(gbar, weight, informed, chol_n, _as_kernel_input(gamma), bank.k, bank.every, p, start, d,
                  stat, direction, onset, size)
     # the state after the chunk: the slots started in it, e, C and d
     for k in range(-(-bank.k // bank.every) * bank.every, bank.k + n, bank.every):
@@ -338,11 +343,9 @@ def gains_compiled(phi, P, q, h, r, ceiling):
     from ..kernels.glr import kalman_gains
     n, s, m = phi.shape[0], phi.shape[1], h.shape[0]
     gains, chol = np.empty((n, s, m)), np.empty((n, m, m))
-    P_n = np.ascontiguousarray(P.cpu().numpy()).copy()
-    lost = kalman_gains(*(np.ascontiguousarray(x.cpu().numpy()) for x in (phi,)), P_n,
-                        np.ascontiguousarray(q.cpu().numpy()), np.ascontiguousarray(h.cpu().numpy()),
-                        np.ascontiguousarray(torch.diagonal(r).cpu().numpy()),
-                        np.ascontiguousarray(ceiling.cpu().numpy()), gains, chol)
+    P_n = _as_kernel_input(P).copy()  # the kernel updates it in place
+    lost = kalman_gains(_as_kernel_input(phi), P_n,
+                        *(_as_kernel_input(x) for x in (q, h, torch.diagonal(r), ceiling)), gains, chol)
     if lost:
         raise FloatingPointError("innovation covariance S lost positive definiteness")
     return torch.from_numpy(gains), torch.from_numpy(chol), torch.from_numpy(P_n)

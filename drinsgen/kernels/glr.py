@@ -30,6 +30,21 @@ from numba import prange
 from .compiler import helper, kernel  # first: the code generator's settings
 
 
+@helper()
+def _sparse_times(A, X, out):
+    """out = A X, A's zeros skipped, each row of out built along X's contiguous rows."""
+    for a in range(A.shape[0]):
+        row = out[a]
+        for q in range(X.shape[1]):
+            row[q] = 0.0
+        for b in range(A.shape[1]):
+            v = A[a, b]
+            if v != 0.0:
+                src = X[b]
+                for q in range(X.shape[1]):
+                    row[q] += v * src[q]
+
+
 @kernel(parallel=False)
 def kalman_gains(phi, P, q, h, r, ceiling, gains, chol):
     """The plain Kalman filter's covariance recursion over a chunk, in place.
@@ -63,15 +78,8 @@ def kalman_gains(phi, P, q, h, r, ceiling, gains, chol):
     scale = np.empty(s)
     for j in range(n):
         F = phi[j]
-        # A = Φ P, the zeros of Φ skipped
-        for a in range(s):
-            for b in range(s):
-                A[a, b] = 0.0
-            for c in range(s):
-                f = F[a, c]
-                if f != 0.0:
-                    for b in range(s):
-                        A[a, b] += f * P[c, b]
+        # A = Φ P
+        _sparse_times(F, P, A)
         # P⁻ = A Φᵀ + Q
         for a in range(s):
             for b in range(s):
@@ -88,12 +96,8 @@ def kalman_gains(phi, P, q, h, r, ceiling, gains, chol):
                 for c in range(s):
                     acc += Pp[a, c] * h[i, c]
                 pht[a, i] = acc
+        _sparse_times(h, pht, S)
         for i in range(m):
-            for k in range(m):
-                acc = 0.0
-                for c in range(s):
-                    acc += h[i, c] * pht[c, k]
-                S[i, k] = acc
             S[i, i] += r[i]
         # S = L Lᵀ
         L = chol[j]
@@ -148,21 +152,6 @@ def kalman_gains(phi, P, q, h, r, ceiling, gains, chol):
                 P[a, b] = v
                 P[b, a] = v
     return 0
-
-
-@helper()
-def _sparse_times(A, X, out):
-    """out = A X, A's zeros skipped, each row of out built along X's contiguous rows."""
-    for a in range(A.shape[0]):
-        row = out[a]
-        for q in range(X.shape[1]):
-            row[q] = 0.0
-        for b in range(A.shape[1]):
-            v = A[a, b]
-            if v != 0.0:
-                src = X[b]
-                for q in range(X.shape[1]):
-                    row[q] += v * src[q]
 
 
 @kernel(parallel=False)
