@@ -111,3 +111,29 @@ def pytest_collection_modifyitems(config, items):
     tests = config.rootpath / "tests"
     rank = {tests / name: k for k, name in enumerate(LONGEST)}
     items.sort(key=lambda item: rank.get(item.path, len(LONGEST)))
+
+
+def swallowed_ctrl_c():
+    """Deliver SIGINT to this process inside a weakref callback, where Python reports an
+    exception as "ignored" and goes on; returns what the unraisable hook saw."""
+    import signal
+    import weakref
+
+    seen = []
+    hook, sys.unraisablehook = sys.unraisablehook, seen.append
+
+    class Node:
+        pass
+
+    def callback(_ref):
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(10_000):  # bytecodes, so that the handler runs inside the callback
+            pass
+
+    node = Node()
+    ref = weakref.ref(node, callback)  # noqa: F841 (the callback needs the reference alive)
+    try:
+        del node
+    finally:
+        sys.unraisablehook = hook
+    return [s.exc_type for s in seen]

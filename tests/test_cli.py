@@ -195,36 +195,13 @@ def test_no_folder_outside_output_dir(tmp_path):
     assert r.returncode == 0, r.stderr
 
 
-def swallowed_ctrl_c():
-    """Deliver SIGINT to this process inside a weakref callback, where Python reports an
-    exception as "ignored" and goes on; returns what the unraisable hook saw."""
-    import weakref
-
-    seen = []
-    hook, sys.unraisablehook = sys.unraisablehook, seen.append
-
-    class Node:
-        pass
-
-    def callback(_ref):
-        os.kill(os.getpid(), signal.SIGINT)
-        for _ in range(10_000):  # bytecodes, so that the handler runs inside the callback
-            pass
-
-    node = Node()
-    ref = weakref.ref(node, callback)  # noqa: F841 (the callback needs the reference alive)
-    try:
-        del node
-    finally:
-        sys.unraisablehook = hook
-    return [s.exc_type for s in seen]
-
-
 def test_a_ctrl_c_swallowed_by_a_callback_is_raised_again_at_the_next_check():
     """The race seen once in CI: the SIGINT landed in a weakref callback, Python ignored the
     KeyboardInterrupt, and the run finished with status 0.  With the commands' handler the
     request is kept and the next check raises it, once; a Ctrl-C that reached the command
     leaves nothing pending either."""
+    from conftest import swallowed_ctrl_c
+
     from drinsgen import cli
 
     before = signal.getsignal(signal.SIGINT)

@@ -161,7 +161,7 @@ def test_a_swallowed_ctrl_c_stops_the_pipeline_at_the_next_chunk(make_run_config
     import signal
 
     import pytest
-    from test_cli import swallowed_ctrl_c
+    from conftest import swallowed_ctrl_c
 
     from drinsgen import cli
     from drinsgen.model.faults import draw_labels
