@@ -1,9 +1,9 @@
 """Which implementation of each stage runs: the one door to the compiled kernels.
 
-Every stage (truth, noise, filter, diagnosis, strapdown mechanisation) has a readable eager
-reference, in PyTorch or numpy, which is its specification, its test oracle and its device
-path, and at most one compiled CPU kernel (:mod:`drinsgen.kernels`) tested against it.
-``backend`` chooses between them for a whole run:
+Every stage (truth, noise, filter, diagnosis, the GLR and CUSUM tests, strapdown
+mechanisation) has a readable eager reference, in PyTorch or numpy, which is its
+specification, its test oracle and its device path, and at most one compiled CPU kernel
+(:mod:`drinsgen.kernels`) tested against it.  ``backend`` chooses between them for a whole run:
 
 * ``compiled``: the Numba kernels (CPU only; the default there);
 * ``torch``: the eager references (the default on CUDA);

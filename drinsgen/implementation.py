@@ -19,6 +19,7 @@ from typing import Callable
 import torch
 
 from .backend import resolve_backend
+from .detection.cusum import page_compiled, page_reference
 from .estimation.covariance_form import CovarianceForm
 from .estimation.diagnosis import update_compiled, update_reference
 from .estimation.filter import FORMS
@@ -56,6 +57,9 @@ class Implementation:
     glr : GlrSteps
         The GLR test's gains and bank (:data:`drinsgen.estimation.glr.COMPILED` or
         :data:`~drinsgen.estimation.glr.REFERENCE`).
+    cusum : callable
+        The CUSUM's recursion over a chunk (:func:`~drinsgen.detection.cusum.page_compiled`
+        or :func:`~drinsgen.detection.cusum.page_reference`).
     """
 
     backend: str
@@ -64,6 +68,7 @@ class Implementation:
     filter: type[FilterForm]
     diagnosis: Callable
     glr: GlrSteps
+    cusum: Callable
 
 
 def resolve_form(form: str, dtype: torch.dtype) -> str:
@@ -116,7 +121,8 @@ def implementation(backend: str = "auto", device: str = "cpu", form: str = "auto
                           truth=COMPILED if backend == "compiled" else REFERENCE,
                           filter=FILTER_FORMS[backend, form],
                           diagnosis=update_compiled if backend == "compiled" else update_reference,
-                          glr=GLR_COMPILED if backend == "compiled" else GLR_REFERENCE)
+                          glr=GLR_COMPILED if backend == "compiled" else GLR_REFERENCE,
+                          cusum=page_compiled if backend == "compiled" else page_reference)
 
 
 __all__ = ["Implementation", "FILTER_FORMS", "resolve_form", "implementation"]

@@ -232,7 +232,7 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
                   for v in dict.fromkeys([primary, *bayes.values()])}
     # the other detectors see the navigation computer's data only; the trackers hold the onsets
     others = [make_detector(name, rc.detection, rc.diagnosis, rc.implementation.diagnosis,
-                            rc.implementation.glr)
+                            rc.implementation.glr, rc.implementation.cusum)
               for name in rc.detectors if name not in bayes]
     meta = DetectorMeta(B, sc.dt_s, rc.diagnosis.sigma0, nominal=nominal, filter_settings=rc.filter)
     for det in others:

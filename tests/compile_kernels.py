@@ -28,7 +28,7 @@ def _pipelines():
     from conftest import run_config
 
     from drinsgen.pipeline import run_shard
-    for extra in ([], ["fidelity=strapdown"], ["realism=marine", "trajectory=cruise"]):
+    for extra in ([], ["fidelity=strapdown"], ["realism=marine", "trajectory=cruise", "detectors=[cusum]"]):
         with tempfile.TemporaryDirectory() as out:
             run_shard(run_config(*SHORT, *extra, output_dir=out))
 

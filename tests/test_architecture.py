@@ -13,7 +13,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 SHARED = ("drinsgen.backend", "drinsgen.conf", "drinsgen.cli")
 ORDER = ["model", "kernels", "io", "truth", "estimation", "detection", "evaluate", "top"]
 #: the rooms that may call a kernel (the stage that owns it)
-KERNEL_USERS = {"truth", "estimation", "kernels", "top"}
+KERNEL_USERS = {"truth", "estimation", "detection", "kernels", "top"}
 
 
 def room_of(module: str) -> str:

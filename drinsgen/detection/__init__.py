@@ -26,14 +26,15 @@ from ..estimation.glr import GlrSteps
 from .base import AlarmTracker, Detector, DetectorInput, DetectorMeta, decision
 from .bayes import BayesDetector
 from .chi2 import Chi2Detector
-from .cusum import CusumDetector
+from .cusum import CusumDetector, page_reference
 from .glr import VARIANT as GLR_VARIANT
 from .glr import GlrDetector
 from .settings import DETECTORS, IN_PASS, OFFLINE_ONLY, VARIANT_OF, DetectionSettings
 
 
 def make_detector(name: str, detection: DetectionSettings, diagnosis: DiagnosisSettings,
-                  diagnosis_step=update_reference, glr_steps: GlrSteps = GLR_REFERENCE):
+                  diagnosis_step=update_reference, glr_steps: GlrSteps = GLR_REFERENCE,
+                  cusum_page=page_reference):
     """The built-in detector ``name`` (one of :data:`IN_PASS`) with its settings.
 
     Parameters
@@ -50,6 +51,9 @@ def make_detector(name: str, detection: DetectionSettings, diagnosis: DiagnosisS
         none (the run's, :mod:`drinsgen.implementation`).
     glr_steps : GlrSteps
         The GLR test's gains and bank (the run's, :mod:`drinsgen.implementation`).
+    cusum_page : callable
+        The CUSUM's recursion over a chunk (:func:`~drinsgen.detection.cusum.page_reference`
+        or :func:`~drinsgen.detection.cusum.page_compiled`: the run's).
 
     Returns
     -------
@@ -65,7 +69,7 @@ def make_detector(name: str, detection: DetectionSettings, diagnosis: DiagnosisS
     if name == "chi2":
         return Chi2Detector(detection.chi2)
     if name == "cusum":
-        return CusumDetector(detection.cusum)
+        return CusumDetector(detection.cusum, cusum_page)
     if name == "glr":
         return GlrDetector(detection.glr, glr_steps)
     raise ValueError(f"detector: {name!r}; allowed: {', '.join(IN_PASS)}")

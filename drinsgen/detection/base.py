@@ -29,7 +29,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from ..io.definitions import (PASSAGE_LEVELS, OperatingCurve, Verdicts, earliest,
+from ..io.definitions import (PASSAGE_LEVELS, OperatingCurve, Verdicts, earliest, interval_index,
                               first_passages, interval_max)
 
 
@@ -217,8 +217,14 @@ class AlarmTracker:
         t = t_s.to(torch.float64).cpu()
         self._passages(s, t)
         if self.grid is not None:
-            # an interval may straddle two chunks: the maximum of both parts
-            self.interval_max = np.fmax(self.interval_max, interval_max(s.numpy(), t.numpy(), self.grid))
+            # only the intervals the chunk reaches (t ascends); one may straddle two chunks:
+            # the maximum of both parts
+            k = interval_index(self.grid, t.numpy())
+            lo, hi = int(k[0]), min(int(k[-1]), len(self.grid) - 1)
+            if lo < len(self.grid):
+                sub = slice(lo, hi + 1)
+                self.interval_max[:, sub] = np.fmax(self.interval_max[:, sub],
+                                                    interval_max(s.numpy(), t.numpy(), self.grid[sub]))
         if not self.keep_verdicts:
             return
         sensor = sensor.cpu().long()
@@ -235,10 +241,17 @@ class AlarmTracker:
         self.score_post = torch.maximum(self.score_post, torch.where(~pre, s, zero).amax(1))
 
     def _passages(self, s: torch.Tensor, t: torch.Tensor) -> None:
-        """First passages of this chunk, for the runs that reach the lowest level and still
-        miss one (most of a run's chunks reach none: nothing to search)."""
-        open_ = np.isnan(self.first_pre[:, -1]) | np.isnan(self.first_post[:, -1])
-        rows = np.nonzero((s.amax(1).numpy() > self.levels[0]) & open_)[0]
+        """First passages of this chunk, for the runs whose chunk maximum before the onset,
+        or after it, exceeds the lowest level not passed there yet (the levels passed are a
+        prefix of the ascending levels: in most chunks a run passes none, nothing to search)."""
+        pre = (t.view(1, -1) < self.onset.view(-1, 1)).numpy()
+        s_np, G = s.numpy(), len(self.levels)
+        rows = np.zeros(len(s_np), dtype=bool)
+        for mask, first in ((pre, self.first_pre), (~pre, self.first_post)):
+            passed = (~np.isnan(first)).sum(1)
+            chunk_max = np.where(mask, s_np, -np.inf).max(1)
+            rows |= (passed < G) & (chunk_max > self.levels[np.minimum(passed, G - 1)])
+        rows = np.nonzero(rows)[0]
         if not len(rows):
             return
         a, b = first_passages(s[rows].numpy(), t.numpy(), self.onset_np[rows], self.levels)

@@ -8,7 +8,7 @@ from scipy.stats import chi2 as chi2_dist
 
 from drinsgen.detection import AlarmTracker, DetectorInput, DetectorMeta
 from drinsgen.detection.chi2 import Chi2Detector
-from drinsgen.detection.cusum import CusumDetector
+from drinsgen.detection.cusum import CusumDetector, page_compiled, page_reference
 from drinsgen.detection.settings import Chi2Settings, CusumSettings
 from drinsgen.estimation.diagnosis import update_compiled
 from drinsgen.io.definitions import first_passages
@@ -223,6 +223,51 @@ def test_cusum_restarts_after_each_alarm():
     assert on[0].sum() == len(rising) > 15  # every alarm lasts one step
     np.testing.assert_allclose(np.diff(rising), 121.0, atol=1.0)  # h/(δ−κ) s, then the alarming step
     assert rising[0] - onset == pytest.approx(120.0, abs=1.0)
+
+
+def test_cusum_kernel_gives_the_reference_bits():
+    """The compiled recursion against the eager one, bit for bit, on estimates that alarm
+    and restart in some runs, stay quiet in others, settle at the start, tie at zero across
+    the twelve sums (the first sensor is named) and carry a NaN in one run."""
+    rng = np.random.default_rng(21)
+    B, T, onset = 37, 900, 400
+    theta = rng.normal(0, 2.0, size=(B, T, 12)) * SIGMA0
+    theta[: B // 2, onset:, 5] += 9 * SIGMA0[5]      # a step: alarms and restarts
+    theta[B // 2: B - 5, onset:, 10] -= 6 * SIGMA0[10]  # the other sign
+    theta[-1, 700, 3] = np.nan
+    t = np.arange(1, T + 1) * 1.0
+    settings = CusumSettings(settle_s=150.0, threshold_sigma_s=200.0)
+    (s_ref, who_ref), (s_jit, who_jit) = (
+        feed(CusumDetector(settings, page), t, chunk=113, theta=theta)
+        for page in (page_reference, page_compiled))
+    assert (s_ref > 1).sum(1)[: B // 2].min() >= 2 and (s_ref[:, :149] == 0).all()  # restarts; settling
+    assert np.isnan(s_ref[-1, 700:]).any() and (who_ref == 0).any()
+    np.testing.assert_array_equal(s_jit, s_ref)
+    np.testing.assert_array_equal(who_jit, who_ref)
+
+
+def test_tracker_curve_over_chunks_is_the_whole_series_first_passages():
+    """The tracker searches a chunk only for the runs that pass a new level in it: its curve
+    over many chunks is the first passage of every level over the whole series, before and
+    after each onset (faulted, fault-free and with the onset between chunks), and its
+    interval maxima those of the whole series."""
+    rng = np.random.default_rng(5)
+    B, n = 9, 2000
+    t = np.arange(1, n + 1) * 1.0
+    s = np.abs(np.cumsum(rng.normal(size=(B, n)), 1)) / 20 + rng.exponential(0.05, size=(B, n))
+    onset = np.array([np.nan, np.inf, 500.5, 731.0, 1000.0, 1999.0, 1.0, 1200.0, 2500.0])
+    grid = np.arange(1, 33) * 60.0
+    tr = AlarmTracker(onset, grid_s=grid)
+    for a in range(0, n, 97):
+        b = min(n, a + 97)
+        tr.update(torch.as_tensor(s[:, a:b]), torch.zeros(B, b - a, dtype=torch.long), torch.as_tensor(t[a:b]))
+    pre, post = first_passages(s, t, onset)
+    curve = tr.curve()
+    assert np.isfinite(pre).sum() > 100 and np.isfinite(post).sum() > 100
+    np.testing.assert_array_equal(curve.first_pre_s, pre)
+    np.testing.assert_array_equal(curve.first_post_s, post)
+    want = np.stack([s[:, (t > g - 60) & (t <= g)].max(1) for g in grid], 1)
+    np.testing.assert_array_equal(tr.statistic_max(), want)
 
 
 def test_tracker_keeps_the_statistics_maximum_per_stored_interval():
