@@ -6,8 +6,8 @@ The eager recursion is sequential in time and runs a handful of PyTorch calls pe
 its steps in one loop, the trajectories in parallel, its increments formed as it goes.  The
 operations are the reference's in its order (the division by σ_0, the increments, one
 addition, one clamp, one maximum per sum and step, the division by h, the multiplication of
-the sums by the restart's 0 or 1), so the numbers are its bits: IEEE
-arithmetic, no reassociation, NaN propagated as PyTorch's ``maximum`` and ``max`` do.
+the sums by the restart's 0 or 1), so the numbers are its bits: IEEE arithmetic, no
+reassociation, NaN propagated as PyTorch's ``maximum`` and ``max`` do.
 """
 
 from __future__ import annotations
