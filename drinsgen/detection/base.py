@@ -215,7 +215,8 @@ class AlarmTracker:
         """
         s = torch.nan_to_num(statistic.to(torch.float64).cpu(), nan=0.0)
         t = t_s.to(torch.float64).cpu()
-        self._passages(s, t)
+        pre = t.view(1, -1) < self.onset.view(-1, 1)
+        self._passages(s, t, pre)
         if self.grid is not None:
             # only the intervals the chunk reaches (t ascends); one may straddle two chunks:
             # the maximum of both parts
@@ -229,7 +230,6 @@ class AlarmTracker:
             return
         sensor = sensor.cpu().long()
         on = (s > 1.0) if alarm_state is None else alarm_state.cpu()
-        pre = t.view(1, -1) < self.onset.view(-1, 1)
         rising = on & ~torch.cat([self.state.view(-1, 1), on[:, :-1]], 1)
         self.n_alarms += rising.sum(1)
         self.n_pre += (rising & pre).sum(1)
@@ -240,12 +240,12 @@ class AlarmTracker:
         self.score_pre = torch.maximum(self.score_pre, torch.where(pre, s, zero).amax(1))
         self.score_post = torch.maximum(self.score_post, torch.where(~pre, s, zero).amax(1))
 
-    def _passages(self, s: torch.Tensor, t: torch.Tensor) -> None:
+    def _passages(self, s: torch.Tensor, t: torch.Tensor, pre: torch.Tensor) -> None:
         """First passages of this chunk, for the runs whose chunk maximum before the onset,
         or after it, exceeds the lowest level not passed there yet (the levels passed are a
-        prefix of the ascending levels: in most chunks a run passes none, nothing to search)."""
-        pre = (t.view(1, -1) < self.onset.view(-1, 1)).numpy()
-        s_np, G = s.numpy(), len(self.levels)
+        prefix of the ascending levels: in most chunks a run passes none, nothing to search);
+        ``pre`` (B, n) marks the steps before each run's onset."""
+        s_np, G, pre = s.numpy(), len(self.levels), pre.numpy()
         rows = np.zeros(len(s_np), dtype=bool)
         for mask, first in ((pre, self.first_pre), (~pre, self.first_post)):
             passed = (~np.isnan(first)).sum(1)

@@ -67,9 +67,7 @@ def page_cusum(theta, sigma0, drift, dt, settling, g_pos, g_neg, threshold, stat
                     q = 0.0
                 gp[i] = p
                 gn[i] = q
-                g = p if (p != p or p >= q) else q  # torch.maximum: NaN if either is
-                if q != q:
-                    g = q
+                g = q if (q != q or q > p) else p  # torch.maximum: NaN if either is
                 if i == 0 or (best == best and (g != g or g > best)):  # the first maximum or NaN
                     best = g
                     arg = i
