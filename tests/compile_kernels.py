@@ -23,14 +23,18 @@ SHORT = ["n_trajectories=2", "duration_h=0.2", "faults=none", "filter.calibratio
 
 
 def _pipelines():
-    """The covariance filter (float64), the truth, diagnosis, strapdown and unmodelled-error
-    kernels: through the pipeline."""
+    """The covariance filter (float64, its shared-gain entry too), the truth, diagnosis,
+    strapdown and unmodelled-error kernels: through the pipeline."""
     from conftest import run_config
 
     from drinsgen.pipeline import run_shard
     for extra in ([], ["fidelity=strapdown"], ["realism=marine", "trajectory=cruise", "detectors=[cusum]"]):
         with tempfile.TemporaryDirectory() as out:
             run_shard(run_config(*SHORT, *extra, output_dir=out))
+    # a plain Kalman filter over more than one tile: its batch shares one gain
+    with tempfile.TemporaryDirectory() as out:
+        run_shard(run_config("n_trajectories=17", *(s for s in SHORT if not s.startswith("n_traj")),
+                             "detectors=[kf_bayes]", output_dir=out))
 
 
 def _square_root_filters():

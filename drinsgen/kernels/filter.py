@@ -32,6 +32,16 @@ joint model there (:func:`drinsgen.estimation.filter_kernel.navigation_blocks` f
 and H is a ±1/√2 selection of one or two states per row.  How each form multiplies with
 them is in its module's docstring.
 
+One gain for the batch.  A plain Kalman filter (variant ``kf``) does not fade, so its P_k,
+S_k and gain follow the Riccati recursion, in which no observation appears, and Φ_k, H, Q
+and R are the batch's (one nominal motion, one model): from a common P₀ every trajectory
+has the same covariance at every step.  The covariance kernel then runs the whole filter in
+one tile only, records its gain step by step (:class:`~drinsgen.kernels.filter_common.
+SharedGain`), and the other tiles propagate and update only their states with it, in the
+same operations, so with the same bits (tested); the kernel decides it per chunk
+(:func:`~drinsgen.kernels.filter_covariance.covariance_is_shared`).  The fading filters'
+P depends on their innovations and is each trajectory's own.
+
 Grouped inputs.  The kernels take the named tuples below (:class:`Transition` or
 :class:`SqrtTransition`, :class:`FilterModel`, :class:`FilterState`, :class:`FilterOutputs`)
 as they are; Numba passes a tuple of arrays and scalars, of mixed types, into a compiled

@@ -7,6 +7,10 @@ in are explained in :mod:`drinsgen.kernels.filter`; the kernels are in
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import numpy as np
+
 from . import lanes
 from .compiler import helper  # first: the code generator's settings
 from .lanes import LANES
@@ -79,6 +83,31 @@ def keep_unseen_sums(M, unseen, lam, one, columns):
             lanes.store(M, b, a, lanes.load(M, a, b))  # P⁻ stays exactly symmetric
 
 
+class SharedGain(NamedTuple):
+    """A plain Kalman filter's gain, step by step, when every lane carries the same P.
+
+    With no fading (variant ``kf``), P_k follows the Riccati recursion
+    P⁻ = Φ P Φᵀ + Q, S = H P⁻ Hᵀ + R, P = P⁻ − P⁻Hᵀ S⁻¹ H P⁻, in which no observation
+    appears; Φ_k, H, Q and R are the batch's (one nominal motion, one model), so from a
+    common P₀ every trajectory has the same P_k, S_k and gain.  The covariance kernel then
+    runs the recursion in one tile and records, per step s, what the others' state update
+    needs: ``W`` (n, m, 30) = L⁻¹ H P⁻ (S = L Lᵀ), ``chol`` (n, m, m) L below its diagonal,
+    ``inv_pivot`` (n, m) 1 / L_rr, ``sdiag`` (n, m) S's diagonal and ``pdiag`` (n, 12) the
+    updated variances of θ's states, in the filter's dtype."""
+
+    W: np.ndarray
+    chol: np.ndarray
+    inv_pivot: np.ndarray
+    sdiag: np.ndarray
+    pdiag: np.ndarray
+
+
+def shared_gain(n: int, m: int, dtype) -> SharedGain:
+    """An empty :class:`SharedGain` for a chunk of ``n`` steps and ``m`` observations."""
+    return SharedGain(np.empty((n, m, 30), dtype), np.zeros((n, m, m), dtype),
+                      np.empty((n, m), dtype), np.empty((n, m), dtype), np.empty((n, 12), dtype))
+
+
 def in_dtype(model):
     """``model`` with ρ and β in the filter's dtype, as the kernels compute with them (a
     Python float would make Numba compute in float64, and change float32's bits).
@@ -91,4 +120,5 @@ def in_dtype(model):
     return model._replace(forgetting=dt(model.forgetting), weakening=dt(model.weakening))
 
 
-__all__ = ["N_NAV2", "N_PAIRS", "innovation", "fading_factor", "keep_unseen_sums", "in_dtype"]
+__all__ = ["N_NAV2", "N_PAIRS", "innovation", "fading_factor", "keep_unseen_sums", "in_dtype",
+           "SharedGain", "shared_gain"]

@@ -26,18 +26,74 @@ from numba import prange
 
 from . import lanes
 from .compiler import helper, kernel  # first: the code generator's settings
-from .filter_common import N_NAV2, N_PAIRS, fading_factor, in_dtype, innovation, keep_unseen_sums
+from .filter_common import (N_NAV2, N_PAIRS, fading_factor, in_dtype, innovation,
+                            keep_unseen_sums, shared_gain)
 from .lanes import LANES
 
 
 @helper()
-def _run_tile(tr, model, z, t, state, first, out):
+def _predict_state(a_s, g_s, pat_ptr, pat_col, x, xm, zero):
+    """x⁻ = Φ x into xm (30, L), from x (30, L) and one step's blocks of Φ_y (``a_s``
+    (9, 9), ``g_s`` (9, 30), their column lists as :class:`~drinsgen.kernels.filter.
+    Transition`'s): d⁻ = A d + g₁ − g₂, s⁻ = A s + g₁ + g₂ (g_i = G_i b_i), the bias states
+    constant."""
+    for i in range(N_PAIRS):
+        vd = lanes.splat(zero)
+        vs = lanes.splat(zero)
+        for kk in range(pat_ptr[0, i], pat_ptr[0, i + 1]):
+            k, k2 = pat_col[0, kk], pat_col[1, kk]
+            vd = lanes.fused_add_scaled(vd, a_s[i, k], lanes.load1(x, k))
+            vs = lanes.fused_add_scaled(vs, a_s[i, k], lanes.load1(x, k2))
+        g1 = lanes.splat(zero)
+        for kk in range(pat_ptr[1, i], pat_ptr[1, i + 1]):
+            k = pat_col[2, kk]
+            g1 = lanes.fused_add_scaled(g1, g_s[i, k], lanes.load1(x, k))
+        g2 = lanes.splat(zero)
+        for kk in range(pat_ptr[2, i], pat_ptr[2, i + 1]):
+            k = pat_col[3, kk]
+            g2 = lanes.fused_add_scaled(g2, g_s[i, k], lanes.load1(x, k))
+        lanes.store1(xm, i, lanes.sub(lanes.add(vd, g1), g2))
+        lanes.store1(xm, i + N_PAIRS, lanes.add(lanes.add(vs, g1), g2))
+    for c in range(N_NAV2, 30):
+        lanes.store1(xm, c, lanes.load1(x, c))
+
+
+@helper()
+def _write_outputs(s, x, gamma, sdiag, nu, lam, pdiag, model, out, lo):
+    """Step s's outputs of the tile whose first trajectory is ``lo``, float64 SI, from its
+    state x (30, L), innovation γ and ν = L⁻¹ γ (m, L), S's diagonal (m, L), fading factor
+    (L,) and the variances of θ's states (12, L, read if ``out.keep_pvar``).  The shared
+    tiles' (:func:`_run_tile_shared`); :func:`_run_tile` writes the same loop out, where as
+    this helper the filter ran 0.96-0.98x (three in-process comparisons, the order
+    alternating)."""
+    theta_index, theta_scale = model.theta_index, model.theta_scale
+    gamma_scale, theta_var_scale = model.gamma_scale, model.theta_var_scale
+    m = gamma.shape[0]
+    for l in range(LANES):
+        b = lo + l
+        for k in range(theta_index.shape[0]):
+            out.theta[b, s, k] = np.float64(x[theta_index[k], l]) * theta_scale[k]
+        nis = 0.0
+        for rr in range(m):
+            out.gamma[b, s, rr] = np.float64(gamma[rr, l]) * gamma_scale[rr]
+            out.svar[b, s, rr] = np.float64(sdiag[rr, l]) * gamma_scale[rr] * gamma_scale[rr]
+            nis += np.float64(nu[rr, l]) * np.float64(nu[rr, l])
+        out.nis[b, s] = nis
+        out.fading[b, s] = np.float64(lam[l])
+        if out.keep_pvar:
+            for k in range(theta_index.shape[0]):
+                out.pvar[b, s, k] = np.float64(pdiag[k, l]) * theta_var_scale[k]
+
+
+@helper()
+def _run_tile(tr, model, z, t, state, first, out, gain):
     """n steps of tile t, the arguments as :func:`run_tiles`'s.  The tile takes its own
     slices: x (30, L), P (30, 30, L) and V (m, L) of ``state``, advanced in place, and its
     lanes' trajectories t·L … (t + 1)·L − 1 of ``out`` (``failed`` and ``resets`` (L,) count
     per lane); Φ_y's blocks and their column lists as :class:`~drinsgen.kernels.filter.
     Transition` describes them.  Each output is the filter's value times its scale, float64
-    SI: o_svar S's diagonal (gamma_scale²), o_nis γᵀ S⁻¹ γ = νᵀν."""
+    SI: svar S's diagonal (gamma_scale²), nis γᵀ S⁻¹ γ = νᵀν; given a ``gain`` (else None),
+    the gain it records for the tiles that share it (:func:`_run_tile_shared`)."""
     A, G, pat_ptr, pat_col = tr.A, tr.G, tr.pat_ptr, tr.pat_col
     h_ia, h_ib, h_va, h_vb = model.h_ia, model.h_ib, model.h_va, model.h_vb
     r, q, hqh, w, ceiling = model.r, model.q, model.hqh, model.w, model.ceiling
@@ -73,26 +129,7 @@ def _run_tile(tr, model, z, t, state, first, out):
     first_step = first
     for s in range(n):
         a_s, g_s = A[s], G[s]
-        # x⁻ = Φ x (the bias states are constant): d⁻ = A d + g₁ − g₂, s⁻ = A s + g₁ + g₂
-        for i in range(N_PAIRS):
-            vd = lanes.splat(zero)
-            vs = lanes.splat(zero)
-            for kk in range(pat_ptr[0, i], pat_ptr[0, i + 1]):
-                k, k2 = pat_col[0, kk], pat_col[1, kk]
-                vd = lanes.fused_add_scaled(vd, a_s[i, k], lanes.load1(x, k))
-                vs = lanes.fused_add_scaled(vs, a_s[i, k], lanes.load1(x, k2))
-            g1 = lanes.splat(zero)
-            for kk in range(pat_ptr[1, i], pat_ptr[1, i + 1]):
-                k = pat_col[2, kk]
-                g1 = lanes.fused_add_scaled(g1, g_s[i, k], lanes.load1(x, k))
-            g2 = lanes.splat(zero)
-            for kk in range(pat_ptr[2, i], pat_ptr[2, i + 1]):
-                k = pat_col[3, kk]
-                g2 = lanes.fused_add_scaled(g2, g_s[i, k], lanes.load1(x, k))
-            lanes.store1(xm, i, lanes.sub(lanes.add(vd, g1), g2))
-            lanes.store1(xm, i + N_PAIRS, lanes.add(lanes.add(vs, g1), g2))
-        for c in range(N_NAV2, 30):
-            lanes.store1(xm, c, lanes.load1(x, c))
+        _predict_state(a_s, g_s, pat_ptr, pat_col, x, xm, zero)
         # Y = U P, U = Φ_y[:18]: row i (a difference) is A P_d + G₁ P_b₁ − G₂ P_b₂ and row
         # i + 9 (its common mode) A P_s + G₁ P_b₁ + G₂ P_b₂, so the pair shares A's scalars
         # and the two bias sums (written out: as an inlined helper they ran 0.90-0.95x).
@@ -381,6 +418,85 @@ def _run_tile(tr, model, z, t, state, first, out):
             if keep_pvar:
                 for k in range(theta_index.shape[0]):
                     o_pvar[l, s, k] = np.float64(P[theta_index[k], theta_index[k], l]) * theta_var_scale[k]
+        if gain is not None:  # pruned by Numba where None: the general tile records nothing
+            _record_gain(gain, s, W, Lc, inv_pivot, sdiag, P, theta_index, keep_pvar)
+
+
+@helper()
+def _record_gain(gain, s, W, Lc, inv_pivot, sdiag, P, theta_index, keep_pvar):
+    """Step s's gain into ``gain`` (:class:`~drinsgen.kernels.filter_common.SharedGain`), from
+    lane 0 of the tile, which stands for every lane: W (m, 30, L), the Cholesky factor Lc
+    (m, m, L) and its inverse pivots (m, L), S's diagonal (m, L) and P (30, 30, L)."""
+    for rr in range(W.shape[0]):
+        for c in range(30):
+            gain.W[s, rr, c] = W[rr, c, 0]
+        for k in range(rr):
+            gain.chol[s, rr, k] = Lc[rr, k, 0]
+        gain.inv_pivot[s, rr] = inv_pivot[rr, 0]
+        gain.sdiag[s, rr] = sdiag[rr, 0]
+    if keep_pvar:
+        for k in range(theta_index.shape[0]):
+            gain.pdiag[s, k] = P[theta_index[k], theta_index[k], 0]
+
+
+@helper()
+def _run_tile_shared(tr, model, z, t, state, out, gain):
+    """n steps of tile t of a plain Kalman filter (variant ``kf``) whose covariance every
+    lane shares with the tile that recorded ``gain`` (:class:`~drinsgen.kernels.
+    filter_common.SharedGain`): only the state is propagated and updated, with that tile's
+    factors, in the same operations as :func:`_run_tile` (so the same bits); P is the
+    recording tile's, copied in by the caller.  Arguments as :func:`_run_tile`'s."""
+    A, G, pat_ptr, pat_col = tr.A, tr.G, tr.pat_ptr, tr.pat_col
+    h_ia, h_ib, h_va, h_vb = model.h_ia, model.h_ib, model.h_va, model.h_vb
+    one, zero = model.one, model.zero
+    L = LANES
+    rows = lanes.tile_rows(t, z.shape[0])
+    x = state.x[t]
+    n, m = z.shape[1], z.shape[2]
+    dt = x.dtype
+    xm = np.empty((30, L), dt)
+    gamma = np.empty((m, L), dt)
+    nu = np.empty((m, L), dt)
+    sdiag = np.empty((m, L), dt)
+    pdiag = np.empty((model.theta_index.shape[0], L), dt)
+    lam = np.empty(L, dt)
+    for l in range(L):
+        lam[l] = one
+    for s in range(n):
+        _predict_state(A[s], G[s], pat_ptr, pat_col, x, xm, zero)
+        innovation(z, rows, s, xm, h_ia, h_ib, h_va, h_vb, gamma)
+        # ν = L⁻¹ γ, forward substitution with the shared factor S = L Lᵀ
+        for rr in range(m):
+            v = lanes.load1(gamma, rr)
+            for k in range(rr):
+                v = lanes.fused_sub_mul(v, lanes.splat(gain.chol[s, rr, k]), lanes.load1(nu, k))
+            lanes.store1(nu, rr, lanes.mul(v, lanes.splat(gain.inv_pivot[s, rr])))
+        # x = x⁻ + Wᵀ ν, W = L⁻¹ H P⁻ shared
+        for i in range(30):
+            v = lanes.load1(xm, i)
+            for rr in range(m):
+                v = lanes.fused_add_mul(v, lanes.splat(gain.W[s, rr, i]), lanes.load1(nu, rr))
+            lanes.store1(x, i, v)
+        for rr in range(m):
+            lanes.store1(sdiag, rr, lanes.splat(gain.sdiag[s, rr]))
+        if out.keep_pvar:
+            for k in range(pdiag.shape[0]):
+                lanes.store1(pdiag, k, lanes.splat(gain.pdiag[s, k]))
+        _write_outputs(s, x, gamma, sdiag, nu, lam, pdiag, model, out, t * L)
+
+
+@helper()
+def _share_covariance(state, out):
+    """After a shared chunk: every tile's P, and its lanes' failure and reset counts, are
+    tile 0's (whose lanes all hold the same numbers)."""
+    for t in range(1, state.P.shape[0]):
+        for i in range(30):
+            for j in range(30):
+                for l in range(LANES):
+                    state.P[t, i, j, l] = state.P[0, i, j, l]
+        for l in range(LANES):
+            out.failed[t, l] = out.failed[0, l]
+            out.resets[t, l] = out.resets[0, l]
 
 
 @kernel(parallel=True, nogil=True)
@@ -391,10 +507,37 @@ def _run_tiles(tr, model, z, state, first, out):
         # the index as int64: Numba types this body twice, with a signed index and then the
         # parallel loop's unsigned one, and would compile the tile (most of the kernel's
         # compile time) for each
-        _run_tile(tr, model, z, np.int64(t), state, first, out)
+        _run_tile(tr, model, z, np.int64(t), state, first, out, None)
 
 
-def run_tiles(tr, model, z, state, first: bool, out):
+@kernel(parallel=True, nogil=True)
+def _run_tiles_shared(tr, model, z, state, first, out, gain):
+    """All tiles of a batch that shares one covariance (:func:`covariance_is_shared`): tile 0
+    runs the whole filter and records its gain, then the others update their states with
+    it, in parallel, and take its P."""
+    _run_tile(tr, model, z, np.int64(0), state, first, out, gain)
+    for t in prange(1, state.x.shape[0]):
+        _run_tile_shared(tr, model, z, np.int64(t), state, out, gain)
+    _share_covariance(state, out)
+
+
+def covariance_is_shared(model, state) -> bool:
+    """Whether a chunk may run with one gain for the whole batch: a plain Kalman filter
+    (variant ``kf``: no fading, so P_k depends on Φ_k, Q, R and H alone, which are the
+    batch's) over more than one tile, every lane's P bit for bit the same (a common P₀, and
+    every chunk since run so).
+
+    Parameters
+    ----------
+    model : :class:`~drinsgen.kernels.filter.FilterModel`
+    state : :class:`~drinsgen.kernels.filter.FilterState` (tiles, …, L)
+    """
+    P = state.P
+    return (model.variant == 0 and P.shape[0] > 1
+            and bool(np.array_equal(P, np.broadcast_to(P[:1, :, :, :1], P.shape))))
+
+
+def run_tiles(tr, model, z, state, first: bool, out, shared: bool | None = None):
     """One chunk of n steps for all tiles of the batch, in parallel.
 
     Parameters
@@ -407,9 +550,19 @@ def run_tiles(tr, model, z, state, first: bool, out):
     first : whether this is the filter's first step (V starts from γγᵀ)
     out : :class:`~drinsgen.kernels.filter.FilterOutputs`, written: (tiles · L, …),
         trajectory first and padding lanes included; ``failed`` and ``resets`` (tiles, L)
+    shared : whether to run the covariance once for the batch (:func:`covariance_is_shared`
+        by default; the same bits either way, which the tests check by asking for both)
 
     ρ and β are given to the kernel in the filter's dtype, whatever the caller's."""
-    _run_tiles(tr, in_dtype(model), z, state, first, out)
+    if shared is None:
+        shared = covariance_is_shared(model, state)
+    elif shared and not covariance_is_shared(model, state):
+        raise ValueError("shared=True needs variant kf and one P in every lane")
+    if shared:
+        _run_tiles_shared(tr, in_dtype(model), z, state, first, out,
+                          shared_gain(z.shape[1], z.shape[2], state.P.dtype))
+    else:
+        _run_tiles(tr, in_dtype(model), z, state, first, out)
 
 
-__all__ = ["run_tiles"]
+__all__ = ["run_tiles", "covariance_is_shared"]

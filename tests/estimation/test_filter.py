@@ -210,6 +210,63 @@ def test_filter_is_bit_identical_across_batch_sizes(backend, dtype):
     assert bool((outs[2][2] > 1).any())  # the faults made some of them fade
 
 
+@pytest.mark.parametrize("keep_theta_var", [False, True])
+def test_a_plain_kalman_filter_shares_one_gain_across_the_batch_with_the_same_bits(
+        monkeypatch, keep_theta_var):
+    """With no fading, P_k, S_k and the gain are the Riccati recursion's, in which no
+    observation appears, so the covariance kernel runs them in one tile and the other tiles
+    update only their states.  Every output, the state and P at the end must be the bits of
+    the kernel running every tile whole (40 trajectories: three tiles, the last padded)."""
+    from drinsgen.kernels import filter_covariance as fc
+    rc = run_config("duration_h=0.25", "faults=paper_mc", "faults.onset_window_h=[0.05,0.1]")
+    decided = []
+
+    def spy(model, state):
+        decided.append(real(model, state))
+        return decided[-1]
+
+    real = fc.covariance_is_shared
+    monkeypatch.setattr(fc, "covariance_is_shared", spy)
+    runs = {}
+    for share in (True, False):
+        if not share:
+            monkeypatch.setattr(fc, "covariance_is_shared", lambda model, state: False)
+        truth, filt = make(rc, 40, "compiled", variant="kf")
+        outs = []
+        for chunk in NominalModel(rc.scenario).chunks():
+            _, z = truth.step_chunk(chunk)
+            o = filt.run(chunk.phi, z, keep_theta_var=keep_theta_var)
+            outs.append([t.clone() for t in (o.theta, o.residual, o.fading, o.innovation_var,
+                                             o.nis) + ((o.theta_var,) if keep_theta_var else ())])
+        runs[share] = outs, filt.x.clone(), filt.P.clone(), filt.variance_resets.clone()
+    assert decided == [True] * len(decided) and len(decided) == 3  # every chunk shared
+    (shared, x1, P1, r1), (whole, x2, P2, r2) = runs[True], runs[False]
+    for a, b in zip(shared, whole):
+        for u, v in zip(a, b):
+            assert torch.equal(u, v)
+    assert torch.equal(x1, x2) and torch.equal(P1, P2) and torch.equal(r1, r2)
+    assert not torch.equal(x1[0], x1[1])  # the trajectories' states are their own
+
+
+def test_only_a_plain_kalman_filter_with_one_covariance_shares_its_gain():
+    """The fading filters' P depends on their innovations, and a batch whose lanes differ in
+    P has no common gain: neither may run shared, and asking for it is refused."""
+    from drinsgen.kernels import filter_covariance as fc
+    from drinsgen.kernels.filter import FilterState
+    rc = run_config("duration_h=0.05", "faults=none")
+    for variant, expected in (("kf", True), ("stf", False), ("rnstf", False)):
+        _, filt = make(rc, 20, "compiled", variant=variant)
+        model = filt.form.kernel_model(np.float64)
+        P = np.broadcast_to(np.eye(30)[None, :, :, None], (2, 30, 30, 16)).copy()
+        state = FilterState(np.zeros((2, 30, 16)), P, np.zeros((2, 9, 16)))
+        assert fc.covariance_is_shared(model, state) is expected
+        if variant == "kf":
+            P[1, 4, 4, 7] *= 1.0 + 1e-15
+            assert not fc.covariance_is_shared(model, state)
+            with pytest.raises(ValueError, match="variant kf and one P"):
+                fc.run_tiles(None, model, np.zeros((20, 1, 9)), state, True, None, shared=True)
+
+
 def test_reading_the_state_between_chunks_changes_nothing():
     """The compiled kernel keeps x, P and V in its lane tiles from chunk to chunk; reading
     them converts the tiles back and the next chunk tiles them again: the same bits."""
