@@ -62,10 +62,10 @@ def _predict_state(a_s, g_s, pat_ptr, pat_col, x, xm, zero):
 def _write_outputs(s, x, gamma, sdiag, nu, lam, pdiag, model, out, lo):
     """Step s's outputs of the tile whose first trajectory is ``lo``, float64 SI, from its
     state x (30, L), innovation γ and ν = L⁻¹ γ (m, L), S's diagonal (m, L), fading factor
-    (L,) and the variances of θ's states (12, L, read if ``out.keep_pvar``).  The shared
-    tiles' (:func:`_run_tile_shared`); :func:`_run_tile` writes the same loop out, where as
-    this helper the filter ran 0.96-0.98x (three in-process comparisons, the order
-    alternating)."""
+    (L,) and the variances of θ's states (12, L, read if ``out.keep_pvar``).  For the shared
+    tiles (:func:`_run_tile_shared`); :func:`_run_tile` writes the same loop out, because
+    with this helper in it the filter ran at 0.96-0.98x (three in-process comparisons, the
+    order alternating)."""
     theta_index, theta_scale = model.theta_index, model.theta_scale
     gamma_scale, theta_var_scale = model.gamma_scale, model.theta_var_scale
     m = gamma.shape[0]
@@ -531,6 +531,10 @@ def covariance_is_shared(model, state) -> bool:
     ----------
     model : :class:`~drinsgen.kernels.filter.FilterModel`
     state : :class:`~drinsgen.kernels.filter.FilterState` (tiles, …, L)
+
+    Returns
+    -------
+    bool: whether :func:`run_tiles` runs the chunk with one gain.
     """
     P = state.P
     return (model.variant == 0 and P.shape[0] > 1
