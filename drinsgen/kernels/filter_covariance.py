@@ -554,8 +554,9 @@ def run_tiles(tr, model, z, state, first: bool, out, shared: bool | None = None)
     first : whether this is the filter's first step (V starts from γγᵀ)
     out : :class:`~drinsgen.kernels.filter.FilterOutputs`, written: (tiles · L, …),
         trajectory first and padding lanes included; ``failed`` and ``resets`` (tiles, L)
-    shared : whether to run the covariance once for the batch (:func:`covariance_is_shared`
-        by default; the same bits either way, which the tests check by asking for both)
+    shared : whether to run the covariance once for the batch (by default
+        :func:`covariance_is_shared`; the same bits either way, which the tests check by
+        making that say False); True where it does not hold is refused
 
     ρ and β are given to the kernel in the filter's dtype, whatever the caller's."""
     if shared is None:
