@@ -22,6 +22,13 @@ from .forms import FilterOutput
 from .square_root_form import SquareRootForm
 
 
+#: the blocks last formed, per filter scaling and dtype: (Φ, its blocks).  Every filter of a
+#: pass (``rnstf`` and the detectors' ``kf`` and ``stf``) filters the same chunk, whose Φ is
+#: made once and never changed (:class:`~drinsgen.model.nominal.NominalChunk`), so the first
+#: forms them and the others reuse them.  Holding Φ keeps its identity from being reused.
+_LAST_BLOCKS: dict = {}
+
+
 def navigation_blocks(filt, phi_si: torch.Tensor):
     """The blocks of Φ_y that the compiled kernel uses, formed from Φ's blocks directly.
 
@@ -32,7 +39,9 @@ def navigation_blocks(filt, phi_si: torch.Tensor):
               | 0   A   G₁   G₂ |    G_i = D⁻¹ B_i D / √2
               | 0   0   I       |
 
-    exactly: A₊ = A and A₋ = 0, where T Φ Tᵀ would leave rounding in both.
+    exactly: A₊ = A and A₋ = 0, where T Φ Tᵀ would leave rounding in both.  Formed once for
+    each Φ tensor (the filters of a pass share them; :data:`_LAST_BLOCKS`): they are read,
+    never written.
 
     Parameters
     ----------
@@ -52,6 +61,17 @@ def navigation_blocks(filt, phi_si: torch.Tensor):
     instructions as arithmetic.  Raises if Φ lacks the structure (the joint model always
     has it; a Φ from elsewhere may not).
     """
+    key = (filt.d.cpu().numpy().tobytes(), filt.dtype)
+    last = _LAST_BLOCKS.get(key)
+    if last is not None and last[0] is phi_si:
+        return last[1]
+    blocks = _form_blocks(filt, phi_si)
+    _LAST_BLOCKS[key] = (phi_si, blocks)
+    return blocks
+
+
+def _form_blocks(filt, phi_si: torch.Tensor):
+    """:func:`navigation_blocks`, formed."""
     phi = phi_si.to(torch.float64).cpu().numpy()
     n = phi.shape[0]
     a, b1, b2 = phi[:, :9, :9], phi[:, :9, 9:15], phi[:, 15:24, 24:30]

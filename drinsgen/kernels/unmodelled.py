@@ -1,4 +1,5 @@
-"""Compiled CPU kernel of the unmodelled errors' per-step sums (:mod:`drinsgen.truth.unmodelled`).
+"""Compiled CPU kernels of the unmodelled errors (:mod:`drinsgen.truth.unmodelled`): the per-step
+sums, the flicker's components and the wave flexure's second-order filter.
 
 Per trajectory b, step k and sensor i (sensor order; triad t = i // 3, row r = i mod 3)::
 
@@ -13,6 +14,12 @@ summed in the order written, term by term as the eager reference
 (B, n) planes, so both give the same bits.  The eager planes cost ≈ 0.6 µs per
 trajectory-step (numpy, one thread, a dozen passes over (B, n) arrays); here each
 trajectory is one pass, in parallel threads.
+
+The two recursions, the flicker's components on their coarse grid and the wave flexure's
+second-order filter, do the operations of their references
+(:func:`~drinsgen.truth.unmodelled.flicker_steps_reference`: a Python loop over a chunk's
+coarse intervals on (B, 12, K) arrays; :func:`~drinsgen.truth.unmodelled.flexure_filter_reference`:
+``scipy.signal.lfilter``, whose import alone cost each command 0.75 s) in their order.
 """
 
 from __future__ import annotations
@@ -90,4 +97,56 @@ def attitude_errors(use_gimbal, angles, bias, resolution, m_uo, m_ui, r_o, nonor
                 out[b, k, r] = acc
 
 
-__all__ = ["sensor_errors", "attitude_errors"]
+@kernel(parallel=True, nogil=True)
+def flicker_steps(decay, scale, w, state, table):
+    """The flicker's Gauss-Markov components over m more coarse intervals, per trajectory b,
+    sensor i and component c::
+
+        x_c(j + 1) = a_c x_c(j) + σ_c √(1 − a_c²) w_c(j)          (in that order of operations)
+        table[b, i, j] = ((x_0(j) + x_1(j)) + …) + x_{K−1}(j)      (j = 0: the carried state)
+
+    decay (K,) a_c; scale (12, K) σ_c √(1 − a_c²); w (B, m, 12, K) standard normals; state
+    (B, 12, K) the components at the last interval, advanced in place to the m-th new one;
+    table (B, 12, m + 1) written."""
+    B, m, K = w.shape[0], w.shape[1], w.shape[3]
+    for b in prange(B):
+        for i in range(12):
+            acc = state[b, i, 0]
+            for c in range(1, K):
+                acc = acc + state[b, i, c]
+            table[b, i, 0] = acc
+            for j in range(m):
+                acc = 0.0
+                for c in range(K):
+                    x = decay[c] * state[b, i, c] + w[b, j, i, c] * scale[i, c]
+                    state[b, i, c] = x
+                    acc = x if c == 0 else acc + x
+                table[b, i, j + 1] = acc
+
+
+@kernel(parallel=True, nogil=True)
+def second_order_filter(b, a, x, z, y):
+    """y = the IIR filter b(q⁻¹) / a(q⁻¹) of x along its last axis, in the direct form II
+    transposed with the operations in the order of ``scipy.signal.lfilter`` (the reference,
+    the same bits)::
+
+        y(k)   = z_0 + b_0 x(k)
+        z_0   ← (z_1 + x(k) b_1) − y(k) a_1
+        z_1   ← x(k) b_2 − y(k) a_2
+
+    b, a (3,) with a_0 = 1; x, y (B, R, n); z (B, R, 2) the delays, advanced in place (the
+    ``zi`` / ``zf`` of lfilter)."""
+    B, R, n = x.shape[0], x.shape[1], x.shape[2]
+    for p in prange(B):
+        for r in range(R):
+            z0, z1 = z[p, r, 0], z[p, r, 1]
+            for k in range(n):
+                xk = x[p, r, k]
+                yk = z0 + b[0] * xk
+                z0 = (z1 + xk * b[1]) - yk * a[1]
+                z1 = xk * b[2] - yk * a[2]
+                y[p, r, k] = yk
+            z[p, r, 0], z[p, r, 1] = z0, z1
+
+
+__all__ = ["sensor_errors", "attitude_errors", "flicker_steps", "second_order_filter"]

@@ -17,8 +17,9 @@ from typing import Callable
 from .error_state import propagate_compiled, propagate_reference
 from .mechanisation import mechanise_compiled, mechanise_eager
 from .noise import compiled_normals, reference_normals
-from .unmodelled import (attitude_sums_compiled, attitude_sums_reference, sensor_sums_compiled,
-                         sensor_sums_reference)
+from .unmodelled import (attitude_sums_compiled, attitude_sums_reference, flexure_filter_compiled,
+                         flexure_filter_reference, flicker_steps_compiled, flicker_steps_reference,
+                         sensor_sums_compiled, sensor_sums_reference)
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,9 @@ class TruthSteps:
         (:func:`~drinsgen.truth.error_state.propagate_compiled`, …``_reference``).
     sensor_sums, attitude_sums : callable
         The unmodelled sources' per-step sums (:mod:`drinsgen.truth.unmodelled`).
+    flicker, flexure : callable
+        Their two recursions: the flicker's components on its coarse grid, the wave
+        flexure's second-order filter (:mod:`drinsgen.truth.unmodelled`).
     mechanise : callable
         The strapdown recursion (:func:`~drinsgen.truth.mechanisation.mechanise_compiled`,
         :func:`~drinsgen.truth.mechanisation.mechanise_eager`).
@@ -47,14 +51,18 @@ class TruthSteps:
     propagate: Callable
     sensor_sums: Callable
     attitude_sums: Callable
+    flicker: Callable
+    flexure: Callable
     mechanise: Callable
 
 
 #: the eager references
 REFERENCE = TruthSteps("torch", reference_normals, propagate_reference, sensor_sums_reference,
-                       attitude_sums_reference, mechanise_eager)
+                       attitude_sums_reference, flicker_steps_reference, flexure_filter_reference,
+                       mechanise_eager)
 #: the compiled kernels (CPU only)
 COMPILED = TruthSteps("compiled", compiled_normals, propagate_compiled, sensor_sums_compiled,
-                      attitude_sums_compiled, mechanise_compiled)
+                      attitude_sums_compiled, flicker_steps_compiled, flexure_filter_compiled,
+                      mechanise_compiled)
 
 __all__ = ["TruthSteps", "REFERENCE", "COMPILED"]

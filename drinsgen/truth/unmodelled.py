@@ -116,6 +116,8 @@ class UnmodelledErrors:
         self.flicker_sigma = np.stack([rl.flicker_components(f) for f in
                                        _per_sensor(src.gyro_flicker_dph * DPH, src.acc_flicker_ug * UG)])
         self.flicker_a = libm.exp(-rl.FLICKER_STEP_S / np.asarray(rl.FLICKER_TAUS_S))
+        #: (12, K) σ_c √(1 − a_c²): each component's drive per coarse interval
+        self.flicker_drive = self.flicker_sigma * np.sqrt(1.0 - self.flicker_a ** 2)
         self.flicker_per_coarse = int(round(rl.FLICKER_STEP_S / scenario.dt_s))
         # stationary start, then the carried state: the last coarse sample's components
         self.flicker_state = (self.flicker_sigma[None] * self.flicker_noise.next(1, 12 * N_FLICKER)
@@ -249,17 +251,13 @@ class UnmodelledErrors:
         k = np.rint(t_start_s.numpy() / self.s.dt_s).astype(np.int64)
         coarse = k // self.flicker_per_coarse
         last, old = int(coarse[-1]), self.flicker_last
-        table = [self.flicker_state.sum(-1)]  # (B, 12) per coarse interval old … last
-        if last > old:
-            m = last - old
-            w = self.flicker_noise.next(m, 12 * N_FLICKER).reshape(B, m, 12, N_FLICKER)
-            drive = w * (self.flicker_sigma * np.sqrt(1.0 - self.flicker_a ** 2))[None, None]
-            state = self.flicker_state
-            for j in range(m):  # m is n / 10 per chunk: a short loop
-                state = self.flicker_a * state + drive[:, j]
-                table.append(state.sum(-1))
-            self.flicker_state, self.flicker_last = state, last
-        return np.stack(table, -1), coarse - old
+        m = max(last - old, 0)
+        w = (self.flicker_noise.next(m, 12 * N_FLICKER).reshape(B, m, 12, N_FLICKER) if m
+             else np.empty((B, 0, 12, N_FLICKER)))
+        table = np.empty((B, 12, m + 1))  # per coarse interval old … last
+        self.steps.flicker(self.flicker_a, self.flicker_drive, w, self.flicker_state, table)
+        self.flicker_last = max(last, old)
+        return table, coarse - old
 
     def _fault_errors(self, t_start: np.ndarray, fault_noise: np.ndarray, u, out: np.ndarray):
         """Add the unmodelled fault kinds' errors to ``out`` (B, 12, n) (a view may do); ``u``
@@ -355,10 +353,7 @@ class UnmodelledErrors:
             a1, a2 = -a[1], -a[2]
             y1, y2 = self.flex_start[..., 0], self.flex_start[..., 1]  # β_{−1}, β_{−2}
             self.flex_zi = np.stack([a1 * y1 + a2 * y2, a2 * y1], -1)
-        from scipy.signal import lfilter  # here: scipy.signal takes 0.75 s to import, and
-
-        # every command (and the pipeline without flexure) would pay it at start-up
-        dyn, self.flex_zi = lfilter(b, a, x, axis=-1, zi=self.flex_zi)
+        dyn, self.flex_zi = self.steps.flexure(b, a, x, self.flex_zi)
         last = self.flex_start[..., 0] if self.flex_last is None else self.flex_last
         prev = np.concatenate([last[:, :, None], dyn[:, :, :-1]], 2) if any(self.s.lever_arm_m) else None
         self.flex_last = dyn[:, :, -1].copy()
@@ -536,6 +531,86 @@ def attitude_sums_reference(use_gimbal, angles, bias, resolution, m_uo, m_ui, r_
             plane += c_bn[None, :, r, c] * body[:, c]
 
 
+def flicker_steps_reference(decay, scale, w, state, table):
+    """The flicker's components over m more coarse intervals and their sum at each
+    (see :func:`drinsgen.kernels.unmodelled.flicker_steps`, its arguments): per interval
+    x ← a x + (σ √(1 − a²)) w on (B, 12, K) arrays, and the sum over the K components.
+
+    Parameters
+    ----------
+    decay : (K,) float64
+        a_c = e^{−Δ/τ_c}.
+    scale : (12, K) float64
+        σ_c √(1 − a_c²) per sensor.
+    w : (B, m, 12, K) float64
+        Standard normals, one per interval and component.
+    state : (B, 12, K) float64
+        The components at the last interval; advanced in place to the m-th new one.
+    table : (B, 12, m + 1) float64
+        Written: the sum of the components at the last interval, then at each new one.
+    """
+    drive = w * scale[None, None]
+    table[..., 0] = state.sum(-1)
+    for j in range(w.shape[1]):  # m is n / 10 per chunk: a short loop
+        state[...] = decay * state + drive[:, j]
+        table[..., j + 1] = state.sum(-1)
+
+
+def flexure_filter_reference(b, a, x, zi):
+    """The wave flexure's AR(2) filter along the last axis: ``scipy.signal.lfilter``.
+
+    Parameters
+    ----------
+    b : (1,) float64
+        The drive's gain.
+    a : (3,) float64
+        [1, −a₁, −a₂].
+    x : (B, 3, n) float64
+        Standard normals.
+    zi : (B, 3, 2) float64
+        The filter's delays at the start (lfilter's ``zi``).
+
+    Returns
+    -------
+    y : (B, 3, n) float64
+        The filtered sequence.
+    zf : (B, 3, 2) float64
+        The delays at the end.
+    """
+    from scipy.signal import lfilter  # here: scipy.signal takes 0.75 s to import
+    return lfilter(b, a, x, axis=-1, zi=zi)
+
+
+def flicker_steps_compiled(*args):
+    """:func:`flicker_steps_reference` by the kernel :func:`drinsgen.kernels.unmodelled.flicker_steps`.
+
+    Parameters
+    ----------
+    *args
+        The 5 arguments of :func:`flicker_steps_reference`, in its order (``state`` and
+        ``table`` written).
+    """
+    from ..kernels import unmodelled as kernel
+    kernel.flicker_steps(*args)
+
+
+def flexure_filter_compiled(b, a, x, zi):
+    """:func:`flexure_filter_reference` by the kernel
+    :func:`drinsgen.kernels.unmodelled.second_order_filter` (the same bits).
+
+    Parameters and returns as :func:`flexure_filter_reference`.
+    """
+    from ..kernels import unmodelled as kernel
+    if len(a) != 3 or a[0] != 1.0 or len(b) > 3:
+        raise ValueError(f"flexure filter: a = {list(a)}, b = {list(b)}; allowed: a = [1, a₁, a₂], "
+                         "b of at most 3 terms")
+    b3 = np.zeros(3)
+    b3[:len(b)] = b
+    y, zf = np.empty_like(x), np.array(zi, dtype=np.float64)
+    kernel.second_order_filter(b3, np.asarray(a, dtype=np.float64), np.ascontiguousarray(x), zf, y)
+    return y, zf
+
+
 def sensor_sums_compiled(*args):
     """:func:`sensor_sums_reference` by the kernel :func:`drinsgen.kernels.unmodelled.sensor_errors`.
 
@@ -561,4 +636,5 @@ def attitude_sums_compiled(*args):
 
 
 __all__ = ["UnmodelledErrors", "any_unmodelled", "sensor_sums_reference", "attitude_sums_reference",
-           "sensor_sums_compiled", "attitude_sums_compiled"]
+           "flicker_steps_reference", "flexure_filter_reference", "sensor_sums_compiled",
+           "attitude_sums_compiled", "flicker_steps_compiled", "flexure_filter_compiled"]

@@ -88,6 +88,23 @@ def test_compiled_blocks_are_the_transition_in_the_y_basis():
     assert tuple(map(tuple, np.diff(ptr.astype(int), axis=1))) == PAPER_PATTERN
 
 
+def test_the_filters_of_a_pass_share_the_blocks_of_one_transition():
+    """rnstf, kf and stf filter the same chunk: its blocks are formed once for its Φ, and
+    again for another Φ tensor, even one with the same numbers (a new chunk), or for a
+    filter in another dtype."""
+    rc = run_config("duration_h=0.1", "faults=none")
+    chunk = next(iter(NominalModel(rc.scenario).chunks()))
+    _, rnstf = make(rc, 2, "compiled", variant="rnstf")
+    _, kf = make(rc, 2, "compiled", variant="kf")
+    _, single = make(rc, 2, "compiled", dtype=torch.float32, variant="kf")
+    blocks = navigation_blocks(rnstf, chunk.phi)
+    assert navigation_blocks(kf, chunk.phi) is blocks
+    assert navigation_blocks(single, chunk.phi)[0].dtype == np.float32
+    again = navigation_blocks(kf, chunk.phi.clone())
+    assert again is not blocks
+    assert all(np.array_equal(x, y) for x, y in zip(again, blocks))
+
+
 def test_compiled_filter_refuses_a_transition_without_the_joint_structure():
     rc = run_config("duration_h=0.1", "faults=none")
     chunk = next(iter(NominalModel(rc.scenario).chunks()))

@@ -346,6 +346,35 @@ def test_compiled_sums_equal_the_reference_bit_for_bit():
         assert np.array_equal(o[0], o[1])
 
 
+def test_compiled_recursions_equal_their_references_bit_for_bit():
+    """The flicker's components and the wave flexure's filter, kernel against reference on
+    inputs spanning decades, over calls that carry their state (none, one or many steps)."""
+    from drinsgen.model.realism import FLICKER_TAUS_S, flexure_ar2
+    from drinsgen.truth.unmodelled import (flexure_filter_compiled, flexure_filter_reference,
+                                           flicker_steps_compiled, flicker_steps_reference)
+    rng = np.random.default_rng(5)
+    decay = np.exp(-FLICKER_STEP_S / np.asarray(FLICKER_TAUS_S))
+    scale = rng.uniform(0.1, 10.0, (12, len(decay))) * 10.0 ** rng.integers(-9, -3, (12, 1))
+    start = rng.standard_normal((9, 12, len(decay))) * scale
+    states = [start.copy(), start.copy()]
+    for m in (30, 0, 17):
+        w = rng.standard_normal((9, m, 12, len(decay)))
+        tables = [np.full((9, 12, m + 1), np.nan) for _ in states]
+        flicker_steps_reference(decay, scale, w, states[0], tables[0])
+        flicker_steps_compiled(decay, scale, w, states[1], tables[1])
+        assert np.array_equal(tables[0], tables[1]) and np.array_equal(states[0], states[1])
+    assert (states[0] != start).all()  # advanced in place
+    a1, a2, c = flexure_ar2(2.0 * ARCSEC, 8.0, 0.1, 1.0)
+    b, a = np.array([c]), np.array([1.0, -a1, -a2])
+    zi = [rng.standard_normal((5, 3, 2)) * 1e-5] * 2
+    for n in (300, 1, 77):
+        x = rng.standard_normal((5, 3, n))
+        (y0, z0), (y1, z1) = flexure_filter_reference(b, a, x, zi[0]), flexure_filter_compiled(b, a, x, zi[1])
+        assert np.array_equal(y0, y1) and np.array_equal(z0, z1)
+        assert np.abs(y0).max() > 0
+        zi = [z0, z1]
+
+
 @pytest.mark.slow
 def test_both_fidelities_take_the_unmodelled_errors_alike():
     """What the sources change in z (sources on minus off, same seeds) through the strapdown
