@@ -13,13 +13,26 @@ observed at t_{k+1}.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass, replace
 
 import torch
 
 from . import error_model
 from .batched import matmul
+from .faults import FaultScenario
 from .scenario import Scenario, system_mounting
+
+#: a run's first steps are formed three times: by the unseen-sum check (its first 2 h), by
+#: Λ's calibration (``filter.calibration_h``, 3 h by default) and by the run itself; the
+#: chunks that start within this horizon are kept (their varying blocks only, 0.45 MB per
+#: 300-step chunk) for another nominal model of the same motion
+KEPT_HORIZON_S = 3 * 3600.0
+#: the most chunks kept (a chunk of 300 steps: 3 h is 36)
+KEPT_CHUNKS = 64
+_KEPT: OrderedDict = OrderedDict()
+_KEPT_LOCK = threading.Lock()  # threads of one process may form chunks at once
 
 
 @dataclass
@@ -46,6 +59,12 @@ class NominalModel:
         self.s = scenario
         self.device = torch.device(device)
         self.mount = [system_mounting(scenario, k) for k in (0, 1)]
+        # Φ_k depends on neither the run's length nor its faults: the key of the chunks kept
+        self._key = (replace(scenario, duration_s=0.0, faults=FaultScenario()), str(self.device))
+        try:
+            hash(self._key)
+        except TypeError:  # a scenario built by hand with a list in it: nothing kept
+            self._key = None
         #: (9,) float64 σ of the observation noise in SI, the square root of R's diagonal:
         #: the navigation computer's knowledge of its own observation (the truth draws its
         #: noise with the same σ)
@@ -86,8 +105,26 @@ class NominalModel:
         Returns
         -------
         NominalChunk: sample times t_{k0+1} … t_{k0+n} (n,) (s) and transition matrices
-        Φ_k (n, 30, 30), float64 SI.
+        Φ_k (n, 30, 30), float64 SI, new tensors at every call.
         """
+        keep = self._key is not None and k0 * self.s.dt_s < KEPT_HORIZON_S
+        if keep:
+            with _KEPT_LOCK:
+                blocks = _KEPT.get((self._key, k0, n))
+            if blocks is not None:
+                return NominalChunk(k0, blocks[0].clone(), _joint(*blocks[1:]))
+        chunk = self._form(k0, n)
+        if keep:
+            blocks = _blocks(chunk.phi)
+            if blocks is not None:
+                with _KEPT_LOCK:
+                    _KEPT[(self._key, k0, n)] = (chunk.t_s.clone(), *blocks)
+                    while len(_KEPT) > KEPT_CHUNKS:
+                        _KEPT.popitem(last=False)
+        return chunk
+
+    def _form(self, k0: int, n: int) -> NominalChunk:
+        """:meth:`chunk`, formed."""
         s, dev = self.s, self.device
         dt = s.dt_s
         k = torch.arange(k0, k0 + n, dtype=torch.float64, device=dev)
@@ -127,6 +164,26 @@ class NominalModel:
             n = min(steps, self.s.n_steps - k0)
             yield self.chunk(k0, n)
             k0 += n
+
+
+def _blocks(phi: torch.Tensor):
+    """(A, B₁, B₂) of Φ = blkdiag([[A, B₁], [0, I]], [[A, B₂], [0, I]]) (the joint model's
+    structure: one navigation block for both systems, constant biases), or None if Φ has
+    another."""
+    a, b1, b2 = phi[:, :9, :9], phi[:, :9, 9:15], phi[:, 15:24, 24:30]
+    back = _joint(a, b1, b2)
+    same = back.dtype == torch.float64 and torch.equal(back.view(torch.int64), phi.view(torch.int64))
+    return (a.clone(), b1.clone(), b2.clone()) if same else None  # bit for bit: −0 is not 0
+
+
+def _joint(a: torch.Tensor, b1: torch.Tensor, b2: torch.Tensor) -> torch.Tensor:
+    """Φ (n, 30, 30) from its blocks (:func:`_blocks`)."""
+    phi = torch.zeros(a.shape[0], 30, 30, dtype=a.dtype, device=a.device)
+    eye = torch.eye(6, dtype=a.dtype, device=a.device)
+    phi[:, :9, :9] = phi[:, 15:24, 15:24] = a
+    phi[:, :9, 9:15], phi[:, 15:24, 24:30] = b1, b2
+    phi[:, 9:15, 9:15] = phi[:, 24:, 24:] = eye
+    return phi
 
 
 __all__ = ["NominalChunk", "NominalModel"]
