@@ -54,8 +54,11 @@ class Chi2Detector:
         self.w = meta.steps_per_sample if meta.sample_is_mean else 1
         self.N = max(1, int(round(s.window_s / meta.dt_s)))
         alpha = s.false_alarm_per_h * s.window_s / 3600.0
-        from scipy.stats import chi2  # here: the commands need not import scipy to start
-        self.critical = float(chi2.isf(alpha, self.m * self.N * self.w))
+        # χ²'s upper quantile, chdtri(k, α) = F⁻¹_{χ²_k}(1 − α): what scipy.stats.chi2.isf
+        # returns, without the 0.6 s import of scipy.stats; here, so that the commands need
+        # not import scipy to start
+        from scipy.special import chdtri
+        self.critical = float(chdtri(self.m * self.N * self.w, alpha))
         self.hist = torch.zeros(meta.n_trajectories, self.N - 1, dtype=torch.float64)
         lag = max(1, int(round(s.isolation_lag_s / meta.dt_s)))
         self.statistic_lag = LagBuffer(lag)

@@ -455,11 +455,11 @@ def chi2_threshold(false_alarm_per_h: float, dt_s: float, n_hypotheses: int) -> 
     -------
     float: h = F⁻¹_{χ²₁}(1 − α), α = false_alarm_per_h · dt_s / 3600 / n_hypotheses.
     """
-    from scipy.stats import chi2
+    from scipy.special import chdtri  # scipy.stats.chi2.isf's function, without its 0.6 s import
     alpha = false_alarm_per_h * dt_s / 3600.0 / n_hypotheses
     if not 0 < alpha < 1:
         raise ValueError(f"false_alarm_per_h: {false_alarm_per_h}; allowed: > 0 and < 3600 / dt_s")
-    return float(chi2.isf(alpha, 1))
+    return float(chdtri(1, alpha))
 
 
 __all__ = ["GlrOutput", "JumpGlr", "KalmanGains", "GlrSteps", "REFERENCE", "COMPILED",

@@ -138,10 +138,11 @@ def test_chi2_exceeds_its_threshold_with_probability_alpha_on_consistent_innovat
     assert (s[:, 120:][:, (np.arange(T - 120) + 1) % 20 != 0] == 0).all()  # decided there only
     alpha = 36.0 * 20.0 / 3600.0
     assert abs((ends > 1).mean() - alpha) < 4 * np.sqrt(alpha * (1 - alpha) / ends.size)
-    # the threshold is the χ²(9N) quantile at α
+    # the threshold is the χ²(9N) quantile at α, scipy.stats' to the bit (the datasets
+    # record it)
     det = Chi2Detector(settings)
     det.reset(DetectorMeta(1, 1.0, SIGMA0))
-    assert det.critical == pytest.approx(chi2_dist.isf(alpha, 9 * 20))
+    assert det.critical == chi2_dist.isf(alpha, 9 * 20)
 
 
 def test_chi2_on_interval_means_keeps_its_nominal_rate():

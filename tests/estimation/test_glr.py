@@ -202,6 +202,17 @@ def test_bad_input_is_refused():
         chi2_threshold(0.0, 1.0, 10)
 
 
+@pytest.mark.parametrize("rate, hypotheses", [(0.01, 750), (36.0, 40), (1.0, 12 * 64)])
+def test_the_threshold_is_the_chi_square_quantile_of_the_union_bound(rate, hypotheses):
+    """h = F⁻¹_{χ²₁}(1 − α) at α = rate · dt / 3600 / hypotheses: scipy.stats' to the bit (the
+    datasets record it), and P(χ²₁ > h) = α."""
+    from scipy.stats import chi2
+    alpha = rate * DT / 3600.0 / hypotheses
+    h = chi2_threshold(rate, DT, hypotheses)
+    assert h == chi2.isf(alpha, 1)
+    assert chi2.sf(h, 1) == pytest.approx(alpha, rel=1e-9)
+
+
 def test_kalman_gains_are_the_kf_filters_own():
     """The 30-state gain recursion against the kf filter itself (eager reference, float64):
     the same P after a chunk, and the innovations it whitens with L_k give the filter's own
