@@ -16,10 +16,13 @@ per-step noise from the counter-based ``"unmodelled_noise"`` stream (7 channels:
 held epoch, outlier, outlier component, fault noise), the flicker noise from the
 ``"flicker"`` stream on its 10 s grid, and the on/off schedules of intermittent faults and
 spikes from ``"fault_schedule"``.  Nothing depends on the batch or the chunk length.
-Everything is float64 on the CPU; the per-step sums run in :mod:`drinsgen.kernels.unmodelled`
-(:func:`sensor_sums_compiled`, :func:`attitude_sums_compiled`) or as the numpy planes here
-(:func:`sensor_sums_reference`, :func:`attitude_sums_reference`: the references, the same
-bits), as the run's :class:`~drinsgen.truth.steps.TruthSteps` say.
+Everything is float64 on the CPU; the per-step sums and the two recursions (the flicker's
+components on its coarse grid, the wave flexure's second-order filter) run in
+:mod:`drinsgen.kernels.unmodelled` (:func:`sensor_sums_compiled`, :func:`attitude_sums_compiled`,
+:func:`flicker_steps_compiled`, :func:`flexure_filter_compiled`) or as the numpy code here
+(:func:`sensor_sums_reference`, :func:`attitude_sums_reference`, :func:`flicker_steps_reference`,
+:func:`flexure_filter_reference`: the references, the same bits), as the run's
+:class:`~drinsgen.truth.steps.TruthSteps` say.
 """
 
 from __future__ import annotations
