@@ -25,9 +25,9 @@ from .faults import FaultScenario
 from .scenario import Scenario, system_mounting
 
 #: a run's first steps are formed three times: by the unseen-sum check (its first 2 h), by
-#: Λ's calibration (``filter.calibration_h``, 3 h by default) and by the run itself; the
-#: chunks that start within this horizon are kept (their varying blocks only, 0.45 MB per
-#: 300-step chunk) for another nominal model of the same motion
+#: Λ's calibration (``filter.calibration_h``, 3 h by default) and by the run itself; for the
+#: chunks that start within this horizon, what Φ is formed from (A and the two step-mean
+#: C_s^n, 0.24 MB per 300-step chunk) is kept for another nominal model of the same motion
 KEPT_HORIZON_S = 3 * 3600.0
 #: the most chunks kept (a chunk of 300 steps: 3 h is 36)
 KEPT_CHUNKS = 64
@@ -107,24 +107,29 @@ class NominalModel:
         NominalChunk: sample times t_{k0+1} … t_{k0+n} (n,) (s) and transition matrices
         Φ_k (n, 30, 30), float64 SI, new tensors at every call.
         """
+        key = (self._key, k0, n)
         keep = self._key is not None and k0 * self.s.dt_s < KEPT_HORIZON_S
+        inputs = None
         if keep:
             with _KEPT_LOCK:
-                blocks = _KEPT.get((self._key, k0, n))
-            if blocks is not None:
-                return NominalChunk(k0, blocks[0].clone(), _joint(*blocks[1:]))
-        chunk = self._form(k0, n)
-        if keep:
-            blocks = _blocks(chunk.phi)
-            if blocks is not None:
+                inputs = _KEPT.get(key)
+        if inputs is None:
+            inputs = self._step_inputs(k0, n)
+            if keep:
                 with _KEPT_LOCK:
-                    _KEPT[(self._key, k0, n)] = (chunk.t_s.clone(), *blocks)
+                    _KEPT[key] = inputs
                     while len(_KEPT) > KEPT_CHUNKS:
                         _KEPT.popitem(last=False)
-        return chunk
+        t_s, a, c_mean = inputs
+        dt = self.s.dt_s
+        phi = error_model.joint_transition(error_model.system_transition(a, c_mean[0], dt),
+                                           error_model.system_transition(a, c_mean[1], dt))
+        return NominalChunk(k0, t_s.clone(), phi)
 
-    def _form(self, k0: int, n: int) -> NominalChunk:
-        """:meth:`chunk`, formed."""
+    def _step_inputs(self, k0: int, n: int):
+        """What Φ_k of steps k0 … k0 + n − 1 is formed from: the sample times t_{k0+1} …
+        t_{k0+n} (n,), the navigation matrix A (n, 9, 9) at each step's middle and each
+        system's step-mean C_s^n (2, n, 3, 3), from the ship's motion (the costly part)."""
         s, dev = self.s, self.device
         dt = s.dt_s
         k = torch.arange(k0, k0 + n, dtype=torch.float64, device=dev)
@@ -133,13 +138,11 @@ class NominalModel:
         frac = (torch.arange(s.substeps, dtype=torch.float64, device=dev) + 0.5) / s.substeps
         t_sub = (t_start.unsqueeze(1) + frac.unsqueeze(0) * dt).reshape(-1)
         nav_sub = s.motion.sample(t_sub)
-        c_mean = [self.imu_to_nav(t_sub, a, nav_sub).reshape(n, s.substeps, 3, 3).mean(1)
-                  for a in (0, 1)]
+        c_mean = torch.stack([self.imu_to_nav(t_sub, a, nav_sub).reshape(n, s.substeps, 3, 3).mean(1)
+                              for a in (0, 1)])
         nav_mid = s.motion.sample(t_start + 0.5 * dt)
         a = error_model.navigation_matrix(nav_mid, s.vertical_damping_period_s)
-        phi = error_model.joint_transition(error_model.system_transition(a, c_mean[0], dt),
-                                           error_model.system_transition(a, c_mean[1], dt))
-        return NominalChunk(k0, t_start + dt, phi)
+        return t_start + dt, a, c_mean
 
     def chunks(self, max_steps: int | None = None, multiple_of: int = 1):
         """The chunks of the run, of ``chunk_steps`` steps (or ``max_steps`` if fewer).
@@ -164,26 +167,6 @@ class NominalModel:
             n = min(steps, self.s.n_steps - k0)
             yield self.chunk(k0, n)
             k0 += n
-
-
-def _blocks(phi: torch.Tensor):
-    """(A, B₁, B₂) of Φ = blkdiag([[A, B₁], [0, I]], [[A, B₂], [0, I]]) (the joint model's
-    structure: one navigation block for both systems, constant biases), or None if Φ has
-    another."""
-    a, b1, b2 = phi[:, :9, :9], phi[:, :9, 9:15], phi[:, 15:24, 24:30]
-    back = _joint(a, b1, b2)
-    same = back.dtype == torch.float64 and torch.equal(back.view(torch.int64), phi.view(torch.int64))
-    return (a.clone(), b1.clone(), b2.clone()) if same else None  # bit for bit: −0 is not 0
-
-
-def _joint(a: torch.Tensor, b1: torch.Tensor, b2: torch.Tensor) -> torch.Tensor:
-    """Φ (n, 30, 30) from its blocks (:func:`_blocks`)."""
-    phi = torch.zeros(a.shape[0], 30, 30, dtype=a.dtype, device=a.device)
-    eye = torch.eye(6, dtype=a.dtype, device=a.device)
-    phi[:, :9, :9] = phi[:, 15:24, 15:24] = a
-    phi[:, :9, 9:15], phi[:, 15:24, 24:30] = b1, b2
-    phi[:, 9:15, 9:15] = phi[:, 24:, 24:] = eye
-    return phi
 
 
 __all__ = ["NominalChunk", "NominalModel"]

@@ -16,8 +16,9 @@ def _bits(t):
 
 def test_a_model_of_the_same_motion_reads_the_kept_chunks_with_the_same_bits():
     """Λ's calibration and the unseen-sum check make their own models (shorter, fault-free):
-    their chunks are the run's, bit for bit (−0 included), new tensors at every call; a chunk
-    that starts beyond the horizon, or a model of another motion, is formed again."""
+    their chunks are the run's, bit for bit (−0 included), new tensors at every call, and the
+    bits of a chunk formed anew; a chunk that starts beyond the horizon, or a model of
+    another motion, is formed again."""
     sc = run_config("benchmark=realistic", "split=val", "size=mini").scenario
     nominal._KEPT.clear()
     run = NominalModel(sc)
@@ -30,21 +31,14 @@ def test_a_model_of_the_same_motion_reads_the_kept_chunks_with_the_same_bits():
     assert again.phi is not first.phi
     again.phi.zero_()  # a caller's tensor is its own
     assert torch.equal(_bits(calibration.chunk(0, 300).phi), _bits(first.phi))
-    assert torch.equal(_bits(NominalModel(sc)._form(0, 300).phi), _bits(first.phi))
+    kept = dict(nominal._KEPT)
+    nominal._KEPT.clear()
+    assert torch.equal(_bits(NominalModel(sc).chunk(0, 300).phi), _bits(first.phi))  # formed again
+    nominal._KEPT.clear()
+    nominal._KEPT.update(kept)
     calibration.chunk(int(KEPT_HORIZON_S), 300)
     assert len(nominal._KEPT) == 1  # beyond the horizon: not kept
     assert torch.equal(_bits(calibration.chunk(int(KEPT_HORIZON_S), 300).phi), _bits(late.phi))
     moored = NominalModel(run_config("benchmark=paper", "split=val", "size=mini").scenario)
     assert not torch.equal(moored.chunk(0, 300).phi, first.phi)
     assert len(nominal._KEPT) == 2
-
-
-def test_a_transition_without_the_joint_structure_is_not_kept():
-    phi = NominalModel(run_config("duration_h=0.1", "faults=none").scenario)._form(0, 10).phi
-    assert nominal._blocks(phi) is not None
-    signed = phi.clone()
-    signed[:, 20, 3] = -0.0  # equal to 0, not the same bits
-    assert nominal._blocks(signed) is None
-    coupled = phi.clone()
-    coupled[:, 0, 15] = 1e-9
-    assert nominal._blocks(coupled) is None
