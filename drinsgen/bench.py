@@ -30,6 +30,10 @@ timed N times there and the least time kept (a neighbour only ever adds time), a
 ``--baselines`` instead runs the headline comparison: the pipeline, torch-kf and
 filterpy, float64, alternating twice, with the pipeline's ratio to each.
 
+``--floor`` instead times the ``realistic`` tier's filters and truth alone in its own
+configuration and adds them up for its full split: what its command cannot go below
+without making those stages faster.
+
 ``--tiers`` instead runs the command users run, ``drinsgen benchmark=TIER split=val
 size=mini`` (``size=full`` too with ``--full``), for the three tiers, calibration and
 everything included, from a warm kernel cache; with ``--busy`` every run is repeated beside
@@ -78,9 +82,14 @@ FLOPS_PER_STEP = step_flops()
 #: benchmark variants (``KIND@VARIANT``): the unmodelled error sources on, with the paper's
 #: faults (``marine``) or with the sweep of fault kinds (``realistic``); the filter's
 #: covariance carried as P (``covariance``) or as its square-root factor (``square_root``);
-#: the cruising ship's motion (``cruise``: a rhumb line with sway, for the strapdown truth)
+#: the cruising ship's motion (``cruise``: a rhumb line with sway, for the strapdown truth);
+#: the ``realistic`` tier's own sources, faults and motion, with each filter variant of its
+#: pass (``realistic_tier``: rnstf, ``realistic_tier_stf``, ``realistic_tier_kf``; ``--floor``)
 VARIANTS = {"marine": ("realism=marine", "faults=paper_mc"),
             "realistic": ("realism=marine", "faults=sweep"),
+            "realistic_tier": ("realism=marine", "faults=sweep", "trajectory=cruise"),
+            "realistic_tier_stf": ("realism=marine", "faults=sweep", "trajectory=cruise", "filter.variant=stf"),
+            "realistic_tier_kf": ("realism=marine", "faults=sweep", "trajectory=cruise", "filter.variant=kf"),
             "covariance": ("realism=none", "faults=paper_mc", "filter.form=covariance"),
             "square_root": ("realism=none", "faults=paper_mc", "filter.form=square_root"),
             "cruise": ("realism=none", "faults=paper_mc", "trajectory=cruise")}
@@ -311,6 +320,10 @@ def main(argv=None):
     ap.add_argument("--tiers", action="store_true",
                     help="only the commands drinsgen benchmark=TIER split=val size=mini (and "
                          "size=full with --full) for the three tiers, twice, from warm kernels")
+    ap.add_argument("--floor", action="store_true",
+                    help="only the realistic tier's stages alone (the three filters of its pass and "
+                         "its truth, B = 160, 6 h of its configuration), alternating twice, scaled "
+                         "to its full split and added up")
     ap.add_argument("--busy", action="store_true",
                     help="with --tiers: each run also beside a busy loop holding one core, "
                          "alternately")
@@ -334,6 +347,8 @@ def main(argv=None):
         return tier_costs(a)
     if a.baselines:
         return baseline_costs(a)
+    if a.floor:
+        return floor_costs(a)
     if a.detectors:
         return detector_costs(a)
     if a.realism:
@@ -531,6 +546,42 @@ def tier_costs(a) -> int:
     return _written(a.json, out)
 
 
+#: the ``realistic`` tier's stages that ``--floor`` times alone: (name, worker kind)
+TIER_STAGES = (("rnstf filter", "filter@realistic_tier"), ("stf filter", "filter@realistic_tier_stf"),
+               ("kf filter", "filter@realistic_tier_kf"), ("truth", "truth@realistic_tier"))
+#: the ``realistic`` tier's full split: 160 trajectories × 72 h at its 1 s filter step
+TIER_FULL_STEPS = 160 * 72 * 3600
+
+
+def floor_costs(a) -> int:
+    """The ``realistic`` tier's stages alone (:data:`TIER_STAGES`: each filter its pass runs
+    and its truth, as the pipeline runs them) at the tier's batch, B = 160, over 6 h of its
+    configuration, each in a fresh subprocess, alternating twice; each time scaled to the
+    tier's full split (:data:`TIER_FULL_STEPS` trajectory-steps at the stage's rate) and the
+    four added up.  That sum is the time of ``drinsgen benchmark=realistic split=val
+    size=full`` on two cores before its nominal model, diagnosers, detectors and writes: a
+    target below it needs these stages faster, not the rest."""
+    B, duration_s = 160, 6 * 3600.0
+    out = {"B": B, "duration_s": duration_s, "split_trajectory_steps": TIER_FULL_STEPS,
+           "runs": [], "sums_s": []}
+    for repeat in range(2):
+        total = 0.0
+        for name, kind in TIER_STAGES:
+            r = _spawn(kind, B, "float64", duration_s)
+            out["runs"].append({"repeat": repeat, "stage": name, "kind": kind, **r})
+            if "error" in r:
+                print(f"{name} failed: {r['error']}")
+                total = float("nan")
+                continue
+            split_s = TIER_FULL_STEPS / r["rate"]
+            total += split_s
+            print(f"run {repeat + 1}: {name} {r['rate']:.0f} traj-steps/s, {split_s:.1f} s for "
+                  f"realistic val full")
+        out["sums_s"].append(total)
+        print(f"run {repeat + 1}: the four stages alone, {total:.1f} s for realistic val full")
+    return _written(a.json, out)
+
+
 def baseline_costs(a) -> int:
     """The pipeline against the filters a user would otherwise pick, torch-kf (batched, the
     same B) and filterpy (one trajectory at a time), float64, alternating twice in one
@@ -575,7 +626,7 @@ def detector_costs(a) -> int:
 
 __all__ = ["PAPER_PATTERN", "step_flops", "FLOPS_PER_STEP", "VARIANTS", "REALISM_VARIANTS",
            "worker", "gemm_gflops", "WORKER_OPTIONS", "main", "realism_costs", "form_costs",
-           "baseline_costs", "detector_costs"]
+           "baseline_costs", "detector_costs", "floor_costs", "TIER_STAGES", "TIER_FULL_STEPS"]
 
 
 if __name__ == "__main__":

@@ -46,3 +46,50 @@ def test_bad_options_are_refused_before_any_work(capsys):
     with pytest.raises(SystemExit):
         bench.main(["--forms", "--repeats", "0"])
     assert "--repeats must be >= 1 (got 0)" in capsys.readouterr().err
+
+
+def test_the_floor_adds_the_tier_stages_scaled_to_its_full_split(tmp_path, monkeypatch, capsys):
+    """``--floor`` runs each stage of the realistic tier in its own configuration and adds
+    their times for its full split: a stage at r trajectory-steps/s takes 160·72·3600 / r s."""
+    rates = {"filter@realistic_tier": 1.0e6, "filter@realistic_tier_stf": 1.2e6,
+             "filter@realistic_tier_kf": 4.0e6, "truth@realistic_tier": 1.6e6}
+    asked = []
+
+    def spawn(kind, B, dtype, duration_s):
+        asked.append((kind, B, dtype, duration_s))
+        return {"rate": rates[kind]}
+    monkeypatch.setattr(bench, "_spawn", spawn)
+    out = tmp_path / "floor.json"
+    assert bench.main(["--floor", "--json", str(out)]) == 0
+    assert sorted(set(asked)) == sorted((k, 160, "float64", 21600.0) for k in rates)
+    assert len(asked) == 8  # every stage twice
+    r = json.loads(out.read_text())
+    steps = 160 * 259200
+    assert r["sums_s"] == pytest.approx([sum(steps / v for v in rates.values())] * 2)
+    assert "the four stages alone, 112.3 s" in capsys.readouterr().out
+    # each variant is the tier's configuration with one filter variant of its pass
+    tier = bench.VARIANTS["realistic_tier"]
+    assert bench.VARIANTS["realistic_tier_stf"] == tier + ("filter.variant=stf",)
+    assert bench.VARIANTS["realistic_tier_kf"] == tier + ("filter.variant=kf",)
+
+
+def test_the_floor_times_the_realistic_tier_in_its_own_configuration(tmp_path):
+    """The stages ``--floor`` times run the tier's own motion, error sources, sensors,
+    rotation, observations and filter; what differs is the run's length, seed, fault onsets,
+    Λ (ones: the same arithmetic), detectors, storage and the split's name, none of which a
+    stage alone uses."""
+    from hydra import compose, initialize_config_dir
+
+    from drinsgen.conf import CONFIG_DIR
+    from drinsgen.config import build_run_config
+    stage = bench._config(160, "float64", 21600.0, str(tmp_path / "b"), (), "realistic_tier").resolved
+    with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
+        tier = build_run_config(compose("config", overrides=[
+            "benchmark=realistic", "split=val", "size=full", f"output_dir={tmp_path / 't'}"])).resolved
+    differ = {k for k in tier if stage.get(k) != tier[k]}
+    assert differ <= {"benchmark", "duration_h", "seed", "faults", "filter", "detectors", "store", "progress",
+                      "output_dir", "dataset_name"}
+    assert {"realism", "trajectory", "imu", "rotation", "observation"} <= set(tier) - differ
+    assert stage["n_trajectories"] == tier["n_trajectories"] == 160
+    for section, allowed in (("faults", {"onset_window_h"}), ("filter", {"normalisation"})):
+        assert {k for k in tier[section] if stage[section][k] != tier[section][k]} <= allowed
