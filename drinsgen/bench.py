@@ -31,8 +31,8 @@ timed N times there and the least time kept (a neighbour only ever adds time), a
 filterpy, float64, alternating twice, with the pipeline's ratio to each.
 
 ``--floor`` instead times the ``realistic`` tier's filters and truth alone in its own
-configuration and adds them up for its full split: what its command cannot go below
-without making those stages faster.
+configuration and adds them up for its full split: the part of its command that only
+faster stages can shorten.
 
 ``--tiers`` instead runs the command users run, ``drinsgen benchmark=TIER split=val
 size=mini`` (``size=full`` too with ``--full``), for the three tiers, calibration and
@@ -322,7 +322,7 @@ def main(argv=None):
                          "size=full with --full) for the three tiers, twice, from warm kernels")
     ap.add_argument("--floor", action="store_true",
                     help="only the realistic tier's stages alone (the three filters of its pass and "
-                         "its truth, B = 160, 6 h of its configuration), alternating twice, scaled "
+                         "its truth, B = 160, 6 h of its configuration), in turn, twice, scaled "
                          "to its full split and added up")
     ap.add_argument("--busy", action="store_true",
                     help="with --tiers: each run also beside a busy loop holding one core, "
@@ -556,19 +556,21 @@ TIER_FULL_STEPS = 160 * 72 * 3600
 def floor_costs(a) -> int:
     """The ``realistic`` tier's stages alone (:data:`TIER_STAGES`: each filter its pass runs
     and its truth, as the pipeline runs them) at the tier's batch, B = 160, over 6 h of its
-    configuration, each in a fresh subprocess, alternating twice; each time scaled to the
-    tier's full split (:data:`TIER_FULL_STEPS` trajectory-steps at the stage's rate) and the
-    four added up.  That sum is the time of ``drinsgen benchmark=realistic split=val
-    size=full`` on two cores before its nominal model, diagnosers, detectors and writes: a
-    target below it needs these stages faster, not the rest."""
+    configuration, each in a fresh subprocess, the four in turn, twice; each time scaled to
+    the tier's full split (:data:`TIER_FULL_STEPS` trajectory-steps at the stage's rate) and
+    the four added up.  That sum is the time of ``drinsgen benchmark=realistic split=val
+    size=full`` on the machine's cores before its nominal model, diagnosers, detectors and
+    writes, at the machine's speed of the moment: compared with the command's time in the
+    same session it says how much of it the rest can still give."""
     B, duration_s = 160, 6 * 3600.0
     out = {"B": B, "duration_s": duration_s, "split_trajectory_steps": TIER_FULL_STEPS,
            "runs": [], "sums_s": []}
     for repeat in range(2):
         total = 0.0
         for name, kind in TIER_STAGES:
+            load = os.getloadavg()
             r = _spawn(kind, B, "float64", duration_s)
-            out["runs"].append({"repeat": repeat, "stage": name, "kind": kind, **r})
+            out["runs"].append({"repeat": repeat, "stage": name, "kind": kind, "load_before": load, **r})
             if "error" in r:
                 print(f"{name} failed: {r['error']}")
                 total = float("nan")

@@ -36,6 +36,9 @@ split, whether it is its manifest's).  The kinds:
     the shipped manifests of a benchmark tier (the second word: the tier's name), read from
     ``datasets/manifests/`` (no dataset needed).
 
+``--kinds generation,manifests`` writes only the blocks of those kinds and leaves the others
+as they are (the generation times of a split generated again, without scoring it).
+
 Exit status 0 when every block was written, 1 when a dataset is missing (``--skip-missing``
 leaves such blocks as they are), 2 for bad input.
 """
@@ -253,18 +256,24 @@ def write_block(kind: str, folder: str, name: str, cache: dict, horizon_s: float
     if kind == "manifests":
         return _manifests(name)
     if folder not in cache:
-        ds = open_dataset(folder)
+        cache[folder] = [open_dataset(folder), None]
+    ds = cache[folder][0]
+    if kind == "generation":  # the shards' own attributes: nothing to score
+        return [provenance(ds, name), ""] + _generation(ds)
+    if cache[folder][1] is None:
         predictions = sorted(glob.glob(os.path.join(folder, "predictions", "*.h5")))
-        cache[folder] = (ds, score_dataset(ds, predictions, fa, horizon_s))
-    ds, m = cache[folder]
+        cache[folder][1] = score_dataset(ds, predictions, fa, horizon_s)
+    m = cache[folder][1]
     body = {"summary": lambda: _summary(m), "leaderboard": lambda: _leaderboard(m), "table2": lambda: _table2(m),
-            "runs": lambda: _runs(ds, m), "generation": lambda: _generation(ds)}[kind]()
+            "runs": lambda: _runs(ds, m)}[kind]()
     return [provenance(ds, name), ""] + body
 
 
 def update_card(path: str, root: str, cache: dict, skip_missing: bool = False,
-                horizon_s: float = DEFAULT_HORIZON_S, fa: float = DEFAULT_FALSE_ALARMS_PER_HOUR) -> list[str]:
-    """Rewrite every block of one card; the names of the datasets it could not find."""
+                horizon_s: float = DEFAULT_HORIZON_S, fa: float = DEFAULT_FALSE_ALARMS_PER_HOUR,
+                kinds=KINDS) -> list[str]:
+    """Rewrite every block of one card whose kind is in ``kinds`` (the others are left as
+    they are); the names of the datasets it could not find."""
     with open(path) as f:
         text = f.read()
     missing = []
@@ -275,6 +284,8 @@ def update_card(path: str, root: str, cache: dict, skip_missing: bool = False,
             raise CardError(f"{path}: block '{match['spec']}': expected '<kind> <dataset>', kind one of "
                             f"{', '.join(KINDS)}")
         kind, name = spec
+        if kind not in kinds:
+            return match[0]
         folder = os.path.join(root, name)
         try:
             lines = write_block(kind, folder, name, cache, horizon_s, fa)
@@ -301,7 +312,13 @@ def main(argv=None) -> int:
     ap.add_argument("--datasets", default="datasets", help="the folder holding the datasets (default: datasets)")
     ap.add_argument("--skip-missing", action="store_true", help="leave the blocks of missing datasets as they are")
     ap.add_argument("--horizon-h", type=float, default=DEFAULT_HORIZON_S / 3600.0, help="H (h), default 4")
+    ap.add_argument("--kinds", default=",".join(KINDS),
+                    help=f"only the blocks of these kinds, comma-separated (default: all: {','.join(KINDS)})")
     args = ap.parse_args(argv)
+    kinds = tuple(k for k in args.kinds.split(",") if k)
+    wrong = [k for k in kinds if k not in KINDS]
+    if wrong or not kinds:
+        ap.error(f"--kinds: {', '.join(wrong) or 'none given'}: the kinds are {', '.join(KINDS)}")
     cards = args.cards or sorted(glob.glob(os.path.join("datasets", "cards", "*.md")))
     if not cards:
         print("cards: no card files (run from the repository root, or name them)", file=sys.stderr)
@@ -309,7 +326,8 @@ def main(argv=None) -> int:
     cache, missing = {}, []
     try:
         for card in cards:
-            gone = update_card(card, args.datasets, cache, args.skip_missing, args.horizon_h * 3600.0)
+            gone = update_card(card, args.datasets, cache, args.skip_missing, args.horizon_h * 3600.0,
+                               kinds=kinds)
             missing += [f"{card}: {g}" for g in gone]
             print(f"{card}: written" + (f" (left as they were: {', '.join(gone)})" if gone else ""))
     except CardError as e:

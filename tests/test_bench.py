@@ -76,16 +76,24 @@ def test_the_floor_adds_the_tier_stages_scaled_to_its_full_split(tmp_path, monke
 def test_the_floor_times_the_realistic_tier_in_its_own_configuration(tmp_path):
     """The stages ``--floor`` times run the tier's own motion, error sources, sensors,
     rotation, observations and filter; what differs is the run's length, seed, fault onsets,
-    Λ (ones: the same arithmetic), detectors, storage and the split's name, none of which a
-    stage alone uses."""
+    Λ (ones: the same arithmetic), detectors, storage and the split's name, none of which
+    changes a stage's cost per step; the filters timed are those of the tier's pass, and
+    the split's trajectory-steps those the sum is scaled to."""
     from hydra import compose, initialize_config_dir
 
     from drinsgen.conf import CONFIG_DIR
     from drinsgen.config import build_run_config
+    from drinsgen.pipeline import filter_variants
     stage = bench._config(160, "float64", 21600.0, str(tmp_path / "b"), (), "realistic_tier").resolved
     with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
-        tier = build_run_config(compose("config", overrides=[
-            "benchmark=realistic", "split=val", "size=full", f"output_dir={tmp_path / 't'}"])).resolved
+        tier_rc = build_run_config(compose("config", overrides=[
+            "benchmark=realistic", "split=val", "size=full", f"output_dir={tmp_path / 't'}"]))
+    tier = tier_rc.resolved
+    assert tier_rc.n_trajectories * tier_rc.scenario.n_steps == bench.TIER_FULL_STEPS
+    timed = {stage["filter"]["variant"]} | {
+        bench._config(16, "float64", 60.0, str(tmp_path / v), (), v).filter.variant
+        for v in ("realistic_tier_stf", "realistic_tier_kf")}
+    assert timed == set(filter_variants(tier_rc)) == {"rnstf", "stf", "kf"}
     differ = {k for k in tier if stage.get(k) != tier[k]}
     assert differ <= {"benchmark", "duration_h", "seed", "faults", "filter", "detectors", "store", "progress",
                       "output_dir", "dataset_name"}

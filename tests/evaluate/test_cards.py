@@ -94,3 +94,23 @@ def test_a_leaderboard_block_ranks_the_predictions_files_kept_with_its_dataset(t
     text = card.read_text()
     assert "| `early_everywhere` |" in text
     assert "`early_everywhere`" in text.split("Paired comparisons", 1)[1]
+
+
+def test_only_the_kinds_asked_for_are_written(tmp_path, capsys):
+    """``--kinds generation`` rewrites the generation block and leaves every other block,
+    stale text included, as it was; an unknown kind is refused naming the kinds."""
+    write_dataset(tmp_path / "data" / "many", many_runs())
+    card = tmp_path / "card.md"
+    card.write_text(CARD)
+    assert main([str(card), "--datasets", str(tmp_path / "data"), "--kinds", "generation"]) == 0
+    text = card.read_text()
+    assert "stale text" in text and "<!-- card: leaderboard many -->\n<!-- /card -->" in text
+    assert "| all | 72 |" in text and "| manifest |" not in text
+    block = text[text.index("<!-- card: generation many -->"):]
+    assert block.index("| shard | runs | generation (s) | size (MB) |") < block.index("<!-- /card -->")
+    written = text
+    with pytest.raises(SystemExit) as e:
+        main([str(card), "--datasets", str(tmp_path / "data"), "--kinds", "generation,histogram"])
+    assert e.value.code == 2
+    assert "--kinds: histogram: the kinds are summary, leaderboard" in capsys.readouterr().err
+    assert card.read_text() == written
