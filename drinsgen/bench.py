@@ -85,11 +85,12 @@ FLOPS_PER_STEP = step_flops()
 #: the cruising ship's motion (``cruise``: a rhumb line with sway, for the strapdown truth);
 #: the ``realistic`` tier's own sources, faults and motion, with each filter variant of its
 #: pass (``realistic_tier``: rnstf, ``realistic_tier_stf``, ``realistic_tier_kf``; ``--floor``)
+_REALISTIC_TIER = ("realism=marine", "faults=sweep", "trajectory=cruise")
 VARIANTS = {"marine": ("realism=marine", "faults=paper_mc"),
             "realistic": ("realism=marine", "faults=sweep"),
-            "realistic_tier": ("realism=marine", "faults=sweep", "trajectory=cruise"),
-            "realistic_tier_stf": ("realism=marine", "faults=sweep", "trajectory=cruise", "filter.variant=stf"),
-            "realistic_tier_kf": ("realism=marine", "faults=sweep", "trajectory=cruise", "filter.variant=kf"),
+            "realistic_tier": _REALISTIC_TIER,
+            "realistic_tier_stf": _REALISTIC_TIER + ("filter.variant=stf",),
+            "realistic_tier_kf": _REALISTIC_TIER + ("filter.variant=kf",),
             "covariance": ("realism=none", "faults=paper_mc", "filter.form=covariance"),
             "square_root": ("realism=none", "faults=paper_mc", "filter.form=square_root"),
             "cruise": ("realism=none", "faults=paper_mc", "trajectory=cruise")}
