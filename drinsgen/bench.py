@@ -475,10 +475,15 @@ def _compared(what: str, base: dict, name: str, r: dict, cost: bool = False) -> 
 
 
 def _written(path: str, out: dict) -> int:
+    """Write the results as standard JSON; 1 (after writing) if any measurement failed."""
     out.setdefault("worker_options", list(WORKER_OPTIONS))
     with open(path, "w") as fh:
-        json.dump(out, fh, indent=1)
+        json.dump(out, fh, indent=1, allow_nan=False)
     print(f"results: {path}")
+    failed = [r for r in out.get("runs", []) if isinstance(r, dict) and "error" in r]
+    if failed:
+        print(f"{len(failed)} measurement(s) failed", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -574,14 +579,15 @@ def floor_costs(a) -> int:
             out["runs"].append({"repeat": repeat, "stage": name, "kind": kind, "load_before": load, **r})
             if "error" in r:
                 print(f"{name} failed: {r['error']}")
-                total = float("nan")
+                total = None  # no sum without every stage
                 continue
             split_s = TIER_FULL_STEPS / r["rate"]
-            total += split_s
+            total = None if total is None else total + split_s
             print(f"run {repeat + 1}: {name} {r['rate']:.0f} traj-steps/s, {split_s:.1f} s for "
                   f"realistic val full")
         out["sums_s"].append(total)
-        print(f"run {repeat + 1}: the four stages alone, {total:.1f} s for realistic val full")
+        if total is not None:
+            print(f"run {repeat + 1}: the four stages alone, {total:.1f} s for realistic val full")
     return _written(a.json, out)
 
 

@@ -315,7 +315,7 @@ def main(argv=None) -> int:
     ap.add_argument("--kinds", default=",".join(KINDS),
                     help=f"only the blocks of these kinds, comma-separated (default: all: {','.join(KINDS)})")
     args = ap.parse_args(argv)
-    kinds = tuple(k for k in args.kinds.split(",") if k)
+    kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
     wrong = [k for k in kinds if k not in KINDS]
     if wrong or not kinds:
         ap.error(f"--kinds: {', '.join(wrong) or 'none given'}: the kinds are {', '.join(KINDS)}")

@@ -73,6 +73,21 @@ def test_the_floor_adds_the_tier_stages_scaled_to_its_full_split(tmp_path, monke
     assert bench.VARIANTS["realistic_tier_kf"] == tier + ("filter.variant=kf",)
 
 
+def test_a_failed_stage_leaves_no_sum_and_fails_the_command(tmp_path, monkeypatch, capsys):
+    """A stage whose worker failed gives no sum for its round (never a number, never NaN in
+    the JSON) and the command exits 1 after writing what it measured."""
+    def spawn(kind, B, dtype, duration_s):
+        return {"error": "MemoryError"} if kind == "truth@realistic_tier" else {"rate": 1.0e6}
+    monkeypatch.setattr(bench, "_spawn", spawn)
+    out = tmp_path / "floor.json"
+    assert bench.main(["--floor", "--json", str(out)]) == 1
+    r = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(f"non-standard JSON {c}"))
+    assert r["sums_s"] == [None, None]
+    printed = capsys.readouterr()
+    assert "truth failed: MemoryError" in printed.out and "the four stages alone" not in printed.out
+    assert "2 measurement(s) failed" in printed.err
+
+
 def test_the_floor_times_the_realistic_tier_in_its_own_configuration(tmp_path):
     """The stages ``--floor`` times run the tier's own motion, error sources, sensors,
     rotation, observations and filter; what differs is the run's length, seed, fault onsets,

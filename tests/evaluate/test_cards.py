@@ -7,6 +7,7 @@ import pathlib
 import pytest
 from hand_built import many_runs, write_dataset
 
+import drinsgen.evaluate.cards as cards_module
 from drinsgen import DATA_VERSION, __version__
 from drinsgen.evaluate.cards import CardError, main, update_card
 from drinsgen.evaluate.metrics import compute_metrics
@@ -96,13 +97,19 @@ def test_a_leaderboard_block_ranks_the_predictions_files_kept_with_its_dataset(t
     assert "`early_everywhere`" in text.split("Paired comparisons", 1)[1]
 
 
-def test_only_the_kinds_asked_for_are_written(tmp_path, capsys):
-    """``--kinds generation`` rewrites the generation block and leaves every other block,
-    stale text included, as it was; an unknown kind is refused naming the kinds."""
+def test_only_the_kinds_asked_for_are_written(tmp_path, capsys, monkeypatch):
+    """``--kinds generation`` rewrites the generation block without scoring the dataset and
+    leaves every other block, stale text included, as it was; an unknown kind is refused
+    naming the kinds."""
     write_dataset(tmp_path / "data" / "many", many_runs())
     card = tmp_path / "card.md"
     card.write_text(CARD)
-    assert main([str(card), "--datasets", str(tmp_path / "data"), "--kinds", "generation"]) == 0
+
+    def no_scoring(*args, **kwargs):
+        raise AssertionError("a generation block scored its dataset")
+
+    monkeypatch.setattr(cards_module, "score_dataset", no_scoring)
+    assert main([str(card), "--datasets", str(tmp_path / "data"), "--kinds", " generation, "]) == 0
     text = card.read_text()
     assert "stale text" in text and "<!-- card: leaderboard many -->\n<!-- /card -->" in text
     assert "| all | 72 |" in text and "| manifest |" not in text
