@@ -35,9 +35,9 @@ configuration and adds them up for its full split: the part of its command that 
 faster stages can shorten.
 
 ``--tiers`` instead runs the command users run, ``drinsgen benchmark=TIER split=val
-size=mini`` (``size=full`` too with ``--full``), for the three tiers, calibration and
-everything included, from a warm kernel cache; with ``--busy`` every run is repeated beside
-a busy loop on one core, alternately, for the ratio busy / idle.
+size=mini`` (``size=full`` too with ``--full``), for the three tiers (or those of
+``--only``), calibration and everything included, from a warm kernel cache; with ``--busy``
+every run is repeated beside a busy loop on one core, alternately, for the ratio busy / idle.
 """
 
 from __future__ import annotations
@@ -325,6 +325,8 @@ def main(argv=None):
                     help="only the realistic tier's stages alone (the three filters of its pass and "
                          "its truth, B = 160, 6 h of its configuration), in turn, twice, scaled "
                          "to its full split and added up")
+    ap.add_argument("--only", default=",".join(TIERS),
+                    help=f"with --tiers: only these tiers, comma-separated (default: {','.join(TIERS)})")
     ap.add_argument("--busy", action="store_true",
                     help="with --tiers: each run also beside a busy loop holding one core, "
                          "alternately")
@@ -338,6 +340,10 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if a.repeats < 1 or a.threads < 0:
         ap.error(f"--repeats must be >= 1 (got {a.repeats}) and --threads >= 0 (got {a.threads})")
+    a.only = tuple(t.strip() for t in a.only.split(",") if t.strip())
+    unknown = [t for t in a.only if t not in TIERS]
+    if unknown or not a.only:
+        ap.error(f"--only: {', '.join(unknown) or 'none given'}: the tiers are {', '.join(TIERS)}")
     if a.worker:
         kind, B, dtype, dur = a.worker
         print(json.dumps(worker(kind, int(B), dtype, float(dur), a.repeats, a.threads)))
@@ -539,7 +545,7 @@ def tier_costs(a) -> int:
              extra=("n_trajectories=2", f"filter.normalisation=[{','.join(['1'] * 9)}]"))
     for size in ["mini", "full"] if a.full else ["mini"]:
         for repeat in range(2):
-            for tier in TIERS:
+            for tier in a.only:
                 for busy in ((False, True) if a.busy else (False,)):
                     r = tier_run(tier, size, a.threads, busy)
                     out["runs"].append({"repeat": repeat, **r})

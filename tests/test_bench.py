@@ -73,6 +73,25 @@ def test_the_floor_adds_the_tier_stages_scaled_to_its_full_split(tmp_path, monke
     assert bench.VARIANTS["realistic_tier_kf"] == tier + ("filter.variant=kf",)
 
 
+def test_tiers_only_runs_the_tiers_named(tmp_path, monkeypatch, capsys):
+    """``--tiers --only realistic --full`` runs the realistic tier's mini and full commands,
+    twice each, after its warm-up, and no other tier's; an unknown tier is refused."""
+    asked = []
+
+    def run(tier, size, threads=0, busy=False, extra=()):
+        asked.append((tier, size, bool(extra)))
+        return {"seconds": 1.0, "cpu_seconds": 1.0, "rate": 1.0, "load_before": (0.0, 0.0, 0.0)}
+    monkeypatch.setattr(bench, "tier_run", run)
+    out = tmp_path / "tiers.json"
+    assert bench.main(["--tiers", "--full", "--only", "realistic", "--json", str(out)]) == 0
+    assert asked == [("realistic", "mini", True)] + [("realistic", "mini", False)] * 2 \
+        + [("realistic", "full", False)] * 2
+    assert len(json.loads(out.read_text())["runs"]) == 4
+    with pytest.raises(SystemExit):
+        bench.main(["--tiers", "--only", "realistic,harbour"])
+    assert "--only: harbour: the tiers are paper, sweep, realistic" in capsys.readouterr().err
+
+
 def test_a_failed_stage_leaves_no_sum_and_fails_the_command(tmp_path, monkeypatch, capsys):
     """A stage whose worker failed gives no sum for its round (never a number, never NaN in
     the JSON) and the command exits 1 after writing what it measured."""
