@@ -429,6 +429,11 @@ def main(argv=None):
     with open(a.json, "w") as fh:
         json.dump(results, fh, indent=1)
     print(f"results: {a.json}")
+    failed = sum("error" in r for r in [*results["runs"], *results["strapdown"].values(),
+                                          *results.get("memory_vs_duration", {}).values()])
+    if failed:
+        print(f"{failed} measurement(s) failed", file=sys.stderr)
+        return 1
     return 0
 
 
