@@ -37,8 +37,13 @@ DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
 #: keys that change how fast a dataset is made, not what it contains
 PERFORMANCE_KEYS = ("batch_size", "threads", "output_dir", "progress", "dataset_name", "task")
+#: the ``store`` fields that set only the HDF5 layout (filters and chunks), with the values
+#: :meth:`RunConfig.data_hash` hashes for any of theirs
+STORE_LAYOUT_DEFAULTS = {k: getattr(StoreSettings(), k)
+                         for k in ("compression", "compression_level", "chunk_trajectories", "chunk_samples")}
 
-__all__ = ["RunConfig", "StoreSettings", "build_run_config", "PERFORMANCE_KEYS", "DTYPES"]
+__all__ = ["RunConfig", "StoreSettings", "build_run_config", "PERFORMANCE_KEYS", "STORE_LAYOUT_DEFAULTS",
+           "DTYPES"]
 
 
 @dataclass(frozen=True)
@@ -95,6 +100,12 @@ class RunConfig:
             del d["backend"]
         if (d.get("filter") or {}).get("form") == "covariance":
             d["filter"] = {k: v for k, v in d["filter"].items() if k != "form"}
+        # how HDF5 lays out and compresses a shard's arrays changes no value (a manifest
+        # digests the values, not the bytes): every layout hashes as the default one, so a
+        # split written with store.compression=none (faster, larger) is the same dataset,
+        # resumes the same and verifies against the same manifest
+        if d.get("store"):
+            d["store"] = {k: STORE_LAYOUT_DEFAULTS.get(k, v) for k, v in d["store"].items()}
         # the detectors of a pass and their settings, not the order they are listed in, nor
         # the settings of detectors that do not run, make the data
         d["detectors"] = sorted(set(d.get("detectors") or []))

@@ -106,6 +106,17 @@ def test_performance_knobs_do_not_change_the_data_hash():
     assert a.data_hash() == b.data_hash() != c.data_hash()
 
 
+def test_the_hdf5_layout_does_not_change_the_data_hash():
+    """Compression and chunks change the bytes of a shard, not its values: the same dataset;
+    what is stored (its intervals, its reduction, the truth) is another."""
+    layouts = [run_config("store.compression=none"), run_config("store.compression=lzf"),
+               run_config("store.compression_level=1", "store.chunk_trajectories=8",
+                          "store.chunk_samples=32")]
+    assert {rc.data_hash() for rc in layouts} == {run_config().data_hash()}
+    for other in ("store.every_s=10", "store.z_every_s=1", "store.reduce=mean", "store.truth=true"):
+        assert run_config(other).data_hash() != run_config().data_hash(), other
+
+
 @pytest.mark.parametrize("experiment", ["paper_table2", "paper_fig5", "fault_free", "observability", "quick"])
 def test_cfg_job_prints_the_resolved_config(experiment):
     import subprocess

@@ -32,10 +32,12 @@ BIN = Path(sys.executable).parent
 @pytest.fixture(scope="module")
 def mini(tmp_path_factory):
     """paper-test-mini, generated here in batches of 20 and 12 (not the manifest's one of
-    32), and standing in for paper-train-mini too (a link: the tests that train read a
-    split's files, not its seeds)."""
+    32) and stored without compression in other HDF5 chunks (not the manifest's gzip: the
+    layout is no part of the data), and standing in for paper-train-mini too (a link: the
+    tests that train read a split's files, not its seeds)."""
     root = tmp_path_factory.mktemp("benchmark") / "datasets"
     run_shard(run_config("benchmark=paper", "split=test", "size=mini", "batch_size=20",
+                         "store.compression=none", "store.chunk_samples=100",
                          output_dir=str(root / "paper-test-mini")))
     (root / "paper-train-mini").symlink_to(root / "paper-test-mini")
     return root
