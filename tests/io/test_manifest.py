@@ -70,6 +70,19 @@ def test_verify_names_the_shard_and_array_that_differ(mini, tmp_path, capsys):
     assert "shard-00000.h5: missing" in out and "shard-00001.h5: not in the manifest" in out
 
 
+def test_every_shipped_manifest_holds_the_hash_of_its_splits_configuration():
+    """A change to what the config hash covers (a key added, a knob taken out) would leave
+    every shipped manifest failing its split on the hash alone: each one's hash is the one
+    this version computes for ``benchmark=NAME split=SPLIT size=SIZE``."""
+    import json
+    paths = sorted(Path(mf.REPO_MANIFESTS).glob("*.json"))
+    assert len(paths) == 21  # 3 tiers × (3 splits × mini, full; test large)
+    for p in paths:
+        m = json.loads(p.read_text())
+        rc = run_config(f"benchmark={m['name']}", f"split={m['split']}", f"size={m['size']}")
+        assert rc.data_hash() == m["config_hash"], p.name
+
+
 def test_splits_and_tiers_share_no_random_stream():
     seeds = {}
     for tier in ("paper", "sweep", "realistic"):
