@@ -51,6 +51,8 @@ import sys
 import tempfile
 import time
 
+from .cli import comma_choices
+
 #: nonzero columns per row of A, G₁ and G₂ (the blocks of Φ_y the kernel multiplies, see
 #: :mod:`drinsgen.kernels.filter`) for the paper's moored ship, unions over a chunk
 PAPER_PATTERN = ((6, 7, 7, 7, 6, 6, 4, 5, 4), (6, 5, 5, 6, 5, 3, 3, 2, 3), (6, 5, 5, 6, 5, 3, 3, 2, 3))
@@ -325,7 +327,7 @@ def main(argv=None):
                     help="only the realistic tier's stages alone (the three filters of its pass and "
                          "its truth, B = 160, 6 h of its configuration), in turn, twice, scaled "
                          "to its full split and added up")
-    ap.add_argument("--only", default=",".join(TIERS),
+    ap.add_argument("--only", default=",".join(TIERS), type=comma_choices(TIERS, "tiers"),
                     help=f"with --tiers: only these tiers, comma-separated (default: {','.join(TIERS)})")
     ap.add_argument("--busy", action="store_true",
                     help="with --tiers: each run also beside a busy loop holding one core, "
@@ -340,10 +342,6 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if a.repeats < 1 or a.threads < 0:
         ap.error(f"--repeats must be >= 1 (got {a.repeats}) and --threads >= 0 (got {a.threads})")
-    a.only = tuple(t.strip() for t in a.only.split(",") if t.strip())
-    unknown = [t for t in a.only if t not in TIERS]
-    if unknown or not a.only:
-        ap.error(f"--only: {', '.join(unknown) or 'none given'}: the tiers are {', '.join(TIERS)}")
     if a.worker:
         kind, B, dtype, dur = a.worker
         print(json.dumps(worker(kind, int(B), dtype, float(dur), a.repeats, a.threads)))
@@ -426,15 +424,8 @@ def main(argv=None):
         m = results["memory_vs_duration"]
         print("pipeline peak memory at B=100: " + ", ".join(
             f"{k}: {v.get('peak_rss_mb', 0):.0f} MB" for k, v in m.items()))
-    with open(a.json, "w") as fh:
-        json.dump(results, fh, indent=1)
-    print(f"results: {a.json}")
-    failed = sum("error" in r for r in [*results["runs"], *results["strapdown"].values(),
-                                          *results.get("memory_vs_duration", {}).values()])
-    if failed:
-        print(f"{failed} measurement(s) failed", file=sys.stderr)
-        return 1
-    return 0
+    return _written(a.json, results, also=[*results["strapdown"].values(),
+                                           *results.get("memory_vs_duration", {}).values()])
 
 
 def realism_costs(a) -> int:
@@ -485,13 +476,14 @@ def _compared(what: str, base: dict, name: str, r: dict, cost: bool = False) -> 
           f"({r['rate'] / base['rate']:.2f}×{tail})")
 
 
-def _written(path: str, out: dict) -> int:
-    """Write the results as standard JSON; 1 (after writing) if any measurement failed."""
+def _written(path: str, out: dict, also=()) -> int:
+    """Write the results as standard JSON; 1 (after writing) if any measurement failed, in
+    ``out["runs"]`` or among the records ``also`` (those kept outside it)."""
     out.setdefault("worker_options", list(WORKER_OPTIONS))
     with open(path, "w") as fh:
         json.dump(out, fh, indent=1, allow_nan=False)
     print(f"results: {path}")
-    failed = [r for r in out.get("runs", []) if isinstance(r, dict) and "error" in r]
+    failed = [r for r in [*out.get("runs", []), *also] if isinstance(r, dict) and "error" in r]
     if failed:
         print(f"{len(failed)} measurement(s) failed", file=sys.stderr)
         return 1

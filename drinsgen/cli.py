@@ -11,6 +11,7 @@ shell's convention).  ``HYDRA_FULL_ERROR=1`` leaves everything to Hydra: the ful
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import difflib
 import functools
@@ -183,6 +184,20 @@ def _release() -> None:
         sys.stderr.flush()
 
 
+def comma_choices(allowed, plural: str):
+    """An argparse ``type`` for a comma-separated list drawn from ``allowed``: the names as a
+    tuple (blanks around them dropped); an unknown name, or none, is refused naming
+    ``allowed`` ("harbour: the tiers are paper, sweep, realistic")."""
+    def parse(text: str) -> tuple:
+        names = tuple(t.strip() for t in text.split(",") if t.strip())
+        unknown = [t for t in names if t not in allowed]
+        if unknown or not names:
+            raise argparse.ArgumentTypeError(
+                f"{', '.join(unknown) or 'none given'}: the {plural} are {', '.join(allowed)}")
+        return names
+    return parse
+
+
 def one_line(text: str) -> str:
     """Hydra's multi-line composition error as one line."""
     parts, options = [], []
@@ -325,6 +340,6 @@ def run_hydra(prog: str, hydra_main, schema=None) -> None:
 
 
 __all__ = ["USER_ERRORS", "USER_ERROR_STATUS", "INTERRUPTED_STATUS", "full_error", "fail",
-           "interrupted", "is_user_error", "user_errors", "check_keys", "one_line", "unknown_key",
+           "interrupted", "is_user_error", "user_errors", "check_keys", "comma_choices", "one_line", "unknown_key",
            "unknown_key_message", "unknown_override", "wrong_value", "unknown_preset",
            "composition_error", "run_hydra"]

@@ -57,6 +57,7 @@ import sys
 import numpy as np
 
 from drinsgen import DATA_VERSION, DATA_VERSION_SINCE, __version__
+from drinsgen.cli import comma_choices
 from drinsgen.io.data import DatasetError, open_dataset
 from drinsgen.io.definitions import SENSOR_NAMES
 
@@ -312,13 +313,9 @@ def main(argv=None) -> int:
     ap.add_argument("--datasets", default="datasets", help="the folder holding the datasets (default: datasets)")
     ap.add_argument("--skip-missing", action="store_true", help="leave the blocks of missing datasets as they are")
     ap.add_argument("--horizon-h", type=float, default=DEFAULT_HORIZON_S / 3600.0, help="H (h), default 4")
-    ap.add_argument("--kinds", default=",".join(KINDS),
+    ap.add_argument("--kinds", default=",".join(KINDS), type=comma_choices(KINDS, "kinds"),
                     help=f"only the blocks of these kinds, comma-separated (default: all: {','.join(KINDS)})")
     args = ap.parse_args(argv)
-    kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
-    wrong = [k for k in kinds if k not in KINDS]
-    if wrong or not kinds:
-        ap.error(f"--kinds: {', '.join(wrong) or 'none given'}: the kinds are {', '.join(KINDS)}")
     cards = args.cards or sorted(glob.glob(os.path.join("datasets", "cards", "*.md")))
     if not cards:
         print("cards: no card files (run from the repository root, or name them)", file=sys.stderr)
@@ -327,7 +324,7 @@ def main(argv=None) -> int:
     try:
         for card in cards:
             gone = update_card(card, args.datasets, cache, args.skip_missing, args.horizon_h * 3600.0,
-                               kinds=kinds)
+                               kinds=args.kinds)
             missing += [f"{card}: {g}" for g in gone]
             print(f"{card}: written" + (f" (left as they were: {', '.join(gone)})" if gone else ""))
     except CardError as e:

@@ -108,16 +108,19 @@ def test_a_failed_stage_leaves_no_sum_and_fails_the_command(tmp_path, monkeypatc
 
 
 def test_the_quick_benchmark_fails_when_a_measurement_failed(tmp_path, monkeypatch, capsys):
-    """The default mode writes every rate it got, and exits 1 when one worker failed."""
+    """The default mode writes every rate it got, and exits 1 when a worker failed, counting
+    the strapdown truth's, which it keeps outside its runs."""
     def spawn(kind, B, dtype, duration_s):
-        if kind == "truth":
+        if kind in ("truth", "strapdown"):
             return {"error": "MemoryError"}
         return {"rate": 1.0e5, "peak_rss_mb": 1.0, "trajectory_hours_per_minute": 1.0}
     monkeypatch.setattr(bench, "_spawn", spawn)
     monkeypatch.setattr(bench, "gemm_gflops", lambda dtype: 1.0)
     out = tmp_path / "quick.json"
     assert bench.main(["--batches", "100", "--dtypes", "float64", "--json", str(out)]) == 1
-    assert "truth failed: MemoryError" in capsys.readouterr().out
+    printed = capsys.readouterr()
+    assert "truth failed: MemoryError" in printed.out and "strapdown B=100 failed" in printed.out
+    assert "2 measurement(s) failed" in printed.err
     runs = json.loads(out.read_text())["runs"]
     assert [r["kind"] for r in runs if "rate" in r] == ["filterpy", "pipeline", "filter", "dense"]
 
