@@ -1,7 +1,7 @@
 """Which implementation of each stage runs: the one door to the compiled kernels.
 
 Every stage (truth, noise, filter, diagnosis, the GLR and CUSUM tests, strapdown
-mechanisation) has a readable eager reference, in PyTorch or numpy, which is its
+mechanisation, the nominal model's Φ_k) has a readable eager reference, in PyTorch or numpy, which is its
 specification, its test oracle and its device path, and at most one compiled CPU kernel
 (:mod:`drinsgen.kernels`) tested against it.  ``backend`` chooses between them for a whole run:
 
@@ -61,8 +61,8 @@ def set_threads(threads: int, backend: str) -> tuple[int, int]:
     """The thread policy of a run: ``threads`` (≥ 1, the job's share of the cores) for the
     compiled kernels, one for eager PyTorch where the kernels do the work.
 
-    With ``backend="compiled"`` PyTorch only forms the nominal model, the ship's motion and
-    the unmodelled sources' inputs: element-wise operations on a few thousand to 3·10⁴
+    With ``backend="compiled"`` PyTorch only forms the ship's motion, the nominal model's A
+    and step-mean C_s^n and the unmodelled sources' inputs: element-wise operations on a few thousand to 3·10⁴
     numbers, each an OpenMP parallel region that ends in a barrier.  When another process
     holds a core, every barrier waits for a thread the scheduler has parked, and the run
     collapsed (``benchmark=realistic split=val size=mini`` beside other work: 346–422 s with

@@ -23,6 +23,11 @@ timed N times there and the least time kept (a neighbour only ever adds time), a
 * ``torchkf``: torch-kf's batched ``KalmanFilter`` (PyTorch, every trajectory at once), the
   same model, Φ_k given at each predict, one predict and one update a step (``pip install
   -e .[bench]``);
+* ``nominal``: the nominal model alone (the ship's motion, A, the step-mean C_s^n and Φ_k
+  of every chunk, as a run forms them: Φ by its compiled kernel), every chunk formed anew;
+  its rate is per trajectory-step of the batch it serves (B × steps / seconds), so that it
+  adds up with the stages above; ``nominal_reference``: the same with Φ by the eager
+  reference (``backend=torch``);
 * ``gemm``: the machine's GEMM rate in the same dtype (a 1024² matrix product);
 * ``strapdown``: the truth of ``fidelity=strapdown`` alone (ideal increments, two 100 Hz
   mechanisations, truth and observations), as trajectory-hours per minute.
@@ -32,7 +37,8 @@ filterpy, float64, alternating twice, with the pipeline's ratio to each.
 
 ``--floor`` instead times the ``realistic`` tier's filters and truth alone in its own
 configuration and adds them up for its full split: the part of its command that only
-faster stages can shorten.
+faster stages can shorten.  ``--nominal`` times the nominal model alone, Φ by its compiled
+kernel against by the eager reference.
 
 ``--tiers`` instead runs the command users run, ``drinsgen benchmark=TIER split=val
 size=mini`` (``size=full`` too with ``--full``), for the three tiers (or those of
@@ -182,6 +188,19 @@ def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, t
         from .truth import COMPILED
         from .truth.error_state import TruthSimulator
         nominal = NominalModel(sc)
+        if kind in ("nominal", "nominal_reference"):
+            from .implementation import implementation
+            from .model.nominal import forget_kept_chunks
+            transitions = implementation("compiled" if kind == "nominal" else "torch").transitions
+            list(NominalModel(sc, transitions=transitions).chunks(max_steps=2 * sc.chunk_steps))
+
+            def prepare():  # every chunk formed anew, none read from an earlier model
+                forget_kept_chunks()
+                model = NominalModel(sc, transitions=transitions)
+                return lambda: [c.phi for c in model.chunks()]
+            t = _timed(prepare, repeats)
+            # one model serves the batch: its cost per trajectory-step of the run it serves
+            return {"rate": B * steps / t["seconds"], **t, "peak_rss_mb": _peak_rss_mb()}
         if kind == "strapdown":
             from .truth.strapdown import StrapdownTruthSimulator
             chunks = list(nominal.chunks())
@@ -327,6 +346,10 @@ def main(argv=None):
                     help="only the realistic tier's stages alone (the three filters of its pass and "
                          "its truth, B = 160, 6 h of its configuration), in turn, twice, scaled "
                          "to its full split and added up")
+    ap.add_argument("--nominal", action="store_true",
+                    help="only the nominal model alone (B = 160, 6 h) in the paper's moored and "
+                         "the realistic tier's cruising configuration, Φ by its compiled kernel "
+                         "against by the eager reference, alternating twice")
     ap.add_argument("--only", default=",".join(TIERS), type=comma_choices(TIERS, "tiers"),
                     help=f"with --tiers: only these tiers, comma-separated (default: {','.join(TIERS)})")
     ap.add_argument("--busy", action="store_true",
@@ -354,6 +377,8 @@ def main(argv=None):
         return baseline_costs(a)
     if a.floor:
         return floor_costs(a)
+    if a.nominal:
+        return nominal_costs(a)
     if a.detectors:
         return detector_costs(a)
     if a.realism:
@@ -594,6 +619,26 @@ def floor_costs(a) -> int:
     return _written(a.json, out)
 
 
+def nominal_costs(a) -> int:
+    """The nominal model alone, as a run forms it (Φ_k by the compiled kernel, ``nominal``)
+    against with Φ_k by the eager reference (``nominal_reference``), in the paper's moored
+    configuration and in the ``realistic`` tier's cruise, B = 160 (the tier's batch, which
+    one model serves) over 6 h, alternating twice; each also scaled to a 72 h run."""
+    B, duration_s = 160, 6 * 3600.0
+    out = {"B": B, "duration_s": duration_s, "runs": []}
+    for repeat in range(2):
+        for variant in (None, "realistic_tier"):
+            where = variant or "paper"
+            base = _spawn("nominal_reference" + (f"@{variant}" if variant else ""), B, "float64", duration_s)
+            r = _spawn("nominal" + (f"@{variant}" if variant else ""), B, "float64", duration_s)
+            for kind, res in (("nominal_reference", base), ("nominal", r)):
+                out["runs"].append({"kind": kind, "variant": where, "repeat": repeat, **res})
+            _compared(f"B={B} run {repeat + 1}: {where} nominal model, Φ eager", base, "compiled", r)
+            if "seconds" in r and "seconds" in base:
+                print(f"  per 72 h: {base['seconds'] * 12:.2f} s eager, {r['seconds'] * 12:.2f} s compiled")
+    return _written(a.json, out)
+
+
 def baseline_costs(a) -> int:
     """The pipeline against the filters a user would otherwise pick, torch-kf (batched, the
     same B) and filterpy (one trajectory at a time), float64, alternating twice in one
@@ -638,7 +683,7 @@ def detector_costs(a) -> int:
 
 __all__ = ["PAPER_PATTERN", "step_flops", "FLOPS_PER_STEP", "VARIANTS", "REALISM_VARIANTS",
            "worker", "gemm_gflops", "WORKER_OPTIONS", "main", "realism_costs", "form_costs",
-           "baseline_costs", "detector_costs", "floor_costs", "TIER_STAGES", "TIER_FULL_STEPS"]
+           "baseline_costs", "detector_costs", "floor_costs", "nominal_costs", "TIER_STAGES", "TIER_FULL_STEPS"]
 
 
 if __name__ == "__main__":

@@ -29,6 +29,8 @@ from .estimation.glr import COMPILED as GLR_COMPILED
 from .estimation.glr import REFERENCE as GLR_REFERENCE
 from .estimation.glr import GlrSteps
 from .estimation.square_root_form import SquareRootForm
+from .estimation.transition import joint_transitions_compiled
+from .model.error_model import joint_transitions
 from .truth.steps import COMPILED, REFERENCE, TruthSteps
 
 #: (backend, form) → the filter's form type
@@ -60,6 +62,11 @@ class Implementation:
     cusum : callable
         The CUSUM's recursion over a chunk (:func:`~drinsgen.detection.cusum.page_compiled`
         or :func:`~drinsgen.detection.cusum.page_reference`).
+    transitions : callable
+        The nominal model's Φ_k from A and the step-mean C_s^n
+        (:func:`~drinsgen.estimation.transition.joint_transitions_compiled` or
+        :func:`~drinsgen.model.error_model.joint_transitions`; the same bits), handed to
+        every :class:`~drinsgen.model.nominal.NominalModel` of the run.
     """
 
     backend: str
@@ -69,6 +76,7 @@ class Implementation:
     diagnosis: Callable
     glr: GlrSteps
     cusum: Callable
+    transitions: Callable
 
 
 def resolve_form(form: str, dtype: torch.dtype) -> str:
@@ -122,7 +130,9 @@ def implementation(backend: str = "auto", device: str = "cpu", form: str = "auto
                           filter=FILTER_FORMS[backend, form],
                           diagnosis=update_compiled if backend == "compiled" else update_reference,
                           glr=GLR_COMPILED if backend == "compiled" else GLR_REFERENCE,
-                          cusum=page_compiled if backend == "compiled" else page_reference)
+                          cusum=page_compiled if backend == "compiled" else page_reference,
+                          transitions=(joint_transitions_compiled if backend == "compiled"
+                                       else joint_transitions))
 
 
 __all__ = ["Implementation", "FILTER_FORMS", "resolve_form", "implementation"]

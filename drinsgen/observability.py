@@ -38,7 +38,7 @@ def observability_degree(rc: RunConfig, rows, every_s: float = 60.0):
     sc = rc.scenario
     # biases as random constants (no random walk), as in a covariance observability analysis
     settings = replace(rc.filter, variant="kf", bias_walk_scale=0.0)
-    nominal = NominalModel(sc, rc.device)
+    nominal = NominalModel(sc, rc.device, rc.implementation.transitions)
     filt = StrongTrackingFilter(settings, nominal, 1, torch.float64, rc.device,
                                 form_type=rc.implementation.filter, rows=rows)
     p0 = initial_covariance_diag(settings, math.radians(sc.motion.latitude_deg))[list(STATE_INDEX)]

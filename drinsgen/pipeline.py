@@ -142,7 +142,7 @@ def _calibrated(rc: RunConfig) -> np.ndarray:
     # fault-free calibration trajectories in their own random namespace: Λ is the same for
     # every shard and batch size
     sc = replace(rc.scenario, duration_s=rc.filter.calibration_h * 3600.0, faults=FaultScenario())
-    nominal = NominalModel(sc, rc.device)
+    nominal = NominalModel(sc, rc.device, rc.implementation.transitions)
     truth = make_truth(sc, range(rc.filter.calibration_trajectories), namespace=CALIBRATION,
                        device=rc.device, steps=rc.implementation.truth)
     n = rc.filter.calibration_trajectories
@@ -216,7 +216,7 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
         One per detector of :func:`recorded_detectors`, in that order.
     """
     sc = rc.scenario
-    nominal = NominalModel(sc, rc.device)
+    nominal = NominalModel(sc, rc.device, rc.implementation.transitions)
     truth = make_truth(sc, indices, device=rc.device, labels=labels, steps=rc.implementation.truth)
     B = len(indices)
     filters = {v: StrongTrackingFilter(replace(rc.filter, variant=v), nominal, B, rc.torch_dtype,
@@ -384,8 +384,8 @@ def with_unseen_bias_sums(rc: RunConfig) -> RunConfig:
     """
     if all(v == "kf" for v in filter_variants(rc)):
         return rc
-    unseen = unseen_bias_sums(NominalModel(rc.scenario, rc.device), rc.filter,
-                              rc.implementation.filter.covariance_form)
+    nominal = NominalModel(rc.scenario, rc.device, rc.implementation.transitions)
+    unseen = unseen_bias_sums(nominal, rc.filter, rc.implementation.filter.covariance_form)
     if not unseen:
         return rc
     names = ("gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z")

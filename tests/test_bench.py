@@ -153,3 +153,30 @@ def test_the_floor_times_the_realistic_tier_in_its_own_configuration(tmp_path):
     assert stage["n_trajectories"] == tier["n_trajectories"] == 160
     for section, allowed in (("faults", {"onset_window_h"}), ("filter", {"normalisation"})):
         assert {k for k in tier[section] if stage[section][k] != tier[section][k]} <= allowed
+
+
+def test_the_nominal_model_alone_is_timed_as_a_run_forms_it(capsys):
+    """``nominal`` forms every chunk of the run anew (none read from an earlier model), Φ by
+    the run's kernel; ``nominal_reference`` by the eager reference; the rate is per
+    trajectory-step of the batch the model serves."""
+    for kind in ("nominal", "nominal_reference@realistic_tier"):
+        assert bench.main(["--worker", kind, "16", "float64", "900", "--repeats", "2"]) == 0
+        r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert len(r["seconds_all"]) == 2
+        assert r["rate"] == pytest.approx(16 * 900 / r["seconds"])
+
+
+def test_nominal_compares_the_kernel_with_the_reference_in_both_motions(tmp_path, monkeypatch, capsys):
+    """``--nominal``: eager then compiled, moored then cruising, twice, B = 160 over 6 h."""
+    asked = []
+
+    def spawn(kind, B, dtype, duration_s):
+        asked.append((kind, B, dtype, duration_s))
+        return {"rate": 2.0e6 if kind.startswith("nominal_reference") else 3.0e6, "seconds": 1.0}
+    monkeypatch.setattr(bench, "_spawn", spawn)
+    out = tmp_path / "nominal.json"
+    assert bench.main(["--nominal", "--json", str(out)]) == 0
+    kinds = ["nominal_reference", "nominal", "nominal_reference@realistic_tier", "nominal@realistic_tier"]
+    assert asked == [(k, 160, "float64", 21600.0) for k in kinds] * 2
+    assert len(json.loads(out.read_text())["runs"]) == 8
+    assert "compiled: 3000000 (1.50×)" in capsys.readouterr().out

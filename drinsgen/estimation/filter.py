@@ -175,7 +175,7 @@ def unseen_bias_sums(nominal: NominalModel, settings: FilterSettings,
         key = object()
     if key not in _UNSEEN:
         sc = replace(nominal.s, duration_s=min(UNSEEN_HORIZON_S, nominal.s.duration_s))
-        horizon = NominalModel(sc, nominal.device)
+        horizon = NominalModel(sc, nominal.device, nominal.transitions)
         kf = StrongTrackingFilter(replace(settings, variant="kf", bias_walk_scale=0.0,
                                           form="covariance"), horizon, 1, torch.float64,
                                   horizon.device, form_type=form_type)

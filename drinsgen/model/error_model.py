@@ -186,6 +186,29 @@ def joint_transition(phi1: torch.Tensor, phi2: torch.Tensor) -> torch.Tensor:
     return phi
 
 
+def joint_transitions(a: torch.Tensor, c_mean: torch.Tensor, dt_s: float) -> torch.Tensor:
+    """Φ_k of every step of a chunk: blkdiag(Φ_1, Φ_2) with each system's Φ from the shared
+    A and its own step-mean C_s^n (:func:`system_transition`, :func:`joint_transition`).
+    The reference of the compiled kernel :mod:`drinsgen.kernels.transition`, which gives its
+    bits; which of the two forms a run's Φ is chosen once (:mod:`drinsgen.implementation`).
+
+    Parameters
+    ----------
+    a : (n, 9, 9) float
+        Navigation matrix A at each step's middle (:func:`navigation_matrix`), SI.
+    c_mean : (2, n, 3, 3) float
+        Each system's C_s^n averaged over each step.
+    dt_s : float
+        Step length (s).
+
+    Returns
+    -------
+    (n, 30, 30) in ``a.dtype``: Φ_k from t_k to t_k + dt, SI, in the joint 30-state order.
+    """
+    return joint_transition(system_transition(a, c_mean[0], dt_s),
+                            system_transition(a, c_mean[1], dt_s))
+
+
 def per_system(per_sensor: torch.Tensor) -> torch.Tensor:
     """(…, 12) in sensor order [g1, g2, a1, a2] → (…, 2, 6) [system, (ε, ∇)].
 
@@ -220,4 +243,4 @@ def joint_state(nav: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
 
 
 __all__ = ["STATE_NAMES", "vertical_damping_gains", "navigation_matrix", "system_transition",
-           "joint_transition", "per_system", "joint_state"]
+           "joint_transition", "joint_transitions", "per_system", "joint_state"]

@@ -35,6 +35,13 @@ _KEPT: OrderedDict = OrderedDict()
 _KEPT_LOCK = threading.Lock()  # threads of one process may form chunks at once
 
 
+def forget_kept_chunks() -> None:
+    """Drop every kept chunk (:data:`KEPT_HORIZON_S`): the next model forms its first hours
+    again (a benchmark timing a run's whole nominal model starts here)."""
+    with _KEPT_LOCK:
+        _KEPT.clear()
+
+
 @dataclass
 class NominalChunk:
     """Shared, truth-free quantities for one chunk of n steps."""
@@ -53,11 +60,17 @@ class NominalModel:
         The scenario (motion, rotation, mounting, offsets, time grid, observation noise).
     device : torch.device or str, default "cpu"
         Where the chunks' tensors are made.
+    transitions : callable, optional
+        ``transitions(a, c_mean, dt_s)`` → Φ (n, 30, 30) from A (n, 9, 9) and the step-mean
+        C_s^n (2, n, 3, 3): the run's implementation (``Implementation.transitions``, chosen
+        once, :mod:`drinsgen.implementation`); by default the eager reference,
+        :func:`~drinsgen.model.error_model.joint_transitions`.  Both give the same bits.
     """
 
-    def __init__(self, scenario: Scenario, device="cpu"):
+    def __init__(self, scenario: Scenario, device="cpu", transitions=None):
         self.s = scenario
         self.device = torch.device(device)
+        self.transitions = error_model.joint_transitions if transitions is None else transitions
         self.mount = [system_mounting(scenario, k) for k in (0, 1)]
         # Φ_k depends on neither the run's length nor its faults: the key of the chunks kept
         self._key = (replace(scenario, duration_s=0.0, faults=FaultScenario()), str(self.device))
@@ -121,10 +134,7 @@ class NominalModel:
                     while len(_KEPT) > KEPT_CHUNKS:
                         _KEPT.popitem(last=False)
         t_s, a, c_mean = inputs
-        dt = self.s.dt_s
-        phi = error_model.joint_transition(error_model.system_transition(a, c_mean[0], dt),
-                                           error_model.system_transition(a, c_mean[1], dt))
-        return NominalChunk(k0, t_s.clone(), phi)
+        return NominalChunk(k0, t_s.clone(), self.transitions(a, c_mean, self.s.dt_s))
 
     def _step_inputs(self, k0: int, n: int):
         """What Φ_k of steps k0 … k0 + n − 1 is formed from: the sample times t_{k0+1} …
@@ -169,4 +179,4 @@ class NominalModel:
             k0 += n
 
 
-__all__ = ["NominalChunk", "NominalModel"]
+__all__ = ["KEPT_HORIZON_S", "KEPT_CHUNKS", "forget_kept_chunks", "NominalChunk", "NominalModel"]
