@@ -150,7 +150,7 @@ class NominalModel:
         nav_sub = s.motion.sample(t_sub)
         c_mean = torch.stack([self.imu_to_nav(t_sub, a, nav_sub).reshape(n, s.substeps, 3, 3).mean(1)
                               for a in (0, 1)])
-        nav_mid = s.motion.sample(t_start + 0.5 * dt)
+        nav_mid = s.motion.navigation(t_start + 0.5 * dt)  # A needs no attitude
         a = error_model.navigation_matrix(nav_mid, s.vertical_damping_period_s)
         return t_start + dt, a, c_mean
 

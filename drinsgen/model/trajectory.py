@@ -189,21 +189,34 @@ class ShipMotion:
         # costs a few per cent of the computation it saves)
         return {k: v.clone() for k, v in found.items()}
 
-    def _sample(self, t_s: torch.Tensor) -> dict[str, torch.Tensor]:
-        """:meth:`sample` computed (no look-up of recent results)."""
+    def navigation(self, t_s: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The navigation state alone at times ``t_s``: :meth:`sample`'s ``lat``, ``lon``,
+        ``h``, ``v`` and ``f``, the same bits, without the attitude (what the error model's
+        A needs, :func:`drinsgen.model.error_model.navigation_matrix`).
+
+        Parameters
+        ----------
+        t_s : (T,) float64
+            Times since the start of navigation (s).
+
+        Returns
+        -------
+        dict of tensors, in ``t_s.dtype``: ``lat``, ``lon`` (T,) rad, ``h`` (T,) m, ``v`` (T, 3)
+        m/s ENU, ``f`` (T, 3) m/s² ENU, as :meth:`sample`; new tensors.
+        """
         blocks = sample_blocks(t_s.shape[0])
         if len(blocks) > 1:
-            # every quantity is a function of its own sample time alone, so blocks give the
-            # same bits; a block's temporaries stay in the cores' caches, where a whole
-            # chunk's did not (:func:`sample_blocks`)
-            parts = [self._sample(t_s[b]) for b in blocks]
+            parts = [self._navigation(t_s[b]) for b in blocks]
             return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+        return self._navigation(t_s)
+
+    def _navigation(self, t_s: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Position, velocity and specific force at ``t_s`` (one block of :meth:`_sample`)."""
         dt, dev = t_s.dtype, t_s.device
         lat0 = torch.tensor(math.radians(self.latitude_deg), dtype=dt, device=dev)
         lon0 = math.radians(self.longitude_deg)
         psi = math.radians(self.heading_deg)
-        moving = self.kind == "cruise"
-        speed = self.speed_mps if moving else 0.0
+        speed = self.speed_mps if self.kind == "cruise" else 0.0
         ve, vn = speed * math.sin(psi), speed * math.cos(psi)
         lat, lon = rhumb_line(lat0, lon0, self.height_m, ve, vn, t_s)
         h = torch.full_like(t_s, self.height_m)
@@ -213,6 +226,20 @@ class ShipMotion:
         w_en = earth.transport_rate_enu(lat, h, v)
         f = matvec(skew(2 * w_ie + w_en), v)
         f = f + torch.stack([torch.zeros_like(g), torch.zeros_like(g), g], -1)
+        return {"lat": lat, "lon": lon, "h": h, "v": v, "f": f}
+
+    def _sample(self, t_s: torch.Tensor) -> dict[str, torch.Tensor]:
+        """:meth:`sample` computed (no look-up of recent results)."""
+        blocks = sample_blocks(t_s.shape[0])
+        if len(blocks) > 1:
+            # every quantity is a function of its own sample time alone, so blocks give the
+            # same bits; a block's temporaries stay in the cores' caches, where a whole
+            # chunk's did not (:func:`sample_blocks`)
+            parts = [self._sample(t_s[b]) for b in blocks]
+            return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+        nav = self._navigation(t_s)
+        psi = math.radians(self.heading_deg)
+        moving = self.kind == "cruise"
 
         def sway(amp_deg, period_s, phase):
             if not moving or amp_deg == 0.0:
@@ -232,7 +259,7 @@ class ShipMotion:
         e_y = torch.stack([torch.zeros_like(t_s), droll, torch.zeros_like(t_s)], -1)
         e_z = torch.stack([torch.zeros_like(t_s), torch.zeros_like(t_s), -dyaw], -1)
         w_nb_b = matvec(ry_t, e_x) + e_y + matvec(c_bn.transpose(-1, -2), e_z)
-        return {"lat": lat, "lon": lon, "h": h, "v": v, "f": f, "c_bn": c_bn, "w_nb_b": w_nb_b}
+        return {**nav, "c_bn": c_bn, "w_nb_b": w_nb_b}
 
 
 __all__ = ["SAMPLES_PER_THREAD", "sample_blocks", "ShipMotion"]

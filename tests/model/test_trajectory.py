@@ -54,3 +54,18 @@ def test_a_repeat_of_the_same_times_is_not_computed_again_and_has_the_same_bits(
         assert torch.equal(again[name], v) and torch.equal(third[name], v), name
         assert torch.equal(later[name], fresh_later[name]), name
     assert not torch.equal(other["lon"], fresh["lon"])
+
+
+def test_the_navigation_state_alone_has_the_bits_of_the_full_sample(one_thread, monkeypatch):
+    """``navigation`` (what A is formed from) gives ``sample``'s position, velocity and
+    specific force bit for bit, on a cruise with sway and moored, in one block and in several;
+    and no attitude."""
+    monkeypatch.setattr(trajectory, "RECENT_SAMPLES", 0)
+    t = torch.arange(40000, dtype=torch.float64) * 0.25 + 1800.125
+    for motion in (CRUISE, ShipMotion()):
+        full, nav = motion.sample(t), motion.navigation(t)
+        assert set(nav) == {"lat", "lon", "h", "v", "f"}
+        for k, v in nav.items():
+            assert torch.equal(v.view(torch.int64), full[k].view(torch.int64)), k
+        short = motion.navigation(t[:300])
+        assert all(torch.equal(short[k], nav[k][:300]) for k in nav)
