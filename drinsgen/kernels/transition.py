@@ -7,26 +7,17 @@ The eager reference forms Φ in about thirty PyTorch calls per system on (n, 9, 
 (n, 30, 30) arrays (the products as nine elementwise passes, :func:`drinsgen.model.batched.matmul`),
 so its cost is the calls' and the temporaries'; here each step is formed in one pass, the
 steps in parallel.  The operations are the reference's in its order (A dt; the products as
-sums over the inner index k = 0, 1, … in turn, every term included, the zero ones too, so
+sums over the inner index q = 0, 1, … in turn, every term included, the zero ones too, so
 that the signs of zero agree; I + A dt, then the half product added; B̄ dt, then (dt/2) A B̄
-added), each rounded once, no fused multiply-adds: the numbers are its bits.
+added), each rounded once, no fused multiply-adds: the numbers are its bits.  The two systems
+share A, so their Φ_AA (the reference forms it twice) is formed once.
 """
 
 from __future__ import annotations
 
 from numba import prange
 
-from .compiler import helper, kernel  # first: the code generator's settings
-
-
-@helper()
-def _b_bar(c, q, j):
-    """Element (q, j) of B̄ = [[−C̄], [C̄], [0]] (9 × 6) for C̄ = ``c`` (3, 3): as the reference
-    builds it, −C̄ (negated, −0 for +0) in rows 0-2 of columns 0-2, C̄ in rows 3-5 of columns
-    3-5, +0 elsewhere."""
-    if j < 3:
-        return -c[q, j] if q < 3 else 0.0
-    return c[q - 3, j - 3] if 3 <= q < 6 else 0.0
+from .compiler import kernel  # first: the code generator's settings
 
 
 @kernel(parallel=True)
@@ -56,23 +47,40 @@ def joint_transitions(a, c_mean, dt, phi):
         for i in range(30):
             for j in range(30):
                 p[i, j] = 0.0
-        ak = a[k]
+        a_dt = a[k] * dt
+        # Φ_AA: the two systems share A, so the reference's two Φ_AA have the same bits
+        for i in range(9):
+            for j in range(9):
+                m = a_dt[i, 0] * a_dt[0, j]
+                for q in range(1, 9):
+                    m = m + a_dt[i, q] * a_dt[q, j]
+                eye = 1.0 if i == j else 0.0
+                v = (eye + a_dt[i, j]) + 0.5 * m
+                p[i, j] = v
+                p[15 + i, 15 + j] = v
         for s in range(2):
             o = 15 * s
             c = c_mean[s, k]
             for i in range(9):
-                for j in range(9):
-                    # (A dt)(A dt), the sum over q in order: A dt is formed again per term
-                    m = (ak[i, 0] * dt) * (ak[0, j] * dt)
-                    for q in range(1, 9):
-                        m = m + (ak[i, q] * dt) * (ak[q, j] * dt)
-                    eye = 1.0 if i == j else 0.0
-                    p[o + i, o + j] = (eye + ak[i, j] * dt) + 0.5 * m
-                for j in range(6):
-                    m = (ak[i, 0] * dt) * _b_bar(c, 0, j)
-                    for q in range(1, 9):
-                        m = m + (ak[i, q] * dt) * _b_bar(c, q, j)
-                    p[o + i, o + 9 + j] = _b_bar(c, i, j) * dt + half_dt * m
+                # (A dt) B̄ over q in order; B̄'s +0 rows are products too (their −0s count)
+                for j in range(3):  # B̄'s column j: −C̄ in rows 0-2
+                    m = a_dt[i, 0] * -c[0, j]
+                    m = m + a_dt[i, 1] * -c[1, j]
+                    m = m + a_dt[i, 2] * -c[2, j]
+                    for q in range(3, 9):
+                        m = m + a_dt[i, q] * 0.0
+                    b = -c[i, j] if i < 3 else 0.0
+                    p[o + i, o + 9 + j] = b * dt + half_dt * m
+                for j in range(3):  # B̄'s column 3 + j: C̄ in rows 3-5
+                    m = a_dt[i, 0] * 0.0
+                    for q in range(1, 3):
+                        m = m + a_dt[i, q] * 0.0
+                    for q in range(3, 6):
+                        m = m + a_dt[i, q] * c[q - 3, j]
+                    for q in range(6, 9):
+                        m = m + a_dt[i, q] * 0.0
+                    b = c[i - 3, j] if 3 <= i < 6 else 0.0
+                    p[o + i, o + 12 + j] = b * dt + half_dt * m
             for i in range(6):
                 p[o + 9 + i, o + 9 + i] = 1.0
 

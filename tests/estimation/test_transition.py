@@ -29,17 +29,18 @@ def test_the_kernel_forms_the_references_bits_on_each_tiers_motion(tier, one_thr
 
 
 def test_the_kernel_forms_the_references_bits_for_any_input():
-    """Random A and C_s^n at the scale of the model's (rates of 10⁻⁹–10⁻³), with exact zeros
-    of both signs sprinkled in, at steps of 0.1, 1 and 10 s: the same bits, and every element
-    written (the output starts as NaN)."""
+    """Random A and C_s^n at the scale of the model's (rates of 10⁻⁹–10⁻³), half of A's
+    elements exact zeros of either sign and some of C̄'s too (−C̄ then holds −0, and a sum of
+    signed zeros decides the sign of Φ's element), at steps of 0.1, 1 and 10 s: the same
+    bits, and every element written (the output starts as NaN)."""
     g = torch.Generator().manual_seed(7)
-    n = 257
+    n = 4096
     a = torch.randn(n, 9, 9, generator=g, dtype=torch.float64) * 10.0 ** torch.randint(
         -9, -2, (n, 9, 9), generator=g).double()
     c = torch.randn(2, n, 3, 3, generator=g, dtype=torch.float64)
-    zero = torch.rand(n, 9, 9, generator=g) < 0.3
+    zero = torch.rand(n, 9, 9, generator=g) < 0.5
     a[zero] = torch.where(torch.rand(int(zero.sum()), generator=g) < 0.5, 0.0, -0.0).double()
-    c[0, :, 1, 1] = -0.0
+    c[0, :, 1, 1], c[1, :, 2, 0], c[1, :, 0, 2] = 0.0, -0.0, 0.0
     for dt_s in (0.1, 1.0, 10.0):
         got = joint_transitions_compiled(a, c, dt_s)
         assert not got.isnan().any()
