@@ -1,9 +1,9 @@
 """Which implementation of each stage runs: the one door to the compiled kernels.
 
 Every stage (truth, noise, filter, diagnosis, the GLR and CUSUM tests, strapdown
-mechanisation, the nominal model's Φ_k) has a readable eager reference, in PyTorch or numpy, which is its
-specification, its test oracle and its device path, and at most one compiled CPU kernel
-(:mod:`drinsgen.kernels`) tested against it.  ``backend`` chooses between them for a whole run:
+mechanisation, the nominal model's Φ_k) has a readable eager reference, in PyTorch or numpy,
+which is its specification, its test oracle and its device path, and at most one compiled
+CPU kernel (:mod:`drinsgen.kernels`) tested against it.  ``backend`` chooses between them for a whole run:
 
 * ``compiled``: the Numba kernels (CPU only; the default there);
 * ``torch``: the eager references (the default on CUDA);
@@ -62,13 +62,13 @@ def set_threads(threads: int, backend: str) -> tuple[int, int]:
     compiled kernels, one for eager PyTorch where the kernels do the work.
 
     With ``backend="compiled"`` PyTorch only forms the ship's motion, the nominal model's A
-    and step-mean C_s^n and the unmodelled sources' inputs: element-wise operations on a few thousand to 3·10⁴
-    numbers, each an OpenMP parallel region that ends in a barrier.  When another process
-    holds a core, every barrier waits for a thread the scheduler has parked, and the run
-    collapsed (``benchmark=realistic split=val size=mini`` beside other work: 346–422 s with
-    two PyTorch threads, 70–148 s with one, docs/performance.md).  The kernels' parallel
-    loops are coarse (a tile of 16 trajectories for a whole chunk), so a parked thread costs
-    them at most its share.  One PyTorch thread is also the setting the shipped manifests
+    and step-mean C_s^n and the unmodelled sources' inputs: element-wise operations on a few
+    thousand to 3·10⁴ numbers, each an OpenMP parallel region that ends in a barrier.  When
+    another process holds a core, every barrier waits for a thread the scheduler has parked,
+    and the run collapsed (``benchmark=realistic split=val size=mini`` beside other work:
+    346–422 s with two PyTorch threads, 70–148 s with one, docs/performance.md).  The
+    kernels' parallel loops are coarse (a tile of 16 trajectories for a whole chunk), so a
+    parked thread costs them at most its share.  One PyTorch thread is also the setting the shipped manifests
     were made with (``threads=1``), so ``threads`` no longer reaches the bits: with more,
     ATen splits an element-wise pass at a point that depends on the array's length, and the
     remainders of its vector loops (scalar code, which may round a sine differently) fall
