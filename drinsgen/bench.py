@@ -27,7 +27,8 @@ timed N times there and the least time kept (a neighbour only ever adds time), a
   of every chunk, as a run forms them: Φ by its compiled kernel), every chunk formed anew;
   its rate is per trajectory-step of the batch it serves (B × steps / seconds), so that it
   adds up with the stages above; ``nominal_reference``: the same with Φ by the eager
-  reference (``backend=torch``);
+  reference (what ``backend=torch`` runs; the threads still as a compiled run's, PyTorch on
+  one);
 * ``gemm``: the machine's GEMM rate in the same dtype (a 1024² matrix product);
 * ``strapdown``: the truth of ``fidelity=strapdown`` alone (ideal increments, two 100 Hz
   mechanisations, truth and observations), as trajectory-hours per minute.
@@ -192,7 +193,7 @@ def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, t
             from .implementation import implementation
             from .model.nominal import forget_kept_chunks
             transitions = implementation("compiled" if kind == "nominal" else "torch").transitions
-            list(NominalModel(sc, transitions=transitions).chunks(max_steps=2 * sc.chunk_steps))
+            NominalModel(sc, transitions=transitions).chunk(0, 2)  # compile / load the kernel
 
             def prepare():  # every chunk formed anew, none read from an earlier model
                 forget_kept_chunks()
@@ -635,7 +636,9 @@ def nominal_costs(a) -> int:
                 out["runs"].append({"kind": kind, "variant": where, "repeat": repeat, **res})
             _compared(f"B={B} run {repeat + 1}: {where} nominal model, Φ eager", base, "compiled", r)
             if "seconds" in r and "seconds" in base:
-                print(f"  per 72 h: {base['seconds'] * 12:.2f} s eager, {r['seconds'] * 12:.2f} s compiled")
+                scale = 72 * 3600.0 / duration_s
+                print(f"  per 72 h: {base['seconds'] * scale:.2f} s eager, "
+                      f"{r['seconds'] * scale:.2f} s compiled")
     return _written(a.json, out)
 
 

@@ -155,15 +155,29 @@ def test_the_floor_times_the_realistic_tier_in_its_own_configuration(tmp_path):
         assert {k for k in tier[section] if stage[section][k] != tier[section][k]} <= allowed
 
 
-def test_the_nominal_model_alone_is_timed_as_a_run_forms_it(capsys):
-    """``nominal`` forms every chunk of the run anew (none read from an earlier model), Φ by
-    the run's kernel; ``nominal_reference`` by the eager reference; the rate is per
-    trajectory-step of the batch the model serves."""
-    for kind in ("nominal", "nominal_reference@realistic_tier"):
+def test_the_nominal_model_alone_is_timed_as_a_run_forms_it(capsys, monkeypatch):
+    """``nominal`` forms every chunk of the run anew at every repeat (none read from an
+    earlier model's kept chunks), Φ by the run's kernel; ``nominal_reference`` by the eager
+    reference; the rate is per trajectory-step of the batch the model serves."""
+    from drinsgen.estimation.transition import joint_transitions_compiled
+    from drinsgen.model import nominal
+    from drinsgen.model.error_model import joint_transitions
+    formed, used = [], []
+    step_inputs, chunk = nominal.NominalModel._step_inputs, nominal.NominalModel.chunk
+    monkeypatch.setattr(nominal.NominalModel, "_step_inputs",
+                        lambda self, k0, n: formed.append((k0, n)) or step_inputs(self, k0, n))
+    monkeypatch.setattr(nominal.NominalModel, "chunk",
+                        lambda self, k0, n: used.append(self.transitions) or chunk(self, k0, n))
+    for kind, transitions in (("nominal", joint_transitions_compiled),
+                              ("nominal_reference@realistic_tier", joint_transitions)):
+        formed.clear(), used.clear()
         assert bench.main(["--worker", kind, "16", "float64", "900", "--repeats", "2"]) == 0
         r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
         assert len(r["seconds_all"]) == 2
         assert r["rate"] == pytest.approx(16 * 900 / r["seconds"])
+        # the warm-up's two steps, then the run's three chunks of 300 s at each repeat
+        assert formed == [(0, 2)] + [(0, 300), (300, 300), (600, 300)] * 2
+        assert used and all(t is transitions for t in used)
 
 
 def test_nominal_compares_the_kernel_with_the_reference_in_both_motions(tmp_path, monkeypatch, capsys):

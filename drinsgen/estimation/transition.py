@@ -32,12 +32,12 @@ def joint_transitions_compiled(a: torch.Tensor, c_mean: torch.Tensor, dt_s: floa
     -------
     (n, 30, 30) float64: Φ_k from t_k to t_k + dt, SI, a new tensor.
     """
-    from ..kernels.transition import joint_transitions  # here: importing Numba costs 0.14 s
+    from ..kernels.transition import form_transitions  # here: importing Numba costs 0.14 s
 
     if a.dtype != torch.float64 or c_mean.dtype != torch.float64:
         raise TypeError(f"joint_transitions_compiled: float64 A and C_s^n, got {a.dtype} and {c_mean.dtype}")
     phi = torch.empty(a.shape[0], N_JOINT, N_JOINT, dtype=torch.float64)
-    joint_transitions(a.contiguous().numpy(), c_mean.contiguous().numpy(), float(dt_s), phi.numpy())
+    form_transitions(a.contiguous().numpy(), c_mean.contiguous().numpy(), float(dt_s), phi.numpy())
     return phi
 
 

@@ -3,9 +3,10 @@
 :func:`~drinsgen.model.error_model.joint_transition`): Φ_k of every step of a chunk from its
 navigation matrix A and the two systems' step-mean C_s^n.
 
-The eager reference forms Φ in about thirty PyTorch calls per system on (n, 9, 9) and
-(n, 30, 30) arrays (the products as nine elementwise passes, :func:`drinsgen.model.batched.matmul`),
-so its cost is the calls' and the temporaries'; here each step is formed in one pass, the
+The eager reference forms Φ in about thirty PyTorch calls per system on (n, 9, 9), (n, 9, 6),
+(n, 15, 15) and (n, 30, 30) arrays (each product as nine elementwise multiplications and
+eight additions, :func:`drinsgen.model.batched.matmul`), so its cost is the calls' and the
+temporaries'; here each step is formed in one pass, the
 steps in parallel.  The operations are the reference's in its order (A dt; the products as
 sums over the inner index q = 0, 1, … in turn, every term included, the zero ones too, so
 that the signs of zero agree; I + A dt, then the half product added; B̄ dt, then (dt/2) A B̄
@@ -21,7 +22,7 @@ from .compiler import kernel  # first: the code generator's settings
 
 
 @kernel(parallel=True)
-def joint_transitions(a, c_mean, dt, phi):
+def form_transitions(a, c_mean, dt, phi):
     """Φ_k = blkdiag(Φ_1, Φ_2) for every step k of a chunk, in place.
 
     Per system s with C̄ = C̄_s^n and B̄ = [[−C̄], [C̄], [0]] (9 × 6):
@@ -85,4 +86,4 @@ def joint_transitions(a, c_mean, dt, phi):
                 p[o + 9 + i, o + 9 + i] = 1.0
 
 
-__all__ = ["joint_transitions"]
+__all__ = ["form_transitions"]

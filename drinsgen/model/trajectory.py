@@ -211,7 +211,8 @@ class ShipMotion:
         return self._navigation(t_s)
 
     def _navigation(self, t_s: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Position, velocity and specific force at ``t_s`` (one block of :meth:`_sample`)."""
+        """Position, velocity and specific force at ``t_s``: one block of :meth:`navigation`
+        and the first part of one of :meth:`_sample`."""
         dt, dev = t_s.dtype, t_s.device
         lat0 = torch.tensor(math.radians(self.latitude_deg), dtype=dt, device=dev)
         lon0 = math.radians(self.longitude_deg)

@@ -68,4 +68,4 @@ def test_the_navigation_state_alone_has_the_bits_of_the_full_sample(one_thread, 
         for k, v in nav.items():
             assert torch.equal(v.view(torch.int64), full[k].view(torch.int64)), k
         short = motion.navigation(t[:300])
-        assert all(torch.equal(short[k], nav[k][:300]) for k in nav)
+        assert all(torch.equal(short[k].view(torch.int64), nav[k][:300].view(torch.int64)) for k in nav)
