@@ -168,10 +168,17 @@ def test_the_nominal_model_alone_is_timed_as_a_run_forms_it(capsys, monkeypatch)
                         lambda self, k0, n: formed.append((k0, n)) or step_inputs(self, k0, n))
     monkeypatch.setattr(nominal.NominalModel, "chunk",
                         lambda self, k0, n: used.append(self.transitions) or chunk(self, k0, n))
+    from drinsgen import backend
+    monkeypatch.setattr(backend, "_kernel_threads", None)  # the worker sets the thread policy
+    threads = torch.get_num_threads()
     for kind, transitions in (("nominal", joint_transitions_compiled),
                               ("nominal_reference@realistic_tier", joint_transitions)):
-        formed.clear(), used.clear()
-        assert bench.main(["--worker", kind, "16", "float64", "900", "--repeats", "2"]) == 0
+        formed.clear()
+        used.clear()
+        try:
+            assert bench.main(["--worker", kind, "16", "float64", "900", "--repeats", "2"]) == 0
+        finally:
+            torch.set_num_threads(threads)
         r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
         assert len(r["seconds_all"]) == 2
         assert r["rate"] == pytest.approx(16 * 900 / r["seconds"])
