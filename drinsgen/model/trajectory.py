@@ -38,6 +38,17 @@ def sample_blocks(n: int) -> list[slice]:
     size = SAMPLES_PER_THREAD * max(1, torch.get_num_threads())
     return [slice(i, i + size) for i in range(0, n, size)]
 
+
+def _in_blocks(block, t_s: torch.Tensor) -> dict[str, torch.Tensor]:
+    """``block(t_s)`` evaluated over :func:`sample_blocks` and joined: every quantity is a
+    function of its own sample time alone, so the blocks give the bits of one pass, and a
+    block's temporaries stay in the cores' caches, where a whole chunk's did not."""
+    blocks = sample_blocks(t_s.shape[0])
+    if len(blocks) == 1:
+        return block(t_s)
+    parts = [block(t_s[b]) for b in blocks]
+    return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+
 #: results of :meth:`ShipMotion.sample` kept for a repeat of the same times (a chunk asks
 #: for at most three sets of times before the next chunk's)
 RECENT_SAMPLES = 4
@@ -204,15 +215,11 @@ class ShipMotion:
         dict of tensors, in ``t_s.dtype``: ``lat``, ``lon`` (T,) rad, ``h`` (T,) m, ``v`` (T, 3)
         m/s ENU, ``f`` (T, 3) m/s² ENU, as :meth:`sample`; new tensors.
         """
-        blocks = sample_blocks(t_s.shape[0])
-        if len(blocks) > 1:
-            parts = [self._navigation(t_s[b]) for b in blocks]
-            return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
-        return self._navigation(t_s)
+        return _in_blocks(self._navigation, t_s)
 
     def _navigation(self, t_s: torch.Tensor) -> dict[str, torch.Tensor]:
         """Position, velocity and specific force at ``t_s``: one block of :meth:`navigation`
-        and the first part of one of :meth:`_sample`."""
+        and the first part of one of :meth:`_sample`'s."""
         dt, dev = t_s.dtype, t_s.device
         lat0 = torch.tensor(math.radians(self.latitude_deg), dtype=dt, device=dev)
         lon0 = math.radians(self.longitude_deg)
@@ -230,14 +237,11 @@ class ShipMotion:
         return {"lat": lat, "lon": lon, "h": h, "v": v, "f": f}
 
     def _sample(self, t_s: torch.Tensor) -> dict[str, torch.Tensor]:
-        """:meth:`sample` computed (no look-up of recent results)."""
-        blocks = sample_blocks(t_s.shape[0])
-        if len(blocks) > 1:
-            # every quantity is a function of its own sample time alone, so blocks give the
-            # same bits; a block's temporaries stay in the cores' caches, where a whole
-            # chunk's did not (:func:`sample_blocks`)
-            parts = [self._sample(t_s[b]) for b in blocks]
-            return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+        """:meth:`sample` computed (no look-up of recent results), in blocks."""
+        return _in_blocks(self._sample_block, t_s)
+
+    def _sample_block(self, t_s: torch.Tensor) -> dict[str, torch.Tensor]:
+        """:meth:`sample` of one block of times."""
         nav = self._navigation(t_s)
         psi = math.radians(self.heading_deg)
         moving = self.kind == "cruise"
