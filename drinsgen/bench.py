@@ -629,9 +629,9 @@ def nominal_costs(a) -> int:
     out = {"B": B, "duration_s": duration_s, "runs": []}
     for repeat in range(2):
         for variant in (None, "realistic_tier"):
-            where = variant or "paper"
-            base = _spawn("nominal_reference" + (f"@{variant}" if variant else ""), B, "float64", duration_s)
-            r = _spawn("nominal" + (f"@{variant}" if variant else ""), B, "float64", duration_s)
+            where, suffix = variant or "paper", f"@{variant}" if variant else ""
+            base = _spawn(f"nominal_reference{suffix}", B, "float64", duration_s)
+            r = _spawn(f"nominal{suffix}", B, "float64", duration_s)
             for kind, res in (("nominal_reference", base), ("nominal", r)):
                 out["runs"].append({"kind": kind, "variant": where, "repeat": repeat, **res})
             _compared(f"B={B} run {repeat + 1}: {where} nominal model, Φ eager", base, "compiled", r)
