@@ -21,6 +21,7 @@ from .detection.settings import (DETECTORS, IN_PASS, Chi2Settings, CusumSettings
 from .estimation.diagnosis import DiagnosisSettings
 from .estimation.filter import FilterSettings
 from .implementation import Implementation, implementation
+from .io.chunks import LEVELS as CHUNK_LEVELS
 from .io.storage import StoreSettings
 from .model.faults import FaultScenario
 from .model.imu import ImuGrade
@@ -38,9 +39,11 @@ DTYPES = {"float64": torch.float64, "float32": torch.float32}
 #: keys that change how fast a dataset is made, not what it contains
 PERFORMANCE_KEYS = ("batch_size", "threads", "output_dir", "progress", "dataset_name", "task")
 #: the ``store`` fields that set only the HDF5 layout (filters and chunks), with the values
-#: :meth:`RunConfig.data_hash` hashes for any of theirs
-STORE_LAYOUT_DEFAULTS = {k: getattr(StoreSettings(), k)
-                         for k in ("compression", "compression_level", "chunk_trajectories", "chunk_samples")}
+#: :meth:`RunConfig.data_hash` hashes for any of theirs: the defaults of 0.10.0, when the
+#: layout left the hash, fixed since (0.10.0's deflate level 4 is no longer a default, nor
+#: allowed), so that no later default of the layout moves a shipped manifest's hash
+STORE_LAYOUT_DEFAULTS = {"compression": "gzip", "compression_level": 4,
+                         "chunk_trajectories": 64, "chunk_samples": 256}
 
 __all__ = ["RunConfig", "StoreSettings", "build_run_config", "PERFORMANCE_KEYS", "STORE_LAYOUT_DEFAULTS",
            "DTYPES"]
@@ -290,6 +293,9 @@ def build_run_config(cfg) -> RunConfig:
     diag.validate(dt_s)
     cfg["diagnosis"]["threshold"] = list(diag.threshold)  # one canonical form: 12 floats
     store = _section(cfg, "store", StoreSettings)
+    if store.compression == "gzip" and store.compression_level not in CHUNK_LEVELS:
+        raise ValueError(f"store.compression_level: {store.compression_level}; allowed: "
+                         f"{', '.join(map(str, CHUNK_LEVELS))} (ISA-L's deflate levels)")
     for key in ("every_s", "z_every_s"):
         every = getattr(store, key)
         if every is not None and (every < dt_s or abs(every / dt_s - round(every / dt_s)) > 1e-9):

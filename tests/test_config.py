@@ -24,6 +24,7 @@ from hydra.errors import ConfigCompositionException, MissingConfigException
     (["faults=cases", "duration_h=25", "faults.cases=[{sensor: acc1_x, magnitude: 1}]"],
      r"faults.cases\[0\]: needs exactly the keys sensor, magnitude, onset_s"),
     (["store.every_s=1.5"], "store.every_s"),
+    (["store.compression_level=4"], r"store.compression_level: 4; allowed: 1, 2, 3 \(ISA-L's deflate levels\)"),
     (["trajectory.latitude_deg=89"], "trajectory.latitude_deg"),
     (["n_trajectories=0"], "n_trajectories"),
     (["faults=sweep", "faults.gyro_range_dph=[0.3,0.1]"], r"faults.gyro_range_dph: \[0.3, 0.1\]; allowed: 0 < low <= high"),
@@ -53,7 +54,7 @@ def _chain(e) -> str:
                         r"\s*full_key: fidelity"),
     (["filter.variant=ukf"], r"Invalid value 'ukf', expected one of \[kf, stf, rnstf\]\n"
                              r"\s*full_key: filter.variant"),
-    (["store.compression=zstd"], r"expected one of \[gzip, lzf, none\]\n"
+    (["store.compression=zstd"], r"expected one of \[gzip, none\]\n"
                                  r"\s*full_key: store.compression"),
     (["rotation.outer_axis=w"], r"expected one of \[x, y, z\]\n\s*full_key: rotation.outer_axis"),
     (["n_trajectories=abc"], r"Value 'abc' of type 'str' could not be converted to Integer\n"
@@ -109,8 +110,9 @@ def test_performance_knobs_do_not_change_the_data_hash():
 def test_the_hdf5_layout_does_not_change_the_data_hash():
     """Compression and chunks change the bytes of a shard, not its values: the same dataset;
     what is stored (its intervals, its reduction, the truth) is another."""
-    layouts = [run_config("store.compression=none"), run_config("store.compression=lzf"),
-               run_config("store.compression_level=1", "store.chunk_trajectories=8",
+    layouts = [run_config("store.compression=none"), run_config("store.compression_level=3"),
+               run_config("store.compression=none", "store.compression_level=7"),
+               run_config("store.compression_level=2", "store.chunk_trajectories=8",
                           "store.chunk_samples=32")]
     assert {rc.data_hash() for rc in layouts} == {run_config().data_hash()}
     for other in ("store.every_s=10", "store.z_every_s=1", "store.reduce=mean", "store.truth=true"):

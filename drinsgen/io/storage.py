@@ -34,10 +34,11 @@ motion are always the values at the interval's end.
 
 The file is written as ``NAME.h5.partial`` and renamed to ``NAME.h5`` only after every
 array and the ``complete`` flag are on disk, so a killed run never leaves a file that
-looks complete.  The series' slices are written (and compressed) by one thread of the
-writer's own while the pipeline computes the next chunk: h5py lets go of the GIL inside
-HDF5's writes, so the compression runs beside the pipeline's single-threaded Python instead
-of after it (docs/performance.md).
+looks complete.  The series' slices are assembled into HDF5 chunks, compressed and written
+by one thread of the writer's own while the pipeline computes the next chunk
+(:mod:`drinsgen.io.chunks`: the standard shuffle and deflate filters, applied by ISA-L);
+the compression lets go of the GIL, so it runs beside the pipeline's single-threaded Python
+instead of after it (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ import yaml
 
 from .. import __version__
 from ..model.error_model import STATE_NAMES
+from .chunks import ChunkedSeries
 from ..model.faults import KINDS, MAGNITUDE_UNITS
 from ..model.observation import COMPONENTS, UNITS
 from ..model.sensors import SENSOR_NAMES
@@ -92,33 +94,6 @@ def _chunks(shape, store):
     return (b, t) + tuple(shape[2:])
 
 
-def _next_prime(n: int) -> int:
-    n = max(2, n)
-    while any(n % k == 0 for k in range(2, int(n ** 0.5) + 1)):
-        n += 1
-    return n
-
-
-def _chunk_cache(shapes, store, batch_size: int) -> dict:
-    """HDF5 chunk-cache settings under which every chunk is compressed and written once.
-
-    The pipeline writes a batch's rows a few stored samples at a time, so one chunk
-    (``chunk_trajectories`` × ``chunk_samples``) receives many writes.  Every chunk of the
-    batch's current time block must stay in the cache until it is complete: evicted early,
-    it is compressed, and read back and decompressed at the next write, again and again
-    (with HDF5's 1 MiB default, B = 4000 over 1 h spent 69 % of the run in HDF5).  So the
-    cache holds a batch's time row of chunks of the largest dataset (ceil(b / c) + 1
-    chunks, one more for a batch that straddles a chunk row), and it has more hash slots
-    than the file has chunks, so no two chunks compete for a slot."""
-    layouts = [(shape, _chunks(shape, store)) for shape in shapes if shape[1]]
-    if not layouts:
-        return {}
-    chunk_bytes = max(4 * int(np.prod(c)) for _, c in layouts)
-    rows = -(-min(batch_size, shapes[0][0]) // layouts[0][1][0]) + 1
-    n_chunks = max(-(-s[0] // c[0]) * -(-s[1] // c[1]) for s, c in layouts)
-    return dict(rdcc_nbytes=max(1 << 20, rows * chunk_bytes), rdcc_nslots=_next_prime(max(521, n_chunks)))
-
-
 @dataclass(frozen=True)
 class StoreSettings:
     """How a shard stores its series (``store`` in the config)."""
@@ -134,8 +109,10 @@ class StoreSettings:
     #: ``z_every_s`` of a few steps keeps their information at a fraction of the size)
     z_reduce: Optional[str] = None
     truth: bool = False
+    #: HDF5's shuffle and deflate filters ("gzip"), or none; the bytes, never the values
     compression: str = "gzip"
-    compression_level: int = 4
+    #: ISA-L's deflate level (:data:`drinsgen.io.chunks.LEVELS`): 1 fastest, 3 smallest
+    compression_level: int = 1
     chunk_trajectories: int = 64
     chunk_samples: int = 256
 
@@ -196,8 +173,7 @@ class ShardWriter:
                   "diagnosis/fading": (B, T)}
         if store.truth:
             series["truth/x"] = (B, T, 30)
-        self.f = h5py.File(self.partial, "w", **_chunk_cache(list(series.values()), store,
-                                                            run_config.batch_size))
+        self.f = h5py.File(self.partial, "w")
         f = self.f
         f.attrs.update({
             "schema": SCHEMA, "drinsgen_version": __version__,
@@ -238,6 +214,7 @@ class ShardWriter:
         fg.create_dataset("normalisation", data=np.asarray(normalisation, dtype=np.float64))
         fg.attrs["variant"] = run_config.filter.variant
         self.arrays = {}
+        self.series = {}
         self._queue = queue.Queue(maxsize=WRITES_IN_FLIGHT)
         self._failure = None
         self._thread = None
@@ -258,16 +235,17 @@ class ShardWriter:
     def _compression(self) -> dict:
         if self.store.compression == "gzip":
             return dict(compression="gzip", compression_opts=self.store.compression_level, shuffle=True)
-        if self.store.compression == "lzf":
-            return dict(compression="lzf", shuffle=True)
         return {}
 
     def _make(self, name, shape, **attrs):
-        kw = self._compression()
         ds = self.f.create_dataset(name, shape=shape, dtype=np.float32,
-                                   chunks=_chunks(shape, self.store) if shape[1] else None, **kw)
+                                   chunks=_chunks(shape, self.store) if shape[1] else None,
+                                   **self._compression())
         ds.attrs.update(attrs)
         self.arrays[name] = ds
+        if shape[1]:
+            level = self.store.compression_level if self.store.compression == "gzip" else None
+            self.series[name] = ChunkedSeries(ds, level)
 
     def write(self, b0: int, s0: int, **arrays):
         """Write rows ``b0:b0+b`` and stored samples ``s0:s0+s`` of each named array.
@@ -279,7 +257,9 @@ class ShardWriter:
         s0 : int
             First stored sample.
         **arrays : (b, s, …) array-like
-            By dataset name (``residuals``, ``estimates/theta``, …); cast to float32.
+            By dataset name (``residuals``, ``estimates/theta``, …); cast to float32. Every
+            row of one batch, at some of its samples: a batch's samples in time order, and
+            the batches one after another (:class:`drinsgen.io.chunks.ChunkedSeries`).
         """
         self._raise_failure()
         # copies: the caller may reuse its buffers while the thread writes
@@ -298,7 +278,7 @@ class ShardWriter:
             b0, s0, slices = item
             try:
                 for name, v in slices:
-                    self.arrays[name][b0:b0 + v.shape[0], s0:s0 + v.shape[1]] = v
+                    self.series[name].write(b0, s0, v)
             except BaseException as ex:  # raised again in the caller's thread
                 self._failure = ex
 
@@ -330,6 +310,10 @@ class ShardWriter:
             Every detector run in the same pass, written under ``/detectors/<name>``.
         """
         self.wait()
+        for name, series in self.series.items():
+            if series.incomplete():
+                raise RuntimeError(f"{name}: chunks {series.incomplete()[:4]} did not get every "
+                                   "row and sample: the shard's batches did not write them all")
         f = self.f
         for record in detectors:
             write_detector(f, record)

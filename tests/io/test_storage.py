@@ -132,25 +132,6 @@ def test_a_batch_too_large_for_whole_chunks_takes_shorter_ones_with_the_same_dat
         assert np.array_equal(a[name], b[name], equal_nan=nan), name
 
 
-def test_the_chunk_cache_holds_a_batchs_time_row_of_chunks():
-    """Writing a batch a few samples at a time, each chunk must stay cached until it is
-    complete (else HDF5 compresses it, and reads and decompresses it back, at every write):
-    the cache holds every chunk of the batch's current time block of the largest dataset,
-    and has more hash slots than the file has chunks (a prime number of them)."""
-    from drinsgen.io.storage import StoreSettings
-    from drinsgen.io.storage import _chunk_cache, _chunks
-    store = StoreSettings()
-    for B, T, batch in [(4000, 60, 4000), (4000, 4320, 1000), (360, 4320, 360), (10, 3, 10)]:
-        shapes = [(B, T, 9), (B, T, 12), (B, T, 12), (B, T)]
-        cache = _chunk_cache(shapes, store, batch)
-        rows, ct = _chunks(shapes[1], store)[:2]
-        largest = 4 * rows * ct * 12
-        assert cache["rdcc_nbytes"] >= (-(-batch // rows) + 1) * largest
-        n_chunks = -(-B // rows) * -(-T // ct)
-        slots = cache["rdcc_nslots"]
-        assert slots >= n_chunks and all(slots % k for k in range(2, int(slots ** 0.5) + 1))
-
-
 def test_rerun_skips_a_complete_shard_and_refuses_a_foreign_one(make_run_config):
     rc = make_run_config(*SMALL, "n_trajectories=2")
     first = run_shard(rc)
@@ -299,7 +280,8 @@ def test_the_writing_thread_writes_copies_and_reports_its_failure(tmp_path, make
     want = np.broadcast_to(np.arange(1, 4, dtype=np.float32)[None, :, None], (2, 3, 12))
     assert np.array_equal(writer.arrays["estimates/theta"][...], want)
     writer.write(0, 0, **{"estimates/theta": np.zeros((2, 1, 5))})  # 5 is not 12 components
-    with pytest.raises(TypeError, match="Can't broadcast"):
+    with pytest.raises(ValueError, match=r"estimates/theta: slice rows 0:2, samples 0:1 of \(5,\); "
+                                         r"allowed: within its \(2, 3\), of \(12,\)"):
         writer.wait()
     writer.abort()
     assert not os.path.exists(path + ".partial") and not os.path.exists(path)

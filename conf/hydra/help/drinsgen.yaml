@@ -39,7 +39,7 @@ template: |
     diagnosis.threshold=T diagnosis.window_s=S diagnosis.confirm_s=S   the test
     store.every_s=S store.truth=true                              decimation of the stored series; also the true error states
     store.z_every_s=S store.reduce=sample|mean                    the observations' interval; samples or interval means
-    store.compression=gzip|lzf|none                               HDF5's filter: the bytes, not the data (same config hash)
+    store.compression=gzip|none store.compression_level=1|2|3     HDF5's filters: the bytes, not the data (same config hash)
     detectors=[kf_bayes,stf_bayes,chi2,cusum] detection.chi2.window_s=S   more detectors in the same pass (/detectors/<name>)
     detectors=[glr] detection.glr.window_s=S detection.glr.onset_step_s=S   the GLR bias-step test (Willsky & Jones) on the KF's innovations
 
