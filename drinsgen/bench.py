@@ -29,6 +29,12 @@ timed N times there and the least time kept (a neighbour only ever adds time), a
   adds up with the stages above; ``nominal_reference``: the same with Φ by the eager
   reference (what ``backend=torch`` runs; the threads still as a compiled run's, PyTorch on
   one);
+* ``writer``: the shard writer alone (:class:`drinsgen.io.storage.ShardWriter`, its chunks
+  deflated by ISA-L), given the series of B trajectories as the pipeline gives them, a
+  300 s chunk at a time (float32 noise of the observations' scales, drawn before the
+  timing); ``writer_hdf5``: the same slices written into the same datasets, chunks and
+  filters through HDF5's own deflate (zlib at level 4, what 0.10.0 wrote), its chunk cache
+  holding a batch's time row of chunks; rates per trajectory-step of the series;
 * ``gemm``: the machine's GEMM rate in the same dtype (a 1024² matrix product);
 * ``strapdown``: the truth of ``fidelity=strapdown`` alone (ideal increments, two 100 Hz
   mechanisations, truth and observations), as trajectory-hours per minute.
@@ -39,7 +45,8 @@ filterpy, float64, alternating twice, with the pipeline's ratio to each.
 ``--floor`` instead times the ``realistic`` tier's filters and truth alone in its own
 configuration and adds them up for its full split: the part of its command that only
 faster stages can shorten.  ``--nominal`` times the nominal model alone, Φ by its compiled
-kernel against by the eager reference.
+kernel against by the eager reference.  ``--storage`` times the shard writer alone with the
+``realistic`` tier's storage (z at 1 s), against HDF5's own deflate and uncompressed.
 
 ``--tiers`` instead runs the command users run, ``drinsgen benchmark=TIER split=val
 size=mini`` (``size=full`` too with ``--full``), for the three tiers (or those of
@@ -102,7 +109,10 @@ VARIANTS = {"marine": ("realism=marine", "faults=paper_mc"),
             "realistic_tier_kf": _REALISTIC_TIER + ("filter.variant=kf",),
             "covariance": ("realism=none", "faults=paper_mc", "filter.form=covariance"),
             "square_root": ("realism=none", "faults=paper_mc", "filter.form=square_root"),
-            "cruise": ("realism=none", "faults=paper_mc", "trajectory=cruise")}
+            "cruise": ("realism=none", "faults=paper_mc", "trajectory=cruise"),
+            # the realistic tier's storage: its observations at the filter rate
+            "z_every_step": _REALISTIC_TIER + ("store.z_every_s=1.0",),
+            "z_every_step_none": _REALISTIC_TIER + ("store.z_every_s=1.0", "store.compression=none")}
 REALISM_VARIANTS = ("marine", "realistic")
 
 
@@ -184,6 +194,8 @@ def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, t
             t = _timed(prepare, repeats)
             return {"rate": B * steps / t["seconds"], **t, "warmup_seconds": warmup,
                     "peak_rss_mb": _peak_rss_mb()}
+        if kind in ("writer", "writer_hdf5"):
+            return _writer_timed(rc, kind == "writer_hdf5", tmp, repeats)
         from .implementation import FILTER_FORMS
         from .model.nominal import NominalModel
         from .truth import COMPILED
@@ -295,6 +307,67 @@ def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, t
     raise ValueError(f"unknown benchmark kind {kind!r}")
 
 
+def _writer_timed(rc, through_hdf5: bool, tmp: str, repeats: int) -> dict:
+    """The ``writer`` and ``writer_hdf5`` measurements (see the module docstring)."""
+    import h5py
+    import numpy as np
+
+    from .io.storage import ShardWriter
+    from .model.faults import draw_labels
+    from .model.observation import UNITS
+    sc, store = rc.scenario, rc.store
+    B, chunk_steps = rc.n_trajectories, int(round(300.0 / sc.dt_s))
+    every = int(round(store.every_s / sc.dt_s))
+    z_every = int(round((store.z_every_s or store.every_s) / sc.dt_s))
+    T, Tz = sc.n_steps // every, sc.n_steps // z_every
+    rng = np.random.default_rng(0)
+    # the observations' scales (rad, m/s, m): their noise fills the low byte planes as z's does
+    z_scale = np.array([1e-5 if u == "rad" else 1e-2 if u == "m/s" else 5.0 for u in UNITS],
+                       dtype=np.float32)
+    z = rng.standard_normal((B, chunk_steps // z_every, 9), dtype=np.float32) * z_scale
+    per_chunk = chunk_steps // every
+    series = {"residuals": 9, "innovation/variance": 9, "innovation/nis": 0, "estimates/theta": 12,
+              "diagnosis/d": 12, "diagnosis/fading": 0}
+    values = {n: rng.standard_normal((B, per_chunk) + ((m,) if m else ()), dtype=np.float32)
+              for n, m in series.items()}
+    labels = draw_labels(sc.faults, sc.seed, list(rc.indices), sc.dt_s)
+    runs = iter(range(repeats))
+
+    def prepare():
+        path = os.path.join(tmp, f"writer-{next(runs)}.h5")
+        writer = ShardWriter(path, rc, labels, np.arange(B), np.arange(1, T + 1) * store.every_s,
+                             np.ones(9), z_time_s=np.arange(1, Tz + 1) * z_every * sc.dt_s)
+        if not through_hdf5:
+            def run():
+                for k in range(sc.n_steps // chunk_steps):
+                    writer.write(0, k * per_chunk, **values)
+                    writer.write(0, k * z.shape[1], **{"observations/z": z})
+                writer.wait()
+                writer.f.close()
+            return run
+        # its layout only: the same shapes and chunks, HDF5's deflate at level 4
+        layout = {n: (ds.shape, ds.chunks) for n, ds in writer.arrays.items()}
+        writer.abort()
+        rows = -(-B // layout["observations/z"][1][0]) + 1
+        largest = max(4 * int(np.prod(c)) for _, c in layout.values())
+        f = h5py.File(path, "w", rdcc_nbytes=rows * largest, rdcc_nslots=100003)
+        arrays = {n: f.create_dataset(n, shape=shape, chunks=chunks, dtype=np.float32,
+                                      compression="gzip", compression_opts=4, shuffle=True)
+                  for n, (shape, chunks) in layout.items()}
+
+        def run():
+            for k in range(sc.n_steps // chunk_steps):
+                for n, v in values.items():
+                    arrays[n][:, k * per_chunk:(k + 1) * per_chunk] = v
+                arrays["observations/z"][:, k * z.shape[1]:(k + 1) * z.shape[1]] = z
+            f.close()
+        return run
+    t = _timed(prepare, repeats)
+    size = os.path.getsize(os.path.join(tmp, "writer-0.h5" if through_hdf5 else "writer-0.h5.partial"))
+    return {"rate": B * sc.n_steps / t["seconds"], **t, "bytes": size,
+            "peak_rss_mb": _peak_rss_mb()}
+
+
 def gemm_gflops(dtype: str, n: int = 1024, repeats: int = 10) -> float:
     import torch
     dt = {"float64": torch.float64, "float32": torch.float32}[dtype]
@@ -351,6 +424,10 @@ def main(argv=None):
                     help="only the nominal model alone (B = 160, 6 h) in the paper's moored and "
                          "the realistic tier's cruising configuration, Φ by its compiled kernel "
                          "against by the eager reference, alternating twice")
+    ap.add_argument("--storage", action="store_true",
+                    help="only the shard writer alone with the realistic tier's storage (B = 160, "
+                         "6 h, z at 1 s): its chunks deflated by ISA-L, against HDF5's own deflate "
+                         "(zlib, level 4) and uncompressed, alternating twice")
     ap.add_argument("--only", default=",".join(TIERS), type=comma_choices(TIERS, "tiers"),
                     help=f"with --tiers: only these tiers, comma-separated (default: {','.join(TIERS)})")
     ap.add_argument("--busy", action="store_true",
@@ -380,6 +457,8 @@ def main(argv=None):
         return floor_costs(a)
     if a.nominal:
         return nominal_costs(a)
+    if a.storage:
+        return storage_costs(a)
     if a.detectors:
         return detector_costs(a)
     if a.realism:
@@ -642,6 +721,28 @@ def nominal_costs(a) -> int:
     return _written(a.json, out)
 
 
+def storage_costs(a) -> int:
+    """The shard writer alone with the ``realistic`` tier's storage (B = 160 over 6 h, z at
+    1 s): ``writer`` (ISA-L's deflate, the default level) against ``writer_hdf5`` (HDF5's
+    zlib at level 4) and against ``writer`` uncompressed, alternating twice; each also
+    scaled to a 72 h run."""
+    B, duration_s = 160, 6 * 3600.0
+    out = {"B": B, "duration_s": duration_s, "runs": []}
+    scale = 72 * 3600.0 / duration_s
+    for repeat in range(2):
+        base = _spawn("writer_hdf5@z_every_step", B, "float64", duration_s)
+        out["runs"].append({"kind": "writer_hdf5", "repeat": repeat, **base})
+        for kind in ("writer@z_every_step", "writer@z_every_step_none"):
+            r = _spawn(kind, B, "float64", duration_s)
+            out["runs"].append({"kind": kind.replace("@z_every_step", "").replace("_none", " none"),
+                                "repeat": repeat, **r})
+            _compared(f"run {repeat + 1}: writer, HDF5's zlib 4", base, kind, r)
+            if "seconds" in r and "seconds" in base:
+                print(f"  per 72 h: {base['seconds'] * scale:.1f} s against {r['seconds'] * scale:.1f} s; "
+                      f"the 6 h files {base['bytes'] / 1e6:.0f} MB and {r['bytes'] / 1e6:.0f} MB")
+    return _written(a.json, out)
+
+
 def baseline_costs(a) -> int:
     """The pipeline against the filters a user would otherwise pick, torch-kf (batched, the
     same B) and filterpy (one trajectory at a time), float64, alternating twice in one
@@ -686,7 +787,7 @@ def detector_costs(a) -> int:
 
 __all__ = ["PAPER_PATTERN", "step_flops", "FLOPS_PER_STEP", "VARIANTS", "REALISM_VARIANTS",
            "worker", "gemm_gflops", "WORKER_OPTIONS", "main", "realism_costs", "form_costs",
-           "baseline_costs", "detector_costs", "floor_costs", "nominal_costs", "TIER_STAGES", "TIER_FULL_STEPS"]
+           "baseline_costs", "detector_costs", "floor_costs", "nominal_costs", "storage_costs", "TIER_STAGES", "TIER_FULL_STEPS"]
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ reach it (the speeds themselves are measured by ``python -m drinsgen.bench``, no
 import json
 import time
 
+import numpy as np
 import pytest
 import torch
 
@@ -201,3 +202,49 @@ def test_nominal_compares_the_kernel_with_the_reference_in_both_motions(tmp_path
     assert asked == [(k, 160, "float64", 21600.0) for k in kinds] * 2
     assert len(json.loads(out.read_text())["runs"]) == 8
     assert "compiled: 3000000 (1.50×)" in capsys.readouterr().out
+
+
+def test_the_writer_and_hdf5s_own_deflate_write_the_same_values_in_the_same_layout(tmp_path, monkeypatch, capsys):
+    """``writer`` (the shard writer, ISA-L) and ``writer_hdf5`` (HDF5's zlib at 4, the
+    reference) are given the same slices: the two files hold the same datasets, chunks and
+    values, and differ only in the deflate level on record."""
+    import contextlib
+
+    import h5py
+    folders = iter([tmp_path / "isal", tmp_path / "hdf5"])
+
+    @contextlib.contextmanager
+    def kept(*args, **kwargs):
+        folder = next(folders)
+        folder.mkdir()
+        yield str(folder)
+    monkeypatch.setattr(bench.tempfile, "TemporaryDirectory", kept)
+    for kind in ("writer@z_every_step", "writer_hdf5@z_every_step"):
+        assert bench.main(["--worker", kind, "20", "float64", "1200"]) == 0
+        r = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert r["rate"] == pytest.approx(20 * 1200 / r["seconds"]) and r["bytes"] > 0
+    with h5py.File(tmp_path / "isal" / "writer-0.h5.partial", "r") as a, \
+            h5py.File(tmp_path / "hdf5" / "writer-0.h5", "r") as b:
+        names = [n for n in ("observations/z", "residuals", "innovation/nis", "diagnosis/d") if n in b]
+        assert len(names) == 4 and a["observations/z"].shape == (20, 1200, 9)
+        for n in names:
+            assert (a[n].shape, a[n].chunks) == (b[n].shape, b[n].chunks), n
+            assert np.array_equal(a[n][...], b[n][...]) and np.abs(a[n][...]).min() > 0, n
+            assert (a[n].compression_opts, b[n].compression_opts) == (1, 4)
+
+
+def test_storage_compares_the_writer_with_hdf5s_deflate_and_with_none(tmp_path, monkeypatch, capsys):
+    """``--storage``: HDF5's deflate, then the writer, then the writer uncompressed, twice,
+    B = 160 over 6 h with the realistic tier's observations at 1 s."""
+    asked = []
+
+    def spawn(kind, B, dtype, duration_s):
+        asked.append((kind, B, dtype, duration_s))
+        return {"rate": 1.0e6 if kind.startswith("writer_hdf5") else 8.0e6, "seconds": 1.0, "bytes": 2e6}
+    monkeypatch.setattr(bench, "_spawn", spawn)
+    out = tmp_path / "storage.json"
+    assert bench.main(["--storage", "--json", str(out)]) == 0
+    kinds = ["writer_hdf5@z_every_step", "writer@z_every_step", "writer@z_every_step_none"]
+    assert asked == [(k, 160, "float64", 21600.0) for k in kinds] * 2
+    assert [r["kind"] for r in json.loads(out.read_text())["runs"]][:3] == ["writer_hdf5", "writer", "writer none"]
+    assert "writer@z_every_step: 8000000 (8.00×)" in capsys.readouterr().out
