@@ -178,9 +178,8 @@ def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, t
         if kind == "pipeline":
             from .pipeline import run_shard
 
-            # load the compiled kernels (and the HDF5 library) outside the timing, as for the
-            # filter alone: a 72 h run pays the ≈ 1 s once, a benchmark run of an hour would
-            # count it against every step
+            # the compiled kernels and the HDF5 library loaded outside the timing: a 72 h run
+            # pays the ≈ 1 s once, a benchmark run of an hour would count it against every step
             with tempfile.TemporaryDirectory() as warm:
                 t0 = time.perf_counter()
                 run_shard(_config(min(B, 16), dtype, 600.0, warm, variant=variant or None))

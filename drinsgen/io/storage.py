@@ -57,10 +57,10 @@ import yaml
 
 from .. import __version__
 from ..model.error_model import STATE_NAMES
-from .chunks import ChunkedSeries
 from ..model.faults import KINDS, MAGNITUDE_UNITS
 from ..model.observation import COMPONENTS, UNITS
 from ..model.sensors import SENSOR_NAMES
+from .chunks import ChunkedSeries
 from .definitions import DetectorRecord, OperatingCurve, Verdicts
 
 SCHEMA = "drinsgen/1"
