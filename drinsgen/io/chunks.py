@@ -40,7 +40,17 @@ def shuffle(chunk: np.ndarray) -> bytes:
 
 
 def unshuffle(data: bytes, shape: tuple, dtype) -> np.ndarray:
-    """The inverse of :func:`shuffle`: a chunk of ``shape`` and ``dtype`` from its planes."""
+    """The inverse of :func:`shuffle`: a chunk from its byte planes.
+
+    Parameters
+    ----------
+    data : bytes
+        The planes, as :func:`shuffle` gives them.
+    shape : tuple of int
+        The chunk's shape.
+    dtype : numpy dtype
+        Its elements' type.
+    """
     size = np.dtype(dtype).itemsize
     planes = np.frombuffer(data, dtype=np.uint8).reshape(size, -1)
     return np.ascontiguousarray(planes.T).view(dtype).reshape(shape)
@@ -67,6 +77,13 @@ class ChunkedSeries:
     """
 
     def __init__(self, dataset: h5py.Dataset, level: int | None):
+        filters = ("gzip", True) if level is not None else (None, False)
+        if (dataset.compression, dataset.shuffle) != filters or dataset.chunks is None \
+                or dataset.chunks[2:] != dataset.shape[2:]:
+            raise ValueError(f"{dataset.name}: chunks {dataset.chunks} of {dataset.shape}, filters "
+                             f"{dataset.compression}, shuffle {dataset.shuffle}; allowed: chunks "
+                             f"whole along the components, with {filters[0]} and shuffle "
+                             f"{filters[1]} for level {level}")
         self.dataset = dataset
         self.level = level
         self.chunk = dataset.chunks
@@ -102,7 +119,9 @@ class ChunkedSeries:
             First row and first sample of the slice.
         values : (b, s, …) ndarray
             Of the dataset's dtype: every row of one batch (the rows that batch gives each
-            chunk), at some of its samples.
+            chunk), at some of its samples. A chunk counts the values it is given, so a
+            sample written twice, or a batch's rows split over two writes, leaves chunks
+            incomplete, found by :meth:`incomplete` (the shard writer's ``finish``).
         """
         cb, ct = self.chunk[:2]
         b, s = values.shape[:2]
@@ -121,9 +140,9 @@ class ChunkedSeries:
                 values[r0 - b0:r1 - b0, t0 - s0:t1 - s0]
             entry[1] += (r1 - r0) * (t1 - t0) * self._rest
             if entry[1] == entry[2]:
-                self._store((i, j), entry)
+                self._store((i, j))
 
-    def _store(self, key: tuple, entry: list) -> None:
+    def _store(self, key: tuple) -> None:
         buffer, held, _ = self._open.pop(key)
         if held < len(self._extent(key[0], 0)) * len(self._extent(key[1], 1)) * self._rest:
             self._partial[key] = held  # the next batch's rows are still to come

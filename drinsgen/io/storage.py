@@ -111,7 +111,8 @@ class StoreSettings:
     truth: bool = False
     #: HDF5's shuffle and deflate filters ("gzip"), or none; the bytes, never the values
     compression: str = "gzip"
-    #: ISA-L's deflate level (:data:`drinsgen.io.chunks.LEVELS`): 1 fastest, 3 smallest
+    #: ISA-L's deflate level for the series (:data:`drinsgen.io.chunks.LEVELS`): 1 fastest,
+    #: 3 smallest; the side arrays, written once, get HDF5's own zlib at the same number
     compression_level: int = 1
     chunk_trajectories: int = 64
     chunk_samples: int = 256

@@ -25,6 +25,7 @@ def _write_in_batches(series, values, batch, step):
 @pytest.mark.parametrize("shape,chunks,batch,step", [
     ((10, 23, 9), (4, 5, 9), 4, 7),     # batches on chunk rows; writes across time chunks
     ((10, 23, 9), (4, 5, 9), 3, 5),     # batches straddle chunk rows: read back, completed
+    ((10, 23, 9), (4, 5, 9), 1, 7),     # four batches share each chunk row
     ((7, 40), (4, 16), 7, 40),          # one write; edge chunks in both directions
     ((9, 31, 2, 2), (2, 4, 2, 2), 5, 3),
 ])
@@ -82,3 +83,11 @@ def test_a_batch_leaves_nothing_in_memory_and_the_next_completes_what_it_shares(
             series.write(3, s0, values[3:, s0:s0 + 4])
         assert series.incomplete() == [] and f["x"].id.get_num_chunks() == 4
         assert np.array_equal(f["x"][...], values)
+
+
+def test_a_dataset_the_series_cannot_write_is_refused_naming_it():
+    with h5py.File("mem.h5", "w", driver="core", backing_store=False) as f:
+        with pytest.raises(ValueError, match=r"/x: chunks \(4, 5, 3\) of \(4, 10, 9\).*allowed: chunks whole"):
+            ChunkedSeries(_dataset(f, "x", (4, 10, 9), (4, 5, 3), 1), 1)
+        with pytest.raises(ValueError, match=r"/y: .*filters None, shuffle False; allowed: .* with gzip and shuffle True"):
+            ChunkedSeries(_dataset(f, "y", (4, 10), (4, 5), None), 1)
