@@ -146,15 +146,18 @@ class ChunkedSeries:
         buffer, held, _ = self._open.pop(key)
         if held < len(self._extent(key[0], 0)) * len(self._extent(key[1], 1)) * self._rest:
             self._partial[key] = held  # the next batch's rows are still to come
-        data = shuffle(buffer) if self.level is not None else buffer.tobytes()
-        if self.level is not None:
-            data = isal_zlib.compress(data, self.level)
-        offset = (key[0] * self.chunk[0], key[1] * self.chunk[1]) + (0,) * (len(self.chunk) - 2)
-        self.dataset.id.write_direct_chunk(offset, data, filter_mask=0)
+        if self.level is None:
+            data = buffer.tobytes()
+        else:
+            data = isal_zlib.compress(shuffle(buffer), self.level)
+        self.dataset.id.write_direct_chunk(self._offset(key), data, filter_mask=0)
+
+    def _offset(self, key: tuple) -> tuple:
+        """The first element of chunk ``key`` (its index along the rows and the samples)."""
+        return (key[0] * self.chunk[0], key[1] * self.chunk[1]) + (0,) * (len(self.chunk) - 2)
 
     def _read(self, key: tuple) -> np.ndarray:
-        offset = (key[0] * self.chunk[0], key[1] * self.chunk[1]) + (0,) * (len(self.chunk) - 2)
-        _, data = self.dataset.id.read_direct_chunk(offset)
+        _, data = self.dataset.id.read_direct_chunk(self._offset(key))
         if self.level is None:
             return np.frombuffer(data, dtype=self.dtype).reshape(self.chunk).copy()
         return unshuffle(isal_zlib.decompress(data), self.chunk, self.dtype)
