@@ -25,6 +25,11 @@ AMD EPYC; ``tests/estimation/test_filter.py`` holds that path to 1e-12 across ba
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Iterator
+from typing import TypeVar
+
+T = TypeVar("T")
+
 BACKENDS = ("auto", "compiled", "torch")
 
 #: threads of the compiled kernels' pool, set by :func:`set_threads` (None: PyTorch's count)
@@ -129,4 +134,81 @@ def describe(backend: str) -> str:
             f"{512 if WIDE_VECTORS else 256}-bit vectors preferred)")
 
 
-__all__ = ["BACKENDS", "resolve_backend", "describe"]
+def one_ahead(items: Iterable[T], threads: int, name: str = "ahead") -> Iterator[T]:
+    """The items of ``items``, each made in a thread of its own while the caller works on
+    the one before.
+
+    The pipeline's truth runs here one chunk ahead of its filters: its eager code
+    (PyTorch's and numpy's element-wise calls, one thread each) then runs while the
+    caller's kernels hold the cores, instead of between them, where the kernels' pool
+    waits for the next parallel loop by spinning (OpenMP's active wait: a millisecond of
+    the caller's Python costs two of processor time on two cores).  The items are those
+    the generator would have yielded, in its order: it runs in one thread, alone, so what
+    it computes does not depend on the timing.  An exception in it is raised in the caller
+    at the item it would have been; when the caller stops early (an exception,
+    ``close()``), the thread is told to stop, closes the generator and is joined.
+
+    Parameters
+    ----------
+    items : iterable
+        What to make; iterated in the thread only, at most two items ahead of the one the
+        caller holds (one handed over, one being made).
+    threads : int
+        Threads of the compiled kernels called while making an item (≥ 1; the thread's
+        own Numba setting, so the caller's kernels keep theirs).
+    name : str
+        The thread's name (for a profiler and the log).
+
+    Yields
+    ------
+    The items of ``items``, in order.
+    """
+    import queue
+    import threading
+
+    if threads < 1:
+        raise ValueError(f"threads: {threads}; allowed: 1 or more")
+    handed = queue.Queue(maxsize=1)
+    stop = threading.Event()
+    end = object()
+
+    def hand(entry) -> bool:
+        while not stop.is_set():
+            try:
+                handed.put(entry, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def make():
+        import numba
+        numba.set_num_threads(threads)  # per thread: a new one starts with Numba's default
+        try:
+            for item in items:
+                if not hand((item, None)):
+                    return
+            hand((end, None))
+        except BaseException as ex:  # raised again in the caller's thread
+            hand((end, ex))
+        finally:
+            close = getattr(items, "close", None)
+            if close is not None:
+                close()
+
+    worker = threading.Thread(target=make, name=name, daemon=True)
+    worker.start()
+    try:
+        while True:
+            item, failure = handed.get()
+            if item is end:
+                if failure is not None:
+                    raise failure
+                return
+            yield item
+    finally:
+        stop.set()
+        worker.join()
+
+
+__all__ = ["BACKENDS", "resolve_backend", "describe", "kernel_threads", "one_ahead", "set_threads"]

@@ -13,6 +13,8 @@ timed N times there and the least time kept (a neighbour only ever adds time), a
 
 * ``pipeline``: simulate + filter + diagnose + write HDF5 (``run_shard``), after a short
   run that loads the compiled kernels (its time is reported as ``warmup_seconds``);
+  ``pipeline_serial``: the same with the truth made on the filters' thread instead of one
+  chunk ahead in its own (``drinsgen.pipeline.TRUTH_AHEAD`` off);
 * ``filter``: the filter alone, as the pipeline runs it (on the CPU: the compiled kernel of
   :mod:`drinsgen.kernels.filter`);
 * ``truth``: the error-state truth alone (its compiled kernel: noise, sensor errors,
@@ -47,6 +49,8 @@ configuration and adds them up for its full split: the part of its command that 
 faster stages can shorten.  ``--nominal`` times the nominal model alone, Φ by its compiled
 kernel against by the eager reference.  ``--storage`` times the shard writer alone with the
 ``realistic`` tier's storage (z at 1 s), against HDF5's own deflate and uncompressed.
+``--ahead`` times the pipeline in the ``realistic`` tier's pass with its truth one chunk
+ahead (a run's default) against on the filters' thread.
 
 ``--tiers`` instead runs the command users run, ``drinsgen benchmark=TIER split=val
 size=mini`` (``size=full`` too with ``--full``), for the three tiers (or those of
@@ -175,8 +179,10 @@ def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, t
         rc = _config(B, dtype, duration_s, tmp, detectors, variant or None)
         sc = rc.scenario
         steps = sc.n_steps
-        if kind == "pipeline":
+        if kind in ("pipeline", "pipeline_serial"):
+            from . import pipeline
             from .pipeline import run_shard
+            pipeline.TRUTH_AHEAD = kind == "pipeline"
 
             # the compiled kernels and the HDF5 library loaded outside the timing: a 72 h run
             # pays the ≈ 1 s once, a benchmark run of an hour would count it against every step
@@ -427,6 +433,10 @@ def main(argv=None):
                     help="only the shard writer alone with the realistic tier's storage (B = 160, "
                          "6 h, z at 1 s): its chunks deflated by ISA-L, against HDF5's own deflate "
                          "(zlib, level 4) and uncompressed, alternating twice")
+    ap.add_argument("--ahead", action="store_true",
+                    help="only the pipeline in the realistic tier's pass (B = 160, 6 h) with its "
+                         "truth made one chunk ahead in a thread of its own, against on the "
+                         "filters' thread, alternating twice")
     ap.add_argument("--only", default=",".join(TIERS), type=comma_choices(TIERS, "tiers"),
                     help=f"with --tiers: only these tiers, comma-separated (default: {','.join(TIERS)})")
     ap.add_argument("--busy", action="store_true",
@@ -458,6 +468,8 @@ def main(argv=None):
         return nominal_costs(a)
     if a.storage:
         return storage_costs(a)
+    if a.ahead:
+        return ahead_costs(a)
     if a.detectors:
         return detector_costs(a)
     if a.realism:
@@ -739,6 +751,34 @@ def storage_costs(a) -> int:
             if "seconds" in r and "seconds" in base:
                 print(f"  per 72 h: {base['seconds'] * scale:.1f} s against {r['seconds'] * scale:.1f} s; "
                       f"the 6 h files {base['bytes'] / 1e6:.0f} MB and {r['bytes'] / 1e6:.0f} MB")
+    return _written(a.json, out)
+
+
+#: the ``realistic`` tier's pass: its detectors (and so its three filters), its sources,
+#: faults and motion, its observations stored at the filter rate
+TIER_PASS = "+kf_bayes+stf_bayes+chi2+cusum@z_every_step"
+
+
+def ahead_costs(a) -> int:
+    """The pipeline in the ``realistic`` tier's pass (:data:`TIER_PASS`, B = 160 over 6 h)
+    with its truth made one chunk ahead of the filters in a thread of its own (``pipeline``,
+    a run's default) against on the filters' thread (``pipeline_serial``), alternating
+    twice, the first of each pair taking turns; each also scaled to a 72 h run.  Use
+    ``--repeats`` (each process keeps its least time)."""
+    B, duration_s = 160, 6 * 3600.0
+    out = {"B": B, "duration_s": duration_s, "runs": []}
+    scale = 72 * 3600.0 / duration_s
+    for repeat in range(2):
+        order = ("pipeline_serial", "pipeline") if repeat == 0 else ("pipeline", "pipeline_serial")
+        res = {}
+        for kind in order:
+            res[kind] = _spawn(kind + TIER_PASS, B, "float64", duration_s)
+            out["runs"].append({"kind": kind, "repeat": repeat, **res[kind]})
+        base, r = res["pipeline_serial"], res["pipeline"]
+        _compared(f"run {repeat + 1}: realistic pass, truth on the filters' thread", base,
+                  "truth one chunk ahead", r)
+        if "seconds" in r and "seconds" in base:
+            print(f"  per 72 h: {base['seconds'] * scale:.1f} s against {r['seconds'] * scale:.1f} s")
     return _written(a.json, out)
 
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-from .backend import describe
+from .backend import describe, kernel_threads, one_ahead
 from .cli import check_interrupt
 from .config import RunConfig
 from .detection import (AlarmTracker, BayesDetector, DetectorInput, DetectorMeta, decision,
@@ -50,6 +50,10 @@ CHUNK_TRAJECTORY_STEPS = 300_000
 #: calibration takes seconds; a holder that hangs, or a file system whose locks fail, must
 #: not stop a sweep (the shard's own Λ has the same bits)
 CALIBRATION_LOCK_WAIT_S = 600.0
+#: whether a run with more than one thread on the CPU makes its truth one chunk ahead of its
+#: filters, in a thread of its own (:func:`drinsgen.backend.one_ahead`; the same bits either
+#: way); ``python -m drinsgen.bench --ahead`` turns it off to time the pass without it
+TRUTH_AHEAD = True
 
 
 @dataclass
@@ -241,10 +245,21 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
     trackers = {name: AlarmTracker(labels.onset_s, verdicts=name not in bayes, grid_s=grid_s)
                 for name in recorded_detectors(rc)}
     multiple = chunk_multiple(store_strides(rc), (rc.store.reduce, rc.store.observations_reduce))
-    for chunk in nominal.chunks(max_steps=CHUNK_TRAJECTORY_STEPS // B, multiple_of=multiple):
+
+    def simulated():
+        for chunk in nominal.chunks(max_steps=CHUNK_TRAJECTORY_STEPS // B, multiple_of=multiple):
+            yield (chunk, *truth.step_chunk(chunk, keep_truth=rc.store.truth))
+
+    # the truth of chunk k + 1 is made beside the filters of chunk k (the same bits: it
+    # depends on the chunks before it only); with more than one thread for the run and on
+    # the CPU (on a GPU the calls are queued anyway), its kernels get half the threads: it
+    # is about a quarter of the filters' work (docs/performance.md), so it keeps ahead on
+    # any count of cores, and on two its one thread leaves the filters' kernels their two
+    threads = kernel_threads()
+    ahead = TRUTH_AHEAD and threads > 1 and torch.device(rc.device).type == "cpu"
+    for chunk, x, z in one_ahead(simulated(), threads // 2, "truth") if ahead else simulated():
         # a Ctrl-C that Python swallowed (one landing in a weakref callback) stops here
         check_interrupt()
-        x, z = truth.step_chunk(chunk, keep_truth=rc.store.truth)
         outputs = {}
         for variant, filt in filters.items():
             out = filt.run(chunk.phi, z)

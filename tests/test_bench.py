@@ -248,3 +248,47 @@ def test_storage_compares_the_writer_with_hdf5s_deflate_and_with_none(tmp_path, 
     assert asked == [(k, 160, "float64", 21600.0) for k in kinds] * 2
     assert [r["kind"] for r in json.loads(out.read_text())["runs"]][:3] == ["writer_hdf5", "writer", "writer none"]
     assert "writer@z_every_step: 8000000 (8.00×)" in capsys.readouterr().out
+
+
+def test_ahead_compares_the_tier_pass_with_its_truth_ahead_and_on_the_filters_thread(
+        tmp_path, monkeypatch, capsys):
+    """``--ahead``: the pipeline in the realistic tier's pass, its truth on the filters'
+    thread and one chunk ahead, twice, the first of each pair taking turns, B = 160 over
+    6 h; the pass runs the tier's filters and stores z at the filter rate, as the tier does."""
+    from drinsgen.pipeline import filter_variants
+    asked = []
+
+    def spawn(kind, B, dtype, duration_s):
+        asked.append((kind, B, dtype, duration_s))
+        return {"rate": 1.0e5 if kind.startswith("pipeline_serial") else 1.1e5, "seconds": 1.0}
+    monkeypatch.setattr(bench, "_spawn", spawn)
+    out = tmp_path / "ahead.json"
+    assert bench.main(["--ahead", "--json", str(out)]) == 0
+    order = ["pipeline_serial", "pipeline", "pipeline", "pipeline_serial"]
+    assert asked == [(k + bench.TIER_PASS, 160, "float64", 21600.0) for k in order]
+    assert [r["kind"] for r in json.loads(out.read_text())["runs"]] == order
+    assert "truth one chunk ahead: 110000 (1.10×)" in capsys.readouterr().out
+    kind, *detectors = bench.TIER_PASS.partition("@")[0].split("+")
+    rc = bench._config(160, "float64", 21600.0, str(tmp_path / "p"), detectors, bench.TIER_PASS.split("@")[1])
+    assert set(filter_variants(rc)) == {"rnstf", "stf", "kf"} and rc.store.z_every_s == 1.0
+
+
+def test_the_serial_pipeline_worker_turns_the_truth_ahead_off(monkeypatch, capsys):
+    """``pipeline_serial`` runs the pass with ``TRUTH_AHEAD`` off, ``pipeline`` with it on."""
+    import numba
+
+    import drinsgen.pipeline as pipeline
+    from drinsgen import backend
+    # restored after the test: the flag, the threads the worker sets
+    monkeypatch.setattr(pipeline, "TRUTH_AHEAD", pipeline.TRUTH_AHEAD)
+    monkeypatch.setattr(backend, "_kernel_threads", None)
+    threads = torch.get_num_threads(), numba.get_num_threads()
+    seen = []
+    monkeypatch.setattr(pipeline, "run_shard", lambda rc: seen.append(pipeline.TRUTH_AHEAD))
+    try:
+        for kind in ("pipeline_serial", "pipeline"):
+            bench.worker(kind, 2, "float64", 60.0, threads=1)
+    finally:
+        torch.set_num_threads(threads[0])
+        numba.set_num_threads(threads[1])
+    assert seen == [False, False, True, True]  # the warm-up run, then the timed one

@@ -72,6 +72,36 @@ def test_a_shard_alone_equals_the_same_shard_of_a_sweep_which_calibrates_once(tm
         assert np.array_equal(a[name], b[name], equal_nan=a[name].dtype.kind == "f"), name
 
 
+def test_the_truth_made_one_chunk_ahead_in_its_thread_gives_the_same_shard(tmp_path, monkeypatch):
+    """With more than one kernel thread the truth of chunk k + 1 is made in a thread of its
+    own beside the filters of chunk k: every array of the shard has the bits of the serial
+    pass (the realistic tier's cruise, error sources and four detectors, four chunks)."""
+    import threading
+
+    from conftest import run_config
+
+    import drinsgen.pipeline as pipeline
+    from drinsgen.truth.error_state import TruthSimulator
+    overrides = [*CALIBRATED, "realism=marine", "trajectory=cruise", "faults=sweep",
+                 "faults.onset_window_h=[0.1,0.2]", "detectors=[kf_bayes,stf_bayes,chi2,cusum]"]
+    made_in = []
+    step_chunk = TruthSimulator.step_chunk
+    monkeypatch.setattr(TruthSimulator, "step_chunk", lambda self, *a, **k: (
+        made_in.append(threading.current_thread().name) or step_chunk(self, *a, **k)))
+    shards = {}
+    for threads in (1, 2):
+        monkeypatch.setattr(pipeline, "kernel_threads", lambda threads=threads: threads)
+        made_in.clear()
+        out = tmp_path / f"threads{threads}"
+        shards[threads] = _datasets(run_shard(run_config(*overrides, output_dir=str(out))).path)
+        # the run's own truth (not the calibration's): 1080 s in 300 s chunks
+        assert made_in[-4:] == (["MainThread"] * 4 if threads == 1 else ["truth"] * 4)
+    a, b = shards[1], shards[2]
+    assert sorted(a) == sorted(b) and "observations/z" in a
+    for name in a:
+        assert np.array_equal(a[name], b[name], equal_nan=a[name].dtype.kind == "f"), name
+
+
 def test_a_shard_waiting_for_the_calibration_lock_reads_what_its_holder_wrote(tmp_path, monkeypatch):
     """Two shards starting together: the one that finds the lock taken waits, then reads
     the Λ² that the holder wrote instead of learning its own."""
