@@ -9,6 +9,7 @@ shorter chunks (the numbers do not depend on the chunk length).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -257,32 +258,34 @@ def run_batch(rc: RunConfig, indices, labels: FaultLabels, weights: dict, on_chu
     # any count of cores, and on two its one thread leaves the filters' kernels their two
     threads = kernel_threads()
     ahead = TRUTH_AHEAD and threads > 1 and torch.device(rc.device).type == "cpu"
-    for chunk, x, z in one_ahead(simulated(), threads // 2, "truth") if ahead else simulated():
-        # a Ctrl-C that Python swallowed (one landing in a weakref callback) stops here
-        check_interrupt()
-        outputs = {}
-        for variant, filt in filters.items():
-            out = filt.run(chunk.phi, z)
-            # one sum instead of a (B, n, 12) mask: NaN or ±inf anywhere makes it non-finite
-            # (the estimates, in SI, are far too small for a finite sum to overflow)
-            if not math.isfinite(float(out.theta.sum())):
-                raise FloatingPointError(f"non-finite {variant} estimate near t = "
-                                         f"{float(chunk.t_s[-1]):.0f} s")
-            outputs[variant] = out
-        unit = sensor_unit_si(outputs[primary].theta)
-        d = {v: diag.update(outputs[v].theta, chunk.t_s, unit=unit) for v, diag in diagnosers.items()}
-        for name, v in bayes.items():  # the curve only: the Diagnoser gives the verdicts
-            trackers[name].update(diagnosers[v].statistic, None, chunk.t_s)
-        if others:
-            inputs = DetectorInput(chunk.t_s, z, {
-                v: {"residual": o.residual, "innovation_var": o.innovation_var, "nis": o.nis,
-                    "theta": o.theta / unit, "fading": o.fading, **({"d": d[v]} if v in d else {})}
-                for v, o in outputs.items()}, phi=chunk.phi)
-            for det in others:
-                statistic, sensor, state = decision(det.update(inputs))
-                trackers[det.name].update(statistic, sensor, chunk.t_s, state)
-        if on_chunk is not None:
-            on_chunk(chunk, x, z, outputs, d[primary])
+    steps = one_ahead(simulated(), threads // 2, "truth") if ahead else simulated()
+    with contextlib.closing(steps):  # a failure below stops the truth's thread at once
+        for chunk, x, z in steps:
+            # a Ctrl-C that Python swallowed (one landing in a weakref callback) stops here
+            check_interrupt()
+            outputs = {}
+            for variant, filt in filters.items():
+                out = filt.run(chunk.phi, z)
+                # one sum instead of a (B, n, 12) mask: NaN or ±inf anywhere makes it non-finite
+                # (the estimates, in SI, are far too small for a finite sum to overflow)
+                if not math.isfinite(float(out.theta.sum())):
+                    raise FloatingPointError(f"non-finite {variant} estimate near t = "
+                                             f"{float(chunk.t_s[-1]):.0f} s")
+                outputs[variant] = out
+            unit = sensor_unit_si(outputs[primary].theta)
+            d = {v: diag.update(outputs[v].theta, chunk.t_s, unit=unit) for v, diag in diagnosers.items()}
+            for name, v in bayes.items():  # the curve only: the Diagnoser gives the verdicts
+                trackers[name].update(diagnosers[v].statistic, None, chunk.t_s)
+            if others:
+                inputs = DetectorInput(chunk.t_s, z, {
+                    v: {"residual": o.residual, "innovation_var": o.innovation_var, "nis": o.nis,
+                        "theta": o.theta / unit, "fading": o.fading, **({"d": d[v]} if v in d else {})}
+                    for v, o in outputs.items()}, phi=chunk.phi)
+                for det in others:
+                    statistic, sensor, state = decision(det.update(inputs))
+                    trackers[det.name].update(statistic, sensor, chunk.t_s, state)
+            if on_chunk is not None:
+                on_chunk(chunk, x, z, outputs, d[primary])
     records = []
     for name in recorded_detectors(rc):
         if name in bayes:

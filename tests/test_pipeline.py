@@ -102,6 +102,36 @@ def test_the_truth_made_one_chunk_ahead_in_its_thread_gives_the_same_shard(tmp_p
         assert np.array_equal(a[name], b[name], equal_nan=a[name].dtype.kind == "f"), name
 
 
+def test_a_failure_in_the_pass_stops_the_truths_thread_before_it_is_raised(make_run_config, monkeypatch):
+    """An exception while a chunk is filtered or written (here in ``on_chunk``) leaves no
+    thread making the truth behind it: the thread is stopped and joined as it is raised."""
+    import threading
+
+    import pytest
+
+    import drinsgen.pipeline as pipeline
+    from drinsgen.model.faults import draw_labels
+    from drinsgen.pipeline import filter_variants, normalisation_for, run_batch
+
+    monkeypatch.setattr(pipeline, "kernel_threads", lambda: 2)
+    rc = make_run_config("faults=none", "filter=kf", "duration_h=1", "n_trajectories=4")
+    sc = rc.scenario
+    labels = draw_labels(sc.faults, sc.seed, list(rc.indices), sc.dt_s)
+    weights = {v: normalisation_for(rc, v) for v in filter_variants(rc)}
+    alive = []
+
+    def on_chunk(chunk, *_):
+        alive.append([t.name for t in threading.enumerate()].count("truth"))
+        if len(alive) == 2:
+            raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full") as failure:
+        run_batch(rc, list(rc.indices), labels, weights, on_chunk)
+    assert alive == [1, 1]
+    # while the traceback (and so run_batch's frame) is still held
+    assert failure.tb is not None and "truth" not in [t.name for t in threading.enumerate()]
+
+
 def test_a_shard_waiting_for_the_calibration_lock_reads_what_its_holder_wrote(tmp_path, monkeypatch):
     """Two shards starting together: the one that finds the lock taken waits, then reads
     the Λ² that the holder wrote instead of learning its own."""
