@@ -34,6 +34,7 @@ import contextlib
 import functools
 import os
 import tempfile
+import threading
 
 import numba.core.config
 from numba.core.codegen import get_host_cpu_features
@@ -80,18 +81,33 @@ def prefer_512_bit_vectors() -> bool:
 WIDE_VECTORS = prefer_512_bit_vectors()
 
 
+_slp_lock = threading.Lock()
+_slp_depth = 0  # the threads inside slp_vectorised (and their nesting)
+_slp_before = 0  # the setting before the first of them entered
+
+
 @contextlib.contextmanager
 def slp_vectorised():
-    """Compile (and call) our kernels with Numba's SLP vectoriser on; restores the setting.
-    The setting is process-wide: a function that another thread compiles meanwhile gets the
-    vectoriser too."""
+    """Compile (and call) our kernels with Numba's SLP vectoriser on; restores the setting
+    when the last thread inside leaves.  The setting is process-wide: a function that
+    another thread compiles meanwhile gets the vectoriser too.  Counted, not saved and
+    restored by each caller: the pipeline calls kernels from two threads at once (its
+    truth one chunk ahead), and one thread's restore must not switch the vectoriser off
+    under a kernel the other is compiling (its cache entry would keep the slow code)."""
+    global _slp_depth, _slp_before
     from numba.core import config
-    old = config.SLP_VECTORIZE
-    config.SLP_VECTORIZE = 1
+    with _slp_lock:
+        if _slp_depth == 0:
+            _slp_before = config.SLP_VECTORIZE
+        _slp_depth += 1
+        config.SLP_VECTORIZE = 1
     try:
         yield
     finally:
-        config.SLP_VECTORIZE = old
+        with _slp_lock:
+            _slp_depth -= 1
+            if _slp_depth == 0:
+                config.SLP_VECTORIZE = _slp_before
 
 
 def helper(**options):

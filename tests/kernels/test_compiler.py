@@ -104,3 +104,35 @@ def test_a_kernel_compiles_in_one_process_at_a_time(tmp_path):
     assert len(list(cache.glob("*.nbc"))) == 2
     third = call("float64", "float32")
     assert third.wait(timeout=120) == 0 and third.stdout.read().split() == ["3.0", "3.0", "2"]
+
+
+def test_the_vectoriser_stays_on_until_the_last_thread_inside_leaves():
+    """Two threads in ``slp_vectorised`` at once (the pipeline's truth one chunk ahead of
+    its filters): the first to leave does not switch the vectoriser off under the other;
+    the last restores the setting it found."""
+    import threading
+
+    from numba.core import config
+
+    from drinsgen.kernels.compiler import slp_vectorised
+    before = config.SLP_VECTORIZE
+    inside, leave, seen = threading.Event(), threading.Event(), []
+
+    def other():
+        with slp_vectorised():
+            inside.set()
+            leave.wait(10)
+            seen.append(config.SLP_VECTORIZE)
+
+    config.SLP_VECTORIZE = 0
+    try:
+        t = threading.Thread(target=other)
+        with slp_vectorised():
+            t.start()
+            assert inside.wait(10)
+        assert config.SLP_VECTORIZE == 1  # the other thread is still inside
+        leave.set()
+        t.join(10)
+        assert seen == [1] and config.SLP_VECTORIZE == 0
+    finally:
+        config.SLP_VECTORIZE = before
