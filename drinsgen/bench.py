@@ -41,21 +41,13 @@ timed N times there and the least time kept (a neighbour only ever adds time), a
 * ``strapdown``: the truth of ``fidelity=strapdown`` alone (ideal increments, two 100 Hz
   mechanisations, truth and observations), as trajectory-hours per minute.
 
-``--baselines`` instead runs the headline comparison: the pipeline, torch-kf and
-filterpy, float64, alternating twice, with the pipeline's ratio to each.
-
-``--floor`` instead times the ``realistic`` tier's filters and truth alone in its own
-configuration and adds them up for its full split: the part of its command that only
-faster stages can shorten.  ``--nominal`` times the nominal model alone, Φ by its compiled
-kernel against by the eager reference.  ``--storage`` times the shard writer alone with the
-``realistic`` tier's storage (z at 1 s), against HDF5's own deflate and uncompressed.
-``--ahead`` times the pipeline in the ``realistic`` tier's pass with its truth one chunk
-ahead (a run's default) against on the filters' thread.
-
-``--tiers`` instead runs the command users run, ``drinsgen benchmark=TIER split=val
-size=mini`` (``size=full`` too with ``--full``), for the three tiers (or those of
-``--only``), calibration and everything included, from a warm kernel cache; with ``--busy``
-every run is repeated beside a busy loop on one core, alternately, for the ratio busy / idle.
+Each mode instead runs one comparison, its measurements alternating (``--help``;
+docs/performance.md): ``--baselines`` the headline (the pipeline against torch-kf and
+filterpy); ``--tiers`` the tiers' own commands, whole (``--busy``: beside a busy core);
+``--floor`` the ``realistic`` tier's filters and truth alone, added up for its full split;
+``--nominal``, ``--storage`` and ``--ahead`` the nominal model, the shard writer and the
+truth one chunk ahead, each against what it replaced; ``--forms``, ``--detectors`` and
+``--realism`` the covariance's forms, the detectors' and the error sources' costs.
 """
 
 from __future__ import annotations
@@ -181,21 +173,19 @@ def worker(kind: str, B: int, dtype: str, duration_s: float, repeats: int = 1, t
         steps = sc.n_steps
         if kind in ("pipeline", "pipeline_serial"):
             from . import pipeline
-            from .pipeline import run_shard
-            pipeline.TRUTH_AHEAD = kind == "pipeline"
-
+            pipeline.TRUTH_AHEAD = kind == "pipeline"  # pipeline_serial: on the filters' thread
             # the compiled kernels and the HDF5 library loaded outside the timing: a 72 h run
             # pays the ≈ 1 s once, a benchmark run of an hour would count it against every step
             with tempfile.TemporaryDirectory() as warm:
                 t0 = time.perf_counter()
-                run_shard(_config(min(B, 16), dtype, 600.0, warm, variant=variant or None))
+                pipeline.run_shard(_config(min(B, 16), dtype, 600.0, warm, variant=variant or None))
                 warmup = time.perf_counter() - t0
             runs = iter(range(repeats))
 
             def prepare():  # a fresh folder each time: a complete shard would be skipped
                 out = os.path.join(tmp, f"run-{next(runs)}")
                 cfg = _config(B, dtype, duration_s, out, detectors, variant or None)
-                return lambda: run_shard(cfg)
+                return lambda: pipeline.run_shard(cfg)
             t = _timed(prepare, repeats)
             return {"rate": B * steps / t["seconds"], **t, "warmup_seconds": warmup,
                     "peak_rss_mb": _peak_rss_mb()}
@@ -425,18 +415,14 @@ def main(argv=None):
                     help="only the realistic tier's stages alone (the three filters of its pass and "
                          "its truth, B = 160, 6 h of its configuration), in turn, twice, scaled "
                          "to its full split and added up")
-    ap.add_argument("--nominal", action="store_true",
-                    help="only the nominal model alone (B = 160, 6 h) in the paper's moored and "
-                         "the realistic tier's cruising configuration, Φ by its compiled kernel "
-                         "against by the eager reference, alternating twice")
-    ap.add_argument("--storage", action="store_true",
-                    help="only the shard writer alone with the realistic tier's storage (B = 160, "
-                         "6 h, z at 1 s): its chunks deflated by ISA-L, against HDF5's own deflate "
-                         "(zlib, level 4) and uncompressed, alternating twice")
-    ap.add_argument("--ahead", action="store_true",
-                    help="only the pipeline in the realistic tier's pass (B = 160, 6 h) with its "
-                         "truth made one chunk ahead in a thread of its own, against on the "
-                         "filters' thread, alternating twice")
+    ap.add_argument("--nominal", action="store_true", help="only the nominal model alone (B = 160, "
+                    "6 h) in the paper's moored and the realistic tier's cruising configuration, Φ "
+                    "by its compiled kernel against by the eager reference, alternating twice")
+    ap.add_argument("--storage", action="store_true", help="only the shard writer alone with the "
+                    "realistic tier's storage (B = 160, 6 h, z at 1 s): its chunks deflated by "
+                    "ISA-L, against HDF5's own deflate (zlib, level 4) and uncompressed, alternating twice")
+    ap.add_argument("--ahead", action="store_true", help="only the pipeline in the realistic tier's "
+                    "pass (B = 160, 6 h), its truth one chunk ahead against on the filters' thread")
     ap.add_argument("--only", default=",".join(TIERS), type=comma_choices(TIERS, "tiers"),
                     help=f"with --tiers: only these tiers, comma-separated (default: {','.join(TIERS)})")
     ap.add_argument("--busy", action="store_true",
@@ -458,24 +444,12 @@ def main(argv=None):
         return 0
     WORKER_OPTIONS[:] = ["--repeats", str(a.repeats), "--threads", str(a.threads)]
     import torch
-    if a.tiers:
-        return tier_costs(a)
-    if a.baselines:
-        return baseline_costs(a)
-    if a.floor:
-        return floor_costs(a)
-    if a.nominal:
-        return nominal_costs(a)
-    if a.storage:
-        return storage_costs(a)
-    if a.ahead:
-        return ahead_costs(a)
-    if a.detectors:
-        return detector_costs(a)
-    if a.realism:
-        return realism_costs(a)
-    if a.forms:
-        return form_costs(a)
+    modes = {"tiers": tier_costs, "baselines": baseline_costs, "floor": floor_costs,
+             "nominal": nominal_costs, "storage": storage_costs, "ahead": ahead_costs,
+             "detectors": detector_costs, "realism": realism_costs, "forms": form_costs}
+    for flag, run in modes.items():
+        if getattr(a, flag):
+            return run(a)
     batches = [int(b) for b in a.batches.split(",")] if a.batches else ([1, 100, 1000, 4000] if a.full else [1, 100, 1000])
     dtypes = a.dtypes.split(",")
     pipe_s = 3600.0 if a.full else 1800.0
@@ -716,7 +690,7 @@ def nominal_costs(a) -> int:
     configuration and in the ``realistic`` tier's cruise, B = 160 (the tier's batch, which
     one model serves) over 6 h, alternating twice; each also scaled to a 72 h run."""
     B, duration_s = 160, 6 * 3600.0
-    out = {"B": B, "duration_s": duration_s, "runs": []}
+    out, scale = {"B": B, "duration_s": duration_s, "runs": []}, 72 * 3600.0 / duration_s
     for repeat in range(2):
         for variant in (None, "realistic_tier"):
             where, suffix = variant or "paper", f"@{variant}" if variant else ""
@@ -726,7 +700,6 @@ def nominal_costs(a) -> int:
                 out["runs"].append({"kind": kind, "variant": where, "repeat": repeat, **res})
             _compared(f"B={B} run {repeat + 1}: {where} nominal model, Φ eager", base, "compiled", r)
             if "seconds" in r and "seconds" in base:
-                scale = 72 * 3600.0 / duration_s
                 print(f"  per 72 h: {base['seconds'] * scale:.2f} s eager, "
                       f"{r['seconds'] * scale:.2f} s compiled")
     return _written(a.json, out)
@@ -738,8 +711,7 @@ def storage_costs(a) -> int:
     zlib at level 4) and against ``writer`` uncompressed, alternating twice; each also
     scaled to a 72 h run."""
     B, duration_s = 160, 6 * 3600.0
-    out = {"B": B, "duration_s": duration_s, "runs": []}
-    scale = 72 * 3600.0 / duration_s
+    out, scale = {"B": B, "duration_s": duration_s, "runs": []}, 72 * 3600.0 / duration_s
     for repeat in range(2):
         base = _spawn("writer_hdf5@z_every_step", B, "float64", duration_s)
         out["runs"].append({"kind": "writer_hdf5", "repeat": repeat, **base})
@@ -754,26 +726,19 @@ def storage_costs(a) -> int:
     return _written(a.json, out)
 
 
-#: the ``realistic`` tier's pass: its detectors (and so its three filters), its sources,
-#: faults and motion, its observations stored at the filter rate
+#: the ``realistic`` tier's pass: its detectors (so its three filters), sources, faults, motion, z at 1 s
 TIER_PASS = "+kf_bayes+stf_bayes+chi2+cusum@z_every_step"
 
 
 def ahead_costs(a) -> int:
-    """The pipeline in the ``realistic`` tier's pass (:data:`TIER_PASS`, B = 160 over 6 h)
-    with its truth made one chunk ahead of the filters in a thread of its own (``pipeline``,
-    a run's default) against on the filters' thread (``pipeline_serial``), alternating
-    twice, the first of each pair taking turns; each also scaled to a 72 h run.  Use
-    ``--repeats`` (each process keeps its least time)."""
+    """The pipeline in the ``realistic`` tier's pass (:data:`TIER_PASS`, B = 160 over 6 h),
+    its truth one chunk ahead (``pipeline``) against on the filters' thread
+    (``pipeline_serial``), alternating twice, the first of a pair taking turns; per 72 h too."""
     B, duration_s = 160, 6 * 3600.0
-    out = {"B": B, "duration_s": duration_s, "runs": []}
-    scale = 72 * 3600.0 / duration_s
-    for repeat in range(2):
-        order = ("pipeline_serial", "pipeline") if repeat == 0 else ("pipeline", "pipeline_serial")
-        res = {}
-        for kind in order:
-            res[kind] = _spawn(kind + TIER_PASS, B, "float64", duration_s)
-            out["runs"].append({"kind": kind, "repeat": repeat, **res[kind]})
+    out, scale = {"B": B, "duration_s": duration_s, "runs": []}, 72 * 3600.0 / duration_s
+    for repeat, order in enumerate((("pipeline_serial", "pipeline"), ("pipeline", "pipeline_serial"))):
+        res = {kind: _spawn(kind + TIER_PASS, B, "float64", duration_s) for kind in order}
+        out["runs"] += [{"kind": kind, "repeat": repeat, **res[kind]} for kind in order]
         base, r = res["pipeline_serial"], res["pipeline"]
         _compared(f"run {repeat + 1}: realistic pass, truth on the filters' thread", base,
                   "truth one chunk ahead", r)
