@@ -11,6 +11,18 @@ import torch
 from drinsgen import bench
 
 
+def _recorded_spawn(monkeypatch, result):
+    """Replace the benchmark's subprocess with ``result(kind)``; returns the list of the
+    (kind, B, dtype, duration_s) it is asked for, in order."""
+    asked = []
+
+    def spawn(kind, B, dtype, duration_s):
+        asked.append((kind, B, dtype, duration_s))
+        return result(kind)
+    monkeypatch.setattr(bench, "_spawn", spawn)
+    return asked
+
+
 def test_timed_keeps_the_least_of_the_repeats():
     """A busy machine only ever adds time: of a slow and a fast run, the fast one is the
     measurement, and each repeat gets a fresh run from ``prepare``."""
@@ -54,12 +66,7 @@ def test_the_floor_adds_the_tier_stages_scaled_to_its_full_split(tmp_path, monke
     their times for its full split: a stage at r trajectory-steps/s takes 160·72·3600 / r s."""
     rates = {"filter@realistic_tier": 1.0e6, "filter@realistic_tier_stf": 1.2e6,
              "filter@realistic_tier_kf": 4.0e6, "truth@realistic_tier": 1.6e6}
-    asked = []
-
-    def spawn(kind, B, dtype, duration_s):
-        asked.append((kind, B, dtype, duration_s))
-        return {"rate": rates[kind]}
-    monkeypatch.setattr(bench, "_spawn", spawn)
+    asked = _recorded_spawn(monkeypatch, lambda kind: {"rate": rates[kind]})
     out = tmp_path / "floor.json"
     assert bench.main(["--floor", "--json", str(out)]) == 0
     assert sorted(set(asked)) == sorted((k, 160, "float64", 21600.0) for k in rates)
@@ -190,12 +197,8 @@ def test_the_nominal_model_alone_is_timed_as_a_run_forms_it(capsys, monkeypatch)
 
 def test_nominal_compares_the_kernel_with_the_reference_in_both_motions(tmp_path, monkeypatch, capsys):
     """``--nominal``: eager then compiled, moored then cruising, twice, B = 160 over 6 h."""
-    asked = []
-
-    def spawn(kind, B, dtype, duration_s):
-        asked.append((kind, B, dtype, duration_s))
-        return {"rate": 2.0e6 if kind.startswith("nominal_reference") else 3.0e6, "seconds": 1.0}
-    monkeypatch.setattr(bench, "_spawn", spawn)
+    asked = _recorded_spawn(monkeypatch, lambda kind: {
+        "rate": 2.0e6 if kind.startswith("nominal_reference") else 3.0e6, "seconds": 1.0})
     out = tmp_path / "nominal.json"
     assert bench.main(["--nominal", "--json", str(out)]) == 0
     kinds = ["nominal_reference", "nominal", "nominal_reference@realistic_tier", "nominal@realistic_tier"]
@@ -236,12 +239,8 @@ def test_the_writer_and_hdf5s_own_deflate_write_the_same_values_in_the_same_layo
 def test_storage_compares_the_writer_with_hdf5s_deflate_and_with_none(tmp_path, monkeypatch, capsys):
     """``--storage``: HDF5's deflate, then the writer, then the writer uncompressed, twice,
     B = 160 over 6 h with the realistic tier's observations at 1 s."""
-    asked = []
-
-    def spawn(kind, B, dtype, duration_s):
-        asked.append((kind, B, dtype, duration_s))
-        return {"rate": 1.0e6 if kind.startswith("writer_hdf5") else 8.0e6, "seconds": 1.0, "bytes": 2e6}
-    monkeypatch.setattr(bench, "_spawn", spawn)
+    asked = _recorded_spawn(monkeypatch, lambda kind: {
+        "rate": 1.0e6 if kind.startswith("writer_hdf5") else 8.0e6, "seconds": 1.0, "bytes": 2e6})
     out = tmp_path / "storage.json"
     assert bench.main(["--storage", "--json", str(out)]) == 0
     kinds = ["writer_hdf5@z_every_step", "writer@z_every_step", "writer@z_every_step_none"]
@@ -256,12 +255,8 @@ def test_ahead_compares_the_tier_pass_with_its_truth_ahead_and_on_the_filters_th
     thread and one chunk ahead, twice, the first of each pair taking turns, B = 160 over
     6 h; the pass runs the tier's filters and stores z at the filter rate, as the tier does."""
     from drinsgen.pipeline import filter_variants
-    asked = []
-
-    def spawn(kind, B, dtype, duration_s):
-        asked.append((kind, B, dtype, duration_s))
-        return {"rate": 1.0e5 if kind.startswith("pipeline_serial") else 1.1e5, "seconds": 1.0}
-    monkeypatch.setattr(bench, "_spawn", spawn)
+    asked = _recorded_spawn(monkeypatch, lambda kind: {
+        "rate": 1.0e5 if kind.startswith("pipeline_serial") else 1.1e5, "seconds": 1.0})
     out = tmp_path / "ahead.json"
     assert bench.main(["--ahead", "--json", str(out)]) == 0
     order = ["pipeline_serial", "pipeline", "pipeline", "pipeline_serial"]

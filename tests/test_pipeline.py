@@ -10,6 +10,17 @@ from drinsgen.io.definitions import SENSOR_NAMES
 from drinsgen.pipeline import run_shard
 
 
+def _batch_inputs(rc):
+    """What ``run_batch`` takes besides the run: the run's trajectory indices, their fault
+    labels and Λ² per filter variant of the pass."""
+    from drinsgen.model.faults import draw_labels
+    from drinsgen.pipeline import filter_variants, normalisation_for
+    sc = rc.scenario
+    indices = list(rc.indices)
+    labels = draw_labels(sc.faults, sc.seed, indices, sc.dt_s)
+    return indices, labels, {v: normalisation_for(rc, v) for v in filter_variants(rc)}
+
+
 def test_short_fault_scenario_end_to_end(make_run_config):
     rc = make_run_config("faults=cases", "duration_h=1.2",
                          "faults.cases=[{sensor:acc1_y,magnitude:2000,onset_s:2400},"
@@ -110,14 +121,10 @@ def test_a_failure_in_the_pass_stops_the_truths_thread_before_it_is_raised(make_
     import pytest
 
     import drinsgen.pipeline as pipeline
-    from drinsgen.model.faults import draw_labels
-    from drinsgen.pipeline import filter_variants, normalisation_for, run_batch
+    from drinsgen.pipeline import run_batch
 
     monkeypatch.setattr(pipeline, "kernel_threads", lambda: 2)
     rc = make_run_config("faults=none", "filter=kf", "duration_h=1", "n_trajectories=4")
-    sc = rc.scenario
-    labels = draw_labels(sc.faults, sc.seed, list(rc.indices), sc.dt_s)
-    weights = {v: normalisation_for(rc, v) for v in filter_variants(rc)}
     alive = []
 
     def on_chunk(chunk, *_):
@@ -126,7 +133,7 @@ def test_a_failure_in_the_pass_stops_the_truths_thread_before_it_is_raised(make_
             raise OSError("disk full")
 
     with pytest.raises(OSError, match="disk full") as failure:
-        run_batch(rc, list(rc.indices), labels, weights, on_chunk)
+        run_batch(rc, *_batch_inputs(rc), on_chunk)
     assert alive == [1, 1]
     # while the traceback (and so run_batch's frame) is still held
     assert failure.tb is not None and "truth" not in [t.name for t in threading.enumerate()]
@@ -224,13 +231,9 @@ def test_a_swallowed_ctrl_c_stops_the_pipeline_at_the_next_chunk(make_run_config
     from conftest import swallowed_ctrl_c
 
     from drinsgen import cli
-    from drinsgen.model.faults import draw_labels
-    from drinsgen.pipeline import filter_variants, normalisation_for, run_batch
+    from drinsgen.pipeline import run_batch
 
     rc = make_run_config("faults=none", "filter=kf", "duration_h=1", "n_trajectories=100")
-    sc = rc.scenario
-    labels = draw_labels(sc.faults, sc.seed, list(rc.indices), sc.dt_s)
-    weights = {v: normalisation_for(rc, v) for v in filter_variants(rc)}
     chunks = []
 
     def on_chunk(chunk, *_):
@@ -241,7 +244,7 @@ def test_a_swallowed_ctrl_c_stops_the_pipeline_at_the_next_chunk(make_run_config
     try:
         cli.install_interrupt_handler()
         with pytest.raises(KeyboardInterrupt):
-            run_batch(rc, list(rc.indices), labels, weights, on_chunk)
+            run_batch(rc, *_batch_inputs(rc), on_chunk)
     finally:
         signal.signal(signal.SIGINT, before)
     assert len(chunks) == 1  # 1 h at B = 100 is 12 chunks of 300 s

@@ -312,8 +312,8 @@ class ShardWriter:
         """
         self.wait()
         for name, series in self.series.items():
-            if series.incomplete():
-                raise RuntimeError(f"{name}: chunks {series.incomplete()[:4]} did not get every "
+            if missing := series.incomplete():
+                raise RuntimeError(f"{name}: chunks {missing[:4]} did not get every "
                                    "row and sample: the shard's batches did not write them all")
         f = self.f
         for record in detectors:
